@@ -1,0 +1,60 @@
+"""es_impedance: stability-guaranteed learned impedance control (energy shaping).
+
+Public API::
+
+    import es_impedance as es
+    pi = es.ESPolicy(dim, icnn_hidden=(16, 16), damping_hidden=(8, 8), icnn_bias=False, seed=0)
+    pi.action(x, v); pi.potential(x); pi.potential_grad(x); pi.damping(v)
+    es.save_policy(pi, path); es.load_policy(path)
+    es.locate_minimum(pi)
+"""
+
+from .activations import Activation, smooth_relu, softplus
+from .damping import DampingNetwork
+from .exceptions import (
+    ESImpedanceError,
+    InvalidInputError,
+    MinimumError,
+    NonFiniteOutputError,
+    NotCenteredError,
+    PolicyFileError,
+)
+from .policy import Centering, ESPolicy
+from .potential import ICNNPotential
+
+__version__ = "0.1.0"
+
+
+def __getattr__(name):
+    # cvxpy and safetensors load lazily: importing them costs ~1 s and the 1 kHz
+    # control path never needs them.
+    if name in ("locate_minimum", "MinimumResult"):
+        from . import minimum
+
+        return getattr(minimum, name)
+    if name in ("save_policy", "load_policy"):
+        from . import io
+
+        return getattr(io, name)
+    raise AttributeError(f"module 'es_impedance' has no attribute {name!r}")
+
+
+__all__ = [
+    "Activation",
+    "Centering",
+    "DampingNetwork",
+    "ESImpedanceError",
+    "ESPolicy",
+    "ICNNPotential",
+    "InvalidInputError",
+    "MinimumError",
+    "MinimumResult",
+    "NonFiniteOutputError",
+    "NotCenteredError",
+    "PolicyFileError",
+    "load_policy",
+    "locate_minimum",
+    "save_policy",
+    "smooth_relu",
+    "softplus",
+]

@@ -1,0 +1,86 @@
+"""Argument checks shared by the public surface. Each names the argument, what was
+expected and what was received."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .exceptions import InvalidInputError
+
+
+def as_state(value, name: str, dim: int) -> np.ndarray:
+    """float64 array of shape (..., dim) with finite entries."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(
+            f"{name}: expected an array of shape (..., {dim}) of real numbers, got {type(value).__name__}"
+        ) from None
+    if arr.ndim == 0 or arr.shape[-1] != dim:
+        raise InvalidInputError(f"{name}: expected shape (..., {dim}), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise InvalidInputError(
+            f"{name}: expected finite values, got {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
+        )
+    return arr
+
+
+def check_finite_output(arr: np.ndarray, what: str) -> np.ndarray:
+    if not np.isfinite(arr).all():
+        from .exceptions import NonFiniteOutputError
+
+        raise NonFiniteOutputError(
+            f"{what}: the result is not finite (overflow from extreme parameter values "
+            "or inputs); refusing to return it"
+        )
+    return arr
+
+
+def positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InvalidInputError(f"{name}: expected a positive integer, got {value!r}")
+    return int(value)
+
+
+def hidden_sizes(value, name: str) -> tuple[int, ...]:
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        value = (value,)
+    if not isinstance(value, Sequence) or len(value) == 0:
+        raise InvalidInputError(
+            f"{name}: expected a non-empty sequence of positive layer widths, got {value!r}"
+        )
+    return tuple(positive_int(v, f"{name}[{i}]") for i, v in enumerate(value))
+
+
+def positive_float(value, name: str, allow_zero: bool = False) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(out) or out < 0.0 or (out == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise InvalidInputError(f"{name}: expected a finite number {bound}, got {value!r}")
+    return out
+
+
+def param_vector(theta, name: str, size: int, batched: bool = False) -> np.ndarray:
+    """float64 parameter vector (size,) or, when batched, matrix (P, size); finite."""
+    try:
+        arr = np.asarray(theta, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected an array of real numbers, got {type(theta).__name__}") from None
+    if batched:
+        if arr.ndim != 2 or arr.shape[1] != size:
+            raise InvalidInputError(f"{name}: expected shape (P, {size}), got shape {arr.shape}")
+    elif arr.shape != (size,):
+        raise InvalidInputError(f"{name}: expected shape ({size},), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise InvalidInputError(
+            f"{name}: expected finite values, got {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
+        )
+    return arr

@@ -1,0 +1,203 @@
+"""Scalar activations for input-convex networks, each declaring its curvature and
+monotonicity (in the spirit of cvxpy's atoms).
+
+An ICNN layer ``z_{k+1} = g(W_z z_k + W_x x + b)`` is convex in ``x`` when ``g`` is
+convex and nondecreasing and ``W_z >= 0``. Those facts are *declared* here so that the
+construction can be checked from declarations, and ``verify`` checks the declarations
+against behaviour.
+
+Each activation provides the value ``g``, the first derivative ``dg`` and the second
+derivative ``d2g`` in numpy (float64, elementwise, any shape) and a torch version of
+``g`` for autograd references.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .exceptions import InvalidInputError
+
+__all__ = [
+    "Activation",
+    "smooth_relu",
+    "softplus",
+    "activation_from_config",
+    "KERNEL_SMOOTH_RELU",
+    "KERNEL_SOFTPLUS",
+    "KERNEL_NONE",
+]
+
+KERNEL_NONE = -1
+KERNEL_SMOOTH_RELU = 0
+KERNEL_SOFTPLUS = 1
+
+
+@dataclass(frozen=True)
+class Activation:
+    """A scalar activation with declared mathematical facts.
+
+    Attributes:
+        name: identifier stored in policy files.
+        params: the activation's settings (stored in policy files).
+        g, dg, d2g: numpy value, first and second derivative (elementwise).
+        torch_g: torch value (for autograd references).
+        convex: declared convex on R.
+        nondecreasing: declared nondecreasing on R.
+        value_at_zero: declared g(0).
+        slope_at_zero: declared g'(0).
+        slope_bound: declared sup |g'| (None if unbounded).
+        curvature_bound: declared sup g'' (None if unbounded).
+        kernel_code: id of a compiled fast path, or KERNEL_NONE (numpy path is used).
+    """
+
+    name: str
+    params: dict
+    g: Callable[[np.ndarray], np.ndarray] = field(repr=False, compare=False)
+    dg: Callable[[np.ndarray], np.ndarray] = field(repr=False, compare=False)
+    d2g: Callable[[np.ndarray], np.ndarray] = field(repr=False, compare=False)
+    torch_g: Callable = field(repr=False, compare=False)
+    convex: bool
+    nondecreasing: bool
+    value_at_zero: float
+    slope_at_zero: float
+    slope_bound: float | None
+    curvature_bound: float | None
+    kernel_code: int = KERNEL_NONE
+
+    @property
+    def zero_at_zero(self) -> bool:
+        """True when g(0) = 0 and g'(0) = 0: an unbiased ICNN then has Psi(0) = 0 and
+        grad Psi(0) = 0 exactly, with no re-centring."""
+        return self.value_at_zero == 0.0 and self.slope_at_zero == 0.0
+
+    @property
+    def icnn_admissible(self) -> bool:
+        """Declared convex and nondecreasing: admissible in every ICNN layer."""
+        return self.convex and self.nondecreasing
+
+    def to_config(self) -> dict:
+        return {"name": self.name, "params": dict(self.params)}
+
+
+def smooth_relu(smoothing: float = 0.01) -> Activation:
+    """Smooth ReLU ("ReHU", Kolter & Manek 2019), the Moreau envelope of ReLU::
+
+        g(y) = 0              y <= 0
+               y^2 / (2 d)    0 < y < d
+               y - d / 2      y >= d
+
+    Convex, nondecreasing, C^1, g(0) = g'(0) = 0, 0 <= g' <= 1, 0 <= g'' <= 1/d.
+    Exact DCP form: g(y) = huber(pos(y), d) / (2 d).
+
+    Args:
+        smoothing: d > 0, the width of the quadratic piece (unit of the pre-activation).
+    """
+    d = _positive_float(smoothing, "smoothing")
+
+    def g(y):
+        y = np.asarray(y, dtype=np.float64)
+        return np.where(y <= 0.0, 0.0, np.where(y < d, y * y / (2.0 * d), y - 0.5 * d))
+
+    def dg(y):
+        y = np.asarray(y, dtype=np.float64)
+        return np.clip(y / d, 0.0, 1.0)
+
+    def d2g(y):
+        y = np.asarray(y, dtype=np.float64)
+        return np.where((y > 0.0) & (y < d), 1.0 / d, 0.0)
+
+    def torch_g(y):
+        import torch
+
+        return torch.where(
+            y <= 0.0,
+            torch.zeros_like(y),
+            torch.where(y < d, y * y / (2.0 * d), y - 0.5 * d),
+        )
+
+    return Activation(
+        name="smooth_relu",
+        params={"smoothing": d},
+        g=g,
+        dg=dg,
+        d2g=d2g,
+        torch_g=torch_g,
+        convex=True,
+        nondecreasing=True,
+        value_at_zero=0.0,
+        slope_at_zero=0.0,
+        slope_bound=1.0,
+        curvature_bound=1.0 / d,
+        kernel_code=KERNEL_SMOOTH_RELU,
+    )
+
+
+def softplus() -> Activation:
+    """Softplus g(y) = log(1 + exp(y)).
+
+    Convex, nondecreasing, smooth, 0 < g' < 1, 0 < g'' <= 1/4, but g(0) = log 2 and
+    g'(0) = 1/2: an ICNN with softplus needs re-centring even without biases.
+    """
+
+    def g(y):
+        return np.logaddexp(0.0, np.asarray(y, dtype=np.float64))
+
+    def dg(y):
+        y = np.asarray(y, dtype=np.float64)
+        return 0.5 * (1.0 + np.tanh(0.5 * y))
+
+    def d2g(y):
+        s = dg(y)
+        return s * (1.0 - s)
+
+    def torch_g(y):
+        import torch
+
+        return torch.nn.functional.softplus(y)
+
+    return Activation(
+        name="softplus",
+        params={},
+        g=g,
+        dg=dg,
+        d2g=d2g,
+        torch_g=torch_g,
+        convex=True,
+        nondecreasing=True,
+        value_at_zero=math.log(2.0),
+        slope_at_zero=0.5,
+        slope_bound=1.0,
+        curvature_bound=0.25,
+        kernel_code=KERNEL_SOFTPLUS,
+    )
+
+
+_FACTORIES = {"smooth_relu": smooth_relu, "softplus": softplus}
+
+
+def activation_from_config(config: dict) -> Activation:
+    """Rebuild a built-in activation from ``Activation.to_config()``."""
+    if not isinstance(config, dict) or "name" not in config:
+        raise InvalidInputError(
+            f"activation config: expected a dict with a 'name', got {config!r}"
+        )
+    name = config["name"]
+    if name not in _FACTORIES:
+        raise InvalidInputError(
+            f"activation: unknown name {name!r}; known: {sorted(_FACTORIES)}"
+        )
+    return _FACTORIES[name](**config.get("params", {}))
+
+
+def _positive_float(value, name: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a positive number, got {value!r}") from None
+    if not math.isfinite(out) or out <= 0.0:
+        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}")
+    return out

@@ -1,0 +1,39 @@
+"""Exceptions raised by es_impedance.
+
+Every error a user can trigger with bad input is a :class:`ValueError` subclass
+(:class:`InvalidInputError`), so ``except ValueError`` keeps working for callers that
+do not care about the finer types.
+"""
+
+from __future__ import annotations
+
+
+class ESImpedanceError(Exception):
+    """Base class of every error raised on purpose by es_impedance."""
+
+
+class InvalidInputError(ESImpedanceError, ValueError):
+    """An argument has the wrong shape, a non-finite value or an invalid setting.
+
+    The message names the argument, what was expected and what was received.
+    """
+
+
+class NotCenteredError(ESImpedanceError, RuntimeError):
+    """A policy with a biased (or offset) potential was asked to act before its
+    potential minimum was located and moved to the goal."""
+
+
+class MinimumError(ESImpedanceError, RuntimeError):
+    """The convex program that locates the ICNN minimum failed, is unbounded or
+    infeasible, or the minimum is not attained inside the search region."""
+
+
+class NonFiniteOutputError(ESImpedanceError, FloatingPointError):
+    """A computation overflowed (for example extreme parameter magnitudes). Raised
+    instead of returning a NaN or infinite torque."""
+
+
+class PolicyFileError(ESImpedanceError, ValueError):
+    """A policy file is malformed, truncated, of an unknown version or does not
+    match the configuration it declares."""
