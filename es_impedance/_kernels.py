@@ -248,3 +248,58 @@ def build_tables(policy) -> tuple[np.ndarray, np.ndarray]:
     smoothing = pot.activation.params.get("smoothing", 1.0)
     floats = [smoothing, damp.eps, damp.d_min, policy.eta_bounds[0], policy.eta_bounds[1]]
     return np.asarray(ints, dtype=np.int64), np.asarray(floats, dtype=np.float64)
+
+
+@njit(cache=True)
+def cartesian_torque(theta, I, F, off, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, out):
+    """tau = g + J_p^T u(p - p*, J_p qdot) + J_w^T m_rot - D_q qdot, written into out.
+
+    m_rot = -krot vee((R_e - R_e^T) / 2) - Drot w, R_e = R goal_R^T. Return codes as for
+    the action; 4 when tau is not finite.
+    """
+    nq = qdot.shape[0]
+    v6 = np.zeros(6)
+    for i in range(6):
+        s = 0.0
+        for j in range(nq):
+            s += J[i, j] * qdot[j]
+        v6[i] = s
+    x = np.empty(3)
+    xd = np.empty(3)
+    u = np.empty(3)
+    for i in range(3):
+        x[i] = p[i] - goal_p[i]
+        xd[i] = v6[i]
+    nk = I[1]
+    w = I[6]
+    code = _action_one(
+        theta, I, F, off, x, xd, u, np.empty((nk, w)), np.empty((nk, w)), np.empty(w), np.empty(w),
+        np.empty(3), np.empty(w), np.empty(w), np.empty((3, 3)),
+    )
+    if code != 0:
+        return code
+    Re = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += R[i, k] * goal_R[j, k]
+            Re[i, j] = s
+    a0 = 0.5 * (Re[2, 1] - Re[1, 2])
+    a1 = 0.5 * (Re[0, 2] - Re[2, 0])
+    a2 = 0.5 * (Re[1, 0] - Re[0, 1])
+    m = np.empty(3)
+    for i in range(3):
+        m[i] = -(Drot[i, 0] * v6[3] + Drot[i, 1] * v6[4] + Drot[i, 2] * v6[5])
+    m[0] -= krot * a0
+    m[1] -= krot * a1
+    m[2] -= krot * a2
+    ok = True
+    for j in range(nq):
+        t = g[j] - Dq[j] * qdot[j]
+        for i in range(3):
+            t += J[i, j] * u[i] + J[3 + i, j] * m[i]
+        out[j] = t
+        if not math.isfinite(t):
+            ok = False
+    return 0 if ok else 4

@@ -1,0 +1,427 @@
+"""Cartesian energy-shaping impedance control of an arm (Jacobian transpose).
+
+    tau = g(q) + J_p^T u(p - p*, J_p qdot) + J_w^T m_rot(R, w) - D_q qdot
+          [+ tau_posture(q)] [+ tau_limits(q)]                       then [saturation]
+
+* u is any :class:`~es_impedance.ESPolicy` of dim 3 (translation, N), x = p - p* in m.
+* Rotation: the smooth trace potential V_rot = k_rot (3 - tr(R_e)) / 2 = k_rot (1 - cos theta)
+  with R_e = R R*^T (world-frame error, theta its angle), and
+  m_rot = -k_rot vee((R_e - R_e^T) / 2) - D_rot w   (N m).
+  It is C^infinity in R (no quaternion hemisphere flip, so no torque discontinuity at
+  theta = pi); the price is a second, unstable equilibrium at theta = pi, where the
+  restoring torque k_rot sin(theta) vanishes. Convergence is therefore almost global
+  (all initial orientations but a set of measure zero), and passivity is global.
+* D_q > 0 (N m s/rad) damps the null space of the redundant 7-DOF arm.
+* g(q) from Pinocchio (the MJCF the simulator uses).
+
+Storage function (J):
+
+    V = V_d(p - p*) + V_rot(R) + 1/2 qdot^T M(q) qdot  [+ V_posture(q)] [+ V_limits(q)]
+    dV/dt = -xdot^T D xdot - w^T D_rot w - qdot^T D_q qdot + qdot^T tau_ext <= qdot^T tau_ext
+
+Optional terms and the passivity inequality:
+
+* posture (:class:`PostureTerm`, unprojected): tau = -K_n (q - q_ref), a joint-space
+  potential added to V: KEEPS the inequality. With ``projected=True`` the torque is
+  projected into the Jacobian null space (N^T tau, N = I - J^+ J): no longer the gradient
+  of any potential, so it BREAKS the inequality in general (``verify`` reports it).
+* joint limits (:class:`JointLimitTerm`): a one-sided quadratic potential in the last
+  ``margin`` rad before each limit, added to V: KEEPS the inequality.
+* torque limits: clipping tau to the actuator range changes the torque whenever it is
+  active, so the inequality is only guaranteed while no joint saturates; ``terms()``
+  reports saturation and the verifier counts it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from . import _kernels
+from .exceptions import InvalidInputError, NonFiniteOutputError
+from .policy import ESPolicy
+
+__all__ = ["CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "rotation_error"]
+
+
+def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
+    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta)."""
+    Re = R @ R_goal.T
+    return 0.5 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+
+
+@dataclass(frozen=True)
+class PostureTerm:
+    """Joint-space posture spring tau = -K_n (q - q_ref), V = 1/2 (q - q_ref)^T K_n (q - q_ref).
+
+    stiffness: N m/rad, scalar or (nq,), >= 0. q_ref: rad (default: the robot's home).
+    projected: project into the task null space (breaks passivity, see module doc).
+    """
+
+    stiffness: float | np.ndarray = 1.0
+    q_ref: np.ndarray | None = None
+    projected: bool = False
+
+
+@dataclass(frozen=True)
+class JointLimitTerm:
+    """Repulsive potential V = 1/2 k sum(max(0, lower + margin - q)^2 + max(0, q - upper + margin)^2).
+
+    margin: rad (> 0); stiffness: N m/rad (> 0).
+    """
+
+    margin: float = 0.1
+    stiffness: float = 10.0
+
+
+@dataclass(frozen=True)
+class ControlTerms:
+    """Every term of one controller evaluation (SI units)."""
+
+    tau: np.ndarray  # final joint torque (N m), after saturation
+    tau_unsaturated: np.ndarray
+    gravity: np.ndarray
+    translational: np.ndarray  # J_p^T u
+    rotational: np.ndarray  # J_w^T m_rot
+    joint_damping: np.ndarray  # -D_q qdot
+    posture: np.ndarray
+    joint_limits: np.ndarray
+    x: np.ndarray  # p - p* (m)
+    xdot: np.ndarray  # J_p qdot (m/s)
+    w: np.ndarray  # J_w qdot (rad/s)
+    u: np.ndarray  # ES force (N)
+    m_rot: np.ndarray  # rotational moment (N m)
+    saturated: np.ndarray  # bool per joint
+
+
+class CartesianESController:
+    """Cartesian ES impedance controller for a fixed-base arm.
+
+    Args:
+        robot: a :class:`~es_impedance.robots.RobotModel` (``es.load_robot(name)``).
+        policy: translational ESPolicy with dim 3.
+        rot_stiffness: k_rot (N m/rad), > 0. The authors held rotation with K_rot = 4 I.
+        rot_damping: D_rot (N m s/rad), scalar > 0 or SPD (3, 3); default
+            sqrt(lambda_max(Lambda_rot) k_rot) with Lambda_rot the rotational block of the
+            Cartesian inertia at home (the authors' max(sqrt(M_rot K_rot))).
+        joint_damping: D_q (N m s/rad), scalar or (nq,), > 0.
+        posture, joint_limits: optional terms (see module docstring).
+        torque_limits: None, "robot" (the model's actuator range) or (lower, upper) arrays.
+        goal: (position (3,), rotation (3, 3)); default the tool pose at home.
+        gravity_compensation: add g(q) (keep True on a real arm).
+    """
+
+    def __init__(
+        self,
+        robot,
+        policy: ESPolicy,
+        *,
+        rot_stiffness: float = 4.0,
+        rot_damping=None,
+        joint_damping=0.1,
+        posture: PostureTerm | None = None,
+        joint_limits: JointLimitTerm | None = None,
+        torque_limits=None,
+        goal=None,
+        gravity_compensation: bool = True,
+    ) -> None:
+        self.robot = robot
+        self.nq = robot.nq
+        if getattr(policy, "dim", None) != 3:
+            raise InvalidInputError(
+                f"policy: expected a translational policy with dim 3, got dim {getattr(policy, 'dim', None)!r}"
+            )
+        self.policy = policy
+        self.rot_stiffness = _positive_scalar(rot_stiffness, "rot_stiffness")
+        self.joint_damping = _positive_vector(joint_damping, "joint_damping", self.nq)
+        self.gravity_compensation = bool(gravity_compensation)
+        self._model = robot.pin_model
+        self._data = robot.pin_model.createData()
+        self._fid = robot.tool_frame_id
+        self._lwa = pin.LOCAL_WORLD_ALIGNED
+        self._zeros = np.zeros(self.nq)
+        if rot_damping is None:
+            rot_damping = self._default_rot_damping()
+        self.rot_damping = _spd_matrix(rot_damping, "rot_damping")
+        self.posture = self._check_posture(posture)
+        self.joint_limits = self._check_limits(joint_limits)
+        self.torque_limits = self._check_torque_limits(torque_limits)
+        self._reach = self._reach_radius()
+        if goal is None:
+            p, R = robot.forward_kinematics(robot.q_home)
+            goal = (p, R)
+        self.set_goal(*goal)
+
+    # ------------------------------------------------------------------ configuration
+    def _default_rot_damping(self) -> float:
+        q = self.robot.q_home
+        J = self.robot.jacobian(q)
+        M = self.robot.mass_matrix(q)
+        lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * self.rot_stiffness))
+
+    def _check_posture(self, posture):
+        if posture is None:
+            return None
+        if not isinstance(posture, PostureTerm):
+            raise InvalidInputError(f"posture: expected a PostureTerm or None, got {type(posture).__name__}")
+        k = _nonneg_vector(posture.stiffness, "posture.stiffness", self.nq)
+        q_ref = self.robot.q_home if posture.q_ref is None else self.robot.check_q(posture.q_ref, "posture.q_ref")
+        return PostureTerm(k, np.array(q_ref, dtype=np.float64), bool(posture.projected))
+
+    def _check_limits(self, limits):
+        if limits is None:
+            return None
+        if not isinstance(limits, JointLimitTerm):
+            raise InvalidInputError(f"joint_limits: expected a JointLimitTerm or None, got {type(limits).__name__}")
+        margin = _positive_scalar(limits.margin, "joint_limits.margin")
+        if np.any(2 * margin >= self.robot.upper - self.robot.lower):
+            raise InvalidInputError(f"joint_limits.margin: {margin} rad is wider than half a joint's range")
+        return JointLimitTerm(margin, _positive_scalar(limits.stiffness, "joint_limits.stiffness"))
+
+    def _check_torque_limits(self, limits):
+        if limits is None:
+            return None
+        if isinstance(limits, str):
+            if limits != "robot":
+                raise InvalidInputError(f"torque_limits: expected None, 'robot' or (lower, upper), got {limits!r}")
+            return np.array(self.robot.torque_lower), np.array(self.robot.torque_upper)
+        try:
+            lo, hi = (np.asarray(a, dtype=np.float64) for a in limits)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"torque_limits: expected (lower, upper) arrays, got {limits!r}") from None
+        lo, hi = np.broadcast_to(lo, (self.nq,)).copy(), np.broadcast_to(hi, (self.nq,)).copy()
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or np.any(lo >= 0) or np.any(hi <= 0):
+            raise InvalidInputError(f"torque_limits: expected finite lower < 0 < upper per joint, got {lo}, {hi}")
+        return lo, hi
+
+    def _reach_radius(self) -> float:
+        """Upper bound on the distance from the shoulder (joint 2 origin) to the tool:
+        the sum of the link offsets after joint 2 (m)."""
+        m = self._model
+        total = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(3, m.njoints))
+        f = m.frames[self._fid]
+        total += float(np.linalg.norm(f.placement.translation))
+        return total
+
+    def set_goal(self, position, rotation=None) -> None:
+        """Set the goal pose p* (m, world frame) and R* (rotation matrix; default: keep the
+        current goal orientation). Raises InvalidInputError if malformed or out of reach."""
+        p = np.asarray(position, dtype=np.float64) if _numeric(position) else None
+        if p is None or p.shape != (3,) or not np.isfinite(p).all():
+            raise InvalidInputError(f"position: expected a finite goal position of shape (3,) in m, got {position!r}")
+        if rotation is None:
+            if not hasattr(self, "goal_rotation"):
+                raise InvalidInputError("rotation: expected a goal rotation matrix (3, 3) for the first goal")
+            R = self.goal_rotation
+        else:
+            R = np.asarray(rotation, dtype=np.float64) if _numeric(rotation) else None
+            if (R is None or R.shape != (3, 3) or not np.isfinite(R).all()
+                    or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0):
+                raise InvalidInputError(f"rotation: expected a rotation matrix (3, 3), orthonormal with det +1, got {rotation!r}")
+        pin.forwardKinematics(self._model, self._data, self.robot.q_home)
+        shoulder = self._data.oMi[2].translation
+        dist = float(np.linalg.norm(p - shoulder))
+        if dist > self._reach:
+            raise InvalidInputError(
+                f"position: goal {p.tolist()} m is {dist:.3f} m from the shoulder, beyond the arm's "
+                f"reach of {self._reach:.3f} m"
+            )
+        self.goal_position = p.copy()
+        self.goal_rotation = R.copy()
+
+    # ------------------------------------------------------------------ control law
+    def _kinematics(self, q, qdot):
+        m, d = self._model, self._data
+        J = pin.computeFrameJacobian(m, d, q, self._fid, self._lwa)
+        oMf = pin.updateFramePlacement(m, d, self._fid)
+        return J, oMf.translation, oMf.rotation
+
+    def _check_state(self, q, qdot):
+        qa = np.asarray(q, dtype=np.float64)
+        va = np.asarray(qdot, dtype=np.float64)
+        if qa.shape != (self.nq,) or va.shape != (self.nq,) or not (np.isfinite(qa).all() and np.isfinite(va).all()):
+            qa = self.robot.check_q(q, "q")
+            va = self.robot.check_q(qdot, "qdot")
+        return qa, va
+
+    def torque(self, q, qdot) -> np.ndarray:
+        """Joint torque tau (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s)."""
+        q, qdot = self._check_state(q, qdot)
+        pol = self.policy
+        if type(pol) is ESPolicy and pol.uses_kernel:
+            m, d = self._model, self._data
+            J = pin.computeFrameJacobian(m, d, q, self._fid, self._lwa)
+            oMf = pin.updateFramePlacement(m, d, self._fid)
+            g = pin.computeGeneralizedGravity(m, d, q) if self.gravity_compensation else self._zeros
+            tau = np.empty(self.nq)
+            code = _kernels.cartesian_torque(
+                pol._theta, pol._ints, pol._floats, pol._require_centred().offset, J, oMf.translation,
+                oMf.rotation, qdot, g, self.goal_position, self.goal_rotation, self.rot_damping,
+                self.rot_stiffness, self.joint_damping, tau,
+            )
+            if code:
+                raise NonFiniteOutputError(
+                    "torque: the controller produced a non-finite torque (overflow in the policy "
+                    "or the state); refusing to return it"
+                )
+            if self.posture is not None or self.joint_limits is not None:
+                posture, limits = self._extra_terms(q, J)
+                tau += posture + limits
+            if self.torque_limits is not None:
+                tau = np.clip(tau, *self.torque_limits)
+            return tau
+        return self.torque_reference(q, qdot)
+
+    def torque_reference(self, q, qdot) -> np.ndarray:
+        """numpy implementation of :meth:`torque` (the reference for the compiled path)."""
+        q, qdot = self._check_state(q, qdot)
+        J, p, R = self._kinematics(q, qdot)
+        v6 = J @ qdot
+        u = self.policy.action(p - self.goal_position, v6[:3])
+        m_rot = -self.rot_stiffness * rotation_error(R, self.goal_rotation) - self.rot_damping @ v6[3:]
+        tau = J[:3].T @ u + J[3:].T @ m_rot - self.joint_damping * qdot
+        if self.gravity_compensation:
+            tau += pin.computeGeneralizedGravity(self._model, self._data, q)
+        if self.posture is not None or self.joint_limits is not None:
+            posture, limits = self._extra_terms(q, J)
+            tau += posture + limits
+        if self.torque_limits is not None:
+            tau = np.clip(tau, *self.torque_limits)
+        if not np.isfinite(tau).all():
+            raise NonFiniteOutputError("torque: the controller produced a non-finite torque; refusing to return it")
+        return tau
+
+    def _extra_terms(self, q, J):
+        posture = np.zeros(self.nq)
+        limits = np.zeros(self.nq)
+        if self.posture is not None:
+            posture = -self.posture.stiffness * (q - self.posture.q_ref)
+            if self.posture.projected:
+                N = np.eye(self.nq) - np.linalg.pinv(J) @ J
+                posture = N.T @ posture
+        if self.joint_limits is not None:
+            lim = self.joint_limits
+            below = np.maximum(0.0, self.robot.lower + lim.margin - q)
+            above = np.maximum(0.0, q - (self.robot.upper - lim.margin))
+            limits = lim.stiffness * (below - above)
+        return posture, limits
+
+    def terms(self, q, qdot) -> ControlTerms:
+        """All terms of the law at (q, qdot), for analysis and verification."""
+        q, qdot = self._check_state(q, qdot)
+        J, p, R = self._kinematics(q, qdot)
+        p, R = p.copy(), R.copy()
+        v6 = J @ qdot
+        x = p - self.goal_position
+        u = self.policy.action(x, v6[:3])
+        m_rot = -self.rot_stiffness * rotation_error(R, self.goal_rotation) - self.rot_damping @ v6[3:]
+        grav = pin.computeGeneralizedGravity(self._model, self._data, q).copy() if self.gravity_compensation else np.zeros(self.nq)
+        posture, limits = self._extra_terms(q, J)
+        trans, rot, damp = J[:3].T @ u, J[3:].T @ m_rot, -self.joint_damping * qdot
+        raw = grav + trans + rot + damp + posture + limits
+        tau = raw if self.torque_limits is None else np.clip(raw, *self.torque_limits)
+        sat = np.zeros(self.nq, dtype=bool) if self.torque_limits is None else (tau != raw)
+        return ControlTerms(tau, raw, grav, trans, rot, damp, posture, limits, x, v6[:3].copy(),
+                            v6[3:].copy(), u, m_rot, sat)
+
+    # ------------------------------------------------------------------ energy
+    def rotational_potential(self, R) -> float:
+        """V_rot = k_rot (3 - tr(R R*^T)) / 2 (J)."""
+        return 0.5 * self.rot_stiffness * (3.0 - float(np.trace(R @ self.goal_rotation.T)))
+
+    def potential_energy(self, q) -> float:
+        """Controller potential V_d(p - p*) + V_rot(R) [+ V_posture + V_limits] (J)."""
+        q = self.robot.check_q(q)
+        p, R = self.robot.forward_kinematics(q)
+        V = float(self.policy.potential(p - self.goal_position)) + self.rotational_potential(R)
+        if self.posture is not None and not self.posture.projected:
+            e = q - self.posture.q_ref
+            V += 0.5 * float(np.sum(self.posture.stiffness * e * e))
+        if self.joint_limits is not None:
+            lim = self.joint_limits
+            below = np.maximum(0.0, self.robot.lower + lim.margin - q)
+            above = np.maximum(0.0, q - (self.robot.upper - lim.margin))
+            V += 0.5 * lim.stiffness * float(np.sum(below**2 + above**2))
+        return V
+
+    def storage(self, q, qdot) -> float:
+        """Storage function V = controller potential + 1/2 qdot^T M(q) qdot (J)."""
+        q, qdot = self._check_state(q, qdot)
+        M = self.robot.mass_matrix(q)
+        return self.potential_energy(q) + 0.5 * float(qdot @ M @ qdot)
+
+    def dissipation(self, q, qdot) -> float:
+        """Power dissipated by the law: xdot^T D xdot + w^T D_rot w + qdot^T D_q qdot (W)."""
+        q, qdot = self._check_state(q, qdot)
+        J = self.robot.jacobian(q)
+        v6 = J @ qdot
+        D = self.policy.damping(v6[:3])
+        return float(v6[:3] @ D @ v6[:3] + v6[3:] @ self.rot_damping @ v6[3:] + qdot @ (self.joint_damping * qdot))
+
+    def passivity_facts(self) -> dict:
+        """Which configured terms keep the passivity inequality (see module docstring)."""
+        return {
+            "gravity_compensation": self.gravity_compensation,
+            "joint_damping_positive": bool(np.all(self.joint_damping > 0)),
+            "posture": None if self.posture is None else (not self.posture.projected),
+            "joint_limits": None if self.joint_limits is None else True,
+            "torque_limits": None if self.torque_limits is None else "only while no joint saturates",
+        }
+
+
+def _numeric(value) -> bool:
+    try:
+        np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _positive_scalar(value, name: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a number > 0, got {value!r}") from None
+    if not math.isfinite(out) or out <= 0:
+        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}")
+    return out
+
+
+def _vector(value, name: str, n: int) -> np.ndarray:
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a scalar or an array of shape ({n},), got {value!r}") from None
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected finite values, got {arr}")
+    return arr
+
+
+def _positive_vector(value, name: str, n: int) -> np.ndarray:
+    arr = _vector(value, name, n)
+    if np.any(arr <= 0):
+        raise InvalidInputError(f"{name}: expected values > 0 (N m s/rad), got {arr}")
+    return arr
+
+
+def _nonneg_vector(value, name: str, n: int) -> np.ndarray:
+    arr = _vector(value, name, n)
+    if np.any(arr < 0):
+        raise InvalidInputError(f"{name}: expected values >= 0, got {arr}")
+    return arr
+
+
+def _spd_matrix(value, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a scalar > 0 or an SPD (3, 3) matrix, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(3)
+    if arr.shape != (3, 3) or not np.isfinite(arr).all() or not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() <= 0:
+        raise InvalidInputError(f"{name}: expected a scalar > 0 or a symmetric positive-definite (3, 3) matrix, got {value!r}")
+    return arr
