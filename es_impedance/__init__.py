@@ -36,6 +36,10 @@ def __getattr__(name):
         from . import io
 
         return getattr(io, name)
+    if name in ("load_robot", "RobotModel"):
+        from . import robots
+
+        return getattr(robots, name)
     raise AttributeError(f"module 'es_impedance' has no attribute {name!r}")
 
 
@@ -52,7 +56,9 @@ __all__ = [
     "NonFiniteOutputError",
     "NotCenteredError",
     "PolicyFileError",
+    "RobotModel",
     "load_policy",
+    "load_robot",
     "locate_minimum",
     "save_policy",
     "smooth_relu",
