@@ -330,8 +330,10 @@ class CartesianESController:
 
     # ------------------------------------------------------------------ energy
     def rotational_potential(self, R) -> float:
-        """V_rot = k_rot (3 - tr(R R*^T)) / 2 (J)."""
-        return 0.5 * self.rot_stiffness * (3.0 - float(np.trace(R @ self.goal_rotation.T)))
+        """V_rot = k_rot (3 - tr(R R*^T)) / 2 = k_rot ||R - R*||_F^2 / 4 (J); the second form
+        is exactly >= 0 and accurate near the goal."""
+        E = np.asarray(R, dtype=np.float64) - self.goal_rotation
+        return 0.25 * self.rot_stiffness * float(np.sum(E * E))
 
     def potential_energy(self, q) -> float:
         """Controller potential V_d(p - p*) + V_rot(R) [+ V_posture + V_limits] (J)."""
