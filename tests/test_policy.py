@@ -48,11 +48,32 @@ def test_fast_path_matches_numpy_and_torch(dim, h, dh, seed, scale, act):
     assert np.allclose(fast, ut, rtol=1e-10, atol=1e-12)
 
 
-def test_softplus_fast_path_matches_reference_after_centring_offset():
-    pi = es.ESPolicy(2, (5, 5), (4,), activation=es.softplus(), recenter="manual")
-    assert pi.uses_kernel
-    with pytest.raises(es.NotCenteredError):
-        pi.action(np.zeros(2), np.zeros(2))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_path_uses_the_centring_offset(seed):
+    pi = es.ESPolicy(3, (8, 8), (4,), icnn_bias=True, seed=seed)
+    theta = pi.get_params()
+    rng = np.random.default_rng(seed)
+    pot = pi.layout["potential"]
+    theta[pot.offset : pot.stop] += rng.normal(scale=0.3, size=pot.size)
+    pi.set_params(theta)  # auto mode: re-centred by the convex solve
+    assert pi.centering.status == "centred" and np.abs(pi.centering.offset).max() > 0
+    x, v = rng.normal(size=(2, 5, 3))
+    assert np.allclose(pi.action(x, v), pi.action_reference(x, v), atol=1e-12)
+    assert np.allclose(pi.action(x[0], v[0]), pi.action_reference(x[0], v[0]), atol=1e-12)
+    assert np.abs(pi.action(np.zeros(3), np.zeros(3))).max() < 1e-9
+    thetas = np.stack([theta, theta])
+    offsets, values = pi.population_centering(thetas)
+    assert np.allclose(pi.population_action(thetas, x[:2], v[:2], offsets), pi.action(x[:2], v[:2]), atol=1e-12)
+
+
+def test_manual_recenter_mode_refuses_to_act():
+    pi = es.ESPolicy(2, (5, 5), (4,), icnn_bias=True, recenter="manual")
+    for call in (lambda: pi.action(np.zeros(2), np.zeros(2)), lambda: pi.potential(np.zeros(2)),
+                 lambda: pi.potential_grad(np.zeros(2))):
+        with pytest.raises(es.NotCenteredError):
+            call()
+    pi.recenter()
+    assert pi.centering.ready
 
 
 def test_broadcasting_and_shapes():
