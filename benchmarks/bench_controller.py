@@ -1,0 +1,117 @@
+"""Speed of one Cartesian ES controller step on the 7-DOF YuMi arm, in one run:
+
+    python benchmarks/bench_controller.py [--repeats N]
+
+* fast path: CartesianESController.torque (Pinocchio Jacobian/placement/gravity + one
+  compiled kernel for the ES policy, rotation, damping and J^T products);
+* numpy reference: CartesianESController.torque_reference;
+* torch autograd: the same law with u = -dV_d/dx from torch autograd and torch algebra
+  (Pinocchio for kinematics, as the fast path).
+Then a 10 s closed-loop MuJoCo simulation at 1 kHz (gravity on, controller every physics
+step) and its real-time factor. Targets (issue 3): median <= 30 us, p99 <= 100 us, >= 15x
+torch, 30x headroom at 1 kHz. Figures are printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import torch
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _timing import time_call, us  # noqa: E402
+
+import es_impedance as es  # noqa: E402
+from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.robots import load_robot  # noqa: E402
+from es_impedance.torch_reference import TorchESPolicy  # noqa: E402
+
+
+def torch_law(ctrl: CartesianESController, tp: TorchESPolicy):
+    model, data, fid = ctrl.robot.pin_model, ctrl.robot.pin_model.createData(), ctrl.robot.tool_frame_id
+    goal_p = torch.tensor(ctrl.goal_position)
+    goal_R = torch.tensor(ctrl.goal_rotation)
+    Drot = torch.tensor(ctrl.rot_damping)
+    Dq = torch.tensor(ctrl.joint_damping)
+    k = ctrl.rot_stiffness
+
+    def tau(q, qd):
+        J = torch.from_numpy(pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED).copy())
+        oMf = pin.updateFramePlacement(model, data, fid)
+        g = torch.from_numpy(pin.computeGeneralizedGravity(model, data, q).copy())
+        qdt = torch.from_numpy(qd)
+        v6 = J @ qdt
+        x = (torch.from_numpy(oMf.translation.copy()) - goal_p).requires_grad_(True)
+        u = tp.action(x, v6[:3])
+        Re = torch.from_numpy(oMf.rotation.copy()) @ goal_R.T
+        a = 0.5 * torch.stack([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+        m = -k * a - Drot @ v6[3:]
+        return (g + J[:3].T @ u + J[3:].T @ m - Dq * qdt).detach().numpy()
+
+    return tau
+
+
+def closed_loop_rtf(ctrl: CartesianESController, seconds: float = 10.0) -> tuple[float, float]:
+    """Wall time and real-time factor of a 1 kHz closed loop (one torque per physics step)."""
+    arm = ctrl.robot
+    m = arm.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = arm.q_home + 0.1
+    mujoco.mj_forward(m, d)
+    steps = int(round(seconds / m.opt.timestep))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        d.ctrl[:] = ctrl.torque(d.qpos, d.qvel)
+        mujoco.mj_step(m, d)
+    wall = time.perf_counter() - t0
+    return wall, seconds / wall
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5000)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    arm = load_robot("yumi_right")
+    pi = es.ESPolicy(3, (24, 24), (12, 12), seed=0)
+    ctrl = CartesianESController(arm, pi)
+    tp = TorchESPolicy(pi)
+    law_t = torch_law(ctrl, tp)
+    rng = np.random.default_rng(0)
+    q = arm.q_home + rng.normal(scale=0.05, size=7)
+    qd = rng.normal(scale=0.2, size=7)
+    assert np.allclose(ctrl.torque(q, qd), law_t(q, qd), atol=1e-10)
+    assert np.allclose(ctrl.torque(q, qd), ctrl.torque_reference(q, qd), atol=1e-12)
+
+    fast = time_call(lambda: ctrl.torque(q, qd), repeats=args.repeats)
+    ref = time_call(lambda: ctrl.torque_reference(q, qd), repeats=max(args.repeats // 5, 100))
+    tor = time_call(lambda: law_t(q, qd), repeats=max(args.repeats // 10, 100))
+    wall, rtf = closed_loop_rtf(ctrl)
+    res = {
+        "step_fast_median_s": fast["median"],
+        "step_fast_p99_s": fast["p99"],
+        "step_numpy_ref_median_s": ref["median"],
+        "step_torch_autograd_median_s": tor["median"],
+        "speedup_vs_torch": tor["median"] / fast["median"],
+        "headroom_1khz": 1e-3 / fast["median"],
+        "closed_loop_10s_wall_s": wall,
+        "closed_loop_real_time_factor": rtf,
+    }
+    print("Cartesian ES controller step, YuMi right arm, policy dim 3 ICNN (24, 24) damping (12, 12)")
+    print(f"  fast path      median {us(fast['median'])}  p99 {us(fast['p99'])}")
+    print(f"  numpy ref      median {us(ref['median'])}")
+    print(f"  torch autograd median {us(tor['median'])}")
+    print(f"  speed-up vs torch autograd {res['speedup_vs_torch']:.1f}x (target >= 15x); "
+          f"1 kHz headroom {res['headroom_1khz']:.0f}x (target >= 30x)")
+    print(f"10 s closed loop at 1 kHz in MuJoCo: {wall:.2f} s wall, real-time factor {rtf:.1f}x")
+    return res
+
+
+if __name__ == "__main__":
+    main()
