@@ -182,35 +182,27 @@ def _action_one(theta, I, F, off, x, v, out, pre, z, lam, lam2, xe, h1, h2, Lm):
 
 
 @njit(cache=True)
-def action_single(theta, I, F, off, x, v, out):
+def _scratch(I):
+    """Work arrays of _action_one: pre, z, lam, lam2, xe, h1, h2, Lm."""
     nk = I[1]
     w = I[6]
     dim = I[0]
-    pre = np.empty((nk, w))
-    z = np.empty((nk, w))
-    lam = np.empty(w)
-    lam2 = np.empty(w)
-    xe = np.empty(dim)
-    h1 = np.empty(w)
-    h2 = np.empty(w)
-    Lm = np.empty((dim, dim))
+    return (
+        np.empty((nk, w)), np.empty((nk, w)), np.empty(w), np.empty(w), np.empty(dim),
+        np.empty(w), np.empty(w), np.empty((dim, dim)),
+    )
+
+
+@njit(cache=True)
+def action_single(theta, I, F, off, x, v, out):
+    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
     return _action_one(theta, I, F, off, x, v, out, pre, z, lam, lam2, xe, h1, h2, Lm)
 
 
 @njit(cache=True)
 def action_population(theta, I, F, off, x, v, out):
     """theta (P, n), off (P, dim), x/v/out (P, B, dim)."""
-    nk = I[1]
-    w = I[6]
-    dim = I[0]
-    pre = np.empty((nk, w))
-    z = np.empty((nk, w))
-    lam = np.empty(w)
-    lam2 = np.empty(w)
-    xe = np.empty(dim)
-    h1 = np.empty(w)
-    h2 = np.empty(w)
-    Lm = np.empty((dim, dim))
+    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
     P = x.shape[0]
     B = x.shape[1]
     for p in range(P):
@@ -270,12 +262,8 @@ def cartesian_torque(theta, I, F, off, J, p, R, qdot, g, goal_p, goal_R, Drot, k
     for i in range(3):
         x[i] = p[i] - goal_p[i]
         xd[i] = v6[i]
-    nk = I[1]
-    w = I[6]
-    code = _action_one(
-        theta, I, F, off, x, xd, u, np.empty((nk, w)), np.empty((nk, w)), np.empty(w), np.empty(w),
-        np.empty(3), np.empty(w), np.empty(w), np.empty((3, 3)),
-    )
+    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
+    code = _action_one(theta, I, F, off, x, xd, u, pre, z, lam, lam2, xe, h1, h2, Lm)
     if code != 0:
         return code
     Re = np.empty((3, 3))

@@ -60,6 +60,47 @@ class Layout:
         ]
 
 
+class ParameterOwner:
+    """A network whose parameters are one flat float64 vector ``params`` laid out by
+    ``layout``. Blocks whose last name component starts with "W" are weight matrices
+    (xavier-uniform initialised); all others are biases (zero initialised)."""
+
+    layout: Layout
+    params: np.ndarray
+    num_params: int
+
+    def _allocate(self, seed) -> None:
+        self.num_params = self.layout.size
+        self.params = np.zeros(self.num_params)
+        self.init_params(seed)
+
+    def init_params(self, seed=0) -> None:
+        """Xavier-uniform weights, zero biases (as in the paper's code)."""
+        rng = np.random.default_rng(seed)
+        theta = np.zeros(self.num_params)
+        for b in self.layout.blocks:
+            if b.name.rsplit(".", 1)[-1].startswith("W"):
+                theta[b.offset : b.stop] = xavier_uniform(rng, b.shape).ravel()
+        self.params[:] = theta
+
+    def get_params(self) -> np.ndarray:
+        return self.params.copy()
+
+    def set_params(self, theta) -> None:
+        from ._validation import param_vector
+
+        self.params[:] = param_vector(theta, "theta", self.num_params)
+
+    def bind(self, buffer: np.ndarray) -> None:
+        """Use ``buffer`` (a view into a policy's parameter vector) as storage."""
+        if buffer.shape != (self.num_params,):
+            from .exceptions import InvalidInputError
+
+            raise InvalidInputError(f"buffer: expected shape ({self.num_params},), got {buffer.shape}")
+        buffer[:] = self.params
+        self.params = buffer
+
+
 def xavier_uniform(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
     """Glorot/Xavier uniform U(-a, a), a = sqrt(6 / (fan_in + fan_out)) for a (out, in) matrix."""
     fan_out, fan_in = shape

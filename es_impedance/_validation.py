@@ -84,3 +84,53 @@ def param_vector(theta, name: str, size: int, batched: bool = False) -> np.ndarr
             f"{name}: expected finite values, got {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
         )
     return arr
+
+
+def is_numeric(value) -> bool:
+    """True when ``value`` converts to a float64 array."""
+    try:
+        np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def vector(value, name: str, n: int) -> np.ndarray:
+    """Scalar or (n,) -> finite float64 (n,)."""
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a scalar or an array of shape ({n},), got {value!r}") from None
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected finite values, got {arr}")
+    return arr
+
+
+def positive_vector(value, name: str, n: int) -> np.ndarray:
+    arr = vector(value, name, n)
+    if np.any(arr <= 0):
+        raise InvalidInputError(f"{name}: expected values > 0, got {arr}")
+    return arr
+
+
+def nonneg_vector(value, name: str, n: int) -> np.ndarray:
+    arr = vector(value, name, n)
+    if np.any(arr < 0):
+        raise InvalidInputError(f"{name}: expected values >= 0, got {arr}")
+    return arr
+
+
+def spd_matrix(value, name: str, n: int = 3) -> np.ndarray:
+    """Scalar > 0 (times identity) or a symmetric positive-definite (n, n) matrix."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a scalar > 0 or an SPD ({n}, {n}) matrix, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(n)
+    if (arr.shape != (n, n) or not np.isfinite(arr).all() or not np.allclose(arr, arr.T)
+            or np.linalg.eigvalsh(arr).min() <= 0):
+        raise InvalidInputError(
+            f"{name}: expected a scalar > 0 or a symmetric positive-definite ({n}, {n}) matrix, got {value!r}"
+        )
+    return arr

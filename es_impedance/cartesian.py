@@ -41,6 +41,13 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
+from ._validation import (
+    is_numeric as _numeric,
+    nonneg_vector as _nonneg_vector,
+    positive_float as _positive_scalar,
+    positive_vector as _positive_vector,
+    spd_matrix as _spd_matrix,
+)
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
 
@@ -373,57 +380,3 @@ class CartesianESController:
             "joint_limits": None if self.joint_limits is None else True,
             "torque_limits": None if self.torque_limits is None else "only while no joint saturates",
         }
-
-
-def _numeric(value) -> bool:
-    try:
-        np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        return False
-    return True
-
-
-def _positive_scalar(value, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a number > 0, got {value!r}") from None
-    if not math.isfinite(out) or out <= 0:
-        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}")
-    return out
-
-
-def _vector(value, name: str, n: int) -> np.ndarray:
-    try:
-        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a scalar or an array of shape ({n},), got {value!r}") from None
-    if not np.isfinite(arr).all():
-        raise InvalidInputError(f"{name}: expected finite values, got {arr}")
-    return arr
-
-
-def _positive_vector(value, name: str, n: int) -> np.ndarray:
-    arr = _vector(value, name, n)
-    if np.any(arr <= 0):
-        raise InvalidInputError(f"{name}: expected values > 0 (N m s/rad), got {arr}")
-    return arr
-
-
-def _nonneg_vector(value, name: str, n: int) -> np.ndarray:
-    arr = _vector(value, name, n)
-    if np.any(arr < 0):
-        raise InvalidInputError(f"{name}: expected values >= 0, got {arr}")
-    return arr
-
-
-def _spd_matrix(value, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a scalar > 0 or an SPD (3, 3) matrix, got {value!r}") from None
-    if arr.ndim == 0:
-        arr = float(arr) * np.eye(3)
-    if arr.shape != (3, 3) or not np.isfinite(arr).all() or not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() <= 0:
-        raise InvalidInputError(f"{name}: expected a scalar > 0 or a symmetric positive-definite (3, 3) matrix, got {value!r}")
-    return arr

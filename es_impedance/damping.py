@@ -24,14 +24,13 @@ from typing import Sequence
 
 import numpy as np
 
-from ._params import Layout, xavier_uniform
-from ._validation import as_state, check_finite_output, hidden_sizes, param_vector, positive_float, positive_int
-from .exceptions import InvalidInputError
+from ._params import Layout, ParameterOwner
+from ._validation import as_state, check_finite_output, hidden_sizes, positive_float, positive_int
 
 __all__ = ["DampingNetwork"]
 
 
-class DampingNetwork:
+class DampingNetwork(ParameterOwner):
     """Positive-definite damping matrix D(v).
 
     Args:
@@ -62,34 +61,12 @@ class DampingNetwork:
             for j in range(len(sizes) - 1):
                 self.layout.add(f"{net}.W{j}", (sizes[j + 1], sizes[j]))
                 self.layout.add(f"{net}.b{j}", (sizes[j + 1],))
-        self.num_params = self.layout.size
-        self.params = np.zeros(self.num_params)
+        self._allocate(seed)
         self.tril_rows, self.tril_cols = np.tril_indices(self.dim, -1)
-        self.init_params(seed)
 
     @property
     def num_layers(self) -> int:
         return len(self.hidden) + 1
-
-    def init_params(self, seed=0) -> None:
-        rng = np.random.default_rng(seed)
-        theta = np.zeros(self.num_params)
-        for b in self.layout.blocks:
-            if ".W" in b.name:
-                theta[b.offset : b.stop] = xavier_uniform(rng, b.shape).ravel()
-        self.params[:] = theta
-
-    def get_params(self) -> np.ndarray:
-        return self.params.copy()
-
-    def set_params(self, theta) -> None:
-        self.params[:] = param_vector(theta, "theta", self.num_params)
-
-    def bind(self, buffer: np.ndarray) -> None:
-        if buffer.shape != (self.num_params,):
-            raise InvalidInputError(f"buffer: expected shape ({self.num_params},), got {buffer.shape}")
-        buffer[:] = self.params
-        self.params = buffer
 
     def mlp(self, theta: np.ndarray, net: str, vb: np.ndarray) -> np.ndarray:
         """Run MLP ``net`` on vb (P, B, dim) -> (P, B, out)."""

@@ -27,15 +27,15 @@ from typing import Sequence
 
 import numpy as np
 
-from ._params import Layout, xavier_uniform
-from ._validation import as_state, check_finite_output, hidden_sizes, param_vector, positive_int
+from ._params import Layout, ParameterOwner
+from ._validation import as_state, check_finite_output, hidden_sizes, positive_int
 from .activations import Activation, smooth_relu
 from .exceptions import InvalidInputError
 
 __all__ = ["ICNNPotential"]
 
 
-class ICNNPotential:
+class ICNNPotential(ParameterOwner):
     """Convex potential Psi(x) >= 0 (smooth ReLU) from an FICNN.
 
     Args:
@@ -81,9 +81,7 @@ class ICNNPotential:
             if self.bias:
                 self.layout.add(f"b{k}", (n,))
             prev = n
-        self.num_params = self.layout.size
-        self.params = np.zeros(self.num_params)
-        self.init_params(seed)
+        self._allocate(seed)
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -99,28 +97,6 @@ class ICNNPotential:
     def needs_centering(self) -> bool:
         """True when Psi(0) = 0 and grad Psi(0) = 0 do not hold by construction."""
         return self.bias or not self.activation.zero_at_zero
-
-    def init_params(self, seed=0) -> None:
-        """Xavier-uniform weights, zero biases (as in the paper's code)."""
-        rng = np.random.default_rng(seed)
-        theta = np.zeros(self.num_params)
-        for b in self.layout.blocks:
-            if b.name[0] == "W":
-                theta[b.offset : b.stop] = xavier_uniform(rng, b.shape).ravel()
-        self.params[:] = theta
-
-    def get_params(self) -> np.ndarray:
-        return self.params.copy()
-
-    def set_params(self, theta) -> None:
-        self.params[:] = param_vector(theta, "theta", self.num_params)
-
-    def bind(self, buffer: np.ndarray) -> None:
-        """Use ``buffer`` (a view into a policy's parameter vector) as storage."""
-        if buffer.shape != (self.num_params,):
-            raise InvalidInputError(f"buffer: expected shape ({self.num_params},), got {buffer.shape}")
-        buffer[:] = self.params
-        self.params = buffer
 
     @staticmethod
     def z_weight_map(raw: np.ndarray) -> np.ndarray:
