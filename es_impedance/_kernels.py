@@ -48,7 +48,10 @@ def _dg(a, code, d):
         if a < d:
             return a / d
         return 1.0
-    return 0.5 * (1.0 + math.tanh(0.5 * a))
+    if a >= 0.0:
+        return 1.0 / (1.0 + math.exp(-a))
+    e = math.exp(a)
+    return e / (1.0 + e)
 
 
 @njit(cache=True)

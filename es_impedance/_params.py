@@ -17,14 +17,8 @@ class Block:
     name: str
     shape: tuple[int, ...]
     offset: int
-
-    @property
-    def size(self) -> int:
-        return int(np.prod(self.shape)) if self.shape else 1
-
-    @property
-    def stop(self) -> int:
-        return self.offset + self.size
+    size: int
+    stop: int
 
 
 class Layout:
@@ -36,7 +30,9 @@ class Layout:
         self.size = 0
 
     def add(self, name: str, shape: tuple[int, ...]) -> Block:
-        block = Block(name, tuple(int(s) for s in shape), self.size)
+        shape = tuple(int(s) for s in shape)
+        size = int(np.prod(shape)) if shape else 1
+        block = Block(name, shape, self.size, size, self.size + size)
         self.blocks.append(block)
         self._by_name[name] = block
         self.size = block.stop

@@ -146,13 +146,12 @@ def softplus() -> Activation:
     def g(y):
         return np.logaddexp(0.0, np.asarray(y, dtype=np.float64))
 
-    def dg(y):
-        y = np.asarray(y, dtype=np.float64)
-        return 0.5 * (1.0 + np.tanh(0.5 * y))
+    def dg(y):  # logistic sigmoid, relatively accurate for very negative y
+        return np.exp(-np.logaddexp(0.0, -np.asarray(y, dtype=np.float64)))
 
     def d2g(y):
-        s = dg(y)
-        return s * (1.0 - s)
+        y = np.asarray(y, dtype=np.float64)
+        return dg(y) * dg(-y)
 
     def torch_g(y):
         import torch

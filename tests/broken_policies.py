@@ -1,0 +1,245 @@
+"""Deliberately broken policies that ``verify.certify`` must reject, each naming the
+check it violates (``BROKEN``), and a correct hand-written policy that must pass.
+
+Each fixture is a function returning a fresh policy object. ESPolicy-based fixtures
+install subclassed networks on an ESPolicy (``pi.uses_kernel`` is then False, so the
+numpy reference path, which uses the broken networks, serves ``action``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import es_impedance as es
+from es_impedance.activations import KERNEL_NONE
+from es_impedance.damping import DampingNetwork
+from es_impedance.policy import Centering
+from es_impedance.potential import ICNNPotential
+
+__all__ = [
+    "BROKEN",
+    "negative_z_weight",
+    "square_activation",
+    "uncentred_biases",
+    "semidefinite_damping",
+    "indefinite_damping_at_speed",
+    "non_gradient_action",
+    "QuadraticSpringDamper",
+    "spring_damper",
+]
+
+
+def _install_potential(pi: es.ESPolicy, net: ICNNPotential) -> None:
+    net.bind(pi.layout.view(pi._theta, "potential"))
+    pi.potential_net = net
+
+
+def _install_damping(pi: es.ESPolicy, net: DampingNetwork) -> None:
+    net.bind(pi.layout.view(pi._theta, "damping"))
+    pi.damping_net = net
+
+
+# ----------------------------------------------------------------------------- 1
+class UnclampedICNN(ICNNPotential):
+    """An ICNN whose z-weights are used raw (no ReLU): convexity is not guaranteed."""
+
+    @staticmethod
+    def z_weight_map(raw: np.ndarray) -> np.ndarray:
+        return raw
+
+
+def negative_z_weight(dim: int = 2, seed: int = 3) -> es.ESPolicy:
+    """All z-weights made non-negative except one output-layer z-weight set clearly
+    negative (-2 x the largest): V_d is not convex. Violates "convexity"."""
+    pi = es.ESPolicy(dim, (8, 8), (6, 6), seed=seed)
+    _install_potential(pi, UnclampedICNN(dim, (8, 8), seed=seed))
+    theta = pi.get_params()
+    table = {r["name"]: r for r in pi.parameter_table()}
+    for name, r in table.items():
+        if name.startswith("potential.Wz"):
+            theta[r["start"] : r["stop"]] = np.abs(theta[r["start"] : r["stop"]])
+    out = table["potential.Wz2"]
+    block = theta[out["start"] : out["stop"]]
+    block[0] = -2.0 * np.abs(block).max()
+    theta[out["start"] : out["stop"]] = block
+    pi.set_params(theta)
+    assert pi.potential_net.effective_z_weights()[-1].min() < 0
+    return pi
+
+
+# ----------------------------------------------------------------------------- 2
+def square_activation_object(nondecreasing: bool = False) -> es.Activation:
+    """g(y) = y^2: convex but not monotone. ``nondecreasing=True`` makes it lie."""
+
+    def g(y):
+        y = np.asarray(y, dtype=np.float64)
+        return y * y
+
+    def dg(y):
+        return 2.0 * np.asarray(y, dtype=np.float64)
+
+    def d2g(y):
+        return np.full(np.shape(y), 2.0)
+
+    return es.Activation(
+        name="square", params={}, g=g, dg=dg, d2g=d2g, torch_g=lambda y: y * y,
+        convex=True, nondecreasing=nondecreasing, value_at_zero=0.0, slope_at_zero=0.0,
+        slope_bound=None, curvature_bound=2.0, kernel_code=KERNEL_NONE,
+    )
+
+
+def square_activation(dim: int = 2, seed: int = 0) -> es.ESPolicy:
+    """An ICNN with the convex but non-monotone activation y^2 (so the composition is
+    not convex). Violates "convexity" (structurally: declared nondecreasing=False;
+    behaviourally: the midpoint inequality)."""
+    return es.ESPolicy(dim, (6, 6), (6, 6), seed=seed, activation=square_activation_object(), check_activation=False)
+
+
+# ----------------------------------------------------------------------------- 3
+class UncentredPolicy(es.ESPolicy):
+    """Claims its biased potential is centred (offset 0, value 0) without a solve: it acts
+    on the raw biased Psi."""
+
+    @property
+    def centering(self) -> Centering:
+        return Centering("centred", np.zeros(self.dim), 0.0, solver="none (fixture)", solver_status="forged")
+
+
+def uncentred_biases(dim: int = 2, seed: int = 1) -> es.ESPolicy:
+    """ICNN biases enabled and non-zero, no re-centring: V_d(0) = Psi(0) > 0 and
+    grad V_d(0) != 0. Violates "minimum_at_goal"."""
+    pi = UncentredPolicy(dim, (8, 8), (6, 6), icnn_bias=True, seed=seed, recenter="manual")
+    rng = np.random.default_rng(seed)
+    theta = pi.get_params()
+    for r in pi.parameter_table():
+        if r["name"].startswith("potential.b"):
+            theta[r["start"] : r["stop"]] = rng.uniform(-0.5, 0.5, r["stop"] - r["start"])
+        if r["name"] == f"potential.b{pi.potential_net.num_layers - 1}":
+            theta[r["start"] : r["stop"]] = 1.0
+    pi.set_params(theta)
+    psi0, g0, _ = pi.potential_net.evaluate(pi.potential_net.params, np.zeros(dim), order=1)
+    assert float(psi0) > 0.1 and np.linalg.norm(g0) > 1e-2, (psi0, g0)
+    return pi
+
+
+# ----------------------------------------------------------------------------- 4
+class DiagonalTimesVelocityDamping(DampingNetwork):
+    """The authors' quirk: the diagonal of L multiplied by v once more, so D(0) = 0 and D
+    is only positive semi-definite."""
+
+    def cholesky_factor(self, theta: np.ndarray, vb: np.ndarray) -> np.ndarray:
+        L = super().cholesky_factor(theta, vb)
+        idx = np.arange(self.dim)
+        L[..., idx, idx] = L[..., idx, idx] * vb
+        return L
+
+
+def semidefinite_damping(dim: int = 2, seed: int = 0) -> es.ESPolicy:
+    """D(v) = L(v) L(v)^T with diag(L) multiplied by v and d_min = 0: D(0) = 0.
+    Violates "damping_positive_definite"."""
+    pi = es.ESPolicy(dim, (8, 8), (6, 6), seed=seed)
+    net = DiagonalTimesVelocityDamping(dim, (6, 6), seed=seed)
+    _install_damping(pi, net)
+    net.d_min = 0.0
+    return pi
+
+
+# ----------------------------------------------------------------------------- 5
+class FadingDamping(DampingNetwork):
+    """D(v) minus c (max(|v| - v_c, 0) / v_c)^2 n n^T: positive definite for |v| <= v_c,
+    indefinite (one negative eigenvalue) once |v| exceeds about 2 v_c."""
+
+    v_c = 2.0e3
+
+    def evaluate(self, theta: np.ndarray, v: np.ndarray) -> np.ndarray:
+        D = super().evaluate(theta, v)
+        speed = np.linalg.norm(v, axis=-1)
+        ramp = (np.maximum(speed - self.v_c, 0.0) / self.v_c) ** 2
+        n = np.ones(self.dim) / np.sqrt(self.dim)
+        peak = 4.0 * (1.0 + float(np.abs(theta).max()) ** 2 * self.dim * 16)
+        return D - (peak * ramp)[..., None, None] * np.outer(n, n)
+
+
+def indefinite_damping_at_speed(dim: int = 2, seed: int = 0) -> es.ESPolicy:
+    """Damping that is positive definite up to |v| = 2000 and indefinite beyond about
+    4000. Violates "damping_positive_definite" (only found by probing large speeds)."""
+    pi = es.ESPolicy(dim, (8, 8), (6, 6), seed=seed)
+    _install_damping(pi, FadingDamping(dim, (6, 6), seed=seed))
+    return pi
+
+
+# ----------------------------------------------------------------------------- 6
+class CurlPolicy(es.ESPolicy):
+    """Adds a rotational (non-gradient) force omega J x to the action."""
+
+    omega = 1.0
+
+    def action(self, x, v):
+        u = super().action(x, v)
+        x = np.asarray(x, dtype=np.float64)
+        J = np.zeros((self.dim, self.dim))
+        J[0, 1], J[1, 0] = -1.0, 1.0
+        return u + self.omega * x @ J.T
+
+    def action_reference(self, x, v):
+        return self.action(x, v)
+
+
+def non_gradient_action(dim: int = 2, seed: int = 0) -> es.ESPolicy:
+    """action = -grad V_d - D v + omega J x (J skew): not the gradient of the potential,
+    and it injects energy. Violates "action_structure" (and "passivity")."""
+    if dim < 2:
+        raise ValueError("dim: expected >= 2 for a rotational term")
+    return CurlPolicy(dim, (8, 8), (6, 6), seed=seed)
+
+
+# ----------------------------------------------------------------------------- correct
+class QuadraticSpringDamper:
+    """A hand-written policy (not an ESPolicy): V_d = 1/2 x^T K x, D constant SPD,
+    u = -K x - D v. Satisfies every check."""
+
+    def __init__(self, K: np.ndarray, D: np.ndarray):
+        self.K = np.asarray(K, dtype=np.float64)
+        self.Dm = np.asarray(D, dtype=np.float64)
+        self.dim = self.K.shape[0]
+
+    def potential(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        return 0.5 * np.einsum("...i,ij,...j->...", x, self.K, x)
+
+    def potential_grad(self, x):
+        return np.asarray(x, dtype=np.float64) @ self.K.T
+
+    def potential_hessian(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        return np.broadcast_to(self.K, x.shape + (self.dim,)).copy()
+
+    def damping(self, v):
+        v = np.asarray(v, dtype=np.float64)
+        return np.broadcast_to(self.Dm, v.shape + (self.dim,)).copy()
+
+    def action(self, x, v):
+        x = np.asarray(x, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        return -(x @ self.K.T) - v @ self.Dm.T
+
+    def __repr__(self) -> str:
+        return f"QuadraticSpringDamper(dim={self.dim})"
+
+
+def spring_damper(dim: int = 3, seed: int = 0) -> QuadraticSpringDamper:
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((dim, dim))
+    B = rng.standard_normal((dim, dim))
+    return QuadraticSpringDamper(A @ A.T + 0.5 * np.eye(dim), 0.2 * B @ B.T + 0.1 * np.eye(dim))
+
+
+#: fixture -> the check certify must fail on it
+BROKEN = {
+    negative_z_weight: "convexity",
+    square_activation: "convexity",
+    uncentred_biases: "minimum_at_goal",
+    semidefinite_damping: "damping_positive_definite",
+    indefinite_damping_at_speed: "damping_positive_definite",
+    non_gradient_action: "action_structure",
+}
