@@ -1,5 +1,7 @@
-"""``python -m verify CHECKPOINT [--json OUT]``: load a saved policy, certify it, print
-the certificate.
+"""``python -m verify CHECKPOINT [--json OUT] [--robot yumi_right [--rate 1000]]``: load a
+saved policy, certify it, print the certificate. With ``--robot`` the policy (dim 3) also
+drives the Cartesian ES controller on that arm and the controller checks
+(:func:`verify.controller.certify_controller`) join the same certificate.
 
 Exit status: 0 every check passed; 1 a check failed; 2 bad arguments or a file that
 cannot be read (missing, malformed, truncated, mismatched) or written.
@@ -8,6 +10,7 @@ cannot be read (missing, malformed, truncated, mismatched) or written.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -28,6 +31,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--length-scale", type=float, default=1.0, help="length unit of the states (default 1.0)")
     p.add_argument("--velocity-scale", type=float, default=1.0, help="velocity unit (default 1.0)")
     p.add_argument("--verbose", action="store_true", help="print every check's message")
+    p.add_argument("--robot", default=None,
+                   help="also certify the Cartesian controller with this policy on this arm (yumi_right, yumi_left)")
+    p.add_argument("--rate", type=float, default=1000.0,
+                   help="controller sample rate in Hz for --robot (default 1000; 250 for EGM)")
     return p
 
 
@@ -55,16 +62,27 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     print(f"checkpoint: {args.checkpoint}")
     print(cert.format(verbose=args.verbose))
+    report, ok = cert.to_dict(), cert.ok
+    if args.robot:
+        from .controller import add_controller_section
+
+        try:
+            ccert = add_controller_section(report, policy, robot=args.robot, rate=args.rate, seed=args.seed)
+        except ValueError as exc:  # dim != 3, unknown robot, bad rate
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        print(ccert.format(verbose=args.verbose))
+        ok = report["ok"]
     if args.json:
         try:
             with open(args.json, "w", encoding="utf-8") as fh:
-                fh.write(cert.to_json())
+                fh.write(json.dumps(report, indent=2) if args.robot else cert.to_json())
                 fh.write("\n")
         except OSError as exc:
             print(f"error: cannot write {args.json!r}: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
         print(f"certificate written to {args.json}")
-    return EXIT_OK if cert.ok else EXIT_FAILED
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 if __name__ == "__main__":
