@@ -13,7 +13,13 @@ its own (``verify.check_convexity(policy)`` etc.) and returns a :class:`CheckRes
 ``verify.strategies`` holds the hypothesis strategies (policies, states, inertias,
 passive contacts); ``verify.systems`` the random Lagrangian systems.
 
-Command line: ``python -m verify CHECKPOINT [--json OUT]``.
+Controllers: ``verify.certify_controller(policy_or_controller, robot="yumi_right", rate=1000)``
+(pointwise passivity on the Pinocchio model, MuJoCo closed-loop energy ledgers with random
+passive environments, the sample rate at which the ledger breaks, broken-term detection)
+and ``verify.certified_bounds(policy)`` (stiffness, force and damping bounds from the
+weights alone). Both load lazily (they import MuJoCo and Pinocchio).
+
+Command line: ``python -m verify CHECKPOINT [--json OUT] [--robot yumi_right [--rate 1000]]``.
 """
 
 from . import strategies, systems
@@ -32,8 +38,26 @@ from .properties import (
     check_radial_unboundedness,
 )
 
+
+
+def __getattr__(name):
+    if name in ("certify_controller", "ControllerCertificate"):
+        from . import controller
+
+        return getattr(controller, name)
+    if name in ("certified_bounds", "CertifiedBounds"):
+        from . import bounds
+
+        return getattr(bounds, name)
+    raise AttributeError(f"module 'verify' has no attribute {name!r}")
+
+
 __all__ = [
     "BUDGETS",
+    "CertifiedBounds",
+    "ControllerCertificate",
+    "certified_bounds",
+    "certify_controller",
     "Budget",
     "CHECK_NAMES",
     "Certificate",
