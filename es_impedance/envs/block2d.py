@@ -1,0 +1,433 @@
+"""2-D block insertion: a block pushed by two orthogonal forces into a slot (MuJoCo).
+
+Our own scene, built from the reference facts of the energy-shaping paper's block task:
+
+* physics: timestep 0.01 s, RK4, gravity 0, 20 solver iterations; joint damping
+  1 N s/m and armature 0.04 kg on both slide joints; frictionless contacts (condim 1),
+  contact margin 0.002 m. The margin sits on the block only (walls 0): MuJoCo 3+/4 adds
+  the two geoms' margins of a pair (older versions took the larger one), so this gives
+  the authors' pair margin of 0.002 m under either rule. With the 2 mm clearance per side
+  the slot is then just wide enough (contacts activate at the margin).
+* block: box of half-sizes 0.05 x 0.048 x 0.05 m (100 x 96 mm footprint), 1 kg, on two
+  slide joints x in [0, 1] m, y in [-1, 0.5] m (joint value = block-centre position).
+* slot walls (centre, half-size): upper (0.4, 0.05) 0.05 x 0.1; lower (0.4, -0.25)
+  0.05 x 0.1; back (0.5, -0.1) 0.05 x 0.25. The slot is x in [0.35, 0.45], y in
+  [-0.15, -0.05]: 100 mm for the 96 mm block (2 mm per side), open towards -x.
+* goal (block centre) (0.4, -0.1): fully inserted. Default start (0.4, -0.7), below the
+  lower wall, so the path must curve around it; the authors' other starts are available
+  as ``start="upper_left"`` (0.1, 0.2) and ``start="right"`` (0.9, -0.3).
+* actuation: forces u = (f_x, f_y) in N at the centre of mass, limited to +-5 N by the
+  actuators' ctrlrange: MuJoCo clamps a larger command, ``info["action_clipped"]`` says
+  so; the policy's own force is never rescaled or squashed.
+* episode: T = 200 steps, frame_skip 1 (2 s at 100 Hz); zero initial velocity.
+
+Observation [e, xdot] (4,) with e = p - goal (m), xdot (m/s). Reward (per step, from the
+state after the step; :mod:`es_impedance.envs.rewards`):
+
+    r_t = -c shape(|e_t|) - 0.1 |xdot_t|^2 - 1e-3 |u_t|^2,   c = 10 on the last step, else 1
+
+with u the commanded force (the penalty sees what the policy asked for). At the start
+r = -21.3 and a policy that barely moves the block scores about -4.4e3.
+
+Success. ``insertion depth`` = how far the block's leading face (x + 0.05) is past the
+slot mouth x = 0.35, counted while the block is in the slot (|y + 0.1| <= 2 mm
+clearance + 5 mm tolerance, and not beyond the back wall), capped at the slot depth 0.1 m.
+
+* ``success_depth`` (DEFAULT ``success``): the paper's criterion, max_t depth >= 25 mm.
+* ``success_distance``: the authors' code criterion, min_t |e_t| < 0.025 m.
+
+Choose with ``Block2DConfig(success_criterion="depth" | "distance")``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from ..exceptions import InvalidInputError, NonFiniteOutputError
+from .rewards import ShapedReward
+from .rollout import RolloutResult, Trajectories, check_population
+
+__all__ = ["Block2DConfig", "Block2DInsertion", "BLOCK_STARTS", "BLOCK_WALLS", "block2d_xml"]
+
+#: Named starts (block-centre positions, m): the reference start and the code's others.
+BLOCK_STARTS: dict[str, tuple[float, float]] = {
+    "default": (0.4, -0.7),
+    "upper_left": (0.1, 0.2),
+    "right": (0.9, -0.3),
+}
+
+#: Slot walls: name -> (centre (x, y), half-size (x, y)) in m.
+BLOCK_WALLS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "upper": ((0.4, 0.05), (0.05, 0.1)),
+    "lower": ((0.4, -0.25), (0.05, 0.1)),
+    "back": ((0.5, -0.10), (0.05, 0.25)),
+}
+
+_LATERAL_TOLERANCE = 0.005  # m beyond the clearance that still counts as "in the slot"
+
+
+@dataclass(frozen=True)
+class Block2DConfig:
+    """Every number of the block task (SI units). Defaults are the reference facts.
+
+    start: block-centre start (x, y) in m, or a name of :data:`BLOCK_STARTS`.
+    goal: block-centre goal (m). horizon: T policy steps. frame_skip: physics steps per
+    policy step. timestep: s. integrator: MuJoCo integrator name. force_limit: N per axis.
+    block_half_size: m. block_mass: kg. joint_damping: N s/m. armature: kg.
+    solver_iterations, margin (m): MuJoCo settings. reward: :class:`ShapedReward`.
+    success_depth: insertion depth threshold (m, paper 0.025). success_distance: distance
+    threshold of the code's criterion (m, 0.025). success_criterion: "depth" | "distance".
+    """
+
+    start: tuple[float, float] | str = "default"
+    goal: tuple[float, float] = (0.4, -0.1)
+    horizon: int = 200
+    frame_skip: int = 1
+    timestep: float = 0.01
+    integrator: str = "RK4"
+    force_limit: float = 5.0
+    block_half_size: tuple[float, float, float] = (0.05, 0.048, 0.05)
+    block_mass: float = 1.0
+    joint_damping: float = 1.0
+    armature: float = 0.04
+    solver_iterations: int = 20
+    margin: float = 0.002
+    reward: ShapedReward = field(default_factory=lambda: ShapedReward(final_position=10.0))
+    success_depth: float = 0.025
+    success_distance: float = 0.025
+    success_criterion: str = "depth"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _start_position(self.start))
+        object.__setattr__(self, "goal", _pair(self.goal, "goal"))
+        for name in ("horizon", "frame_skip", "solver_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise InvalidInputError(f"{name}: expected a positive integer, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        for name in ("timestep", "force_limit", "block_mass", "joint_damping", "success_depth", "success_distance"):
+            _positive(getattr(self, name), name)
+        for name in ("armature", "margin"):
+            _positive(getattr(self, name), name, allow_zero=True)
+        hs = tuple(float(h) for h in np.broadcast_to(np.asarray(self.block_half_size, dtype=float), (3,)))
+        if not all(math.isfinite(h) and h > 0 for h in hs):
+            raise InvalidInputError(f"block_half_size: expected 3 finite half-sizes > 0 (m), got {self.block_half_size!r}")
+        object.__setattr__(self, "block_half_size", hs)
+        if self.integrator not in ("RK4", "Euler", "implicit", "implicitfast"):
+            raise InvalidInputError(f"integrator: expected 'RK4', 'Euler', 'implicit' or 'implicitfast', got {self.integrator!r}")
+        if self.success_criterion not in ("depth", "distance"):
+            raise InvalidInputError(f"success_criterion: expected 'depth' or 'distance', got {self.success_criterion!r}")
+        if not isinstance(self.reward, ShapedReward):
+            raise InvalidInputError(f"reward: expected a ShapedReward, got {type(self.reward).__name__}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["start"] = list(self.start)
+        d["goal"] = list(self.goal)
+        d["block_half_size"] = list(self.block_half_size)
+        return d
+
+
+def block2d_xml(config: Block2DConfig) -> str:
+    """The MJCF text of the scene for ``config``."""
+    c = config
+    hx, hy, hz = c.block_half_size
+    walls = "\n".join(
+        f'    <geom name="wall_{name}" type="box" pos="{cx!r} {cy!r} 0" size="{sx!r} {sy!r} {hz!r}" rgba="0.5 0.5 0.55 1"/>'
+        for name, ((cx, cy), (sx, sy)) in BLOCK_WALLS.items()
+    )
+    lim = c.force_limit
+    return f"""<mujoco model="block2d_insertion">
+  <option timestep="{c.timestep!r}" integrator="{c.integrator}" gravity="0 0 0" iterations="{c.solver_iterations}"/>
+  <default>
+    <joint damping="{c.joint_damping!r}" armature="{c.armature!r}" limited="true"/>
+    <geom condim="1" margin="0" friction="0 0 0"/>
+  </default>
+  <worldbody>
+{walls}
+    <body name="block" pos="0 0 0">
+      <joint name="slide_x" type="slide" axis="1 0 0" range="0 1"/>
+      <joint name="slide_y" type="slide" axis="0 1 0" range="-1 0.5"/>
+      <geom name="block" type="box" size="{hx!r} {hy!r} {hz!r}" mass="{c.block_mass!r}" margin="{c.margin!r}" rgba="0.2 0.4 0.8 1"/>
+    </body>
+    <site name="goal" pos="{c.goal[0]!r} {c.goal[1]!r} 0" size="0.005"/>
+  </worldbody>
+  <actuator>
+    <motor name="force_x" joint="slide_x" gear="1" ctrllimited="true" ctrlrange="{-lim!r} {lim!r}"/>
+    <motor name="force_y" joint="slide_y" gear="1" ctrllimited="true" ctrlrange="{-lim!r} {lim!r}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+class Block2DInsertion(gym.Env):
+    """The 2-D block insertion task with the gymnasium API (see the module docstring).
+
+    Args:
+        config: a :class:`Block2DConfig` (default: the reference task).
+        **overrides: fields of the config to replace (e.g. ``start="right"``).
+
+    ``reset(seed=None, options=None)``: options may hold "start" (x, y) in m and
+    "velocity" (2,) in m/s for this episode. ``step(u)``: u (2,) force in N.
+    ``rollout_population(policy, thetas)``: P energy-shaping policies at once.
+    """
+
+    metadata = {"render_modes": []}
+    dim = 2
+
+    def __init__(self, config: Block2DConfig | None = None, **overrides) -> None:
+        super().__init__()
+        if config is None:
+            config = Block2DConfig(**overrides)
+        elif not isinstance(config, Block2DConfig):
+            raise InvalidInputError(f"config: expected a Block2DConfig or None, got {type(config).__name__}")
+        elif overrides:
+            config = replace(config, **overrides)
+        self.config = config
+        self.model = mujoco.MjModel.from_xml_string(block2d_xml(config))
+        self.data = mujoco.MjData(self.model)
+        self.goal = np.array(config.goal, dtype=np.float64)
+        self.force_limit = float(config.force_limit)
+        self.horizon = config.horizon
+        self.reward_fn = config.reward
+        lim = self.force_limit
+        self.action_space = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
+        (ux, uy), (sx, sy) = BLOCK_WALLS["upper"]
+        (lx, ly), (_, lsy) = BLOCK_WALLS["lower"]
+        (bx, _), (bsx, _) = BLOCK_WALLS["back"]
+        self.slot_mouth_x = ux - sx
+        self.slot_center_y = 0.5 * ((uy - sy) + (ly + lsy))
+        self.slot_depth = (bx - bsx) - self.slot_mouth_x
+        half_gap = 0.5 * ((uy - sy) - (ly + lsy))
+        self.lateral_tolerance = max(half_gap - config.block_half_size[1], 0.0) + _LATERAL_TOLERANCE
+        self._pool: list[mujoco.MjData] = []
+        self._t = 0
+        self._min_dist = math.inf
+        self._max_depth = 0.0
+        self._clipped = 0
+        self._started = False
+
+    # ------------------------------------------------------------------ task facts
+    def insertion_depth(self, pos) -> np.ndarray:
+        """Depth (m) of the block's leading face past the slot mouth, for block-centre
+        positions pos (..., 2); 0 when the block is not in the slot (laterally off it, or
+        beyond the back wall)."""
+        pos = np.asarray(pos, dtype=np.float64)
+        front = pos[..., 0] + self.config.block_half_size[0]
+        depth = front - self.slot_mouth_x
+        inside = (np.abs(pos[..., 1] - self.slot_center_y) <= self.lateral_tolerance) & (
+            depth <= self.slot_depth + _LATERAL_TOLERANCE
+        )
+        return np.where(inside, np.clip(depth, 0.0, self.slot_depth), 0.0)
+
+    def initial_observation(self, start=None) -> np.ndarray:
+        """[start - goal, 0] (4,) for ``start`` (default the configured one)."""
+        p = np.array(self.config.start if start is None else _start_position(start))
+        return np.concatenate([p - self.goal, np.zeros(2)])
+
+    def initial_action_within_limits(self, policy, thetas, offsets=None) -> np.ndarray:
+        """(P,) bool: |u_i(x0, 0)| <= force_limit on both axes for each member (the
+        authors' rejection test for CEM samples)."""
+        thetas, off = check_population(policy, thetas, 2, "block2d") if offsets is None else (thetas, offsets)
+        x0 = self.initial_observation()
+        P = thetas.shape[0]
+        u = policy.population_action(thetas, np.tile(x0[:2], (P, 1)), np.zeros((P, 2)), off)
+        return np.all(np.abs(u) <= self.force_limit, axis=1)
+
+    # ------------------------------------------------------------------ gymnasium API
+    def _reset_data(self, data: mujoco.MjData, start, velocity) -> None:
+        mujoco.mj_resetData(self.model, data)
+        data.qpos[:] = start
+        data.qvel[:] = velocity
+        mujoco.mj_forward(self.model, data)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"start", "velocity"}
+        if unknown:
+            raise InvalidInputError(f"options: expected keys 'start' and/or 'velocity', got {sorted(unknown)}")
+        start = np.array(_start_position(options.get("start", self.config.start)))
+        vel = np.zeros(2) if options.get("velocity") is None else _finite_vector(options["velocity"], "options['velocity']", 2)
+        self._reset_data(self.data, start, vel)
+        self._t = 0
+        self._min_dist = float(np.linalg.norm(start - self.goal))
+        self._max_depth = float(self.insertion_depth(start))
+        self._clipped = 0
+        self._started = True
+        obs = self._obs()
+        return obs, self._info(obs, False)
+
+    def _obs(self) -> np.ndarray:
+        return np.concatenate([self.data.qpos - self.goal, self.data.qvel])
+
+    def step(self, action):
+        if not self._started:
+            raise InvalidInputError("step: call reset() before step()")
+        if self._t >= self.horizon:
+            raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
+        u = _finite_vector(action, "action", 2)
+        clipped = bool(np.any(np.abs(u) > self.force_limit))
+        self.data.ctrl[:] = u
+        mujoco.mj_step(self.model, self.data, nstep=self.config.frame_skip)
+        self._t += 1
+        obs = self._obs()
+        if not np.isfinite(obs).all():
+            raise NonFiniteOutputError("step: the simulation produced a non-finite state")
+        final = self._t >= self.horizon
+        e2 = float(obs[:2] @ obs[:2])
+        reward = float(self.reward_fn.step_reward(e2, float(obs[2:] @ obs[2:]), float(u @ u), final))
+        self._min_dist = min(self._min_dist, math.sqrt(e2))
+        self._max_depth = max(self._max_depth, float(self.insertion_depth(self.data.qpos)))
+        self._clipped += int(clipped)
+        info = self._info(obs, clipped)
+        info["applied_action"] = self.data.ctrl.copy().clip(-self.force_limit, self.force_limit)
+        return obs, reward, False, final, info
+
+    def _info(self, obs, clipped) -> dict:
+        depth = float(self.insertion_depth(obs[:2] + self.goal))
+        s_depth = self._max_depth >= self.config.success_depth
+        s_dist = self._min_dist < self.config.success_distance
+        return {
+            "position_error": obs[:2].copy(),
+            "distance": float(np.linalg.norm(obs[:2])),
+            "insertion_depth": depth,
+            "max_insertion_depth": self._max_depth,
+            "min_distance": self._min_dist,
+            "success_depth": bool(s_depth),
+            "success_distance": bool(s_dist),
+            "success": bool(s_depth if self.config.success_criterion == "depth" else s_dist),
+            "action_clipped": bool(clipped),
+            "clipped_steps": self._clipped,
+            "step": self._t,
+        }
+
+    # ------------------------------------------------------------------ batched rollout
+    def rollout_population(
+        self, policy, thetas, seed=None, *, record: bool = False, member_offset: int = 0, start=None
+    ) -> RolloutResult:
+        """Closed-loop episodes of P energy-shaping policies in lockstep.
+
+        Args:
+            policy: an ESPolicy of dim 2 (the architecture; its own parameters are unused).
+            thetas: (P, policy.num_params) parameter vectors (or one vector (n,)).
+            seed, member_offset: unused (the block task is deterministic); accepted for
+                the common task interface.
+            record: also return the trajectories.
+            start: override the start (x, y) in m or a name of :data:`BLOCK_STARTS`.
+        Returns:
+            :class:`~es_impedance.envs.rollout.RolloutResult`; member p equals the episode of
+            ``reset(); step(policy.action(...))`` x T with the parameters thetas[p].
+        """
+        thetas, offsets = check_population(policy, thetas, 2, "block2d")
+        P = thetas.shape[0]
+        T, fs, m = self.horizon, self.config.frame_skip, self.model
+        start = np.array(self.config.start if start is None else _start_position(start))
+        while len(self._pool) < P:
+            self._pool.append(mujoco.MjData(m))
+        datas = self._pool[:P]
+        for d in datas:
+            self._reset_data(d, start, np.zeros(2))
+        qpos = [d.qpos for d in datas]
+        qvel = [d.qvel for d in datas]
+        ctrl = [d.ctrl for d in datas]
+        step = mujoco.mj_step
+        # (T + 1, P, 2) states and (T, P, 2) forces; rewards and criteria are computed
+        # from them after the loop, so the loop holds only the policy call and physics.
+        Xs = np.empty((T + 1, P, 2))
+        Vs = np.empty((T + 1, P, 2))
+        Us = np.empty((T, P, 2))
+        Xs[0] = start - self.goal
+        Vs[0] = 0.0
+        for t in range(T):
+            U = policy.population_action(thetas, Xs[t], Vs[t], offsets)
+            Us[t] = U
+            X, V = Xs[t + 1], Vs[t + 1]
+            for p in range(P):
+                ctrl[p][:] = U[p]
+                step(m, datas[p], fs)
+                X[p] = qpos[p]
+                V[p] = qvel[p]
+            X -= self.goal
+        if not (np.isfinite(Xs).all() and np.isfinite(Vs).all()):
+            raise NonFiniteOutputError("rollout_population: the simulation produced a non-finite state")
+        # elementwise squares (not einsum): each member's numbers do not depend on the batch
+        e2 = _sq(Xs[1:])
+        final = np.zeros((T, 1), dtype=bool)
+        final[-1] = True
+        rewards = self.reward_fn.step_reward(e2, _sq(Vs[1:]), _sq(Us), final)
+        depth = self.insertion_depth(Xs + self.goal)
+        min_d = np.sqrt(np.minimum(e2.min(axis=0), float(Xs[0, 0] @ Xs[0, 0])))
+        max_depth = depth.max(axis=0)
+        s_depth = max_depth >= self.config.success_depth
+        s_dist = min_d < self.config.success_distance
+        X = Xs[-1]
+        tr = None
+        if record:
+            obs = np.concatenate([Xs, Vs], axis=-1).transpose(1, 0, 2).copy()
+            tr = Trajectories(obs, Us.transpose(1, 0, 2).copy(), rewards.T.copy())
+        return RolloutResult(
+            returns=np.cumsum(rewards, axis=0)[-1],  # sequential: the same sum for any P
+            success=(s_depth if self.config.success_criterion == "depth" else s_dist).copy(),
+            success_depth=s_depth,
+            success_distance=s_dist,
+            final_error=X.copy(),
+            final_distance=np.sqrt(_sq(X)),
+            min_distance=min_d,
+            max_depth=max_depth,
+            final_depth=depth[-1].copy(),
+            clipped_steps=np.count_nonzero(np.any(np.abs(Us) > self.force_limit, axis=2), axis=0),
+            initial_action=Us[0].copy(),
+            trajectories=tr,
+        )
+
+
+# ---------------------------------------------------------------------- helpers
+def _sq(a: np.ndarray) -> np.ndarray:
+    """|a|^2 over the last axis of length 2."""
+    return a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1]
+
+
+def _pair(value, name) -> tuple[float, float]:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected a position (x, y) in m, got {value!r}") from None
+    if arr.shape != (2,) or not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected a finite position (x, y) in m, got {value!r}")
+    return float(arr[0]), float(arr[1])
+
+
+def _start_position(start) -> tuple[float, float]:
+    if isinstance(start, str):
+        if start not in BLOCK_STARTS:
+            raise InvalidInputError(f"start: expected (x, y) in m or one of {sorted(BLOCK_STARTS)}, got {start!r}")
+        return BLOCK_STARTS[start]
+    x, y = _pair(start, "start")
+    if not (0.0 <= x <= 1.0 and -1.0 <= y <= 0.5):
+        raise InvalidInputError(f"start: expected x in [0, 1] and y in [-1, 0.5] (the joint ranges, m), got ({x}, {y})")
+    return x, y
+
+
+def _positive(value, name, allow_zero=False) -> None:
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        raise InvalidInputError(f"{name}: expected a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+
+
+def _finite_vector(value, name, n) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected {n} real numbers, got {type(value).__name__}") from None
+    if arr.shape != (n,):
+        raise InvalidInputError(f"{name}: expected shape ({n},), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected finite values, got {arr.tolist()}")
+    return arr

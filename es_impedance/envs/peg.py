@@ -1,0 +1,618 @@
+"""Peg-in-hole on the 7-DOF YuMi arm (MuJoCo), translation learned, rotation held.
+
+The scene is built with ``mujoco.MjSpec`` from our own YuMi MJCF
+(:mod:`es_impedance.robots`):
+
+* the peg: a solid cylinder, radius 0.023 m (the authors' code; the paper's text says
+  diameter 23 mm: ``PegConfig(peg_radius=0.0115, hole_half_width=0.0125)`` gives the
+  paper's 23 mm peg in a 25 mm hole), length 0.08 m, density 2000 kg/m^3 (0.266 kg),
+  fixed to the gripper body along the flange z axis, its top face ``grasp_offset`` =
+  0.09 m from the flange (the gripper's length), so the tip is 0.17 m from the flange. A
+  site ``peg_tip`` marks the centre of the tip face.
+* the hole: four box walls around a 50 x 50 mm square opening, 40 mm deep, wall
+  thickness 20 mm, on a table plate whose top is the hole's floor; opening centre at
+  ``hole_position`` = (0.38, -0.20, 0.0) m (top face, world = YuMi body frame), right
+  under the tool at the arm's home pose.
+* contacts peg/hole frictionless (condim 1) with a pair margin of 0.002 m, as in the
+  block task (on the peg only: MuJoCo adds the margins of a pair); ``contact_friction=mu``
+  switches to condim 3 with friction mu.
+* physics: timestep 0.01 s, RK4, gravity ON (-9.81 m/s^2); the arm's joint damping
+  (1.06, 1.09, 0.61, 0.08, 0.08, 0.08, 0.1 N m s/rad) and armature are the model's.
+
+Pinocchio sees the same arm plus the peg: the peg's mass and inertia are added to the
+last link and a frame ``peg_tip`` is added at the tip, so gravity compensation g(q)
+includes the payload and the controller's frame can be the tip (checked against MuJoCo
+at construction: tip pose, g(q) and M(q) agree to 1e-9).
+
+Control (the Cartesian ES law of :class:`~es_impedance.cartesian.CartesianESController`):
+
+    tau = g(q) + J_p^T u + J_w^T (-k_rot vee((R_e - R_e^T)/2) - D_rot w) - D_q qdot
+
+u (N) is the translational force of the learned policy (the gymnasium action), x = p - p*
+the control frame's position error (default frame: the peg tip; ``control_frame=
+"flange"`` uses the controller's usual tool frame at the flange, the tip then follows
+from the peg geometry), k_rot = 4 N m/rad, D_rot the controller's default
+sqrt(lambda_max(Lambda_rot) k_rot), D_q = 0.1 N m s/rad. MuJoCo clamps tau to the
+actuators' torque limits (+-30, +-30, [-20, 30], +-10, +-5, +-5, +-5 N m) and
+``info["torque_clipped"]`` says when.
+
+Rates. The policy acts at 20 Hz (frame_skip 5 at 0.01 s, T = 200: a 10 s episode), as
+the authors' setup. ``inner_loop="physics"`` (default) holds u over the 5 physics steps
+but re-evaluates the rest of the law (gravity, rotational spring-damper, joint damping,
+J^T with the current Jacobian) at every physics step (100 Hz), like an impedance
+controller running under a slower policy. ``inner_loop="hold"`` holds the whole torque
+for 5 steps (the authors' zero-order hold): with our YuMi model's light wrist the
+rotational damper then limit-cycles (wrist joint speeds of ~3 rad/s measured with a
+fresh policy), which is why it is not the default.
+
+Observation [x, xdot] (6,): control-frame position error (m) and velocity J_p qdot (m/s).
+Reward per step (state after the step; :mod:`es_impedance.envs.rewards`):
+
+    r = -shape(|e_tip|) - shape(theta) - 0.1 |xdot|^2 - 1e-3 (|u|^2 + |m_rot|^2)
+
+with e_tip the peg-tip error to the goal (m), theta the rotation error angle (rad).
+
+Success. Insertion depth = the hole's top z minus the tip's z while the tip is inside
+the opening (|tip_xy - centre_xy|_inf <= half width), in [0, 0.04] m.
+
+* ``success_depth`` (DEFAULT ``success``): the paper's criterion, max_t depth >= 35 mm.
+* ``success_distance``: the authors' code criterion, min_t |tip_xy - goal_xy| < 4 mm.
+
+Start: the tip at ``hole_position + start_offset`` = 0.1 m beside and 0.1 m above the
+opening, gripper pointing down, solved by inverse kinematics from the home pose;
+``initial_joint_noise`` = sigma (rad) adds N(0, sigma^2) to every joint (clipped to
+the limits), drawn per episode (gymnasium: from ``reset(seed=...)``; batched: member p of
+a population uses numpy ``default_rng([seed, p])``). Goal: the tip at the hole's floor
+centre (``goal_depth`` = 0.04 m below the opening).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from ..cartesian import CartesianESController
+from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
+from ..policy import ESPolicy
+from ..robots import load_robot, mjcf_path
+from .rewards import ShapedReward
+from .rollout import RolloutResult, Trajectories, check_population
+
+__all__ = ["PegConfig", "PegInHole", "build_peg_scene"]
+
+_DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
+
+
+@dataclass(frozen=True)
+class PegConfig:
+    """Every number of the peg task (SI units); defaults as in the module docstring.
+
+    robot: "yumi_right" or "yumi_left". peg_radius, peg_length (m), peg_density (kg/m^3),
+    grasp_offset: flange to the peg's top face (m). hole_position: centre of the opening's
+    top face (m). hole_half_width (m), hole_depth (m), wall_thickness (m).
+    start_offset: tip start relative to hole_position (m). goal_depth: tip goal below the
+    opening (m). tool_rotation: goal orientation of the control frame (also the start's).
+    timestep (s), integrator, frame_skip, horizon (policy steps), gravity (bool).
+    rot_stiffness (N m/rad), rot_damping (None: the controller default), joint_damping
+    (N m s/rad, the controller's D_q). control_frame: "tip" | "flange". inner_loop:
+    "physics" | "hold". initial_joint_noise: sigma (rad). contact_friction: None
+    (frictionless) or mu. margin (m). reward: :class:`ShapedReward`. success_depth (m),
+    success_distance (m), success_criterion: "depth" | "distance".
+    """
+
+    robot: str = "yumi_right"
+    peg_radius: float = 0.023
+    peg_length: float = 0.08
+    peg_density: float = 2000.0
+    grasp_offset: float = 0.09
+    hole_position: tuple[float, float, float] = (0.38, -0.20, 0.0)
+    hole_half_width: float = 0.025
+    hole_depth: float = 0.04
+    wall_thickness: float = 0.02
+    start_offset: tuple[float, float, float] = (0.1, 0.0, 0.1)
+    goal_depth: float = 0.04
+    tool_rotation: tuple = _DOWN
+    timestep: float = 0.01
+    integrator: str = "RK4"
+    frame_skip: int = 5
+    horizon: int = 200
+    gravity: bool = True
+    rot_stiffness: float = 4.0
+    rot_damping: float | None = None
+    joint_damping: float = 0.1
+    control_frame: str = "tip"
+    inner_loop: str = "physics"
+    initial_joint_noise: float = 0.0
+    contact_friction: float | None = None
+    margin: float = 0.002
+    reward: ShapedReward = field(default_factory=lambda: ShapedReward(final_position=1.0, rotation=1.0))
+    success_depth: float = 0.035
+    success_distance: float = 0.004
+    success_criterion: str = "depth"
+
+    def __post_init__(self) -> None:
+        for name in ("peg_radius", "peg_length", "peg_density", "grasp_offset", "hole_half_width", "hole_depth",
+                     "wall_thickness", "timestep", "rot_stiffness", "joint_damping", "success_depth",
+                     "success_distance"):
+            _positive(getattr(self, name), name)
+        for name in ("goal_depth", "initial_joint_noise", "margin"):
+            _positive(getattr(self, name), name, allow_zero=True)
+        if self.rot_damping is not None:
+            _positive(self.rot_damping, "rot_damping")
+        if self.contact_friction is not None:
+            _positive(self.contact_friction, "contact_friction")
+        for name in ("frame_skip", "horizon"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise InvalidInputError(f"{name}: expected a positive integer, got {v!r}")
+        for name in ("hole_position", "start_offset"):
+            object.__setattr__(self, name, _triple(getattr(self, name), name))
+        R = np.asarray(self.tool_rotation, dtype=np.float64) if _numeric(self.tool_rotation) else None
+        if R is None or R.shape != (3, 3) or np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0:
+            raise InvalidInputError(f"tool_rotation: expected a rotation matrix (3, 3), got {self.tool_rotation!r}")
+        object.__setattr__(self, "tool_rotation", tuple(tuple(float(v) for v in row) for row in R))
+        if self.peg_radius >= self.hole_half_width:
+            raise InvalidInputError(
+                f"peg_radius: expected less than hole_half_width = {self.hole_half_width} m (the peg must fit), got {self.peg_radius}"
+            )
+        if self.goal_depth > self.hole_depth:
+            raise InvalidInputError(f"goal_depth: expected at most hole_depth = {self.hole_depth} m, got {self.goal_depth}")
+        choices = {"integrator": ("RK4", "Euler", "implicit", "implicitfast"), "control_frame": ("tip", "flange"),
+                   "inner_loop": ("physics", "hold"), "success_criterion": ("depth", "distance")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise InvalidInputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        if not isinstance(self.gravity, bool):
+            raise InvalidInputError(f"gravity: expected a bool, got {self.gravity!r}")
+        if not isinstance(self.reward, ShapedReward):
+            raise InvalidInputError(f"reward: expected a ShapedReward, got {type(self.reward).__name__}")
+
+    @property
+    def peg_mass(self) -> float:
+        return self.peg_density * math.pi * self.peg_radius**2 * self.peg_length
+
+    @property
+    def tip_offset(self) -> float:
+        """Flange to the peg tip along the flange z axis (m)."""
+        return self.grasp_offset + self.peg_length
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k in ("hole_position", "start_offset"):
+            d[k] = list(d[k])
+        d["tool_rotation"] = [list(r) for r in self.tool_rotation]
+        return d
+
+
+def build_peg_scene(config: PegConfig):
+    """(MjModel, RobotModel) of the arm holding the peg over the hole.
+
+    The RobotModel's Pinocchio model carries the peg's inertia and a ``peg_tip`` frame;
+    its tool frame is the control frame of ``config`` ("peg_tip" or the flange).
+    """
+    arm = load_robot(config.robot)
+    side = arm.tool_frame.rsplit("_", 1)[-1]
+    spec = mujoco.MjSpec.from_file(str(mjcf_path(config.robot)))
+    spec.option.timestep = config.timestep
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
+    spec.option.gravity = [0.0, 0.0, -9.81 if config.gravity else 0.0]
+
+    r, L = config.peg_radius, config.peg_length
+    m = config.peg_mass
+    ixx = m * (3 * r * r + L * L) / 12.0
+    izz = 0.5 * m * r * r
+    com = config.grasp_offset + 0.5 * L
+    gripper = spec.body(f"yumi_gripper_{side}")
+    if gripper is None:
+        raise ESImpedanceError(f"{mjcf_path(config.robot)}: no gripper body 'yumi_gripper_{side}' to attach the peg to")
+    # ipos must be given: left unset, the compiler would put the centre of mass at the body origin + pos again.
+    peg = gripper.add_body(name="peg", pos=[0.0, 0.0, com], ipos=[0.0, 0.0, 0.0], mass=m,
+                           inertia=[ixx, ixx, izz], explicitinertial=True)
+    contact = dict(condim=1, friction=[0.0, 0.0, 0.0]) if config.contact_friction is None else dict(
+        condim=3, friction=[config.contact_friction, 0.005, 0.0001])
+    peg.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, 0.5 * L, 0.0], contype=1,
+                 conaffinity=0, margin=config.margin, rgba=[0.8, 0.5, 0.2, 1.0], **contact)
+    gripper.add_site(name="peg_tip", pos=[0.0, 0.0, config.tip_offset], size=[0.004, 0.004, 0.004])
+
+    hx, hy, hz = config.hole_position
+    a, t, depth = config.hole_half_width, config.wall_thickness, config.hole_depth
+    walls = {
+        "hole_wall_px": ((a + t / 2, 0.0), (t / 2, a + t)),
+        "hole_wall_nx": ((-a - t / 2, 0.0), (t / 2, a + t)),
+        "hole_wall_py": ((0.0, a + t / 2), (a, t / 2)),
+        "hole_wall_ny": ((0.0, -a - t / 2), (a, t / 2)),
+    }
+    world = spec.worldbody
+    for name, ((dx, dy), (sx, sy)) in walls.items():
+        world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=[hx + dx, hy + dy, hz - depth / 2],
+                       size=[sx, sy, depth / 2], contype=1, conaffinity=1, margin=0.0,
+                       rgba=[0.5, 0.5, 0.55, 1.0], **contact)
+    world.add_geom(name="hole_floor", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[hx, hy, hz - depth - 0.01],
+                   size=[0.15, 0.15, 0.01], contype=1, conaffinity=1, margin=0.0,
+                   rgba=[0.7, 0.7, 0.7, 1.0], **contact)
+    model = spec.compile()
+
+    pm = arm.pin_model.copy()
+    tool = pm.frames[arm.tool_frame_id]
+    joint = tool.parentJoint
+    peg_inertia = pin.Inertia(m, np.array([0.0, 0.0, com]), np.diag([ixx, ixx, izz]))
+    pm.inertias[joint] = pm.inertias[joint] + tool.placement.act(peg_inertia)
+    tip_placement = tool.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, config.tip_offset]))
+    tip_id = pm.addFrame(pin.Frame("peg_tip", joint, tip_placement, pin.FrameType.OP_FRAME))
+    if config.control_frame == "tip":
+        frame, frame_id, site_id = "peg_tip", int(tip_id), int(model.site("peg_tip").id)
+    else:
+        frame, frame_id, site_id = arm.tool_frame, arm.tool_frame_id, int(model.site(arm.tool_frame).id)
+    robot = dataclasses.replace(arm, pin_model=pm, pin_data=pm.createData(), mj_model=model, tool_frame=frame,
+                                tool_frame_id=frame_id, tool_site_id=site_id)
+    _check_models(model, robot, int(tip_id))
+    return model, robot
+
+
+def _check_models(model, robot, tip_id: int) -> None:
+    data = mujoco.MjData(model)
+    pd = robot.pin_model.createData()
+    full = np.zeros((model.nv, model.nv))
+    q_mid = 0.5 * (robot.lower + robot.upper) + 0.2 * (robot.upper - robot.lower) * np.cos(np.arange(robot.nq))
+    for q in (robot.q_home, q_mid):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, full)
+        pin.framesForwardKinematics(robot.pin_model, pd, q)
+        tip = pd.oMf[tip_id].translation
+        err = max(
+            np.abs(tip - data.site("peg_tip").xpos).max(),
+            np.abs(pin.computeGeneralizedGravity(robot.pin_model, pd, q) - data.qfrc_bias).max(),
+            np.abs(robot.mass_matrix(q) - full).max(),
+        )
+        if not err <= 1e-9:
+            raise ESImpedanceError(f"peg scene: Pinocchio and MuJoCo disagree by {err:.3g} at q = {q.tolist()}")
+
+
+class PegInHole(gym.Env):
+    """Peg-in-hole with the YuMi arm, gymnasium API (see the module docstring).
+
+    Args:
+        config: a :class:`PegConfig`; ``**overrides`` replace its fields.
+
+    ``reset(seed=None, options=None)``: options may hold "qpos" (7,) initial joints (rad).
+    ``step(u)``: u (3,) translational force (N) of the control frame.
+    ``rollout_population(policy, thetas, seed)``: P energy-shaping policies at once.
+    ``controller(policy)``: a CartesianESController with this task's settings.
+    """
+
+    metadata = {"render_modes": []}
+    dim = 3
+
+    def __init__(self, config: PegConfig | None = None, **overrides) -> None:
+        super().__init__()
+        if config is None:
+            config = PegConfig(**overrides)
+        elif not isinstance(config, PegConfig):
+            raise InvalidInputError(f"config: expected a PegConfig or None, got {type(config).__name__}")
+        elif overrides:
+            config = replace(config, **overrides)
+        self.config = config
+        self.model, self.robot = build_peg_scene(config)
+        self.data = mujoco.MjData(self.model)
+        self.nq = self.robot.nq
+        self.horizon = config.horizon
+        self.reward_fn = config.reward
+        self.goal_rotation = np.array(config.tool_rotation)
+        hole = np.array(config.hole_position)
+        self.hole_position = hole
+        self.tip_goal = hole - np.array([0.0, 0.0, config.goal_depth])
+        self.tip_start = hole + np.array(config.start_offset)
+        # Control-frame position = tip - R r_tip (r_tip: tip in the control frame's axes).
+        self._r_tip = np.zeros(3) if config.control_frame == "tip" else np.array([0.0, 0.0, config.tip_offset])
+        self.goal_position = self.tip_goal - self.goal_rotation @ self._r_tip
+        start_ctrl = self.tip_start - self.goal_rotation @ self._r_tip
+        self.q_start = self.robot.ik(start_ctrl, self.goal_rotation)
+        law = CartesianESController(
+            self.robot, ESPolicy(3, (1,), (1,), seed=0), rot_stiffness=config.rot_stiffness,
+            rot_damping=config.rot_damping, joint_damping=config.joint_damping,
+            goal=(self.goal_position, self.goal_rotation),
+        )
+        self.rot_stiffness = law.rot_stiffness
+        self.rot_damping = law.rot_damping
+        self.joint_damping = law.joint_damping
+        self.torque_lower = np.array(self.robot.torque_lower)
+        self.torque_upper = np.array(self.robot.torque_upper)
+        self._pm = self.robot.pin_model
+        self._pd = self._pm.createData()
+        self._fid = self.robot.tool_frame_id
+        self._lwa = pin.LOCAL_WORLD_ALIGNED
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float64)
+        self._pool: list[mujoco.MjData] = []
+        self._started = False
+
+    # ------------------------------------------------------------------ task facts
+    def controller(self, policy: ESPolicy) -> CartesianESController:
+        """A :class:`CartesianESController` running ``policy`` with this task's robot
+        (arm + peg), goal, rotational impedance and joint damping (for deployment or
+        verification; it evaluates the whole law, policy included, on every call)."""
+        return CartesianESController(
+            self.robot, policy, rot_stiffness=self.rot_stiffness, rot_damping=self.rot_damping,
+            joint_damping=self.joint_damping, goal=(self.goal_position, self.goal_rotation),
+            gravity_compensation=self.config.gravity,
+        )
+
+    def insertion_depth(self, tip) -> np.ndarray:
+        """Depth (m) of the peg tip below the opening for tip positions (..., 3), while the
+        tip is inside the opening; 0 otherwise; at most the hole depth."""
+        tip = np.asarray(tip, dtype=np.float64)
+        inside = np.max(np.abs(tip[..., :2] - self.hole_position[:2]), axis=-1) <= self.config.hole_half_width
+        depth = np.clip(self.hole_position[2] - tip[..., 2], 0.0, self.config.hole_depth)
+        return np.where(inside, depth, 0.0)
+
+    def initial_qpos(self, seed=None, member: int = 0) -> np.ndarray:
+        """Initial joints of episode ``member`` of a population drawn with ``seed``:
+        q_start + sigma N(0, I) (numpy default_rng([seed, member])), clipped to the limits."""
+        sigma = self.config.initial_joint_noise
+        if sigma == 0.0:
+            return self.q_start.copy()
+        rng = np.random.default_rng([0 if seed is None else int(seed), int(member)])
+        return np.clip(self.q_start + sigma * rng.standard_normal(self.nq), self.robot.lower, self.robot.upper)
+
+    def initial_action_within_limits(self, policy, thetas, offsets=None, seed=None) -> np.ndarray:
+        """(P,) bool: the joint torques of each member's law at its initial state are
+        within the actuator limits (the rejection test for CEM samples)."""
+        thetas, off = check_population(policy, thetas, 3, "peg") if offsets is None else (thetas, offsets)
+        P = thetas.shape[0]
+        Q = np.stack([self.initial_qpos(seed, p) for p in range(P)])
+        kin = self._kinematics(Q, np.zeros((P, self.nq)))
+        U = policy.population_action(thetas, kin[0], kin[1], off)
+        tau = self._torque(kin, np.zeros((P, self.nq)), U)[0]
+        return np.all((tau >= self.torque_lower) & (tau <= self.torque_upper), axis=1)
+
+    # ------------------------------------------------------------------ the law, vectorised over members
+    def _kinematics(self, Q, Qd):
+        """Per member: x (P, 3), xdot (P, 3), J (P, 6, nq), R (P, 3, 3), g (P, nq), tip (P, 3)."""
+        P = Q.shape[0]
+        J = np.empty((P, 6, self.nq))
+        pos = np.empty((P, 3))
+        R = np.empty((P, 3, 3))
+        g = np.zeros((P, self.nq))
+        m, d, fid = self._pm, self._pd, self._fid
+        for p in range(P):
+            J[p] = pin.computeFrameJacobian(m, d, Q[p], fid, self._lwa)
+            oMf = pin.updateFramePlacement(m, d, fid)
+            pos[p] = oMf.translation
+            R[p] = oMf.rotation
+            if self.config.gravity:
+                g[p] = pin.computeGeneralizedGravity(m, d, Q[p])
+        v6 = np.einsum("pij,pj->pi", J, Qd)
+        tip = pos + R @ self._r_tip
+        return pos - self.goal_position, v6[:, :3], J, R, g, tip, v6[:, 3:]
+
+    def _torque(self, kin, Qd, U):
+        """tau (P, nq) of the law with translational force U (P, 3), and m_rot (P, 3)."""
+        _, _, J, R, g, _, w = kin
+        Re = R @ self.goal_rotation.T
+        a = 0.5 * np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=-1)
+        m_rot = -self.rot_stiffness * a - w @ self.rot_damping.T
+        tau = g + np.einsum("pji,pj->pi", J[:, :3], U) + np.einsum("pji,pj->pi", J[:, 3:], m_rot) - self.joint_damping * Qd
+        return tau, m_rot
+
+    def _rotation_angle2(self, R) -> np.ndarray:
+        """theta^2 of R R*^T, from |R - R*|_F^2 = 8 sin^2(theta / 2)."""
+        E = R - self.goal_rotation
+        s = np.sqrt(np.clip(np.einsum("pij,pij->p", E, E) / 8.0, 0.0, 1.0))
+        return (2.0 * np.arcsin(s)) ** 2
+
+    def _advance(self, datas, kin, U):
+        """One policy step for all members: u held, the rest of the law at the physics
+        rate (inner_loop "physics") or the whole torque held ("hold"). Returns
+        (clipped (P,) bool, m_rot (P, 3) at the start of the step)."""
+        P = len(datas)
+        m = self.model
+        fs = self.config.frame_skip
+        Qd = np.stack([d.qvel for d in datas])
+        tau, m_rot0 = self._torque(kin, Qd, U)
+        clipped = np.zeros(P, dtype=bool)
+        if self.config.inner_loop == "hold":
+            clipped |= np.any((tau < self.torque_lower) | (tau > self.torque_upper), axis=1)
+            for p, d in enumerate(datas):
+                d.ctrl[:] = tau[p]
+                mujoco.mj_step(m, d, nstep=fs)
+            return clipped, m_rot0
+        for k in range(fs):
+            if k:
+                Q = np.stack([d.qpos for d in datas])
+                Qd = np.stack([d.qvel for d in datas])
+                tau, _ = self._torque(self._kinematics(Q, Qd), Qd, U)
+            clipped |= np.any((tau < self.torque_lower) | (tau > self.torque_upper), axis=1)
+            for p, d in enumerate(datas):
+                d.ctrl[:] = tau[p]
+                mujoco.mj_step(m, d)
+        return clipped, m_rot0
+
+    # ------------------------------------------------------------------ gymnasium API
+    def _reset_data(self, data, q) -> None:
+        mujoco.mj_resetData(self.model, data)
+        data.qpos[:] = q
+        mujoco.mj_forward(self.model, data)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = options or {}
+        if set(options) - {"qpos"}:
+            raise InvalidInputError(f"options: expected only the key 'qpos', got {sorted(set(options) - {'qpos'})}")
+        if "qpos" in options:
+            q = self.robot.check_q(options["qpos"], "options['qpos']")
+        else:
+            sigma = self.config.initial_joint_noise
+            q = self.q_start.copy()
+            if sigma:
+                q = np.clip(q + sigma * self.np_random.standard_normal(self.nq), self.robot.lower, self.robot.upper)
+        self._reset_data(self.data, q)
+        self._kin = self._kinematics(q[None], np.zeros((1, self.nq)))
+        self._t = 0
+        self._clipped = 0
+        tip = self._kin[5][0]
+        self._min_xy = float(np.linalg.norm(tip[:2] - self.tip_goal[:2]))
+        self._max_depth = float(self.insertion_depth(tip))
+        self._started = True
+        obs = self._obs()
+        return obs, self._info(False)
+
+    def _obs(self) -> np.ndarray:
+        return np.concatenate([self._kin[0][0], self._kin[1][0]])
+
+    def step(self, action):
+        if not self._started:
+            raise InvalidInputError("step: call reset() before step()")
+        if self._t >= self.horizon:
+            raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
+        u = _finite_vector(action, "action", 3)
+        clipped, m_rot = self._advance([self.data], self._kin, u[None])
+        q, qd = self.data.qpos.copy(), self.data.qvel.copy()
+        if not (np.isfinite(q).all() and np.isfinite(qd).all()):
+            raise NonFiniteOutputError("step: the simulation produced a non-finite state")
+        self._kin = self._kinematics(q[None], qd[None])
+        self._t += 1
+        final = self._t >= self.horizon
+        r = self._reward(self._kin, u[None], m_rot, final)[0]
+        tip = self._kin[5][0]
+        self._min_xy = min(self._min_xy, float(np.linalg.norm(tip[:2] - self.tip_goal[:2])))
+        self._max_depth = max(self._max_depth, float(self.insertion_depth(tip)))
+        self._clipped += int(clipped[0])
+        return self._obs(), float(r), False, final, self._info(bool(clipped[0]))
+
+    def _reward(self, kin, U, m_rot, final):
+        tip, R, xdot = kin[5], kin[3], kin[1]
+        e = tip - self.tip_goal
+        act2 = np.einsum("pi,pi->p", U, U) + np.einsum("pi,pi->p", m_rot, m_rot)
+        return self.reward_fn.step_reward(np.einsum("pi,pi->p", e, e), np.einsum("pi,pi->p", xdot, xdot), act2,
+                                          final, self._rotation_angle2(R))
+
+    def _info(self, clipped) -> dict:
+        tip = self._kin[5][0]
+        s_depth = self._max_depth >= self.config.success_depth
+        s_dist = self._min_xy < self.config.success_distance
+        return {
+            "tip_error": tip - self.tip_goal,
+            "distance": float(np.linalg.norm(tip - self.tip_goal)),
+            "rotation_error": float(np.sqrt(self._rotation_angle2(self._kin[3])[0])),
+            "insertion_depth": float(self.insertion_depth(tip)),
+            "max_insertion_depth": self._max_depth,
+            "min_xy_distance": self._min_xy,
+            "success_depth": bool(s_depth),
+            "success_distance": bool(s_dist),
+            "success": bool(s_depth if self.config.success_criterion == "depth" else s_dist),
+            "torque_clipped": bool(clipped),
+            "clipped_steps": self._clipped,
+            "step": self._t,
+        }
+
+    # ------------------------------------------------------------------ batched rollout
+    def rollout_population(self, policy, thetas, seed=None, *, record: bool = False, member_offset: int = 0) -> RolloutResult:
+        """Closed-loop episodes of P energy-shaping policies in lockstep.
+
+        Args:
+            policy: an ESPolicy of dim 3 (the architecture; its own parameters are unused).
+            thetas: (P, policy.num_params) parameter vectors (or one vector (n,)).
+            seed: seed of the initial joint noise (member p uses default_rng([seed, p +
+                member_offset])); irrelevant when initial_joint_noise = 0.
+            record: also return the trajectories.
+            member_offset: index of thetas[0] in a larger population (for workers that
+                evaluate a slice, so the draws do not depend on the split).
+        Returns:
+            :class:`~es_impedance.envs.rollout.RolloutResult` (error and distances of the
+            peg tip; final_error is the tip error).
+        """
+        thetas, offsets = check_population(policy, thetas, 3, "peg")
+        P, T = thetas.shape[0], self.horizon
+        while len(self._pool) < P:
+            self._pool.append(mujoco.MjData(self.model))
+        datas = self._pool[:P]
+        Q = np.stack([self.initial_qpos(seed, member_offset + p) for p in range(P)])
+        for p, d in enumerate(datas):
+            self._reset_data(d, Q[p])
+        kin = self._kinematics(Q, np.zeros((P, self.nq)))
+        returns = np.zeros(P)
+        tip = kin[5]
+        min_xy = np.linalg.norm(tip[:, :2] - self.tip_goal[:2], axis=1)
+        max_depth = self.insertion_depth(tip)
+        clipped_steps = np.zeros(P, dtype=np.int64)
+        if record:
+            obs_tr = np.empty((P, T + 1, 6))
+            act_tr = np.empty((P, T, 3))
+            rew_tr = np.empty((P, T))
+            obs_tr[:, 0, :3], obs_tr[:, 0, 3:] = kin[0], kin[1]
+        u0 = None
+        for t in range(T):
+            U = policy.population_action(thetas, kin[0], kin[1], offsets)
+            if u0 is None:
+                u0 = U.copy()
+            clipped, m_rot = self._advance(datas, kin, U)
+            Q = np.stack([d.qpos for d in datas])
+            Qd = np.stack([d.qvel for d in datas])
+            if not (np.isfinite(Q).all() and np.isfinite(Qd).all()):
+                raise NonFiniteOutputError("rollout_population: the simulation produced a non-finite state")
+            kin = self._kinematics(Q, Qd)
+            r = self._reward(kin, U, m_rot, t == T - 1)
+            returns += r
+            tip = kin[5]
+            np.minimum(min_xy, np.linalg.norm(tip[:, :2] - self.tip_goal[:2], axis=1), out=min_xy)
+            np.maximum(max_depth, self.insertion_depth(tip), out=max_depth)
+            clipped_steps += clipped
+            if record:
+                obs_tr[:, t + 1, :3], obs_tr[:, t + 1, 3:] = kin[0], kin[1]
+                act_tr[:, t], rew_tr[:, t] = U, r
+        e = kin[5] - self.tip_goal
+        s_depth = max_depth >= self.config.success_depth
+        s_dist = min_xy < self.config.success_distance
+        final_depth = self.insertion_depth(kin[5])
+        return RolloutResult(
+            returns=returns,
+            success=(s_depth if self.config.success_criterion == "depth" else s_dist).copy(),
+            success_depth=s_depth,
+            success_distance=s_dist,
+            final_error=e,
+            final_distance=np.linalg.norm(e, axis=1),
+            min_distance=min_xy,
+            max_depth=max_depth,
+            final_depth=final_depth,
+            clipped_steps=clipped_steps,
+            initial_action=u0,
+            trajectories=Trajectories(obs_tr, act_tr, rew_tr) if record else None,
+        )
+
+
+# ---------------------------------------------------------------------- helpers
+def _numeric(value) -> bool:
+    try:
+        np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _triple(value, name) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=np.float64) if _numeric(value) else None
+    if arr is None or arr.shape != (3,) or not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected a finite 3-vector (m), got {value!r}")
+    return float(arr[0]), float(arr[1]), float(arr[2])
+
+
+def _positive(value, name, allow_zero=False) -> None:
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        raise InvalidInputError(f"{name}: expected a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+
+
+def _finite_vector(value, name, n) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64) if _numeric(value) else None
+    if arr is None or arr.shape != (n,):
+        raise InvalidInputError(f"{name}: expected an array of shape ({n},), got {value!r}")
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected finite values, got {arr.tolist()}")
+    return arr

@@ -1,0 +1,89 @@
+"""The learning tasks by name: environment factories and the paper's policy sizes.
+
+    "block2d": Block2DInsertion, ESPolicy(2, icnn (16, 16), damping (8, 8))  -> 559 parameters
+    "peg":     PegInHole,        ESPolicy(3, icnn (24, 24), damping (12, 12)) -> 1236 parameters
+
+Default initial CEM std per task: block2d 0.25 (the authors' final code; the paper says
+0.2: measured over seeds 0-9 with our scene, 0.25 gave 10/10 inserted final policies,
+0.2 gave 7/10), peg 0.2 (the paper). Measured on the peg (seeds 0-2): with the paper's
+settings 1 of 3 final policies is inserted (CEM's std collapses by iteration ~30 and the
+others rest on the hole's rim, where the learned potential restricted to the rim plane has
+its minimum); a std floor ``min_std=0.02`` (``--min-std 0.02``) gave 3 of 3 within 60
+iterations, and init std 0.3 inserted seed 0 too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from ..exceptions import InvalidInputError
+from ..policy import ESPolicy
+
+__all__ = ["TASKS", "TaskSpec", "default_init_std", "make_task", "make_policy", "task_names"]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    name: str
+    env_path: str  # "module:Class"
+    config_path: str
+    policy_kwargs: dict
+    default_init_std: float
+
+
+TASKS: dict[str, TaskSpec] = {
+    "block2d": TaskSpec(
+        "block2d", "es_impedance.envs.block2d:Block2DInsertion", "es_impedance.envs.block2d:Block2DConfig",
+        {"dim": 2, "icnn_hidden": [16, 16], "damping_hidden": [8, 8]}, 0.25,
+    ),
+    "peg": TaskSpec(
+        "peg", "es_impedance.envs.peg:PegInHole", "es_impedance.envs.peg:PegConfig",
+        {"dim": 3, "icnn_hidden": [24, 24], "damping_hidden": [12, 12]}, 0.2,
+    ),
+}
+
+
+def task_names() -> tuple[str, ...]:
+    return tuple(TASKS)
+
+
+def _spec(name) -> TaskSpec:
+    if not isinstance(name, str) or name not in TASKS:
+        raise InvalidInputError(f"task: expected one of {', '.join(map(repr, TASKS))}, got {name!r}")
+    return TASKS[name]
+
+
+def default_init_std(name: str) -> float:
+    """The task's default initial CEM std (see the module docstring)."""
+    return _spec(name).default_init_std
+
+
+def _load(path: str):
+    import importlib
+
+    module, attr = path.split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def make_task(name: str, task_kwargs: dict | None = None):
+    """A fresh environment of task ``name``; ``task_kwargs`` are fields of its config
+    (e.g. {"start": "right"} for the block, {"initial_joint_noise": 0.05} for the peg)."""
+    spec = _spec(name)
+    kwargs = dict(task_kwargs or {})
+    config_cls = _load(spec.config_path)
+    known = {f.name for f in fields(config_cls)}
+    unknown = set(kwargs) - known
+    if unknown:
+        raise InvalidInputError(f"task_kwargs: {sorted(unknown)} are not fields of the {name} task's config ({sorted(known)})")
+    return _load(spec.env_path)(config_cls(**kwargs))
+
+
+def make_policy(name: str, seed: int = 0, policy_kwargs: dict | None = None) -> ESPolicy:
+    """A freshly initialised ESPolicy with task ``name``'s architecture (paper sizes unless
+    ``policy_kwargs`` overrides ESPolicy arguments)."""
+    spec = _spec(name)
+    kwargs = dict(spec.policy_kwargs)
+    kwargs.update(policy_kwargs or {})
+    for k in ("icnn_hidden", "damping_hidden"):
+        kwargs[k] = tuple(kwargs[k])
+    return ESPolicy(seed=seed, **kwargs)

@@ -1,0 +1,399 @@
+"""CEM training of an energy-shaping policy on a task, with logs and resumable state.
+
+    result = train("runs/block_s0", task="block2d", seed=0, iterations=100)
+
+Each iteration k (0-based):
+
+1. draw N_s samples from the CEM Gaussian; with ``reject_initial_action`` a sample whose
+   law at the initial state exceeds the actuator limits (block: |u_i(x0)| > 5 N; peg: a
+   joint torque outside its range) is redrawn;
+2. roll out the N_s samples AND the current mean in one batched call (the mean's episode
+   is the learning-curve point "mean policy"); evaluation seed = SeedSequence([seed, k]);
+3. update the CEM from the samples' returns; track the best sample so far;
+4. append one row to ``log.csv`` and ``log.jsonl``, then atomically rewrite the state.
+
+The run directory holds::
+
+    run.json            task, seed, CEM settings, task/policy arguments (checked on resume)
+    log.csv, log.jsonl  one row per iteration (same fields)
+    state.json          iteration, CEM generator state, best return, tensor checksums
+    state.safetensors   CEM mean and std, best sample (float64)
+    best.safetensors    best sample so far (save_policy)
+    final.safetensors   the final CEM mean (save_policy), written when the run completes
+    summary.json        final evaluation of the mean and of the best sample
+
+Nothing is pickled. Calling ``train`` again on the same directory resumes after the last
+completed iteration and gives exactly the rows an uninterrupted run would (apart from
+the wall-clock columns); a larger ``iterations`` extends a finished run.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io as _io
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..exceptions import InvalidInputError
+from .backends import EvaluationBackend, make_backend
+from .cem import CEM, CEMConfig
+from .tasks import default_init_std, make_policy, make_task, task_names
+
+__all__ = ["TrainConfig", "TrainResult", "train", "LOG_FIELDS", "read_log"]
+
+RUN_FORMAT = "es_impedance.train"
+RUN_FORMAT_VERSION = 1
+
+LOG_FIELDS = (
+    "iteration", "mean_return", "std_return", "min_return", "max_return", "elite_return",
+    "success_rate", "success_depth_rate", "success_distance_rate",
+    "mean_policy_return", "mean_policy_success", "mean_policy_success_distance",
+    "mean_policy_final_distance", "best_return", "cem_std_mean", "redraws", "still_rejected",
+    "clipped_fraction", "wall_s", "elapsed_s",
+)
+TIMING_FIELDS = ("wall_s", "elapsed_s")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What defines a run (stored in run.json; a resumed run must match, except
+    ``cem.iterations`` which may grow)."""
+
+    task: str = "block2d"
+    seed: int = 0
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    task_kwargs: dict = field(default_factory=dict)
+    policy_kwargs: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.task not in task_names():
+            raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise InvalidInputError(f"seed: expected an integer >= 0, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))
+        if not isinstance(self.cem, CEMConfig):
+            raise InvalidInputError(f"cem: expected a CEMConfig, got {type(self.cem).__name__}")
+        for name in ("task_kwargs", "policy_kwargs"):
+            value = getattr(self, name)
+            if not isinstance(value, dict):
+                raise InvalidInputError(f"{name}: expected a dict, got {type(value).__name__}")
+            try:
+                object.__setattr__(self, name, json.loads(json.dumps(value)))
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"{name}: expected JSON-serialisable values, got {value!r}") from None
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["cem"] = self.cem.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        d = dict(d)
+        d["cem"] = CEMConfig.from_dict(d["cem"])
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Outcome of :func:`train`: the run directory, the log rows, the final mean and the
+    best sample (flat parameter vectors) and their evaluations (summary dicts)."""
+
+    out: Path
+    rows: list
+    final_params: np.ndarray
+    best_params: np.ndarray
+    best_return: float
+    final_evaluation: dict
+    best_evaluation: dict
+    resumed_from: int
+
+
+def train(
+    out,
+    task: str = "block2d",
+    seed: int = 0,
+    iterations: int | None = None,
+    *,
+    cem: CEMConfig | None = None,
+    task_kwargs: dict | None = None,
+    policy_kwargs: dict | None = None,
+    backend: str | EvaluationBackend = "local",
+    num_workers: int | None = None,
+    progress: Callable[[dict, int], None] | None = None,
+    stop_after: int | None = None,
+) -> TrainResult:
+    """Train (or resume) a CEM run in directory ``out`` (see the module docstring).
+
+    Args:
+        out: run directory (created if missing).
+        task: "block2d" or "peg". seed: seeds the policy initialisation, the CEM draws
+            and the evaluation seeds.
+        iterations: total iterations (overrides ``cem.iterations``).
+        cem: :class:`CEMConfig`; default: the paper's settings with the task's default
+            initial std (:func:`~es_impedance.learn.tasks.default_init_std`).
+        task_kwargs: fields of the task's config. policy_kwargs: ESPolicy arguments.
+        backend: "local", "ray" or an :class:`EvaluationBackend` instance.
+        num_workers: Ray actors (backend "ray").
+        progress: called after every iteration with (row, total iterations).
+        stop_after: stop (resumably) after this many iterations in this call (for tests
+            and for time-sliced runs).
+    """
+    if task not in task_names():
+        raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
+    cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
+    if iterations is not None:
+        cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
+    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_or_write_run(out, config)
+
+    policy = make_policy(task, config.seed, config.policy_kwargs)
+    env = make_task(task, config.task_kwargs)
+    state = _load_state(out, policy.num_params)
+    if state is None:
+        algo = CEM(policy.get_params(), cem_cfg, np.random.default_rng(np.random.SeedSequence([config.seed, 0xCE])))
+        best = {"return": -math.inf, "iteration": None, "sample": None}
+        best_theta = policy.get_params()
+        elapsed = 0.0
+        rows: list[dict] = []
+        _truncate_logs(out, 0)
+    else:
+        algo, best, best_theta, elapsed = state
+        algo.config = cem_cfg
+        rows = _truncate_logs(out, algo.iteration)
+    resumed_from = algo.iteration
+
+    own_backend = not isinstance(backend, EvaluationBackend)
+    if own_backend:
+        kwargs = {} if num_workers is None else {"num_workers": num_workers}
+        backend = make_backend(backend, task, config.task_kwargs, config.policy_kwargs, **kwargs)
+    try:
+        total = cem_cfg.iterations
+        done_here = 0
+        while algo.iteration < total and (stop_after is None or done_here < stop_after):
+            k = algo.iteration
+            t0 = time.perf_counter()
+            accept = None
+            if cem_cfg.reject_initial_action:
+                def accept(th):
+                    return env.initial_action_within_limits(policy, th)
+            thetas, redraws, still = algo.ask(accept)
+            eval_seed = int(np.random.SeedSequence([config.seed, k]).generate_state(1)[0])
+            res = backend.evaluate(np.vstack([thetas, algo.mean[None]]), eval_seed)
+            samples, mean_res = res.select(slice(0, -1)), res.select(slice(-1, None))
+            elite = algo.tell(thetas, samples.returns)
+            i_best = int(np.argmax(samples.returns))
+            improved = samples.returns[i_best] > best["return"]
+            if improved:
+                best = {"return": float(samples.returns[i_best]), "iteration": k, "sample": i_best}
+                best_theta = thetas[i_best].copy()
+            wall = time.perf_counter() - t0
+            elapsed += wall
+            row = {
+                "iteration": k,
+                "mean_return": float(samples.returns.mean()),
+                "std_return": float(samples.returns.std()),
+                "min_return": float(samples.returns.min()),
+                "max_return": float(samples.returns.max()),
+                "elite_return": float(samples.returns[elite].mean()),
+                "success_rate": float(samples.success.mean()),
+                "success_depth_rate": float(samples.success_depth.mean()),
+                "success_distance_rate": float(samples.success_distance.mean()),
+                "mean_policy_return": float(mean_res.returns[0]),
+                "mean_policy_success": bool(mean_res.success[0]),
+                "mean_policy_success_distance": bool(mean_res.success_distance[0]),
+                "mean_policy_final_distance": float(mean_res.final_distance[0]),
+                "best_return": best["return"],
+                "cem_std_mean": float(algo.std.mean()),
+                "redraws": int(redraws),
+                "still_rejected": int(still),
+                "clipped_fraction": float(np.mean(samples.clipped_steps > 0)),
+                "wall_s": wall,
+                "elapsed_s": elapsed,
+            }
+            if improved:
+                policy.set_params(best_theta)
+                _save_policy(policy, out / "best.safetensors")
+            _append_log(out, row)
+            _save_state(out, algo, best, best_theta, elapsed)
+            rows.append(row)
+            done_here += 1
+            if progress is not None:
+                progress(row, total)
+
+        final_eval = best_eval = {}
+        if algo.iteration >= total:
+            both = backend.evaluate(np.vstack([algo.mean, best_theta]), int(np.random.SeedSequence([config.seed, total]).generate_state(1)[0]))
+            final_eval = _evaluation(both.select(slice(0, 1)))
+            best_eval = _evaluation(both.select(slice(1, 2)))
+            policy.set_params(algo.mean)
+            _save_policy(policy, out / "final.safetensors")
+            summary = {
+                "task": task, "seed": config.seed, "iterations": total, "elapsed_s": elapsed,
+                "final_mean": final_eval, "best_sample": {**best_eval, **best},
+                "first_mean_success_iteration": next((r["iteration"] for r in rows if r["mean_policy_success"]), None),
+            }
+            _write_json(out / "summary.json", summary)
+    finally:
+        if own_backend:
+            backend.close()
+    return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
+                       resumed_from)
+
+
+# ---------------------------------------------------------------------- files
+def _evaluation(res) -> dict:
+    return {
+        "return": float(res.returns[0]),
+        "success": bool(res.success[0]),
+        "success_depth": bool(res.success_depth[0]),
+        "success_distance": bool(res.success_distance[0]),
+        "final_distance": float(res.final_distance[0]),
+        "max_depth": float(res.max_depth[0]),
+        "clipped_steps": int(res.clipped_steps[0]),
+    }
+
+
+def _save_policy(policy, path: Path) -> None:
+    from ..io import save_policy
+
+    save_policy(policy, path)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _write_json(path: Path, obj) -> None:
+    _atomic_write(path, (json.dumps(obj, indent=2, allow_nan=False) + "\n").encode())
+
+
+def _check_or_write_run(out: Path, config: TrainConfig) -> None:
+    path = out / "run.json"
+    mine = config.to_dict()
+    if path.exists():
+        try:
+            stored = json.loads(path.read_text())
+            if stored.get("format") != RUN_FORMAT:
+                raise ValueError("not a training run")
+            theirs = stored["config"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise InvalidInputError(f"out: {out} holds an unreadable run.json ({exc}); use an empty directory") from None
+        a = {**theirs, "cem": {**theirs.get("cem", {}), "iterations": None}}
+        b = {**mine, "cem": {**mine["cem"], "iterations": None}}
+        if a != b:
+            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            raise InvalidInputError(
+                f"out: {out} holds a different run (differs in {diff}: stored {[a.get(k) for k in diff]}, "
+                f"requested {[b.get(k) for k in diff]}); use another directory to start a new run"
+            )
+    _write_json(path, {"format": RUN_FORMAT, "format_version": RUN_FORMAT_VERSION, "library_version": __version__,
+                       "config": mine})
+
+
+def _digest(arr: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(arr, dtype="<f8").tobytes()).hexdigest()
+
+
+def _save_state(out: Path, algo: CEM, best: dict, best_theta: np.ndarray, elapsed: float) -> None:
+    from safetensors.numpy import save
+
+    arrays, meta = algo.state()
+    arrays["best_theta"] = np.asarray(best_theta, dtype=np.float64)
+    arrays = {k: np.ascontiguousarray(v, dtype="<f8") for k, v in arrays.items()}
+    _atomic_write(out / "state.safetensors", save(arrays))
+    doc = {
+        "format": RUN_FORMAT + ".state", "format_version": RUN_FORMAT_VERSION, "iteration": algo.iteration,
+        "cem": meta, "best": {**best, "return": best["return"] if math.isfinite(best["return"]) else None},
+        "elapsed_s": elapsed, "sha256": {k: _digest(v) for k, v in arrays.items()},
+    }
+    _write_json(out / "state.json", doc)
+
+
+def _load_state(out: Path, n: int):
+    sj, st = out / "state.json", out / "state.safetensors"
+    if not sj.exists():
+        return None
+    from safetensors.numpy import load
+
+    try:
+        doc = json.loads(sj.read_text())
+        arrays = load(st.read_bytes())
+        for k in ("mean", "std", "best_theta"):
+            if arrays[k].shape != (n,) or arrays[k].dtype != np.float64:
+                raise ValueError(f"tensor {k!r}: expected float64 ({n},), got {arrays[k].dtype} {arrays[k].shape}")
+            if _digest(arrays[k]) != doc["sha256"][k]:
+                raise ValueError(f"tensor {k!r}: checksum mismatch")
+        algo = CEM.from_state({"mean": arrays["mean"], "std": arrays["std"]}, doc["cem"])
+        if algo.iteration != doc["iteration"]:
+            raise ValueError("iteration mismatch between state.json sections")
+        best = dict(doc["best"])
+        best["return"] = -math.inf if best["return"] is None else float(best["return"])
+        elapsed = float(doc["elapsed_s"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InvalidInputError(f"out: cannot resume from {out}: the saved state is damaged ({exc})") from None
+    return algo, best, arrays["best_theta"].copy(), elapsed
+
+
+def _format(v) -> str:
+    return repr(v) if isinstance(v, float) else str(v)
+
+
+def _append_log(out: Path, row: dict) -> None:
+    csv_path, json_path = out / "log.csv", out / "log.jsonl"
+    new = not csv_path.exists() or csv_path.stat().st_size == 0
+    with open(csv_path, "a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(LOG_FIELDS)
+        w.writerow([_format(row[k]) for k in LOG_FIELDS])
+    with open(json_path, "a") as f:
+        f.write(json.dumps(row, allow_nan=True) + "\n")
+
+
+def read_log(out) -> list[dict]:
+    """The rows of ``out/log.jsonl`` (a list of dicts, in order)."""
+    path = Path(out) / "log.jsonl"
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _truncate_logs(out: Path, iteration: int) -> list[dict]:
+    """Keep the log rows of iterations < ``iteration`` (rows written after the last saved
+    state, by a run killed in between, are dropped) and return them."""
+    rows = [r for r in read_log(out) if r["iteration"] < iteration]
+    if len(rows) != iteration or any(r["iteration"] != i for i, r in enumerate(rows)):
+        if iteration:
+            raise InvalidInputError(f"out: cannot resume from {out}: log.jsonl lacks rows of iterations < {iteration}")
+    buf_json = "".join(json.dumps(r, allow_nan=True) + "\n" for r in rows)
+    buf_csv = _io.StringIO()
+    w = csv.writer(buf_csv)
+    w.writerow(LOG_FIELDS)
+    for r in rows:
+        w.writerow([_format(r[k]) for k in LOG_FIELDS])
+    _atomic_write(out / "log.jsonl", buf_json.encode())
+    _atomic_write(out / "log.csv", buf_csv.getvalue().encode())
+    return rows
