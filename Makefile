@@ -1,5 +1,5 @@
 # Two commands for a newcomer on a fresh machine:
-#   make demo   set up the venv and run the main job (build, certify, plot)
+#   make demo   set up the venv and run the main job (train, certify, plot)
 #   make test   set up the venv and run the test suite
 VENV ?= .venv
 PY := $(VENV)/bin/python

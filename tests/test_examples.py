@@ -1,0 +1,29 @@
+"""The examples run headless end to end (short versions) and write their plots."""
+
+import importlib.util
+import os
+
+import pytest
+
+EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "examples")
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(EXAMPLES, f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_demo_trains_certifies_and_plots(tmp_path):
+    demo = _load("demo")
+    assert demo.main(["--out", str(tmp_path), "--iterations", "3"]) == 0
+    for f in ("demo.png", "certificate.json", "run/final.safetensors", "run/log.csv"):
+        assert (tmp_path / f).stat().st_size > 0, f
+
+
+@pytest.mark.parametrize("rate", ["1000"])
+def test_yumi_reach_example(tmp_path, rate):
+    ex = _load("sim_yumi_reach")
+    assert ex.main(["--out", str(tmp_path), "--duration", "1.0", "--rate", rate]) == 0
+    assert (tmp_path / "yumi_reach.png").stat().st_size > 0
