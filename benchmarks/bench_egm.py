@@ -1,0 +1,203 @@
+"""Per-cycle compute of the EGM admittance controller at 250 Hz against the loopback robot:
+
+    python benchmarks/bench_egm.py [--seconds 60] [--lag 0.012]
+
+The loopback robot (MuJoCo + ABB-like inner loop) runs in its own process, as a real
+robot controller would, and sends EgmRobot feedback every 4 ms to 127.0.0.1; the
+controller (EGMSession + ImpedanceLoop, admittance mode, 2 substeps) answers each packet.
+Compute per cycle = from the feedback packet being readable to the correction being sent
+(receive + parse, checks, model update, policy, integration, send). The goal moves every
+3 s so the arm keeps moving. Reported: median, p99, max; deadlines missed = cycles whose
+compute exceeded the 4 ms period, and, separately, feedback packets superseded unread
+(the controller read two at once: scheduling of either process on a shared machine);
+robot-side overruns; then an offline breakdown of one cycle's stages with the compiled
+policy path vs the numpy reference path, as ratios. Targets (issue 5): 0 misses at 4 ms,
+p99 compute <= 0.5 ms. Figures are printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _timing import time_call, us  # noqa: E402
+
+import es_impedance as es  # noqa: E402
+from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.egm.admittance import VirtualArm  # noqa: E402
+from es_impedance.egm.control import ImpedanceLoop, try_realtime  # noqa: E402
+from es_impedance.egm.loopback import spawn_loopback_process  # noqa: E402
+from es_impedance.egm.safety import SafetyConfig  # noqa: E402
+from es_impedance.egm.session import EGMSession  # noqa: E402
+from es_impedance.egm.wire import decode_robot_message, encode_robot_message  # noqa: E402
+
+GOALS = np.array([[0.03, 0.04, -0.05], [-0.03, 0.06, 0.0], [0.04, -0.03, -0.04], [0.0, 0.0, 0.0]])
+
+
+def policy(path):
+    if path:
+        return es.load_policy(path)
+    return es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0)
+
+
+def live_run(ctrl, seconds: float, lag: float, realtime: int | None = None) -> dict:
+    arm = ctrl.robot
+    p0, R0 = arm.forward_kinematics(arm.q_home)
+    with EGMSession(0, host="127.0.0.1") as session:
+        proc = spawn_loopback_process(session.port, seconds + 10.0, lag=lag)
+        rt = None
+        if realtime is not None:
+            rt = try_realtime(realtime)
+            if rt is None:
+                rt = try_realtime(realtime, proc.pid)
+        try:
+            loop = ImpedanceLoop(ctrl, session, safety=SafetyConfig(start_timeout=10.0))
+            loop.start(q_expected=arm.q_home)
+            t0 = time.monotonic()
+            state = {"goal": -1}
+
+            def move_goal(lp):
+                k = int((time.monotonic() - t0) // 3.0) % len(GOALS)
+                if k != state["goal"]:
+                    lp.controller.set_goal(p0 + GOALS[k], R0)
+                    state["goal"] = k
+
+            res = loop.run(duration=seconds, on_cycle=move_goal)
+        finally:
+            proc.terminate()
+            out, _ = proc.communicate(timeout=10)
+            proc.stderr_file.close()
+    robot = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
+    summary = loop.stats.summary(loop.period)
+    summary.update(
+        reason=res.reason,
+        holds=len(loop.log.of_kind("hold")),
+        rejected=dict(session.rejected),
+        robot_overruns=robot.get("overruns"),
+        robot_cycles=robot.get("cycles"),
+        realtime="off" if realtime is None else ("on" if rt is None else f"failed ({rt})"),
+    )
+    return summary
+
+
+def breakdown(ctrl, repeats: int) -> dict:
+    """Offline per-stage timing of one cycle, compiled vs numpy reference policy path."""
+    arm = ctrl.robot
+    p, R = arm.forward_kinematics(arm.q_home)
+    buf = encode_robot_message(seqno=1, tm=4, q=arm.q_home, pose=(p, R), planned_q=arm.q_home, clock=time.time())
+    safety = SafetyConfig().resolved(arm)
+    va = VirtualArm(ctrl, safety)
+    va.reset(arm.q_home + 0.05)
+    ref = VirtualArm(ctrl, safety)
+    ref.reset(arm.q_home + 0.05)
+    ref.controller = type("Ref", (), {"torque": ctrl.torque_reference})()
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    with EGMSession(0, host="127.0.0.1") as s:
+        s._robot_addr = rx.getsockname()
+        q = arm.q_home
+        out = {
+            "decode EgmRobot (parse + SI)": time_call(lambda: decode_robot_message(buf), repeats),
+            "virtual step (compiled policy)": time_call(lambda: (va.reset(arm.q_home + 0.05), va.step(None)), repeats),
+            "virtual step (numpy reference)": time_call(lambda: (ref.reset(arm.q_home + 0.05), ref.step(None)), repeats),
+            "send EgmSensor (library)": time_call(lambda: s.send_reference(q, q), repeats),
+        }
+    rx.close()
+    return out
+
+
+def warm_cycle(ctrl, n: int) -> dict:
+    """The whole cycle (receive, parse, checks, virtual model, send) in a tight loop: a
+    local socket feeds the next packet right after each answer, so nothing waits and the
+    caches stay warm. The difference to the live median is the price of sleeping between
+    packets on this machine (caches, other processes), not code."""
+    import threading
+
+    arm = ctrl.robot
+    p, R = arm.forward_kinematics(arm.q_home)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    seq = [0]
+    with EGMSession(0, host="127.0.0.1") as s:
+        def send():
+            seq[0] += 1
+            tx.sendto(encode_robot_message(seqno=seq[0], tm=4 * seq[0], q=arm.q_home, pose=(p, R),
+                                           clock=time.time()), ("127.0.0.1", s.port))
+
+        def feeder():
+            for _ in range(12):
+                send()
+                time.sleep(0.004)
+
+        loop = ImpedanceLoop(ctrl, s)
+        th = threading.Thread(target=feeder)
+        th.start()
+        loop.start()
+        th.join()
+        while s.receive(0.01) is not None:
+            pass
+        loop.stats.compute.clear()
+        loop.stats.receive.clear()
+        for _ in range(n):
+            send()
+            loop.step()
+            tx.recvfrom(65536)
+        out = loop.stats.summary(loop.period)
+    tx.close()
+    return out
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--lag", type=float, default=0.012, help="loopback EGM lag (s)")
+    ap.add_argument("--policy", default=None, help="checkpoint (default: a fixed-seed ESPolicy)")
+    ap.add_argument("--repeats", type=int, default=3000)
+    ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
+                    help="SCHED_FIFO priority for the controller and the loopback robot (needs privileges)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    arm = es.load_robot("yumi_right")
+    ctrl = CartesianESController(arm, policy(args.policy))
+    ctrl.torque(arm.q_home, np.zeros(7))
+    period = 0.004
+    print(f"EGM admittance loop, {args.seconds:.0f} s at 250 Hz against the loopback robot (separate process), "
+          f"lag {1e3 * args.lag:.0f} ms; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    live = live_run(ctrl, args.seconds, args.lag, args.realtime)
+    print(f"real-time priority: {live['realtime']}")
+    print(f"cycles {live['cycles']}  (robot sent {live['robot_cycles']} cycles, robot overruns {live['robot_overruns']})")
+    print(f"compute per cycle: median {us(live['median'])}   p99 {us(live['p99'])}   max {us(live['max'])}")
+    print(f"  of which receive + parse: median {us(live['receive_median'])}   p99 {us(live['receive_p99'])}")
+    print(f"  p99 / period = {live['p99'] / period:.3f}   median / period = {live['median'] / period:.3f}   "
+          f"(target p99 <= 0.5 ms: {'met' if live['p99'] <= 5e-4 else 'NOT met'})")
+    print(f"deadlines missed (compute > 4 ms): {live['over_period']} of {live['cycles']} "
+          f"= {100 * live['over_period'] / max(1, live['cycles']):.3f} %")
+    print(f"feedback packets superseded unread: {live['skipped_packets']} ({100 * live['skipped_fraction']:.2f} %); "
+          f"watchdog holds {live['holds']}; rejected {live['rejected']}")
+    stages = breakdown(ctrl, args.repeats)
+    print("one cycle, offline (median / p99):")
+    for name, t in stages.items():
+        print(f"  {name:<34} {us(t['median'])}  {us(t['p99'])}")
+    c, r = stages["virtual step (compiled policy)"], stages["virtual step (numpy reference)"]
+    print(f"  reference / compiled virtual step: {r['median'] / c['median']:.2f}x")
+    total = sum(t["median"] for k, t in stages.items() if "reference" not in k)
+    print(f"  stage sum {us(total)} = {total / period:.3f} of the 4 ms period")
+    warm = warm_cycle(ctrl, args.repeats)
+    print(f"whole cycle, warm tight loop: median {us(warm['median'])}   p99 {us(warm['p99'])}   "
+          f"(live median / warm median = {live['median'] / warm['median']:.2f}x)")
+    result = {"live": live, "stages": stages, "warm_cycle": warm}
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=1)
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""ABB Externally Guided Motion (EGM) for the Cartesian ES controller on a YuMi arm.
+
+    from es_impedance.egm import EGMSession, ImpedanceLoop, SafetyConfig
+    from es_impedance.cartesian import CartesianESController
+
+    ctrl = CartesianESController(robot, policy, goal=(p_goal, R_goal))
+    with EGMSession(6512, host="0.0.0.0") as egm:            # the right arm's port
+        loop = ImpedanceLoop(ctrl, egm, mode="admittance", safety=SafetyConfig())
+        loop.start(q_expected=robot.q_home)                   # refuses when unsafe
+        result = loop.run()                                   # until Ctrl-C
+        loop.log.events                                       # every safety event
+
+Modules: :mod:`.wire` (SI <-> degrees / mm and YuMi's joint layout, the one conversion
+point), :mod:`.session` (the EGM session over abb-robot-client), :mod:`.admittance` (the
+virtual model), :mod:`.safety` (watchdog, limits, event log), :mod:`.control` (the loop,
+admittance and torque modes), :mod:`.sim` (MuJoCo arm with an ABB-like inner loop and a
+torque interface), :mod:`.loopback` (a simulated robot speaking EGM on 127.0.0.1),
+:mod:`.app` (the ``es-impedance yumi`` command).
+
+Needs the optional dependency abb-robot-client: ``pip install 'es_impedance[egm]'``.
+"""
+
+from __future__ import annotations
+
+_EXPORTS = {
+    "EGMError": "errors", "WireError": "errors", "StartRefused": "errors", "UnsupportedCommand": "errors",
+    "JointLayout": "wire", "YUMI_LAYOUT": "wire", "YUMI_JOINTS7_LAYOUT": "wire", "Feedback": "wire",
+    "angles_to_wire": "wire", "angles_from_wire": "wire",
+    "EGMSession": "session",
+    "VirtualArm": "admittance", "VirtualModelConfig": "admittance",
+    "SafetyConfig": "safety", "SafetyEvent": "safety", "SafetyLog": "safety", "Watchdog": "safety",
+    "ImpedanceLoop": "control", "RunResult": "control", "CycleStats": "control", "try_realtime": "control",
+    "SimulatedArm": "sim", "Box": "sim", "table": "sim", "MuJoCoTorqueTransport": "sim",
+    "MuJoCoEGMTransport": "sim",
+    "LoopbackRobot": "loopback", "spawn_loopback_process": "loopback",
+}
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        import importlib
+
+        module = importlib.import_module(f".{_EXPORTS[name]}", __name__)
+        return getattr(module, name)
+    raise AttributeError(f"module 'es_impedance.egm' has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)

@@ -1,0 +1,215 @@
+"""``es-impedance yumi`` / ``examples/yumi/run_egm.py``: the Cartesian ES controller on a
+YuMi arm over EGM (admittance mode), or against the loopback robot.
+
+    es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --bind 0.0.0.0
+    es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --loopback
+
+It certifies the policy first (``python -m verify CHECKPOINT --robot yumi_ARM --rate R``:
+the policy's checks and the Cartesian controller's on our arm model, at the virtual
+model's integration rate) and refuses to start when the certificate fails, unless
+``--force``. Exit codes: 0 clean stop (duration or Ctrl-C),
+2 bad input, 3 certificate failed, 4 start refused, 5 safety stop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import subprocess
+import sys
+import time
+
+DEFAULT_PORTS = {"left": 6511, "right": 6512}
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    ap.add_argument("--policy", required=True, help="policy checkpoint (.safetensors, dim 3)")
+    ap.add_argument("--arm", choices=("right", "left"), default="right")
+    ap.add_argument("--robot-port", type=int, default=None,
+                    help="UDP port the robot sends EGM feedback to (default 6512 right, 6511 left; 0: any free port)")
+    ap.add_argument("--bind", default="0.0.0.0",
+                    help="interface to listen on (the PC's address on the robot network; --loopback uses 127.0.0.1)")
+    ap.add_argument("--robot-ip", default=None, help="accept feedback only from this address")
+    ap.add_argument("--loopback", action="store_true", help="run against a simulated robot on 127.0.0.1")
+    ap.add_argument("--loopback-lag", type=float, default=0.012, help="simulated EGM lag (s)")
+    ap.add_argument("--loopback-table", type=float, default=None, help="add a table with its top at this height (m)")
+    ap.add_argument("--loopback-table-stiffness", type=float, default=None,
+                    help="make the table a compliant surface of this contact stiffness (MuJoCo solref)")
+    ap.add_argument("--loopback-force-sensor", action="store_true", help="simulate a wrist force/torque sensor")
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal tool position (m, base frame)")
+    group.add_argument("--goal-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), default=(0.0, 0.05, -0.05),
+                       help="goal relative to the home tool position (m; default 0 0.05 -0.05)")
+    ap.add_argument("--seconds", type=float, default=None,
+                    help="run time (s; default: until Ctrl-C, or 8 s with --loopback)")
+    ap.add_argument("--force", action="store_true", help="start even when the policy's certificate fails")
+    ap.add_argument("--certify-budget", choices=("quick", "default", "thorough"), default="default")
+    ap.add_argument("--layout", choices=("yumi", "yumi_joints7"), default="yumi",
+                    help="joint layout on the wire (default: j7 as externalJoints[0])")
+    ap.add_argument("--start-tolerance-deg", type=float, default=2.0,
+                    help="the robot must start within this of the home posture (deg)")
+    ap.add_argument("--max-speed-fraction", type=float, default=0.5, help="reference speed limit / joint speed limits")
+    ap.add_argument("--max-acceleration", type=float, default=10.0, help="reference acceleration limit (rad/s^2)")
+    ap.add_argument("--tracking-limit-deg", type=float, default=5.7, help="reference kept this close to the robot (deg)")
+    ap.add_argument("--hold-after-ms", type=float, default=8.0, help="feedback this late -> hold (ms)")
+    ap.add_argument("--stop-after-s", type=float, default=1.0, help="feedback this late -> stop streaming (s)")
+    ap.add_argument("--virtual-damping", type=float, default=None,
+                    help="joint damping of the virtual model (N m s/rad; default the arm model's own)")
+    ap.add_argument("--added-inertia", type=float, default=0.0,
+                    help="inertia added to each joint of the virtual model (kg m^2): calmer contact")
+    ap.add_argument("--wrench-frame", choices=("base", "tool"), default="base", help="frame of EGM measuredForce")
+    ap.add_argument("--no-wrench", action="store_true", help="ignore measuredForce even when the robot sends it")
+    ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
+                    help="run the control loop with the SCHED_FIFO real-time policy at this priority (Linux)")
+    ap.add_argument("--events-json", default=None, help="write the safety events and timing summary here")
+    ap.add_argument("--log-level", default="INFO")
+    return ap
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
+
+
+def _certify(checkpoint: str, arm: str, budget: str, rate: float, force: bool) -> bool:
+    """The certificate gate: ``python -m verify CHECKPOINT --budget B --robot yumi_ARM
+    --rate R`` (the policy's checks and the controller's on our arm model at the virtual
+    model's integration rate), run as its own process, so that es_impedance never imports
+    the verification layer (see DESIGN: data flows one way). Its exit status decides:
+    0 passed, anything else refuses unless ``force``."""
+    cmd = [sys.executable, "-m", "verify", str(checkpoint), "--budget", budget, "--robot", f"yumi_{arm}",
+           "--rate", f"{rate:g}"]
+    t0 = time.perf_counter()
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        code, report = done.returncode, (done.stdout + done.stderr).strip()
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        code, report = 2, f"could not run the verifier: {exc}"
+    took = time.perf_counter() - t0
+    if code == 0:
+        print(f"certificate: ok ({budget} budget, policy and controller at {rate:g} Hz, {took:.1f} s)")
+        return True
+    print(report, file=sys.stderr)
+    print(f"certificate: FAILED (python -m verify exit status {code}, {budget} budget, {took:.1f} s)", file=sys.stderr)
+    if force:
+        print("--force given: starting anyway; the stability guarantee does NOT hold for this policy", file=sys.stderr)
+        return True
+    return False
+
+
+def run(args) -> int:
+    import numpy as np
+
+    import es_impedance as es
+    from es_impedance.cartesian import CartesianESController
+
+    from .admittance import VirtualModelConfig
+    from .control import ImpedanceLoop, try_realtime
+    from .errors import StartRefused
+    from .safety import SafetyConfig
+    from .session import EGMSession
+    from .wire import layout_from_name
+
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    policy = es.load_policy(args.policy)
+    if getattr(policy, "dim", None) != 3:
+        print(f"error: the policy must be translational (dim 3), got dim {policy.dim}", file=sys.stderr)
+        return 2
+    virtual = VirtualModelConfig(damping=args.virtual_damping, added_inertia=args.added_inertia,
+                                 wrench_frame=args.wrench_frame, use_wrench=not args.no_wrench)
+    rate = virtual.substeps / SafetyConfig().period  # the controller runs at every substep
+    if not _certify(args.policy, args.arm, args.certify_budget, rate, args.force):
+        print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
+        return 3
+    robot = es.load_robot(f"yumi_{args.arm}")
+    p_home, R_home = robot.forward_kinematics(robot.q_home)
+    goal = np.asarray(args.goal, dtype=np.float64) if args.goal else p_home + np.asarray(args.goal_offset)
+    # the law exactly as `python -m verify --robot` certifies it (joint limits are the
+    # virtual model's inelastic stop, see SafetyConfig.joint_margin)
+    controller = CartesianESController(robot, policy, goal=(goal, R_home))
+    safety = SafetyConfig(
+        hold_after=args.hold_after_ms / 1000.0,
+        stop_after=args.stop_after_s,
+        max_speed=args.max_speed_fraction * np.asarray(robot.velocity_limit),
+        max_acceleration=args.max_acceleration,
+        tracking_limit=np.radians(args.tracking_limit_deg),
+        start_tolerance=np.radians(args.start_tolerance_deg),
+    )
+    port = DEFAULT_PORTS[args.arm] if args.robot_port is None else args.robot_port
+    host = "127.0.0.1" if args.loopback else args.bind
+    seconds = args.seconds if args.seconds is not None else (8.0 if args.loopback else None)
+    proc = None
+    with EGMSession(port, host=host, layout=layout_from_name(args.layout), robot_ip=args.robot_ip) as session:
+        print(f"EGM session on {session.host}:{session.port} ({args.arm} arm, layout {args.layout}); "
+              f"goal {np.round(goal, 4).tolist()} m")
+        if args.loopback:
+            from .loopback import spawn_loopback_process
+
+            proc = spawn_loopback_process(
+                session.port, (seconds or 600.0) + 5.0, arm=args.arm, lag=args.loopback_lag,
+                table_top=args.loopback_table, table_stiffness=args.loopback_table_stiffness,
+                force_sensor=args.loopback_force_sensor,
+            )
+        loop = ImpedanceLoop(controller, session, mode="admittance", safety=safety, virtual=virtual)
+        try:
+            try:
+                loop.start(q_expected=robot.q_home)
+            except StartRefused as exc:
+                print(f"start refused ({exc.reason}): {exc}", file=sys.stderr)
+                return 4
+            except KeyboardInterrupt:
+                print("interrupted before streaming started", file=sys.stderr)
+                return 0
+            if args.realtime is not None:
+                why = try_realtime(args.realtime)
+                print("real-time priority " + ("set" if why is None else f"not set ({why})"))
+            print("streaming (Ctrl-C stops cleanly)", flush=True)
+            result = loop.run(duration=seconds)
+        finally:
+            if proc is not None:
+                early = proc.poll() is not None
+                proc.terminate()
+                try:
+                    proc.communicate(timeout=5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.communicate()
+                if early:  # the loopback robot died on its own: show why
+                    proc.stderr_file.seek(0)
+                    print("loopback robot exited early:\n" + proc.stderr_file.read()[-2000:], file=sys.stderr)
+                proc.stderr_file.close()
+    kinds: dict[str, int] = {}
+    for ev in result.events:
+        kinds[ev["kind"]] = kinds.get(ev["kind"], 0) + 1
+    st = result.stats
+    print(f"stopped: {result.reason} after {result.cycles} cycles ({result.duration:.2f} s)")
+    if st.get("cycles"):
+        print(f"compute per cycle: median {st['median'] * 1e3:.3f} ms, p99 {st['p99'] * 1e3:.3f} ms, "
+              f"max {st['max'] * 1e3:.3f} ms; compute > period in {100 * st['missed_fraction']:.2f} % of cycles; "
+              f"feedback packets superseded unread {100 * st['skipped_fraction']:.2f} %")
+    print(f"safety events: {kinds}")
+    fb = loop.last_feedback
+    if fb is not None:
+        p, _ = robot.forward_kinematics(fb.q)
+        print(f"tool distance to goal (measured joints): {1e3 * np.linalg.norm(p - goal):.2f} mm")
+    if args.events_json:
+        with open(args.events_json, "w") as fh:
+            json.dump({"reason": result.reason, "cycles": result.cycles, "stats": st, "events": result.events}, fh,
+                      indent=1)
+    return 0 if result.clean else 5
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from ..exceptions import ESImpedanceError
+
+    try:
+        return run(args)
+    except (ESImpedanceError, ValueError, OSError) as exc:
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

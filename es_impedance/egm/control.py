@@ -1,0 +1,500 @@
+"""One control loop for both interfaces: admittance (EGM: stream a virtual model's joint
+references) and torque (a torque interface or the MuJoCo simulation).
+
+    loop = ImpedanceLoop(controller, transport, mode="admittance")   # or mode="torque"
+    loop.start(q_expected=robot.q_home)      # raises StartRefused
+    result = loop.run(duration=10.0)         # or until Ctrl-C / request_stop()
+    loop.log.events                          # every safety event
+
+Each cycle (driven by the robot's feedback):
+
+    receive -> watchdog -> checks -> controller -> (admittance: integrate the virtual
+    model, limits, tracking clamp) -> send
+
+Both modes evaluate the same :class:`~es_impedance.cartesian.CartesianESController`; the
+mode only decides at which state (virtual or measured) and what is sent (references or
+torque). A transport is any object with ``receive(timeout) -> Feedback | None``,
+``send_reference(q, qd)`` and/or ``send_torque(tau)``, ``close()`` and optionally
+``clock()`` (default :func:`time.monotonic`): :class:`~es_impedance.egm.session.EGMSession`,
+:class:`~es_impedance.egm.sim.MuJoCoTorqueTransport`,
+:class:`~es_impedance.egm.sim.MuJoCoEGMTransport`.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..exceptions import ESImpedanceError, InvalidInputError
+from .admittance import StepFlags, VirtualArm, VirtualModelConfig
+from .errors import StartRefused
+from .safety import SafetyConfig, SafetyLog, Watchdog
+from .wire import Feedback, angles_to_wire, wrench_from_wire
+
+__all__ = ["ImpedanceLoop", "RunResult", "CycleStats", "try_realtime"]
+
+
+def try_realtime(priority: int = 80, pid: int = 0) -> str | None:
+    """Give process ``pid`` (0: this one) the SCHED_FIFO real-time policy at ``priority``.
+    Returns None on success or the reason it was not possible (needs privileges, Linux)."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (AttributeError, OSError, ValueError) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+_LIMIT_KINDS = ("speed", "acceleration", "joint", "tracking")
+_SAFETY_STOPS = frozenset({"feedback_lost", "robot_stopped", "feedback_limit", "controller_error"})
+_LIMIT_EVENT = {"speed": "speed_limit", "acceleration": "acceleration_limit", "joint": "joint_limit",
+                "tracking": "tracking_limit"}
+
+
+@dataclass
+class CycleStats:
+    """Per-cycle compute times (s): from the feedback packet being readable to the
+    command being sent (receive + parse, model update, policy, integration, send)."""
+
+    compute: list = field(default_factory=list)
+    receive: list = field(default_factory=list)  # the receive + parse part of compute
+    skipped: int = 0  # feedback packets superseded unread (two or more waiting at once)
+
+    def summary(self, period: float) -> dict:
+        c = np.asarray(self.compute, dtype=np.float64)
+        if c.size == 0:
+            return {"cycles": 0}
+        missed = int(np.count_nonzero(c > period))
+        r = np.asarray(self.receive, dtype=np.float64)
+        return {
+            "cycles": int(c.size),
+            "median": float(np.median(c)),
+            "p99": float(np.percentile(c, 99)),
+            "receive_median": float(np.median(r)) if r.size else None,
+            "receive_p99": float(np.percentile(r, 99)) if r.size else None,
+            "max": float(c.max()),
+            "over_period": missed,
+            "missed_fraction": missed / c.size,  # compute longer than the period
+            "skipped_packets": int(self.skipped),
+            "skipped_fraction": int(self.skipped) / (c.size + int(self.skipped)),
+        }
+
+
+@dataclass
+class RunResult:
+    """Why and how a run ended. reason: "duration", "cycles", "interrupt", "requested"
+    (or the reason given to request_stop) for a clean stop; "feedback_lost",
+    "robot_stopped", "feedback_limit", "controller_error" for a safety stop."""
+
+    reason: str
+    cycles: int
+    duration: float
+    clean: bool  # stopped by request/limit of the run, not by a safety stop
+    stats: dict
+    events: list
+
+
+class ImpedanceLoop:
+    """The Cartesian ES controller on a robot, in admittance or torque mode.
+
+    Args:
+        controller: :class:`~es_impedance.cartesian.CartesianESController`.
+        transport: see module docstring.
+        mode: "admittance" (references from the virtual model; EGM) or "torque".
+        safety: :class:`SafetyConfig` (watchdog, limits, start checks).
+        virtual: :class:`VirtualModelConfig` (admittance mode).
+        log: a :class:`SafetyLog` to append to (default a new one).
+        hold_damping: torque mode's hold: tau = g(q) - hold_damping qd (N m s/rad).
+    """
+
+    def __init__(
+        self,
+        controller,
+        transport,
+        *,
+        mode: str = "admittance",
+        safety: SafetyConfig | None = None,
+        virtual: VirtualModelConfig | None = None,
+        log: SafetyLog | None = None,
+        hold_damping: float = 2.0,
+    ) -> None:
+        if mode not in ("admittance", "torque"):
+            raise InvalidInputError(f"mode: expected 'admittance' or 'torque', got {mode!r}")
+        self.controller = controller
+        self.robot = controller.robot
+        self.transport = transport
+        self.mode = mode
+        self.config = SafetyConfig() if safety is None else safety
+        if not isinstance(self.config, SafetyConfig):
+            raise InvalidInputError(f"safety: expected a SafetyConfig, got {type(self.config).__name__}")
+        self.safety = self.config.resolved(self.robot)
+        self.period = self.safety.period
+        self.log = SafetyLog() if log is None else log
+        self.clock = getattr(transport, "clock", None) or time.monotonic
+        self.virtual = VirtualArm(controller, self.safety, virtual) if mode == "admittance" else None
+        self.hold_damping = float(hold_damping)
+        self.watchdog = Watchdog(self.safety.hold_after, self.safety.stop_after)
+        self.stats = CycleStats()
+        self.started = False
+        self.cycles = 0
+        self.last_feedback: Feedback | None = None
+        self.last_command: tuple | None = None  # (q_ref, qd_ref) or (tau,)
+        self._active = {k: 0 for k in _LIMIT_KINDS}
+        self._stop_request: str | None = None
+        self._sigint_prev = None
+        self._grace = False
+        self._rejections: dict[str, int] = {}
+        if hasattr(transport, "on_reject") and getattr(transport, "on_reject") is None:
+            transport.on_reject = self._on_reject
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run every compiled or lazily initialised piece once (the policy kernel loads in
+        ~0.3 s on first use), so that the first streamed cycle is not late."""
+        q0 = np.array(self.robot.q_home, dtype=np.float64)
+        self.controller.torque(q0, np.zeros(self.robot.nq))
+        if self.virtual is not None:
+            self.virtual.reset(q0, np.full(self.robot.nq, 1e-3))
+            self.virtual.step(np.zeros(6))
+            self.virtual.step(np.full(6, 1e-6))
+            self.virtual.brake()
+            self.virtual.clamp_to(q0 + 1.0)
+            self.virtual.storage()
+            self.virtual.reset(q0)
+        angles_to_wire(q0)
+
+    # ------------------------------------------------------------------ events
+    def _on_reject(self, reason: str, message: str) -> None:
+        # every rejection is counted (transport.rejected); the log gets the first 20 of
+        # each reason and then every 1000th, so that a flood of bad packets cannot stall the loop
+        n = self._rejections.get(reason, 0) + 1
+        self._rejections[reason] = n
+        if n <= 20 or n % 1000 == 0:
+            self.log.record(self.clock(), "packet_rejected", f"feedback packet rejected ({reason}, #{n}): {message}",
+                            reason=reason, count=n)
+
+    def request_stop(self, reason: str = "requested") -> None:
+        """Ask the loop to stop cleanly at its next cycle (thread-safe); ``reason`` ends
+        up in the RunResult and the log."""
+        if reason in _SAFETY_STOPS:
+            raise InvalidInputError(f"reason: {reason!r} is reserved for safety stops")
+        self._stop_request = reason
+
+    def _limit_flags(self, t: float, flags: StepFlags) -> None:
+        for k in _LIMIT_KINDS:
+            on = getattr(flags, k)
+            n = self._active[k]
+            if on and n == 0:
+                self.log.record(t, _LIMIT_EVENT[k], f"{k} limit active", q=self.virtual.q, v=self.virtual.v)
+            elif not on and n > 0:
+                self.log.record(t, "limit_cleared", f"{k} limit released after {n} cycles", limit=k, cycles=n)
+            self._active[k] = n + 1 if on else 0
+
+    # ------------------------------------------------------------------ start
+    def _refuse(self, reason: str, message: str, **details) -> None:
+        self.log.record(self.clock(), "start_refused", message, reason=reason, **details)
+        raise StartRefused(reason, message, details)
+
+    def start(self, q_expected=None) -> Feedback:
+        """Check the robot and initialise the virtual model from it.
+
+        Waits for ``start_samples`` consecutive valid feedback packets (at most
+        ``start_max_gap`` apart, within ``start_timeout``) and refuses
+        (:class:`StartRefused`, logged) when: no or stale feedback; motors off, RAPID
+        stopped or EGM not running; joints outside (or within ``joint_margin`` of) a
+        limit; the robot moving; or, when ``q_expected`` (rad) is given, the robot
+        farther than ``start_tolerance`` from it (wrong arm, layout, calibration or
+        start pose). Returns the last feedback."""
+        s = self.safety
+        if q_expected is not None:
+            q_expected = self.robot.check_q(q_expected, "q_expected")
+        if hasattr(self.transport, "reset_sequence"):
+            self.transport.reset_sequence()
+        t0 = self.clock()
+        samples: list[Feedback] = []
+        stale = []  # (gap s, tm repeated) of every broken run of samples
+        while len(samples) < s.start_samples:
+            remaining = s.start_timeout - (self.clock() - t0)
+            if remaining <= 0:
+                break
+            fb = self.transport.receive(timeout=min(remaining, s.start_max_gap * 1.5 + 0.05))
+            if fb is None:
+                if samples and self.clock() - samples[-1].received > s.start_max_gap:
+                    stale.append(self.clock() - samples[-1].received)
+                    samples = []
+                continue
+            if samples and fb.received - samples[-1].received > s.start_max_gap:
+                stale.append(fb.received - samples[-1].received)
+                samples = []
+            elif samples and fb.tm is not None and samples[-1].tm is not None and fb.tm == samples[-1].tm:
+                stale.append(0.0)
+                samples = []
+            samples.append(fb)
+        if len(samples) < s.start_samples:
+            if stale:
+                self._refuse(
+                    "stale_feedback",
+                    f"stale feedback: no {s.start_samples} consecutive packets at most "
+                    f"{1e3 * s.start_max_gap:.1f} ms apart with advancing robot time within {s.start_timeout} s "
+                    f"(largest gap {1e3 * max(stale):.1f} ms)",
+                    gaps=stale[:20],
+                )
+            self._refuse(
+                "no_feedback",
+                f"no feedback: {len(samples)} of {s.start_samples} valid packets within {s.start_timeout} s",
+                received=len(samples),
+            )
+        fb = samples[-1]
+        if fb.motors_on is False:
+            self._refuse("motors_off", "robot motors are off")
+        if fb.rapid_running is False:
+            self._refuse("rapid_stopped", "RAPID execution is stopped")
+        if fb.mci_state in ("stopped", "error"):
+            self._refuse("egm_not_running", f"EGM motion state is {fb.mci_state}")
+        q = fb.q
+        if np.any(q < s.lower) or np.any(q > s.upper):
+            i = int(np.argmax(np.maximum(s.lower - q, q - s.upper)))
+            self._refuse(
+                "near_joint_limit",
+                f"joint {self.robot.joint_names[i]} at {q[i]:.4f} rad is within {s.joint_margin} rad of its "
+                f"limits [{s.hard_lower[i]:.4f}, {s.hard_upper[i]:.4f}]",
+                q=q,
+            )
+        dt = samples[-1].received - samples[0].received
+        if fb.qdot is not None:
+            speed = float(np.max(np.abs(fb.qdot)))
+        else:
+            speed = float(np.max(np.abs(samples[-1].q - samples[0].q))) / max(dt, 1e-9)
+        if speed > s.start_max_speed:
+            self._refuse("robot_moving", f"robot moving at {speed:.4f} rad/s (at most {s.start_max_speed})",
+                         speed=speed)
+        if q_expected is not None:
+            err = np.abs(q - q_expected)
+            if err.max() > s.start_tolerance:
+                i = int(np.argmax(err))
+                self._refuse(
+                    "far_from_model",
+                    f"robot far from the virtual model's start: joint {self.robot.joint_names[i]} differs by "
+                    f"{err[i]:.4f} rad (at most {s.start_tolerance} rad); max error {np.degrees(err.max()):.2f} deg",
+                    error=err, q=q, q_expected=q_expected,
+                )
+        if self.virtual is not None:
+            self.virtual.reset(q)
+        self.watchdog = Watchdog(s.hold_after, s.stop_after)
+        self.watchdog.feed(fb.received)
+        self.last_feedback = fb
+        self.started = True
+        self._grace = True
+        self.log.record(self.clock(), "started", f"started in {self.mode} mode at q = {np.round(q, 4).tolist()}",
+                        q=q, mode=self.mode)
+        return fb
+
+    # ------------------------------------------------------------------ one cycle
+    def _check_feedback(self, fb: Feedback) -> str | None:
+        s = self.safety
+        tol = s.feedback_limit_tolerance
+        if np.any(fb.q < s.hard_lower - tol) or np.any(fb.q > s.hard_upper + tol):
+            self.log.record(fb.received, "feedback_limit", "measured joints beyond a hard limit", q=fb.q)
+            return "feedback_limit"
+        if fb.motors_on is False or fb.rapid_running is False or fb.mci_state in ("stopped", "error"):
+            self.log.record(fb.received, "robot_state",
+                            f"robot left EGM (motors_on={fb.motors_on}, rapid_running={fb.rapid_running}, "
+                            f"mci_state={fb.mci_state})")
+            return "robot_stopped"
+        return None
+
+    def _wrench(self, fb: Feedback) -> np.ndarray | None:
+        cfg = self.virtual.config
+        if not cfg.use_wrench or fb.force is None:
+            return None
+        R = None
+        if cfg.wrench_frame == "tool":
+            R = fb.pose[1] if fb.pose is not None else self.robot.forward_kinematics(fb.q)[1]
+        return self.virtual.filter_wrench(wrench_from_wire(fb.force, cfg.wrench_frame, R))
+
+    def _command(self, fb: Feedback) -> None:
+        t = fb.received
+        if self.mode == "admittance":
+            va = self.virtual
+            flags = va.step(self._wrench(fb))
+            flags.tracking = va.clamp_to(fb.q)
+            self._limit_flags(t, flags)
+            q_ref, qd_ref = va.q.copy(), va.v.copy()
+            self.last_command = (q_ref, qd_ref)
+            ok = self.transport.send_reference(q_ref, qd_ref)
+        else:
+            if fb.qdot is None:
+                raise InvalidInputError("feedback: torque mode needs joint speeds (qdot); EGM reports none")
+            tau = self.controller.torque(fb.q, fb.qdot)
+            self._torque_checks(t, fb)
+            self.last_command = (tau,)
+            ok = self.transport.send_torque(tau)
+        if not ok:
+            self.log.record(t, "send_failed", "command could not be sent")
+
+    def _torque_checks(self, t, fb):
+        s = self.safety
+        flags = StepFlags(
+            speed=bool(np.any(np.abs(fb.qdot) > s.max_speed)),
+            joint=bool(np.any(fb.q < s.lower) or np.any(fb.q > s.upper)),
+        )
+        for k in ("speed", "joint"):
+            on, n = getattr(flags, k), self._active[k]
+            if on and n == 0:
+                self.log.record(t, _LIMIT_EVENT[k], f"measured {k} beyond its limit (torque mode): stopping",
+                                q=fb.q, qdot=fb.qdot)
+            self._active[k] = n + 1 if on else 0
+        if flags.speed or flags.joint:
+            self._stop_request = self._stop_request or "feedback_limit"
+
+    def _hold_command(self, fb: Feedback | None) -> None:
+        if self.mode == "admittance":
+            self.virtual.brake()
+            measured = fb or self.last_feedback
+            if measured is not None:
+                self.virtual.clamp_to(measured.q)
+            q_ref, qd_ref = self.virtual.q.copy(), self.virtual.v.copy()
+            self.last_command = (q_ref, qd_ref)
+            self.transport.send_reference(q_ref, qd_ref)
+        else:
+            fb = fb or self.last_feedback
+            qd = np.zeros(self.robot.nq) if fb.qdot is None else fb.qdot
+            tau = self.robot.gravity(fb.q) - self.hold_damping * qd
+            self.last_command = (tau,)
+            self.transport.send_torque(tau)
+
+    def _resume_ok(self, fb: Feedback) -> bool:
+        if not self.safety.resume_after_hold:
+            return False
+        if self.mode == "admittance" and self.safety.tracking_limit is not None:
+            return bool(np.all(np.abs(self.virtual.q - fb.q) <= self.safety.tracking_limit))
+        return True
+
+    def step(self) -> str | None:
+        """Run one cycle. Returns None to continue or the reason the loop must stop."""
+        if not self.started:
+            raise InvalidInputError("step: call start() first (it checks the robot and sets the virtual model)")
+        wd = self.watchdog
+        if self._grace:
+            # nothing streamed since start(), so nothing to hold: the watchdog starts now
+            wd.feed(self.clock())
+            self._grace = False
+        timeout = max(0.0, wd.next_deadline() - self.clock())
+        if wd.state == "hold":
+            timeout = min(timeout, self.period)
+        fb = self.transport.receive(timeout=timeout)
+        t_received = time.perf_counter()
+        now = self.clock()
+        if fb is None:
+            prev = wd.state
+            state = wd.check(now)
+            if state == "stopped":
+                self.log.record(now, "stop", f"feedback lost for {1e3 * wd.lateness(now):.0f} ms: stop streaming",
+                                late=wd.lateness(now))
+                return "feedback_lost"
+            if state == "hold":
+                if prev != "hold":
+                    self.log.record(now, "hold", f"feedback {1e3 * wd.lateness(now):.1f} ms late: holding position",
+                                    late=wd.lateness(now))
+                self._hold_command(None)
+            return None
+        wd.feed(fb.received)
+        self.last_feedback = fb
+        self.stats.skipped += max(0, getattr(self.transport, "last_drained", 1) - 1)
+        reason = self._check_feedback(fb)
+        if reason:
+            return reason
+        if wd.state == "hold":
+            if not self._resume_ok(fb):
+                self._hold_command(fb)
+                return None
+            wd.state = "running"
+            self.log.record(now, "resume", "feedback back: resuming")
+        try:
+            self._command(fb)
+        except ESImpedanceError as exc:
+            self.log.record(now, "controller_error", f"{type(exc).__name__}: {exc}")
+            return "controller_error"
+        t_ready = getattr(self.transport, "last_ready", 0.0)
+        if t_ready:
+            self.stats.compute.append(time.perf_counter() - t_ready)
+            self.stats.receive.append(t_received - t_ready)
+        self.cycles += 1
+        return self._stop_request
+
+    # ------------------------------------------------------------------ run
+    def _on_sigint(self, signum, frame) -> None:
+        if self._stop_request == "interrupt":  # a second Ctrl-C aborts the clean stop
+            raise KeyboardInterrupt
+        self._stop_request = "interrupt"
+
+    def _clean_stop(self, reason: str) -> None:
+        """Brake to rest at the acceleration limit, hold for stop_hold_time (answering
+        feedback, or every period while it is late), then go silent. Bounded in time."""
+        if reason == "interrupt":
+            self.log.record(self.clock(), "interrupt", "interrupted (SIGINT): stopping cleanly")
+        t_end = self.clock() + self.safety.stop_hold_time
+        if self.virtual is not None:
+            t_end += float(np.max(np.abs(self.virtual.v) / self.safety.max_acceleration))
+        while self.clock() < t_end:
+            fb = self.transport.receive(timeout=self.period)
+            if fb is not None:
+                self.watchdog.feed(fb.received)
+                self.last_feedback = fb
+            elif self.watchdog.lateness(self.clock()) > self.safety.stop_after:
+                break
+            self._hold_command(fb)
+
+    def run(self, duration: float | None = None, max_cycles: int | None = None, *, handle_sigint: bool = True,
+            freeze_gc: bool = True, on_cycle=None) -> RunResult:
+        """Run until ``duration`` s, ``max_cycles``, Ctrl-C (SIGINT, when called from the
+        main thread and ``handle_sigint``), :meth:`request_stop` or a safety stop.
+
+        A clean stop (duration, cycles, interrupt, request) brakes the reference to rest,
+        holds it for ``stop_hold_time`` and then stops streaming; a safety stop
+        (feedback lost, robot out of EGM, controller error) stops streaming at once
+        (the robot's EGM communication timeout then ends the motion). ``freeze_gc``
+        moves existing objects out of the garbage collector's way for the run (fewer
+        collection pauses). ``on_cycle(loop)``, when given, is called after every cycle
+        (e.g. to move the goal with ``loop.controller.set_goal``); keep it short."""
+        if not self.started:
+            raise InvalidInputError("run: call start() first")
+        installed = False
+        if handle_sigint and threading.current_thread() is threading.main_thread():
+            self._sigint_prev = signal.signal(signal.SIGINT, self._on_sigint)
+            installed = True
+        if freeze_gc:
+            gc.collect()
+            gc.freeze()
+        t0 = self.clock()
+        n0 = self.cycles
+        reason = None
+        try:
+            while reason is None:
+                reason = self.step()
+                if on_cycle is not None and reason is None:
+                    on_cycle(self)
+                if reason is None:
+                    if duration is not None and self.clock() - t0 >= duration:
+                        reason = "duration"
+                    elif max_cycles is not None and self.cycles - n0 >= max_cycles:
+                        reason = "cycles"
+                    elif self._stop_request:
+                        reason = self._stop_request
+            clean = reason not in _SAFETY_STOPS
+            if clean:
+                self._clean_stop(reason)
+            self.log.record(self.clock(), "stop", f"stopped: {reason}", reason=reason, cycles=self.cycles - n0)
+        finally:
+            if freeze_gc:
+                gc.unfreeze()
+            if installed:
+                signal.signal(signal.SIGINT, self._sigint_prev)
+            self._stop_request = None
+        self.started = False
+        return RunResult(reason, self.cycles - n0, self.clock() - t0, clean, self.stats.summary(self.period),
+                         self.log.to_list())

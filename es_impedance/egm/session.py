@@ -1,0 +1,236 @@
+"""An EGM session with one arm: receive EgmRobot feedback, send EgmSensor corrections.
+
+Built on ``abb_robot_client.egm.EGM`` (UDP + the bundled compiled protobuf): the library
+receives and parses the robot's packets and builds and sends the corrections (header
+MSGTYPE_CORRECTION, increasing sequence numbers); this wrapper adds what a controller
+needs around it:
+
+* binding to a chosen interface (the library binds every interface; tests and the
+  loopback robot use 127.0.0.1 only) and an ephemeral port with ``port=0``;
+* the unit and joint-order conversion (:mod:`es_impedance.egm.wire`, SI inside);
+* rejection, without a crash, of undecodable packets, packets missing fields or with the
+  wrong joint counts or non-finite values, packets from another sender than the robot it
+  locked on, and out-of-order or repeated sequence numbers (each rejection counted and
+  reported to ``on_reject``);
+* draining: when several packets wait (the controller was late), the newest valid one
+  is used and the superseded ones are counted as ``skipped``.
+
+The robot opens the session: it sends feedback to (host, port), and corrections go back
+to the address that feedback came from.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections import Counter
+from typing import Callable
+
+import numpy as np
+
+from ..exceptions import InvalidInputError
+from .errors import UnsupportedCommand, WireError
+from .wire import YUMI_LAYOUT, Feedback, JointLayout, SequenceFilter, angles_to_wire, decode_robot_message
+
+__all__ = ["EGMSession"]
+
+
+def _egm_class():
+    from abb_robot_client.egm import EGM
+
+    class _BoundEGM(EGM):
+        """abb_robot_client's EGM bound to one interface instead of all of them.
+
+        EGM.__init__ binds ('', port); this sets up the same state (socket,
+        send_sequence_number, egm_addr, count: abb-robot-client 0.4) on (host, port)."""
+
+        def __init__(self, host: str, port: int) -> None:  # noqa: D401 - see class doc
+            self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                self.socket.bind((host, port))
+            except OSError:
+                self.socket.close()
+                raise
+            self.send_sequence_number = 0
+            self.egm_addr = None
+            self.count = 0
+
+    return _BoundEGM
+
+
+class EGMSession:
+    """One EGM connection (one arm).
+
+    Args:
+        port: UDP port to receive the robot's feedback on (YuMi: commonly 6511 left, 6512
+            right; 0 picks a free ephemeral port, see :attr:`port`).
+        host: interface to bind ("127.0.0.1" by default; a real robot needs the PC's
+            address on the robot network, or "0.0.0.0").
+        layout: joint layout on the wire (default YuMi: j7 as externalJoints[0]).
+        robot_ip: accept feedback only from this IP (default: lock onto the first valid
+            sender's address and port).
+        on_reject: called as on_reject(reason, message) for each rejected packet.
+        decode_planned: also convert the robot's planned joints (Feedback.planned_q).
+        clock: monotonic clock (s) that stamps :attr:`Feedback.received`.
+    """
+
+    def __init__(
+        self,
+        port: int = 6512,
+        *,
+        host: str = "127.0.0.1",
+        layout: JointLayout = YUMI_LAYOUT,
+        robot_ip: str | None = None,
+        on_reject: Callable[[str, str], None] | None = None,
+        decode_planned: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not 0 <= port <= 65535:
+            raise InvalidInputError(f"port: expected an integer in 0..65535, got {port!r}")
+        if not isinstance(layout, JointLayout):
+            raise InvalidInputError(f"layout: expected a JointLayout, got {type(layout).__name__}")
+        self.layout = layout
+        self.robot_ip = robot_ip
+        self.on_reject = on_reject
+        self.decode_planned = bool(decode_planned)
+        self.clock = clock
+        self._egm = _egm_class()(host, int(port))
+        self._sock = self._egm.socket
+        self.host, self.port = self._sock.getsockname()[:2]
+        self._robot_addr: tuple | None = None
+        self._seq = SequenceFilter()
+        self.rejected: Counter = Counter()
+        self.accepted = 0
+        self.skipped = 0
+        self.sent = 0
+        self.send_failed = 0
+        self.last_ready: float = 0.0  # perf_counter when the last accepted packet was readable
+        self.last_drained = 0  # valid packets read by the last receive()
+        self.closed = False
+
+    # ------------------------------------------------------------------ state
+    @property
+    def robot_address(self) -> tuple | None:
+        """(ip, port) the session is locked onto (None before the first valid packet)."""
+        return self._robot_addr
+
+    @property
+    def last_sent_seqno(self) -> int | None:
+        """Sequence number of the last correction sent (the library numbers 1, 3, 5, ...)."""
+        n = self._egm.send_sequence_number
+        return None if n == 0 else n - 1
+
+    def reset_sequence(self) -> None:
+        """Forget the last feedback sequence number (a new EGM motion may restart it)."""
+        self._seq.reset()
+
+    # ------------------------------------------------------------------ receive
+    def _reject(self, reason: str, message: str) -> None:
+        self.rejected[reason] += 1
+        if self.on_reject is not None:
+            self.on_reject(reason, message)
+
+    def _read_one(self) -> tuple[bool, Feedback | None]:
+        """Read one packet if any: (got_packet, valid feedback or None)."""
+        egm = self._egm
+        egm.egm_addr = None
+        try:
+            ok, state = egm.receive_from_robot(0)
+        except Exception as exc:  # undecodable bytes: the library's ParseFromString raises
+            addr = egm.egm_addr
+            egm.egm_addr = self._robot_addr
+            self._reject("undecodable", f"packet from {addr}: {type(exc).__name__}: {exc}")
+            return True, None
+        addr = egm.egm_addr
+        egm.egm_addr = self._robot_addr
+        if not ok:
+            return addr is not None, None
+        if self._robot_addr is not None and addr != self._robot_addr:
+            self._reject("foreign_sender", f"packet from {addr}, locked onto {self._robot_addr}")
+            return True, None
+        if self._robot_addr is None and self.robot_ip is not None and addr[0] != self.robot_ip:
+            self._reject("foreign_sender", f"packet from {addr}, expected robot_ip {self.robot_ip}")
+            return True, None
+        try:
+            fb = decode_robot_message(state.robot_message, self.layout, received=self.clock(),
+                                      planned=self.decode_planned)
+        except WireError as exc:
+            self._reject("malformed", str(exc))
+            return True, None
+        if not self._seq.accept(fb.seqno):
+            self._reject("out_of_order", f"seqno {fb.seqno} not newer than {self._seq.last}")
+            return True, None
+        if self._robot_addr is None:
+            self._robot_addr = addr
+            egm.egm_addr = addr
+        return True, fb
+
+    def receive(self, timeout: float = 0.0) -> Feedback | None:
+        """Wait up to ``timeout`` s for valid feedback; return the newest valid packet
+        (older ones waiting with it are counted in :attr:`skipped`), or None."""
+        if self.closed:
+            return None
+        deadline = time.perf_counter() + max(0.0, float(timeout))
+        while True:
+            remaining = deadline - time.perf_counter()
+            try:
+                ready, _, _ = select.select([self._sock], [], [], max(0.0, remaining))
+            except InterruptedError:  # pragma: no cover - PEP 475 retries select itself
+                ready = []
+            if ready:
+                t_ready = time.perf_counter()
+                newest, n_valid = None, 0
+                for _ in range(1024):  # bounded drain
+                    got, fb = self._read_one()
+                    if not got:
+                        break
+                    if fb is not None:
+                        newest = fb
+                        n_valid += 1
+                if newest is not None:
+                    self.accepted += n_valid
+                    self.skipped += n_valid - 1
+                    self.last_drained = n_valid
+                    self.last_ready = t_ready
+                    return newest
+            if time.perf_counter() >= deadline:
+                return None
+
+    # ------------------------------------------------------------------ send
+    def send_reference(self, q, qdot) -> bool:
+        """Send a joint correction: positions q (rad) and speeds qdot (rad/s), chain order.
+        False when no robot address is known yet or the send failed."""
+        j, e = angles_to_wire(q, self.layout, "q_ref")
+        sj, se = angles_to_wire(qdot, self.layout, "qd_ref")
+        if self._robot_addr is None or self.closed:
+            self.send_failed += 1
+            return False
+        self._egm.egm_addr = self._robot_addr
+        ok = self._egm.send_to_robot(j, sj, e or None, se or None)
+        if ok:
+            self.sent += 1
+        else:
+            self.send_failed += 1
+        return bool(ok)
+
+    def send_torque(self, tau) -> bool:
+        raise UnsupportedCommand(
+            "send_torque: EGM carries joint position and speed references only (no torque); "
+            "run the controller in admittance mode"
+        )
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._egm.close()
+
+    def __enter__(self) -> "EGMSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"EGMSession({self.host}:{self.port}, layout={self.layout.name!r}, robot={self._robot_addr})"
