@@ -56,14 +56,16 @@ def hidden_sizes(value, name: str) -> tuple[int, ...]:
     return tuple(positive_int(v, f"{name}[{i}]") for i, v in enumerate(value))
 
 
-def positive_float(value, name: str, allow_zero: bool = False) -> float:
+def positive_float(value, name: str, allow_zero: bool = False, unit: str | None = None) -> float:
+    """A finite float > 0 (>= 0 with ``allow_zero``); ``unit`` is named in the message."""
+    bound = ">= 0" if allow_zero else "> 0"
+    what = f"a finite number {bound}" + (f" ({unit})" if unit else "")
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a number, got {value!r}") from None
+        raise InvalidInputError(f"{name}: expected {what}, got {value!r}") from None
     if not math.isfinite(out) or out < 0.0 or (out == 0.0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise InvalidInputError(f"{name}: expected a finite number {bound}, got {value!r}")
+        raise InvalidInputError(f"{name}: expected {what}, got {value!r}")
     return out
 
 

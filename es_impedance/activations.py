@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ._validation import positive_float
 from .exceptions import InvalidInputError
 
 __all__ = [
@@ -96,7 +97,7 @@ def smooth_relu(smoothing: float = 0.01) -> Activation:
     Args:
         smoothing: d > 0, the width of the quadratic piece (unit of the pre-activation).
     """
-    d = _positive_float(smoothing, "smoothing")
+    d = positive_float(smoothing, "smoothing")
 
     def g(y):
         y = np.asarray(y, dtype=np.float64)
@@ -190,13 +191,3 @@ def activation_from_config(config: dict) -> Activation:
             f"activation: unknown name {name!r}; known: {sorted(_FACTORIES)}"
         )
     return _FACTORIES[name](**config.get("params", {}))
-
-
-def _positive_float(value, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a positive number, got {value!r}") from None
-    if not math.isfinite(out) or out <= 0.0:
-        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}")
-    return out

@@ -75,13 +75,13 @@ the tolerance) the offset is exactly 0: a zero-bias smooth-ReLU network is not m
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validation import positive_float
 from .exceptions import InvalidInputError, MinimumError
 from .potential import ICNNPotential
 
@@ -179,9 +179,9 @@ def locate_minimum(
     """
     t0 = time.perf_counter()
     net = _potential_of(obj)
-    radius = _positive(radius, "radius")
-    level_tol = _positive(level_tol, "level_tol")
-    grad_tol = _positive(grad_tol, "grad_tol")
+    radius = positive_float(radius, "radius")
+    level_tol = positive_float(level_tol, "level_tol")
+    grad_tol = positive_float(grad_tol, "grad_tol")
     if isinstance(max_polish_steps, bool) or not isinstance(max_polish_steps, (int, np.integer)) or max_polish_steps < 0:
         raise InvalidInputError(f"max_polish_steps: expected an integer >= 0, got {max_polish_steps!r}")
     solver = _solver_name(solver)
@@ -460,16 +460,6 @@ def _potential_of(obj) -> ICNNPotential:
         )
     _cvx_activation(net.activation)
     return net
-
-
-def _positive(value, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}") from None
-    if not math.isfinite(out) or out <= 0.0:
-        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}")
-    return out
 
 
 def _solver_name(solver) -> str:

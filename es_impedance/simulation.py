@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ._validation import positive_float
 from .envs.passive import ToolEnvironment, as_environment, build_scene
 from .exceptions import InvalidInputError, NonFiniteOutputError
 
@@ -187,16 +188,6 @@ def default_timestep(rate: float) -> float:
     return period / math.ceil(period / MAX_DEFAULT_TIMESTEP - 1e-9)
 
 
-def _positive(value, name: str, unit: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a number > 0 ({unit}), got {value!r}") from None
-    if not math.isfinite(out) or out <= 0:
-        raise InvalidInputError(f"{name}: expected a finite number > 0 ({unit}), got {value!r}")
-    return out
-
-
 def simulate(
     controller,
     q0,
@@ -241,13 +232,13 @@ def simulate(
         raise InvalidInputError(f"controller: expected a controller with a .robot RobotModel, got {type(controller).__name__}")
     q0 = robot.check_q(q0, "q0")
     qdot0 = np.zeros(robot.nq) if qdot0 is None else robot.check_q(qdot0, "qdot0")
-    duration = _positive(duration, "duration", "s")
-    rate = _positive(rate, "rate", "Hz")
+    duration = positive_float(duration, "duration", unit="s")
+    rate = positive_float(rate, "rate", unit="Hz")
     period = 1.0 / rate
     if timestep is None:
         timestep = default_timestep(rate)
     else:
-        timestep = _positive(timestep, "timestep", "s")
+        timestep = positive_float(timestep, "timestep", unit="s")
         ratio = period / timestep
         if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
             raise InvalidInputError(
@@ -259,7 +250,7 @@ def simulate(
     if error_estimate not in ("halving", None):
         raise InvalidInputError(f"error_estimate: expected 'halving' or None, got {error_estimate!r}")
     if stop_on_energy_gain is not None:
-        stop_on_energy_gain = _positive(stop_on_energy_gain, "stop_on_energy_gain", "J")
+        stop_on_energy_gain = positive_float(stop_on_energy_gain, "stop_on_energy_gain", unit="J")
     env = as_environment(environment, payload)
 
     run = _run(controller, robot, env, q0, qdot0, duration, period, timestep, integrator, stop_on_energy_gain)

@@ -376,3 +376,19 @@ def test_cli_verb_refuses_an_uncertified_policy(tmp_path, capsys):
     code = cli.main(["yumi", "--policy", str(ckpt), "--loopback", "--robot-port", "0", "--certify-budget", "quick"])
     err = capsys.readouterr().err
     assert code == 3 and "not certified" in err and "FAILED" in err
+
+
+def test_pause_and_resume_feedback_flags():
+    """pause_feedback() stops feedback until resume_feedback() (no network needed)."""
+    robot = LoopbackRobot(9, max_duration=1.0)  # never started: no packets are sent
+    try:
+        robot.pause_feedback()
+        assert robot._paused_until == float("inf")
+        robot.resume_feedback()
+        assert robot._paused_until == float("-inf")
+        robot.pause_feedback(0.5)
+        assert robot.elapsed() < robot._paused_until < robot.elapsed() + 0.6
+    finally:
+        close = getattr(robot, "close", None) or getattr(robot, "stop", None)
+        if close:
+            close()

@@ -54,7 +54,6 @@ import json
 import math
 import time
 from dataclasses import dataclass, field, fields
-from typing import Any
 
 import hypothesis
 import numpy as np
@@ -65,10 +64,12 @@ from hypothesis import strategies as st
 import es_impedance as es
 from es_impedance.cartesian import CartesianESController, rotation_error
 from es_impedance.envs.passive import random_environment, tool_geometry_center
+from es_impedance._validation import positive_float
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
 from es_impedance.simulation import default_timestep, simulate
 
 from .bounds import certified_bounds, sampled_extremes
+from .properties import _plain
 
 __all__ = [
     "CONTROLLER_CHECK_NAMES",
@@ -116,23 +117,6 @@ TOLERANCES = {
 
 
 # ============================================================================ results
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else repr(f)
-    return obj
-
-
 _BIG = float(np.finfo(np.float64).max)
 
 
@@ -292,16 +276,6 @@ def _probe_copy(controller, goal_p=None, goal_R=None, strip=False):
     if goal_R is not None:
         c.goal_rotation = np.array(goal_R, dtype=np.float64)
     return c
-
-
-def _positive(value, name: str, unit: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a number > 0 ({unit}), got {value!r}") from None
-    if not math.isfinite(out) or out <= 0:
-        raise InvalidInputError(f"{name}: expected a finite number > 0 ({unit}), got {value!r}")
-    return out
 
 
 def _count(value, name: str, minimum: int = 1) -> int:
@@ -818,9 +792,9 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
                       factor: float = math.sqrt(2.0), bisections: int = 3) -> RateScan:
     """Scan sample rates rate, rate / factor, ... >= min_rate; bisect (log scale) between the
     lowest holding and the highest breaking rate. Ledger margin as in simulate()."""
-    rate = _positive(rate, "rate", "Hz")
-    min_rate = _positive(min_rate, "min_rate", "Hz")
-    duration = _positive(duration, "duration", "s")
+    rate = positive_float(rate, "rate", unit="Hz")
+    min_rate = positive_float(min_rate, "min_rate", unit="Hz")
+    duration = positive_float(duration, "duration", unit="s")
     if not (isinstance(factor, (int, float)) and math.isfinite(factor) and factor > 1.0):
         raise InvalidInputError(f"factor: expected a finite number > 1, got {factor!r}")
     if isinstance(bisections, bool) or not isinstance(bisections, (int, np.integer)) or bisections < 0:
@@ -960,13 +934,13 @@ def certify_controller(
         convergence_duration: free-motion run length (s). scan, min_rate: rate scan.
     """
     t0 = time.perf_counter()
-    rate = _positive(rate, "rate", "Hz")
+    rate = positive_float(rate, "rate", unit="Hz")
     seed = _count(seed, "seed", 0)
     examples = _count(examples, "examples")
     runs = _count(runs, "runs")
-    duration = _positive(duration, "duration", "s")
-    convergence_duration = _positive(convergence_duration, "convergence_duration", "s")
-    min_rate = _positive(min_rate, "min_rate", "Hz")
+    duration = positive_float(duration, "duration", unit="s")
+    convergence_duration = positive_float(convergence_duration, "convergence_duration", unit="s")
+    min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     wanted = CONTROLLER_CHECK_NAMES if checks is None else tuple(checks)
     unknown = [c for c in wanted if c not in CONTROLLER_CHECK_NAMES]
     if unknown:

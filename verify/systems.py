@@ -288,7 +288,6 @@ class LagrangianSystem:
         not finite (or on which the policy raises) is retried with a quarter of the step;
         below ``min_step_factor * h`` the run ends with ``finite=False``.
         """
-        n = self.dim
         x = np.array(x0, dtype=np.float64)
         v = np.array(v0, dtype=np.float64)
         B = x.shape[0]

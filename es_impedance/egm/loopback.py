@@ -178,7 +178,7 @@ class LoopbackRobot:
 
     def resume_feedback(self) -> None:
         with self._lock:
-            self._paused_until = math.inf if paused else -math.inf
+            self._paused_until = -math.inf
 
     def set_state(self, *, motors_on: bool | None = None, rapid_running: bool | None = None,
                   mci_state: str | None = None) -> None:

@@ -16,12 +16,12 @@ when they end, with the number of cycles they lasted.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
+from .._validation import positive_float
 from ..exceptions import InvalidInputError
 
 __all__ = ["SafetyConfig", "SafetyEvent", "SafetyLog", "Watchdog", "LOGGER"]
@@ -32,13 +32,7 @@ LOGGER = logging.getLogger("es_impedance.egm")
 def _pos(value, name: str, allow_none: bool = False):
     if value is None and allow_none:
         return None
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a number > 0, got {value!r}") from None
-    if not math.isfinite(out) or out <= 0:
-        raise InvalidInputError(f"{name}: expected a finite number > 0, got {value!r}")
-    return out
+    return positive_float(value, name)
 
 
 def _pos_vec(value, name: str, n: int, allow_none: bool = False):
