@@ -27,6 +27,9 @@ test: setup
 bench: setup
 	$(PY) benchmarks/bench_policy.py
 	$(PY) benchmarks/bench_certify.py
+	$(PY) benchmarks/bench_controller.py
+	$(PY) benchmarks/bench_cem.py --full-block
+	$(PY) benchmarks/bench_egm.py --seconds 60
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis
