@@ -10,12 +10,15 @@ the latent space to the task space:
 with K = k I (N/m, ``stiffness``) and D = c I (N s/m, ``damping``; the paper's D = I).
 V >= 0, V(0) = 0, and since phi is a bijection with an invertible Jacobian, V(x) = 0
 only at x = 0 and D_x is positive definite everywhere: the closed loop of a fully
-actuated mechanical system is passive with storage V + kinetic energy. V is NOT convex
-in general (it is the pull-back of a quadratic through a nonlinear map), and V is
-radially unbounded only if |phi(x)| grows without bound (true here: each coupling scales
-by exp(s) with |s| <= 1, so |phi(x) - phi(0)| >= e^{-n} |x| - const).
-Note also that D_x depends on the position x, not on the velocity: an interface that
-asks for D(v) (``verify``'s) sees :meth:`damping` evaluated at the point it passes.
+actuated mechanical system is passive with storage V + kinetic energy. V is radially
+unbounded (each coupling keeps the conditioning coordinates and maps the others to
+x exp(s) + t with exp(s) >= 1/e and |t| bounded, so |phi(x) - phi(0)| >= e^{-2 n_flows}
+|x| - const), but V is NOT convex in general (the pull-back of a quadratic through a
+nonlinear map) and not monotone along rays, and D_x has no eigenvalue floor (its
+smallest eigenvalue can be tiny where the coupling cross terms are large).
+D_x depends on the position x, not on the velocity: an interface that asks for D(v)
+(``verify``'s) sees :meth:`damping` evaluated at the point it passes, and verify's
+action-structure and passivity checks (u = -grad V - D(v) v) do not apply.
 
 Flow. ``n_flows`` RealNVP layers, each two affine couplings with complementary binary
 masks m and 1 - m (m_i = 1 for even i): for a coupling with mask m and z = m * x,
