@@ -215,15 +215,11 @@ class SimulatedArm:
         self.time += n * m.opt.timestep
 
 
-class MuJoCoTorqueTransport:
-    """Torque interface to a :class:`SimulatedArm`, in lock step: :meth:`receive`
-    returns the simulated state (with joint speeds and the wrist wrench), :meth:`send_torque`
-    applies a torque for one period and advances the simulation. Its :meth:`clock` is
-    simulation time, so watchdog and timing checks see no lateness."""
+class _LockstepTransport:
+    """A transport stepping a :class:`SimulatedArm` in lock step (no network); its clock is
+    simulation time."""
 
-    interface = "torque"
-
-    def __init__(self, sim: SimulatedArm, period: float = 0.001) -> None:
+    def __init__(self, sim: SimulatedArm, period: float) -> None:
         self.sim = sim
         self.period = float(period)
         self.seqno = 0
@@ -234,14 +230,33 @@ class MuJoCoTorqueTransport:
     def clock(self) -> float:
         return self.sim.time
 
+    def close(self) -> None:
+        self.closed = True
+
+    def _sensed_wrench(self):
+        return self.sim.contact_wrench() if self.sim.force_sensor else None
+
+    def _feedback(self, **fields) -> Feedback:
+        self.seqno += 1
+        return Feedback(q=self.sim.q, seqno=self.seqno, pose=self.sim.tool_pose(), motors_on=True,
+                        rapid_running=True, mci_state="running", received=self.sim.time, **fields)
+
+
+class MuJoCoTorqueTransport(_LockstepTransport):
+    """Torque interface to a :class:`SimulatedArm`, in lock step: :meth:`receive`
+    returns the simulated state (with joint speeds and the wrist wrench), :meth:`send_torque`
+    applies a torque for one period and advances the simulation. Its :meth:`clock` is
+    simulation time, so watchdog and timing checks see no lateness."""
+
+    interface = "torque"
+
+    def __init__(self, sim: SimulatedArm, period: float = 0.001) -> None:
+        super().__init__(sim, period)
+
     def receive(self, timeout: float = 0.0) -> Feedback | None:
         if self.closed:
             return None
-        self.seqno += 1
-        wrench = self.sim.contact_wrench() if self.sim.force_sensor else None
-        return Feedback(q=self.sim.q, qdot=self.sim.qdot, seqno=self.seqno, pose=self.sim.tool_pose(),
-                        motors_on=True, rapid_running=True, mci_state="running", received=self.sim.time,
-                        wrench=wrench)
+        return self._feedback(qdot=self.sim.qdot, wrench=self._sensed_wrench())
 
     def send_torque(self, tau) -> bool:
         self.sim.torque_step(tau, self.period)
@@ -250,11 +265,8 @@ class MuJoCoTorqueTransport:
     def send_reference(self, q, qdot) -> bool:
         raise UnsupportedCommand("send_reference: this transport is a torque interface")
 
-    def close(self) -> None:
-        self.closed = True
 
-
-class MuJoCoEGMTransport:
+class MuJoCoEGMTransport(_LockstepTransport):
     """The EGM inner loop of a :class:`SimulatedArm` in lock step, without a network:
     position/speed references in, joint feedback (no speeds, as on EGM) out. For fast,
     deterministic tests of admittance mode; the loopback robot serves the same simulation
@@ -263,24 +275,12 @@ class MuJoCoEGMTransport:
     interface = "reference"
 
     def __init__(self, sim: SimulatedArm) -> None:
-        self.sim = sim
-        self.period = sim.period
-        self.seqno = 0
-        self.closed = False
-        self.last_ready = 0.0
-        self.last_drained = 1
-
-    def clock(self) -> float:
-        return self.sim.time
+        super().__init__(sim, sim.period)
 
     def receive(self, timeout: float = 0.0) -> Feedback | None:
         if self.closed:
             return None
-        self.seqno += 1
-        wrench = self.sim.contact_wrench() if self.sim.force_sensor else None
-        return Feedback(q=self.sim.q, seqno=self.seqno, pose=self.sim.tool_pose(), motors_on=True,
-                        rapid_running=True, mci_state="running", received=self.sim.time,
-                        force=wrench)
+        return self._feedback(force=self._sensed_wrench())
 
     def send_reference(self, q, qdot) -> bool:
         self.sim.set_reference(q, qdot)
@@ -289,6 +289,3 @@ class MuJoCoEGMTransport:
 
     def send_torque(self, tau) -> bool:
         raise UnsupportedCommand("send_torque: EGM carries no torque")
-
-    def close(self) -> None:
-        self.closed = True
