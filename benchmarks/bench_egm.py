@@ -47,10 +47,10 @@ def policy(path):
     return es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0)
 
 
-def live_run(ctrl, seconds: float, lag: float, realtime: int | None = None) -> dict:
+def live_run(ctrl, seconds: float, lag: float, realtime: int | None = None, busy_wait: bool = False) -> dict:
     arm = ctrl.robot
     p0, R0 = arm.forward_kinematics(arm.q_home)
-    with EGMSession(0, host="127.0.0.1") as session:
+    with EGMSession(0, host="127.0.0.1", busy_wait=busy_wait) as session:
         proc = spawn_loopback_process(session.port, seconds + 10.0, lag=lag)
         rt = None
         if realtime is not None:
@@ -162,6 +162,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=3000)
     ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
                     help="SCHED_FIFO priority for the controller and the loopback robot (needs privileges)")
+    ap.add_argument("--busy-wait", action="store_true", help="EGMSession(busy_wait=True): poll instead of select()")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     arm = es.load_robot("yumi_right")
@@ -170,8 +171,8 @@ def main(argv=None) -> dict:
     period = 0.004
     print(f"EGM admittance loop, {args.seconds:.0f} s at 250 Hz against the loopback robot (separate process), "
           f"lag {1e3 * args.lag:.0f} ms; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    live = live_run(ctrl, args.seconds, args.lag, args.realtime)
-    print(f"real-time priority: {live['realtime']}")
+    live = live_run(ctrl, args.seconds, args.lag, args.realtime, args.busy_wait)
+    print(f"real-time priority: {live['realtime']}; waiting: {'busy (poll)' if args.busy_wait else 'select()'}")
     print(f"cycles {live['cycles']}  (robot sent {live['robot_cycles']} cycles, robot overruns {live['robot_overruns']})")
     print(f"compute per cycle: median {us(live['median'])}   p99 {us(live['p99'])}   max {us(live['max'])}")
     print(f"  of which receive + parse: median {us(live['receive_median'])}   p99 {us(live['receive_p99'])}")

@@ -182,11 +182,13 @@ def test_loss_of_feedback_holds_then_stops_within_configured_times(arm, policy):
         assert holds[0].t - last_fb < hold_after + slack
         assert stop_after <= stops[-1].data["late"] < stop_after + slack
         assert holds[0].t < stops[-1].t
-        # during the hold the robot received a braking, then constant, zero-speed reference
+        # during the hold the robot received a braking, then constant, zero-speed reference:
+        # the last commands before streaming stopped (stop_after >> braking time) are at rest
         h = robot.history()
-        late_cmds = h["command_t"] > robot.elapsed() - 0.3
-        assert np.abs(h["qd_ref"][late_cmds]).max() < 1e-9
-        assert np.ptp(h["q_ref"][late_cmds], axis=0).max() < 1e-9
+        last = np.argsort(h["command_t"])[-5:]
+        assert len(last) == 5
+        assert np.abs(h["qd_ref"][last]).max() < 1e-9
+        assert np.ptp(h["q_ref"][last], axis=0).max() < 1e-9
 
 
 def test_short_feedback_gap_holds_and_resumes(arm, policy):

@@ -4,6 +4,7 @@ malformed input."""
 
 import math
 import socket
+import time
 
 import numpy as np
 import pytest
@@ -230,5 +231,23 @@ def test_library_send_and_receive_use_the_yumi_layout():
                 assert np.allclose(list(msg.speedRef.externalJoints.joints), [np.degrees(qd[2])])
                 seqnos.append(msg.header.seqno)
             assert seqnos == sorted(set(seqnos)) and session.last_sent_seqno == seqnos[-1]
+    finally:
+        robot.close()
+
+
+@pytest.mark.parametrize("busy_wait", [False, True])
+def test_receive_waits_blocking_or_polling(busy_wait):
+    """Both waiting modes deliver the packet and time out (None) without one."""
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(("127.0.0.1", 0))
+    try:
+        with EGMSession(0, host="127.0.0.1", busy_wait=busy_wait) as session:
+            t0 = time.perf_counter()
+            assert session.receive(timeout=0.02) is None
+            assert time.perf_counter() - t0 >= 0.02
+            q = np.radians([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+            robot.sendto(encode_robot_message(seqno=1, tm=4, q=q), ("127.0.0.1", session.port))
+            fb = session.receive(timeout=2.0)
+            assert fb is not None and np.allclose(fb.q, q, atol=1e-12)
     finally:
         robot.close()

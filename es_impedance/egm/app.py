@@ -31,6 +31,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--bind", default="0.0.0.0",
                     help="interface to listen on (the PC's address on the robot network; --loopback uses 127.0.0.1)")
     ap.add_argument("--robot-ip", default=None, help="accept feedback only from this address")
+    ap.add_argument("--busy-wait", action="store_true",
+                    help="poll the socket instead of sleeping in select() (lower latency, one core at 100%%)")
     ap.add_argument("--loopback", action="store_true", help="run against a simulated robot on 127.0.0.1")
     ap.add_argument("--loopback-lag", type=float, default=0.012, help="simulated EGM lag (s)")
     ap.add_argument("--loopback-table", type=float, default=None, help="add a table with its top at this height (m)")
@@ -140,7 +142,8 @@ def run(args) -> int:
     host = "127.0.0.1" if args.loopback else args.bind
     seconds = args.seconds if args.seconds is not None else (8.0 if args.loopback else None)
     proc = None
-    with EGMSession(port, host=host, layout=layout_from_name(args.layout), robot_ip=args.robot_ip) as session:
+    with EGMSession(port, host=host, layout=layout_from_name(args.layout), robot_ip=args.robot_ip,
+                    busy_wait=getattr(args, "busy_wait", False)) as session:
         print(f"EGM session on {session.host}:{session.port} ({args.arm} arm, layout {args.layout}); "
               f"goal {np.round(goal, 4).tolist()} m")
         if args.loopback:
