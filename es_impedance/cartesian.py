@@ -51,13 +51,44 @@ from ._validation import (
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
 
-__all__ = ["CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "rotation_error"]
+__all__ = [
+    "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "rotation_error", "law_torque",
+    "default_rot_damping",
+]
 
 
 def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
-    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta)."""
+    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta). R (..., 3, 3)."""
     Re = R @ R_goal.T
-    return 0.5 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+    return 0.5 * np.stack(
+        [Re[..., 2, 1] - Re[..., 1, 2], Re[..., 0, 2] - Re[..., 2, 0], Re[..., 1, 0] - Re[..., 0, 1]], axis=-1
+    )
+
+
+def law_torque(J, R, g, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping):
+    """The core law for given kinematics and translational force, batched over leading axes:
+
+        tau = g + J_p^T u + J_w^T m_rot - D_q qdot,   m_rot = -k_rot a(R) - D_rot J_w qdot
+
+    J (..., 6, nq), R (..., 3, 3), g and qdot (..., nq), u (..., 3). Returns (tau, m_rot).
+    Used by :meth:`CartesianESController.torque_reference` and by batched rollouts that
+    evaluate u for a whole population in one policy call.
+    """
+    w = np.einsum("...ij,...j->...i", J[..., 3:, :], qdot)
+    m_rot = -rot_stiffness * rotation_error(R, goal_rotation) - w @ np.asarray(rot_damping).T
+    tau = (g + np.einsum("...ji,...j->...i", J[..., :3, :], u) + np.einsum("...ji,...j->...i", J[..., 3:, :], m_rot)
+           - joint_damping * qdot)
+    return tau, m_rot
+
+
+def default_rot_damping(robot, rot_stiffness: float) -> float:
+    """sqrt(lambda_max(Lambda_rot) k_rot) (N m s/rad), Lambda_rot the rotational block of
+    the Cartesian inertia (J M^-1 J^T)^-1 at the robot's home posture (the authors'
+    D_rot = max(sqrt(M_rot K_rot)))."""
+    q = robot.q_home
+    J = robot.jacobian(q)
+    lam = np.linalg.inv(J @ np.linalg.solve(robot.mass_matrix(q), J.T))
+    return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * rot_stiffness))
 
 
 @dataclass(frozen=True)
@@ -151,7 +182,7 @@ class CartesianESController:
         self._lwa = pin.LOCAL_WORLD_ALIGNED
         self._zeros = np.zeros(self.nq)
         if rot_damping is None:
-            rot_damping = self._default_rot_damping()
+            rot_damping = default_rot_damping(robot, self.rot_stiffness)
         self.rot_damping = _spd_matrix(rot_damping, "rot_damping")
         self.posture = self._check_posture(posture)
         self.joint_limits = self._check_limits(joint_limits)
@@ -163,13 +194,6 @@ class CartesianESController:
         self.set_goal(*goal)
 
     # ------------------------------------------------------------------ configuration
-    def _default_rot_damping(self) -> float:
-        q = self.robot.q_home
-        J = self.robot.jacobian(q)
-        M = self.robot.mass_matrix(q)
-        lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
-        return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * self.rot_stiffness))
-
     def _check_posture(self, posture):
         if posture is None:
             return None
@@ -287,12 +311,10 @@ class CartesianESController:
         """numpy implementation of :meth:`torque` (the reference for the compiled path)."""
         q, qdot = self._check_state(q, qdot)
         J, p, R = self._kinematics(q, qdot)
-        v6 = J @ qdot
-        u = self.policy.action(p - self.goal_position, v6[:3])
-        m_rot = -self.rot_stiffness * rotation_error(R, self.goal_rotation) - self.rot_damping @ v6[3:]
-        tau = J[:3].T @ u + J[3:].T @ m_rot - self.joint_damping * qdot
-        if self.gravity_compensation:
-            tau += pin.computeGeneralizedGravity(self._model, self._data, q)
+        u = self.policy.action(p - self.goal_position, J[:3] @ qdot)
+        g = pin.computeGeneralizedGravity(self._model, self._data, q) if self.gravity_compensation else self._zeros
+        tau, _ = law_torque(J, R, g, qdot, u, self.goal_rotation, self.rot_stiffness, self.rot_damping,
+                            self.joint_damping)
         if self.posture is not None or self.joint_limits is not None:
             posture, limits = self._extra_terms(q, J)
             tau += posture + limits

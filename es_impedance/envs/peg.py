@@ -77,7 +77,8 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from ..cartesian import CartesianESController
+from .._validation import positive_float, positive_vector, spd_matrix
+from ..cartesian import CartesianESController, default_rot_damping, law_torque
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
 from ..robots import load_robot, mjcf_path
@@ -314,14 +315,10 @@ class PegInHole(gym.Env):
         self.goal_position = self.tip_goal - self.goal_rotation @ self._r_tip
         start_ctrl = self.tip_start - self.goal_rotation @ self._r_tip
         self.q_start = self.robot.ik(start_ctrl, self.goal_rotation)
-        law = CartesianESController(
-            self.robot, ESPolicy(3, (1,), (1,), seed=0), rot_stiffness=config.rot_stiffness,
-            rot_damping=config.rot_damping, joint_damping=config.joint_damping,
-            goal=(self.goal_position, self.goal_rotation),
-        )
-        self.rot_stiffness = law.rot_stiffness
-        self.rot_damping = law.rot_damping
-        self.joint_damping = law.joint_damping
+        self.rot_stiffness = positive_float(config.rot_stiffness, "rot_stiffness")
+        rot_damping = default_rot_damping(self.robot, self.rot_stiffness) if config.rot_damping is None else config.rot_damping
+        self.rot_damping = spd_matrix(rot_damping, "rot_damping")
+        self.joint_damping = positive_vector(config.joint_damping, "joint_damping", self.robot.nq)
         self.torque_lower = np.array(self.robot.torque_lower)
         self.torque_upper = np.array(self.robot.torque_upper)
         self._pm = self.robot.pin_model
@@ -394,12 +391,8 @@ class PegInHole(gym.Env):
 
     def _torque(self, kin, Qd, U):
         """tau (P, nq) of the law with translational force U (P, 3), and m_rot (P, 3)."""
-        _, _, J, R, g, _, w = kin
-        Re = R @ self.goal_rotation.T
-        a = 0.5 * np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=-1)
-        m_rot = -self.rot_stiffness * a - w @ self.rot_damping.T
-        tau = g + np.einsum("pji,pj->pi", J[:, :3], U) + np.einsum("pji,pj->pi", J[:, 3:], m_rot) - self.joint_damping * Qd
-        return tau, m_rot
+        _, _, J, R, g, _, _ = kin
+        return law_torque(J, R, g, Qd, U, self.goal_rotation, self.rot_stiffness, self.rot_damping, self.joint_damping)
 
     def _rotation_angle2(self, R) -> np.ndarray:
         """theta^2 of R R*^T, from |R - R*|_F^2 = 8 sin^2(theta / 2)."""
