@@ -204,3 +204,19 @@ def test_settings_are_validated(arm):
     loop = ImpedanceLoop(c, MuJoCoEGMTransport(sim))
     with pytest.raises(InvalidInputError, match="start"):
         loop.run(duration=0.1)
+
+
+def test_full_garbage_collection_runs_before_streaming_not_inside_run(arm, monkeypatch):
+    """gc.collect() can take ~0.5 s in a large process: start() (before the feedback
+    checks) does it; run() must not, or the first cycles miss their deadlines."""
+    import gc
+
+    calls = []
+    real_collect = gc.collect
+    monkeypatch.setattr(gc, "collect", lambda *a: calls.append("collect") or real_collect(*a))
+    sim = SimulatedArm(arm)
+    loop = ImpedanceLoop(controller(arm), MuJoCoTorqueTransport(sim), mode="torque")
+    loop.start()
+    assert calls == ["collect"]
+    res = loop.run(max_cycles=20, handle_sigint=False)
+    assert res.cycles >= 20 and calls == ["collect"]

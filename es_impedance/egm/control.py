@@ -212,6 +212,9 @@ class ImpedanceLoop:
         s = self.safety
         if q_expected is not None:
             q_expected = self.robot.check_q(q_expected, "q_expected")
+        # A full collection can take hundreds of ms in a large process: do it now, before
+        # the feedback checks, never between cycles (run() only freezes what survives).
+        gc.collect()
         if hasattr(self.transport, "reset_sequence"):
             self.transport.reset_sequence()
         t0 = self.clock()
@@ -468,8 +471,7 @@ class ImpedanceLoop:
             self._sigint_prev = signal.signal(signal.SIGINT, self._on_sigint)
             installed = True
         if freeze_gc:
-            gc.collect()
-            gc.freeze()
+            gc.freeze()  # O(1); the full collection ran in start(), before the checks
         t0 = self.clock()
         n0 = self.cycles
         reason = None
