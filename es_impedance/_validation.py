@@ -136,3 +136,23 @@ def spd_matrix(value, name: str, n: int = 3) -> np.ndarray:
             f"{name}: expected a scalar > 0 or a symmetric positive-definite ({n}, {n}) matrix, got {value!r}"
         )
     return arr
+
+
+def require_positive_number(value, name: str, allow_zero: bool = False) -> None:
+    """A real number (not a bool or a string), finite and > 0 (>= 0 with ``allow_zero``)."""
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        raise InvalidInputError(f"{name}: expected a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+
+
+def finite_vector(value, name: str, n: int) -> np.ndarray:
+    """Exactly shape (n,), finite float64 (no broadcasting of scalars)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected {n} real numbers, got {type(value).__name__}") from None
+    if arr.shape != (n,):
+        raise InvalidInputError(f"{name}: expected shape ({n},), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected finite values, got {arr.tolist()}")
+    return arr

@@ -12,6 +12,7 @@ from safetensors import safe_open
 from safetensors.numpy import load_file, save_file
 
 import es_impedance as es
+from networks import softplus_bowl
 import es_impedance.io as esio
 from es_impedance.exceptions import InvalidInputError, NotCenteredError, PolicyFileError
 
@@ -32,23 +33,12 @@ def biased_policy(dim=2, seed=0, recenter="auto") -> es.ESPolicy:
 
 def softplus_policy(dim=2, seed=0) -> es.ESPolicy:
     """Softplus potential that attains its minimum: softplus(+-x_i) units in the first layer,
-    z-weights >= 0.1, tiny later x-weights (see tests/test_minimum.py)."""
+    z-weights >= 0.1, tiny later x-weights (tests/networks.py)."""
     pi = es.ESPolicy(dim, (8, 8), (4,), icnn_bias=True, activation=es.softplus(), seed=seed,
                      recenter="manual")
-    net = pi.potential_net
     theta = pi.get_params()
-    rng = np.random.default_rng(seed)
-    for b in net.layout.blocks:
-        v = theta[b.offset : b.stop]
-        if b.name.startswith("b"):
-            v[:] = rng.normal(size=b.size)
-        elif b.name.startswith("Wz"):
-            v[:] = np.abs(v) + 0.1
-        elif b.name == "Wx0":
-            W = v.reshape(b.shape)
-            W[:dim], W[dim : 2 * dim] = np.eye(dim), -np.eye(dim)
-        else:
-            v[:] *= 0.002
+    pot = pi.layout["potential"]
+    theta[pot.offset : pot.stop] = softplus_bowl(dim, (8, 8), seed).get_params()
     pi.set_params(theta)
     pi.recenter()
     return pi

@@ -48,6 +48,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from .._validation import finite_vector, require_positive_number
 from ..exceptions import InvalidInputError, NonFiniteOutputError
 from .rewards import ShapedReward
 from .rollout import RolloutResult, Trajectories, check_population
@@ -111,9 +112,9 @@ class Block2DConfig:
                 raise InvalidInputError(f"{name}: expected a positive integer, got {v!r}")
             object.__setattr__(self, name, int(v))
         for name in ("timestep", "force_limit", "block_mass", "joint_damping", "success_depth", "success_distance"):
-            _positive(getattr(self, name), name)
+            require_positive_number(getattr(self, name), name)
         for name in ("armature", "margin"):
-            _positive(getattr(self, name), name, allow_zero=True)
+            require_positive_number(getattr(self, name), name, allow_zero=True)
         hs = tuple(float(h) for h in np.broadcast_to(np.asarray(self.block_half_size, dtype=float), (3,)))
         if not all(math.isfinite(h) and h > 0 for h in hs):
             raise InvalidInputError(f"block_half_size: expected 3 finite half-sizes > 0 (m), got {self.block_half_size!r}")
@@ -254,7 +255,7 @@ class Block2DInsertion(gym.Env):
         if unknown:
             raise InvalidInputError(f"options: expected keys 'start' and/or 'velocity', got {sorted(unknown)}")
         start = np.array(_start_position(options.get("start", self.config.start)))
-        vel = np.zeros(2) if options.get("velocity") is None else _finite_vector(options["velocity"], "options['velocity']", 2)
+        vel = np.zeros(2) if options.get("velocity") is None else finite_vector(options["velocity"], "options['velocity']", 2)
         self._reset_data(self.data, start, vel)
         self._t = 0
         self._min_dist = float(np.linalg.norm(start - self.goal))
@@ -272,7 +273,7 @@ class Block2DInsertion(gym.Env):
             raise InvalidInputError("step: call reset() before step()")
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
-        u = _finite_vector(action, "action", 2)
+        u = finite_vector(action, "action", 2)
         clipped = bool(np.any(np.abs(u) > self.force_limit))
         self.data.ctrl[:] = u
         mujoco.mj_step(self.model, self.data, nstep=self.config.frame_skip)
@@ -413,21 +414,3 @@ def _start_position(start) -> tuple[float, float]:
     if not (0.0 <= x <= 1.0 and -1.0 <= y <= 0.5):
         raise InvalidInputError(f"start: expected x in [0, 1] and y in [-1, 0.5] (the joint ranges, m), got ({x}, {y})")
     return x, y
-
-
-def _positive(value, name, allow_zero=False) -> None:
-    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not allow_zero):
-        raise InvalidInputError(f"{name}: expected a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-
-
-def _finite_vector(value, name, n) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected {n} real numbers, got {type(value).__name__}") from None
-    if arr.shape != (n,):
-        raise InvalidInputError(f"{name}: expected shape ({n},), got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise InvalidInputError(f"{name}: expected finite values, got {arr.tolist()}")
-    return arr

@@ -77,7 +77,14 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from .._validation import positive_float, positive_vector, spd_matrix
+from .._validation import (
+    finite_vector,
+    is_numeric,
+    positive_float,
+    positive_vector,
+    require_positive_number,
+    spd_matrix,
+)
 from ..cartesian import CartesianESController, default_rot_damping, law_torque
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
@@ -141,20 +148,20 @@ class PegConfig:
         for name in ("peg_radius", "peg_length", "peg_density", "grasp_offset", "hole_half_width", "hole_depth",
                      "wall_thickness", "timestep", "rot_stiffness", "joint_damping", "success_depth",
                      "success_distance"):
-            _positive(getattr(self, name), name)
+            require_positive_number(getattr(self, name), name)
         for name in ("goal_depth", "initial_joint_noise", "margin"):
-            _positive(getattr(self, name), name, allow_zero=True)
+            require_positive_number(getattr(self, name), name, allow_zero=True)
         if self.rot_damping is not None:
-            _positive(self.rot_damping, "rot_damping")
+            require_positive_number(self.rot_damping, "rot_damping")
         if self.contact_friction is not None:
-            _positive(self.contact_friction, "contact_friction")
+            require_positive_number(self.contact_friction, "contact_friction")
         for name in ("frame_skip", "horizon"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InvalidInputError(f"{name}: expected a positive integer, got {v!r}")
         for name in ("hole_position", "start_offset"):
             object.__setattr__(self, name, _triple(getattr(self, name), name))
-        R = np.asarray(self.tool_rotation, dtype=np.float64) if _numeric(self.tool_rotation) else None
+        R = np.asarray(self.tool_rotation, dtype=np.float64) if is_numeric(self.tool_rotation) else None
         if R is None or R.shape != (3, 3) or np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0:
             raise InvalidInputError(f"tool_rotation: expected a rotation matrix (3, 3), got {self.tool_rotation!r}")
         object.__setattr__(self, "tool_rotation", tuple(tuple(float(v) for v in row) for row in R))
@@ -464,7 +471,7 @@ class PegInHole(gym.Env):
             raise InvalidInputError("step: call reset() before step()")
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
-        u = _finite_vector(action, "action", 3)
+        u = finite_vector(action, "action", 3)
         clipped, m_rot = self._advance([self.data], self._kin, u[None])
         q, qd = self.data.qpos.copy(), self.data.qvel.copy()
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
@@ -581,31 +588,8 @@ class PegInHole(gym.Env):
 
 
 # ---------------------------------------------------------------------- helpers
-def _numeric(value) -> bool:
-    try:
-        np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        return False
-    return True
-
-
 def _triple(value, name) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=np.float64) if _numeric(value) else None
+    arr = np.asarray(value, dtype=np.float64) if is_numeric(value) else None
     if arr is None or arr.shape != (3,) or not np.isfinite(arr).all():
         raise InvalidInputError(f"{name}: expected a finite 3-vector (m), got {value!r}")
     return float(arr[0]), float(arr[1]), float(arr[2])
-
-
-def _positive(value, name, allow_zero=False) -> None:
-    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not allow_zero):
-        raise InvalidInputError(f"{name}: expected a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-
-
-def _finite_vector(value, name, n) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64) if _numeric(value) else None
-    if arr is None or arr.shape != (n,):
-        raise InvalidInputError(f"{name}: expected an array of shape ({n},), got {value!r}")
-    if not np.isfinite(arr).all():
-        raise InvalidInputError(f"{name}: expected finite values, got {arr.tolist()}")
-    return arr

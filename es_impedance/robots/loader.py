@@ -30,6 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validation import positive_float, positive_int
+from .._validation import is_numeric
 from ..exceptions import ESImpedanceError, InvalidInputError
 
 NQ = 7
@@ -219,12 +220,12 @@ class RobotModel:
         converges (the message gives the smallest residual: the target is out of reach
         or unreachable within the joint limits).
         """
-        p_star = np.asarray(p_target, dtype=np.float64) if _is_numeric(p_target) else None
+        p_star = np.asarray(p_target, dtype=np.float64) if is_numeric(p_target) else None
         if p_star is None or p_star.shape != (3,) or not np.isfinite(p_star).all():
             raise InvalidInputError(f"p_target: expected a finite position of shape (3,) in m, got {p_target!r}")
         R_star = None
         if R_target is not None:
-            R_star = np.asarray(R_target, dtype=np.float64) if _is_numeric(R_target) else None
+            R_star = np.asarray(R_target, dtype=np.float64) if is_numeric(R_target) else None
             if (
                 R_star is None
                 or R_star.shape != (3, 3)
@@ -265,14 +266,6 @@ class RobotModel:
             f"{len(starts)} starts (best residual {best[0]:.3g} > tol {tol:g}); the target "
             f"p = {p_star.tolist()} is out of reach or not reachable within the joint limits"
         )
-
-
-def _is_numeric(value) -> bool:
-    try:
-        np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        return False
-    return True
 
 
 def load_robot(name: str) -> RobotModel:
