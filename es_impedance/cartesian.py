@@ -358,26 +358,35 @@ class CartesianESController:
                             v6[3:].copy(), u, m_rot, sat)
 
     # ------------------------------------------------------------------ energy
-    def rotational_potential(self, R) -> float:
+    def rotational_potential(self, R):
         """V_rot = k_rot (3 - tr(R R*^T)) / 2 = k_rot ||R - R*||_F^2 / 4 (J); the second form
-        is exactly >= 0 and accurate near the goal."""
+        is exactly >= 0 and accurate near the goal. R (3, 3) -> float, (..., 3, 3) -> (...)."""
         E = np.asarray(R, dtype=np.float64) - self.goal_rotation
-        return 0.25 * self.rot_stiffness * float(np.sum(E * E))
+        V = 0.25 * self.rot_stiffness * np.sum(E * E, axis=(-2, -1))
+        return float(V) if V.ndim == 0 else V
+
+    def joint_potential(self, q):
+        """V_posture + V_limits (J) of the optional joint-space terms (0 when none are
+        configured or the posture term is projected), q (..., nq) -> (...)."""
+        q = np.asarray(q, dtype=np.float64)
+        V = np.zeros(q.shape[:-1])
+        if self.posture is not None and not self.posture.projected:
+            e = q - self.posture.q_ref
+            V = V + 0.5 * np.sum(self.posture.stiffness * e * e, axis=-1)
+        if self.joint_limits is not None:
+            lim = self.joint_limits
+            below = np.maximum(0.0, self.robot.lower + lim.margin - q)
+            above = np.maximum(0.0, q - (self.robot.upper - lim.margin))
+            V = V + 0.5 * lim.stiffness * np.sum(below**2 + above**2, axis=-1)
+        return V
 
     def potential_energy(self, q) -> float:
         """Controller potential V_d(p - p*) + V_rot(R) [+ V_posture + V_limits] (J)."""
         q = self.robot.check_q(q)
         p, R = self.robot.forward_kinematics(q)
-        V = float(self.policy.potential(p - self.goal_position)) + self.rotational_potential(R)
-        if self.posture is not None and not self.posture.projected:
-            e = q - self.posture.q_ref
-            V += 0.5 * float(np.sum(self.posture.stiffness * e * e))
-        if self.joint_limits is not None:
-            lim = self.joint_limits
-            below = np.maximum(0.0, self.robot.lower + lim.margin - q)
-            above = np.maximum(0.0, q - (self.robot.upper - lim.margin))
-            V += 0.5 * lim.stiffness * float(np.sum(below**2 + above**2))
-        return V
+        return float(self.policy.potential(p - self.goal_position)) + self.rotational_potential(R) + float(
+            self.joint_potential(q)
+        )
 
     def storage(self, q, qdot) -> float:
         """Storage function V = controller potential + 1/2 qdot^T M(q) qdot (J)."""
@@ -388,10 +397,15 @@ class CartesianESController:
     def dissipation(self, q, qdot) -> float:
         """Power dissipated by the law: xdot^T D xdot + w^T D_rot w + qdot^T D_q qdot (W)."""
         q, qdot = self._check_state(q, qdot)
-        J = self.robot.jacobian(q)
-        v6 = J @ qdot
-        D = self.policy.damping(v6[:3])
-        return float(v6[:3] @ D @ v6[:3] + v6[3:] @ self.rot_damping @ v6[3:] + qdot @ (self.joint_damping * qdot))
+        return float(self.dissipation_at(qdot, self.robot.jacobian(q) @ qdot))
+
+    def dissipation_at(self, qdot, v6):
+        """The same power from joint velocities qdot (..., nq) and the tool twist
+        v6 = J qdot (..., 6) = [xdot; w], batched over leading axes (W)."""
+        xd, w = v6[..., :3], v6[..., 3:]
+        D = self.policy.damping(xd)
+        return (np.einsum("...i,...ij,...j->...", xd, D, xd) + np.einsum("...i,ij,...j->...", w, self.rot_damping, w)
+                + np.sum(self.joint_damping * qdot * qdot, axis=-1))
 
     def passivity_facts(self) -> dict:
         """Which configured terms keep the passivity inequality (see module docstring)."""

@@ -280,7 +280,8 @@ def _controller_energy(controller, q, qdot, P, R, V6):
     """Controller potential V_ctrl (n,) and dissipated power P_ctrl (n,) at n states.
 
     For a CartesianESController whose potential_energy / dissipation are not overridden,
-    the documented formulas are evaluated with one batched policy call
+    its batched pieces (rotational_potential, joint_potential, dissipation_at) are used with
+    one policy call for all rows
     (rotational_potential is still called per row when a subclass overrides it);
     otherwise the controller's own methods are called row by row.
     """
@@ -292,27 +293,14 @@ def _controller_energy(controller, q, qdot, P, R, V6):
     if is_cart and cls.potential_energy is CartesianESController.potential_energy:
         V = np.asarray(controller.policy.potential(P - controller.goal_position), dtype=np.float64).reshape(n)
         if cls.rotational_potential is CartesianESController.rotational_potential:
-            E = R - controller.goal_rotation  # k/4 ||R - R*||_F^2 = k/2 (3 - tr(R R*^T))
-            V = V + 0.25 * controller.rot_stiffness * np.einsum("nij,nij->n", E, E)
+            V = V + controller.rotational_potential(R)
         else:
             V = V + np.array([float(controller.rotational_potential(R[i])) for i in range(n)])
-        post = controller.posture
-        if post is not None and not post.projected:
-            e = q - post.q_ref
-            V = V + 0.5 * np.sum(post.stiffness * e * e, axis=1)
-        lim = controller.joint_limits
-        if lim is not None:
-            rob = controller.robot
-            below = np.maximum(0.0, rob.lower + lim.margin - q)
-            above = np.maximum(0.0, q - (rob.upper - lim.margin))
-            V = V + 0.5 * lim.stiffness * np.sum(below**2 + above**2, axis=1)
+        V = V + controller.joint_potential(q)
     else:
         V = np.array([float(controller.potential_energy(q[i])) for i in range(n)])
     if is_cart and cls.dissipation is CartesianESController.dissipation:
-        xd, w = V6[:, :3], V6[:, 3:]
-        D = controller.policy.damping(xd)
-        Pc = (np.einsum("ni,nij,nj->n", xd, D, xd) + np.einsum("ni,ij,nj->n", w, controller.rot_damping, w)
-              + np.sum(controller.joint_damping * qdot * qdot, axis=1))
+        Pc = np.asarray(controller.dissipation_at(qdot, V6), dtype=np.float64)
     else:
         Pc = np.array([float(controller.dissipation(q[i], qdot[i])) for i in range(n)])
     if not (np.isfinite(V).all() and np.isfinite(Pc).all()):
