@@ -11,8 +11,14 @@ Compute per cycle = from the feedback packet being readable to the correction be
 compute exceeded the 4 ms period, and, separately, feedback packets superseded unread
 (the controller read two at once: scheduling of either process on a shared machine);
 robot-side overruns; then an offline breakdown of one cycle's stages with the compiled
-policy path vs the numpy reference path, as ratios. Targets (issue 5): 0 misses at 4 ms,
-p99 compute <= 0.5 ms. Figures are printed, never asserted.
+path (numba policy and integrator) vs the numpy reference path, as ratios. Targets
+(issue 5): 0 misses at 4 ms, p99 compute <= 0.5 ms. Figures are printed, never asserted.
+
+Before the loop, the machine's own floor is measured in the same run
+(:func:`es_impedance.egm.pauses.measure_pauses`): a bare clock-reading loop on every CPU
+at once. Its rate of pauses longer than 4 ms times the loop's mean compute is the miss
+fraction to expect from the machine alone, printed next to the observed one; pauses
+seen on both CPUs at once are pauses of the whole (virtual) machine.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from es_impedance.cartesian import CartesianESController  # noqa: E402
 from es_impedance.egm.admittance import VirtualArm  # noqa: E402
 from es_impedance.egm.control import ImpedanceLoop, try_realtime  # noqa: E402
 from es_impedance.egm.loopback import spawn_loopback_process  # noqa: E402
+from es_impedance.egm.pauses import measure_pauses  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402
 from es_impedance.egm.session import EGMSession  # noqa: E402
 from es_impedance.egm.wire import decode_robot_message, encode_robot_message  # noqa: E402
@@ -47,11 +54,16 @@ def policy(path):
     return es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0)
 
 
-def live_run(ctrl, seconds: float, lag: float, realtime: int | None = None, busy_wait: bool = False) -> dict:
+def live_run(ctrl, seconds: float, lag: float, realtime: int | None = None, busy_wait: bool = False,
+             pin: bool = False, robot_spin: float = 0.0) -> dict:
     arm = ctrl.robot
     p0, R0 = arm.forward_kinematics(arm.q_home)
     with EGMSession(0, host="127.0.0.1", busy_wait=busy_wait) as session:
-        proc = spawn_loopback_process(session.port, seconds + 10.0, lag=lag)
+        proc = spawn_loopback_process(session.port, seconds + 10.0, lag=lag, spin=robot_spin or None)
+        if pin:  # controller on the first allowed CPU, the robot on the last
+            cpus = sorted(os.sched_getaffinity(0))
+            os.sched_setaffinity(proc.pid, {cpus[-1]})
+            os.sched_setaffinity(0, {cpus[0]})
         rt = None
         if realtime is not None:
             rt = try_realtime(realtime)
@@ -82,22 +94,23 @@ def live_run(ctrl, seconds: float, lag: float, realtime: int | None = None, busy
         rejected=dict(session.rejected),
         robot_overruns=robot.get("overruns"),
         robot_cycles=robot.get("cycles"),
+        robot_tick_lateness_p99=robot.get("tick_lateness_p99"),
         realtime="off" if realtime is None else ("on" if rt is None else f"failed ({rt})"),
+        pinned=pin,
     )
     return summary
 
 
 def breakdown(ctrl, repeats: int) -> dict:
-    """Offline per-stage timing of one cycle, compiled vs numpy reference policy path."""
+    """Offline per-stage timing of one cycle, compiled vs numpy reference virtual step."""
     arm = ctrl.robot
     p, R = arm.forward_kinematics(arm.q_home)
     buf = encode_robot_message(seqno=1, tm=4, q=arm.q_home, pose=(p, R), planned_q=arm.q_home, clock=time.time())
     safety = SafetyConfig().resolved(arm)
     va = VirtualArm(ctrl, safety)
     va.reset(arm.q_home + 0.05)
-    ref = VirtualArm(ctrl, safety)
+    ref = VirtualArm(ctrl, safety, compiled=False)
     ref.reset(arm.q_home + 0.05)
-    ref.controller = type("Ref", (), {"torque": ctrl.torque_reference})()
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     with EGMSession(0, host="127.0.0.1") as s:
@@ -105,7 +118,7 @@ def breakdown(ctrl, repeats: int) -> dict:
         q = arm.q_home
         out = {
             "decode EgmRobot (parse + SI)": time_call(lambda: decode_robot_message(buf), repeats),
-            "virtual step (compiled policy)": time_call(lambda: (va.reset(arm.q_home + 0.05), va.step(None)), repeats),
+            "virtual step (compiled)": time_call(lambda: (va.reset(arm.q_home + 0.05), va.step(None)), repeats),
             "virtual step (numpy reference)": time_call(lambda: (ref.reset(arm.q_home + 0.05), ref.step(None)), repeats),
             "send EgmSensor (library)": time_call(lambda: s.send_reference(q, q), repeats),
         }
@@ -163,6 +176,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
                     help="SCHED_FIFO priority for the controller and the loopback robot (needs privileges)")
     ap.add_argument("--busy-wait", action="store_true", help="EGMSession(busy_wait=True): poll instead of select()")
+    ap.add_argument("--pin", action="store_true", help="pin the controller and the loopback robot to different CPUs")
+    ap.add_argument("--robot-spin", type=float, default=1e-3,
+                    help="the loopback robot polls its clock this long (s) before each tick (0: sleeps)")
+    ap.add_argument("--pause-seconds", type=float, default=15.0, help="length of the machine pause probe (s)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     arm = es.load_robot("yumi_right")
@@ -171,29 +188,50 @@ def main(argv=None) -> dict:
     period = 0.004
     print(f"EGM admittance loop, {args.seconds:.0f} s at 250 Hz against the loopback robot (separate process), "
           f"lag {1e3 * args.lag:.0f} ms; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    live = live_run(ctrl, args.seconds, args.lag, args.realtime, args.busy_wait)
-    print(f"real-time priority: {live['realtime']}; waiting: {'busy (poll)' if args.busy_wait else 'select()'}")
-    print(f"cycles {live['cycles']}  (robot sent {live['robot_cycles']} cycles, robot overruns {live['robot_overruns']})")
+    probes = measure_pauses(args.pause_seconds, cpus="all")
+    print("machine floor (a bare clock-reading loop on every CPU at once, before the run):")
+    for r in probes:
+        print(f"  {r.summary(period)}")
+    if len(probes) > 1:
+        print(f"  gaps > {1e3 * probes[0].threshold:g} ms on CPU {probes[0].cpu} that overlap one on CPU "
+              f"{probes[1].cpu}: {probes[0].overlapping(probes[1])} of {probes[0].count(0.0)} (the whole VM paused)")
+    rate4 = float(np.mean([r.rate(period) for r in probes]))
+    live = live_run(ctrl, args.seconds, args.lag, args.realtime, args.busy_wait, args.pin, args.robot_spin)
+    print(f"real-time priority: {live['realtime']}; waiting: {'busy (poll)' if args.busy_wait else 'select()'}; "
+          f"pinned to CPUs: {'yes' if args.pin else 'no'}")
+    late = live["robot_tick_lateness_p99"]
+    print(f"cycles {live['cycles']}  (robot sent {live['robot_cycles']} cycles, robot overruns {live['robot_overruns']}, "
+          f"robot tick lateness p99 {us(late) if late is not None else 'n/a'}, robot spin {us(args.robot_spin)})")
     print(f"compute per cycle: median {us(live['median'])}   p99 {us(live['p99'])}   max {us(live['max'])}")
     print(f"  of which receive + parse: median {us(live['receive_median'])}   p99 {us(live['receive_p99'])}")
     print(f"  p99 / period = {live['p99'] / period:.3f}   median / period = {live['median'] / period:.3f}   "
           f"(target p99 <= 0.5 ms: {'met' if live['p99'] <= 5e-4 else 'NOT met'})")
     print(f"deadlines missed (compute > 4 ms): {live['over_period']} of {live['cycles']} "
-          f"= {100 * live['over_period'] / max(1, live['cycles']):.3f} %")
+          f"= {100 * live['over_period'] / max(1, live['cycles']):.3f} %  (target 0: "
+          f"{'met' if live['over_period'] == 0 else 'NOT met'})")
+    expected = rate4 * live["mean"]
+    print(f"  expected from the machine's pauses alone: {rate4:.2f} pauses > 4 ms per s x mean compute "
+          f"{us(live['mean'])} = {100 * expected:.3f} %  (observed / expected = "
+          f"{live['over_period'] / max(1, live['cycles']) / expected if expected else float('nan'):.1f}x)")
+    if "latency_median" in live:
+        print(f"kernel arrival -> command sent: median {us(live['latency_median'])}   p99 {us(live['latency_p99'])}"
+              f"   over 4 ms: {live['latency_over_period']} "
+              f"({100 * live['latency_over_period'] / max(1, live['cycles']):.3f} %)")
     print(f"feedback packets superseded unread: {live['skipped_packets']} ({100 * live['skipped_fraction']:.2f} %); "
           f"watchdog holds {live['holds']}; rejected {live['rejected']}")
     stages = breakdown(ctrl, args.repeats)
     print("one cycle, offline (median / p99):")
     for name, t in stages.items():
         print(f"  {name:<34} {us(t['median'])}  {us(t['p99'])}")
-    c, r = stages["virtual step (compiled policy)"], stages["virtual step (numpy reference)"]
+    c, r = stages["virtual step (compiled)"], stages["virtual step (numpy reference)"]
     print(f"  reference / compiled virtual step: {r['median'] / c['median']:.2f}x")
     total = sum(t["median"] for k, t in stages.items() if "reference" not in k)
     print(f"  stage sum {us(total)} = {total / period:.3f} of the 4 ms period")
     warm = warm_cycle(ctrl, args.repeats)
     print(f"whole cycle, warm tight loop: median {us(warm['median'])}   p99 {us(warm['p99'])}   "
           f"(live median / warm median = {live['median'] / warm['median']:.2f}x)")
-    result = {"live": live, "stages": stages, "warm_cycle": warm}
+    result = {"live": live, "stages": stages, "warm_cycle": warm,
+              "pauses": [r.to_dict() for r in probes]}
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=1)

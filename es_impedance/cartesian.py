@@ -282,6 +282,12 @@ class CartesianESController:
     def torque(self, q, qdot) -> np.ndarray:
         """Joint torque tau (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s)."""
         q, qdot = self._check_state(q, qdot)
+        return self._torque(q, qdot)
+
+    def _torque(self, q, qdot) -> np.ndarray:
+        """:meth:`torque` for q, qdot already float64 arrays of shape (nq,) (callers that
+        produce the state themselves, e.g. the admittance virtual arm). Non-finite input
+        still raises: the compiled kernel checks it (codes 1, 2)."""
         pol = self.policy
         if type(pol) is ESPolicy and pol.uses_kernel:
             m, d = self._model, self._data

@@ -120,6 +120,52 @@ def test_acceleration_limit_bounds_the_reference_and_is_flagged(arm):
     assert flagged
 
 
+def _pair(arm, safety, **cfg):
+    ctrl = controller(arm)
+    res = safety.resolved(arm)
+    return (VirtualArm(ctrl, res, VirtualModelConfig(**cfg)),
+            VirtualArm(ctrl, res, VirtualModelConfig(**cfg), compiled=False))
+
+
+@pytest.mark.parametrize("case", ["free", "speed", "acceleration", "joint"])
+def test_compiled_step_matches_the_numpy_reference(arm, case):
+    """One period of the compiled virtual arm (numba integrator, compiled torque) equals
+    the numpy reference from the same state, limits included, along a reference run."""
+    safety = {
+        "free": SafetyConfig(max_speed=arm.velocity_limit, max_acceleration=1e6),
+        "speed": SafetyConfig(max_speed=0.2, max_acceleration=1e6),
+        "acceleration": SafetyConfig(max_acceleration=2.0),
+        "joint": SafetyConfig(max_speed=arm.velocity_limit, max_acceleration=1e6),
+    }[case]
+    fast, ref = _pair(arm, safety, damping=0.0 if case == "acceleration" else None)
+    q0, v0 = arm.q_home.copy(), np.zeros(7)
+    if case == "joint":
+        q0[4], v0[4] = ref.safety.upper[4] - 0.01, 2.0
+    ref.reset(q0, v0)
+    wrench = wrench_sequence(scale=(40, 40, 40, 2, 2, 2)) if case != "joint" else (lambda k: None)
+    seen = set()
+    for k in range(300):
+        fast.reset(ref.q, ref.v)
+        w = wrench(k)
+        e_before = ref.energy_in
+        f_fast, f_ref = fast.step(w), ref.step(w)
+        np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.v, ref.v, rtol=1e-10, atol=1e-10)
+        assert f_fast == f_ref
+        assert fast.energy_in == pytest.approx(ref.energy_in - e_before, rel=1e-9, abs=1e-12)
+        seen |= {n for n in ("speed", "acceleration", "joint") if getattr(f_ref, n)}
+    if case != "free":
+        assert case in seen  # the case exercised its limit
+
+
+def test_compiled_step_rejects_a_non_finite_state(arm):
+    fast, _ = _pair(arm, SafetyConfig())
+    fast.q = arm.q_home.copy()
+    fast.v = np.full(7, np.nan)
+    with pytest.raises(es.exceptions.NonFiniteOutputError):
+        fast.step(None)
+
+
 def test_tracking_clamp_keeps_reference_near_a_stuck_robot(arm):
     va = virtual(arm, safety=SafetyConfig(tracking_limit=0.05), damping=0.0)
     stuck = arm.q_home.copy()

@@ -113,6 +113,12 @@ def test_reaches_goal_through_the_loopback_robot_with_lag_and_loss(arm, policy):
         assert seq.size > 300 and np.all(np.diff(seq) > 0)  # increasing sequence numbers
         assert np.abs(snap["qd_ref"]).max() < 1e-9  # clean stop braked the reference to rest
         assert res.stats["cycles"] > 300 and res.stats["median"] > 0
+        if sys.platform.startswith("linux"):  # kernel arrival stamps -> answer: one per cycle
+            lat, comp = np.array(loop.stats.latency), np.array(loop.stats.compute)
+            # a packet read while draining may have arrived after the wait ended: only the
+            # typical cycle is bounded by its compute time
+            assert lat.size == comp.size and np.all((lat > 0) & (lat < 1.0))
+            assert np.median(lat) >= np.median(comp)
 
 
 # ------------------------------------------------------------------ contact

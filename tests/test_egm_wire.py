@@ -4,6 +4,7 @@ malformed input."""
 
 import math
 import socket
+import sys
 import time
 
 import numpy as np
@@ -249,5 +250,24 @@ def test_receive_waits_blocking_or_polling(busy_wait):
             robot.sendto(encode_robot_message(seqno=1, tm=4, q=q), ("127.0.0.1", session.port))
             fb = session.receive(timeout=2.0)
             assert fb is not None and np.allclose(fb.q, q, atol=1e-12)
+    finally:
+        robot.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel receive stamps are Linux-only here")
+def test_kernel_arrival_stamp_is_recorded():
+    """The session reads the kernel's arrival stamp of each packet: it lies between the
+    send and the read, on the time.time() clock."""
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(("127.0.0.1", 0))
+    try:
+        with EGMSession(0, host="127.0.0.1") as session:
+            t_send = time.time()
+            robot.sendto(encode_robot_message(seqno=1, tm=4, q=np.zeros(7)), ("127.0.0.1", session.port))
+            time.sleep(0.05)
+            fb = session.receive(timeout=1.0)
+            t_read = time.time()
+            assert fb is not None and session.last_arrival is not None
+            assert t_send - 1e-3 <= session.last_arrival <= t_send + 0.02 < t_read
     finally:
         robot.close()

@@ -15,7 +15,8 @@ point), :mod:`.session` (the EGM session over abb-robot-client), :mod:`.admittan
 virtual model), :mod:`.safety` (watchdog, limits, event log), :mod:`.control` (the loop,
 admittance and torque modes), :mod:`.sim` (MuJoCo arm with an ABB-like inner loop and a
 torque interface), :mod:`.loopback` (a simulated robot speaking EGM on 127.0.0.1),
-:mod:`.app` (the ``es-impedance yumi`` command).
+:mod:`.app` (the ``es-impedance yumi`` command), :mod:`.pauses` (how often the machine
+stops running a process: the floor under any 4 ms deadline).
 
 Needs the optional dependency abb-robot-client: ``pip install 'es_impedance[egm]'``.
 """
@@ -33,6 +34,7 @@ _EXPORTS = {
     "SimulatedArm": "sim", "Box": "sim", "table": "sim", "MuJoCoTorqueTransport": "sim",
     "MuJoCoEGMTransport": "sim",
     "LoopbackRobot": "loopback", "spawn_loopback_process": "loopback",
+    "PauseReport": "pauses", "measure_pauses": "pauses",
 }
 
 

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .. import _kernels
 from ..exceptions import InvalidInputError, NonFiniteOutputError
 from .safety import ResolvedSafety
 
@@ -83,9 +84,16 @@ class StepFlags:
 
 class VirtualArm:
     """Virtual model driven by ``controller`` (a CartesianESController), one period per
-    :meth:`step`. See the module docstring for the dynamics and the guarantee."""
+    :meth:`step`. See the module docstring for the dynamics and the guarantee.
 
-    def __init__(self, controller, safety: ResolvedSafety, config: VirtualModelConfig | None = None) -> None:
+    ``compiled`` (default) integrates with the numba kernel
+    :func:`es_impedance._kernels.virtual_integrate` and the controller's compiled torque;
+    ``compiled=False`` runs the numpy reference of the same step (the controller's
+    :meth:`~es_impedance.cartesian.CartesianESController.torque_reference`), which tests
+    compare it against."""
+
+    def __init__(self, controller, safety: ResolvedSafety, config: VirtualModelConfig | None = None, *,
+                 compiled: bool = True) -> None:
         config = VirtualModelConfig() if config is None else config
         if not isinstance(config, VirtualModelConfig):
             raise InvalidInputError(f"config: expected a VirtualModelConfig, got {type(config).__name__}")
@@ -130,6 +138,9 @@ class VirtualArm:
         self._model.armature = np.asarray(self.robot.pin_model.armature) + added
         self._data = self._model.createData()
         self._fid = self.robot.tool_frame_id
+        self.compiled = bool(compiled)
+        self._amax_h = np.ascontiguousarray(safety.max_acceleration * self.h, dtype=np.float64)
+        self._no_minv = np.zeros((0, 0))
         self.q = np.array(self.robot.q_home, dtype=np.float64)
         self.v = np.zeros(n)
         self.wrench = np.zeros(6)  # filtered wrench in use (base frame)
@@ -202,14 +213,16 @@ class VirtualArm:
     def step(self, wrench=None) -> StepFlags:
         """Advance one control period. ``wrench``: the already filtered wrench to apply
         (base frame, N / N m) or None. Returns the limits that acted."""
+        w = None if wrench is None or not np.any(wrench) else np.asarray(wrench, dtype=np.float64)
+        if self.compiled:
+            return self._step_compiled(w)
         flags = StepFlags()
         h = self.h
         m, d, fid = self._model, self._data, self._fid
         q, v = self.q, self.v
-        w = None if wrench is None or not np.any(wrench) else np.asarray(wrench, dtype=np.float64)
         amax_h = self.safety.max_acceleration * h
         for _ in range(self.substeps):
-            tau = self.controller.torque(q, v) - self.damping * v
+            tau = self.controller.torque_reference(q, v) - self.damping * v
             tau_ext = None
             if w is not None:
                 J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
@@ -235,6 +248,39 @@ class VirtualArm:
         self.q, self.v = q, v
         self.steps += 1
         return flags
+
+    def _step_compiled(self, w) -> StepFlags:
+        h = self.h
+        s = self.safety
+        m, d, fid = self._model, self._data, self._fid
+        torque = getattr(self.controller, "_torque", self.controller.torque)
+        integrate = _kernels.virtual_integrate
+        q, v = self.q, self.v
+        bits = 0
+        for _ in range(self.substeps):
+            tau = torque(q, v)
+            tau -= self.damping * v
+            tau_ext = None
+            if w is not None:
+                J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
+                tau_ext = J.T @ w
+                tau += tau_ext
+            a = pin.aba(m, d, q, v, tau)
+            qn, vn = np.empty(self.nq), np.empty(self.nq)
+            code = integrate(q, v, a, self._no_minv, h, self._amax_h, s.lower, s.upper, s.max_speed, qn, vn)
+            if code & _kernels.NEED_MINV:
+                code = integrate(q, v, a, self._minv(q), h, self._amax_h, s.lower, s.upper, s.max_speed, qn, vn)
+            bits |= code
+            if tau_ext is not None:
+                self.energy_in += h * float(vn @ tau_ext)
+            q, v = qn, vn
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise NonFiniteOutputError("virtual model: the state became non-finite; refusing to stream it")
+        np.clip(q, s.hard_lower, s.hard_upper, out=q)
+        self.q, self.v = q, v
+        self.steps += 1
+        return StepFlags(speed=bool(bits & _kernels.SPEED), acceleration=bool(bits & _kernels.ACCELERATION),
+                         joint=bool(bits & _kernels.JOINT))
 
     def brake(self) -> StepFlags:
         """One period of braking (hold): the speed falls toward zero at the acceleration

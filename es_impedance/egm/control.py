@@ -62,6 +62,9 @@ class CycleStats:
 
     compute: list = field(default_factory=list)
     receive: list = field(default_factory=list)  # the receive + parse part of compute
+    # kernel arrival stamp -> command sent (s): compute plus the time the process took to
+    # notice the packet (wake-up, or a pause of the machine); transports with stamps only
+    latency: list = field(default_factory=list)
     skipped: int = 0  # feedback packets superseded unread (two or more waiting at once)
 
     def summary(self, period: float) -> dict:
@@ -70,8 +73,14 @@ class CycleStats:
             return {"cycles": 0}
         missed = int(np.count_nonzero(c > period))
         r = np.asarray(self.receive, dtype=np.float64)
+        lat = np.asarray(self.latency, dtype=np.float64)
+        latency = {}
+        if lat.size:
+            latency = {"latency_median": float(np.median(lat)), "latency_p99": float(np.percentile(lat, 99)),
+                       "latency_over_period": int(np.count_nonzero(lat > period))}
         return {
             "cycles": int(c.size),
+            "mean": float(c.mean()),
             "median": float(np.median(c)),
             "p99": float(np.percentile(c, 99)),
             "receive_median": float(np.median(r)) if r.size else None,
@@ -81,6 +90,7 @@ class CycleStats:
             "missed_fraction": missed / c.size,  # compute longer than the period
             "skipped_packets": int(self.skipped),
             "skipped_fraction": int(self.skipped) / (c.size + int(self.skipped)),
+            **latency,
         }
 
 
@@ -133,6 +143,8 @@ class ImpedanceLoop:
             raise InvalidInputError(f"safety: expected a SafetyConfig, got {type(self.config).__name__}")
         self.safety = self.config.resolved(self.robot)
         self.period = self.safety.period
+        tol = self.safety.feedback_limit_tolerance
+        self._feedback_bounds = (self.safety.hard_lower - tol, self.safety.hard_upper + tol)
         self.log = SafetyLog() if log is None else log
         self.clock = getattr(transport, "clock", None) or time.monotonic
         self.virtual = VirtualArm(controller, self.safety, virtual) if mode == "admittance" else None
@@ -298,9 +310,8 @@ class ImpedanceLoop:
 
     # ------------------------------------------------------------------ one cycle
     def _check_feedback(self, fb: Feedback) -> str | None:
-        s = self.safety
-        tol = s.feedback_limit_tolerance
-        if np.any(fb.q < s.hard_lower - tol) or np.any(fb.q > s.hard_upper + tol):
+        lo, hi = self._feedback_bounds
+        if not ((fb.q >= lo) & (fb.q <= hi)).all():  # also catches NaN
             self.log.record(fb.received, "feedback_limit", "measured joints beyond a hard limit", q=fb.q)
             return "feedback_limit"
         if fb.motors_on is False or fb.rapid_running is False or fb.mci_state in ("stopped", "error"):
@@ -426,6 +437,9 @@ class ImpedanceLoop:
         if t_ready:
             self.stats.compute.append(time.perf_counter() - t_ready)
             self.stats.receive.append(t_received - t_ready)
+            arrival = getattr(self.transport, "last_arrival", None)
+            if arrival is not None:
+                self.stats.latency.append(time.time() - arrival)
         self.cycles += 1
         return self._stop_request
 

@@ -139,6 +139,7 @@ class LoopbackRobot:
         self.dropped_commands = 0
         self.rejected: collections.Counter = collections.Counter()
         self.overruns = 0
+        self.tick_lateness: collections.deque = collections.deque(maxlen=history)  # s, per cycle
         self.cycles = 0
         self.command_seqnos: collections.deque = collections.deque(maxlen=history)
         self.commands: collections.deque = collections.deque(maxlen=history)  # (t, q_ref, qd_ref)
@@ -217,6 +218,7 @@ class LoopbackRobot:
                 "rejected": dict(self.rejected), "dropped_feedback": self.dropped_feedback,
                 "dropped_commands": self.dropped_commands, "overruns": self.overruns, "cycles": self.cycles,
                 "contact": self.sim.any_contact(),
+                "tick_lateness_p99": float(np.percentile(list(self.tick_lateness), 99)) if self.tick_lateness else None,
             }
 
     def history(self) -> dict:
@@ -313,10 +315,16 @@ class LoopbackRobot:
         except OSError:
             self.dropped_feedback += 1
 
-    def serve(self, duration: float | None = None) -> None:
+    def serve(self, duration: float | None = None, spin: float = 0.0) -> None:
         """The robot's loop (runs in the calling thread); ends after ``duration`` (default
-        ``max_duration``) or :meth:`stop`."""
+        ``max_duration``) or :meth:`stop`.
+
+        ``spin`` (s): sleep only until this long before each tick and poll the clock from
+        there, so ticks start on time (a robot controller's clock) rather than whenever
+        the sleeping process wakes; costs that share of a core. Leave 0 when the robot
+        runs in a thread beside the controller (polling would hold the GIL)."""
         limit = self.max_duration if duration is None else min(float(duration), self.max_duration)
+        spin = max(0.0, float(spin))
         t_start = time.perf_counter()
         next_t = t_start
         while not self._stop.is_set():
@@ -324,8 +332,10 @@ class LoopbackRobot:
             if now - t_start >= limit:
                 break
             if now < next_t:
-                time.sleep(next_t - now)
+                if next_t - now > spin:
+                    time.sleep(next_t - now - spin)
                 continue
+            self.tick_lateness.append(now - next_t)
             self._cycle()
             next_t += self.period
             if time.perf_counter() - next_t > 2 * self.period:
@@ -336,7 +346,7 @@ class LoopbackRobot:
 def spawn_loopback_process(target_port: int, seconds: float, **options) -> subprocess.Popen:
     """Start ``python -m es_impedance.egm.loopback`` in its own process (so the robot's
     clock does not share the controller's interpreter). options: arm, lag, feedback_loss,
-    command_loss, force_sensor, table_top, table_stiffness, period, seed."""
+    command_loss, force_sensor, table_top, table_stiffness, period, seed, spin."""
     cmd = [sys.executable, "-m", "es_impedance.egm.loopback", "--target-port", str(int(target_port)),
            "--seconds", str(float(seconds))]
     for key, value in options.items():
@@ -370,6 +380,8 @@ def main(argv=None) -> int:
     ap.add_argument("--table-top", type=float, default=None, help="add a table with its top at this height (m)")
     ap.add_argument("--table-stiffness", type=float, default=None, help="compliant table (contact stiffness)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--spin", type=float, default=0.0,
+                    help="poll the clock for this long (s) before each tick, so ticks start on time")
     args = ap.parse_args(argv)
     obstacles = () if args.table_top is None else (table(args.table_top, stiffness=args.table_stiffness),)
     robot = LoopbackRobot(args.target_port, arm=args.arm, target_host=args.target_host, period=args.period,
@@ -378,7 +390,7 @@ def main(argv=None) -> int:
                           max_duration=args.seconds + 1.0)
     signal.signal(signal.SIGTERM, lambda *_: robot._stop.set())
     signal.signal(signal.SIGINT, lambda *_: robot._stop.set())
-    robot.serve(args.seconds)
+    robot.serve(args.seconds, spin=args.spin)
     snap = robot.snapshot()
     robot.stop()
     print(json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in snap.items()}))

@@ -1,9 +1,9 @@
 """An EGM session with one arm: receive EgmRobot feedback, send EgmSensor corrections.
 
 Built on ``abb_robot_client.egm.EGM`` (UDP + the bundled compiled protobuf): the library
-receives and parses the robot's packets and builds and sends the corrections (header
-MSGTYPE_CORRECTION, increasing sequence numbers); this wrapper adds what a controller
-needs around it:
+owns the socket and builds and sends the corrections (header MSGTYPE_CORRECTION,
+increasing sequence numbers); the robot's packets are parsed with the library's compiled
+``EgmRobot`` message. This wrapper adds what a controller needs around it:
 
 * binding to a chosen interface (the library binds every interface; tests and the
   loopback robot use 127.0.0.1 only) and an ephemeral port with ``port=0``;
@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import select
 import socket
+import struct
+import sys
 import time
 from collections import Counter
 from typing import Callable
@@ -31,9 +33,34 @@ import numpy as np
 
 from ..exceptions import InvalidInputError
 from .errors import UnsupportedCommand, WireError
-from .wire import YUMI_LAYOUT, Feedback, JointLayout, SequenceFilter, angles_to_wire, decode_robot_message
+from .wire import (
+    YUMI_LAYOUT,
+    Feedback,
+    JointLayout,
+    SequenceFilter,
+    angles_to_wire,
+    decode_robot_message,
+    protobuf_module,
+)
 
 __all__ = ["EGMSession"]
+
+# Linux: SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) is 35 on every architecture Python runs on;
+# the socket module does not export it
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_TIMESPEC = struct.Struct("@qq")
+_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
+
+
+def _enable_kernel_stamps(sock) -> bool:
+    """Ask the kernel to stamp arriving packets (Linux); False where unsupported."""
+    if not sys.platform.startswith("linux") or not _ANC_SIZE:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
 
 
 def _egm_class():
@@ -74,9 +101,16 @@ class EGMSession:
         decode_planned: also convert the robot's planned joints (Feedback.planned_q).
         clock: monotonic clock (s) that stamps :attr:`Feedback.received`.
         busy_wait: poll the socket in a tight loop instead of sleeping in select(): the
-            process keeps its core (and caches) hot, which removes the wake-up latency
-            from each cycle (measured here: p99 cycle 0.70 -> 0.30 ms) at the price of one
-            core at 100 %. Meant for a dedicated control PC.
+            process keeps its core (and caches) hot, which removes the wake-up cost from
+            each cycle (measured here: median cycle about 0.35 -> 0.15 ms) at the price
+            of one core at 100 %. Meant for a dedicated control PC. (Sleeping until
+            shortly before the packet is due and polling from there was tried: on this
+            VM it measured like select(); the cost is the sleep, not the wake-up time.)
+
+    Arrival times: on Linux the socket asks the kernel to stamp each packet
+    (SO_TIMESTAMPNS); :attr:`last_arrival` is that stamp (``time.time()`` clock, s) for
+    the last accepted packet, so a loop can measure arrival -> answer latency including
+    the time its process took to wake up (None where the platform has no stamps).
     """
 
     def __init__(
@@ -103,6 +137,10 @@ class EGMSession:
         self.busy_wait = bool(busy_wait)
         self._egm = _egm_class()(host, int(port))
         self._sock = self._egm.socket
+        self._sock.setblocking(False)  # reads drain until empty; the library only sends on it
+        self._message = protobuf_module().EgmRobot()  # reused: ParseFromString clears it first
+        self._stamps = _enable_kernel_stamps(self._sock)
+        self.last_arrival: float | None = None
         self.host, self.port = self._sock.getsockname()[:2]
         self._robot_addr: tuple | None = None
         self._seq = SequenceFilter()
@@ -138,29 +176,38 @@ class EGMSession:
             self.on_reject(reason, message)
 
     def _read_one(self) -> tuple[bool, Feedback | None]:
-        """Read one packet if any: (got_packet, valid feedback or None)."""
-        egm = self._egm
-        egm.egm_addr = None
+        """Read one packet if any (the socket is non-blocking): (got_packet, valid
+        feedback or None). The bytes are parsed with the library's compiled ``EgmRobot``
+        (its ``receive_from_robot`` would select again and copy every field to numpy
+        arrays we do not use: 17 us against 5 us here)."""
+        arrival = None
         try:
-            ok, state = egm.receive_from_robot(0)
-        except Exception as exc:  # undecodable bytes: the library's ParseFromString raises
-            addr = egm.egm_addr
-            egm.egm_addr = self._robot_addr
-            self._reject("undecodable", f"packet from {addr}: {type(exc).__name__}: {exc}")
-            return True, None
-        addr = egm.egm_addr
-        egm.egm_addr = self._robot_addr
-        if not ok:
-            return addr is not None, None
+            if self._stamps:
+                buf, anc, _, addr = self._sock.recvmsg(65536, _ANC_SIZE)
+                for level, kind, data in anc:
+                    if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+                        sec, nsec = _TIMESPEC.unpack_from(data)
+                        arrival = sec + 1e-9 * nsec
+            else:
+                buf, addr = self._sock.recvfrom(65536)
+        except (BlockingIOError, InterruptedError):
+            return False, None
+        except OSError:  # e.g. an ICMP error queued on the UDP socket: nothing to read
+            return False, None
         if self._robot_addr is not None and addr != self._robot_addr:
             self._reject("foreign_sender", f"packet from {addr}, locked onto {self._robot_addr}")
             return True, None
         if self._robot_addr is None and self.robot_ip is not None and addr[0] != self.robot_ip:
             self._reject("foreign_sender", f"packet from {addr}, expected robot_ip {self.robot_ip}")
             return True, None
+        msg = self._message
         try:
-            fb = decode_robot_message(state.robot_message, self.layout, received=self.clock(),
-                                      planned=self.decode_planned)
+            msg.ParseFromString(buf)
+        except Exception as exc:  # google.protobuf.message.DecodeError and upb variants
+            self._reject("undecodable", f"packet from {addr} ({len(buf)} B): {type(exc).__name__}: {exc}")
+            return True, None
+        try:
+            fb = decode_robot_message(msg, self.layout, received=self.clock(), planned=self.decode_planned)
         except WireError as exc:
             self._reject("malformed", str(exc))
             return True, None
@@ -169,7 +216,8 @@ class EGMSession:
             return True, None
         if self._robot_addr is None:
             self._robot_addr = addr
-            egm.egm_addr = addr
+            self._egm.egm_addr = addr
+        self.last_arrival = arrival
         return True, fb
 
     def receive(self, timeout: float = 0.0) -> Feedback | None:
@@ -177,29 +225,28 @@ class EGMSession:
         (older ones waiting with it are counted in :attr:`skipped`), or None."""
         if self.closed:
             return None
+        sock = self._sock
         deadline = time.perf_counter() + max(0.0, float(timeout))
         while True:
-            remaining = deadline - time.perf_counter()
-            try:
-                ready, _, _ = select.select([self._sock], [], [], 0.0 if self.busy_wait else max(0.0, remaining))
-            except InterruptedError:  # pragma: no cover - PEP 475 retries select itself
-                ready = []
-            if ready:
-                t_ready = time.perf_counter()
-                newest, n_valid = None, 0
-                for _ in range(1024):  # bounded drain
-                    got, fb = self._read_one()
-                    if not got:
-                        break
-                    if fb is not None:
-                        newest = fb
-                        n_valid += 1
-                if newest is not None:
-                    self.accepted += n_valid
-                    self.skipped += n_valid - 1
-                    self.last_drained = n_valid
-                    self.last_ready = t_ready
-                    return newest
+            if not self.busy_wait:
+                ready, _, _ = select.select([sock], [], [], max(0.0, deadline - time.perf_counter()))
+                if not ready:
+                    return None
+            t_ready = time.perf_counter()
+            newest, n_valid = None, 0
+            for _ in range(1024):  # bounded drain
+                got, fb = self._read_one()
+                if not got:
+                    break
+                if fb is not None:
+                    newest = fb
+                    n_valid += 1
+            if newest is not None:
+                self.accepted += n_valid
+                self.skipped += n_valid - 1
+                self.last_drained = n_valid
+                self.last_ready = t_ready
+                return newest
             if time.perf_counter() >= deadline:
                 return None
 

@@ -67,16 +67,22 @@ _UINT32 = 1 << 32
 MCI_STATES = ("undefined", "error", "stopped", "running")
 
 
+_PB = None
+
+
 def protobuf_module():
     """The compiled EGM protobuf module bundled with abb-robot-client."""
-    try:
-        from abb_robot_client.egm import egm_pb2 as pb
-    except ImportError as exc:  # pragma: no cover - exercised only without the extra
-        raise ImportError(
-            "es_impedance.egm needs abb-robot-client (it bundles the compiled EGM protobuf): "
-            "pip install 'es_impedance[egm]'"
-        ) from exc
-    return pb
+    global _PB
+    if _PB is None:
+        try:
+            from abb_robot_client.egm import egm_pb2 as pb
+        except ImportError as exc:  # pragma: no cover - exercised only without the extra
+            raise ImportError(
+                "es_impedance.egm needs abb-robot-client (it bundles the compiled EGM protobuf): "
+                "pip install 'es_impedance[egm]'"
+            ) from exc
+        _PB = pb
+    return _PB
 
 
 # ---------------------------------------------------------------------- joint layout
@@ -100,6 +106,13 @@ class JointLayout:
                 f"layout {self.name!r}: joints + external must be a permutation of range(nq), got "
                 f"joints={self.joints}, external={self.external}"
             )
+        # wire position of each chain index, and chain index of each wire position, for
+        # the per-cycle conversions (frozen dataclass: not fields, not compared)
+        chain_from_wire = [0] * len(idx)
+        for k, i in enumerate(idx):
+            chain_from_wire[i] = k
+        object.__setattr__(self, "_wire_index", np.array(idx, dtype=np.intp))
+        object.__setattr__(self, "_chain_index", tuple(chain_from_wire))
 
     @property
     def nq(self) -> int:
@@ -136,30 +149,33 @@ def angles_to_wire(values, layout: JointLayout = YUMI_LAYOUT, name: str = "q") -
     """SI chain vector (rad or rad/s, shape (nq,)) -> (joints, external) in deg or deg/s,
     each a list in wire order."""
     arr = _vector(values, name, layout.nq) * DEG_PER_RAD
-    return arr[list(layout.joints)].tolist(), arr[list(layout.external)].tolist()
+    wire = arr[layout._wire_index].tolist()
+    nj = len(layout.joints)
+    return wire[:nj], wire[nj:]
 
 
 def angles_from_wire(joints, external=(), layout: JointLayout = YUMI_LAYOUT, name: str = "joints") -> np.ndarray:
     """(joints, external) in deg or deg/s, wire order -> SI chain vector (rad or rad/s).
 
     Raises WireError when a count does not match the layout or a value is not finite."""
-    j = np.array(list(joints), dtype=np.float64)  # list() first: much faster on protobuf repeated fields
-    e = np.array(list(external), dtype=np.float64)
-    if j.shape != (len(layout.joints),) or e.shape != (len(layout.external),):
+    j = list(joints)  # list() first: much faster than numpy on protobuf repeated fields
+    e = list(external)
+    if len(j) != len(layout.joints) or len(e) != len(layout.external):
         hint = ""
-        if j.size + e.size == layout.nq:
-            other = [lay.name for lay in LAYOUTS.values() if (len(lay.joints), len(lay.external)) == (j.size, e.size)]
+        if len(j) + len(e) == layout.nq:
+            other = [lay.name for lay in LAYOUTS.values() if (len(lay.joints), len(lay.external)) == (len(j), len(e))]
             hint = f" (layout {other[0]!r} matches these counts)" if other else ""
         raise WireError(
             f"{name}: layout {layout.name!r} expects {len(layout.joints)} joints and "
-            f"{len(layout.external)} external joints, got {j.size} and {e.size}{hint}"
+            f"{len(layout.external)} external joints, got {len(j)} and {len(e)}{hint}"
         )
-    if not (np.isfinite(j).all() and np.isfinite(e).all()):
-        raise WireError(f"{name}: expected finite joint values, got joints={j.tolist()} external={e.tolist()}")
-    out = np.empty(layout.nq)
-    out[list(layout.joints)] = j
-    if layout.external:
-        out[list(layout.external)] = e
+    wire = j + e
+    try:
+        out = np.array([wire[k] for k in layout._chain_index], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise WireError(f"{name}: expected real joint values, got joints={j} external={e}") from None
+    if not all(map(math.isfinite, wire)):
+        raise WireError(f"{name}: expected finite joint values, got joints={j} external={e}")
     out *= _RAD_PER_DEG
     return out
 
@@ -201,7 +217,7 @@ def rotation_from_quaternion(quat) -> np.ndarray:
     """Unit quaternion (w, x, y, z) -> rotation matrix. Raises WireError if |quat| is not
     within 1e-3 of 1 (EGM sends unit quaternions; anything else is a corrupt message)."""
     try:
-        w, x, y, z = (float(v) for v in quat)
+        w, x, y, z = map(float, quat)
     except (TypeError, ValueError):
         raise WireError(f"orient: expected 4 real numbers (u0..u3), got {quat!r}") from None
     n = math.sqrt(w * w + x * x + y * y + z * z)
@@ -325,7 +341,7 @@ def decode_robot_message(msg, layout: JointLayout = YUMI_LAYOUT, received: float
     Requires a header with a sequence number and ``feedBack.joints`` matching ``layout``;
     raises WireError otherwise (malformed messages are rejected, never half-used).
     ``planned=False`` skips the planned joints (a control loop does not need them)."""
-    pb = protobuf_module()
+    pb = _PB or protobuf_module()
     if isinstance(msg, (bytes, bytearray, memoryview)):
         msg = _parse(msg, "EgmRobot", "EgmRobot")
     if not msg.HasField("header") or not msg.header.HasField("seqno"):
@@ -337,10 +353,11 @@ def decode_robot_message(msg, layout: JointLayout = YUMI_LAYOUT, received: float
     pose = None
     if fb.HasField("cartesian") and fb.cartesian.HasField("pos") and fb.cartesian.HasField("orient"):
         c = fb.cartesian
-        pose = (
-            position_from_wire((c.pos.x, c.pos.y, c.pos.z)),
-            rotation_from_quaternion((c.orient.u0, c.orient.u1, c.orient.u2, c.orient.u3)),
-        )
+        pos, o = c.pos, c.orient
+        x, y, z = pos.x, pos.y, pos.z
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise WireError(f"feedBack.cartesian.pos: expected finite values, got {[x, y, z]}")
+        pose = (np.array((x, y, z)) * 1e-3, rotation_from_quaternion((o.u0, o.u1, o.u2, o.u3)))
     planned_q = None
     if planned and msg.HasField("planned") and msg.planned.HasField("joints"):
         try:
