@@ -400,3 +400,30 @@ def test_pause_and_resume_feedback_flags():
         close = getattr(robot, "close", None) or getattr(robot, "stop", None)
         if close:
             close()
+
+
+def test_cli_refuses_realtime_priority_with_busy_wait_under_rt_throttling(tmp_path, capsys):
+    """A SCHED_FIFO task that never sleeps is throttled 50 ms of every second by Linux's
+    default RT budget: the verb refuses the combination (exit 2) before anything starts."""
+    from es_impedance import cli
+    from es_impedance.egm.app import rt_throttling
+
+    budget = rt_throttling()
+    if budget is None or budget < 0:
+        pytest.skip("no RT throttling on this machine")
+    ckpt = _write_policy(tmp_path / "p.safetensors")
+    code = cli.main(["yumi", "--policy", str(ckpt), "--loopback", "--robot-port", "0", "--busy-wait",
+                     "--realtime", "80"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--realtime with --busy-wait" in err and "ms of every second" in err
+
+
+def test_rt_throttling_reads_the_kernel_setting(tmp_path):
+    from es_impedance.egm.app import rt_throttling
+
+    f = tmp_path / "rt"
+    f.write_text("950000\n")
+    assert rt_throttling(str(f)) == 950000
+    f.write_text("-1\n")
+    assert rt_throttling(str(f)) == -1
+    assert rt_throttling(str(tmp_path / "missing")) is None

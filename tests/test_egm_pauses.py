@@ -10,11 +10,9 @@ from es_impedance.egm.pauses import PauseReport, measure_pauses
 from es_impedance.exceptions import InvalidInputError
 
 
-def test_a_gil_hogging_thread_shows_up_as_pauses():
-    """A second thread running pure Python holds the GIL for the switch interval (20 ms
-    here): the spinning reader must report gaps of about that length."""
+def _with_gil_hog(fn, interval=0.02):
     old = sys.getswitchinterval()
-    sys.setswitchinterval(0.02)
+    sys.setswitchinterval(interval)
     stop = threading.Event()
 
     def hog():
@@ -25,11 +23,17 @@ def test_a_gil_hogging_thread_shows_up_as_pauses():
     th = threading.Thread(target=hog, daemon=True)
     th.start()
     try:
-        report = measure_pauses(0.5, threshold=1e-3)
+        return fn()
     finally:
         stop.set()
         th.join()
         sys.setswitchinterval(old)
+
+
+def test_a_gil_hogging_thread_shows_up_as_pauses():
+    """A second thread running pure Python holds the GIL for the switch interval (20 ms
+    here): the spinning reader must report gaps of about that length."""
+    report = _with_gil_hog(lambda: measure_pauses(0.5, threshold=1e-3))
     assert report.count(0.01) >= 3
     assert report.longest >= 0.015
     assert report.paused_fraction > 0.2
@@ -71,3 +75,14 @@ def test_expected_miss_fraction_rejects_bad_compute():
         r.expected_miss_fraction(-1.0)
     assert r.expected_miss_fraction(1e-4) == 0.0
 
+
+
+def test_command_line_exit_code_follows_the_longest_pause(capsys):
+    from es_impedance.egm.pauses import main
+
+    # a GIL-holding thread makes 20 ms pauses: a 4 ms deadline fails
+    assert _with_gil_hog(lambda: main(["--seconds", "0.4", "--period", "0.004"])) == 1
+    assert "NOT every" in capsys.readouterr().out
+    # no pause of a 0.3 s run can exceed 10 s
+    assert main(["--seconds", "0.3", "--period", "10"]) == 0
+    assert "every 10000 ms deadline" in capsys.readouterr().out

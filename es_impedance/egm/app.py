@@ -99,7 +99,28 @@ def _certify(checkpoint: str, arm: str, budget: str, rate: float, force: bool) -
     return False
 
 
+RT_RUNTIME = "/proc/sys/kernel/sched_rt_runtime_us"
+
+
+def rt_throttling(path: str = RT_RUNTIME) -> int | None:
+    """Linux real-time throttling: the microseconds per second a SCHED_FIFO task may run
+    (default 950000), -1 when off, None when unknown (not Linux)."""
+    try:
+        with open(path) as fh:
+            return int(fh.read().strip())
+    except (OSError, ValueError):
+        return None
+
+
 def run(args) -> int:
+    if args.realtime is not None and args.busy_wait:
+        budget = rt_throttling()
+        if budget is not None and budget >= 0:
+            print(f"error: --realtime with --busy-wait: a real-time task that never sleeps is stopped by the kernel "
+                  f"for {(1_000_000 - budget) / 1000:.0f} ms of every second ({RT_RUNTIME} = {budget}), which "
+                  f"misses EGM cycles; use one of the two (or disable RT throttling on a dedicated machine)",
+                  file=sys.stderr)
+            return 2
     import numpy as np
 
     import es_impedance as es

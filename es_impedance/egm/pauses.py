@@ -148,3 +148,32 @@ def measure_pauses(seconds: float = 10.0, threshold: float = 5e-4, cpus=None) ->
         p.join()
         reports.append(PauseReport(seconds, threshold, c, np.asarray(starts), np.asarray(gaps)))
     return reports
+
+
+def main(argv=None) -> int:
+    """``python -m es_impedance.egm.pauses [--seconds 30] [--all-cpus]``: print the pause
+    floor of this machine; exit 1 when any pause exceeded ``--period`` (a 4 ms EGM
+    deadline would have been missed), else 0."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m es_impedance.egm.pauses", description=main.__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--period", type=float, default=0.004, help="the deadline to check against (s)")
+    ap.add_argument("--all-cpus", action="store_true", help="measure on every CPU at once (pinned children)")
+    args = ap.parse_args(argv)
+    out = measure_pauses(args.seconds, cpus="all" if args.all_cpus else None)
+    reports = out if isinstance(out, list) else [out]
+    for r in reports:
+        print(r.summary(args.period))
+    if len(reports) > 1:
+        print(f"gaps on CPU {reports[0].cpu} overlapping one on CPU {reports[1].cpu}: "
+              f"{reports[0].overlapping(reports[1])} of {reports[0].count(0.0)} (machine-wide pauses)")
+    worst = max(r.longest for r in reports)
+    ok = worst <= args.period
+    print(f"longest pause {1e3 * worst:.2f} ms: {'every' if ok else 'NOT every'} {1e3 * args.period:g} ms deadline "
+          f"could have been met by a loop on this machine")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
