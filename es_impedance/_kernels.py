@@ -325,22 +325,18 @@ def virtual_integrate(q, v, a, Minv, h, amax_h, lo, hi, vmax, q_out, v_out):
         if r > 1.0:
             dv = dv / r
         v_out[i] = v[i] + dv
+    bad = np.empty(n, dtype=np.bool_)
     for _ in range(3):
+        # the set of offending joints is fixed at the start of the pass, as in the numpy path
         any_bad = False
         for i in range(n):
             qn = q[i] + h * v_out[i]
-            if (qn < lo[i] and v_out[i] < 0.0) or (qn > hi[i] and v_out[i] > 0.0):
-                any_bad = True
-                break
+            bad[i] = (qn < lo[i] and v_out[i] < 0.0) or (qn > hi[i] and v_out[i] > 0.0)
+            any_bad |= bad[i]
         if not any_bad:
             break
         if Minv.shape[0] == 0:
             return NEED_MINV
-        # the set of offending joints is fixed at the start of the pass, as in the numpy path
-        bad = np.empty(n, dtype=np.bool_)
-        for i in range(n):
-            qn = q[i] + h * v_out[i]
-            bad[i] = (qn < lo[i] and v_out[i] < 0.0) or (qn > hi[i] and v_out[i] > 0.0)
         for i in range(n):
             if not bad[i]:
                 continue

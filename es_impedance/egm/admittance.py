@@ -210,73 +210,59 @@ class VirtualArm:
             return True
         return False
 
+    def _integrate_reference(self, q, v, a):
+        """numpy substep: (q', v', limit bits) from q, v and the acceleration a."""
+        h = self.h
+        bits = 0
+        dv = h * a
+        r = float(np.max(np.abs(dv) / self._amax_h))
+        if r > 1.0:
+            dv /= r
+            bits |= _kernels.ACCELERATION
+        v = v + dv
+        if self._joint_stop(q, v, h):
+            bits |= _kernels.JOINT
+        if self._speed_scale(v):
+            bits |= _kernels.SPEED
+        return q + h * v, v, bits
+
+    def _integrate_compiled(self, q, v, a):
+        """The same substep in :func:`es_impedance._kernels.virtual_integrate` (M^-1 only
+        when a joint stop needs it)."""
+        s = self.safety
+        qn, vn = np.empty(self.nq), np.empty(self.nq)
+        args = (self.h, self._amax_h, s.lower, s.upper, s.max_speed, qn, vn)
+        bits = _kernels.virtual_integrate(q, v, a, self._no_minv, *args)
+        if bits & _kernels.NEED_MINV:
+            bits = _kernels.virtual_integrate(q, v, a, self._minv(q), *args)
+        return qn, vn, bits
+
     def step(self, wrench=None) -> StepFlags:
         """Advance one control period. ``wrench``: the already filtered wrench to apply
         (base frame, N / N m) or None. Returns the limits that acted."""
+        h = self.h
+        m, d, fid = self._model, self._data, self._fid
+        q, v = self.q, self.v
         w = None if wrench is None or not np.any(wrench) else np.asarray(wrench, dtype=np.float64)
         if self.compiled:
-            return self._step_compiled(w)
-        flags = StepFlags()
-        h = self.h
-        m, d, fid = self._model, self._data, self._fid
-        q, v = self.q, self.v
-        amax_h = self.safety.max_acceleration * h
-        for _ in range(self.substeps):
-            tau = self.controller.torque_reference(q, v) - self.damping * v
-            tau_ext = None
-            if w is not None:
-                J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
-                tau_ext = J.T @ w
-                tau = tau + tau_ext
-            a = pin.aba(m, d, q, v, tau)
-            dv = h * a
-            r = float(np.max(np.abs(dv) / amax_h))
-            if r > 1.0:
-                dv /= r
-                flags.acceleration = True
-            v = v + dv
-            if self._joint_stop(q, v, h):
-                flags.joint = True
-            if self._speed_scale(v):
-                flags.speed = True
-            if tau_ext is not None:
-                self.energy_in += h * float(v @ tau_ext)
-            q = q + h * v
-        if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            raise NonFiniteOutputError("virtual model: the state became non-finite; refusing to stream it")
-        np.clip(q, self.safety.hard_lower, self.safety.hard_upper, out=q)
-        self.q, self.v = q, v
-        self.steps += 1
-        return flags
-
-    def _step_compiled(self, w) -> StepFlags:
-        h = self.h
-        s = self.safety
-        m, d, fid = self._model, self._data, self._fid
-        torque = getattr(self.controller, "_torque", self.controller.torque)
-        integrate = _kernels.virtual_integrate
-        q, v = self.q, self.v
+            torque, integrate = self.controller._torque, self._integrate_compiled
+        else:
+            torque, integrate = self.controller.torque_reference, self._integrate_reference
         bits = 0
         for _ in range(self.substeps):
-            tau = torque(q, v)
-            tau -= self.damping * v
+            tau = torque(q, v) - self.damping * v
             tau_ext = None
             if w is not None:
                 J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
                 tau_ext = J.T @ w
                 tau += tau_ext
-            a = pin.aba(m, d, q, v, tau)
-            qn, vn = np.empty(self.nq), np.empty(self.nq)
-            code = integrate(q, v, a, self._no_minv, h, self._amax_h, s.lower, s.upper, s.max_speed, qn, vn)
-            if code & _kernels.NEED_MINV:
-                code = integrate(q, v, a, self._minv(q), h, self._amax_h, s.lower, s.upper, s.max_speed, qn, vn)
+            q, v, code = integrate(q, v, pin.aba(m, d, q, v, tau))
             bits |= code
             if tau_ext is not None:
-                self.energy_in += h * float(vn @ tau_ext)
-            q, v = qn, vn
+                self.energy_in += h * float(v @ tau_ext)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             raise NonFiniteOutputError("virtual model: the state became non-finite; refusing to stream it")
-        np.clip(q, s.hard_lower, s.hard_upper, out=q)
+        np.clip(q, self.safety.hard_lower, self.safety.hard_upper, out=q)
         self.q, self.v = q, v
         self.steps += 1
         return StepFlags(speed=bool(bits & _kernels.SPEED), acceleration=bool(bits & _kernels.ACCELERATION),

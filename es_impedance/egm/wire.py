@@ -341,7 +341,7 @@ def decode_robot_message(msg, layout: JointLayout = YUMI_LAYOUT, received: float
     Requires a header with a sequence number and ``feedBack.joints`` matching ``layout``;
     raises WireError otherwise (malformed messages are rejected, never half-used).
     ``planned=False`` skips the planned joints (a control loop does not need them)."""
-    pb = _PB or protobuf_module()
+    pb = protobuf_module()
     if isinstance(msg, (bytes, bytearray, memoryview)):
         msg = _parse(msg, "EgmRobot", "EgmRobot")
     if not msg.HasField("header") or not msg.header.HasField("seqno"):
@@ -352,12 +352,8 @@ def decode_robot_message(msg, layout: JointLayout = YUMI_LAYOUT, received: float
     q = angles_from_wire(fb.joints.joints, fb.externalJoints.joints, layout, "feedBack.joints")
     pose = None
     if fb.HasField("cartesian") and fb.cartesian.HasField("pos") and fb.cartesian.HasField("orient"):
-        c = fb.cartesian
-        pos, o = c.pos, c.orient
-        x, y, z = pos.x, pos.y, pos.z
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            raise WireError(f"feedBack.cartesian.pos: expected finite values, got {[x, y, z]}")
-        pose = (np.array((x, y, z)) * 1e-3, rotation_from_quaternion((o.u0, o.u1, o.u2, o.u3)))
+        pos, o = fb.cartesian.pos, fb.cartesian.orient
+        pose = (position_from_wire((pos.x, pos.y, pos.z)), rotation_from_quaternion((o.u0, o.u1, o.u2, o.u3)))
     planned_q = None
     if planned and msg.HasField("planned") and msg.planned.HasField("joints"):
         try:
