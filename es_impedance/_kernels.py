@@ -245,55 +245,93 @@ def build_tables(policy) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(ints, dtype=np.int64), np.asarray(floats, dtype=np.float64)
 
 
-@njit(cache=True)
-def cartesian_torque(theta, I, F, off, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, out):
-    """tau = g + J_p^T u(p - p*, J_p qdot) + J_w^T m_rot - D_q qdot, written into out.
+# ---------------------------------------------------------------------- the Cartesian law
+# One implementation of the law's rotational term and J^T assembly, compiled; the
+# controller's fast path (cartesian_torque), its numpy reference (law_torque in
+# es_impedance.cartesian), terms() and the batched task rollouts all call these.
 
-    m_rot = -krot vee((R_e - R_e^T) / 2) - Drot w, R_e = R goal_R^T. Return codes as for
-    the action; 4 when tau is not finite.
-    """
+
+@njit(cache=True, inline="always")
+def _rotation_vee(R, goal_R, a):
+    """a = vee((R_e - R_e^T) / 2), R_e = R goal_R^T (|a| = sin theta), into a (3,)."""
+    # R_e[i, j] = sum_k R[i, k] goal_R[j, k]; only the off-diagonal pairs are needed
+    r21 = R[2, 0] * goal_R[1, 0] + R[2, 1] * goal_R[1, 1] + R[2, 2] * goal_R[1, 2]
+    r12 = R[1, 0] * goal_R[2, 0] + R[1, 1] * goal_R[2, 1] + R[1, 2] * goal_R[2, 2]
+    r02 = R[0, 0] * goal_R[2, 0] + R[0, 1] * goal_R[2, 1] + R[0, 2] * goal_R[2, 2]
+    r20 = R[2, 0] * goal_R[0, 0] + R[2, 1] * goal_R[0, 1] + R[2, 2] * goal_R[0, 2]
+    r10 = R[1, 0] * goal_R[0, 0] + R[1, 1] * goal_R[0, 1] + R[1, 2] * goal_R[0, 2]
+    r01 = R[0, 0] * goal_R[1, 0] + R[0, 1] * goal_R[1, 1] + R[0, 2] * goal_R[1, 2]
+    a[0] = 0.5 * (r21 - r12)
+    a[1] = 0.5 * (r02 - r20)
+    a[2] = 0.5 * (r10 - r01)
+
+
+@njit(cache=True)
+def rotation_errors(R, goal_R, out):
+    """Batched _rotation_vee: R (N, 3, 3), out (N, 3)."""
+    for n in range(R.shape[0]):
+        _rotation_vee(R[n], goal_R, out[n])
+
+
+@njit(cache=True, inline="always")
+def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w, m, tau):
+    """tau = g + J_p^T u + J_w^T m - D_q qdot with m = -krot vee(skew(R goal_R^T)) - Drot w,
+    w = J_w qdot, for one state; w, m (3,) and tau (nq,) are outputs. False if tau is
+    not finite."""
     nq = qdot.shape[0]
-    v6 = np.zeros(6)
-    for i in range(6):
+    for i in range(3):
         s = 0.0
         for j in range(nq):
-            s += J[i, j] * qdot[j]
-        v6[i] = s
-    x = np.empty(3)
-    xd = np.empty(3)
-    u = np.empty(3)
+            s += J[3 + i, j] * qdot[j]
+        w[i] = s
+    _rotation_vee(R, goal_R, m)
     for i in range(3):
-        x[i] = p[i] - goal_p[i]
-        xd[i] = v6[i]
-    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
-    code = _action_one(theta, I, F, off, x, xd, u, pre, z, lam, lam2, xe, h1, h2, Lm)
-    if code != 0:
-        return code
-    Re = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s += R[i, k] * goal_R[j, k]
-            Re[i, j] = s
-    a0 = 0.5 * (Re[2, 1] - Re[1, 2])
-    a1 = 0.5 * (Re[0, 2] - Re[2, 0])
-    a2 = 0.5 * (Re[1, 0] - Re[0, 1])
-    m = np.empty(3)
-    for i in range(3):
-        m[i] = -(Drot[i, 0] * v6[3] + Drot[i, 1] * v6[4] + Drot[i, 2] * v6[5])
-    m[0] -= krot * a0
-    m[1] -= krot * a1
-    m[2] -= krot * a2
+        m[i] = -krot * m[i] - (Drot[i, 0] * w[0] + Drot[i, 1] * w[1] + Drot[i, 2] * w[2])
     ok = True
     for j in range(nq):
         t = g[j] - Dq[j] * qdot[j]
         for i in range(3):
             t += J[i, j] * u[i] + J[3 + i, j] * m[i]
-        out[j] = t
+        tau[j] = t
         if not math.isfinite(t):
             ok = False
+    return ok
+
+
+@njit(cache=True)
+def law_rows(J, R, g, qdot, u, goal_R, Drot, krot, Dq, tau, m):
+    """_law_row for N states: J (N, 6, nq), R (N, 3, 3), g/qdot/tau (N, nq), u/m (N, 3).
+    Returns 0, or 4 when a torque is not finite."""
+    w = np.empty(3)
+    ok = True
+    for n in range(J.shape[0]):
+        ok &= _law_row(J[n], R[n], g[n], qdot[n], u[n], goal_R, Drot, krot, Dq, w, m[n], tau[n])
     return 0 if ok else 4
+
+
+@njit(cache=True)
+def cartesian_torque(theta, I, F, off, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, out):
+    """tau = g + J_p^T u(p - p*, J_p qdot) + J_w^T m_rot - D_q qdot, written into out
+    (u from the compiled policy, the rest from _law_row). Return codes as for the
+    action; 4 when tau is not finite.
+    """
+    nq = qdot.shape[0]
+    x = np.empty(3)
+    xd = np.empty(3)
+    u = np.empty(3)
+    for i in range(3):
+        x[i] = p[i] - goal_p[i]
+        s = 0.0
+        for j in range(nq):
+            s += J[i, j] * qdot[j]
+        xd[i] = s
+    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
+    code = _action_one(theta, I, F, off, x, xd, u, pre, z, lam, lam2, xe, h1, h2, Lm)
+    if code != 0:
+        return code
+    w = np.empty(3)
+    m = np.empty(3)
+    return 0 if _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w, m, out) else 4
 
 
 # ---------------------------------------------------------------------- admittance

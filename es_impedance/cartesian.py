@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -52,33 +53,103 @@ from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
 
 __all__ = [
-    "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "rotation_error", "law_torque",
-    "default_rot_damping",
+    "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "Kinematics", "tool_kinematics",
+    "rotation_error", "law_torque", "limit_excess", "default_rot_damping",
 ]
 
 
+class Kinematics(NamedTuple):
+    """Tool kinematics and gravity at joint states, batched over leading axes (SI units).
+
+    Build with :func:`tool_kinematics` (Pinocchio) or from any other source of the same
+    quantities (e.g. MuJoCo's site Jacobian, which matches Pinocchio's LOCAL_WORLD_ALIGNED
+    frame Jacobian); :func:`law_torque` reads it by name.
+    """
+
+    p: np.ndarray  # (..., 3) tool position (m, world frame)
+    R: np.ndarray  # (..., 3, 3) tool orientation (world <- tool)
+    J: np.ndarray  # (..., 6, nq) [J_p; J_w], LOCAL_WORLD_ALIGNED (m/rad, 1)
+    g: np.ndarray  # (..., nq) gravity torque g(q) (N m); zeros without gravity compensation
+    xdot: np.ndarray  # (..., 3) J_p qdot (m/s)
+    w: np.ndarray  # (..., 3) J_w qdot (rad/s)
+
+
+def tool_kinematics(model, data, frame_id: int, q, qdot, gravity: bool = True) -> Kinematics:
+    """:class:`Kinematics` of Pinocchio frame ``frame_id`` at q, qdot (..., nq), float64
+    arrays (not validated: callers check their state). One Pinocchio pass per state."""
+    nq = q.shape[-1]
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    if q.ndim == 1:
+        J = pin.computeFrameJacobian(model, data, q, frame_id, lwa)
+        oMf = pin.updateFramePlacement(model, data, frame_id)
+        g = pin.computeGeneralizedGravity(model, data, q) if gravity else np.zeros(nq)
+        return Kinematics(oMf.translation, oMf.rotation, J, g, J[:3] @ qdot, J[3:] @ qdot)
+    batch = q.shape[:-1]
+    Q = q.reshape(-1, nq)
+    n = Q.shape[0]
+    J = np.empty((n, 6, nq))
+    p = np.empty((n, 3))
+    R = np.empty((n, 3, 3))
+    g = np.zeros((n, nq))
+    for i in range(n):
+        J[i] = pin.computeFrameJacobian(model, data, Q[i], frame_id, lwa)
+        oMf = pin.updateFramePlacement(model, data, frame_id)
+        p[i] = oMf.translation
+        R[i] = oMf.rotation
+        if gravity:
+            g[i] = pin.computeGeneralizedGravity(model, data, Q[i])
+    v6 = np.einsum("nij,nj->ni", J, qdot.reshape(n, nq))
+    return Kinematics(p.reshape(*batch, 3), R.reshape(*batch, 3, 3), J.reshape(*batch, 6, nq),
+                      g.reshape(*batch, nq), v6[:, :3].reshape(*batch, 3), v6[:, 3:].reshape(*batch, 3))
+
+
 def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
-    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta). R (..., 3, 3)."""
-    Re = R @ R_goal.T
-    return 0.5 * np.stack(
-        [Re[..., 2, 1] - Re[..., 1, 2], Re[..., 0, 2] - Re[..., 2, 0], Re[..., 1, 0] - Re[..., 0, 1]], axis=-1
-    )
+    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta). R (..., 3, 3) -> (..., 3).
+
+    The law's own implementation (compiled, shared with the controller's fast path)."""
+    R = np.asarray(R, dtype=np.float64)
+    flat = np.ascontiguousarray(R.reshape(-1, 3, 3))
+    out = np.empty((flat.shape[0], 3))
+    _kernels.rotation_errors(flat, np.ascontiguousarray(R_goal, dtype=np.float64), out)
+    return out.reshape(R.shape[:-2] + (3,))
 
 
-def law_torque(J, R, g, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping):
+def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping):
     """The core law for given kinematics and translational force, batched over leading axes:
 
         tau = g + J_p^T u + J_w^T m_rot - D_q qdot,   m_rot = -k_rot a(R) - D_rot J_w qdot
 
-    J (..., 6, nq), R (..., 3, 3), g and qdot (..., nq), u (..., 3). Returns (tau, m_rot).
-    Used by :meth:`CartesianESController.torque_reference` and by batched rollouts that
-    evaluate u for a whole population in one policy call.
+    kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
+    u (..., 3). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of the law
+    (compiled, :func:`es_impedance._kernels.law_rows`): the controller's fast path, its
+    numpy reference, :meth:`CartesianESController.terms` and the batched rollouts that
+    evaluate u for a whole population in one policy call all use it.
     """
-    w = np.einsum("...ij,...j->...i", J[..., 3:, :], qdot)
-    m_rot = -rot_stiffness * rotation_error(R, goal_rotation) - w @ np.asarray(rot_damping).T
-    tau = (g + np.einsum("...ji,...j->...i", J[..., :3, :], u) + np.einsum("...ji,...j->...i", J[..., 3:, :], m_rot)
-           - joint_damping * qdot)
-    return tau, m_rot
+    J = kin.J
+    nq = J.shape[-1]
+    batch = J.shape[:-2]
+    n = int(np.prod(batch)) if batch else 1
+    f64 = np.float64
+    tau = np.empty((n, nq))
+    m_rot = np.empty((n, 3))
+    code = _kernels.law_rows(
+        np.ascontiguousarray(J, dtype=f64).reshape(n, 6, nq), np.ascontiguousarray(kin.R, dtype=f64).reshape(n, 3, 3),
+        np.ascontiguousarray(np.broadcast_to(kin.g, batch + (nq,)), dtype=f64).reshape(n, nq),
+        np.ascontiguousarray(qdot, dtype=f64).reshape(n, nq), np.ascontiguousarray(u, dtype=f64).reshape(n, 3),
+        np.ascontiguousarray(goal_rotation, dtype=f64), np.ascontiguousarray(np.broadcast_to(rot_damping, (3, 3)), dtype=f64),
+        float(rot_stiffness), np.ascontiguousarray(np.broadcast_to(joint_damping, (nq,)), dtype=f64), tau, m_rot,
+    )
+    if code:
+        raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
+    return tau.reshape(batch + (nq,)), m_rot.reshape(batch + (3,))
+
+
+def limit_excess(q, lower, upper, margin: float):
+    """(below, above) >= 0 (rad): how far q (..., nq) is inside the ``margin`` before each
+    lower / upper joint limit. The joint-limit term is tau = k (below - above),
+    V = 1/2 k sum(below^2 + above^2) (one formula for the torque, the potential and
+    verify)."""
+    return np.maximum(0.0, lower + margin - q), np.maximum(0.0, q - (upper - margin))
 
 
 def default_rot_damping(robot, rot_stiffness: float) -> float:
@@ -265,11 +336,18 @@ class CartesianESController:
         self.goal_rotation = R.copy()
 
     # ------------------------------------------------------------------ control law
-    def _kinematics(self, q, qdot):
-        m, d = self._model, self._data
-        J = pin.computeFrameJacobian(m, d, q, self._fid, self._lwa)
-        oMf = pin.updateFramePlacement(m, d, self._fid)
-        return J, oMf.translation, oMf.rotation
+    def kinematics(self, q, qdot) -> Kinematics:
+        """:class:`Kinematics` of the tool frame at q, qdot (nq,) or (..., nq) (rad, rad/s);
+        g is zero when gravity compensation is off."""
+        q = np.asarray(q, dtype=np.float64) if _numeric(q) else None
+        qdot = np.asarray(qdot, dtype=np.float64) if _numeric(qdot) else None
+        if q is None or qdot is None or q.ndim == 1:
+            q, qdot = self._check_state(q, qdot)
+        elif (q.shape[-1] != self.nq or q.shape != qdot.shape or not (np.isfinite(q).all() and np.isfinite(qdot).all())):
+            raise InvalidInputError(
+                f"q, qdot: expected finite arrays of the same shape (..., {self.nq}), got {q.shape} and {qdot.shape}"
+            )
+        return tool_kinematics(self._model, self._data, self._fid, q, qdot, self.gravity_compensation)
 
     def _check_state(self, q, qdot):
         qa = np.asarray(q, dtype=np.float64)
@@ -314,23 +392,12 @@ class CartesianESController:
         return self.torque_reference(q, qdot)
 
     def torque_reference(self, q, qdot) -> np.ndarray:
-        """numpy implementation of :meth:`torque` (the reference for the compiled path)."""
-        q, qdot = self._check_state(q, qdot)
-        J, p, R = self._kinematics(q, qdot)
-        u = self.policy.action(p - self.goal_position, J[:3] @ qdot)
-        g = pin.computeGeneralizedGravity(self._model, self._data, q) if self.gravity_compensation else self._zeros
-        tau, _ = law_torque(J, R, g, qdot, u, self.goal_rotation, self.rot_stiffness, self.rot_damping,
-                            self.joint_damping)
-        if self.posture is not None or self.joint_limits is not None:
-            posture, limits = self._extra_terms(q, J)
-            tau += posture + limits
-        if self.torque_limits is not None:
-            tau = np.clip(tau, *self.torque_limits)
-        if not np.isfinite(tau).all():
-            raise NonFiniteOutputError("torque: the controller produced a non-finite torque; refusing to return it")
-        return tau
+        """numpy implementation of :meth:`torque` (the reference for the compiled path):
+        the policy's numpy action and :func:`law_torque`."""
+        return self.terms(q, qdot).tau
 
     def _extra_terms(self, q, J):
+        """(posture, joint-limit) torques (nq,) at q; J the tool Jacobian (projection)."""
         posture = np.zeros(self.nq)
         limits = np.zeros(self.nq)
         if self.posture is not None:
@@ -339,29 +406,28 @@ class CartesianESController:
                 N = np.eye(self.nq) - np.linalg.pinv(J) @ J
                 posture = N.T @ posture
         if self.joint_limits is not None:
-            lim = self.joint_limits
-            below = np.maximum(0.0, self.robot.lower + lim.margin - q)
-            above = np.maximum(0.0, q - (self.robot.upper - lim.margin))
-            limits = lim.stiffness * (below - above)
+            below, above = limit_excess(q, self.robot.lower, self.robot.upper, self.joint_limits.margin)
+            limits = self.joint_limits.stiffness * (below - above)
         return posture, limits
 
     def terms(self, q, qdot) -> ControlTerms:
         """All terms of the law at (q, qdot), for analysis and verification."""
         q, qdot = self._check_state(q, qdot)
-        J, p, R = self._kinematics(q, qdot)
-        p, R = p.copy(), R.copy()
-        v6 = J @ qdot
-        x = p - self.goal_position
-        u = self.policy.action(x, v6[:3])
-        m_rot = -self.rot_stiffness * rotation_error(R, self.goal_rotation) - self.rot_damping @ v6[3:]
-        grav = pin.computeGeneralizedGravity(self._model, self._data, q).copy() if self.gravity_compensation else np.zeros(self.nq)
+        kin = self.kinematics(q, qdot)
+        x = kin.p - self.goal_position
+        u = np.asarray(self.policy.action(x, kin.xdot), dtype=np.float64)
+        law, m_rot = law_torque(kin, qdot, u, self.goal_rotation, self.rot_stiffness, self.rot_damping,
+                                self.joint_damping)
+        J = kin.J
         posture, limits = self._extra_terms(q, J)
         trans, rot, damp = J[:3].T @ u, J[3:].T @ m_rot, -self.joint_damping * qdot
-        raw = grav + trans + rot + damp + posture + limits
+        raw = law + posture + limits
+        if not np.isfinite(raw).all():
+            raise NonFiniteOutputError("torque: the controller produced a non-finite torque; refusing to return it")
         tau = raw if self.torque_limits is None else np.clip(raw, *self.torque_limits)
         sat = np.zeros(self.nq, dtype=bool) if self.torque_limits is None else (tau != raw)
-        return ControlTerms(tau, raw, grav, trans, rot, damp, posture, limits, x, v6[:3].copy(),
-                            v6[3:].copy(), u, m_rot, sat)
+        return ControlTerms(tau, raw, np.array(kin.g), trans, rot, damp, posture, limits, x, kin.xdot, kin.w, u,
+                            m_rot, sat)
 
     # ------------------------------------------------------------------ energy
     def rotational_potential(self, R):
@@ -380,10 +446,8 @@ class CartesianESController:
             e = q - self.posture.q_ref
             V = V + 0.5 * np.sum(self.posture.stiffness * e * e, axis=-1)
         if self.joint_limits is not None:
-            lim = self.joint_limits
-            below = np.maximum(0.0, self.robot.lower + lim.margin - q)
-            above = np.maximum(0.0, q - (self.robot.upper - lim.margin))
-            V = V + 0.5 * lim.stiffness * np.sum(below**2 + above**2, axis=-1)
+            below, above = limit_excess(q, self.robot.lower, self.robot.upper, self.joint_limits.margin)
+            V = V + 0.5 * self.joint_limits.stiffness * np.sum(below**2 + above**2, axis=-1)
         return V
 
     def potential_energy(self, q) -> float:

@@ -69,13 +69,11 @@ class FlipRotationController(CartesianESController):
 
     def torque(self, q, qdot) -> np.ndarray:
         q, qdot = self._check_state(q, qdot)
-        J, p, R = self._kinematics(q, qdot)
-        v6 = J @ qdot
-        u = self.policy.action(p - self.goal_position, v6[:3])
-        m_rot = self._flip_moment(R) - self.rot_damping @ v6[3:]
-        tau = J[:3].T @ u + J[3:].T @ m_rot - self.joint_damping * qdot
-        if self.gravity_compensation:
-            tau = tau + pin.computeGeneralizedGravity(self._model, self._data, q)
+        kin = self.kinematics(q, qdot)
+        J = kin.J
+        u = self.policy.action(kin.p - self.goal_position, kin.xdot)
+        m_rot = self._flip_moment(kin.R) - self.rot_damping @ kin.w
+        tau = kin.g + J[:3].T @ u + J[3:].T @ m_rot - self.joint_damping * qdot
         if self.posture is not None or self.joint_limits is not None:
             posture, limits = self._extra_terms(q, J)
             tau = tau + posture + limits

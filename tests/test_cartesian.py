@@ -206,3 +206,58 @@ def test_overflowing_policy_raises_instead_of_nan_torque(arm):
         c.torque(q[0], qd[0])
     with pytest.raises(es.NonFiniteOutputError):
         c.torque_reference(q[0], qd[0])
+
+
+def test_batched_kinematics_is_named_and_matches_the_robot(arm):
+    """ctrl.kinematics: one batched function, fields by name, equal to the robot's own
+    forward kinematics / Jacobian / gravity row by row, any leading batch shape."""
+    c = CartesianESController(arm, policy())
+    q, qd = random_states(arm, 6, seed=7)
+    kin = c.kinematics(q.reshape(2, 3, 7), qd.reshape(2, 3, 7))
+    assert kin.J.shape == (2, 3, 6, 7) and kin.R.shape == (2, 3, 3, 3) and kin.w.shape == (2, 3, 3)
+    for i in range(6):
+        a, b = divmod(i, 3)
+        p, R = arm.forward_kinematics(q[i])
+        J = arm.jacobian(q[i])
+        assert np.allclose(kin.p[a, b], p) and np.allclose(kin.R[a, b], R) and np.allclose(kin.J[a, b], J)
+        assert np.allclose(kin.g[a, b], arm.gravity(q[i]))
+        assert np.allclose(kin.xdot[a, b], J[:3] @ qd[i]) and np.allclose(kin.w[a, b], J[3:] @ qd[i])
+        one = c.kinematics(q[i], qd[i])
+        assert all(np.allclose(getattr(one, f), getattr(kin, f)[a, b]) for f in one._fields)
+    with pytest.raises(es.InvalidInputError, match="q, qdot"):
+        c.kinematics(q, qd[:, :6])
+    with pytest.raises(es.InvalidInputError, match="qdot"):
+        c.kinematics(q[0], np.full(7, np.nan))
+
+
+def test_law_torque_batched_equals_rows_and_the_controller(arm):
+    """law_torque over a batch equals the controller's torque row by row (one law)."""
+    from es_impedance.cartesian import law_torque
+
+    pi = policy()
+    c = CartesianESController(arm, pi)
+    q, qd = random_states(arm, 5, seed=8)
+    kin = c.kinematics(q, qd)
+    u = pi.action(kin.p - c.goal_position, kin.xdot)
+    tau, m_rot = law_torque(kin, qd, u, c.goal_rotation, c.rot_stiffness, c.rot_damping, c.joint_damping)
+    for i in range(5):
+        assert np.allclose(tau[i], c.torque(q[i], qd[i]), rtol=1e-12, atol=1e-12)
+        t = c.terms(q[i], qd[i])
+        assert np.allclose(m_rot[i], t.m_rot, rtol=1e-12, atol=1e-12)
+        expected = -c.rot_stiffness * rotation_error(kin.R[i], c.goal_rotation) - c.rot_damping @ kin.w[i]
+        assert np.allclose(m_rot[i], expected, rtol=1e-12, atol=1e-12)
+    bad = kin._replace(g=np.full_like(kin.g, np.inf))
+    with pytest.raises(es.NonFiniteOutputError):
+        law_torque(bad, qd, u, c.goal_rotation, c.rot_stiffness, c.rot_damping, c.joint_damping)
+
+
+def test_rotation_error_matches_its_definition_batched(arm):
+    """The compiled vee equals vee((R_e - R_e^T)/2) written out in numpy, for (..., 3, 3)."""
+    rng = np.random.default_rng(4)
+    R = np.stack([pin.exp3(rng.normal(size=3)) for _ in range(6)]).reshape(2, 3, 3, 3)
+    G = pin.exp3(rng.normal(size=3))
+    Re = R @ G.T
+    S = 0.5 * (Re - np.swapaxes(Re, -1, -2))
+    expected = np.stack([S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]], axis=-1)
+    assert np.allclose(rotation_error(R, G), expected, rtol=0, atol=1e-15)
+    assert rotation_error(R[0, 0], G).shape == (3,)

@@ -62,7 +62,7 @@ from hypothesis import HealthCheck, Phase, Verbosity, given, settings
 from hypothesis import strategies as st
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController, rotation_error
+from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
 from es_impedance.envs.passive import random_environment, tool_geometry_center
 from es_impedance._validation import positive_float
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
@@ -335,8 +335,7 @@ def power_balance(controller, q, qdot, tau_ext) -> dict:
             pot_terms.append(float((post.stiffness * (q - post.q_ref)) @ qdot))
         lim = controller.joint_limits
         if lim is not None:
-            below = np.maximum(0.0, robot.lower + lim.margin - q)
-            above = np.maximum(0.0, q - (robot.upper - lim.margin))
+            below, above = limit_excess(q, robot.lower, robot.upper, lim.margin)
             pot_terms.append(float((lim.stiffness * (above - below)) @ qdot))
         potential = float(sum(pot_terms))
         method = "analytic"

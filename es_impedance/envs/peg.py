@@ -71,6 +71,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import asdict, dataclass, field, replace
+from typing import NamedTuple
 
 import gymnasium as gym
 import mujoco
@@ -85,7 +86,7 @@ from .._validation import (
     require_positive_number,
     spd_matrix,
 )
-from ..cartesian import CartesianESController, default_rot_damping, law_torque
+from ..cartesian import CartesianESController, Kinematics, default_rot_damping, law_torque, tool_kinematics
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
 from ..robots import load_robot, mjcf_path
@@ -331,7 +332,6 @@ class PegInHole(gym.Env):
         self._pm = self.robot.pin_model
         self._pd = self._pm.createData()
         self._fid = self.robot.tool_frame_id
-        self._lwa = pin.LOCAL_WORLD_ALIGNED
         self.action_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float64)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float64)
         self._pool: list[mujoco.MjData] = []
@@ -372,34 +372,20 @@ class PegInHole(gym.Env):
         P = thetas.shape[0]
         Q = np.stack([self.initial_qpos(seed, p) for p in range(P)])
         kin = self._kinematics(Q, np.zeros((P, self.nq)))
-        U = policy.population_action(thetas, kin[0], kin[1], off)
+        U = policy.population_action(thetas, kin.x, kin.law.xdot, off)
         tau = self._torque(kin, np.zeros((P, self.nq)), U)[0]
         return np.all((tau >= self.torque_lower) & (tau <= self.torque_upper), axis=1)
 
     # ------------------------------------------------------------------ the law, vectorised over members
-    def _kinematics(self, Q, Qd):
-        """Per member: x (P, 3), xdot (P, 3), J (P, 6, nq), R (P, 3, 3), g (P, nq), tip (P, 3)."""
-        P = Q.shape[0]
-        J = np.empty((P, 6, self.nq))
-        pos = np.empty((P, 3))
-        R = np.empty((P, 3, 3))
-        g = np.zeros((P, self.nq))
-        m, d, fid = self._pm, self._pd, self._fid
-        for p in range(P):
-            J[p] = pin.computeFrameJacobian(m, d, Q[p], fid, self._lwa)
-            oMf = pin.updateFramePlacement(m, d, fid)
-            pos[p] = oMf.translation
-            R[p] = oMf.rotation
-            if self.config.gravity:
-                g[p] = pin.computeGeneralizedGravity(m, d, Q[p])
-        v6 = np.einsum("pij,pj->pi", J, Qd)
-        tip = pos + R @ self._r_tip
-        return pos - self.goal_position, v6[:, :3], J, R, g, tip, v6[:, 3:]
+    def _kinematics(self, Q, Qd) -> "PegKinematics":
+        """Per member (P rows): the law's :class:`~es_impedance.cartesian.Kinematics` of the
+        control frame, its position error x (P, 3) and the peg tip (P, 3)."""
+        law = tool_kinematics(self._pm, self._pd, self._fid, Q, Qd, self.config.gravity)
+        return PegKinematics(law, law.p - self.goal_position, law.p + law.R @ self._r_tip)
 
-    def _torque(self, kin, Qd, U):
+    def _torque(self, kin: "PegKinematics", Qd, U):
         """tau (P, nq) of the law with translational force U (P, 3), and m_rot (P, 3)."""
-        _, _, J, R, g, _, _ = kin
-        return law_torque(J, R, g, Qd, U, self.goal_rotation, self.rot_stiffness, self.rot_damping, self.joint_damping)
+        return law_torque(kin.law, Qd, U, self.goal_rotation, self.rot_stiffness, self.rot_damping, self.joint_damping)
 
     def _rotation_angle2(self, R) -> np.ndarray:
         """theta^2 of R R*^T, from |R - R*|_F^2 = 8 sin^2(theta / 2)."""
@@ -456,7 +442,7 @@ class PegInHole(gym.Env):
         self._kin = self._kinematics(q[None], np.zeros((1, self.nq)))
         self._t = 0
         self._clipped = 0
-        tip = self._kin[5][0]
+        tip = self._kin.tip[0]
         self._min_xy = float(np.linalg.norm(tip[:2] - self.tip_goal[:2]))
         self._max_depth = float(self.insertion_depth(tip))
         self._started = True
@@ -464,7 +450,7 @@ class PegInHole(gym.Env):
         return obs, self._info(False)
 
     def _obs(self) -> np.ndarray:
-        return np.concatenate([self._kin[0][0], self._kin[1][0]])
+        return np.concatenate([self._kin.x[0], self._kin.law.xdot[0]])
 
     def step(self, action):
         if not self._started:
@@ -480,27 +466,27 @@ class PegInHole(gym.Env):
         self._t += 1
         final = self._t >= self.horizon
         r = self._reward(self._kin, u[None], m_rot, final)[0]
-        tip = self._kin[5][0]
+        tip = self._kin.tip[0]
         self._min_xy = min(self._min_xy, float(np.linalg.norm(tip[:2] - self.tip_goal[:2])))
         self._max_depth = max(self._max_depth, float(self.insertion_depth(tip)))
         self._clipped += int(clipped[0])
         return self._obs(), float(r), False, final, self._info(bool(clipped[0]))
 
     def _reward(self, kin, U, m_rot, final):
-        tip, R, xdot = kin[5], kin[3], kin[1]
+        tip, R, xdot = kin.tip, kin.law.R, kin.law.xdot
         e = tip - self.tip_goal
         act2 = np.einsum("pi,pi->p", U, U) + np.einsum("pi,pi->p", m_rot, m_rot)
         return self.reward_fn.step_reward(np.einsum("pi,pi->p", e, e), np.einsum("pi,pi->p", xdot, xdot), act2,
                                           final, self._rotation_angle2(R))
 
     def _info(self, clipped) -> dict:
-        tip = self._kin[5][0]
+        tip = self._kin.tip[0]
         s_depth = self._max_depth >= self.config.success_depth
         s_dist = self._min_xy < self.config.success_distance
         return {
             "tip_error": tip - self.tip_goal,
             "distance": float(np.linalg.norm(tip - self.tip_goal)),
-            "rotation_error": float(np.sqrt(self._rotation_angle2(self._kin[3])[0])),
+            "rotation_error": float(np.sqrt(self._rotation_angle2(self._kin.law.R)[0])),
             "insertion_depth": float(self.insertion_depth(tip)),
             "max_insertion_depth": self._max_depth,
             "min_xy_distance": self._min_xy,
@@ -538,7 +524,7 @@ class PegInHole(gym.Env):
             self._reset_data(d, Q[p])
         kin = self._kinematics(Q, np.zeros((P, self.nq)))
         returns = np.zeros(P)
-        tip = kin[5]
+        tip = kin.tip
         min_xy = np.linalg.norm(tip[:, :2] - self.tip_goal[:2], axis=1)
         max_depth = self.insertion_depth(tip)
         clipped_steps = np.zeros(P, dtype=np.int64)
@@ -546,10 +532,10 @@ class PegInHole(gym.Env):
             obs_tr = np.empty((P, T + 1, 6))
             act_tr = np.empty((P, T, 3))
             rew_tr = np.empty((P, T))
-            obs_tr[:, 0, :3], obs_tr[:, 0, 3:] = kin[0], kin[1]
+            obs_tr[:, 0, :3], obs_tr[:, 0, 3:] = kin.x, kin.law.xdot
         u0 = None
         for t in range(T):
-            U = policy.population_action(thetas, kin[0], kin[1], offsets)
+            U = policy.population_action(thetas, kin.x, kin.law.xdot, offsets)
             if u0 is None:
                 u0 = U.copy()
             clipped, m_rot = self._advance(datas, kin, U)
@@ -560,17 +546,17 @@ class PegInHole(gym.Env):
             kin = self._kinematics(Q, Qd)
             r = self._reward(kin, U, m_rot, t == T - 1)
             returns += r
-            tip = kin[5]
+            tip = kin.tip
             np.minimum(min_xy, np.linalg.norm(tip[:, :2] - self.tip_goal[:2], axis=1), out=min_xy)
             np.maximum(max_depth, self.insertion_depth(tip), out=max_depth)
             clipped_steps += clipped
             if record:
-                obs_tr[:, t + 1, :3], obs_tr[:, t + 1, 3:] = kin[0], kin[1]
+                obs_tr[:, t + 1, :3], obs_tr[:, t + 1, 3:] = kin.x, kin.law.xdot
                 act_tr[:, t], rew_tr[:, t] = U, r
-        e = kin[5] - self.tip_goal
+        e = kin.tip - self.tip_goal
         s_depth = max_depth >= self.config.success_depth
         s_dist = min_xy < self.config.success_distance
-        final_depth = self.insertion_depth(kin[5])
+        final_depth = self.insertion_depth(kin.tip)
         return RolloutResult(
             returns=returns,
             success=(s_depth if self.config.success_criterion == "depth" else s_dist).copy(),
@@ -585,6 +571,16 @@ class PegInHole(gym.Env):
             initial_action=u0,
             trajectories=Trajectories(obs_tr, act_tr, rew_tr) if record else None,
         )
+
+
+# ---------------------------------------------------------------------- helpers
+class PegKinematics(NamedTuple):
+    """Batched state of the peg task's law: ``law`` (the controller's Kinematics of the
+    control frame), ``x`` = p - p* (P, 3) in m, ``tip`` the peg tip position (P, 3) in m."""
+
+    law: Kinematics
+    x: np.ndarray
+    tip: np.ndarray
 
 
 # ---------------------------------------------------------------------- helpers
