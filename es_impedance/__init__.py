@@ -7,6 +7,9 @@ Public API::
     pi.action(x, v); pi.potential(x); pi.potential_grad(x); pi.damping(v)
     es.save_policy(pi, path); es.load_policy(path)
     es.locate_minimum(pi)
+
+Importing the package registers the gymnasium ids ``es_impedance/Block2DInsertion-v0`` and
+``es_impedance/PegInHole-v0`` (strings only; the tasks load on ``gym.make``).
 """
 
 from .activations import Activation, smooth_relu, softplus
@@ -18,11 +21,16 @@ from .exceptions import (
     NonFiniteOutputError,
     NotCenteredError,
     PolicyFileError,
+    RenderError,
 )
 from .policy import Centering, ESPolicy
 from .potential import ICNNPotential
 
 __version__ = "0.1.0"
+
+from .envs.registration import register_envs as _register_envs  # noqa: E402  (gymnasium only, no MuJoCo)
+
+_register_envs()
 
 
 def __getattr__(name):
@@ -56,6 +64,7 @@ __all__ = [
     "NonFiniteOutputError",
     "NotCenteredError",
     "PolicyFileError",
+    "RenderError",
     "RobotModel",
     "load_policy",
     "load_robot",

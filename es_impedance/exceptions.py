@@ -37,3 +37,8 @@ class NonFiniteOutputError(ESImpedanceError, FloatingPointError):
 class PolicyFileError(ESImpedanceError, ValueError):
     """A policy file is malformed, truncated, of an unknown version or does not
     match the configuration it declares."""
+
+
+class RenderError(ESImpedanceError, RuntimeError):
+    """A scene cannot be rendered (no OpenGL context for MuJoCo's offscreen renderer);
+    the message names the fix (``MUJOCO_GL=egl``)."""

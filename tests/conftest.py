@@ -7,6 +7,11 @@ Profiles: "ci" (default; derandomised, fixed example counts, no deadline) and
 import os
 import sys
 
+# Offscreen rendering (render_mode="rgb_array") without a display: MuJoCo's EGL backend,
+# chosen before anything imports mujoco.
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(

@@ -1,41 +1,42 @@
 """Environments for the arm's tool. ``passive``: passive contacts, obstacles and payloads
-for closed-loop passivity tests (see :mod:`es_impedance.envs.passive`)."""
+for closed-loop passivity tests (see :mod:`es_impedance.envs.passive`).
 
-from .passive import (
-    PAYLOAD_RATING,
-    Obstacle,
-    Payload,
-    Scene,
-    ToolEnvironment,
-    ToolSpring,
-    Wall,
-    as_environment,
-    build_scene,
-    random_environment,
-    tool_environments,
-    tool_geometry_center,
-)
+Learning tasks (gymnasium API): 2-D block insertion and YuMi peg-in-hole. Their gymnasium
+ids (:data:`ENV_IDS`) are registered by ``import es_impedance`` (importing this package
+needs no MuJoCo or Pinocchio: the names below load their modules on first use).
+"""
 
-__all__ = [
-    "PAYLOAD_RATING",
-    "Obstacle",
-    "Payload",
-    "Scene",
-    "ToolEnvironment",
-    "ToolSpring",
-    "Wall",
-    "as_environment",
-    "build_scene",
-    "random_environment",
-    "tool_environments",
-    "tool_geometry_center",
-]
+from __future__ import annotations
 
-# Learning tasks (gymnasium API): 2-D block insertion and YuMi peg-in-hole.
-from .block2d import Block2DConfig, Block2DInsertion  # noqa: E402
-from .peg import PegConfig, PegInHole  # noqa: E402
-from .registration import ENV_IDS, register_envs  # noqa: E402
-from .rollout import RolloutResult  # noqa: E402
+import importlib
+
+from .registration import ENV_IDS, register_envs
+
+_LAZY = {
+    **{name: "passive" for name in (
+        "PAYLOAD_RATING", "Obstacle", "Payload", "Scene", "ToolEnvironment", "ToolSpring", "Wall",
+        "as_environment", "build_scene", "random_environment", "tool_environments", "tool_geometry_center",
+    )},
+    "Block2DConfig": "block2d",
+    "Block2DInsertion": "block2d",
+    "PegConfig": "peg",
+    "PegInHole": "peg",
+    "RolloutResult": "rollout",
+    "CameraView": "render",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 register_envs()
-__all__ += ["Block2DConfig", "Block2DInsertion", "ENV_IDS", "PegConfig", "PegInHole", "RolloutResult", "register_envs"]
+__all__ = sorted([*_LAZY, "ENV_IDS", "register_envs"])

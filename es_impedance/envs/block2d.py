@@ -50,6 +50,9 @@ import numpy as np
 
 from .._validation import finite_vector, require_positive_number
 from ..exceptions import InvalidInputError, NonFiniteOutputError
+from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
+from .render import observation_dtype as observation_dtype_of
+from .render import render_size as _size
 from .rewards import ShapedReward
 from .rollout import RolloutResult, Trajectories, check_population
 
@@ -156,7 +159,9 @@ def block2d_xml(config: Block2DConfig) -> str:
       <joint name="slide_y" type="slide" axis="0 1 0" range="-1 0.5"/>
       <geom name="block" type="box" size="{hx!r} {hy!r} {hz!r}" mass="{c.block_mass!r}" margin="{c.margin!r}" rgba="0.2 0.4 0.8 1"/>
     </body>
-    <site name="goal" pos="{c.goal[0]!r} {c.goal[1]!r} 0" size="0.005"/>
+    <site name="goal" pos="{c.goal[0]!r} {c.goal[1]!r} {hz!r}" size="0.008" rgba="0.9 0.1 0.1 1"/>
+    <!-- backdrop for rendering only: no contacts (contype = conaffinity = 0) -->
+    <geom name="backdrop" type="plane" pos="0.5 -0.25 {-hz!r}" size="1.2 1.2 0.01" contype="0" conaffinity="0" rgba="0.92 0.92 0.88 1"/>
   </worldbody>
   <actuator>
     <motor name="force_x" joint="slide_x" gear="1" ctrllimited="true" ctrlrange="{-lim!r} {lim!r}"/>
@@ -173,16 +178,27 @@ class Block2DInsertion(gym.Env):
         config: a :class:`Block2DConfig` (default: the reference task).
         **overrides: fields of the config to replace (e.g. ``start="right"``).
 
+        render_mode: None or "rgb_array" (``render()`` returns a top view (H, W, 3) uint8;
+            :mod:`es_impedance.envs.render`, needs ``MUJOCO_GL=egl`` without a display).
+        observation_dtype: float64 (default) or float32 (observations and their space).
+        camera: a :class:`~es_impedance.envs.render.CameraView` (default: top view of the
+            workspace). render_size: (width, height) in pixels, at most 640 x 480.
+
     ``reset(seed=None, options=None)``: options may hold "start" (x, y) in m and
     "velocity" (2,) in m/s for this episode. ``step(u)``: u (2,) force in N.
     ``rollout_population(policy, thetas)``: P energy-shaping policies at once.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
     dim = 2
+    default_camera = CameraView(lookat=(0.5, -0.25, 0.0), distance=1.75, azimuth=90.0, elevation=-90.0)
 
-    def __init__(self, config: Block2DConfig | None = None, **overrides) -> None:
+    def __init__(self, config: Block2DConfig | None = None, *, render_mode: str | None = None,
+                 observation_dtype=np.float64, camera: CameraView | None = None,
+                 render_size: tuple[int, int] = (480, 480), **overrides) -> None:
         super().__init__()
+        self.render_mode = check_render_mode(render_mode)
+        self.observation_dtype = observation_dtype_of(observation_dtype)
         if config is None:
             config = Block2DConfig(**overrides)
         elif not isinstance(config, Block2DConfig):
@@ -198,7 +214,10 @@ class Block2DInsertion(gym.Env):
         self.reward_fn = config.reward
         lim = self.force_limit
         self.action_space = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float64)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=self.observation_dtype)
+        self._renderer = SceneRenderer(self.model, self.default_camera if camera is None else camera, *_size(render_size))
+        # 1 / (policy step) frames per second: a video of the episode plays in real time
+        self.metadata = {**self.metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
         (ux, uy), (sx, sy) = BLOCK_WALLS["upper"]
         (lx, ly), (_, lsy) = BLOCK_WALLS["lower"]
         (bx, _), (bsx, _) = BLOCK_WALLS["back"]
@@ -263,10 +282,21 @@ class Block2DInsertion(gym.Env):
         self._clipped = 0
         self._started = True
         obs = self._obs()
-        return obs, self._info(obs, False)
+        return obs.astype(self.observation_dtype, copy=False), self._info(obs, False)
 
     def _obs(self) -> np.ndarray:
         return np.concatenate([self.data.qpos - self.goal, self.data.qvel])
+
+    def render(self):
+        """The current scene as an RGB array (H, W, 3) uint8 (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            raise InvalidInputError("render: this environment was made with render_mode=None; make it with "
+                                    "render_mode='rgb_array' to get frames")
+        return self._renderer.render(self.data)
+
+    def close(self) -> None:
+        self._renderer.close()
+        super().close()
 
     def step(self, action):
         if not self._started:
@@ -289,7 +319,7 @@ class Block2DInsertion(gym.Env):
         self._clipped += int(clipped)
         info = self._info(obs, clipped)
         info["applied_action"] = self.data.ctrl.copy().clip(-self.force_limit, self.force_limit)
-        return obs, reward, False, final, info
+        return obs.astype(self.observation_dtype, copy=False), reward, False, final, info
 
     def _info(self, obs, clipped) -> dict:
         depth = float(self.insertion_depth(obs[:2] + self.goal))

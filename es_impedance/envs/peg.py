@@ -90,6 +90,9 @@ from ..cartesian import CartesianESController, Kinematics, default_rot_damping, 
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
 from ..robots import load_robot, mjcf_path
+from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
+from .render import observation_dtype as observation_dtype_of
+from .render import render_size as _size
 from .rewards import ShapedReward
 from .rollout import RolloutResult, Trajectories, check_population
 
@@ -290,17 +293,36 @@ class PegInHole(gym.Env):
     Args:
         config: a :class:`PegConfig`; ``**overrides`` replace its fields.
 
+        action_bound: None (default: the action space is unbounded, the policy's force is
+            applied as it is) or a bound b > 0 in N: the action space is the box [-b, b]^3
+            (what stable-baselines3 and most RL libraries need) and a larger commanded force
+            is clipped to it, reported by ``info["action_clipped"]`` (the reward's effort
+            penalty sees the commanded force, as on the block task).
+        render_mode: None or "rgb_array" (``render()``: a view of the arm and the hole,
+            (H, W, 3) uint8; needs ``MUJOCO_GL=egl`` without a display).
+        observation_dtype: float64 (default) or float32 (observations and their space).
+        camera: a :class:`~es_impedance.envs.render.CameraView`. render_size: (width,
+            height) in pixels, at most 640 x 480.
+
     ``reset(seed=None, options=None)``: options may hold "qpos" (7,) initial joints (rad).
     ``step(u)``: u (3,) translational force (N) of the control frame.
     ``rollout_population(policy, thetas, seed)``: P energy-shaping policies at once.
     ``controller(policy)``: a CartesianESController with this task's settings.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
     dim = 3
 
-    def __init__(self, config: PegConfig | None = None, **overrides) -> None:
+    def __init__(self, config: PegConfig | None = None, *, action_bound: float | None = None,
+                 render_mode: str | None = None, observation_dtype=np.float64, camera: CameraView | None = None,
+                 render_size: tuple[int, int] = (480, 480), **overrides) -> None:
         super().__init__()
+        self.render_mode = check_render_mode(render_mode)
+        self.observation_dtype = observation_dtype_of(observation_dtype)
+        if action_bound is not None:
+            require_positive_number(action_bound, "action_bound")
+            action_bound = float(action_bound)
+        self.action_bound = action_bound
         if config is None:
             config = PegConfig(**overrides)
         elif not isinstance(config, PegConfig):
@@ -332,8 +354,14 @@ class PegInHole(gym.Env):
         self._pm = self.robot.pin_model
         self._pd = self._pm.createData()
         self._fid = self.robot.tool_frame_id
-        self.action_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float64)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float64)
+        b = np.inf if action_bound is None else action_bound
+        self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=self.observation_dtype)
+        if camera is None:
+            mid = 0.5 * (self.tip_goal + self.tip_start)
+            camera = CameraView(lookat=(mid[0], mid[1], mid[2] + 0.05), distance=0.85, azimuth=150.0, elevation=-20.0)
+        self._renderer = SceneRenderer(self.model, camera, *_size(render_size))
+        self.metadata = {**self.metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
         self._pool: list[mujoco.MjData] = []
         self._started = False
 
@@ -450,7 +478,18 @@ class PegInHole(gym.Env):
         return obs, self._info(False)
 
     def _obs(self) -> np.ndarray:
-        return np.concatenate([self._kin.x[0], self._kin.law.xdot[0]])
+        return np.concatenate([self._kin.x[0], self._kin.law.xdot[0]]).astype(self.observation_dtype, copy=False)
+
+    def render(self):
+        """The current scene as an RGB array (H, W, 3) uint8 (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            raise InvalidInputError("render: this environment was made with render_mode=None; make it with "
+                                    "render_mode='rgb_array' to get frames")
+        return self._renderer.render(self.data)
+
+    def close(self) -> None:
+        self._renderer.close()
+        super().close()
 
     def step(self, action):
         if not self._started:
@@ -458,7 +497,9 @@ class PegInHole(gym.Env):
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
         u = finite_vector(action, "action", 3)
-        clipped, m_rot = self._advance([self.data], self._kin, u[None])
+        applied = u if self.action_bound is None else np.clip(u, -self.action_bound, self.action_bound)
+        action_clipped = bool(np.any(applied != u))
+        clipped, m_rot = self._advance([self.data], self._kin, applied[None])
         q, qd = self.data.qpos.copy(), self.data.qvel.copy()
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
@@ -470,7 +511,10 @@ class PegInHole(gym.Env):
         self._min_xy = min(self._min_xy, float(np.linalg.norm(tip[:2] - self.tip_goal[:2])))
         self._max_depth = max(self._max_depth, float(self.insertion_depth(tip)))
         self._clipped += int(clipped[0])
-        return self._obs(), float(r), False, final, self._info(bool(clipped[0]))
+        info = self._info(bool(clipped[0]))
+        info["action_clipped"] = action_clipped
+        info["applied_action"] = applied.copy()
+        return self._obs(), float(r), False, final, info
 
     def _reward(self, kin, U, m_rot, final):
         tip, R, xdot = kin.tip, kin.law.R, kin.law.xdot
@@ -494,6 +538,7 @@ class PegInHole(gym.Env):
             "success_distance": bool(s_dist),
             "success": bool(s_depth if self.config.success_criterion == "depth" else s_dist),
             "torque_clipped": bool(clipped),
+            "action_clipped": False,
             "clipped_steps": self._clipped,
             "step": self._t,
         }
