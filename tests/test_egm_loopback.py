@@ -237,7 +237,8 @@ def test_malformed_out_of_order_and_foreign_packets_are_rejected(arm, policy):
         assert res.reason == "duration" and res.clean
         rej = session.rejected
         assert rej["undecodable"] + rej["malformed"] >= 3
-        assert rej["out_of_order"] >= 2 and rej["foreign_sender"] >= 1
+        # an old seqno re-sent with the robot's current (other) joints is a conflict, not a repeat
+        assert rej["out_of_order"] + rej["sequence_conflict"] >= 2 and rej["foreign_sender"] >= 1
         assert len(loop.log.of_kind("packet_rejected")) >= 6
         # none of them moved the reference: the arm is still near the true state
         snap = robot.snapshot()

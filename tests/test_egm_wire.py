@@ -157,6 +157,9 @@ def test_sensor_message_round_trip():
         (lambda: egm_pb2.EgmRobot().SerializeToString(), "seqno"),
         (lambda: _robot_without_feedback(), "feedBack"),
         (lambda: _robot_with_joints(6, 0), "expects 6 joints and 1 external"),
+        (lambda: _robot_with_type("MSGTYPE_CORRECTION"), "expected MSGTYPE_DATA .* got MSGTYPE_CORRECTION"),
+        (lambda: _robot_with_type("MSGTYPE_COMMAND"), "got MSGTYPE_COMMAND"),
+        (lambda: _robot_with_type(None), "got MSGTYPE_UNDEFINED"),
         (lambda: encode_robot_message(seqno=1, q=np.zeros(7))[:-3], None),
     ],
 )
@@ -168,12 +171,25 @@ def test_malformed_robot_messages_raise_wire_error(make, match):
 def _robot_without_feedback():
     m = egm_pb2.EgmRobot()
     m.header.seqno = 3
+    m.header.mtype = egm_pb2.EgmHeader.MSGTYPE_DATA
+    return m.SerializeToString()
+
+
+def _robot_with_type(mtype):
+    """A complete, valid-looking EgmRobot whose header says it is not feedback."""
+    m = egm_pb2.EgmRobot()
+    m.ParseFromString(encode_robot_message(seqno=3, q=np.zeros(7)))
+    if mtype is None:
+        m.header.ClearField("mtype")
+    else:
+        m.header.mtype = getattr(egm_pb2.EgmHeader, mtype)
     return m.SerializeToString()
 
 
 def _robot_with_joints(n, n_ext):
     m = egm_pb2.EgmRobot()
     m.header.seqno = 3
+    m.header.mtype = egm_pb2.EgmHeader.MSGTYPE_DATA
     m.feedBack.joints.joints.extend([0.0] * n)
     m.feedBack.externalJoints.joints.extend([0.0] * n_ext)
     return m.SerializeToString()

@@ -1,7 +1,7 @@
 """``es-impedance yumi`` / ``examples/yumi/run_egm.py``: the Cartesian ES controller on a
 YuMi arm over EGM (admittance mode), or against the loopback robot.
 
-    es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --bind 0.0.0.0
+    es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --robot-ip 192.168.125.1
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --loopback
 
 It certifies the policy first (``python -m verify CHECKPOINT --robot yumi_ARM --rate R``:
@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import subprocess
 import sys
 import time
@@ -28,9 +29,12 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--arm", choices=("right", "left"), default="right")
     ap.add_argument("--robot-port", type=int, default=None,
                     help="UDP port the robot sends EGM feedback to (default 6512 right, 6511 left; 0: any free port)")
-    ap.add_argument("--bind", default="0.0.0.0",
-                    help="interface to listen on (the PC's address on the robot network; --loopback uses 127.0.0.1)")
-    ap.add_argument("--robot-ip", default=None, help="accept feedback only from this address")
+    ap.add_argument("--bind", default=None,
+                    help="interface to listen on (default: the PC's address on the route to --robot-ip; "
+                         "--loopback uses 127.0.0.1); a non-loopback bind requires --robot-ip")
+    ap.add_argument("--robot-ip", default=None,
+                    help="the robot controller's address: feedback is accepted only from it (required unless "
+                         "--loopback)")
     ap.add_argument("--busy-wait", action="store_true",
                     help="poll the socket instead of sleeping in select() (lower latency, one core at 100%%)")
     ap.add_argument("--loopback", action="store_true", help="run against a simulated robot on 127.0.0.1")
@@ -112,7 +116,40 @@ def rt_throttling(path: str = RT_RUNTIME) -> int | None:
         return None
 
 
+def _check_seconds(seconds) -> str | None:
+    """None when --seconds is usable (absent, or finite and > 0), else the error text."""
+    if seconds is None:
+        return None
+    if not math.isfinite(seconds) or seconds <= 0:
+        return f"--seconds: expected a finite run time > 0 (s), got {seconds!r}"
+    return None
+
+
+def _end_child(proc) -> None:
+    """Terminate the loopback robot process (kill it if it does not end in 5 s); report
+    its stderr when it had died on its own."""
+    early = proc.poll() is not None
+    proc.terminate()
+    try:
+        proc.communicate(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+    if early:  # the loopback robot died on its own: show why
+        proc.stderr_file.seek(0)
+        print("loopback robot exited early:\n" + proc.stderr_file.read()[-2000:], file=sys.stderr)
+    proc.stderr_file.close()
+
+
 def run(args) -> int:
+    why = _check_seconds(args.seconds)
+    if why:
+        print(f"error: {why}", file=sys.stderr)
+        return 2
+    if not args.loopback and args.robot_ip is None:
+        print("error: --robot-ip: required for a real robot (EGM is unauthenticated UDP: without it the first "
+              "sender on the network would own the session); or use --loopback", file=sys.stderr)
+        return 2
     if args.realtime is not None and args.busy_wait:
         budget = rt_throttling()
         if budget is not None and budget >= 0:
@@ -142,15 +179,7 @@ def run(args) -> int:
     virtual = VirtualModelConfig(damping=args.virtual_damping, added_inertia=args.added_inertia,
                                  wrench_frame=args.wrench_frame, use_wrench=not args.no_wrench)
     rate = virtual.substeps / SafetyConfig().period  # the controller runs at every substep
-    if not _certify(args.policy, args.arm, args.certify_budget, rate, args.force):
-        print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
-        return 3
     robot = es.load_robot(f"yumi_{args.arm}")
-    p_home, R_home = robot.forward_kinematics(robot.q_home)
-    goal = np.asarray(args.goal, dtype=np.float64) if args.goal else p_home + np.asarray(args.goal_offset)
-    # the law exactly as `python -m verify --robot` certifies it (joint limits are the
-    # virtual model's inelastic stop, see SafetyConfig.joint_margin)
-    controller = CartesianESController(robot, policy, goal=(goal, R_home))
     safety = SafetyConfig(
         hold_after=args.hold_after_ms / 1000.0,
         stop_after=args.stop_after_s,
@@ -159,8 +188,22 @@ def run(args) -> int:
         tracking_limit=np.radians(args.tracking_limit_deg),
         start_tolerance=np.radians(args.start_tolerance_deg),
     )
+    safety.resolved(robot)  # bad safety arguments fail here, before certifying, any process or socket
+    if not _certify(args.policy, args.arm, args.certify_budget, rate, args.force):
+        print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
+        return 3
+    p_home, R_home = robot.forward_kinematics(robot.q_home)
+    goal = np.asarray(args.goal, dtype=np.float64) if args.goal else p_home + np.asarray(args.goal_offset)
+    # the law exactly as `python -m verify --robot` certifies it (joint limits are the
+    # virtual model's inelastic stop, see SafetyConfig.joint_margin)
+    controller = CartesianESController(robot, policy, goal=(goal, R_home))
     port = DEFAULT_PORTS[args.arm] if args.robot_port is None else args.robot_port
-    host = "127.0.0.1" if args.loopback else args.bind
+    if args.loopback:
+        host = "127.0.0.1"
+    else:
+        from .session import interface_towards
+
+        host = args.bind if args.bind is not None else interface_towards(args.robot_ip, port)
     seconds = args.seconds if args.seconds is not None else (8.0 if args.loopback else None)
     proc = None
     with EGMSession(port, host=host, layout=layout_from_name(args.layout), robot_ip=args.robot_ip,
@@ -175,8 +218,8 @@ def run(args) -> int:
                 table_top=args.loopback_table, table_stiffness=args.loopback_table_stiffness,
                 force_sensor=args.loopback_force_sensor,
             )
-        loop = ImpedanceLoop(controller, session, mode="admittance", safety=safety, virtual=virtual)
-        try:
+        try:  # from here on every exit path (errors included) ends the loopback robot
+            loop = ImpedanceLoop(controller, session, mode="admittance", safety=safety, virtual=virtual)
             try:
                 loop.start(q_expected=robot.q_home)
             except StartRefused as exc:
@@ -192,17 +235,7 @@ def run(args) -> int:
             result = loop.run(duration=seconds)
         finally:
             if proc is not None:
-                early = proc.poll() is not None
-                proc.terminate()
-                try:
-                    proc.communicate(timeout=5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.communicate()
-                if early:  # the loopback robot died on its own: show why
-                    proc.stderr_file.seek(0)
-                    print("loopback robot exited early:\n" + proc.stderr_file.read()[-2000:], file=sys.stderr)
-                proc.stderr_file.close()
+                _end_child(proc)
     kinds: dict[str, int] = {}
     for ev in result.events:
         kinds[ev["kind"]] = kinds.get(ev["kind"], 0) + 1

@@ -8,8 +8,15 @@ references) and torque (a torque interface or the MuJoCo simulation).
 
 Each cycle (driven by the robot's feedback):
 
-    receive -> watchdog -> checks -> controller -> (admittance: integrate the virtual
-    model, limits, tracking clamp) -> send
+    receive -> plausibility gate -> watchdog -> checks -> controller -> (admittance:
+    integrate the virtual model, limits, tracking clamp, rate limit against the previous
+    reference) -> send
+
+Nothing from the wire is trusted before it is checked: feedback passes a
+:class:`~es_impedance.egm.plausibility.FeedbackGate` (joints cannot move faster than the
+arm can; a position-controlled arm follows its reference) and every streamed reference
+passes a :class:`~es_impedance.egm.plausibility.ReferenceLimiter` (speed and acceleration
+limits against the previously streamed reference), so no packet can steer the arm.
 
 Both modes evaluate the same :class:`~es_impedance.cartesian.CartesianESController`; the
 mode only decides at which state (virtual or measured) and what is sent (references or
@@ -34,6 +41,7 @@ import numpy as np
 from ..exceptions import ESImpedanceError, InvalidInputError
 from .admittance import StepFlags, VirtualArm, VirtualModelConfig
 from .errors import StartRefused
+from .plausibility import FeedbackGate, ReferenceLimiter
 from .safety import SafetyConfig, SafetyLog, Watchdog
 from .wire import Feedback, angles_to_wire, wrench_from_wire
 
@@ -50,7 +58,8 @@ def try_realtime(priority: int = 80, pid: int = 0) -> str | None:
     return None
 
 _LIMIT_KINDS = ("speed", "acceleration", "joint", "tracking")
-_SAFETY_STOPS = frozenset({"feedback_lost", "robot_stopped", "feedback_limit", "controller_error"})
+_SAFETY_STOPS = frozenset({"feedback_lost", "robot_stopped", "feedback_limit", "controller_error",
+                           "implausible_feedback", "session_conflict"})
 _LIMIT_EVENT = {"speed": "speed_limit", "acceleration": "acceleration_limit", "joint": "joint_limit",
                 "tracking": "tracking_limit"}
 
@@ -98,7 +107,9 @@ class CycleStats:
 class RunResult:
     """Why and how a run ended. reason: "duration", "cycles", "interrupt", "requested"
     (or the reason given to request_stop) for a clean stop; "feedback_lost",
-    "robot_stopped", "feedback_limit", "controller_error" for a safety stop."""
+    "robot_stopped", "feedback_limit", "controller_error", "implausible_feedback" (only
+    implausible feedback for ``stop_after`` s), "session_conflict" (another sender reuses
+    the robot's sequence numbers) for a safety stop."""
 
     reason: str
     cycles: int
@@ -150,12 +161,20 @@ class ImpedanceLoop:
         self.virtual = VirtualArm(controller, self.safety, virtual) if mode == "admittance" else None
         self.hold_damping = float(hold_damping)
         self.watchdog = Watchdog(self.safety.hold_after, self.safety.stop_after)
+        self.gate = FeedbackGate(self.safety, self.robot.velocity_limit)
+        self.limiter = ReferenceLimiter(self.safety)
+        # a transport that takes a gate (EGMSession) checks each packet before its sequence
+        # filter (a rejected forgery cannot advance it); for others the loop checks here
+        self._gate_in_transport = hasattr(transport, "gate") and getattr(transport, "gate") is None
+        if self._gate_in_transport:
+            transport.gate = self.gate
         self.stats = CycleStats()
         self.started = False
         self.cycles = 0
         self.last_feedback: Feedback | None = None
         self.last_command: tuple | None = None  # (q_ref, qd_ref) or (tau,)
-        self._active = {k: 0 for k in _LIMIT_KINDS}
+        self._active = {k: 0 for k in (*_LIMIT_KINDS, "rate")}
+        self._conflicts0 = 0
         self._stop_request: str | None = None
         self._sigint_prev = None
         self._grace = False
@@ -169,6 +188,8 @@ class ImpedanceLoop:
         ~0.3 s on first use), so that the first streamed cycle is not late."""
         q0 = np.array(self.robot.q_home, dtype=np.float64)
         self.controller.torque(q0, np.zeros(self.robot.nq))
+        self.limiter.reset(q0)
+        self.limiter.limit(q0 + 1e-9)
         if self.virtual is not None:
             self.virtual.reset(q0, np.full(self.robot.nq, 1e-3))
             self.virtual.step(np.zeros(6))
@@ -264,6 +285,12 @@ class ImpedanceLoop:
                 received=len(samples),
             )
         fb = samples[-1]
+        missing = [name for name, value in (("motorState", fb.motors_on), ("rapidExecState", fb.rapid_running),
+                                            ("mciState", fb.mci_state)) if value is None]
+        if missing:
+            self._refuse("robot_state_unknown",
+                         f"feedback lacks {', '.join(missing)}: cannot tell that the motors are on, RAPID runs "
+                         f"and EGM is active, so the robot is not treated as running")
         if fb.motors_on is False:
             self._refuse("motors_off", "robot motors are off")
         if fb.rapid_running is False:
@@ -299,6 +326,10 @@ class ImpedanceLoop:
                 )
         if self.virtual is not None:
             self.virtual.reset(q)
+        self.limiter.reset(q)
+        self.gate.reset(fb)
+        self.gate.reference = q.copy() if self.virtual is not None else None
+        self._conflicts0 = getattr(self.transport, "conflicts", 0)
         self.watchdog = Watchdog(s.hold_after, s.stop_after)
         self.watchdog.feed(fb.received)
         self.last_feedback = fb
@@ -335,11 +366,10 @@ class ImpedanceLoop:
         if self.mode == "admittance":
             va = self.virtual
             flags = va.step(self._wrench(fb))
+            q_free = va.q.copy()
             flags.tracking = va.clamp_to(fb.q)
             self._limit_flags(t, flags)
-            q_ref, qd_ref = va.q.copy(), va.v.copy()
-            self.last_command = (q_ref, qd_ref)
-            ok = self.transport.send_reference(q_ref, qd_ref)
+            ok = self._send_reference(t, va.q != q_free if flags.tracking else None)
         else:
             if fb.qdot is None:
                 raise InvalidInputError("feedback: torque mode needs joint speeds (qdot); EGM reports none")
@@ -365,15 +395,35 @@ class ImpedanceLoop:
         if flags.speed or flags.joint:
             self._stop_request = self._stop_request or "feedback_limit"
 
+    def _send_reference(self, t: float, clamped=None) -> bool:
+        """Stream the virtual model's state through the rate limiter; where the limiter
+        cut a joint, the virtual model takes the streamed value (it never runs ahead of
+        what the robot was told)."""
+        va = self.virtual
+        q_ref, cut = self.limiter.limit(va.q, clamped)
+        if cut.any():
+            va.q = q_ref.copy()
+            va.v = np.where(cut, self.limiter.d / self.period, va.v)
+            if self._active["rate"] == 0:
+                self.log.record(t, "rate_limit", "reference cut to the speed / acceleration limits against the "
+                                "previously streamed reference", joints=np.flatnonzero(cut), q=q_ref)
+            self._active["rate"] += 1
+        elif self._active["rate"]:
+            self.log.record(t, "limit_cleared", f"rate limit released after {self._active['rate']} cycles",
+                            limit="rate", cycles=self._active["rate"])
+            self._active["rate"] = 0
+        qd_ref = va.v.copy()
+        self.last_command = (q_ref, qd_ref)
+        self.gate.reference = q_ref
+        return self.transport.send_reference(q_ref, qd_ref)
+
     def _hold_command(self, fb: Feedback | None) -> None:
         if self.mode == "admittance":
             self.virtual.brake()
             measured = fb or self.last_feedback
-            if measured is not None:
-                self.virtual.clamp_to(measured.q)
-            q_ref, qd_ref = self.virtual.q.copy(), self.virtual.v.copy()
-            self.last_command = (q_ref, qd_ref)
-            self.transport.send_reference(q_ref, qd_ref)
+            q_free = self.virtual.q.copy()
+            clamped = measured is not None and self.virtual.clamp_to(measured.q)
+            self._send_reference(self.clock(), self.virtual.q != q_free if clamped else None)
         else:
             fb = fb or self.last_feedback
             qd = np.zeros(self.robot.nq) if fb.qdot is None else fb.qdot
@@ -403,10 +453,32 @@ class ImpedanceLoop:
         fb = self.transport.receive(timeout=timeout)
         t_received = time.perf_counter()
         now = self.clock()
+        conflicts = getattr(self.transport, "conflicts", 0) - self._conflicts0
+        if conflicts >= self.safety.max_conflicts:
+            self.log.record(now, "stop", f"{conflicts} packets reused the robot's sequence numbers with other "
+                            "joints: a second sender on the robot's address; stop streaming", conflicts=conflicts)
+            return "session_conflict"
+        if fb is not None and not self._gate_in_transport:
+            reason = self._check_feedback(fb)  # NaN / beyond a hard limit stops before any other check
+            if reason:
+                self.last_feedback = fb
+                return reason
+            why = self.gate.check(fb)
+            if why is not None:
+                self.gate.reject()
+                self._on_reject(*why)
+                fb = None
+            else:
+                self.gate.commit(fb)
         if fb is None:
             prev = wd.state
             state = wd.check(now)
             if state == "stopped":
+                if self.gate.since_accept:
+                    self.log.record(now, "stop", f"only implausible feedback for {1e3 * wd.lateness(now):.0f} ms "
+                                    f"({self.gate.since_accept} packets rejected): stop streaming",
+                                    late=wd.lateness(now), rejected=self.gate.since_accept)
+                    return "implausible_feedback"
                 self.log.record(now, "stop", f"feedback lost for {1e3 * wd.lateness(now):.0f} ms: stop streaming",
                                 late=wd.lateness(now))
                 return "feedback_lost"
@@ -426,7 +498,7 @@ class ImpedanceLoop:
             if not self._resume_ok(fb):
                 self._hold_command(fb)
                 return None
-            wd.state = "running"
+            wd.resume(fb.received)
             self.log.record(now, "resume", "feedback back: resuming")
         try:
             self._command(fb)

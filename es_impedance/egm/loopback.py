@@ -26,6 +26,7 @@ import collections
 import ipaddress
 import json
 import math
+import os
 import select
 import signal
 import socket
@@ -113,6 +114,9 @@ class LoopbackRobot:
         self.comm_timeout = float(comm_timeout)
         self.layout = layout
         self.max_duration = float(max_duration)
+        if not math.isfinite(self.max_duration) or self.max_duration <= 0:
+            raise InvalidInputError(f"max_duration: expected a finite time > 0 (s), got {max_duration!r}")
+        self.parent_pid: int | None = None  # serve() ends when this process is no longer the parent
         self.sim = SimulatedArm(self.robot, q0=q0, obstacles=obstacles, period=self.period,
                                 force_sensor=force_sensor, **(sim_options or {}))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -324,7 +328,11 @@ class LoopbackRobot:
         the sleeping process wakes; costs that share of a core. Leave 0 when the robot
         runs in a thread beside the controller (polling would hold the GIL)."""
         limit = self.max_duration if duration is None else min(float(duration), self.max_duration)
+        if not math.isfinite(limit) or limit <= 0:
+            raise InvalidInputError(f"duration: expected a finite time > 0 (s), got {limit!r}")
         spin = max(0.0, float(spin))
+        parent = self.parent_pid
+        checks = 0
         t_start = time.perf_counter()
         next_t = t_start
         while not self._stop.is_set():
@@ -336,6 +344,9 @@ class LoopbackRobot:
                     time.sleep(next_t - now - spin)
                 continue
             self.tick_lateness.append(now - next_t)
+            checks += 1
+            if parent is not None and checks % 25 == 0 and os.getppid() != parent:
+                break  # the controller that started this process is gone: stop, never linger
             self._cycle()
             next_t += self.period
             if time.perf_counter() - next_t > 2 * self.period:
@@ -347,8 +358,12 @@ def spawn_loopback_process(target_port: int, seconds: float, **options) -> subpr
     """Start ``python -m es_impedance.egm.loopback`` in its own process (so the robot's
     clock does not share the controller's interpreter). options: arm, lag, feedback_loss,
     command_loss, force_sensor, table_top, table_stiffness, period, seed, spin."""
+    seconds = float(seconds)
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise InvalidInputError(f"seconds: expected a finite time > 0 (s), got {seconds!r}")
+    # the child watches this process and ends itself when it disappears (even on SIGKILL)
     cmd = [sys.executable, "-m", "es_impedance.egm.loopback", "--target-port", str(int(target_port)),
-           "--seconds", str(float(seconds))]
+           "--seconds", str(seconds), "--parent-pid", str(os.getpid())]
     for key, value in options.items():
         flag = "--" + key.replace("_", "-")
         if isinstance(value, bool):
@@ -382,12 +397,19 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--spin", type=float, default=0.0,
                     help="poll the clock for this long (s) before each tick, so ticks start on time")
+    ap.add_argument("--parent-pid", type=int, default=None,
+                    help="end as soon as this process is no longer the parent (the controller died)")
     args = ap.parse_args(argv)
+    if not math.isfinite(args.seconds) or args.seconds <= 0:
+        ap.error(f"--seconds: expected a finite time > 0 (s), got {args.seconds!r}")
     obstacles = () if args.table_top is None else (table(args.table_top, stiffness=args.table_stiffness),)
     robot = LoopbackRobot(args.target_port, arm=args.arm, target_host=args.target_host, period=args.period,
                           lag=args.lag, feedback_loss=args.feedback_loss, command_loss=args.command_loss,
                           seed=args.seed, force_sensor=args.force_sensor, obstacles=obstacles,
                           max_duration=args.seconds + 1.0)
+    robot.parent_pid = args.parent_pid
+    if args.parent_pid is not None and os.getppid() != args.parent_pid:
+        return 1  # the parent died before we started
     signal.signal(signal.SIGTERM, lambda *_: robot._stop.set())
     signal.signal(signal.SIGINT, lambda *_: robot._stop.set())
     robot.serve(args.seconds, spin=args.spin)

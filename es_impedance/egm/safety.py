@@ -76,6 +76,15 @@ class SafetyConfig:
         stop the controller.
     stop_hold_time: on a clean stop, stream a braking / holding reference for this long
         (s) before going silent.
+    plausibility_margin: feedback is implausible when a joint moved more than the robot's
+        joint speed limit x (elapsed time + one period) + this (rad) since the last
+        accepted packet, or stayed farther than ``tracking_limit`` + this from the
+        streamed reference (see :mod:`es_impedance.egm.plausibility`).
+    implausible_window: how long (s) the measured joints may disagree with the streamed
+        reference by more than the tracking limit before such feedback is rejected.
+    max_conflicts: packets that reuse an accepted sequence number with different joints
+        (two senders on the robot's address: a forger) tolerated before a safety stop
+        ("session_conflict").
     """
 
     period: float = 0.004
@@ -93,6 +102,9 @@ class SafetyConfig:
     start_max_gap: float | None = None
     feedback_limit_tolerance: float = 0.02
     stop_hold_time: float = 0.1
+    plausibility_margin: float = 0.01
+    implausible_window: float = 0.05
+    max_conflicts: int = 3
 
     def resolved(self, robot) -> "ResolvedSafety":
         """Validated numbers for ``robot`` (per-joint arrays of shape (nq,))."""
@@ -118,6 +130,9 @@ class SafetyConfig:
         if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 2:
             raise InvalidInputError(f"start_samples: expected an integer >= 2, got {samples!r}")
         gap = 5.0 * period if self.start_max_gap is None else _pos(self.start_max_gap, "start_max_gap")
+        conflicts = self.max_conflicts
+        if isinstance(conflicts, bool) or not isinstance(conflicts, (int, np.integer)) or conflicts < 1:
+            raise InvalidInputError(f"max_conflicts: expected an integer >= 1, got {conflicts!r}")
         return ResolvedSafety(
             period=period,
             hold_after=hold,
@@ -138,6 +153,9 @@ class SafetyConfig:
             start_max_gap=gap,
             feedback_limit_tolerance=_pos(self.feedback_limit_tolerance, "feedback_limit_tolerance"),
             stop_hold_time=_pos(self.stop_hold_time, "stop_hold_time"),
+            plausibility_margin=_pos(self.plausibility_margin, "plausibility_margin"),
+            implausible_window=_pos(self.implausible_window, "implausible_window"),
+            max_conflicts=int(conflicts),
         )
 
 
@@ -162,6 +180,9 @@ class ResolvedSafety:
     start_max_gap: float
     feedback_limit_tolerance: float
     stop_hold_time: float
+    plausibility_margin: float
+    implausible_window: float
+    max_conflicts: int
 
 
 @dataclass(frozen=True)
@@ -195,7 +216,8 @@ class SafetyLog:
 
     Kinds: started, start_refused, hold, resume, stop, interrupt, packet_rejected,
     speed_limit, acceleration_limit, joint_limit, tracking_limit, feedback_limit,
-    robot_state, controller_error, send_failed, limit_cleared.
+    robot_state, controller_error, send_failed, limit_cleared, rate_limit (the streamed
+    reference was cut to the speed / acceleration limits against its previous value).
     """
 
     INFO_KINDS = frozenset({"started", "stop", "limit_cleared", "resume"})
@@ -250,6 +272,13 @@ class Watchdog:
         if self.state == "running":
             return self.last_feedback + self.hold_after
         return self.last_feedback + self.stop_after
+
+    def resume(self, t: float) -> bool:
+        """Leave "hold" for "running" when the last feedback is fresh at time t (not later
+        than ``hold_after``); a stopped watchdog stays stopped. Returns whether running."""
+        if self.state == "hold" and self.lateness(t) <= self.hold_after:
+            self.state = "running"
+        return self.state == "running"
 
     def check(self, t: float) -> str:
         """Advance the state for the current time; returns the state."""

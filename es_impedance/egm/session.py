@@ -6,12 +6,22 @@ increasing sequence numbers); the robot's packets are parsed with the library's 
 ``EgmRobot`` message. This wrapper adds what a controller needs around it:
 
 * binding to a chosen interface (the library binds every interface; tests and the
-  loopback robot use 127.0.0.1 only) and an ephemeral port with ``port=0``;
+  loopback robot use 127.0.0.1 only) and an ephemeral port with ``port=0``; a
+  non-loopback bind needs ``robot_ip`` (the first sender on an open network must not own
+  the session), and the session then locks onto the address and port of the first
+  accepted packet from that IP;
 * the unit and joint-order conversion (:mod:`es_impedance.egm.wire`, SI inside);
 * rejection, without a crash, of undecodable packets, packets missing fields or with the
   wrong joint counts or non-finite values, packets from another sender than the robot it
   locked on, and out-of-order or repeated sequence numbers (each rejection counted and
-  reported to ``on_reject``);
+  reported to ``on_reject``); a jump of the sequence number is accepted only when
+  several consecutive packets agree (:class:`~es_impedance.egm.wire.SequenceFilter`), and
+  a packet reusing an accepted sequence number with other joints (and every 25th
+  out-of-order packet) is counted in :attr:`conflicts` (a second sender on the robot's
+  address);
+* an optional plausibility ``gate`` (the control loop installs its
+  :class:`~es_impedance.egm.plausibility.FeedbackGate`) that sees each packet before the
+  sequence filter, so an implausible forgery cannot advance the sequence;
 * draining: when several packets wait (the controller was late), the newest valid one
   is used and the superseded ones are counted as ``skipped``.
 
@@ -21,6 +31,7 @@ to the address that feedback came from.
 
 from __future__ import annotations
 
+import ipaddress
 import select
 import socket
 import struct
@@ -43,7 +54,31 @@ from .wire import (
     protobuf_module,
 )
 
-__all__ = ["EGMSession"]
+__all__ = ["EGMSession", "interface_towards"]
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def interface_towards(robot_ip: str, port: int = 6510) -> str:
+    """The local address the operating system routes to ``robot_ip`` from (the PC's
+    address on the robot network); no packet is sent."""
+    try:
+        ipaddress.ip_address(robot_ip)
+    except ValueError:
+        raise InvalidInputError(f"robot_ip: expected an IPv4 address, got {robot_ip!r}") from None
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.connect((robot_ip, int(port)))  # UDP connect: a route lookup, nothing on the wire
+        return probe.getsockname()[0]
+    except OSError as exc:
+        raise InvalidInputError(f"robot_ip: no route to {robot_ip} ({exc})") from None
+    finally:
+        probe.close()
 
 # Linux: SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) is 35 on every architecture Python runs on;
 # the socket module does not export it
@@ -93,10 +128,17 @@ class EGMSession:
         port: UDP port to receive the robot's feedback on (YuMi: commonly 6511 left, 6512
             right; 0 picks a free ephemeral port, see :attr:`port`).
         host: interface to bind ("127.0.0.1" by default; a real robot needs the PC's
-            address on the robot network, or "0.0.0.0").
+            address on the robot network, see :func:`interface_towards`). Any
+            non-loopback bind (including "0.0.0.0") requires ``robot_ip``.
         layout: joint layout on the wire (default YuMi: j7 as externalJoints[0]).
-        robot_ip: accept feedback only from this IP (default: lock onto the first valid
-            sender's address and port).
+        robot_ip: accept feedback only from this IP (required for a non-loopback bind);
+            the session locks onto the address and port of the first accepted packet
+            (without it, on loopback: of the first valid sender).
+        max_seq_jump, resync_after: sequence-number jump accepted at once, and the
+            consecutive agreeing packets needed to resynchronise after a larger one
+            (see :class:`~es_impedance.egm.wire.SequenceFilter`).
+        gate: plausibility check with ``check(fb)``, ``commit(fb)`` and ``reject()``
+            (see :class:`~es_impedance.egm.plausibility.FeedbackGate`), or None.
         on_reject: called as on_reject(reason, message) for each rejected packet.
         decode_planned: also convert the robot's planned joints (Feedback.planned_q).
         clock: monotonic clock (s) that stamps :attr:`Feedback.received`.
@@ -124,9 +166,24 @@ class EGMSession:
         decode_planned: bool = False,
         clock: Callable[[], float] = time.monotonic,
         busy_wait: bool = False,
+        max_seq_jump: int | None = 25,
+        resync_after: int = 3,
+        gate=None,
     ) -> None:
         if isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not 0 <= port <= 65535:
             raise InvalidInputError(f"port: expected an integer in 0..65535, got {port!r}")
+        if not isinstance(host, str):
+            raise InvalidInputError(f"host: expected an interface address (str), got {host!r}")
+        if robot_ip is not None:
+            try:
+                ipaddress.ip_address(robot_ip)
+            except ValueError:
+                raise InvalidInputError(f"robot_ip: expected an IP address, got {robot_ip!r}") from None
+        if not _is_loopback(host) and robot_ip is None:
+            raise InvalidInputError(
+                f"robot_ip: required when binding {host!r} (not a loopback address): without it the first "
+                "sender on the network would own the session; give the robot controller's address"
+            )
         if not isinstance(layout, JointLayout):
             raise InvalidInputError(f"layout: expected a JointLayout, got {type(layout).__name__}")
         self.layout = layout
@@ -143,7 +200,10 @@ class EGMSession:
         self.last_arrival: float | None = None
         self.host, self.port = self._sock.getsockname()[:2]
         self._robot_addr: tuple | None = None
-        self._seq = SequenceFilter()
+        self._seq = SequenceFilter(max_seq_jump, resync_after)
+        self.gate = gate
+        self._recent: dict[int, np.ndarray] = {}  # seqno -> q of the last accepted packets
+        self.conflicts = 0
         self.rejected: Counter = Counter()
         self.accepted = 0
         self.skipped = 0
@@ -168,10 +228,13 @@ class EGMSession:
     def reset_sequence(self) -> None:
         """Forget the last feedback sequence number (a new EGM motion may restart it)."""
         self._seq.reset()
+        self._recent.clear()
 
     # ------------------------------------------------------------------ receive
     def _reject(self, reason: str, message: str) -> None:
         self.rejected[reason] += 1
+        if self.gate is not None and reason.startswith("implausible"):
+            self.gate.reject()
         if self.on_reject is not None:
             self.on_reject(reason, message)
 
@@ -211,9 +274,31 @@ class EGMSession:
         except WireError as exc:
             self._reject("malformed", str(exc))
             return True, None
+        gate = self.gate
+        if gate is not None:
+            why = gate.check(fb)
+            if why is not None:
+                self._reject(*why)
+                return True, None
         if not self._seq.accept(fb.seqno):
-            self._reject("out_of_order", f"seqno {fb.seqno} not newer than {self._seq.last}")
+            seen = self._recent.get(fb.seqno)
+            if seen is not None and not np.array_equal(seen, fb.q):
+                self.conflicts += 1
+                self._reject("sequence_conflict", f"seqno {fb.seqno} arrived again with other joints (max "
+                             f"difference {np.abs(seen - fb.q).max():.4g} rad): a second sender on {addr}")
+            else:
+                self._reject("out_of_order", f"seqno {fb.seqno} not newer than {self._seq.last}")
+                # a robot's own packets (almost) never arrive out of order on an EGM network; a
+                # steady stream of them means a second sender ahead of it: every 25 count as a conflict
+                if self.rejected["out_of_order"] % 25 == 0:
+                    self.conflicts += 1
             return True, None
+        if gate is not None:
+            gate.commit(fb)
+        recent = self._recent
+        recent[fb.seqno] = fb.q
+        if len(recent) > 64:
+            del recent[next(iter(recent))]
         if self._robot_addr is None:
             self._robot_addr = addr
             self._egm.egm_addr = addr

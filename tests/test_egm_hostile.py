@@ -1,0 +1,356 @@
+"""Hostile or broken input to the EGM layer, without a network: the sequence filter, the
+plausibility gate, the reference rate limiter, the watchdog, the pinned safety defaults,
+and the loop fed corrupted feedback by a lock-step MuJoCo transport (NaN joints, a joint
+jumping 0.5 rad, joints lacking motor / RAPID / EGM state, a torque-mode joint-limit stop).
+
+Each test names the guarantee it pins; each fails on the mutation noted in its docstring.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("abb_robot_client")
+
+import es_impedance as es  # noqa: E402
+from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.egm.control import ImpedanceLoop  # noqa: E402
+from es_impedance.egm.errors import StartRefused  # noqa: E402
+from es_impedance.egm.plausibility import FeedbackGate, ReferenceLimiter  # noqa: E402
+from es_impedance.egm.safety import SafetyConfig, Watchdog  # noqa: E402
+from es_impedance.egm.session import EGMSession  # noqa: E402
+from es_impedance.egm.sim import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm  # noqa: E402
+from es_impedance.egm.wire import Feedback, SequenceFilter  # noqa: E402
+from es_impedance.exceptions import InvalidInputError, NonFiniteOutputError  # noqa: E402
+
+U32 = 1 << 32
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return es.load_robot("yumi_right")
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0)
+
+
+def controller(arm, policy, offset=(0.03, 0.04, -0.05)):
+    p0, R0 = arm.forward_kinematics(arm.q_home)
+    return CartesianESController(arm, policy, goal=(p0 + np.asarray(offset), R0))
+
+
+class Tamper:
+    """A lock-step transport whose feedback ``edit(cycle, fb) -> fb`` may corrupt."""
+
+    def __init__(self, inner, edit):
+        self.inner, self.edit, self.n = inner, edit, 0
+        self.clock = inner.clock
+        self.last_ready, self.last_drained = 0.0, 1
+        self._sent = True
+
+    def receive(self, timeout=0.0):
+        if not self._sent and isinstance(self.inner, MuJoCoEGMTransport):
+            self.inner.sim.egm_cycle()  # the robot keeps its clock when the loop sends nothing
+        self._sent = False
+        fb = self.inner.receive(timeout)
+        self.n += 1
+        return None if fb is None else self.edit(self.n, fb)
+
+    def send_reference(self, q, qd):
+        self._sent = True
+        return self.inner.send_reference(q, qd)
+
+    def send_torque(self, tau):
+        self._sent = True
+        return self.inner.send_torque(tau)
+
+    def close(self):
+        self.inner.close()
+
+
+# ------------------------------------------------------------------ sequence numbers
+def test_one_packet_with_a_huge_sequence_jump_neither_takes_over_nor_kills_the_stream():
+    """Issue 2: seqno + 2**31 - 1 was accepted and every genuine packet after it rejected.
+    Fails when the jump limit is removed (SequenceFilter(max_jump=None) behaviour)."""
+    f = SequenceFilter()
+    for s in range(100, 110):
+        assert f.accept(s)
+    assert not f.accept(109 + (1 << 31) - 1)  # the forgery
+    assert all(f.accept(s) for s in range(110, 130))  # the genuine robot goes on
+    assert f.last == 129 and f.resyncs == 0
+
+
+def test_the_sequence_resynchronises_only_after_consecutive_agreeing_packets():
+    f = SequenceFilter(max_jump=25, resync_after=3)
+    assert f.accept(10)
+    assert not f.accept(5000) and not f.accept(5001)  # two agreeing: not yet
+    assert f.accept(11)  # a genuine packet in between breaks the candidate run
+    assert not f.accept(5002) and not f.accept(5003)
+    assert f.accept(5004)  # third consecutive agreeing packet: resync
+    assert f.last == 5004 and f.resyncs == 1
+    assert not f.accept(12)  # the old numbering is now old
+    # a robot that restarted its count from 0 is followed after three packets
+    g = SequenceFilter()
+    g.accept(U32 - 2)
+    assert g.accept(U32 - 1) and g.accept(3)  # wrap-around is a small step
+    assert not g.accept(3) and not g.accept(2)  # duplicate, older
+    assert [g.accept(s) for s in (900, 901, 902)] == [False, False, True]
+
+
+def test_sequence_filter_settings_are_validated():
+    for bad in (0, -1, 1 << 31, 2.5, True):
+        with pytest.raises(InvalidInputError, match="max_jump"):
+            SequenceFilter(max_jump=bad)
+    with pytest.raises(InvalidInputError, match="resync_after"):
+        SequenceFilter(resync_after=0)
+
+
+# ------------------------------------------------------------------ plausibility gate
+def _gate(arm, **safety):
+    return FeedbackGate(SafetyConfig(**safety).resolved(arm), arm.velocity_limit)
+
+
+def test_gate_rejects_joints_that_moved_faster_than_the_arm_can(arm):
+    """Fails when the motion check is removed or written as `jump > allowed` (NaN passes)."""
+    g = _gate(arm)
+    q = arm.q_home.copy()
+    g.commit(Feedback(q=q, received=0.0))
+    ok = q.copy()
+    ok[0] += 0.9 * arm.velocity_limit[0] * 0.004
+    assert g.check(Feedback(q=ok, received=0.004)) is None
+    bad = q.copy()
+    bad[0] += 0.5  # issue 1: one corrupted in-limit packet, joint 1 + 0.5 rad
+    reason, message = g.check(Feedback(q=bad, received=0.004))
+    assert reason == "implausible_motion" and "joint 0 moved 0.5000 rad" in message
+    nan = q.copy()
+    nan[3] = np.nan
+    assert g.check(Feedback(q=nan, received=0.004))[0] == "implausible_motion"
+    # the same 0.5 rad is plausible after long enough (the real arm may have been moved)
+    assert g.check(Feedback(q=bad, received=0.2)) is None
+
+
+def test_gate_rejects_feedback_that_stays_away_from_the_reference(arm):
+    """A position-controlled arm follows its reference: disagreement beyond the tracking
+    limit is tolerated for implausible_window s, then rejected until it agrees again."""
+    g = _gate(arm, tracking_limit=0.05, implausible_window=0.02)
+    q = arm.q_home.copy()
+    g.reference = q.copy()
+    g.commit(Feedback(q=q, received=0.0))
+    far = q.copy()
+    t = 0.0
+    verdicts = []
+    for _ in range(12):  # the measurement walks away at a plausible speed
+        t += 0.004
+        far = far + np.r_[0.01, np.zeros(6)]
+        fb = Feedback(q=far.copy(), received=t)
+        why = g.check(fb)
+        verdicts.append(why is None)
+        if why is None:
+            g.commit(fb)
+        else:
+            g.reject()
+    first_bad = verdicts.index(False)
+    assert all(verdicts[:first_bad]) and not any(verdicts[first_bad:])
+    assert g.since_accept == len(verdicts) - first_bad > 0
+    back = Feedback(q=q + 0.01, received=t + 0.1)  # agrees with the reference again
+    assert g.check(back) is None
+
+
+# ------------------------------------------------------------------ reference limiter
+def test_reference_limiter_bounds_speed_and_acceleration_of_any_input(arm):
+    """Whatever is asked (random hostile targets, NaN-free), the streamed steps obey
+    |d| <= v T and |d_k| <= |d_{k-1}| + a T^2 (braking free). Fails when the limiter
+    measures against the request instead of its own previous value."""
+    s = SafetyConfig().resolved(arm)
+    lim = ReferenceLimiter(s)
+    q0 = arm.q_home.copy()
+    lim.reset(q0)
+    rng = np.random.default_rng(0)
+    T = s.period
+    sent = [q0]
+    for k in range(400):
+        target = q0 + rng.normal(0, 0.5, 7) * (k % 3 != 0)
+        q, _ = lim.limit(target)
+        sent.append(q)
+    d = np.diff(np.array(sent), axis=0)
+    assert np.all(np.abs(d) <= s.max_speed * T + 1e-15)
+    grow = np.abs(d[1:]) - np.abs(d[:-1])
+    assert np.all(grow <= s.max_acceleration * T * T + 1e-15)
+    reversal = np.sign(d[1:]) * np.sign(d[:-1]) < 0
+    bound = np.broadcast_to(s.max_acceleration * T * T, d[1:].shape)
+    assert reversal.any() and np.all(np.abs(d[1:][reversal]) <= bound[reversal] + 1e-15)
+    # braking to rest is never limited
+    q, cut = lim.limit(sent[-1])
+    assert np.array_equal(q, sent[-1]) and not cut.any()
+    with pytest.raises(NonFiniteOutputError):
+        lim.limit(np.full(7, np.nan))
+
+
+# ------------------------------------------------------------------ watchdog, defaults
+def test_watchdog_holds_after_hold_after_stops_after_stop_after_and_resumes_on_feed():
+    """Deterministic (no clock): fails when the hold threshold is 10x late, or stop/hold
+    are swapped."""
+    wd = Watchdog(hold_after=0.008, stop_after=1.0)
+    wd.feed(10.0)
+    assert wd.check(10.007) == "running"
+    assert wd.check(10.009) == "hold"
+    assert wd.next_deadline() == pytest.approx(11.0)
+    wd.feed(10.010)
+    assert wd.resume(10.011) and wd.state == "running"
+    assert wd.check(10.017) == "running" and wd.check(10.019) == "hold"
+    assert wd.check(11.0) == "hold"
+    assert wd.check(11.0101) == "stopped"
+    wd.feed(11.02)
+    assert not wd.resume(11.02) and wd.check(11.02) == "stopped"  # a stop is final
+
+
+def test_safety_defaults_are_pinned(arm):
+    """The defaults the docs and the CLI promise (every other test passes them explicitly)."""
+    cfg = SafetyConfig()
+    assert dataclasses.asdict(cfg) == {
+        "period": 0.004, "hold_after": None, "stop_after": 1.0, "resume_after_hold": True, "max_speed": None,
+        "max_acceleration": 10.0, "joint_margin": 0.05, "tracking_limit": 0.1, "start_tolerance": 0.05,
+        "start_max_speed": 0.02, "start_samples": 5, "start_timeout": 2.0, "start_max_gap": None,
+        "feedback_limit_tolerance": 0.02, "stop_hold_time": 0.1, "plausibility_margin": 0.01,
+        "implausible_window": 0.05, "max_conflicts": 3,
+    }
+    r = cfg.resolved(arm)
+    assert r.hold_after == 0.008  # two periods
+    assert r.start_max_gap == 0.02  # five periods
+    assert np.array_equal(r.max_speed, 0.5 * arm.velocity_limit)
+    assert np.array_equal(r.tracking_limit, np.full(7, 0.1))
+    assert np.array_equal(r.lower, arm.lower + 0.05) and np.array_equal(r.upper, arm.upper - 0.05)
+
+
+# ------------------------------------------------------------------ the loop, corrupted feedback
+def test_nan_feedback_stops_the_loop_with_feedback_limit(arm, policy):
+    """The loop's own check (a transport that does not validate): NaN joints end the run
+    at once as a safety stop. Fails when the check is `(q < lo) | (q > hi)`."""
+
+    def edit(n, fb):
+        if n > 30:
+            fb.q = fb.q.copy()
+            fb.q[2] = np.nan
+        return fb
+
+    sim = SimulatedArm(arm)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(sim), edit))
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(duration=2.0, handle_sigint=False)
+    assert res.reason == "feedback_limit" and not res.clean
+    assert "feedback_limit" in loop.log.kinds()
+    assert np.isfinite(loop.last_command[0]).all()
+
+
+def test_a_corrupted_in_limit_packet_does_not_move_the_reference(arm, policy):
+    """Issue 1: joint 1 + 0.5 rad in one packet moved the reference 0.31 rad in one
+    cycle. Now it is rejected (implausible_motion) and no streamed step exceeds v T.
+    Fails when the gate is removed or the limiter measures against the measurement."""
+    sent = []
+    sim = SimulatedArm(arm)
+    inner = MuJoCoEGMTransport(sim)
+    real_send = inner.send_reference
+
+    def send(q, qd):
+        sent.append(np.array(q))
+        return real_send(q, qd)
+
+    inner.send_reference = send
+
+    def edit(n, fb):
+        if n in (40, 41, 80):
+            fb.q = fb.q.copy()
+            fb.q[0] += 0.5
+        return fb
+
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(inner, edit), safety=SafetyConfig(hold_after=0.05))
+    q_start = loop.start(q_expected=arm.q_home).q
+    res = loop.run(max_cycles=150, handle_sigint=False)
+    assert res.reason == "cycles" and res.clean
+    assert loop.gate.implausible == 3
+    assert [e.data["reason"] for e in loop.log.of_kind("packet_rejected")] == ["implausible_motion"] * 3
+    d = np.abs(np.diff(np.array([q_start] + sent), axis=0))
+    assert np.all(d <= loop.safety.max_speed * loop.period + 1e-12)
+    assert np.abs(sent[-1] - sim.q).max() < 0.02  # the reference stayed with the real arm
+
+
+def test_a_measurement_that_drags_away_holds_then_stops_as_implausible(arm, policy):
+    """Feedback that walks away from the reference at a physically possible speed (a
+    forger dragging the arm): the reference follows at most at the speed limit, the
+    disagreement exceeds the tracking limit, the gate rejects, the loop holds and stops
+    with "implausible_feedback". Fails without the tracking check of the gate."""
+    offset = np.zeros(7)
+
+    def edit(n, fb):
+        if n > 25:
+            offset[0] += 0.9 * arm.velocity_limit[0] * 0.004
+        fb.q = fb.q + offset
+        return fb
+
+    sim = SimulatedArm(arm)
+    safety = SafetyConfig(stop_after=0.3, tracking_limit=0.05)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(sim), edit), safety=safety)
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(duration=3.0, handle_sigint=False)
+    assert res.reason == "implausible_feedback" and not res.clean
+    kinds = loop.log.kinds()
+    assert "hold" in kinds and kinds.index("hold") < len(kinds) - 1
+    # the reference moved at most at the speed limit until the gate rejected (about 0.2 s
+    # here: the real arm follows its reference, so the offset grows only at its own rate)
+    first = loop.log.of_kind("packet_rejected")[0].t
+    assert abs(sim.q[0] - arm.q_home[0]) < loop.safety.max_speed[0] * first + 0.1 < 0.6
+
+
+@pytest.mark.parametrize("missing", ["motors_on", "rapid_running", "mci_state"])
+def test_feedback_without_robot_state_is_refused_at_start(arm, policy, missing):
+    """Issue 5: feedback without motor / RAPID / EGM state was treated as running."""
+
+    def edit(n, fb):
+        setattr(fb, missing, None)
+        return fb
+
+    sim = SimulatedArm(arm)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(sim), edit))
+    with pytest.raises(StartRefused) as info:
+        loop.start(q_expected=arm.q_home)
+    assert info.value.reason == "robot_state_unknown"
+    assert {"motors_on": "motorState", "rapid_running": "rapidExecState", "mci_state": "mciState"}[missing] in str(
+        info.value)
+
+
+def test_torque_mode_stops_at_the_joint_limit(arm, policy):
+    """Torque mode has no virtual model: measured joints inside joint_margin of a limit
+    stop the loop (feedback_limit). Fails when that stop is removed."""
+    shift = np.zeros(7)
+
+    def edit(n, fb):
+        if n > 20:
+            shift[1] -= 0.0005  # the measured joint walks toward its lower limit at 0.5 rad/s
+        fb.q = fb.q + shift
+        return fb
+
+    q0 = arm.q_home.copy()
+    q0[1] = arm.lower[1] + 0.05 + 0.01  # 1 cm inside the soft limit
+    sim = SimulatedArm(arm, q0=q0)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoTorqueTransport(sim), edit), mode="torque",
+                         safety=SafetyConfig(period=0.001, hold_after=0.01))
+    loop.start()
+    res = loop.run(duration=1.0, handle_sigint=False)
+    assert res.reason == "feedback_limit" and not res.clean
+    ev = loop.log.of_kind("joint_limit")
+    assert ev and "torque mode" in ev[0].message
+    assert loop.last_feedback.q[1] < arm.lower[1] + loop.safety.joint_margin
+
+
+# ------------------------------------------------------------------ binding
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.0.2.10"])
+def test_a_non_loopback_bind_requires_robot_ip(host):
+    """Issue 3: binding every interface without --robot-ip let the first sender own the
+    session. Refused before any socket is bound."""
+    with pytest.raises(InvalidInputError, match="robot_ip: required"):
+        EGMSession(0, host=host)
+    with pytest.raises(InvalidInputError, match="robot_ip: expected an IP"):
+        EGMSession(0, host="127.0.0.1", robot_ip="not-an-ip")
