@@ -22,6 +22,7 @@ from .exceptions import (
     NotCenteredError,
     PolicyFileError,
     RenderError,
+    RobotModelError,
 )
 from .policy import Centering, ESPolicy
 from .potential import ICNNPotential
@@ -44,7 +45,7 @@ def __getattr__(name):
         from . import io
 
         return getattr(io, name)
-    if name in ("load_robot", "RobotModel"):
+    if name in ("load_robot", "RobotModel", "RobotSpec"):
         from . import robots
 
         return getattr(robots, name)
@@ -66,6 +67,8 @@ __all__ = [
     "PolicyFileError",
     "RenderError",
     "RobotModel",
+    "RobotModelError",
+    "RobotSpec",
     "load_policy",
     "load_robot",
     "locate_minimum",

@@ -42,3 +42,9 @@ class PolicyFileError(ESImpedanceError, ValueError):
 class RenderError(ESImpedanceError, RuntimeError):
     """A scene cannot be rendered (no OpenGL context for MuJoCo's offscreen renderer);
     the message names the fix (``MUJOCO_GL=egl``)."""
+
+
+class RobotModelError(ESImpedanceError, ValueError):
+    """A robot model file cannot serve as a fixed-base arm (missing tool frame, a joint
+    that is not 1-DOF, a floating base, links without inertia, missing limits), or
+    Pinocchio and MuJoCo read it differently. The message names the first problem."""

@@ -208,7 +208,7 @@ def test_bad_input(robot):
     with pytest.raises(InvalidInputError, match="robot"):
         certify_controller(c, robot="yumi_left")
     with pytest.raises(InvalidInputError, match="name"):
-        certify_controller(bc.reasonable_policy(), robot="panda")
+        certify_controller(bc.reasonable_policy(), robot="kuka_iiwa")
     with pytest.raises(InvalidInputError, match="seed"):
         certify_controller(c, seed=-1)
     with pytest.raises(InvalidInputError, match="runs"):

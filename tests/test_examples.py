@@ -27,3 +27,10 @@ def test_yumi_reach_example(tmp_path, rate):
     ex = _load("sim_yumi_reach")
     assert ex.main(["--out", str(tmp_path), "--duration", "1.0", "--rate", rate]) == 0
     assert (tmp_path / "yumi_reach.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("robot", ["panda"])
+def test_sim_reach_example_on_other_robots(tmp_path, robot):
+    ex = _load("sim_reach")
+    assert ex.main(["--robot", robot, "--out", str(tmp_path), "--duration", "1.0"]) == 0
+    assert (tmp_path / f"{robot}_reach.png").stat().st_size > 0

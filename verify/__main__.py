@@ -32,7 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--velocity-scale", type=float, default=1.0, help="velocity unit (default 1.0)")
     p.add_argument("--verbose", action="store_true", help="print every check's message")
     p.add_argument("--robot", default=None,
-                   help="also certify the Cartesian controller with this policy on this arm (yumi_right, yumi_left)")
+                   help="also certify the Cartesian controller with this policy on this arm (yumi_right, yumi_left, "
+                        "panda, panda_hand, or a URDF / MJCF path)")
     p.add_argument("--rate", type=float, default=1000.0,
                    help="controller sample rate in Hz for --robot (default 1000; 250 for EGM)")
     return p

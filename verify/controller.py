@@ -897,7 +897,7 @@ def _as_controller(policy_or_controller, robot, controller_kwargs):
             f"{type(policy_or_controller).__name__} with dim {getattr(policy_or_controller, 'dim', None)!r}")
     if robot is None:
         robot = "yumi_right"
-    rob = es.load_robot(robot) if isinstance(robot, str) else robot
+    rob = robot if hasattr(robot, "pin_model") else es.load_robot(robot)  # name, RobotSpec or model file
     if rob is None or not hasattr(rob, "pin_model"):
         raise InvalidInputError(f"robot: expected a robot name or a RobotModel, got {robot!r}")
     return CartesianESController(rob, policy_or_controller, **(controller_kwargs or {}))
@@ -923,7 +923,8 @@ def certify_controller(
     Args:
         policy: an ESPolicy of dim 3 (wrapped in CartesianESController(load_robot(robot),
             policy, **controller_kwargs)) or a CartesianESController (used as is).
-        robot: robot name (see es_impedance.robots.robot_names) or a RobotModel; default
+        robot: robot name (see es_impedance.robots.robot_names), a RobotSpec, a URDF / MJCF
+            path or a RobotModel; default
             "yumi_right" for a policy and the controller's own robot for a controller (a
             different name given with a controller is an error).
         rate: controller sample rate (Hz) for the closed-loop checks (250 for EGM).

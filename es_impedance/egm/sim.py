@@ -62,7 +62,7 @@ def table(top: float, center=(0.38, -0.2), half=(0.25, 0.25), thickness=0.02, na
 def _build_model(robot, obstacles) -> mujoco.MjModel:
     if not obstacles:
         return robot.mj_model
-    spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    spec = robot.mj_spec()
     for k, box in enumerate(obstacles):
         if not isinstance(box, Box):
             raise InvalidInputError(f"obstacles[{k}]: expected a Box, got {type(box).__name__}")

@@ -342,7 +342,7 @@ def build_scene(robot, environment=(), payload: Payload | None = None) -> Scene:
     site = robot.mj_model.site(robot.tool_site_id)
     if not env.obstacles and env.payload is None:
         return Scene(robot.mj_model, robot.tool_site_id, -1, 0.0, (), env)
-    spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    spec = robot.mj_spec()
     for i, ob in enumerate(env.obstacles):
         size = list(ob.size) + [0.0] * (3 - len(ob.size))
         kw = dict(name=f"es_obstacle_{i}", type=_GEOM_TYPES[ob.shape], size=size, pos=ob.position.tolist(),

@@ -69,6 +69,7 @@ centre (``goal_depth`` = 0.04 m below the opening).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import NamedTuple
@@ -89,14 +90,14 @@ from .._validation import (
 from ..cartesian import CartesianESController, Kinematics, default_rot_damping, law_torque, tool_kinematics
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
-from ..robots import load_robot, mjcf_path
+from ..robots import load_robot
 from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
 from .rollout import RolloutResult, Trajectories, check_population
 
-__all__ = ["PegConfig", "PegInHole", "build_peg_scene"]
+__all__ = ["PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
 
 _DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 
@@ -105,9 +106,10 @@ _DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 class PegConfig:
     """Every number of the peg task (SI units); defaults as in the module docstring.
 
-    robot: "yumi_right" or "yumi_left". peg_radius, peg_length (m), peg_density (kg/m^3),
-    grasp_offset: flange to the peg's top face (m). hole_position: centre of the opening's
-    top face (m). hole_half_width (m), hole_depth (m), wall_thickness (m).
+    robot: a built-in robot name (``es_impedance.robots.robot_names()``: "yumi_right",
+    "yumi_left", "panda", "panda_hand"). peg_radius, peg_length (m), peg_density (kg/m^3),
+    grasp_offset: tool frame to the peg's top face (m). hole_position: centre of the
+    opening's top face (m); None: under the tool at the robot's home (:func:`hole_under_tool`). hole_half_width (m), hole_depth (m), wall_thickness (m).
     start_offset: tip start relative to hole_position (m). goal_depth: tip goal below the
     opening (m). tool_rotation: goal orientation of the control frame (also the start's).
     timestep (s), integrator, frame_skip, horizon (policy steps), gravity (bool).
@@ -123,7 +125,7 @@ class PegConfig:
     peg_length: float = 0.08
     peg_density: float = 2000.0
     grasp_offset: float = 0.09
-    hole_position: tuple[float, float, float] = (0.38, -0.20, 0.0)
+    hole_position: tuple[float, float, float] | None = None
     hole_half_width: float = 0.025
     hole_depth: float = 0.04
     wall_thickness: float = 0.02
@@ -163,6 +165,8 @@ class PegConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InvalidInputError(f"{name}: expected a positive integer, got {v!r}")
+        if self.hole_position is None:
+            object.__setattr__(self, "hole_position", hole_under_tool(self.robot))
         for name in ("hole_position", "start_offset"):
             object.__setattr__(self, name, _triple(getattr(self, name), name))
         R = np.asarray(self.tool_rotation, dtype=np.float64) if is_numeric(self.tool_rotation) else None
@@ -202,6 +206,21 @@ class PegConfig:
         return d
 
 
+HOLE_BELOW_TOOL = 0.25  # m, tool frame at home to the opening (YuMi: z 0.25 -> 0.0)
+
+
+@functools.lru_cache(maxsize=None)
+def hole_under_tool(robot: str) -> tuple[float, float, float]:
+    """The default hole position for ``robot``: right under its tool frame at q_home,
+    HOLE_BELOW_TOOL = 0.25 m below it, rounded to 1 mm (YuMi right: (0.38, -0.20, 0.0);
+    Panda: (0.307, 0.0, 0.34))."""
+    if not isinstance(robot, str):
+        raise InvalidInputError(f"robot: expected a robot name, got {robot!r}")
+    arm = load_robot(robot)
+    p, _ = arm.forward_kinematics(arm.q_home)
+    return tuple(float(v) + 0.0 for v in np.round(p - np.array([0.0, 0.0, HOLE_BELOW_TOOL]), 3))
+
+
 def build_peg_scene(config: PegConfig):
     """(MjModel, RobotModel) of the arm holding the peg over the hole.
 
@@ -209,8 +228,7 @@ def build_peg_scene(config: PegConfig):
     its tool frame is the control frame of ``config`` ("peg_tip" or the flange).
     """
     arm = load_robot(config.robot)
-    side = arm.tool_frame.rsplit("_", 1)[-1]
-    spec = mujoco.MjSpec.from_file(str(mjcf_path(config.robot)))
+    spec = arm.mj_spec()
     spec.option.timestep = config.timestep
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
     spec.option.gravity = [0.0, 0.0, -9.81 if config.gravity else 0.0]
@@ -220,17 +238,23 @@ def build_peg_scene(config: PegConfig):
     ixx = m * (3 * r * r + L * L) / 12.0
     izz = 0.5 * m * r * r
     com = config.grasp_offset + 0.5 * L
-    gripper = spec.body(f"yumi_gripper_{side}")
-    if gripper is None:
-        raise ESImpedanceError(f"{mjcf_path(config.robot)}: no gripper body 'yumi_gripper_{side}' to attach the peg to")
+    # The peg hangs from the body that carries the tool site, along the tool's z axis.
+    mm = arm.mj_model
+    gripper = spec.body(mm.body(int(mm.site_bodyid[arm.tool_site_id])).name)
+    site_pos = mm.site_pos[arm.tool_site_id].copy()
+    site_R = np.zeros(9)
+    mujoco.mju_quat2Mat(site_R, mm.site_quat[arm.tool_site_id])
+    site_R = site_R.reshape(3, 3)
+    along = lambda z: (site_pos + site_R @ np.array([0.0, 0.0, z])).tolist()  # noqa: E731
     # ipos must be given: left unset, the compiler would put the centre of mass at the body origin + pos again.
-    peg = gripper.add_body(name="peg", pos=[0.0, 0.0, com], ipos=[0.0, 0.0, 0.0], mass=m,
-                           inertia=[ixx, ixx, izz], explicitinertial=True)
+    peg = gripper.add_body(name="peg", pos=along(com), quat=mm.site_quat[arm.tool_site_id].tolist(),
+                           ipos=[0.0, 0.0, 0.0], mass=m, inertia=[ixx, ixx, izz], explicitinertial=True)
     contact = dict(condim=1, friction=[0.0, 0.0, 0.0]) if config.contact_friction is None else dict(
         condim=3, friction=[config.contact_friction, 0.005, 0.0001])
     peg.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, 0.5 * L, 0.0], contype=1,
                  conaffinity=0, margin=config.margin, rgba=[0.8, 0.5, 0.2, 1.0], **contact)
-    gripper.add_site(name="peg_tip", pos=[0.0, 0.0, config.tip_offset], size=[0.004, 0.004, 0.004])
+    gripper.add_site(name="peg_tip", pos=along(config.tip_offset), quat=mm.site_quat[arm.tool_site_id].tolist(),
+                     size=[0.004, 0.004, 0.004])
 
     hx, hy, hz = config.hole_position
     a, t, depth = config.hole_half_width, config.wall_thickness, config.hole_depth

@@ -1,370 +1,481 @@
-"""Load our own robot models: one MJCF file feeds both MuJoCo and Pinocchio.
+"""Load an arm from a built-in name, a :class:`RobotSpec` or a URDF / MJCF path.
 
-``load_robot(name)`` parses ``<name>.xml`` (shipped in this package) twice, with
-``mujoco.MjModel.from_xml_path`` and ``pinocchio.buildModelFromMJCF``, and returns a
-:class:`RobotModel` with the kinematics and dynamics an arm controller needs:
+``load_robot(robot, **overrides)`` reads the model file twice, with MuJoCo
+(``mujoco.MjSpec.from_file``: MJCF natively, URDF compiled by MuJoCo) and with Pinocchio
+(``buildModelFromMJCF`` / ``buildModelFromUrdf``), reduces both to the arm's joints,
+adds the tool frame, and returns a :class:`RobotModel`. The steps, each refusing with a
+:class:`~es_impedance.exceptions.RobotModelError` (a ValueError) that names what is wrong:
 
-    p, R = FK(q)                tool-site position (m) and orientation in the world frame
-    J(q) = [J_p; J_w]           (6, n), LOCAL_WORLD_ALIGNED: pdot = J_p qdot, w = J_w qdot,
-                                both in world axes at the tool-site origin (= mj_jacSite)
-    g(q)                        generalised gravity (N m), M(q) qddot + C(q, qdot) qdot + g(q) = tau
-    M(q)                        joint-space mass matrix (kg m^2) including rotor armature
-    C(q, qdot)                  Coriolis matrix with Mdot = C + C^T, so Mdot - 2C is skew
+1. the file parses in both (the parser's own message is kept);
+2. no floating base (a free joint: MJCF ``<freejoint>``, URDF ``type="floating"``);
+3. the tool frame exists (MJCF site or body, URDF link), its offset pose is applied;
+4. the arm joints (``spec.joints``, default: every joint on the path from the root to
+   the tool) exist, move the tool, come in chain order and are 1-DOF revolute or
+   prismatic joints with position limits; every other joint is locked at 0;
+5. every arm joint moves some mass (a URDF link without ``<inertial>`` weighs nothing);
+6. torque and speed limits come from the spec, else the file (MJCF torque motors'
+   ``ctrlrange`` and ``<numeric name="max_joint_velocity">``; URDF ``<limit effort
+   velocity>``), else the load fails naming the keyword to pass;
+7. Pinocchio and MuJoCo agree on the tool pose, the tool Jacobian, gravity and the mass
+   matrix at q_home and 3 seeded configurations (:func:`check_agreement`); the first
+   disagreement is named. This is what catches parser quirks such as Pinocchio 4.1.0
+   dropping the pose of a first jointless MJCF body (wrap the robot in an identity-pose
+   root body).
 
-Joint damping is not part of these terms: in MuJoCo it is a passive force
-(qfrc_passive = -D_joint qdot), here exposed as ``RobotModel.damping``.
-
-Pinocchio 4.1.0's MJCF parser drops the pose of a first jointless body under
-<worldbody>; our files therefore hang the robot from an identity-pose root body, and
-``load_robot`` checks MuJoCo against Pinocchio at two configurations before returning.
+The MuJoCo model gets one direct torque motor per arm joint (gear 1, ctrlrange the torque
+limits; a file's own motors are kept when they are exactly that) and, for a URDF, the
+project's physics defaults (1 ms step, implicitfast; fixed links kept as bodies; inertia
+only from ``<inertial>``, as Pinocchio reads it; geoms contype 1, conaffinity 0: the arm
+does not collide with itself but with the default geoms of a scene).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from importlib import resources
+import dataclasses
+import os
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pinocchio as pin
 
-from .._validation import positive_float, positive_int
-from .._validation import is_numeric
-from ..exceptions import ESImpedanceError, InvalidInputError
+from ..exceptions import InvalidInputError, RobotModelError
+from .agreement import check_agreement, crba_adds_armature
+from .model import RobotModel
+from .spec import BUILTIN_SPECS, RobotSpec, builtin_spec, robot_names
 
-NQ = 7
-
-
-@dataclass(frozen=True)
-class _Spec:
-    file: str
-    side: str  # "r" | "l"
-    q_home: tuple[float, ...]
-
-
-# q_home (rad, chain order j1, j2, j7, j3, j4, j5, j6) was found once, offline, with
-# RobotModel.ik (damped least squares): the tool at p = (0.38, -0.20, 0.25) m in the base
-# frame (in front of the torso, 0.25 m above the base plane, right arm at y < 0) with the
-# gripper pointing straight down, R = diag(1, -1, -1). Among IK solutions from 800
-# seeded random starts (4 targets x 5 tool yaws x 40), the best-conditioned one with every
-# joint >= 15 % of its range from a limit was refined by a hill climb in the self-motion
-# (perturb, re-solve IK, keep if min(sigma_min(J), limit margin) grows). Result: sigma_min
-# of the 6x7 Jacobian 0.175, every joint >= 17.5 % of its range from its limits, elbow
-# out to the side (y = -0.38 m, z = 0.41 m). The left home solves the mirrored pose
-# (y -> -y, R -> P R P, P = diag(1, -1, 1)) from the mirrored right home
-# (-q1, q2, -q7, q3, -q4, q5, -q6). Rounded to 1e-6 rad (tool within 1e-6 m of the
-# target); tests/test_robots.py checks limits, height, conditioning and no crossing.
-_ROBOTS: dict[str, _Spec] = {
-    "yumi_right": _Spec(
-        "yumi_right.xml", "r", (0.976775, -1.321392, -1.148298, 0.772986, -2.111951, 1.281373, -2.264037)
-    ),
-    "yumi_left": _Spec(
-        "yumi_left.xml", "l", (-0.980413, -1.320855, 1.148393, 0.772911, 2.111701, 1.28071, 2.263741)
-    ),
+_FILE_SUFFIXES = (".urdf", ".xml", ".mjcf")
+_ONE_DOF = {
+    "JointModelRX": "revolute", "JointModelRY": "revolute", "JointModelRZ": "revolute",
+    "JointModelRevoluteUnaligned": "revolute",
+    "JointModelPX": "prismatic", "JointModelPY": "prismatic", "JointModelPZ": "prismatic",
+    "JointModelPrismaticUnaligned": "prismatic",
 }
-
-# YuMi joint numbers in chain order (YuMi's joint 7 sits between joints 2 and 3).
-_CHAIN = ("1", "2", "7", "3", "4", "5", "6")
-
-
-def robot_names() -> tuple[str, ...]:
-    """Names accepted by :func:`load_robot`."""
-    return tuple(sorted(_ROBOTS))
+_CONTINUOUS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
 
 
 def mjcf_path(name: str) -> Path:
-    """Path of the shipped MJCF file of robot ``name``."""
-    spec = _spec(name)
-    return Path(str(resources.files(__package__).joinpath(spec.file)))
+    """Path of the shipped model file of the built-in robot ``name``."""
+    return builtin_spec(name).path()
 
 
-def _spec(name) -> _Spec:
-    if not isinstance(name, str) or name not in _ROBOTS:
-        raise InvalidInputError(
-            f"name: expected one of the known robots {', '.join(repr(n) for n in robot_names())}, got {name!r}"
-        )
-    return _ROBOTS[name]
+def resolve_spec(robot, **overrides) -> RobotSpec:
+    """The :class:`RobotSpec` that ``load_robot(robot, **overrides)`` loads."""
+    if isinstance(robot, RobotSpec):
+        spec = robot
+    elif isinstance(robot, str) and robot in BUILTIN_SPECS:
+        spec = BUILTIN_SPECS[robot]
+    elif isinstance(robot, (str, os.PathLike)) and Path(robot).suffix.lower() == ".json":
+        path = Path(robot).expanduser()
+        if not path.is_file():
+            raise InvalidInputError(f"robot: no such RobotSpec file {str(robot)!r}")
+        spec = RobotSpec.from_json(path.read_text())
+    elif isinstance(robot, (str, os.PathLike)) and Path(robot).suffix.lower() in _FILE_SUFFIXES:
+        path = Path(robot).expanduser()
+        if not path.is_file():
+            raise InvalidInputError(f"robot: no such model file {str(robot)!r}")
+        spec = RobotSpec(name=path.stem, file=str(path.resolve()))
+    else:
+        spec = builtin_spec(robot)  # raises, listing the known names
+    if overrides:
+        known = {f.name for f in dataclasses.fields(RobotSpec)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise InvalidInputError(f"load_robot: unknown keyword(s) {unknown}; RobotSpec fields: {sorted(known)}")
+        spec = dataclasses.replace(spec, **overrides)
+    return spec
 
 
-@dataclass(eq=False)
-class RobotModel:
-    """A fixed-base arm, as MuJoCo and Pinocchio see the same MJCF file.
+def load_robot(robot, **overrides) -> RobotModel:
+    """Load an arm: ``robot`` is a built-in name (``robot_names()``: "yumi_right",
+    "yumi_left", "panda", "panda_hand"), a :class:`RobotSpec`, the path of a URDF /
+    MJCF file, or of a ``.json`` file holding a RobotSpec (``spec.to_json()``); ``overrides`` replace fields of the spec (``tool_frame="tool0"``,
+    ``joints=[...]``, ``home=[...]``, ``torque_limit=...``; see :class:`RobotSpec`).
 
-    Arrays are float64 in chain order (for YuMi: j1, j2, j7, j3, j4, j5, j6); angles in
-    rad, velocities in rad/s, torques in N m. The methods share one ``pin_data``, so one
-    RobotModel must not be used from several threads at once; each method returns fresh
-    arrays.
+    Returns a new :class:`RobotModel` (its own Pinocchio data) on every call. Raises
+    InvalidInputError for an unknown name or a bad field, RobotModelError when the file
+    cannot serve as a fixed-base arm or the two parsers disagree (see the module doc).
     """
+    return _build(resolve_spec(robot, **overrides))
 
-    name: str
-    mjcf_path: Path
-    pin_model: pin.Model
-    pin_data: pin.Data
-    mj_model: mujoco.MjModel
-    joint_names: tuple[str, ...]
-    tool_frame: str  # Pinocchio frame name == MuJoCo site name of the end effector
-    tool_frame_id: int  # Pinocchio frame id
-    tool_site_id: int  # MuJoCo site id
-    lower: np.ndarray  # joint position limits (rad)
-    upper: np.ndarray
-    velocity_limit: np.ndarray  # |qdot| bound (rad/s)
-    torque_lower: np.ndarray  # actuator ctrlrange (N m)
-    torque_upper: np.ndarray
-    damping: np.ndarray  # viscous joint damping (N m s/rad), passive in MuJoCo
-    armature: np.ndarray  # rotor inertia added to diag(M) (kg m^2)
-    q_home: np.ndarray
-    _crba_has_armature: bool = field(default=True, repr=False)
 
-    @property
-    def nq(self) -> int:
-        return self.pin_model.nq
+# ---------------------------------------------------------------------------- building
+def _build(spec: RobotSpec) -> RobotModel:
+    path = spec.path()
+    if not path.is_file():
+        raise RobotModelError(f"file: no such model file {str(path)!r} (robot {spec.name!r})")
+    fmt = spec.file_format()
+    where = f"{path} (robot {spec.name!r})"
+    try:
+        full = pin.buildModelFromUrdf(str(path)) if fmt == "urdf" else pin.buildModelFromMJCF(str(path))
+    except Exception as exc:  # the parsers raise bare RuntimeError / ValueError
+        raise RobotModelError(f"{where}: Pinocchio cannot read this {fmt.upper()} file: {exc}") from None
+    try:
+        mjs = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:
+        raise RobotModelError(f"{where}: MuJoCo cannot read this {fmt.upper()} file: {exc}") from None
+    if fmt == "urdf":
+        mjs.compiler.fusestatic = False  # keep fixed links (flange, tool0) as bodies
+        mjs.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+        mjs.option.timestep = 0.001
+        mjs.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        for geom in mjs.geoms:  # as our models: no self-collision, contact with scene geoms
+            geom.contype, geom.conaffinity = 1, 0
 
-    def make_mj_data(self, q=None) -> mujoco.MjData:
-        """A fresh MjData at q (default q_home), zero velocity, kinematics computed."""
-        data = mujoco.MjData(self.mj_model)
-        data.qpos[:] = self.q_home if q is None else self.check_q(q)
-        mujoco.mj_forward(self.mj_model, data)
-        return data
+    _refuse_floating_base(full, mjs, where)
+    tool_frame, parent_joint = _find_tool(spec, full, mjs, where)
+    arm, locked = _select_joints(spec, full, mjs, parent_joint, where)
 
-    # ------------------------------------------------------------------ validation
-    def check_q(self, q, name: str = "q") -> np.ndarray:
-        """q as a float64 array of shape (nq,) with finite entries, or InvalidInputError."""
-        n = self.nq
-        try:
-            arr = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidInputError(
-                f"{name}: expected an array of {n} joint values (shape ({n},)) for {self.name}, "
-                f"got {type(q).__name__}"
-            ) from None
-        if arr.shape != (n,):
-            raise InvalidInputError(
-                f"{name}: expected shape ({n},) (one value per joint of {self.name}: "
-                f"{', '.join(self.joint_names)}), got shape {arr.shape}"
-            )
-        if not np.isfinite(arr).all():
-            i = int(np.flatnonzero(~np.isfinite(arr))[0])
-            raise InvalidInputError(
-                f"{name}: expected finite values, got {arr[i]} at index {i} ({self.joint_names[i]})"
-            )
-        return arr
+    # ---- Pinocchio: lock the other joints at 0, place the base, add the tool frame.
+    reference = pin.neutral(full)
+    pm = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], reference) if locked else full.copy()
+    base = _se3(spec.base_pos, spec.base_quat)
+    posed = spec.base_pos != (0.0, 0.0, 0.0) or spec.base_quat != (1.0, 0.0, 0.0, 0.0)
+    if posed:
+        for j in range(1, pm.njoints):
+            if pm.parents[j] == 0:
+                pm.jointPlacements[j] = base * pm.jointPlacements[j]
+        for f in pm.frames:
+            if f.parentJoint == 0 and f.name != "universe":
+                f.placement = base * f.placement
+    fid = _pin_frame_id(pm, tool_frame)
+    tool_name = tool_frame
+    offset = _se3(spec.tool_pos, spec.tool_quat)
+    if spec.has_tool_offset:
+        tool_name = f"{spec.name}_tool"
+        if pm.existFrame(tool_name) or _mj_has(mjs, "site", tool_name):
+            raise RobotModelError(f"{where}: the tool frame {tool_name!r} the loader adds already exists in the file")
+        parent = pm.frames[fid]
+        fid = pm.addFrame(pin.Frame(tool_name, parent.parentJoint, fid, parent.placement * offset, pin.FrameType.OP_FRAME))
+    _check_masses(pm, where)
 
-    def within_limits(self, q, tol: float = 0.0) -> bool:
-        """True when lower - tol <= q <= upper + tol for every joint."""
-        arr = self.check_q(q)
-        return bool(np.all(arr >= self.lower - tol) and np.all(arr <= self.upper + tol))
+    # ---- MuJoCo: the same reduction, base pose, tool site, torque motors.
+    _remove_joints(mjs, locked)
+    for key in list(mjs.keys):  # keyframes of the file's full joint vector
+        mjs.delete(key)
+    raw = _compile(mjs, where)
+    if posed:
+        for body in mjs.worldbody.bodies:
+            bid = raw.body(body.name).id
+            pose = base * _se3(raw.body_pos[bid], raw.body_quat[bid])
+            body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+            body.pos, body.quat = pose.translation, pin.Quaternion(pose.rotation).coeffs()[[3, 0, 1, 2]]
+    site_name = _add_tool_site(mjs, raw, tool_frame, tool_name, offset)
+    torque = _torque_limits(spec, full, raw, arm, fmt, where)
+    _set_motors(mjs, raw, arm, torque)
+    if spec.armature is not None:
+        for name, a in zip(arm, _per_joint(spec.armature, len(arm), "armature")):
+            mjs.joint(name).armature = float(a)
+    mj_model = _compile(mjs, where)
 
-    # ------------------------------------------------------------------ kinematics
-    def forward_kinematics(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """Tool-site pose in the world frame: position p (3,) in m, rotation R (3, 3)
-        whose columns are the tool axes in world coordinates."""
-        arr = self.check_q(q)
-        pin.framesForwardKinematics(self.pin_model, self.pin_data, arr)
-        oMf = self.pin_data.oMf[self.tool_frame_id]
-        return oMf.translation.copy(), oMf.rotation.copy()
-
-    def jacobian(self, q) -> np.ndarray:
-        """(6, nq) tool-site Jacobian [J_p; J_w], LOCAL_WORLD_ALIGNED (world axes at the
-        site origin): linear velocity J_p qdot (m/s), angular velocity J_w qdot (rad/s)."""
-        arr = self.check_q(q)
-        return pin.computeFrameJacobian(
-            self.pin_model, self.pin_data, arr, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
-        ).copy()
-
-    # ------------------------------------------------------------------ dynamics
-    def gravity(self, q) -> np.ndarray:
-        """g(q) (nq,) in N m: the torque that holds the arm still against gravity
-        (= rnea(q, 0, 0) = MuJoCo qfrc_bias at zero velocity)."""
-        arr = self.check_q(q)
-        return pin.computeGeneralizedGravity(self.pin_model, self.pin_data, arr).copy()
-
-    def mass_matrix(self, q) -> np.ndarray:
-        """M(q) (nq, nq) in kg m^2, symmetric, rotor armature on the diagonal
-        (= MuJoCo mj_fullM)."""
-        arr = self.check_q(q)
-        upper = pin.crba(self.pin_model, self.pin_data, arr)
-        mass = np.triu(upper) + np.triu(upper, 1).T
-        if not self._crba_has_armature:
-            mass[np.diag_indices_from(mass)] += self.armature
-        return mass
-
-    def coriolis_matrix(self, q, qdot) -> np.ndarray:
-        """C(q, qdot) (nq, nq) with C qdot the Coriolis and centrifugal torques and
-        Mdot = C + C^T (so qdot^T (Mdot - 2C) qdot = 0); pin.computeCoriolisMatrix."""
-        arr = self.check_q(q)
-        vel = self.check_q(qdot, "qdot")
-        return pin.computeCoriolisMatrix(self.pin_model, self.pin_data, arr, vel).copy()
-
-    # ------------------------------------------------------------------ inverse kinematics
-    def ik(
-        self,
-        p_target,
-        R_target=None,
-        q0=None,
-        *,
-        tol: float = 1e-8,
-        max_iter: int = 300,
-        damping: float = 1e-3,
-        restarts: int = 8,
-        seed: int = 0,
-    ) -> np.ndarray:
-        """Joint angles within limits that put the tool at p_target (and R_target).
-
-        Damped least squares: with e = [p* - p; log(R* R^T)] (the orientation rows only
-        when R_target is given), dq = J^T (J J^T + damping^2 I)^-1 e, q <- clip(q + dq)
-        to the joint limits. Starts from q0 (default q_home), then from ``restarts``
-        seeded random configurations. Converged when |e| <= tol (m, rad).
-
-        Raises InvalidInputError when the target is malformed, or when no start
-        converges (the message gives the smallest residual: the target is out of reach
-        or unreachable within the joint limits).
-        """
-        p_star = np.asarray(p_target, dtype=np.float64) if is_numeric(p_target) else None
-        if p_star is None or p_star.shape != (3,) or not np.isfinite(p_star).all():
-            raise InvalidInputError(f"p_target: expected a finite position of shape (3,) in m, got {p_target!r}")
-        R_star = None
-        if R_target is not None:
-            R_star = np.asarray(R_target, dtype=np.float64) if is_numeric(R_target) else None
-            if (
-                R_star is None
-                or R_star.shape != (3, 3)
-                or not np.isfinite(R_star).all()
-                or np.abs(R_star.T @ R_star - np.eye(3)).max() > 1e-6
-                or np.linalg.det(R_star) < 0.0
-            ):
-                raise InvalidInputError(
-                    f"R_target: expected a rotation matrix (3, 3) (orthonormal, det +1), got {R_target!r}"
-                )
-        tol = positive_float(tol, "tol")
-        max_iter = positive_int(max_iter, "max_iter")
-        damping = positive_float(damping, "damping", allow_zero=True)
-        if isinstance(restarts, bool) or not isinstance(restarts, (int, np.integer)) or restarts < 0:
-            raise InvalidInputError(f"restarts: expected an integer >= 0, got {restarts!r}")
-        starts = [self.q_home if q0 is None else self.check_q(q0, "q0")]
-        rng = np.random.default_rng(seed)
-        starts += [rng.uniform(self.lower, self.upper) for _ in range(restarts)]
-        rows = slice(0, 6) if R_star is not None else slice(0, 3)
-        best = (np.inf, None)
-        for start in starts:
-            q = np.clip(start, self.lower, self.upper)
-            for _ in range(max_iter):
-                p, R = self.forward_kinematics(q)
-                err = p_star - p
-                if R_star is not None:
-                    err = np.concatenate([err, pin.log3(R_star @ R.T)])
-                norm = float(np.linalg.norm(err))
-                if norm <= tol:
-                    return q
-                J = self.jacobian(q)[rows]
-                dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(J.shape[0]), err)
-                q = np.clip(q + dq, self.lower, self.upper)
-            if norm < best[0]:
-                best = (norm, q)
-        raise InvalidInputError(
-            f"p_target/R_target: inverse kinematics of {self.name} did not converge from "
-            f"{len(starts)} starts (best residual {best[0]:.3g} > tol {tol:g}); the target "
-            f"p = {p_star.tolist()} is out of reach or not reachable within the joint limits"
+    names_mj = tuple(mj_model.joint(i).name for i in range(mj_model.njnt))
+    names_pin = tuple(pm.names[1:])
+    if names_mj != arm or names_pin != arm:
+        raise RobotModelError(f"{where}: joint order after reduction differs (MuJoCo {names_mj}, Pinocchio {names_pin}, arm {arm})")
+    nq = len(arm)
+    limited = mj_model.jnt_limited.astype(bool)
+    lower, upper = mj_model.jnt_range[:, 0].copy(), mj_model.jnt_range[:, 1].copy()
+    if fmt == "urdf":  # MuJoCo's URDF import sets limits only with autolimits; Pinocchio has them
+        lower = np.where(limited, lower, pm.lowerPositionLimit)
+        upper = np.where(limited, upper, pm.upperPositionLimit)
+    bad = [n for n, lo, hi in zip(arm, lower, upper) if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
+    if bad:
+        raise RobotModelError(
+            f"{where}: joint(s) {bad} have no position limits; es_impedance needs them (home "
+            "clipping, inverse kinematics, the certificate's joint domain): give each a range"
         )
+    velocity = _velocity_limits(spec, full, raw, arm, fmt, where)
+    damping = mj_model.dof_damping.copy()
+    armature = mj_model.dof_armature.copy()
+    pm.lowerPositionLimit, pm.upperPositionLimit = lower.copy(), upper.copy()
+    pm.armature, pm.damping, pm.velocityLimit = armature.copy(), damping.copy(), velocity.copy()
+    pm.effortLimit = np.abs(torque).max(axis=1)  # one symmetric bound; exact range below
+    pm.gravity.linear = mj_model.opt.gravity.copy()
 
-
-def load_robot(name: str) -> RobotModel:
-    """Load one of our robot models by name ("yumi_right", "yumi_left").
-
-    Returns a new :class:`RobotModel` (its own Pinocchio data) on every call.
-    Raises InvalidInputError for an unknown name, listing the known ones.
-    """
-    spec = _spec(name)
-    path = mjcf_path(name)
-    mj_model = mujoco.MjModel.from_xml_path(str(path))
-    pin_model = pin.buildModelFromMJCF(str(path))
-    if pin_model.nq != NQ or mj_model.nq != NQ:
-        raise ESImpedanceError(f"{path}: expected {NQ} joints, MuJoCo has {mj_model.nq}, Pinocchio {pin_model.nq}")
-
-    s = spec.side
-    joint_names = tuple(f"yumi_joint_{j}_{s}" for j in _CHAIN)
-    if tuple(pin_model.names[1:]) != joint_names:
-        raise ESImpedanceError(f"{path}: Pinocchio joint order {tuple(pin_model.names[1:])} != {joint_names}")
-    if tuple(mj_model.joint(i).name for i in range(mj_model.njnt)) != joint_names:
-        raise ESImpedanceError(f"{path}: MuJoCo joint order differs from {joint_names}")
-
-    # Joint-indexed data read from the MuJoCo compile of the file (the reference).
-    dof = [mj_model.joint(j).dofadr[0] for j in joint_names]
-    lower = mj_model.jnt_range[:, 0].copy()
-    upper = mj_model.jnt_range[:, 1].copy()
-    damping = mj_model.dof_damping[dof].copy()
-    armature = mj_model.dof_armature[dof].copy()
-    torque = np.zeros((NQ, 2))
-    for a in range(mj_model.nu):
-        torque[mj_model.actuator_trnid[a, 0]] = mj_model.actuator_ctrlrange[a]
-    vel = mj_model.numeric("max_joint_velocity").data.copy()
-
-    # Pinocchio reads range, damping and armature itself (pin 4.1.0); set whatever a
-    # parser version may have missed so the two models carry the same numbers.
-    pin_model.lowerPositionLimit = lower.copy()
-    pin_model.upperPositionLimit = upper.copy()
-    pin_model.armature = armature.copy()
-    pin_model.damping = damping.copy()
-    pin_model.velocityLimit = vel.copy()
-    # Pinocchio holds one symmetric bound per joint; the exact (asymmetric for j7)
-    # actuator range is RobotModel.torque_lower / torque_upper.
-    pin_model.effortLimit = np.abs(torque).max(axis=1)
-
-    tool = f"yumi_tool_{s}"
-    if not pin_model.existFrame(tool):
-        raise ESImpedanceError(f"{path}: Pinocchio has no frame {tool!r} (MJCF site)")
+    if spec.home is None:
+        home = np.clip(np.zeros(nq), lower, upper)
+    else:
+        home = _per_joint(spec.home, nq, "home", broadcast=False)
+        outside = [(n, h, lo, hi) for n, h, lo, hi in zip(arm, home, lower, upper) if not lo <= h <= hi]
+        if outside:
+            raise InvalidInputError(f"home: expected joint values within the limits, got {outside[0][1]} for "
+                                    f"{outside[0][0]} (limits [{outside[0][2]}, {outside[0][3]}])")
     robot = RobotModel(
-        name=name,
-        mjcf_path=path,
-        pin_model=pin_model,
-        pin_data=pin_model.createData(),
-        mj_model=mj_model,
-        joint_names=joint_names,
-        tool_frame=tool,
-        tool_frame_id=int(pin_model.getFrameId(tool)),
-        tool_site_id=int(mj_model.site(tool).id),
-        lower=lower,
-        upper=upper,
-        velocity_limit=vel,
-        torque_lower=torque[:, 0].copy(),
-        torque_upper=torque[:, 1].copy(),
-        damping=damping,
-        armature=armature,
-        q_home=np.array(spec.q_home, dtype=np.float64),
+        name=spec.name, mjcf_path=path, pin_model=pm, pin_data=pm.createData(), mj_model=mj_model,
+        joint_names=arm, tool_frame=tool_name, tool_frame_id=int(fid), tool_site_id=int(mj_model.site(site_name).id),
+        lower=lower, upper=upper, velocity_limit=velocity, torque_lower=torque[:, 0].copy(),
+        torque_upper=torque[:, 1].copy(), damping=damping, armature=armature, q_home=home,
+        spec=spec, _mj_spec=mjs,
     )
     for arr in (robot.lower, robot.upper, robot.velocity_limit, robot.torque_lower,
                 robot.torque_upper, robot.damping, robot.armature, robot.q_home):
         arr.flags.writeable = False
-    _check_against_mujoco(robot)
+    robot._crba_has_armature = crba_adds_armature(robot)
+    M = robot.mass_matrix(robot.q_home)
+    eig = float(np.linalg.eigvalsh(M).min())
+    if not eig > 0.0:
+        raise RobotModelError(f"{where}: the mass matrix at q_home is singular (smallest eigenvalue {eig:.3g}): "
+                              "some joint moves no inertia about its axis (missing <inertial>?)")
+    check_agreement(robot)
     return robot
 
 
-def _check_against_mujoco(robot: RobotModel) -> None:
-    """Detect whether crba adds the armature, then compare the tool pose and the mass
-    matrix with MuJoCo at two configurations; raise if the parsers disagree."""
-    pm, pd = robot.pin_model, robot.pin_data
-    q = 0.5 * (robot.lower + robot.upper) + 0.3 * (robot.upper - robot.lower) * np.sin(np.arange(NQ) + 1.0)
-    with_arm = pin.crba(pm, pd, q).copy()
-    saved = pm.armature.copy()
-    pm.armature = np.zeros(NQ)
-    without = pin.crba(pm, pd, q).copy()
-    pm.armature = saved
-    robot._crba_has_armature = bool(np.allclose(np.diag(with_arm - without), saved, atol=1e-12))
+def _se3(pos, quat_wxyz) -> pin.SE3:
+    w, x, y, z = (float(c) for c in quat_wxyz)
+    return pin.SE3(pin.Quaternion(w, x, y, z).matrix(), np.asarray(pos, dtype=np.float64).copy())
 
-    data = mujoco.MjData(robot.mj_model)
-    full = np.zeros((NQ, NQ))
-    for qq in (robot.q_home, q):
-        data.qpos[:] = qq
-        mujoco.mj_forward(robot.mj_model, data)
-        mujoco.mj_fullM(robot.mj_model, data, full)
-        p, R = robot.forward_kinematics(qq)
-        err = max(
-            np.abs(p - data.site_xpos[robot.tool_site_id]).max(),
-            np.abs(R - data.site_xmat[robot.tool_site_id].reshape(3, 3)).max(),
-            np.abs(robot.mass_matrix(qq) - full).max(),
+
+def _mj_has(mjs, kind: str, name: str) -> bool:
+    try:
+        return getattr(mjs, kind)(name) is not None
+    except Exception:
+        return False
+
+
+def _compile(mjs, where: str) -> mujoco.MjModel:
+    try:
+        return mjs.compile()
+    except Exception as exc:
+        msg = " ".join(str(exc).split())
+        if "mass and inertia" in msg:
+            raise RobotModelError(f"{where}: no inertias: MuJoCo refuses a moving body without mass and inertia "
+                                  f"(give every link an <inertial>): {msg}") from None
+        raise RobotModelError(f"{where}: MuJoCo cannot compile the model: {msg}") from None
+
+
+def _refuse_floating_base(full: pin.Model, mjs, where: str) -> None:
+    free = [j.name for j in mjs.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
+    free += [full.names[j] for j in range(1, full.njoints)
+             if full.joints[j].shortname() == "JointModelFreeFlyer" and full.names[j] not in free]
+    if free:
+        raise RobotModelError(
+            f"{where}: floating base: joint {free[0]!r} is a free (6-DOF floating) joint; es_impedance "
+            "controls fixed-base arms: remove the free joint (MJCF <freejoint>, URDF type=\"floating\") "
+            "so the base is welded to the world"
         )
-        if not err <= 1e-9:
-            raise ESImpedanceError(
-                f"{robot.mjcf_path}: Pinocchio and MuJoCo disagree by {err:.3g} at q = {qq.tolist()} "
-                "(a parser quirk such as a posed jointless root body?)"
-            )
+
+
+def _frames_listing(full: pin.Model) -> str:
+    names = [f.name for f in full.frames if f.name != "universe"]
+    return ", ".join(repr(n) for n in names[:30]) + (" ..." if len(names) > 30 else "")
+
+
+def _pin_frame_id(pm: pin.Model, name: str) -> int:
+    for ftype in (pin.FrameType.OP_FRAME, pin.FrameType.BODY):
+        if pm.existFrame(name, ftype):
+            return int(pm.getFrameId(name, ftype))
+    return int(pm.getFrameId(name))
+
+
+def _find_tool(spec: RobotSpec, full: pin.Model, mjs, where: str) -> tuple[str, int]:
+    """The tool frame's name and its parent joint id in ``full``."""
+    name = spec.tool_frame
+    if name is None:
+        last = _last_chain_joint(spec, full, where)
+        body = mjs.joint(full.names[last]).parent.name if _mj_has(mjs, "joint", full.names[last]) else None
+        if body is None or not full.existFrame(body):
+            raise RobotModelError(f"{where}: cannot tell the body moved by joint {full.names[last]!r}; pass tool_frame=")
+        name = body
+    in_mj = _mj_has(mjs, "site", name) or _mj_has(mjs, "body", name)
+    if not full.existFrame(name) or not in_mj:
+        raise RobotModelError(
+            f"{where}: tool_frame: no frame named {name!r} (MJCF site or body, URDF link) in the file; "
+            f"frames there: {_frames_listing(full)}"
+        )
+    return name, int(full.frames[_pin_frame_id(full, name)].parentJoint)
+
+
+def _last_chain_joint(spec: RobotSpec, full: pin.Model, where: str) -> int:
+    if spec.joints is not None:
+        name = spec.joints[-1]
+        if not full.existJointName(name):
+            raise RobotModelError(f"{where}: joints: no joint named {name!r}; joints there: {list(full.names[1:])}")
+        return int(full.getJointId(name))
+    children = [[k for k in range(1, full.njoints) if full.parents[k] == j] for j in range(full.njoints)]
+    branch = [full.names[j] for j in range(full.njoints) if len(children[j]) > 1]
+    if branch:
+        raise RobotModelError(f"{where}: the joint tree branches after {branch[0]!r}: pass tool_frame= "
+                              "(and joints=) to say which chain is the arm")
+    return full.njoints - 1
+
+
+def _select_joints(spec, full: pin.Model, mjs, tool_joint: int, where: str):
+    """(arm joint names in chain order, names of every other joint to lock)."""
+    path = []
+    j = tool_joint
+    while j > 0:
+        path.append(full.names[j])
+        j = full.parents[j]
+    path.reverse()
+    all_names = list(full.names[1:])
+    if spec.joints is None:
+        arm = tuple(path)
+        if not arm:
+            raise RobotModelError(f"{where}: the tool frame {spec.tool_frame!r} is not moved by any joint")
+    else:
+        arm = spec.joints
+        for name in arm:
+            if name not in all_names:
+                raise RobotModelError(f"{where}: joints: no joint named {name!r}; joints there: {all_names}")
+            if name not in path:
+                raise RobotModelError(f"{where}: joints: joint {name!r} does not move the tool frame "
+                                      f"(joints on the path from the root to the tool: {path})")
+        order = sorted(arm, key=path.index)
+        if list(arm) != order:
+            raise RobotModelError(f"{where}: joints: expected chain order from the root to the tool {order}, got {list(arm)}")
+    for name in arm:
+        joint = full.joints[full.getJointId(name)]
+        kind = joint.shortname()
+        if kind in _CONTINUOUS:
+            raise RobotModelError(
+                f"{where}: joint {name!r} is a continuous (unbounded revolute) joint, which Pinocchio "
+                "represents by (cos, sin) (nq = 2): give it position limits in the file "
+                "(URDF type=\"revolute\" with <limit lower upper>)")
+        if kind not in _ONE_DOF:
+            raise RobotModelError(
+                f"{where}: joint {name!r} is not a 1-DOF revolute or prismatic joint (Pinocchio "
+                f"{kind}, nq = {joint.nq}, nv = {joint.nv}); es_impedance arms need one scalar per joint")
+        mj = mjs.joint(name) if _mj_has(mjs, "joint", name) else None
+        if mj is None or mj.type not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+            raise RobotModelError(f"{where}: joint {name!r} is not a hinge or slide joint in MuJoCo")
+    locked = [n for n in all_names if n not in arm]
+    return tuple(arm), locked
+
+
+def _check_masses(pm: pin.Model, where: str) -> None:
+    data = pm.createData()
+    pin.computeSubtreeMasses(pm, data)
+    for j in range(1, pm.njoints):
+        if not data.mass[j] > 0.0:
+            raise RobotModelError(
+                f"{where}: no inertias: joint {pm.names[j]!r} moves no mass (the links after it carry no "
+                "<inertial>, or zero mass); give every moving link its mass and inertia")
+
+
+def _remove_joints(mjs, names) -> None:
+    """Delete joints (welding their bodies at the joint's zero) and whatever refers to them."""
+    names = set(names)
+    if not names:
+        return
+    tendons = {t.name for t in mjs.tendons if any(w.target in names for w in t.path) or not t.name}
+    for act in list(mjs.actuators):
+        if act.target in names or act.target in tendons:
+            mjs.delete(act)
+    for eq in list(mjs.equalities):
+        if eq.name1 in names or eq.name2 in names or eq.name1 in tendons or eq.name2 in tendons:
+            mjs.delete(eq)
+    for sensor in list(mjs.sensors):
+        if sensor.objname in names or sensor.objname in tendons:
+            mjs.delete(sensor)
+    for tendon in list(mjs.tendons):
+        if tendon.name in tendons:
+            mjs.delete(tendon)
+    for joint in list(mjs.joints):
+        if joint.name in names:
+            mjs.delete(joint)
+
+
+def _add_tool_site(mjs, raw: mujoco.MjModel, tool_frame: str, tool_name: str, offset: pin.SE3) -> str:
+    """A MuJoCo site at the tool (an existing site when it is the tool unchanged)."""
+    if _mj_has(mjs, "site", tool_frame):
+        sid = raw.site(tool_frame).id
+        if tool_name == tool_frame:
+            return tool_frame
+        body = mjs.body(raw.body(int(raw.site_bodyid[sid])).name)
+        pose = _se3(raw.site_pos[sid], raw.site_quat[sid]) * offset
+    else:
+        body = mjs.body(tool_frame)
+        pose = offset
+    quat = pin.Quaternion(pose.rotation).coeffs()  # x, y, z, w
+    body.add_site(name=tool_name, pos=pose.translation.copy(), quat=[quat[3], quat[0], quat[1], quat[2]], group=3)
+    return tool_name
+
+
+def _per_joint(values, nq: int, what: str, broadcast: bool = True) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if broadcast and arr.size == 1:
+        arr = np.full(nq, float(arr.reshape(-1)[0]))
+    if arr.shape != (nq,):
+        raise InvalidInputError(f"{what}: expected {nq} values (one per arm joint), got {arr.size}")
+    return arr
+
+
+def _is_torque_motor(raw: mujoco.MjModel, a: int) -> bool:
+    return bool(
+        raw.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+        and raw.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+        and raw.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED and raw.actuator_gainprm[a, 0] == 1.0
+        and raw.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
+        and raw.actuator_gear[a, 0] == 1.0 and not np.any(raw.actuator_gear[a, 1:])
+    )
+
+
+def _motor_of(raw: mujoco.MjModel, arm) -> dict[str, int]:
+    out = {}
+    for a in range(raw.nu):
+        if _is_torque_motor(raw, a):
+            out.setdefault(raw.joint(int(raw.actuator_trnid[a, 0])).name, a)
+    return {n: out[n] for n in arm if n in out}
+
+
+def _torque_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
+    """(nq, 2) torque range (N m): the spec, else the file's torque motors, else URDF effort."""
+    nq = len(arm)
+    if spec.torque_limit is not None:
+        lim = _per_joint(spec.torque_limit, nq, "torque_limit")
+        return np.c_[-lim, lim]
+    out = np.full((nq, 2), np.nan)
+    motors = _motor_of(raw, arm)
+    for i, name in enumerate(arm):
+        if name in motors and raw.actuator_ctrllimited[motors[name]]:
+            out[i] = raw.actuator_ctrlrange[motors[name]]
+        elif fmt == "urdf":
+            effort = full.effortLimit[full.idx_vs[full.getJointId(name)]]
+            if np.isfinite(effort) and effort > 0.0:
+                out[i] = (-effort, effort)
+    missing = [n for n, row in zip(arm, out) if not np.isfinite(row).all()]
+    if missing:
+        raise RobotModelError(f"{where}: no torque limits for joint(s) {missing} in the file (no torque motor with a "
+                              "ctrlrange, no <limit effort>): pass torque_limit= (N m, per joint)")
+    return out
+
+
+def _velocity_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
+    nq = len(arm)
+    if spec.velocity_limit is not None:
+        return _per_joint(spec.velocity_limit, nq, "velocity_limit")
+    try:
+        data = raw.numeric("max_joint_velocity").data.copy()
+    except KeyError:
+        data = None
+    if data is not None:
+        if data.shape != (nq,):
+            raise RobotModelError(f"{where}: <numeric name=\"max_joint_velocity\"> holds {data.size} values, expected "
+                                  f"{nq} (one per arm joint {list(arm)}); or pass velocity_limit=")
+        return data
+    if fmt == "urdf":
+        vel = np.array([full.velocityLimit[full.idx_vs[full.getJointId(n)]] for n in arm])
+        if np.all(np.isfinite(vel) & (vel > 0.0)):
+            return vel
+    raise RobotModelError(f"{where}: no joint speed limits in the file (MJCF <numeric name=\"max_joint_velocity\">, "
+                          "URDF <limit velocity>): pass velocity_limit= (rad/s, per joint)")
+
+
+def _set_motors(mjs, raw: mujoco.MjModel, arm, torque: np.ndarray) -> None:
+    """One direct torque motor per arm joint, in chain order, ctrlrange = the torque limits."""
+    motors = _motor_of(raw, arm)
+    keep = raw.nu == len(arm) and [motors.get(n) for n in arm] == list(range(len(arm)))
+    if not keep:
+        for act in list(mjs.actuators):
+            mjs.delete(act)
+    for i, name in enumerate(arm):
+        if keep:
+            act = mjs.actuators[i]
+        else:
+            act = mjs.add_actuator(name=f"{name}_motor", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act.gear[0] = 1.0
+        act.ctrllimited = 1
+        act.ctrlrange = torque[i].copy()
+
+
+__all__ = ["RobotModel", "RobotSpec", "check_agreement", "load_robot", "mjcf_path", "resolve_spec", "robot_names"]

@@ -1,0 +1,112 @@
+"""Cartesian ES impedance on a simulated arm (YuMi, Panda or your own), with a passive contact.
+
+    python examples/sim_reach.py [--robot yumi_right | yumi_left | panda | panda_hand | arm.urdf]
+                                 [--tool-frame FRAME] [--out out/ROBOT_reach] [--policy CHECKPOINT] [--rate 1000]
+
+The tool moves from its home pose to a goal 12 cm to the side and 8 cm lower. On the way
+it meets a compliant wall (a one-sided spring-damper plane, 2000 N/m) that it has to slide
+along, and it carries a 0.3 kg payload its gravity compensation does not know about.
+MuJoCo runs the physics with gravity on; the controller is sampled at ``--rate`` Hz.
+
+``--robot`` takes a built-in name or the path of a URDF / MJCF file (``--tool-frame`` then
+names its tool frame). Writes OUT/ROBOT_reach.png (tool path, storage function, energy ledger) and prints the
+policy certificate and the controller certificate (``verify``). Without ``--policy`` a
+fresh ESPolicy(3, (24, 24), (12, 12)) with S = 80 N/m and d_min = 8 N s/m is used (an
+untrained default policy with S = 0.1 N/m is too soft to hold the arm's pose).
+Exits 1 when a certificate fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import es_impedance as es  # noqa: E402
+import verify  # noqa: E402
+from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.envs.passive import Payload, Wall  # noqa: E402
+from es_impedance.robots import load_robot  # noqa: E402
+from es_impedance.simulation import simulate  # noqa: E402
+from verify.controller import certify_controller  # noqa: E402
+
+
+def default_policy() -> es.ESPolicy:
+    return es.ESPolicy(3, (24, 24), (12, 12), seed=0, eta_init=80.0, eta_bounds=(1e-3, 500.0), d_min=8.0)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="yumi_right", help="built-in robot name or URDF / MJCF path")
+    ap.add_argument("--tool-frame", default=None, help="tool frame of a model file given as --robot")
+    ap.add_argument("--out", default=None, help="output folder (default out/ROBOT_reach)")
+    ap.add_argument("--policy", help="ESPolicy checkpoint (dim 3); default: a built-in policy")
+    ap.add_argument("--rate", type=float, default=1000.0, help="controller rate (Hz)")
+    ap.add_argument("--duration", type=float, default=4.0, help="simulated time (s)")
+    args = ap.parse_args(argv)
+    arm = load_robot(args.robot) if args.tool_frame is None else load_robot(args.robot, tool_frame=args.tool_frame)
+    out = args.out or os.path.join("out", f"{arm.name}_reach")
+    os.makedirs(out, exist_ok=True)
+    policy = es.load_policy(args.policy) if args.policy else default_policy()
+    p0, R0 = arm.forward_kinematics(arm.q_home)
+    goal = p0 + np.array([0.0, 0.12, -0.08])
+    ctrl = CartesianESController(arm, policy, goal=(goal, R0))
+    # a compliant wall 4 cm below the start, cutting through the straight path to the goal
+    wall = Wall(point=p0 + np.array([0.0, 0.0, -0.04]), normal=np.array([0.0, 0.0, 1.0]), stiffness=2000.0, damping=20.0)
+    payload = Payload(0.3)
+
+    traj = simulate(ctrl, arm.q_home, duration=args.duration, rate=args.rate, environment=[wall], payload=payload)
+    t = traj.times
+    print(f"{arm.name} ({arm.nq} joints): closed loop {args.duration:.1f} s at {args.rate:.0f} Hz (physics dt {traj.timestep * 1e3:.2f} ms): "
+          f"final position error {traj.position_error[-1] * 1e3:.1f} mm (held by the wall: the goal is beyond it), "
+          f"orientation error {np.degrees(traj.orientation_error[-1]):.2f} deg")
+    print(f"energy ledger: H(0) = {traj.ledger[0]:.3f} J, max H - H(0) = {traj.ledger.max() - traj.ledger[0]:.2e} J, "
+          f"integration error estimate {traj.error_estimate:.2e} J, margin {traj.worst_margin:.2e} J "
+          f"({'holds' if traj.ledger_holds else 'BROKEN'})")
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    ax = axes[0]
+    P = traj.tool_position
+    ax.plot(P[:, 1], P[:, 2], lw=1.8, label="tool path")
+    ax.plot(p0[1], p0[2], "go", label="start")
+    ax.plot(goal[1], goal[2], "r*", ms=12, label="goal")
+    ax.axhline(wall.point[2], color="k", lw=3, alpha=0.4, label="wall (z)")
+    ax.set(xlabel="y [m]", ylabel="z [m]", title="Tool path (side view)")
+    ax.axis("equal")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    ax.plot(t, traj.storage, label="controller storage V")
+    ax.plot(t, traj.ledger, label="H = V_ctrl + KE + U_payload + U_wall")
+    ax.set(xlabel="time [s]", ylabel="energy [J]", title="Storage function")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[2]
+    ax.plot(t, traj.ledger - traj.ledger[0], label="H(t) - H(0)")
+    ax.plot(t, -traj.dissipated, "--", label="- dissipated(t)")
+    ax.plot(t, traj.residual, label="residual H - H(0) + dissipated")
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set(xlabel="time [s]", ylabel="energy [J]", title="Energy ledger (passivity: H(t) <= H(0))")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.suptitle(f"{arm.name}: Cartesian ES impedance reach")
+    fig.tight_layout()
+    png = os.path.join(out, f"{arm.name}_reach.png")
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    print(f"wrote {png}")
+
+    cert = verify.certify(policy, seed=0)
+    print(cert)
+    ccert = certify_controller(ctrl, rate=args.rate, seed=0)
+    print(ccert)
+    return 0 if (cert.ok and ccert.ok and traj.ledger_holds) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

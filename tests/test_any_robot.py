@@ -1,0 +1,102 @@
+"""Everything that takes a robot takes any arm: a user's own URDF (6 revolute joints,
+written here) and our Panda, through the controller, the certificate, the CLI and a
+closed-loop reach in MuJoCo. Each guarantee is also shown failing on a broken controller.
+"""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+import broken_controllers as bc
+import es_impedance as es
+import robot_files as rf
+from es_impedance.cartesian import CartesianESController
+from es_impedance.simulation import simulate
+from verify.__main__ import main as verify_main
+from verify.controller import certify_controller
+
+QUICK = dict(examples=12, runs=2, duration=0.6, convergence_duration=2.5, scan=False)
+
+
+@pytest.fixture(scope="module")
+def arm6(tmp_path_factory):
+    path = rf.write(tmp_path_factory.mktemp("arm6"), "arm6.urdf", rf.arm6_urdf())
+    return es.load_robot(str(path), tool_frame="tool0", home=rf.HOME6)
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return es.load_robot("panda")
+
+
+def test_controller_on_the_user_arm_holds_gravity_at_the_goal(arm6):
+    ctrl = CartesianESController(arm6, bc.reasonable_policy())
+    assert ctrl.nq == 6
+    # At the goal and at rest the law is exactly gravity compensation, = MuJoCo's bias.
+    d = arm6.make_mj_data()
+    np.testing.assert_allclose(ctrl.torque(arm6.q_home, np.zeros(6)), d.qfrc_bias, atol=1e-10)
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        ctrl.torque(np.zeros(7), np.zeros(7))
+
+
+def test_closed_loop_reach_on_the_user_arm(arm6):
+    p0, R0 = arm6.forward_kinematics(arm6.q_home)
+    goal = p0 + np.array([0.0, 0.06, -0.04])
+    good = CartesianESController(arm6, bc.reasonable_policy(stiffness=300.0, d_min=20.0), goal=(goal, R0))
+    traj = simulate(good, arm6.q_home, duration=2.5, rate=1000.0)
+    assert traj.ledger_holds
+    assert traj.position_error[0] > 0.07 and traj.position_error[-1] < 3e-3, traj.position_error[-1]
+    # Broken: no gravity compensation, the same goal is missed (the arm sags).
+    sagging = CartesianESController(arm6, bc.reasonable_policy(stiffness=300.0, d_min=20.0), goal=(goal, R0),
+                                    gravity_compensation=False)
+    bad = simulate(sagging, arm6.q_home, duration=2.5, rate=1000.0, error_estimate=None)
+    assert bad.position_error[-1] > 1e-2
+
+
+def test_certificate_on_the_user_arm(arm6):
+    cert = certify_controller(bc.correct_plain(arm6), seed=0, **QUICK)
+    assert cert.ok, cert
+    broken = certify_controller(bc.missing_gravity(arm6), seed=0, **QUICK)
+    assert not broken.ok and not broken.checks["gravity_compensation"].passed
+
+
+def test_certificate_on_the_panda_and_a_broken_controller(panda):
+    assert certify_controller(bc.correct_plain(panda), seed=0, **QUICK).ok
+    for make in (bc.missing_gravity, bc.projected_posture, bc.flip_rotation):
+        cert = certify_controller(make(panda), seed=0, **QUICK)
+        assert not cert.ok, make.__name__
+        for name in bc.FLAGGED_BY[make.__name__]:
+            assert not cert.checks[name].passed, (make.__name__, name)
+
+
+def _stiff_policy():
+    return es.ESPolicy(3, (8, 8), (4,), eta_init=80.0, eta_bounds=(1e-3, 500.0), d_min=8.0)
+
+
+def test_verify_cli_with_robot_panda(tmp_path, capsys):
+    ckpt, out = tmp_path / "p.safetensors", tmp_path / "c.json"
+    es.save_policy(_stiff_policy(), ckpt)
+    assert verify_main([str(ckpt), "--robot", "panda", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["ok"] is True and report["controller"]["robot"] == "panda"
+    # The untrained default policy (S = 0.1 N/m) cannot hold the Panda: exit 1.
+    soft = tmp_path / "soft.safetensors"
+    es.save_policy(es.ESPolicy(3, (8, 8), (4,)), soft)
+    assert verify_main([str(soft), "--robot", "panda"]) == 1
+
+
+def test_verify_cli_with_a_robot_spec_file(tmp_path):
+    # A user's arm on the command line: its RobotSpec as JSON (file, tool frame, home).
+    path = rf.write(tmp_path, "arm6.urdf", rf.arm6_urdf())
+    spec = es.RobotSpec(name="arm6", file=str(path), tool_frame="tool0", home=rf.HOME6)
+    spec_file = tmp_path / "arm6.json"
+    spec_file.write_text(spec.to_json())
+    assert es.load_robot(str(spec_file)).spec == spec
+    ckpt, out = tmp_path / "p.safetensors", tmp_path / "c.json"
+    es.save_policy(_stiff_policy(), ckpt)
+    assert verify_main([str(ckpt), "--robot", str(spec_file), "--budget", "quick", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["controller"]["robot"] == "arm6"
