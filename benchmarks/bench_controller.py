@@ -1,6 +1,9 @@
-"""Speed of one Cartesian ES controller step on the 7-DOF YuMi arm, in one run:
+"""Speed of one Cartesian ES controller step on each arm given, in one run:
 
-    python benchmarks/bench_controller.py [--repeats N]
+    python benchmarks/bench_controller.py [--robot yumi_right panda ...] [--repeats N]
+
+(``--robot`` takes built-in names, URDF / MJCF paths or RobotSpec .json files; default
+yumi_right and panda.) Per robot:
 
 * fast path: CartesianESController.torque (Pinocchio Jacobian/placement/gravity + one
   compiled kernel for the ES policy, rotation, damping and J^T products);
@@ -62,7 +65,7 @@ def closed_loop_rtf(ctrl: CartesianESController, seconds: float = 10.0) -> tuple
     arm = ctrl.robot
     m = arm.mj_model
     d = mujoco.MjData(m)
-    d.qpos[:] = arm.q_home + 0.1
+    d.qpos[:] = np.clip(arm.q_home + 0.1, arm.lower, arm.upper)
     mujoco.mj_forward(m, d)
     steps = int(round(seconds / m.opt.timestep))
     t0 = time.perf_counter()
@@ -73,44 +76,53 @@ def closed_loop_rtf(ctrl: CartesianESController, seconds: float = 10.0) -> tuple
     return wall, seconds / wall
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5000)
-    args = ap.parse_args(argv)
-    torch.set_num_threads(1)
-    arm = load_robot("yumi_right")
+def bench_robot(name: str, repeats: int) -> dict:
+    arm = load_robot(name)
     pi = es.ESPolicy(3, (24, 24), (12, 12), seed=0)
     ctrl = CartesianESController(arm, pi)
     tp = TorchESPolicy(pi)
     law_t = torch_law(ctrl, tp)
     rng = np.random.default_rng(0)
-    q = arm.q_home + rng.normal(scale=0.05, size=7)
-    qd = rng.normal(scale=0.2, size=7)
+    q = np.clip(arm.q_home + rng.normal(scale=0.05, size=arm.nq), arm.lower, arm.upper)
+    qd = rng.normal(scale=0.2, size=arm.nq)
     assert np.allclose(ctrl.torque(q, qd), law_t(q, qd), atol=1e-10)
     assert np.allclose(ctrl.torque(q, qd), ctrl.torque_reference(q, qd), atol=1e-12)
 
-    fast = time_call(lambda: ctrl.torque(q, qd), repeats=args.repeats)
-    ref = time_call(lambda: ctrl.torque_reference(q, qd), repeats=max(args.repeats // 5, 100))
-    tor = time_call(lambda: law_t(q, qd), repeats=max(args.repeats // 10, 100))
+    fast = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
+    ref = time_call(lambda: ctrl.torque_reference(q, qd), repeats=max(repeats // 5, 100))
+    tor = time_call(lambda: law_t(q, qd), repeats=max(repeats // 10, 100))
     wall, rtf = closed_loop_rtf(ctrl)
     res = {
+        "robot": arm.name,
+        "nq": arm.nq,
         "step_fast_median_s": fast["median"],
         "step_fast_p99_s": fast["p99"],
         "step_numpy_ref_median_s": ref["median"],
         "step_torch_autograd_median_s": tor["median"],
         "speedup_vs_torch": tor["median"] / fast["median"],
+        "speedup_vs_numpy": ref["median"] / fast["median"],
         "headroom_1khz": 1e-3 / fast["median"],
         "closed_loop_10s_wall_s": wall,
         "closed_loop_real_time_factor": rtf,
     }
-    print("Cartesian ES controller step, YuMi right arm, policy dim 3 ICNN (24, 24) damping (12, 12)")
+    print(f"Cartesian ES controller step, {arm.name} ({arm.nq} joints), policy dim 3 ICNN (24, 24) damping (12, 12)")
     print(f"  fast path      median {us(fast['median'])}  p99 {us(fast['p99'])}")
-    print(f"  numpy ref      median {us(ref['median'])}")
+    print(f"  numpy ref      median {us(ref['median'])}  ({res['speedup_vs_numpy']:.1f}x the fast path)")
     print(f"  torch autograd median {us(tor['median'])}")
     print(f"  speed-up vs torch autograd {res['speedup_vs_torch']:.1f}x (target >= 15x); "
           f"1 kHz headroom {res['headroom_1khz']:.0f}x (target >= 30x)")
-    print(f"10 s closed loop at 1 kHz in MuJoCo: {wall:.2f} s wall, real-time factor {rtf:.1f}x")
+    print(f"  10 s closed loop at 1 kHz in MuJoCo: {wall:.2f} s wall, real-time factor {rtf:.1f}x")
     return res
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", nargs="+", default=["yumi_right", "panda"], help="robots to time")
+    ap.add_argument("--repeats", type=int, default=5000)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    results = {name: bench_robot(name, args.repeats) for name in args.robot}
+    return results if len(results) > 1 else next(iter(results.values()))
 
 
 if __name__ == "__main__":

@@ -11,7 +11,10 @@
   theta = pi); the price is a second, unstable equilibrium at theta = pi, where the
   restoring torque k_rot sin(theta) vanishes. Convergence is therefore almost global
   (all initial orientations but a set of measure zero), and passivity is global.
-* D_q > 0 (N m s/rad) damps the null space of the redundant 7-DOF arm.
+* D_q > 0 (N m s/rad) damps the null space of a redundant (7-DOF) arm.
+* Any arm with nq >= 3 joints: for nq < 6 some tool directions cannot be controlled (the
+  controller's ``uncontrollable`` twists, named in a warning); for nq = 6 there is no
+  null space (``null_space_dim`` = 0).
 * g(q) from Pinocchio (the MJCF the simulator uses).
 
 Storage function (J):
@@ -35,6 +38,7 @@ Optional terms and the passivity inequality:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -158,7 +162,9 @@ def default_rot_damping(robot, rot_stiffness: float) -> float:
     D_rot = max(sqrt(M_rot K_rot)))."""
     q = robot.q_home
     J = robot.jacobian(q)
-    lam = np.linalg.inv(J @ np.linalg.solve(robot.mass_matrix(q), J.T))
+    inv_lam = J @ np.linalg.solve(robot.mass_matrix(q), J.T)
+    # nq < 6 (or a singular home): the Cartesian inertia on the directions the tool can move in
+    lam = np.linalg.inv(inv_lam) if np.linalg.matrix_rank(J) == 6 else np.linalg.pinv(inv_lam)
     return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * rot_stiffness))
 
 
@@ -239,6 +245,9 @@ class CartesianESController:
     ) -> None:
         self.robot = robot
         self.nq = robot.nq
+        if self.nq < 3:
+            raise InvalidInputError(f"robot: expected an arm with at least 3 joints (a tool position has 3 "
+                                    f"coordinates), got {robot.name!r} with {self.nq}")
         if getattr(policy, "dim", None) != 3:
             raise InvalidInputError(
                 f"policy: expected a translational policy with dim 3, got dim {getattr(policy, 'dim', None)!r}"
@@ -252,6 +261,7 @@ class CartesianESController:
         self._fid = robot.tool_frame_id
         self._lwa = pin.LOCAL_WORLD_ALIGNED
         self._zeros = np.zeros(self.nq)
+        self._check_task_directions(posture)
         if rot_damping is None:
             rot_damping = default_rot_damping(robot, self.rot_stiffness)
         self.rot_damping = _spd_matrix(rot_damping, "rot_damping")
@@ -265,6 +275,26 @@ class CartesianESController:
         self.set_goal(*goal)
 
     # ------------------------------------------------------------------ configuration
+    def _check_task_directions(self, posture) -> None:
+        """Any nq >= 3: ``uncontrollable`` holds the (k, 6) tool twists [v; w] no joint
+        velocity produces at home (nq < 6: k >= 6 - nq; a UserWarning names them: along
+        them the translational policy and the rotational spring cannot both be satisfied,
+        the arm settles where J^T [f; m_rot] = 0); ``null_space_dim`` = nq - rank J(q_home)
+        (0 for nq = 6: a projected posture term has nothing to act on and is refused)."""
+        self.uncontrollable = self.robot.uncontrollable_directions()
+        self.null_space_dim = self.nq - (6 - len(self.uncontrollable))
+        if len(self.uncontrollable):
+            words = "; ".join(self.robot.describe_twist(d) for d in self.uncontrollable)
+            warnings.warn(
+                f"{self.robot.name} ({self.nq} joints): at q_home the tool cannot move in "
+                f"{len(self.uncontrollable)} Cartesian direction(s): {words}. The controller cannot control "
+                "them; the goal pose is reached only where it is consistent with them",
+                UserWarning, stacklevel=3)
+        if posture is not None and getattr(posture, "projected", False) and self.null_space_dim == 0:
+            raise InvalidInputError(
+                f"posture: projected=True acts in the Jacobian null space, but {self.robot.name} has "
+                f"{self.nq} joints and no null space at home (nq - rank J = 0); use projected=False")
+
     def _check_posture(self, posture):
         if posture is None:
             return None
@@ -302,9 +332,13 @@ class CartesianESController:
 
     def _reach_radius(self) -> float:
         """Upper bound on the distance from the shoulder (joint 2 origin) to the tool:
-        the sum of the link offsets after joint 2 (m)."""
+        the sum of the link offsets after joint 2 plus the stroke of prismatic joints (m)."""
         m = self._model
         total = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(3, m.njoints))
+        for j in range(2, m.njoints):
+            if m.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic")):
+                i = m.joints[j].idx_q
+                total += float(max(abs(m.lowerPositionLimit[i]), abs(m.upperPositionLimit[i])))
         f = m.frames[self._fid]
         total += float(np.linalg.norm(f.placement.translation))
         return total

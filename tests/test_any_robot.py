@@ -100,3 +100,58 @@ def test_verify_cli_with_a_robot_spec_file(tmp_path):
     es.save_policy(_stiff_policy(), ckpt)
     assert verify_main([str(ckpt), "--robot", str(spec_file), "--budget", "quick", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["controller"]["robot"] == "arm6"
+
+
+# ---------------------------------------------------------------------------- nq != 7
+def test_fewer_than_six_joints_names_the_uncontrollable_directions(tmp_path):
+    path = rf.write(tmp_path, "arm6.urdf", rf.arm6_urdf())
+    arm4 = es.load_robot(path, tool_frame="tool0", joints=["joint1", "joint2", "joint3", "joint5"],
+                         home=[0.0, 0.6, -1.4, 0.9])
+    with pytest.warns(UserWarning, match=r"arm6 \(4 joints\): at q_home the tool cannot move in 2 Cartesian"):
+        ctrl = CartesianESController(arm4, bc.reasonable_policy())
+    D = ctrl.uncontrollable
+    assert D.shape == (2, 6)
+    J = arm4.jacobian(arm4.q_home)
+    np.testing.assert_allclose(D @ J, 0.0, atol=1e-10)  # no joint velocity moves the tool along them
+    np.testing.assert_allclose(D @ D.T, np.eye(2), atol=1e-12)
+    # The law still runs and holds the arm at home against gravity.
+    np.testing.assert_allclose(ctrl.torque(arm4.q_home, np.zeros(4)), arm4.make_mj_data().qfrc_bias, atol=1e-10)
+
+
+def test_six_joints_have_no_null_space_and_seven_have_one(arm6, panda):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ctrl = CartesianESController(arm6, bc.reasonable_policy())
+        assert ctrl.uncontrollable.shape == (0, 6) and ctrl.null_space_dim == 0
+        assert CartesianESController(panda, bc.reasonable_policy()).null_space_dim == 1
+    with pytest.raises(ValueError, match=r"posture: projected=True .* no null space"):
+        bc.projected_posture(arm6)
+
+
+def test_two_joints_are_refused(tmp_path):
+    path = rf.write(tmp_path, "arm6.urdf", rf.arm6_urdf())
+    arm2 = es.load_robot(path, tool_frame="link2", joints=["joint1", "joint2"])
+    with pytest.raises(ValueError, match=r"robot: expected an arm with at least 3 joints.*with 2"):
+        CartesianESController(arm2, bc.reasonable_policy())
+
+
+# ---------------------------------------------------------------------------- EGM / torque loop
+@pytest.mark.parametrize("which, mode", [("panda", "admittance"), ("arm6", "torque")])
+def test_egm_and_torque_loops_run_any_arm(which, mode, panda, arm6):
+    from es_impedance.egm.control import ImpedanceLoop
+    from es_impedance.egm.sim import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm
+
+    arm = panda if which == "panda" else arm6
+    p0, R0 = arm.forward_kinematics(arm.q_home)
+    policy = es.ESPolicy(3, (8, 8), (4,), eta_init=300.0, eta_bounds=(1e-3, 1000.0), d_min=30.0)
+    ctrl = CartesianESController(arm, policy, goal=(p0 + np.array([0.03, -0.03, -0.02]), R0))
+    sim = SimulatedArm(arm)
+    transport = MuJoCoEGMTransport(sim) if mode == "admittance" else MuJoCoTorqueTransport(sim)
+    loop = ImpedanceLoop(ctrl, transport, mode=mode)
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(duration=3.0, handle_sigint=False)
+    assert res.reason == "duration" and res.clean
+    p, _ = sim.tool_pose()
+    assert np.linalg.norm(p - ctrl.goal_position) < 3e-3, np.linalg.norm(p - ctrl.goal_position)

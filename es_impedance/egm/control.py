@@ -43,7 +43,7 @@ from .admittance import StepFlags, VirtualArm, VirtualModelConfig
 from .errors import StartRefused
 from .plausibility import FeedbackGate, ReferenceLimiter
 from .safety import SafetyConfig, SafetyLog, Watchdog
-from .wire import Feedback, angles_to_wire, wrench_from_wire
+from .wire import Feedback, JointLayout, angles_to_wire, wrench_from_wire
 
 __all__ = ["ImpedanceLoop", "RunResult", "CycleStats", "try_realtime"]
 
@@ -198,7 +198,12 @@ class ImpedanceLoop:
             self.virtual.clamp_to(q0 + 1.0)
             self.virtual.storage()
             self.virtual.reset(q0)
-        angles_to_wire(q0)
+        # the wire conversion with the transport's layout (YuMi's by default; an arm of
+        # another size on a torque transport: its own chain order)
+        layout = getattr(self.transport, "layout", None)
+        if not isinstance(layout, JointLayout) or layout.nq != self.robot.nq:
+            layout = JointLayout("chain", tuple(range(self.robot.nq)))
+        angles_to_wire(q0, layout)
 
     # ------------------------------------------------------------------ events
     def _on_reject(self, reason: str, message: str) -> None:

@@ -128,6 +128,29 @@ class RobotModel:
             self.pin_model, self.pin_data, arr, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
         ).copy()
 
+    def uncontrollable_directions(self, q=None, tol: float = 1e-8) -> np.ndarray:
+        """(k, 6) orthonormal basis of the tool twists [v; w] (world axes; m/s, rad/s) that
+        no joint velocity produces at q (default q_home): the left null space of J(q),
+        k >= 6 - nq (more at a singular configuration). Empty (0, 6) when the tool's six
+        Cartesian directions are all controllable."""
+        J = self.jacobian(self.q_home if q is None else q)
+        U, s, _ = np.linalg.svd(J)
+        rank = int(np.sum(s > tol * max(1.0, float(s[0]))))
+        return U[:, rank:].T.copy()
+
+    @staticmethod
+    def describe_twist(d) -> str:
+        """Words for a unit twist direction [v; w]: "translation along (x, y, z)",
+        "rotation about (x, y, z)" or the mixed "[v | w]"."""
+        d = np.asarray(d, dtype=np.float64)
+        v, w = d[:3], d[3:]
+        fmt = lambda a: "(" + ", ".join(f"{x:+.2f}" for x in a) + ")"  # noqa: E731
+        if np.linalg.norm(w) < 1e-6:
+            return f"translation along {fmt(v / np.linalg.norm(v))}"
+        if np.linalg.norm(v) < 1e-6:
+            return f"rotation about {fmt(w / np.linalg.norm(w))}"
+        return f"twist [v {fmt(v)} | w {fmt(w)}]"
+
     # ------------------------------------------------------------------ dynamics
     def gravity(self, q) -> np.ndarray:
         """g(q) (nq,) in N m: the torque that holds the arm still against gravity
