@@ -3,6 +3,7 @@
     es-impedance new --dim 3 --icnn 24 24 --damping 12 12 [--bias] [--seed 0] --out P.safetensors
     es-impedance show P.safetensors
     es-impedance train {block2d,peg} --seed S --iterations N --out DIR [--backend local|ray]
+    es-impedance eval DIR [--starts K --start-noise S] [--video out.mp4] [--plot out.png]
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
 
 ``new`` writes a freshly initialised policy; ``show`` prints a checkpoint's
@@ -67,27 +68,43 @@ def _task_kwargs(args) -> dict:
     return kw
 
 
+def _duration(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
 class _ProgressBar:
-    """One status line per iteration: a bar, the mean sample return, the best return and
-    the success rates; rewritten in place on a terminal, one line each otherwise."""
+    """One status line per iteration: a bar, the mean sample return, the best return, the
+    success rates, seconds per iteration and the ETA (remaining iterations times the mean
+    iteration time of this session); rewritten in place on a terminal, one line each
+    otherwise. ``done`` is the number of completed iterations."""
 
     def __init__(self, label: str, stream=None, width: int = 24) -> None:
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self.width = width
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.done = 0
+        self._wall = 0.0
+        self._n = 0
+        self.open_line = False
 
     def __call__(self, row: dict, total: int) -> None:
-        done = row["iteration"] + 1
+        done = self.done = row["iteration"] + 1
+        self._wall += row["wall_s"]
+        self._n += 1
+        eta = self._wall / self._n * max(total - done, 0)
         fill = int(round(self.width * done / total))
         bar = "#" * fill + "." * (self.width - fill)
         line = (
             f"{self.label} [{bar}] {done:>4}/{total}  R {row['mean_return']:9.1f}  best {row['best_return']:9.1f}  "
             f"success {row['success_rate']:.2f} (dist {row['success_distance_rate']:.2f})  "
-            f"mean policy {'ok' if row['mean_policy_success'] else '--'}  {row['wall_s']:.2f} s/it"
+            f"mean policy {'ok' if row['mean_policy_success'] else '--'}  {row['wall_s']:.2f} s/it  "
+            f"ETA {_duration(eta)}"
         )
         if self.tty:
             self.stream.write("\r" + line + ("\n" if done == total else ""))
+            self.open_line = done != total
         else:
             self.stream.write(line + "\n")
         self.stream.flush()
@@ -104,10 +121,19 @@ def _train(args) -> int:
         min_std=args.min_std,
     )
     bar = None if args.quiet else _ProgressBar(f"{args.task} seed {args.seed}")
-    res = train(
-        args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=_task_kwargs(args),
-        backend=args.backend, num_workers=args.workers, progress=bar,
-    )
+    try:
+        res = train(
+            args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=_task_kwargs(args),
+            backend=args.backend, num_workers=args.workers, progress=bar,
+        )
+    except KeyboardInterrupt:
+        from .learn import saved_iteration
+
+        # every file is replaced atomically: the directory holds the last completed iteration
+        lead = "\n" if bar is not None and bar.open_line else ""
+        print(f"{lead}interrupted at iteration {saved_iteration(args.out)}; run the same command to resume",
+              file=sys.stderr)
+        return 130
     if res.resumed_from:
         print(f"resumed {args.out} at iteration {res.resumed_from}")
     f, b = res.final_evaluation, res.best_evaluation
@@ -120,10 +146,73 @@ def _train(args) -> int:
     return 0
 
 
+def _eval(args) -> int:
+    from pathlib import Path
+
+    from .learn.plots import PLOT_SUFFIXES
+    from .video import check_video_path
+
+    # every output is checked before the episodes run
+    if args.video is not None:
+        check_video_path(args.video)
+    for name, path, suffixes in (("--plot", args.plot, PLOT_SUFFIXES), ("--json", args.json, (".json",))):
+        if path is not None:
+            if Path(path).suffix.lower() not in suffixes:
+                raise ValueError(f"{name}: expected a file name ending in {' or '.join(suffixes)}, got {path!r}")
+            if not Path(path).parent.is_dir():
+                raise ValueError(f"{name}: the folder {str(Path(path).parent)!r} does not exist")
+    from .learn.evaluate import evaluate_run, load_run_policy
+    from .learn.tasks import make_task
+
+    ev, paths, (frames, fps) = evaluate_run(
+        args.run_dir, checkpoint=args.checkpoint, starts=args.starts, start_noise=args.start_noise, seed=args.seed,
+        video_episodes=args.video_episodes if args.video else 0, render_size=(args.width, args.height),
+    )
+    print(ev.line())
+    if args.json:
+        Path(args.json).write_text(ev.to_json() + "\n")
+        print(f"wrote {args.json}")
+    if args.video:
+        from .video import write_video
+
+        written = write_video(args.video, frames, fps)
+        print(f"wrote {written}: {len(frames)} frames at {fps:g} fps ({min(args.video_episodes, ev.n)} episodes, "
+              "real time)")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from .learn import read_log
+        from .learn.plots import plot_evaluation
+
+        config, policy, label = load_run_policy(args.run_dir, args.checkpoint)
+        env = make_task(config["task"], config.get("task_kwargs") or {})
+        fig = plot_evaluation(policy, env, config["task"], paths, [e.success for e in ev.episodes],
+                              rows=read_log(args.run_dir), title=f"{config['task']} {label}: "
+                              f"{sum(e.success for e in ev.episodes)}/{ev.n} inserted (white)")
+        fig.savefig(args.plot, dpi=100)
+        plt.close(fig)
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def _yumi(args) -> int:
     from .egm.app import run
 
     return run(args)
+
+
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Help that states every option's default (also options without a help text)."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        d = action.default
+        if "%(default)" in text or not action.option_strings or d is None or d is False or d is argparse.SUPPRESS:
+            return text
+        return f"{text} (default: %(default)s)".strip()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -141,25 +230,54 @@ def build_parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="describe a policy checkpoint")
     show.add_argument("checkpoint")
     show.set_defaults(func=_show)
-    tr = sub.add_parser("train", help="train an ES policy with CEM (resumes when --out holds a run)")
-    tr.add_argument("task", choices=["block2d", "peg"])
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--iterations", type=int, default=100)
-    tr.add_argument("--out", required=True, help="run directory (logs, state, policies)")
-    tr.add_argument("--backend", choices=["local", "ray"], default="local")
-    tr.add_argument("--workers", type=int, default=None, help="Ray actors (backend ray)")
-    tr.add_argument("--num-samples", type=int, default=15)
-    tr.add_argument("--num-elites", type=int, default=3)
+    tr = sub.add_parser(
+        "train", help="train an ES policy with CEM (resumes when --out holds a run)",
+        formatter_class=_DefaultsFormatter,
+        description="Train (or resume) an energy-shaping policy with CEM. Every argument is checked before anything "
+                    "is written into --out; a directory that is neither empty nor a run is refused, and so is a run "
+                    "of other settings. Ctrl-C stops the run (exit 130) with every completed iteration saved: run "
+                    "the same command to resume.",
+    )
+    tr.add_argument("task", choices=["block2d", "peg"], help="the learning task")
+    tr.add_argument("--seed", type=int, default=0, help="seeds the policy initialisation, CEM and evaluations")
+    tr.add_argument("--iterations", type=int, default=100, help="total CEM iterations (a larger value extends a run)")
+    tr.add_argument("--out", required=True, help="run directory (logs, state, policies); required")
+    tr.add_argument("--backend", choices=["local", "ray"], default="local", help="where rollouts run")
+    tr.add_argument("--workers", type=int, default=None, help="Ray actors (backend ray; default: the CPU count, at most 8)")
+    tr.add_argument("--num-samples", type=int, default=15, help="CEM samples per iteration (paper)")
+    tr.add_argument("--num-elites", type=int, default=3, help="CEM elites (paper)")
     tr.add_argument("--init-std", type=float, default=None,
                     help="initial CEM std (default: block2d 0.25 as the authors' final code, peg 0.2 as the paper)")
     tr.add_argument("--std-ddof", type=int, choices=[0, 1], default=1,
-                    help="elite std: 1 = unbiased (authors' code, default), 0 = maximum likelihood")
+                    help="elite std: 1 = unbiased (authors' code), 0 = maximum likelihood")
     tr.add_argument("--min-std", type=float, default=0.0, help="floor on the CEM std (0 = none, as the paper)")
     tr.add_argument("--no-reject", action="store_true", help="keep samples whose initial action exceeds the limits")
-    tr.add_argument("--start", default=None, help="block2d start: default, upper_left, right, or X,Y in m")
-    tr.add_argument("--joint-noise", type=float, default=None, help="peg: initial joint noise sigma (rad)")
+    tr.add_argument("--start", default=None, help="block2d start: default, upper_left, right, or X,Y in m "
+                                                  "(default: the task's, (0.4, -0.7))")
+    tr.add_argument("--joint-noise", type=float, default=None, help="peg: initial joint noise sigma (rad; default 0)")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
+    ev = sub.add_parser(
+        "eval", help="evaluate a training run on fresh starts; optional video and plot",
+        formatter_class=_DefaultsFormatter,
+        description="Play a run's checkpoint from fresh starts through the gymnasium API and report the success "
+                    "rate, insertion depth and return; optionally write a video of the first episodes (MP4 with "
+                    "imageio-ffmpeg, else GIF; offscreen MuJoCo, MUJOCO_GL=egl is chosen when there is no "
+                    "display) and the potential/trajectory plot with the learning curve.",
+    )
+    ev.add_argument("run_dir", help="a run directory written by `es-impedance train`")
+    ev.add_argument("--checkpoint", default="final", help="final (the final CEM mean), best (best sample) or a file")
+    ev.add_argument("--starts", type=int, default=20, help="episodes (starts) when the start distribution has noise")
+    ev.add_argument("--start-noise", type=float, default=None,
+                    help="start noise sigma: block2d m per axis, peg rad per joint (default: the run's own)")
+    ev.add_argument("--seed", type=int, default=1_000_000, help="episode k resets with seed SEED + k")
+    ev.add_argument("--video", default=None, help="write a video of the first episodes (.mp4 or .gif)")
+    ev.add_argument("--video-episodes", type=int, default=3, help="episodes in the video")
+    ev.add_argument("--width", type=int, default=320, help="video width (pixels)")
+    ev.add_argument("--height", type=int, default=320, help="video height (pixels)")
+    ev.add_argument("--plot", default=None, help="write the potential/trajectory plot (.png, .pdf or .svg)")
+    ev.add_argument("--json", default=None, help="write the evaluation as JSON")
+    ev.set_defaults(func=_eval)
     from .egm.app import add_arguments as _yumi_arguments  # argparse only; imports nothing heavy
 
     yumi = sub.add_parser("yumi", help="run a policy on a YuMi arm over ABB EGM (or --loopback)")
@@ -168,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .envs.render import ensure_headless_gl
+
+    ensure_headless_gl()  # MUJOCO_GL=egl without a display, before anything imports mujoco
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -12,7 +12,7 @@ import pytest
 import es_impedance as es
 from es_impedance.cli import main
 from es_impedance.exceptions import InvalidInputError
-from es_impedance.learn import LOG_FIELDS, read_log, train
+from es_impedance.learn import LOG_FIELDS, read_log, read_state, train
 
 TIMING = ("wall_s", "elapsed_s")
 
@@ -28,7 +28,7 @@ def test_cli_smoke_block(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "3/3" in captured.err and "success" in captured.err  # the progress bar
     assert "final mean return" in captured.out
-    for name in ("run.json", "log.csv", "log.jsonl", "state.json", "state.safetensors", "best.safetensors",
+    for name in ("run.json", "log.csv", "log.jsonl", "state.safetensors", "best.safetensors",
                  "final.safetensors", "summary.json"):
         assert (out / name).exists(), name
     rows = read_log(out)
@@ -42,8 +42,8 @@ def test_cli_smoke_block(tmp_path, capsys):
     assert final.num_params == best.num_params == 559
     summary = json.loads((out / "summary.json").read_text())
     assert summary["iterations"] == 3 and summary["best_sample"]["return"] == pytest.approx(rows[-1]["best_return"])
-    state = json.loads((out / "state.json").read_text())
-    assert state["iteration"] == 3 and "rng_state" in state["cem"]
+    state = read_state(out)
+    assert state["iteration"] == 3 and "rng_state" in state["cem"] and not (out / "state.json").exists()
     assert not list(out.glob("*.pkl")) and not list(out.glob("*.pickle"))
 
 
@@ -95,9 +95,9 @@ def test_different_run_in_same_directory_is_refused(tmp_path, capsys):
 def test_damaged_state_is_refused(tmp_path):
     out = tmp_path / "run"
     train(out, "block2d", seed=0, iterations=2, stop_after=1)
-    state = json.loads((out / "state.json").read_text())
-    state["sha256"]["mean"] = "0" * 64
-    (out / "state.json").write_text(json.dumps(state))
+    data = bytearray((out / "state.safetensors").read_bytes())
+    data[-3] ^= 0xFF  # one flipped bit pattern in the last tensor's bytes
+    (out / "state.safetensors").write_bytes(bytes(data))
     with pytest.raises(InvalidInputError, match="damaged"):
         train(out, "block2d", seed=0, iterations=2)
 

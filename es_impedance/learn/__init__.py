@@ -12,7 +12,7 @@
 from .backends import EvaluationBackend, LocalBackend, RayBackend, make_backend
 from .cem import CEM, CEMConfig
 from .tasks import TASKS, make_policy, make_task, task_names
-from .train import LOG_FIELDS, TrainConfig, TrainResult, read_log, train
+from .train import LOG_FIELDS, TrainConfig, TrainResult, read_log, read_state, saved_iteration, train
 
 __all__ = [
     "CEM",
@@ -28,6 +28,8 @@ __all__ = [
     "make_policy",
     "make_task",
     "read_log",
+    "read_state",
+    "saved_iteration",
     "task_names",
     "train",
 ]

@@ -141,10 +141,18 @@ class RayBackend(EvaluationBackend):
 def make_backend(name: str, task: str, task_kwargs: dict | None = None, policy_kwargs: dict | None = None,
                  **kwargs) -> EvaluationBackend:
     """"local" -> LocalBackend, "ray" -> RayBackend(**kwargs)."""
+    check_backend_args(name, kwargs.get("num_workers"))
     if name == "local":
-        if kwargs.get("num_workers") not in (None, 1):
-            raise InvalidInputError("num_workers: the local backend runs in-process (one batched rollout); use backend='ray'")
         return LocalBackend(task, task_kwargs, policy_kwargs)
-    if name == "ray":
-        return RayBackend(task, task_kwargs, policy_kwargs, **kwargs)
-    raise InvalidInputError(f"backend: expected 'local' or 'ray', got {name!r}")
+    return RayBackend(task, task_kwargs, policy_kwargs, **kwargs)
+
+
+def check_backend_args(name, num_workers=None) -> None:
+    """Validate a backend name and worker count without starting anything."""
+    if name not in ("local", "ray"):
+        raise InvalidInputError(f"backend: expected 'local' or 'ray', got {name!r}")
+    if name == "local" and num_workers not in (None, 1):
+        raise InvalidInputError("num_workers: the local backend runs in-process (one batched rollout); use backend='ray'")
+    if num_workers is not None and (isinstance(num_workers, bool) or not isinstance(num_workers, (int, np.integer))
+                                    or num_workers < 1):
+        raise InvalidInputError(f"num_workers: expected an integer >= 1, got {num_workers!r}")

@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields
 from ..exceptions import InvalidInputError
 from ..policy import ESPolicy
 
-__all__ = ["TASKS", "TaskSpec", "default_init_std", "make_task", "make_policy", "task_names"]
+__all__ = ["TASKS", "TaskSpec", "default_init_std", "make_task", "make_task_config", "make_policy", "task_names"]
 
 
 @dataclass(frozen=True)
@@ -65,9 +65,8 @@ def _load(path: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def make_task(name: str, task_kwargs: dict | None = None):
-    """A fresh environment of task ``name``; ``task_kwargs`` are fields of its config
-    (e.g. {"start": "right"} for the block, {"initial_joint_noise": 0.05} for the peg)."""
+def make_task_config(name: str, task_kwargs: dict | None = None):
+    """The config of task ``name`` with fields ``task_kwargs`` (validated; builds no scene)."""
     spec = _spec(name)
     kwargs = dict(task_kwargs or {})
     config_cls = _load(spec.config_path)
@@ -75,7 +74,15 @@ def make_task(name: str, task_kwargs: dict | None = None):
     unknown = set(kwargs) - known
     if unknown:
         raise InvalidInputError(f"task_kwargs: {sorted(unknown)} are not fields of the {name} task's config ({sorted(known)})")
-    return _load(spec.env_path)(config_cls(**kwargs))
+    return config_cls(**kwargs)
+
+
+def make_task(name: str, task_kwargs: dict | None = None, **env_options):
+    """A fresh environment of task ``name``; ``task_kwargs`` are fields of its config
+    (e.g. {"start": "right"} for the block, {"initial_joint_noise": 0.05} for the peg);
+    ``env_options`` are the environment's own options (``render_mode``, ``render_size``,
+    ``observation_dtype``, ...)."""
+    return _load(_spec(name).env_path)(make_task_config(name, task_kwargs), **env_options)
 
 
 def make_policy(name: str, seed: int = 0, policy_kwargs: dict | None = None) -> ESPolicy:
