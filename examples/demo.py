@@ -12,6 +12,9 @@ insertion with CEM, certify it, plot it.
    walls and closed-loop block paths from three starts, for the initial policy
    (iteration 0) and the trained one; and the learning curve (return and success of the
    CEM mean policy per iteration).
+4. Writes OUT/demo.mp4 (OUT/demo.gif without imageio-ffmpeg): the trained policy inserting
+   the block from the three starts, rendered offscreen by MuJoCo (real time, 6 s;
+   MUJOCO_GL=egl is chosen when there is no display). ``--no-video`` skips it.
 Exits 1 when the certificate fails.
 """
 
@@ -26,41 +29,30 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+
+from es_impedance.envs.render import ensure_headless_gl  # noqa: E402
+
+ensure_headless_gl()  # offscreen MuJoCo (MUJOCO_GL=egl) without a display: before mujoco is imported
 
 import es_impedance as es  # noqa: E402
 import verify  # noqa: E402
-from es_impedance.envs.block2d import BLOCK_STARTS, BLOCK_WALLS  # noqa: E402
 from es_impedance.learn import make_policy, make_task, train  # noqa: E402
+from es_impedance.learn.evaluate import default_frame_stride, play_episode  # noqa: E402
+from es_impedance.learn.plots import draw_learning_curve, draw_potential  # noqa: E402
 
 STARTS = ("default", "upper_left", "right")
 
 
-def rollouts(env, policy, theta):
-    """Block-centre paths (3, T + 1, 2) in world coordinates and success flags."""
-    paths, ok = [], []
+def rollouts(env, policy, film=False):
+    """Block-centre paths from the three starts (world, m), success flags, video frames."""
+    paths, ok, frames = [], [], []
     for name in STARTS:
-        res = env.rollout_population(policy, theta[None], record=True, start=name)
-        paths.append(res.trajectories.obs[0, :, :2] + env.goal)
-        ok.append(bool(res.success[0]))
-    return np.array(paths), ok
-
-
-def draw(ax, policy, paths, ok, goal, title):
-    g = np.linspace(-0.05, 1.05, 151), np.linspace(-0.95, 0.45, 151)
-    X, Y = np.meshgrid(*g)
-    V = policy.potential(np.stack([X - goal[0], Y - goal[1]], axis=-1))
-    cs = ax.contourf(X, Y, np.log10(V + 1e-4), levels=30, cmap="viridis")
-    plt.colorbar(cs, ax=ax, label="log10(V_d + 1e-4) [J]")
-    for (cx, cy), (sx, sy) in BLOCK_WALLS.values():
-        ax.add_patch(Rectangle((cx - sx, cy - sy), 2 * sx, 2 * sy, color="0.85", ec="k"))
-    for path, success, name in zip(paths, ok, STARTS):
-        ax.plot(path[:, 0], path[:, 1], color="w" if success else "tab:red", lw=1.8)
-        ax.plot(*BLOCK_STARTS[name], "o", color="w", ms=5)
-    ax.plot(*goal, "r*", ms=12)
-    ax.set(xlabel="x [m]", ylabel="y [m]", title=title + "\nwhite: inserted, red: not (trained from (0.4, -0.7))",
-           aspect="equal")
+        ep, path, film_frames = play_episode(env, policy, options={"start": name}, film=film,
+                                             frame_stride=default_frame_stride(env))
+        paths.append(path)
+        ok.append(ep.success)
+        frames += film_frames
+    return paths, ok, frames
 
 
 def main(argv=None) -> int:
@@ -68,6 +60,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/demo", help="output folder")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--no-video", action="store_true", help="skip the video")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
 
@@ -88,28 +81,27 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "certificate.json"), "w") as fh:
         fh.write(cert.to_json())
 
-    env = make_task("block2d")
+    env = make_task("block2d", render_mode=None if args.no_video else "rgb_array", render_size=(320, 320))
     initial = make_policy("block2d", seed=args.seed)
-    paths0, ok0 = rollouts(env, initial, initial.get_params())
-    paths1, ok1 = rollouts(env, policy, policy.get_params())
+    paths0, ok0, _ = rollouts(env, initial)
+    paths1, ok1, frames = rollouts(env, policy, film=not args.no_video)
     fig, axes = plt.subplots(1, 3, figsize=(17, 5))
-    draw(axes[0], initial, paths0, ok0, env.goal, "Iteration 0 (initial policy)")
-    draw(axes[1], policy, paths1, ok1, env.goal, f"After {args.iterations} CEM iterations")
-    it = [r["iteration"] + 1 for r in result.rows]
-    ax = axes[2]
-    ax.plot(it, [r["mean_policy_return"] for r in result.rows], label="return of the CEM mean")
-    ax.plot(it, [r["max_return"] for r in result.rows], alpha=0.6, label="best sample")
-    ax.set(xlabel="CEM iteration", ylabel="episode return", title="Learning curve (start (0.4, -0.7))")
-    ax.grid(alpha=0.3)
-    ax2 = ax.twinx()
-    ax2.plot(it, [r["success_rate"] for r in result.rows], "g--", alpha=0.7, label="sample success rate")
-    ax2.set(ylabel="success rate", ylim=(-0.05, 1.05))
-    ax.legend(loc="lower right", fontsize=8)
-    ax2.legend(loc="center right", fontsize=8)
+    note = "\nwhite: inserted, red: not (trained from (0.4, -0.7))"
+    draw_potential(axes[0], initial, env, "block2d", paths0, ok0, "Iteration 0 (initial policy)" + note)
+    draw_potential(axes[1], policy, env, "block2d", paths1, ok1, f"After {args.iterations} CEM iterations" + note)
+    draw_learning_curve(axes[2], result.rows)
+    axes[2].set_title("Learning curve (start (0.4, -0.7))")
     fig.tight_layout()
     png = os.path.join(args.out, "demo.png")
     fig.savefig(png, dpi=100)
     plt.close(fig)
+    if frames:
+        from es_impedance.video import write_video
+
+        fps = 1.0 / (default_frame_stride(env) * env.config.timestep * env.config.frame_skip)
+        video = write_video(os.path.join(args.out, "demo.mp4"), frames, fps)
+        print(f"wrote {video}: the trained policy from the three starts ({len(frames)} frames, {fps:g} fps)")
+    env.close()
     print(f"trained policy inserts from {sum(ok1)}/3 starts ({', '.join(STARTS)}); wrote {png}")
     return 0 if cert.ok else 1
 

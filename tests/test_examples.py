@@ -18,7 +18,7 @@ def _load(name):
 def test_demo_trains_certifies_and_plots(tmp_path):
     demo = _load("demo")
     assert demo.main(["--out", str(tmp_path), "--iterations", "3"]) == 0
-    for f in ("demo.png", "certificate.json", "run/final.safetensors", "run/log.csv"):
+    for f in ("demo.png", "demo.mp4", "certificate.json", "run/final.safetensors", "run/log.csv"):
         assert (tmp_path / f).stat().st_size > 0, f
 
 

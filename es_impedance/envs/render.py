@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from .._validation import require_positive_number
@@ -104,7 +103,9 @@ class SceneRenderer:
     The GL context is made lazily on the first :meth:`render` (so an environment with
     ``render_mode="rgb_array"`` is cheap to construct and picklable until it renders)."""
 
-    def __init__(self, model: mujoco.MjModel, camera: CameraView, width: int = 480, height: int = 480) -> None:
+    def __init__(self, model, camera: CameraView, width: int = 480, height: int = 480) -> None:
+        import mujoco  # not at module level: MUJOCO_GL must be chosen before mujoco is imported
+
         if not isinstance(camera, CameraView):
             raise InvalidInputError(f"camera: expected a CameraView, got {type(camera).__name__}")
         for name, v, limit in (("width", width, model.vis.global_.offwidth), ("height", height, model.vis.global_.offheight)):
@@ -114,7 +115,7 @@ class SceneRenderer:
         self.model = model
         self.camera = camera
         self.width, self.height = int(width), int(height)
-        self._renderer: mujoco.Renderer | None = None
+        self._renderer = None
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self._cam.lookat[:] = camera.lookat
@@ -122,7 +123,9 @@ class SceneRenderer:
         self._cam.azimuth = camera.azimuth
         self._cam.elevation = camera.elevation
 
-    def _open(self) -> mujoco.Renderer:
+    def _open(self):
+        import mujoco
+
         if self._renderer is None:
             try:
                 self._renderer = mujoco.Renderer(self.model, self.height, self.width)
@@ -131,7 +134,7 @@ class SceneRenderer:
                                   f"renderer ({type(exc).__name__}: {exc}). {gl_hint()}") from None
         return self._renderer
 
-    def render(self, data: mujoco.MjData) -> np.ndarray:
+    def render(self, data) -> np.ndarray:
         r = self._open()
         r.update_scene(data, camera=self._cam)
         return r.render().copy()

@@ -1,0 +1,236 @@
+"""Evaluate a training run on fresh starts, and watch it (``es-impedance eval RUN_DIR``).
+
+    ev, paths, frames = evaluate_run("runs/block_s0", starts=20, start_noise=0.05, video_episodes=2)
+    print(ev.success_rate, ev.mean_max_depth, ev.mean_return); ev.to_json()
+
+The run's task is rebuilt from its run.json (task, task settings, policy sizes) and the
+checkpoint ("final": the final CEM mean, the run's deliverable; "best": the best single
+sample; or a policy file) is played through the gymnasium API, one episode per start:
+``u = policy.action(x, xdot)`` at every policy step, exactly the law the batched training
+rollouts evaluate.
+
+Starts. ``start_noise`` = sigma overrides the run's start distribution (block2d: m per axis
+around its start(s), the config field ``start_noise``; peg: rad of joint noise around its
+start posture, ``initial_joint_noise``); None keeps the run's own. Episode k resets with
+``reset(seed=seed + k)`` (``seed`` default 1000000: draws that no training iteration uses), so
+an evaluation is reproducible. Without noise and with one start every episode would be the
+same: the nominal start is evaluated once.
+
+Reported per episode and as means: return, success (the task's default criterion, the
+paper's insertion depth), the largest insertion depth (m) and the final distance to the
+goal (m).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import InvalidInputError
+
+__all__ = ["EpisodeResult", "RunEvaluation", "NOISE_FIELDS", "evaluate_run", "load_run_policy", "play_episode"]
+
+#: The config field that holds each task's start noise (block2d: m per axis; peg: rad per joint).
+NOISE_FIELDS = {"block2d": "start_noise", "peg": "initial_joint_noise"}
+NOISE_UNITS = {"block2d": "m", "peg": "rad"}
+DEFAULT_SEED = 1_000_000
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One evaluation episode: its reset seed, the controlled point's start (world, m), the
+    return, success, the largest insertion depth (m), the final distance to the goal (m)
+    and the number of steps an actuator limit clipped."""
+
+    seed: int
+    start: tuple
+    ret: float
+    success: bool
+    max_depth: float
+    final_distance: float
+    clipped_steps: int
+
+
+@dataclass(frozen=True)
+class RunEvaluation:
+    """An evaluation of one checkpoint of a run (JSON round trip: ``from_dict(to_dict())``)."""
+
+    run: str
+    checkpoint: str
+    task: str
+    start_noise: float
+    noise_units: str
+    seed: int
+    episodes: tuple = field(default_factory=tuple)
+
+    @property
+    def n(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean([e.success for e in self.episodes]))
+
+    @property
+    def mean_return(self) -> float:
+        return float(np.mean([e.ret for e in self.episodes]))
+
+    @property
+    def mean_max_depth(self) -> float:
+        return float(np.mean([e.max_depth for e in self.episodes]))
+
+    @property
+    def mean_final_distance(self) -> float:
+        return float(np.mean([e.final_distance for e in self.episodes]))
+
+    def summary(self) -> dict:
+        return {"episodes": self.n, "success_rate": self.success_rate, "mean_return": self.mean_return,
+                "mean_max_depth": self.mean_max_depth, "mean_final_distance": self.mean_final_distance}
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["episodes"] = [asdict(e) for e in self.episodes]
+        d["summary"] = self.summary()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunEvaluation":
+        d = {k: v for k, v in d.items() if k != "summary"}
+        eps = tuple(EpisodeResult(**{**e, "start": tuple(e["start"])}) for e in d.pop("episodes"))
+        return cls(**d, episodes=eps)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False)
+
+    def line(self) -> str:
+        """A one-line human summary."""
+        k = sum(e.success for e in self.episodes)
+        noise = (f"{self.n} starts drawn with sigma {self.start_noise:g} {self.noise_units} (seeds {self.seed}..)"
+                 if self.start_noise else "the nominal start")
+        return (f"{self.task} {self.checkpoint}: success {k}/{self.n} ({100 * self.success_rate:.0f} %), "
+                f"max depth mean {1000 * self.mean_max_depth:.1f} mm, final distance mean "
+                f"{1000 * self.mean_final_distance:.1f} mm, return mean {self.mean_return:.1f}; {noise}")
+
+
+def _run_config(run_dir: Path) -> dict:
+    path = run_dir / "run.json"
+    if not run_dir.is_dir():
+        raise InvalidInputError(f"run_dir: {run_dir} is not a directory")
+    try:
+        stored = json.loads(path.read_text())
+        config = stored["config"]
+        if stored.get("format") != "es_impedance.train" or not isinstance(config, dict):
+            raise ValueError("not a training run")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InvalidInputError(f"run_dir: {run_dir} is not a training run (run.json: {exc})") from None
+    return config
+
+
+def default_frame_stride(env) -> int:
+    """Policy steps per video frame for about 50 frames per simulated second."""
+    return max(1, int(round(1.0 / (50.0 * env.config.timestep * env.config.frame_skip))))
+
+
+def play_episode(env, policy, *, seed=None, options=None, film: bool = False, frame_stride: int = 1):
+    """One gymnasium episode of ``policy`` on a task env: ``u = policy.action(x, xdot)`` each
+    policy step until the episode ends. Returns (EpisodeResult, path (T + 1, dim) world
+    positions (m) of the controlled point, frames: a list of RGB arrays, the reset state
+    and every ``frame_stride``-th step (and the last), when ``film``; the env must then have
+    ``render_mode="rgb_array"``)."""
+    d = env.dim
+    # the controlled point's goal: the peg's control frame, the block's centre
+    goal = np.asarray(env.goal_position if hasattr(env, "goal_position") else env.goal, dtype=float)
+    obs, info = env.reset(seed=seed, options=options)
+    path = [np.asarray(obs[:d], dtype=float) + goal]
+    frames = [env.render()] if film else []
+    ret, t, done = 0.0, 0, False
+    while not done:
+        u = policy.action(np.asarray(obs[:d], dtype=np.float64), np.asarray(obs[d:], dtype=np.float64))
+        obs, r, terminated, truncated, info = env.step(u)
+        ret += r
+        t += 1
+        done = terminated or truncated
+        path.append(np.asarray(obs[:d], dtype=float) + goal)
+        if film and (t % frame_stride == 0 or done):
+            frames.append(env.render())
+    ep = EpisodeResult(
+        seed=-1 if seed is None else int(seed), start=tuple(float(v) for v in path[0]), ret=float(ret),
+        success=bool(info["success"]), max_depth=float(info["max_insertion_depth"]),
+        final_distance=float(info["distance"]), clipped_steps=int(info["clipped_steps"]),
+    )
+    return ep, np.array(path), frames
+
+
+def load_run_policy(run_dir, checkpoint: str = "final"):
+    """(run config dict, ESPolicy, checkpoint label) for ``checkpoint`` "final", "best" or a
+    policy file path."""
+    from ..io import load_policy
+
+    run_dir = Path(run_dir)
+    config = _run_config(run_dir)
+    if checkpoint in ("final", "best"):
+        path = run_dir / f"{checkpoint}.safetensors"
+        if not path.exists():
+            hint = ("the run has not finished: resume it (run the same train command) or use --checkpoint best"
+                    if checkpoint == "final" else "the run has not completed an iteration yet")
+            raise InvalidInputError(f"checkpoint: {path} does not exist ({hint})")
+    else:
+        path = Path(checkpoint)
+        if not path.is_file():
+            raise InvalidInputError(f"checkpoint: expected 'final', 'best' or a policy file, got {checkpoint!r}")
+    policy = load_policy(path)
+    return config, policy, checkpoint if checkpoint in ("final", "best") else str(path)
+
+
+def evaluate_run(run_dir, *, checkpoint: str = "final", starts: int = 20, start_noise: float | None = None,
+                 seed: int = DEFAULT_SEED, video_episodes: int = 0, render_size=(320, 320),
+                 frame_stride: int | None = None):
+    """Evaluate a run's checkpoint (module docstring).
+
+    Returns (RunEvaluation, paths, (frames, fps)): paths, one (T + 1, dim) array of world
+    positions (m) of the controlled point per episode; frames, RGB (H, W, 3) uint8 of the
+    first ``video_episodes`` episodes, one per ``frame_stride`` policy steps (default: about
+    50 frames per simulated second, at most one per step); fps, the frame rate that plays
+    them in real time.
+    """
+    from .tasks import make_task
+
+    for name, v, low in (("starts", starts, 1), ("video_episodes", video_episodes, 0), ("seed", seed, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+            raise InvalidInputError(f"{name}: expected an integer >= {low}, got {v!r}")
+    if frame_stride is not None and (isinstance(frame_stride, bool) or not isinstance(frame_stride, (int, np.integer))
+                                     or frame_stride < 1):
+        raise InvalidInputError(f"frame_stride: expected an integer >= 1, got {frame_stride!r}")
+    if start_noise is not None and (isinstance(start_noise, bool) or not isinstance(start_noise, (int, float))
+                                    or not math.isfinite(start_noise) or start_noise < 0):
+        raise InvalidInputError(f"start_noise: expected a finite number >= 0, got {start_noise!r}")
+    config, policy, label = load_run_policy(run_dir, checkpoint)
+    task = config["task"]
+    kwargs = dict(config.get("task_kwargs") or {})
+    if start_noise is not None:
+        kwargs[NOISE_FIELDS[task]] = float(start_noise)
+    noise = float(kwargs.get(NOISE_FIELDS[task], 0.0))
+    env_options = {}
+    if video_episodes:
+        env_options = {"render_mode": "rgb_array", "render_size": tuple(render_size)}
+    env = make_task(task, kwargs, **env_options)
+    if policy.dim != env.dim:
+        raise InvalidInputError(f"checkpoint: a policy of dim {policy.dim} cannot drive the {task} task (dim {env.dim})")
+    single = task == "peg" or np.asarray(env.config.start, dtype=object).ndim <= 1
+    n = starts if (noise or not single) else 1
+    dt = env.config.timestep * env.config.frame_skip
+    stride = frame_stride or default_frame_stride(env)
+    episodes, paths, frames = [], [], []
+    for k in range(n):
+        ep, path, film = play_episode(env, policy, seed=seed + k, film=k < video_episodes, frame_stride=stride)
+        episodes.append(ep)
+        paths.append(path)
+        frames += film
+    env.close()
+    ev = RunEvaluation(run=str(run_dir), checkpoint=label, task=task, start_noise=noise, noise_units=NOISE_UNITS[task],
+                       seed=int(seed), episodes=tuple(episodes))
+    return ev, paths, (frames, 1.0 / (stride * dt))
