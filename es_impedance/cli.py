@@ -176,8 +176,8 @@ def _eval(args) -> int:
         from .video import write_video
 
         written = write_video(args.video, frames, fps)
-        print(f"wrote {written}: {len(frames)} frames at {fps:g} fps ({min(args.video_episodes, ev.n)} episodes, "
-              "real time)")
+        shown = min(args.video_episodes, ev.n)
+        print(f"wrote {written}: {len(frames)} frames at {fps:g} fps ({shown} episode{'s' * (shown != 1)}, real time)")
     if args.plot:
         import matplotlib
 

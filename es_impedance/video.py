@@ -19,7 +19,7 @@ import numpy as np
 
 from .exceptions import InvalidInputError
 
-__all__ = ["VIDEO_SUFFIXES", "ffmpeg_available", "write_video"]
+__all__ = ["VIDEO_SUFFIXES", "ffmpeg_available", "label_frames", "write_video"]
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -69,6 +69,22 @@ def write_video(path, frames, fps: float) -> Path:
                       RuntimeWarning, stacklevel=2)
         p = p.with_suffix(".gif")
     return _write_gif(p, frames, float(fps))
+
+
+def label_frames(frames, text: str) -> list[np.ndarray]:
+    """Copies of ``frames`` with ``text`` written in their top-left corner (white on a dark
+    box, Pillow's built-in font)."""
+    from PIL import Image, ImageDraw
+
+    out = []
+    for f in _frames(frames):
+        im = Image.fromarray(f)
+        draw = ImageDraw.Draw(im)
+        box = draw.textbbox((4, 3), text)
+        draw.rectangle((box[0] - 2, box[1] - 2, box[2] + 2, box[3] + 2), fill=(20, 20, 20))
+        draw.text((4, 3), text, fill=(255, 255, 255))
+        out.append(np.asarray(im))
+    return out
 
 
 def _tmp(p: Path) -> Path:

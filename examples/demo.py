@@ -39,6 +39,7 @@ import verify  # noqa: E402
 from es_impedance.learn import make_policy, make_task, train  # noqa: E402
 from es_impedance.learn.evaluate import default_frame_stride, play_episode  # noqa: E402
 from es_impedance.learn.plots import draw_learning_curve, draw_potential  # noqa: E402
+from es_impedance.video import label_frames  # noqa: E402
 
 STARTS = ("default", "upper_left", "right")
 
@@ -51,7 +52,8 @@ def rollouts(env, policy, film=False):
                                              frame_stride=default_frame_stride(env))
         paths.append(path)
         ok.append(ep.success)
-        frames += film_frames
+        if film_frames:
+            frames += label_frames(film_frames, f"start {name}: {'inserted' if ep.success else 'not inserted'}")
     return paths, ok, frames
 
 

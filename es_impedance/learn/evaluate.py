@@ -229,7 +229,11 @@ def evaluate_run(run_dir, *, checkpoint: str = "final", starts: int = 20, start_
         ep, path, film = play_episode(env, policy, seed=seed + k, film=k < video_episodes, frame_stride=stride)
         episodes.append(ep)
         paths.append(path)
-        frames += film
+        if film:
+            from ..video import label_frames
+
+            frames += label_frames(film, f"episode {k + 1}/{n} (seed {seed + k}): "
+                                         f"{'inserted' if ep.success else 'not inserted'}")
     env.close()
     ev = RunEvaluation(run=str(run_dir), checkpoint=label, task=task, start_noise=noise, noise_units=NOISE_UNITS[task],
                        seed=int(seed), episodes=tuple(episodes))
