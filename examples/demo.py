@@ -37,11 +37,12 @@ ensure_headless_gl()  # offscreen MuJoCo (MUJOCO_GL=egl) without a display: befo
 import es_impedance as es  # noqa: E402
 import verify  # noqa: E402
 from es_impedance.learn import make_policy, make_task, train  # noqa: E402
-from es_impedance.learn.evaluate import default_frame_stride, play_episode  # noqa: E402
+from es_impedance.learn.evaluate import play_episode  # noqa: E402
 from es_impedance.learn.plots import draw_learning_curve, draw_potential  # noqa: E402
 from es_impedance.video import label_frames  # noqa: E402
 
 STARTS = ("default", "upper_left", "right")
+VIDEO_STRIDE = 4  # policy steps per frame: 25 fps of the 100 Hz block task, real time (keeps make demo fast)
 
 
 def rollouts(env, policy, film=False):
@@ -49,7 +50,7 @@ def rollouts(env, policy, film=False):
     paths, ok, frames = [], [], []
     for name in STARTS:
         ep, path, film_frames = play_episode(env, policy, options={"start": name}, film=film,
-                                             frame_stride=default_frame_stride(env))
+                                             frame_stride=VIDEO_STRIDE)
         paths.append(path)
         ok.append(ep.success)
         if film_frames:
@@ -86,6 +87,7 @@ def main(argv=None) -> int:
     env = make_task("block2d", render_mode=None if args.no_video else "rgb_array", render_size=(320, 320))
     initial = make_policy("block2d", seed=args.seed)
     paths0, ok0, _ = rollouts(env, initial)
+    t_video = time.perf_counter()
     paths1, ok1, frames = rollouts(env, policy, film=not args.no_video)
     fig, axes = plt.subplots(1, 3, figsize=(17, 5))
     note = "\nwhite: inserted, red: not (trained from (0.4, -0.7))"
@@ -100,9 +102,10 @@ def main(argv=None) -> int:
     if frames:
         from es_impedance.video import write_video
 
-        fps = 1.0 / (default_frame_stride(env) * env.config.timestep * env.config.frame_skip)
+        fps = 1.0 / (VIDEO_STRIDE * env.config.timestep * env.config.frame_skip)
         video = write_video(os.path.join(args.out, "demo.mp4"), frames, fps)
-        print(f"wrote {video}: the trained policy from the three starts ({len(frames)} frames, {fps:g} fps)")
+        print(f"wrote {video}: the trained policy from the three starts ({len(frames)} frames, {fps:g} fps; "
+              f"rendered and encoded in {time.perf_counter() - t_video:.1f} s)")
     env.close()
     print(f"trained policy inserts from {sum(ok1)}/3 starts ({', '.join(STARTS)}); wrote {png}")
     return 0 if cert.ok else 1
