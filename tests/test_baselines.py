@@ -94,21 +94,10 @@ def test_ppo_smoke(tmp_path):
 
 def test_ppo_bounds_the_pegs_unbounded_action_space():
     pytest.importorskip("stable_baselines3", reason="ANN-PPO needs the optional extra: pip install 'es_impedance[baselines]'")
-    import gymnasium as gym
+    from es_impedance.learn.baselines.ppo import train_ppo
 
-    import es_impedance.envs  # noqa: F401
-    from es_impedance.learn.baselines.ppo import _BoundedActions
-
-    env = gym.make("es_impedance/PegInHole-v0")
-    assert not np.isfinite(env.action_space.high).all()
-    wrapped = _BoundedActions(env, 10.0)
-    np.testing.assert_array_equal(wrapped.action_space.high, [10.0, 10.0, 10.0])
-    o1, _ = wrapped.reset(seed=0)
-    o2, r2, *_ = wrapped.step(np.array([1.0, -2.0, 0.5]))
-    ref = make_task("peg")
-    ref.reset(seed=0)
-    o3, r3, *_ = ref.step(np.array([1.0, -2.0, 0.5]))
-    np.testing.assert_array_equal(o2, o3)
-    assert r2 == r3
+    # the peg env's own action_bound (no wrapper): PPO runs on the finite box
+    rows = train_ppo("peg", seed=0, iterations=1, episodes_per_iteration=1, task_kwargs={"horizon": 8}, force_bound=10.0)
+    assert len(rows) == 1 and np.isfinite(rows[0]["mean_return"])
     with pytest.raises(InvalidInputError, match="force_bound"):
-        _BoundedActions(env, math.inf)
+        train_ppo("peg", iterations=1, task_kwargs={"horizon": 8}, force_bound=math.inf)

@@ -7,8 +7,8 @@ environment), every other setting the stable-baselines3 default (learning rate 3
 batch 64, 10 epochs, gamma 0.99, GAE lambda 0.95, clip 0.2). It runs on the same
 gymnasium environments as the CEM (``es_impedance/Block2DInsertion-v0``,
 ``es_impedance/PegInHole-v0``); stable-baselines3 clips the sampled action to the
-action space (block: +-5 N; the peg's action space is unbounded, so PPO gets the box
-+-``force_bound`` = 10 N per axis there).
+action space (block: +-5 N; the peg is made with its option ``action_bound =
+force_bound`` = 10 N per axis, a finite box, since its default action space is unbounded).
 
 One "iteration" = one rollout of n_steps followed by the PPO update; :func:`train_ppo`
 records per iteration the mean return and the success rate of the 15 episodes it
@@ -33,24 +33,6 @@ PPO_SIZES = {"block2d": (16, 16), "peg": (32, 32)}
 ENV_IDS_BY_TASK = {"block2d": "es_impedance/Block2DInsertion-v0", "peg": "es_impedance/PegInHole-v0"}
 
 
-def _BoundedActions(env, bound: float):
-    """``env`` with the finite action box [-bound, bound]^d (actions passed through)."""
-    import gymnasium as gym
-
-    if not (math.isfinite(bound) and bound > 0):
-        raise InvalidInputError(f"force_bound: expected a finite number > 0 (N), got {bound!r}")
-
-    class BoundedActions(gym.ActionWrapper):
-        def __init__(self, inner) -> None:
-            super().__init__(inner)
-            self.action_space = gym.spaces.Box(-bound, bound, shape=inner.action_space.shape, dtype=np.float64)
-
-        def action(self, action):
-            return action
-
-    return BoundedActions(env)
-
-
 def sb3_available() -> bool:
     try:
         import stable_baselines3  # noqa: F401
@@ -66,9 +48,9 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
     episodes; returns one row per iteration (and writes ``out/log.jsonl``,
     ``out/summary.json`` and ``out/ppo_model.zip`` when ``out`` is given).
 
-    force_bound: stable-baselines3 needs a bounded action space; an environment whose
-    action space is unbounded (the peg: a Cartesian force in N) is given the box
-    [-force_bound, force_bound]^d (N), to which the sampled forces are clipped."""
+    force_bound: stable-baselines3 needs a bounded action space; the peg (a Cartesian force
+    in N, unbounded by default) is made with ``action_bound=force_bound``: the box
+    [-force_bound, force_bound]^3 (N), to which the sampled forces are clipped."""
     if task not in PPO_SIZES:
         raise InvalidInputError(f"task: expected one of {tuple(PPO_SIZES)}, got {task!r}")
     try:
@@ -80,12 +62,16 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
         raise InvalidInputError(
             "train_ppo needs stable-baselines3: pip install 'es_impedance[baselines]'"
         ) from None
-    import es_impedance.envs  # noqa: F401 - registers the gymnasium ids
+    import es_impedance  # noqa: F401 - registers the gymnasium ids
 
     torch.set_num_threads(int(torch_threads))
-    env = gym.make(ENV_IDS_BY_TASK[task], **(task_kwargs or {}))
-    if not np.all(np.isfinite(env.action_space.low) & np.isfinite(env.action_space.high)):
-        env = _BoundedActions(env, float(force_bound))
+    options = {}
+    if task == "peg":  # its action space is unbounded unless given the env's own action_bound
+        if isinstance(force_bound, bool) or not isinstance(force_bound, (int, float)) or not (
+                math.isfinite(force_bound) and force_bound > 0):
+            raise InvalidInputError(f"force_bound: expected a finite number > 0 (N), got {force_bound!r}")
+        options["action_bound"] = float(force_bound)
+    env = gym.make(ENV_IDS_BY_TASK[task], **(task_kwargs or {}), **options)
     horizon = env.unwrapped.horizon
     n_steps = int(episodes_per_iteration) * horizon
     rows: list[dict] = []
