@@ -13,6 +13,7 @@ Importing the package registers the gymnasium ids ``es_impedance/Block2DInsertio
 """
 
 from .activations import Activation, smooth_relu, softplus
+from .controller_spec import ControllerSpec
 from .damping import DampingNetwork
 from .exceptions import (
     ESImpedanceError,
@@ -55,6 +56,7 @@ def __getattr__(name):
 __all__ = [
     "Activation",
     "Centering",
+    "ControllerSpec",
     "DampingNetwork",
     "ESImpedanceError",
     "ESPolicy",

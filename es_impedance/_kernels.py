@@ -22,6 +22,9 @@ import math
 import numpy as np
 from numba import njit
 
+from .activations import KERNEL_NONE, KERNEL_SMOOTH_RELU, KERNEL_SOFTPLUS
+from .exceptions import InvalidInputError
+
 HEADER = 8
 OK, BAD_X, BAD_V, BAD_OUT = 0, 1, 2, 3
 
@@ -218,6 +221,10 @@ def action_population(theta, I, F, off, x, v, out):
     return 0
 
 
+#: activation kernel ids the compiled code implements (0 smooth ReLU, 1 softplus)
+COMPILED_CODES = frozenset({KERNEL_SMOOTH_RELU, KERNEL_SOFTPLUS})
+
+
 def build_tables(policy) -> tuple[np.ndarray, np.ndarray]:
     """Index and float tables for ``policy`` (an ESPolicy)."""
     pot = policy.potential_net
@@ -225,6 +232,11 @@ def build_tables(policy) -> tuple[np.ndarray, np.ndarray]:
     base_p = policy.layout["potential"].offset
     base_d = policy.layout["damping"].offset
     base_e = policy.layout["eta"].offset
+    if pot.activation.kernel_code not in COMPILED_CODES | {KERNEL_NONE}:
+        raise InvalidInputError(
+            f"activation {pot.activation.name!r}: kernel_code {pot.activation.kernel_code!r} has no compiled kernel "
+            f"(compiled: {sorted(COMPILED_CODES)}); use the numpy path (KERNEL_NONE)"
+        )
     ints = [pot.dim, pot.num_layers, pot.activation.kernel_code, damp.num_layers, damp.num_lower, base_e]
     widths = list(pot.widths) + list(damp.hidden) + [pot.dim, max(damp.num_lower, 1)]
     ints += [max(widths), 0]

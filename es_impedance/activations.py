@@ -30,11 +30,14 @@ __all__ = [
     "KERNEL_SMOOTH_RELU",
     "KERNEL_SOFTPLUS",
     "KERNEL_NONE",
+    "KERNEL_CODES",
 ]
 
 KERNEL_NONE = -1
 KERNEL_SMOOTH_RELU = 0
 KERNEL_SOFTPLUS = 1
+#: every valid kernel id (the compiled kernels implement exactly these activations)
+KERNEL_CODES = frozenset({KERNEL_NONE, KERNEL_SMOOTH_RELU, KERNEL_SOFTPLUS})
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,12 @@ class Activation:
         slope_at_zero: declared g'(0).
         slope_bound: declared sup |g'| (None if unbounded).
         curvature_bound: declared sup g'' (None if unbounded).
-        kernel_code: id of a compiled fast path, or KERNEL_NONE (numpy path is used).
+        kernel_code: id of a compiled fast path (one of KERNEL_CODES), or KERNEL_NONE
+            (the numpy path is used). Any other value raises.
+        c1: declared continuously differentiable (True), declared not C^1 (False, e.g.
+            plain ReLU: the stability proof needs a C^1 potential), or undeclared (None).
+        dcp: the exact disciplined-convex form ``dcp(y) -> cvxpy expression`` used by
+            ``locate_minimum`` (None: no exact convex-program form).
     """
 
     name: str
@@ -68,6 +76,29 @@ class Activation:
     slope_bound: float | None
     curvature_bound: float | None
     kernel_code: int = KERNEL_NONE
+    c1: bool | None = None
+    dcp: Callable | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.kernel_code, bool) or self.kernel_code not in KERNEL_CODES:
+            raise InvalidInputError(
+                f"kernel_code: expected one of {sorted(KERNEL_CODES)} (KERNEL_NONE = {KERNEL_NONE}: no compiled "
+                f"fast path), got {self.kernel_code!r}"
+            )
+        if self.c1 not in (True, False, None):
+            raise InvalidInputError(f"c1: expected True, False or None, got {self.c1!r}")
+
+    @property
+    def builtin(self) -> bool:
+        """True when this is a built-in activation (rebuilt from its config it is equal):
+        its declared facts are the mathematical facts stated in its factory's docstring."""
+        factory = _FACTORIES.get(self.name)
+        if factory is None:
+            return False
+        try:
+            return factory(**self.params) == self and self.c1 is True
+        except (TypeError, ValueError):
+            return False
 
     @property
     def zero_at_zero(self) -> bool:
@@ -134,6 +165,8 @@ def smooth_relu(smoothing: float = 0.01) -> Activation:
         slope_bound=1.0,
         curvature_bound=1.0 / d,
         kernel_code=KERNEL_SMOOTH_RELU,
+        c1=True,
+        dcp=lambda y: _cvxpy().huber(_cvxpy().pos(y), d) / (2.0 * d),
     )
 
 
@@ -173,7 +206,15 @@ def softplus() -> Activation:
         slope_bound=1.0,
         curvature_bound=0.25,
         kernel_code=KERNEL_SOFTPLUS,
+        c1=True,
+        dcp=lambda y: _cvxpy().logistic(y),
     )
+
+
+def _cvxpy():
+    import cvxpy
+
+    return cvxpy
 
 
 _FACTORIES = {"smooth_relu": smooth_relu, "softplus": softplus}

@@ -327,18 +327,15 @@ def lipschitz_bound(net: ICNNPotential) -> float:
 
 
 def _cvx_activation(activation):
-    import cvxpy as cp
-
-    name = getattr(activation, "name", None)
-    if name == "smooth_relu":
-        d = float(activation.params["smoothing"])
-        return lambda a: cp.huber(cp.pos(a), d) / (2.0 * d)
-    if name == "softplus":
-        return cp.logistic
-    raise InvalidInputError(
-        f"activation: locate_minimum has no exact convex-program form for activation {name!r}; "
-        f"supported: {list(SUPPORTED_ACTIVATIONS)}"
-    )
+    """The activation's own exact DCP form (``Activation.dcp``)."""
+    form = getattr(activation, "dcp", None)
+    if form is None:
+        raise InvalidInputError(
+            f"activation: locate_minimum has no exact convex-program form for activation "
+            f"{getattr(activation, 'name', None)!r} (its Activation.dcp is None); built-in forms: "
+            f"{list(SUPPORTED_ACTIVATIONS)}"
+        )
+    return form
 
 
 def _require_dcp(problem, what: str) -> None:

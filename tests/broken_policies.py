@@ -26,6 +26,12 @@ __all__ = [
     "non_gradient_action",
     "QuadraticSpringDamper",
     "spring_damper",
+    "DimplePolicy",
+    "near_dimple",
+    "far_dimple",
+    "relu_activation",
+    "plain_relu_icnn",
+    "LOCAL_BROKEN",
 ]
 
 
@@ -233,6 +239,108 @@ def spring_damper(dim: int = 3, seed: int = 0) -> QuadraticSpringDamper:
     B = rng.standard_normal((dim, dim))
     return QuadraticSpringDamper(A @ A.T + 0.5 * np.eye(dim), 0.2 * B @ B.T + 0.1 * np.eye(dim))
 
+
+# ----------------------------------------------------------------------------- local violations
+class DimplePolicy:
+    """A black-box policy (duck-typed protocol, not an ESPolicy) whose potential is convex
+    everywhere except a compactly supported dimple:
+
+        V_d(x) = 1/2 k |x|^2 - A phi(|x - c| / r),   phi(s) = (1 - s^2)^3 for s < 1, else 0
+
+    phi is C^2 with support |x - c| < r. Along a radius of the dimple the curvature of
+    -A phi is -A phi''(s) / r^2 with phi'' = 6 (1 - s^2)(5 s^2 - 1), down to -4.8 A / r^2 at
+    s^2 = 0.6; ``depth`` = 4.8 A / (k r^2) (3: curvature -2k in the dimple's rim). V_d stays
+    positive with its only minimum at 0 (the dimple is shallow next to 1/2 k |c|^2), D
+    constant SPD, u = -grad V_d - D v: every condition holds except convexity, and only
+    inside the ball |x - c| < r.
+    """
+
+    def __init__(self, center, radius: float, k: float = 100.0, depth: float = 3.0, damping: float = 10.0):
+        self.c = np.asarray(center, dtype=np.float64)
+        self.dim = self.c.shape[0]
+        self.r = float(radius)
+        self.k = float(k)
+        self.A = depth * self.k * self.r ** 2 / 4.8
+        self.Dm = damping * (np.eye(self.dim) + 0.1 * np.ones((self.dim, self.dim)))
+
+    def _s2(self, x):
+        d = x - self.c
+        return d, np.sum(d * d, axis=-1) / self.r ** 2
+
+    def potential(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        _, s2 = self._s2(x)
+        return 0.5 * self.k * np.sum(x * x, axis=-1) - self.A * np.where(s2 < 1.0, (1.0 - s2) ** 3, 0.0)
+
+    def potential_grad(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        d, s2 = self._s2(x)
+        w = np.where(s2 < 1.0, (1.0 - s2) ** 2, 0.0)
+        return self.k * x + (6.0 * self.A / self.r ** 2) * w[..., None] * d
+
+    def damping(self, v):
+        v = np.asarray(v, dtype=np.float64)
+        return np.broadcast_to(self.Dm, v.shape + (self.dim,)).copy()
+
+    def action(self, x, v):
+        return -self.potential_grad(x) - np.asarray(v, dtype=np.float64) @ self.Dm.T
+
+    def __repr__(self) -> str:
+        return f"DimplePolicy(center={self.c.tolist()}, radius={self.r})"
+
+
+def near_dimple(dim: int = 3, seed: int = 0) -> DimplePolicy:
+    """A 5 cm non-convex dimple centred 20 cm from the goal. Violates "convexity"."""
+    rng = np.random.default_rng(seed)
+    e = rng.standard_normal(dim)
+    return DimplePolicy(0.20 * e / np.linalg.norm(e), 0.05)
+
+
+def far_dimple(dim: int = 3, seed: int = 1) -> DimplePolicy:
+    """A 15 cm non-convex dimple centred 1.2 m from the goal (inside a 7-DOF arm's
+    reach). Violates "convexity"."""
+    rng = np.random.default_rng(seed)
+    e = rng.standard_normal(dim)
+    return DimplePolicy(1.2 * e / np.linalg.norm(e), 0.15)
+
+
+def relu_activation() -> es.Activation:
+    """Plain ReLU: convex and nondecreasing, but not C^1 (g' jumps at 0)."""
+
+    def g(y):
+        return np.maximum(np.asarray(y, dtype=np.float64), 0.0)
+
+    def dg(y):
+        return (np.asarray(y, dtype=np.float64) > 0.0).astype(np.float64)
+
+    def d2g(y):
+        return np.zeros(np.shape(y))
+
+    def torch_g(y):
+        import torch
+
+        return torch.relu(y)
+
+    return es.Activation(
+        name="relu", params={}, g=g, dg=dg, d2g=d2g, torch_g=torch_g,
+        convex=True, nondecreasing=True, value_at_zero=0.0, slope_at_zero=0.0,
+        slope_bound=1.0, curvature_bound=None, kernel_code=KERNEL_NONE,
+    )
+
+
+def plain_relu_icnn(dim: int = 3, seed: int = 0) -> es.ESPolicy:
+    """A paper-size ICNN with plain ReLU: convex, but its gradient (and so the action)
+    jumps across the kinks; the stability proof needs a C^1 V_d. Violates
+    "gradient_continuity"."""
+    return es.ESPolicy(dim, (24, 24), (12, 12), seed=seed, activation=relu_activation())
+
+
+#: local violations only the domain falsifier finds (fixture -> the check that must fail)
+LOCAL_BROKEN = {
+    near_dimple: "convexity",
+    far_dimple: "convexity",
+    plain_relu_icnn: "gradient_continuity",
+}
 
 #: fixture -> the check certify must fail on it
 BROKEN = {

@@ -27,3 +27,15 @@ def softplus_bowl(dim, hidden, seed) -> es.ICNNPotential:
             v[:] *= 0.002
     net.set_params(theta)
     return net
+
+
+def softplus_policy(dim=2, seed=0, hidden=(8, 8)) -> es.ESPolicy:
+    """Softplus ESPolicy that attains its minimum: softplus(+-x_i) units in the first layer,
+    z-weights >= 0.1, tiny later x-weights (:func:`softplus_bowl`), re-centred."""
+    pi = es.ESPolicy(dim, hidden, (4,), icnn_bias=True, activation=es.softplus(), seed=seed, recenter="manual")
+    theta = pi.get_params()
+    pot = pi.layout["potential"]
+    theta[pot.offset : pot.stop] = softplus_bowl(dim, hidden, seed).get_params()
+    pi.set_params(theta)
+    pi.recenter()
+    return pi

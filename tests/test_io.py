@@ -12,7 +12,7 @@ from safetensors import safe_open
 from safetensors.numpy import load_file, save_file
 
 import es_impedance as es
-from networks import softplus_bowl
+from networks import softplus_bowl, softplus_policy
 import es_impedance.io as esio
 from es_impedance.exceptions import InvalidInputError, NotCenteredError, PolicyFileError
 
@@ -31,17 +31,6 @@ def biased_policy(dim=2, seed=0, recenter="auto") -> es.ESPolicy:
     return pi
 
 
-def softplus_policy(dim=2, seed=0) -> es.ESPolicy:
-    """Softplus potential that attains its minimum: softplus(+-x_i) units in the first layer,
-    z-weights >= 0.1, tiny later x-weights (tests/networks.py)."""
-    pi = es.ESPolicy(dim, (8, 8), (4,), icnn_bias=True, activation=es.softplus(), seed=seed,
-                     recenter="manual")
-    theta = pi.get_params()
-    pot = pi.layout["potential"]
-    theta[pot.offset : pot.stop] = softplus_bowl(dim, (8, 8), seed).get_params()
-    pi.set_params(theta)
-    pi.recenter()
-    return pi
 
 
 def states(dim, n=300, seed=0):

@@ -23,11 +23,13 @@ Command line: ``python -m verify CHECKPOINT [--json OUT] [--robot yumi_right [--
 """
 
 from . import strategies, systems
-from .certificate import BUDGETS, Budget, Certificate, certify, structural_facts
+from .budget import BUDGETS, Budget, Domain, arm_reach
+from .certificate import Certificate, certify, file_sha256, structural_facts
+from .registry import check_names, check_seed, register
+from .results import CheckResult
 from .properties import (
     CHECK_NAMES,
     TOLERANCES,
-    CheckResult,
     PolicyEvaluationError,
     check_action_structure,
     check_activation,
@@ -41,7 +43,7 @@ from .properties import (
 
 
 def __getattr__(name):
-    if name in ("certify_controller", "ControllerCertificate"):
+    if name in ("certify_controller", "ControllerCertificate", "CONTROLLER_CHECK_NAMES"):
         from . import controller
 
         return getattr(controller, name)
@@ -54,6 +56,12 @@ def __getattr__(name):
 
 __all__ = [
     "BUDGETS",
+    "Domain",
+    "arm_reach",
+    "check_names",
+    "check_seed",
+    "file_sha256",
+    "register",
     "CertifiedBounds",
     "ControllerCertificate",
     "certified_bounds",

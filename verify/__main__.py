@@ -1,42 +1,156 @@
-"""``python -m verify CHECKPOINT [--json OUT] [--robot yumi_right [--rate 1000]]``: load a
-saved policy, certify it, print the certificate. With ``--robot`` the policy (dim 3) also
-drives the Cartesian ES controller on that arm and the controller checks
-(:func:`verify.controller.certify_controller`) join the same certificate.
+"""``python -m verify CHECKPOINT [--json OUT] [--robot ARM [--rate HZ] | --spec SPEC.json]
+[--workspace M] [--max-speed M_PER_S] [--require-proof]``: load a saved policy, certify it,
+print the certificate. With ``--robot`` (or ``--spec``, a ControllerSpec JSON: what will
+run) the policy (dim 3) also drives the Cartesian ES controller and the controller checks
+join the same certificate (one JSON; ``verify.Certificate.from_dict`` reads it back).
 
-Exit status: 0 every check passed; 1 a check failed; 2 bad arguments or a file that
-cannot be read (missing, malformed, truncated, mismatched) or written.
+Every argument is validated before any check runs (robot name, policy dimension against
+the robot, rate, scales, domain, output path).
+
+Exit status: 0 every condition passed (with ``--require-proof``: and every one proved);
+1 a condition failed (or, with ``--require-proof``, it passed only by search); 2 bad
+arguments or a file that cannot be read (missing, malformed, truncated, mismatched) or
+written (one line on stderr).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
+import os
 import sys
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
+class _BadInput(Exception):
+    pass
+
+
+def _positive(label: str, unit: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label}: expected a number ({unit}), got {text!r}") from None
+        if not (math.isfinite(v) and v > 0) or v > 1e12:
+            raise argparse.ArgumentTypeError(f"{label}: expected a finite number in (0, 1e12] ({unit}), got {text!r}")
+        return v
+    return parse
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed: expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"--seed: expected an integer >= 0, got {text!r}")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="python -m verify",
         description="Certify a saved energy-shaping policy (.safetensors from es.save_policy).",
-        epilog="exit status: 0 all checks passed, 1 a check failed, 2 bad arguments or file",
+        epilog="exit status: 0 all conditions passed (--require-proof: and proved), 1 a condition failed "
+               "(or only searched with --require-proof), 2 bad arguments or file",
     )
     p.add_argument("checkpoint", help="policy file written by es_impedance.save_policy")
     p.add_argument("--json", metavar="OUT", help="also write the certificate as JSON to OUT")
-    p.add_argument("--seed", type=int, default=0, help="seed of the hypothesis searches (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the searches (default 0)")
     p.add_argument("--budget", choices=("quick", "default", "thorough"), default="default",
-                   help="examples per check (default: default)")
+                   help="evaluations per check (default: default)")
     p.add_argument("--thorough", action="store_true", help="same as --budget thorough")
-    p.add_argument("--length-scale", type=float, default=1.0, help="length unit of the states (default 1.0)")
-    p.add_argument("--velocity-scale", type=float, default=1.0, help="velocity unit (default 1.0)")
+    p.add_argument("--length-scale", type=_positive("--length-scale", "m"), default=1.0,
+                   help="length unit of the tolerances (default 1.0 m)")
+    p.add_argument("--velocity-scale", type=_positive("--velocity-scale", "m/s"), default=1.0,
+                   help="velocity unit (default 1.0 m/s)")
+    p.add_argument("--workspace", type=_positive("--workspace", "m"), default=None,
+                   help="searched error radius |x| <= W m (default 1.5, or the arm's reach with --robot/--spec)")
+    p.add_argument("--max-speed", type=_positive("--max-speed", "m/s"), default=None,
+                   help="searched speeds |v| <= V m/s (default 1e4)")
+    p.add_argument("--require-proof", action="store_true",
+                   help="exit 1 unless every condition is PROVED (not only searched)")
     p.add_argument("--verbose", action="store_true", help="print every check's message")
     p.add_argument("--robot", default=None,
                    help="also certify the Cartesian controller with this policy on this arm (yumi_right, yumi_left, "
-                        "panda, panda_hand, or a URDF / MJCF path)")
-    p.add_argument("--rate", type=float, default=1000.0,
-                   help="controller sample rate in Hz for --robot (default 1000; 250 for EGM)")
+                        "panda, panda_hand, or a URDF / MJCF / RobotSpec .json path)")
+    p.add_argument("--spec", default=None, metavar="SPEC.json",
+                   help="also certify the controller this ControllerSpec JSON describes (what will run)")
+    p.add_argument("--rate", type=_positive("--rate", "Hz"), default=None,
+                   help="controller sample rate in Hz (default 1000, or the spec's; 250 for EGM)")
     return p
+
+
+def _check_writable(path: str) -> None:
+    d = os.path.dirname(os.path.abspath(path)) or "."
+    if os.path.isdir(path):
+        raise _BadInput(f"--json: {path!r} is a directory")
+    if not os.path.isdir(d):
+        raise _BadInput(f"--json: the directory {d!r} does not exist")
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise _BadInput(f"--json: {path!r} is not writable")
+    if not os.access(d, os.W_OK):
+        raise _BadInput(f"--json: the directory {d!r} is not writable")
+
+
+def _prepare(args):
+    """Validate everything before any check runs; returns (policy, sha, spec)."""
+    import es_impedance as es
+
+    if args.json:
+        _check_writable(args.json)
+    if args.robot and args.spec:
+        raise _BadInput("--robot and --spec: give one (the spec names its robot)")
+    if args.rate is not None and not (args.robot or args.spec):
+        raise _BadInput("--rate: only used with --robot or --spec")
+    spec = None
+    if args.spec:
+        try:
+            with open(args.spec, encoding="utf-8") as fh:
+                spec = es.ControllerSpec.from_json(fh.read())
+        except OSError as exc:
+            raise _BadInput(f"--spec: cannot read {args.spec!r}: {exc}") from None
+        except es.ESImpedanceError as exc:
+            raise _BadInput(f"--spec: {exc}") from None
+    elif args.robot:
+        from es_impedance.robots import robot_names
+
+        names = list(robot_names())
+        if args.robot not in names and not os.path.exists(args.robot):
+            raise _BadInput(f"--robot: unknown robot {args.robot!r}; known robots: {', '.join(names)}")
+        spec = es.ControllerSpec(robot=args.robot, rate=args.rate or 1000.0)
+    if spec is not None and args.rate is not None and args.spec:
+        import dataclasses
+
+        spec = dataclasses.replace(spec, rate=args.rate)
+    from .certificate import file_sha256
+
+    try:
+        policy = es.load_policy(args.checkpoint)
+        sha = file_sha256(args.checkpoint)
+    except (OSError, ValueError, ImportError) as exc:  # PolicyFileError is a ValueError
+        raise _BadInput(f"cannot load policy {args.checkpoint!r}: {exc}") from None
+    except es.ESImpedanceError as exc:
+        raise _BadInput(f"cannot use policy {args.checkpoint!r}: {exc}") from None
+    robot_model = None
+    if spec is not None:
+        if policy.dim != 3:
+            raise _BadInput(f"--robot/--spec: the Cartesian controller needs a translational policy with dim 3, "
+                            f"got dim {policy.dim}")
+        try:
+            robot_model = spec.robot_model()
+            spec.build(policy, robot=robot_model)  # goal reachable, settings valid
+        except es.ESImpedanceError as exc:
+            raise _BadInput(f"{'--spec' if args.spec else '--robot'}: {exc}") from None
+    return policy, sha, spec, robot_model
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,44 +160,43 @@ def main(argv: list[str] | None = None) -> int:
     from .certificate import certify
 
     try:
-        policy = es.load_policy(args.checkpoint)
-    except (OSError, ValueError, ImportError) as exc:  # PolicyFileError is a ValueError
-        print(f"error: cannot load policy {args.checkpoint!r}: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except es.ESImpedanceError as exc:
-        print(f"error: cannot use policy {args.checkpoint!r}: {exc}", file=sys.stderr)
+        policy, sha, spec, robot_model = _prepare(args)
+    except _BadInput as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         cert = certify(
             policy, seed=args.seed, budget="thorough" if args.thorough else args.budget,
+            workspace=args.workspace, max_speed=args.max_speed, robot=robot_model,
             length_scale=args.length_scale, velocity_scale=args.velocity_scale,
         )
-    except ValueError as exc:
+    except (ValueError, es.ESImpedanceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(f"checkpoint: {args.checkpoint}")
-    print(cert.format(verbose=args.verbose))
-    report, ok = cert.to_dict(), cert.ok
-    if args.robot:
-        from .controller import add_controller_section
+    cert.policy_sha256 = sha
+    if spec is not None:
+        from .controller import certify_controller
 
-        try:
-            ccert = add_controller_section(report, policy, robot=args.robot, rate=args.rate, seed=args.seed)
-        except ValueError as exc:  # dim != 3, unknown robot, bad rate
-            print(f"error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        print(ccert.format(verbose=args.verbose))
-        ok = report["ok"]
+        ccert = certify_controller(policy, spec=spec, seed=args.seed,
+                                   budget="thorough" if args.thorough else args.budget)
+        cert.attach_controller(ccert)
+    print(f"checkpoint: {args.checkpoint} (sha256 {sha[:16]}...)")
+    print(cert.format(verbose=args.verbose))
     if args.json:
         try:
             with open(args.json, "w", encoding="utf-8") as fh:
-                fh.write(json.dumps(report, indent=2) if args.robot else cert.to_json())
+                fh.write(cert.to_json())
                 fh.write("\n")
         except OSError as exc:
             print(f"error: cannot write {args.json!r}: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
         print(f"certificate written to {args.json}")
-    return EXIT_OK if ok else EXIT_FAILED
+    if not cert.ok:
+        return EXIT_FAILED
+    if args.require_proof and not cert.proved:
+        print("--require-proof: the certificate passed only by search (see the evidence column)", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 if __name__ == "__main__":

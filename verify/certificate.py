@@ -22,21 +22,26 @@ A structural failure fails its check (the reason is named in the check's message
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 import es_impedance as es
 
+from . import falsifier
+from .budget import BUDGETS, Budget, Domain, arm_reach, resolve_budget
 from .properties import (
     CHECK_NAMES,
     TOLERANCES,
     CheckResult,
-    _plain,
+    PolicyEvaluationError,
+    _Probe,
     check_action_structure,
     check_activation,
     check_convexity,
@@ -45,57 +50,61 @@ from .properties import (
     check_passivity,
     check_radial_unboundedness,
 )
+from .registry import PolicyContext, register
+from .registry import checks as registered_checks
+from .results import plain as _plain
 
-__all__ = ["Budget", "BUDGETS", "Certificate", "certify", "structural_facts", "CERTIFICATE_VERSION"]
+__all__ = ["Budget", "BUDGETS", "Certificate", "certify", "structural_facts", "CERTIFICATE_VERSION", "PROTOCOL",
+           "PROOF_NEEDS", "file_sha256"]
 
-CERTIFICATE_VERSION = 1
+CERTIFICATE_VERSION = 2
 
+#: the methods every policy object must have (the policy protocol)
+PROTOCOL = ("dim", "potential", "potential_grad", "damping", "action")
 
-@dataclass(frozen=True)
-class Budget:
-    """Hypothesis examples per check (each example evaluates a batch of states) and the
-    sizes of the batches and simulations."""
-
-    convexity: int = 100
-    minimum_at_goal: int = 60
-    damping_positive_definite: int = 60
-    action_structure: int = 60
-    radial_unboundedness: int = 40
-    passivity: int = 60
-    ledger: int = 8
-    activation: int = 40
-    batch: int = 64
-    trajectories: int = 6
-    steps: int = 100
-
-    def scaled(self, factor: float) -> "Budget":
-        """Every example count multiplied by ``factor`` (at least 1)."""
-        counts = {f.name: max(1, int(round(getattr(self, f.name) * factor))) for f in fields(self)
-                  if f.name not in ("batch", "trajectories", "steps")}
-        return replace(self, **counts)
-
-
-BUDGETS: dict[str, Budget] = {
-    "quick": Budget(8, 6, 6, 6, 5, 6, 1, 5, 32, 4, 60),
-    "default": Budget(),
-    "thorough": Budget().scaled(10.0),
+#: structural facts from which each condition follows for a stock ESPolicy (evidence "proof");
+#: "stock_structure" (the class, networks and activation are the library's own, so the
+#: behaviour is the documented construction) is needed by every one.
+PROOF_NEEDS: dict[str, tuple[str, ...]] = {
+    "convexity": ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin"),
+    "gradient_continuity": ("activation_c1", "activation_builtin"),
+    "minimum_at_goal": ("potential_centred",),
+    "damping_positive_definite": ("damping_eps_positive", "damping_d_min_positive"),
+    "action_structure": (),
+    "radial_unboundedness": ("stiffness_within_clamps", "z_weights_nonnegative", "activation_declared_icnn"),
+    "passivity": ("z_weights_nonnegative", "activation_declared_icnn", "potential_centred",
+                  "damping_eps_positive", "damping_d_min_positive"),
 }
+
+
+def file_sha256(path) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 @dataclass
 class Certificate:
-    """The outcome of :func:`certify`.
+    """The outcome of :func:`certify` (and, with a controller section, of
+    ``python -m verify --robot``): one certificate, one JSON.
 
     Attributes:
-        ok: every check passed.
-        checks: name -> :class:`CheckResult` for the six checks of the API contract.
-        structural: for an ESPolicy, {"ok": bool, "facts": [fact dicts]} (see module
-            docstring); None for other policies (behavioural evidence only).
+        ok: every condition passed (policy checks and, if present, the controller's).
+        checks: name -> :class:`CheckResult` of the policy checks.
+        structural: for an ESPolicy, {"ok", "facts", "info", "activation_check"} (see
+            :func:`structural_facts`); None for other policies (search evidence only).
         policy: type, dim, repr (and config for an ESPolicy).
-        seed: the seed of every hypothesis search (the certificate is reproducible).
-        budget: the example counts used.
+        seed: the seed every search derives its own seed from (reproducible).
+        budget: the evaluation counts used (named fields, plus "name").
         settings: length/velocity scales and the tolerances.
+        domain: the stated search domain {"workspace_m", "max_speed_m_per_s", "source"}.
         seconds: total wall-clock time (s).
+        controller: the controller section (:class:`verify.controller.ControllerCertificate`)
+            or None.
+        policy_sha256: SHA-256 of the policy file certified (None when certified in memory).
         version: certificate format version.
     """
 
@@ -107,9 +116,33 @@ class Certificate:
     budget: dict
     settings: dict
     seconds: float
+    domain: dict = field(default_factory=lambda: Domain().to_dict())
+    controller: Any = None
+    policy_sha256: str | None = None
     version: int = CERTIFICATE_VERSION
 
     # ------------------------------------------------------------------ summaries
+    @property
+    def policy_ok(self) -> bool:
+        return all(c.passed for c in self.checks.values() if c.kind == "condition")
+
+    @property
+    def policy_proved(self) -> bool:
+        """Every policy condition passed with evidence "proof"."""
+        conds = [c for c in self.checks.values() if c.kind == "condition"]
+        return bool(conds) and all(c.passed and c.evidence == "proof" for c in conds)
+
+    @property
+    def proved(self) -> bool:
+        """True only when every condition passed with evidence "proof" (policy and, if
+        present, controller section; diagnostics do not count)."""
+        return self.policy_proved and (self.controller is None or self.controller.proved)
+
+    @property
+    def evaluations(self) -> int:
+        """Policy evaluations of every search (the N of "searched: N evaluations")."""
+        return int(sum(c.evaluations for c in self.checks.values()))
+
     @property
     def margins(self) -> dict[str, float]:
         """Check name -> worst margin (>= 0 passes)."""
@@ -117,38 +150,53 @@ class Certificate:
 
     @property
     def failed(self) -> list[str]:
-        return [name for name, c in self.checks.items() if not c.passed]
+        out = [name for name, c in self.checks.items() if not c.passed and c.kind == "condition"]
+        if self.controller is not None:
+            out += [f"controller.{n}" for n in self.controller.failed]
+        return out
 
     @property
     def worst_counterexample(self) -> dict | None:
-        """The counterexample of the failed check with the lowest margin (or, when all
-        passed, of the check with the lowest margin): {"check", "margin", "state"}."""
+        """The counterexample of the failed policy check with the lowest margin (or, when
+        all passed, of the check with the lowest margin): {"check", "margin", "state"}."""
         pool = [c for c in self.checks.values() if not c.passed] or list(self.checks.values())
         if not pool:
             return None
         worst = min(pool, key=lambda c: c.margin)
         return {"check": worst.name, "margin": worst.margin, "state": worst.counterexample}
 
+    def status_line(self) -> str:
+        """PROVED, PASSED (searched: N evaluations over the domain, seed s) or FAILED (names)."""
+        if not self.ok:
+            return f"FAILED ({', '.join(self.failed)})"
+        if self.proved:
+            return "PROVED"
+        d = Domain.from_dict(self.domain)
+        return (f"PASSED (searched: {self.evaluations} evaluations over {d.describe()}, seed {self.seed})")
+
     # ------------------------------------------------------------------ serialisation
     def to_dict(self, include_timings: bool = True) -> dict:
         """Plain-JSON-types dict; ``include_timings=False`` drops the wall-clock fields
         (the rest is reproducible for a given seed)."""
-        checks = {name: c.to_dict() for name, c in self.checks.items()}
         out = {
             "version": self.version,
             "ok": self.ok,
-            "checks": checks,
+            "proved": self.proved,
+            "status": self.status_line(),
+            "checks": {name: c.to_dict() for name, c in self.checks.items()},
             "structural": self.structural,
             "policy": self.policy,
+            "policy_sha256": self.policy_sha256,
             "seed": self.seed,
             "budget": self.budget,
             "settings": self.settings,
+            "domain": self.domain,
             "worst_counterexample": self.worst_counterexample,
+            "controller": None if self.controller is None else self.controller.to_dict(),
+            "seconds": self.seconds,
         }
-        if include_timings:
-            out["seconds"] = self.seconds
-            return _plain(out)
-        return _without_timings(_plain(out))
+        out = _plain(out)
+        return out if include_timings else _without_timings(out)
 
     def to_json(self, indent: int | None = 2) -> str:
         """JSON string (strict: non-finite floats appear as the strings 'inf', '-inf')."""
@@ -156,30 +204,51 @@ class Certificate:
 
     @classmethod
     def from_dict(cls, data: dict) -> "Certificate":
-        return cls(
+        """Inverse of :meth:`to_dict`: ``from_dict(c.to_dict()).to_dict() == c.to_dict()``
+        (ok, proved, every check and the controller section)."""
+        if not isinstance(data, dict) or "checks" not in data or "seed" not in data:
+            raise ValueError("certificate: expected a dict from Certificate.to_dict() (with 'checks' and 'seed')")
+        ctrl = data.get("controller")
+        if ctrl is not None:
+            from .controller import ControllerCertificate
+
+            ctrl = ControllerCertificate.from_dict(ctrl)
+        checks_ = {k: CheckResult.from_dict(v) for k, v in data["checks"].items()}
+        cert = cls(
             ok=bool(data["ok"]),
-            checks={k: CheckResult.from_dict(v) for k, v in data["checks"].items()},
+            checks=checks_,
             structural=data.get("structural"),
             policy=data.get("policy", {}),
             seed=int(data["seed"]),
             budget=data.get("budget", {}),
             settings=data.get("settings", {}),
             seconds=float(data.get("seconds", 0.0)),
+            domain=data.get("domain") or Domain().to_dict(),
+            controller=ctrl,
+            policy_sha256=data.get("policy_sha256"),
             version=int(data.get("version", CERTIFICATE_VERSION)),
         )
+        return cert
 
     @classmethod
     def from_json(cls, text: str) -> "Certificate":
         return cls.from_dict(json.loads(text))
 
+    def attach_controller(self, controller_cert) -> None:
+        """Join a controller section (ANDs ``ok``)."""
+        self.controller = controller_cert
+        self.ok = bool(self.policy_ok and controller_cert.ok)
+
     # ------------------------------------------------------------------ text
     def format(self, verbose: bool = False) -> str:
         """Readable multi-line report."""
-        head = "PASSED" if self.ok else f"FAILED ({', '.join(self.failed)})"
+        d = Domain.from_dict(self.domain)
         lines = [
             f"Certificate for {self.policy.get('repr', self.policy.get('type', '?'))}",
-            f"  result: {head}   seed {self.seed}, budget {self.budget.get('name', '?')}, {self.seconds:.2f} s",
-            "  checks (margin >= 0 passes):",
+            f"  result: {self.status_line()}",
+            f"  seed {self.seed}, budget {self.budget.get('name', '?')}, domain {d.describe()} ({d.source}), "
+            f"{self.seconds:.2f} s",
+            "  policy checks (evidence: proof = follows from the structure below, search = no counterexample found):",
         ]
         for c in self.checks.values():
             lines.append("    " + c.summary())
@@ -189,15 +258,17 @@ class Certificate:
             status = "ok" if self.structural["ok"] else "FAILED"
             lines.append(f"  structural facts ({status}):")
             for f in self.structural["facts"]:
-                mark = "ok  " if f["ok"] else "FAIL"
+                mark = "ok  " if f["ok"] else ("FAIL" if f.get("required", True) else "no  ")
                 lines.append(f"    {mark} {f['name']:<32} -> {f['check']:<26} {f['detail']}")
         else:
-            lines.append("  structural facts: none (not an ESPolicy; behavioural evidence only)")
+            lines.append("  structural facts: none (not an ESPolicy; search evidence only)")
         w = self.worst_counterexample
-        if w is not None and w["state"] is not None and (not self.ok or verbose):
-            label = "worst counterexample" if not self.ok else "tightest case"
+        if w is not None and w["state"] is not None and (not self.policy_ok or verbose):
+            label = "worst counterexample" if not self.policy_ok else "tightest case"
             lines.append(f"  {label} ({w['check']}, margin {w['margin']:.3e}):")
             lines.append("    " + json.dumps(w["state"], allow_nan=False)[:600])
+        if self.controller is not None:
+            lines.append(self.controller.format(verbose=verbose))
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -205,8 +276,18 @@ class Certificate:
 
 
 # ============================================================================ structural
-def _fact(name: str, check: str, ok: bool, detail: str, **values: Any) -> dict:
-    return _plain({"name": name, "check": check, "ok": bool(ok), "detail": detail, "values": values})
+def _fact(name: str, check: str, ok: bool, detail: str, required: bool = True, **values: Any) -> dict:
+    """A structural fact. ``required``: a failure fails ``check``; otherwise it only
+    withholds the proof (the check keeps its search evidence)."""
+    return _plain({"name": name, "check": check, "ok": bool(ok), "detail": detail, "required": bool(required),
+                   "values": values})
+
+
+def is_stock_policy(policy: Any) -> bool:
+    """True when ``policy`` is exactly the library's ESPolicy with its own ICNN and
+    damping networks (no subclass overrides the documented construction)."""
+    return (type(policy) is es.ESPolicy and type(policy.potential_net) is es.ICNNPotential
+            and type(policy.damping_net) is es.DampingNetwork)
 
 
 def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) -> dict | None:
@@ -229,7 +310,32 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
         ))
     except Exception as exc:  # noqa: BLE001
         facts.append(_fact("z_weights_nonnegative", "convexity", False, f"could not read the z-weights: {exc}"))
+    stock = is_stock_policy(policy)
+    facts.append(_fact(
+        "stock_structure", "action_structure", stock,
+        "ESPolicy, ICNNPotential and DampingNetwork are the library's own classes (u = -S x - grad Psi - D(v) v "
+        "by construction)" if stock else
+        f"{type(policy).__name__} / {type(net).__name__} / {type(policy.damping_net).__name__}: a subclass may "
+        "change the construction, so no condition is proved from structure", required=False,
+        policy_type=type(policy).__name__, potential_type=type(net).__name__,
+        damping_type=type(policy.damping_net).__name__,
+    ))
     act = net.activation
+    builtin = bool(getattr(act, "builtin", False))
+    facts.append(_fact(
+        "activation_builtin", "convexity", builtin,
+        f"{act.name!r} is a built-in activation (its declared facts are the stated mathematics)" if builtin else
+        f"{act.name!r} is not a built-in activation: its declarations are only checked behaviourally",
+        required=False, activation=act.name,
+    ))
+    c1 = getattr(act, "c1", None)
+    facts.append(_fact(
+        "activation_c1", "gradient_continuity", c1 is True,
+        {True: f"{act.name!r} declares C^1 (grad V_d continuous: the proof needs a C^1 V_d)",
+         False: f"{act.name!r} declares it is NOT C^1: grad V_d (and the action) jump across its kinks",
+         None: f"{act.name!r} does not declare C^1"}[c1],
+        required=c1 is False, c1=c1,
+    ))
     facts.append(_fact(
         "activation_declared_icnn", "convexity", bool(act.convex and act.nondecreasing),
         f"{act.name!r} declares convex={act.convex}, nondecreasing={act.nondecreasing}",
@@ -295,90 +401,287 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
         "damping_type": type(dn).__name__,
         "num_params": int(policy.num_params),
     }
-    return _plain({"ok": all(f["ok"] for f in facts), "facts": facts, "info": info,
+    return _plain({"ok": all(f["ok"] for f in facts if f["required"]), "facts": facts, "info": info,
                    "activation_check": act_check.to_dict()})
 
 
+# ============================================================================ checks
+def _merge_falsifier(res: CheckResult, fz: dict, criterion: str, what: str) -> CheckResult:
+    """Fold a falsifier run into a hypothesis check's result (worst margin wins)."""
+    res.evaluations += int(fz["evaluations"])
+    res.details.setdefault("sub_margins", {})[criterion] = fz["margin"]
+    res.details["falsifier"] = _plain({k: v for k, v in fz.items() if k not in ("counterexample",)})
+    if fz["margin"] < res.margin:
+        res.margin = float(fz["margin"])
+        ce = dict(fz["counterexample"] or {})
+        ce["criterion"] = criterion
+        res.counterexample = _plain(ce)
+        res.details["worst_criterion"] = criterion
+    if fz["margin"] < 0 and res.passed:
+        res.passed = False
+        res.message = f"FAILED: {criterion} violated, margin {fz['margin']:.3e} ({what})"
+    return res
+
+
+def _probe_or_none(policy):
+    try:
+        return _Probe(policy), None
+    except PolicyEvaluationError as exc:
+        return None, exc
+
+
+def _falsifier_error(res: CheckResult, exc: PolicyEvaluationError) -> CheckResult:
+    if res.passed:
+        res.fail(f"the policy could not be evaluated by the domain search: {exc}")
+        if exc.state is not None:
+            res.counterexample = _plain(exc.state)
+    return res
+
+
+_CURVATURE_MEANING = (
+    "; domain search: (kappa + rounding) / median |kappa| with kappa = (V(x+he) + V(x-he) - 2V(x)) / h^2 over a "
+    "covering of |x| <= workspace refined by local search (curvature along e, N/m over N/m)"
+)
+
+
+@register("policy", "convexity", budget_key="convexity", tolerance=TOLERANCES["convexity"],
+          margin_meaning="midpoint / first-order / Hessian slack over E + tol" + _CURVATURE_MEANING, order=10)
+def _run_convexity(ctx: PolicyContext) -> CheckResult:
+    b = ctx.budget
+    res = check_convexity(ctx.policy, seed=ctx.seed, examples=b.convexity, batch=b.batch,
+                          length_scale=ctx.length_scale)
+    if b.cover > 0:
+        probe, exc = _probe_or_none(ctx.policy)
+        if probe is None:
+            return res
+        try:
+            fz = falsifier.falsify_curvature(probe.V, probe.dim, ctx.domain.workspace, b.cover, b.refine,
+                                             b.refine_steps, ctx.rng("convexity:domain"), TOLERANCES["convexity"])
+        except PolicyEvaluationError as exc:
+            return _falsifier_error(res, exc)
+        res.margin_meaning += _CURVATURE_MEANING
+        _merge_falsifier(res, fz, "domain_curvature", "negative curvature of V_d found by the domain search")
+    return res
+
+
+@register("policy", "minimum_at_goal", budget_key="minimum_at_goal", tolerance=TOLERANCES["goal_value"],
+          margin_meaning="value / gradient at the goal and positivity elsewhere", order=20)
+def _run_minimum(ctx: PolicyContext) -> CheckResult:
+    b = ctx.budget
+    return check_minimum_at_goal(ctx.policy, seed=ctx.seed, examples=b.minimum_at_goal, batch=b.batch,
+                                 length_scale=ctx.length_scale)
+
+
+@register("policy", "damping_positive_definite", budget_key="damping_positive_definite",
+          tolerance=TOLERANCES["damping_ratio"], margin_meaning="lambda_min(D)/lambda_max(D) - tau; symmetry", order=30)
+def _run_damping(ctx: PolicyContext) -> CheckResult:
+    b = ctx.budget
+    return check_damping_positive_definite(ctx.policy, seed=ctx.seed, examples=b.damping_positive_definite,
+                                           batch=b.batch, velocity_scale=ctx.velocity_scale,
+                                           max_speed=max(1e5, ctx.domain.max_speed / ctx.velocity_scale))
+
+
+@register("policy", "action_structure", budget_key="action_structure", tolerance=TOLERANCES["action"],
+          margin_meaning="|u + grad V_d + D v| relative; gradient vs finite differences", order=40)
+def _run_action(ctx: PolicyContext) -> CheckResult:
+    b = ctx.budget
+    return check_action_structure(ctx.policy, seed=ctx.seed, examples=b.action_structure, batch=b.batch,
+                                  length_scale=ctx.length_scale, velocity_scale=ctx.velocity_scale)
+
+
+@register("policy", "radial_unboundedness", budget_key="radial_unboundedness", tolerance=TOLERANCES["positivity"],
+          margin_meaning="V_d increasing along rays, positive slope, growth", order=50)
+def _run_radial(ctx: PolicyContext) -> CheckResult:
+    b = ctx.budget
+    return check_radial_unboundedness(ctx.policy, seed=ctx.seed, examples=b.radial_unboundedness,
+                                      length_scale=ctx.length_scale)
+
+
+@register("policy", "passivity", budget_key="passivity", tolerance=TOLERANCES["power_identity"],
+          margin_meaning="pointwise power identity and RK4 energy ledger", order=60)
+def _run_passivity(ctx: PolicyContext) -> CheckResult:
+    b = ctx.budget
+    return check_passivity(ctx.policy, seed=ctx.seed, examples=b.passivity, batch=b.batch, ledger_examples=b.ledger,
+                           trajectories=b.trajectories, steps=b.steps, length_scale=ctx.length_scale,
+                           velocity_scale=ctx.velocity_scale)
+
+
+_C1_MEANING = ("1 - rho / 0.1, rho = |grad V_d(hi) - grad V_d(lo)| (less rounding) on a segment bisected "
+               "`bisections` times over the change on the original segment (the segments with the largest "
+               "change per length against the median: the Lipschitz estimate); dimensionless")
+
+
+@register("policy", "gradient_continuity", budget_key="continuity", tolerance=falsifier.RHO_MAX,
+          margin_meaning=_C1_MEANING, order=70)
+def _run_c1(ctx: PolicyContext) -> CheckResult:
+    """C^1: grad V_d continuous (the proof needs a C^1 Lyapunov function)."""
+    t0 = time.perf_counter()
+    b = ctx.budget
+    probe, exc = _probe_or_none(ctx.policy)
+    if probe is None:
+        return CheckResult("gradient_continuity", False, -np.finfo(np.float64).max, falsifier.RHO_MAX, _C1_MEANING,
+                           exc.state, 0, time.perf_counter() - t0, f"FAILED: the policy could not be evaluated: {exc}",
+                           {"error": str(exc)})
+    try:
+        fz = falsifier.falsify_gradient_continuity(probe.G, probe.dim, ctx.domain.workspace, b.continuity,
+                                                   b.bisections, ctx.rng("gradient_continuity"))
+    except PolicyEvaluationError as exc:
+        return CheckResult("gradient_continuity", False, -np.finfo(np.float64).max, falsifier.RHO_MAX, _C1_MEANING,
+                           exc.state, probe.evaluations, time.perf_counter() - t0,
+                           f"FAILED: the policy could not be evaluated: {exc}", {"error": str(exc)})
+    m = fz["margin"]
+    ce = fz["counterexample"]
+    if m >= 0:
+        msg = "OK: no gradient jump in {} segments (bisected {} times)".format(fz["segments"], b.bisections)
+    else:
+        msg = ("FAILED: grad V_d jumps by {:.3g} N across a {:.2g} m segment at |x| = {:.3g} m (it changed by "
+               "{:.3g} N over {:.2g} m): V_d is not C^1, the action is discontinuous".format(
+                   ce["gradient_change_N"], ce["segment_m"], float(np.linalg.norm(ce["x"])),
+                   ce["initial_gradient_change_N"], ce["initial_segment_m"]))
+    details = {"sub_margins": {"gradient_jump": m}, "worst_criterion": "gradient_jump",
+               "falsifier": {k: v for k, v in fz.items() if k != "counterexample"}}
+    return CheckResult("gradient_continuity", m >= 0, m, falsifier.RHO_MAX, _C1_MEANING, ce, fz["evaluations"],
+                       time.perf_counter() - t0, msg, details)
+
+
 # ============================================================================ certify
+def _resolve_policy(policy: Any) -> tuple[Any, str | None]:
+    """A path loads with es.load_policy; any other object must have the protocol."""
+    if isinstance(policy, (str, os.PathLike)):
+        path = os.fspath(policy)
+        loaded = es.load_policy(path)
+        return loaded, file_sha256(path)
+    missing = [a for a in PROTOCOL if not hasattr(policy, a)]
+    if missing:
+        raise TypeError(
+            f"policy: {type(policy).__name__} is not a policy (missing attributes: {', '.join(missing)}); expected an "
+            f"object with {', '.join(PROTOCOL)} or a path to a policy file"
+        )
+    return policy, None
+
+
+def _domain(workspace, max_speed, robot) -> Domain:
+    source = "given"
+    if workspace is None:
+        if robot is not None:
+            rob = robot if hasattr(robot, "pin_model") else es.load_robot(robot)  # name, RobotSpec, path
+            if not hasattr(rob, "pin_model"):
+                raise es.InvalidInputError(f"robot: expected a robot name or a RobotModel, got {robot!r}")
+            workspace, source = arm_reach(rob), f"reach of {getattr(rob, 'name', 'the robot')}"
+        else:
+            workspace, source = Domain().workspace, "default"
+    if max_speed is None:
+        max_speed = Domain().max_speed
+    try:
+        return Domain(workspace, max_speed, source)
+    except ValueError as exc:
+        raise es.InvalidInputError(str(exc)) from None
+
+
 def certify(
     policy: Any,
     seed: int = 0,
     *,
     budget: str | Budget = "default",
+    workspace: float | None = None,
+    max_speed: float | None = None,
+    robot: Any = None,
     length_scale: float = 1.0,
     velocity_scale: float = 1.0,
     checks: tuple[str, ...] | None = None,
 ) -> Certificate:
-    """Verify a policy: six behavioural checks (hypothesis searches seeded by ``seed``,
-    reproducible) and, for an :class:`es_impedance.ESPolicy`, its structural facts.
+    """Verify a policy: every registered policy check (hypothesis searches and the domain
+    falsifier, seeded from ``seed`` and each check's name: reproducible) and, for an
+    :class:`es_impedance.ESPolicy`, its structural facts. Each check's evidence is "proof"
+    when its condition follows from the structure (stock ESPolicy, facts in
+    :data:`PROOF_NEEDS` hold) and the search found nothing, else "search".
 
     Args:
         policy: any object with dim, potential, potential_grad, damping, action
-            (potential_hessian optional). It is only evaluated, never changed.
+            (potential_hessian optional), or a path to a policy file (loaded with
+            es.load_policy; its SHA-256 is recorded). It is only evaluated, never changed.
         seed: seed of every search (same seed, same certificate apart from timings).
         budget: "quick", "default", "thorough" or a :class:`Budget`.
-        length_scale: the policy's length unit (m): states are drawn with magnitudes
-            from ~1e-9 to 1e4 length_scale; the goal tolerance is 1e-6 length_scale.
-        velocity_scale: the velocity unit (m/s): damping is probed up to 1e5 of it.
-        checks: a subset of the check names (default: all six).
+        workspace: radius (m) of the searched error domain |x| <= workspace; default 1.5 m
+            (a 7-DOF arm's reach), or the reach of ``robot`` when given.
+        max_speed: largest searched speed |v| (m/s); default 1e4 m/s.
+        robot: a robot name or RobotModel whose reach sets the default workspace.
+        length_scale: the policy's length unit (m) for the tolerances (states drawn from
+            ~1e-9 to 1e4 length_scale by the hypothesis searches).
+        velocity_scale: the velocity unit (m/s).
+        checks: a subset of the check names (default: all).
+
+    Raises:
+        TypeError: ``policy`` is neither a path nor an object with the protocol (the
+            message names the missing attributes).
+        InvalidInputError: a bad budget, scale, domain or check name.
 
     Calling certify inside your own ``@hypothesis.given`` test needs
     ``suppress_health_check=[HealthCheck.nested_given]`` on that test.
     """
     t0 = time.perf_counter()
-    if isinstance(budget, str):
-        if budget not in BUDGETS:
-            raise es.InvalidInputError(f"budget: expected one of {sorted(BUDGETS)} or a Budget, got {budget!r}")
-        name, b = budget, BUDGETS[budget]
-    elif isinstance(budget, Budget):
-        name, b = "custom", budget
-    else:
-        raise es.InvalidInputError(f"budget: expected one of {sorted(BUDGETS)} or a Budget, got {type(budget).__name__}")
+    try:
+        name, b = resolve_budget(budget)
+    except ValueError as exc:
+        raise es.InvalidInputError(str(exc)) from None
     for label, val in (("length_scale", length_scale), ("velocity_scale", velocity_scale)):
-        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+        if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
             raise es.InvalidInputError(f"{label}: expected a finite number > 0, got {val!r}")
-    selected = CHECK_NAMES if checks is None else tuple(checks)
-    unknown = [c for c in selected if c not in CHECK_NAMES]
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise es.InvalidInputError(f"seed: expected an integer >= 0, got {seed!r}")
+    domain = _domain(workspace, max_speed, robot)
+    registered = {c.name: c for c in registered_checks("policy")}
+    selected = tuple(registered) if checks is None else tuple(checks)
+    unknown = [c for c in selected if c not in registered]
     if unknown:
-        raise es.InvalidInputError(f"checks: unknown names {unknown}; known: {list(CHECK_NAMES)}")
+        raise es.InvalidInputError(f"checks: unknown names {unknown}; known: {list(registered)}")
+    policy, sha = _resolve_policy(policy)
     seed = int(seed)
-    B = b.batch
-    runners = {
-        "convexity": lambda: check_convexity(policy, seed=seed, examples=b.convexity, batch=B, length_scale=length_scale),
-        "minimum_at_goal": lambda: check_minimum_at_goal(policy, seed=seed, examples=b.minimum_at_goal, batch=B, length_scale=length_scale),
-        "damping_positive_definite": lambda: check_damping_positive_definite(
-            policy, seed=seed, examples=b.damping_positive_definite, batch=B, velocity_scale=velocity_scale),
-        "action_structure": lambda: check_action_structure(
-            policy, seed=seed, examples=b.action_structure, batch=B, length_scale=length_scale, velocity_scale=velocity_scale),
-        "radial_unboundedness": lambda: check_radial_unboundedness(
-            policy, seed=seed, examples=b.radial_unboundedness, length_scale=length_scale),
-        "passivity": lambda: check_passivity(
-            policy, seed=seed, examples=b.passivity, batch=B, ledger_examples=b.ledger,
-            trajectories=b.trajectories, steps=b.steps, length_scale=length_scale, velocity_scale=velocity_scale),
-    }
-    results = {name_: runners[name_]() for name_ in selected}
+    ctx = PolicyContext(policy, seed, b, float(length_scale), float(velocity_scale), domain)
+    results: dict[str, CheckResult] = {}
+    for spec in registered.values():
+        if spec.name in selected:
+            results[spec.name] = spec.function(ctx)
+            ctx.results[spec.name] = results[spec.name]
     structural = structural_facts(policy, seed=seed, activation_examples=b.activation)
-    if structural is not None:
-        for f in structural["facts"]:
-            if not f["ok"] and f["check"] in results:
-                results[f["check"]].fail(f"structural: {f['name']}: {f['detail']}")
+    _apply_structure(results, structural)
     info = {"type": type(policy).__name__, "dim": _safe_dim(policy), "repr": _safe_repr(policy)}
     if isinstance(policy, es.ESPolicy):
         info["config"] = _plain(policy.config())
         info["num_params"] = int(policy.num_params)
-    budget_dict = {"name": name, **asdict(b)}
-    settings = {"length_scale": float(length_scale), "velocity_scale": float(velocity_scale), "tolerances": dict(TOLERANCES)}
-    return Certificate(
-        ok=all(r.passed for r in results.values()) and (structural is None or all(
-            f["ok"] for f in structural["facts"] if f["check"] in results)),
-        checks=results,
-        structural=structural,
-        policy=_plain(info),
-        seed=seed,
-        budget=_plain(budget_dict),
-        settings=_plain(settings),
-        seconds=time.perf_counter() - t0,
+    budget_dict = {"name": name, **b.to_dict()}
+    settings = {"length_scale": float(length_scale), "velocity_scale": float(velocity_scale),
+                "tolerances": dict(TOLERANCES)}
+    cert = Certificate(
+        ok=False, checks=results, structural=structural, policy=_plain(info), seed=seed, budget=_plain(budget_dict),
+        settings=_plain(settings), seconds=0.0, domain=domain.to_dict(), policy_sha256=sha,
     )
+    cert.ok = cert.policy_ok and (structural is None or all(
+        f["ok"] for f in structural["facts"] if f["required"] and f["check"] in results))
+    cert.seconds = time.perf_counter() - t0
+    return cert
+
+
+
+def _apply_structure(results: dict[str, CheckResult], structural: dict | None) -> None:
+    """Required structural failures fail their check; evidence "proof" where the facts
+    of :data:`PROOF_NEEDS` (and stock_structure) hold and the search passed."""
+    for r in results.values():
+        r.evidence = "search"
+    if structural is None:
+        return
+    facts = {f["name"]: f for f in structural["facts"]}
+    for f in structural["facts"]:
+        if not f["ok"] and f["required"] and f["check"] in results:
+            results[f["check"]].fail(f"structural: {f['name']}: {f['detail']}")
+    stock = facts.get("stock_structure", {}).get("ok", False)
+    for name, r in results.items():
+        needs = PROOF_NEEDS.get(name)
+        if needs is None or not stock or not r.passed:
+            continue
+        if all(facts.get(n, {}).get("ok", False) for n in needs) and structural["ok"]:
+            r.evidence = "proof"
+            r.details["proof"] = ["stock_structure", *needs]
 
 
 def _without_timings(obj: Any) -> Any:

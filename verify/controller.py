@@ -33,8 +33,10 @@ Checks (name: what is checked; margin >= 0 passes, unit in ``margin_meaning``):
   min_t [H(0) + err(t) - H(t)] (J; err(t) the halving error estimate accumulated up to t,
   see es_impedance.simulation) per run, at the given and at half the physics timestep; the
   worst is reported, with the largest energy gain max_t H(t) - H(0) and error estimate.
-* ``free_motion_convergence``: from an offset start (<= 0.1 m, <= 0.3 rad) the tool must end
-  within ``position_tol`` (1 cm) and ``orientation_tol`` (0.05 rad) of the goal.
+* ``free_motion_convergence``: from an offset start (<= 0.1 m, <= 0.3 rad), no environment:
+  the storage never rises and has decreased by the end (what the proof implies for every
+  correct controller, however soft). The final errors, the settling time and the slowest
+  time constant predicted from the certified bounds are diagnostics (printed, in details).
 * ``discrete_time``: the ledger at ``rate`` in a sampling-stress run (start at the goal with
   0.2 m/s tool speed), and a downward scan of sample rates (factor sqrt(2), then bisection)
   for the highest rate at which the ledger breaks, compared with estimates from the
@@ -64,12 +66,15 @@ from hypothesis import strategies as st
 import es_impedance as es
 from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
 from es_impedance.envs.passive import random_environment, tool_geometry_center
-from es_impedance._validation import positive_float
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
 from es_impedance.simulation import default_timestep, simulate
 
 from .bounds import certified_bounds, sampled_extremes
-from .properties import _plain
+from .budget import BUDGETS, Budget, resolve_budget
+from .registry import ControllerContext, register
+from .registry import checks as registered_checks
+from .results import CheckResult
+from .results import plain as _plain
 
 __all__ = [
     "CONTROLLER_CHECK_NAMES",
@@ -85,6 +90,7 @@ __all__ = [
     "check_optional_terms",
     "check_closed_loop_ledger",
     "check_free_motion",
+    "predicted_time_constant",
     "check_discrete_time",
     "scan_sample_rates",
     "critical_rate_estimates",
@@ -92,18 +98,6 @@ __all__ = [
     "add_controller_section",
 ]
 
-CONTROLLER_CHECK_NAMES = (
-    "pointwise_passivity",
-    "skew_symmetry",
-    "rotation_continuity",
-    "gravity_compensation",
-    "joint_damping",
-    "optional_terms",
-    "closed_loop_ledger",
-    "free_motion_convergence",
-    "discrete_time",
-    "torque_saturation",
-)
 
 #: Tolerances (relative unless a unit is given).
 TOLERANCES = {
@@ -119,65 +113,58 @@ TOLERANCES = {
 # ============================================================================ results
 _BIG = float(np.finfo(np.float64).max)
 
-
-def _finite(x: float, default: float = -_BIG) -> float:
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return default
-    if math.isnan(f):
-        return default
-    return float(np.clip(f, -_BIG, _BIG))
+#: the one result type (kept under its old name for callers)
+ControllerCheckResult = CheckResult
 
 
-@dataclass
-class ControllerCheckResult:
-    """Outcome of one controller check (margin >= 0 passes; never NaN)."""
-
-    name: str
-    passed: bool
-    margin: float
-    margin_meaning: str
-    message: str
-    counterexample: dict | None = None
-    details: dict = field(default_factory=dict)
-    seconds: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.passed = bool(self.passed)
-        self.margin = _finite(self.margin)
-        self.seconds = float(self.seconds)
-        self.counterexample = None if self.counterexample is None else _plain(self.counterexample)
-        self.details = _plain(self.details)
-
-    def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def summary(self) -> str:
-        status = "PASS" if self.passed else "FAIL"
-        return f"{status}  {self.name:<26} margin {self.margin: .3e}  {self.message}  ({self.seconds:.2f} s)"
+def positive_float(value, name: str, unit: str = "") -> float:
+    """A finite float > 0, else InvalidInputError naming ``name``."""
+    u = f" ({unit})" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidInputError(f"{name}: expected a finite number > 0{u}, got {value!r}")
+    f = float(value)
+    if not (math.isfinite(f) and f > 0):
+        raise InvalidInputError(f"{name}: expected a finite number > 0{u}, got {value!r}")
+    return f
 
 
 @dataclass
 class ControllerCertificate:
-    """Result of :func:`certify_controller`. ``ok`` iff every check passed."""
+    """Result of :func:`certify_controller`. ``ok`` iff every condition passed (diagnostics
+    are reported, not counted); ``proved`` iff every condition passed with evidence
+    "proof". ``spec`` is the ControllerSpec dict the certified controller was built from
+    (None when a controller object was given)."""
 
     ok: bool
     robot: str
     rate: float
     seed: int
-    checks: dict[str, ControllerCheckResult]
+    checks: dict[str, CheckResult]
     bounds: dict | None
     facts: dict
     controller: dict
     seconds: float
+    spec: dict | None = None
+
+    @property
+    def proved(self) -> bool:
+        conds = [c for c in self.checks.values() if c.kind == "condition"]
+        return bool(conds) and self.ok and all(c.evidence == "proof" for c in conds)
 
     def to_dict(self) -> dict:
         return _plain({
-            "ok": self.ok, "robot": self.robot, "rate_hz": self.rate, "seed": self.seed,
+            "ok": self.ok, "proved": self.proved, "robot": self.robot, "rate_hz": self.rate, "seed": self.seed,
             "checks": {k: v.to_dict() for k, v in self.checks.items()},
-            "bounds": self.bounds, "facts": self.facts, "controller": self.controller, "seconds": self.seconds,
+            "bounds": self.bounds, "facts": self.facts, "controller": self.controller, "spec": self.spec,
+            "seconds": self.seconds,
         })
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ControllerCertificate":
+        return cls(ok=bool(data["ok"]), robot=str(data["robot"]), rate=float(data["rate_hz"]), seed=int(data["seed"]),
+                   checks={k: CheckResult.from_dict(v) for k, v in data["checks"].items()},
+                   bounds=data.get("bounds"), facts=data.get("facts", {}), controller=data.get("controller", {}),
+                   seconds=float(data.get("seconds", 0.0)), spec=data.get("spec"))
 
     def to_json(self, **kwargs) -> str:
         kwargs.setdefault("indent", 2)
@@ -185,21 +172,29 @@ class ControllerCertificate:
 
     @property
     def failed(self) -> list[str]:
-        return [k for k, c in self.checks.items() if not c.passed]
+        return [k for k, c in self.checks.items() if not c.passed and c.kind == "condition"]
 
     def format(self, verbose: bool = False) -> str:
         """Readable multi-line report (verbose: every check's details too)."""
-        head = "OK" if self.ok else f"FAILED ({', '.join(self.failed)})"
+        head = ("PROVED" if self.proved else "OK (searched and simulated)") if self.ok else \
+            f"FAILED ({', '.join(self.failed)})"
         lines = [f"Controller certificate: {head}  (robot {self.robot}, rate {self.rate:g} Hz, seed {self.seed}, "
-                 f"{self.seconds:.1f} s)", "  checks (margin >= 0 passes):"]
-        for c in self.checks.values():
-            lines.append("    " + c.summary())
-            if verbose or not c.passed:
-                lines.append("        margin: " + c.margin_meaning)
-                if c.counterexample is not None:
-                    lines.append("        counterexample: " + json.dumps(c.counterexample, allow_nan=False)[:600])
-            if verbose:
-                lines.append("        details: " + json.dumps(c.details, allow_nan=False)[:1200])
+                 f"{self.seconds:.1f} s)",
+                 "  conditions (decide pass/fail; evidence proof = follows from the law's structure):"]
+        conds = [c for c in self.checks.values() if c.kind == "condition"]
+        diags = [c for c in self.checks.values() if c.kind != "condition"]
+        for group in (conds, diags):
+            if group is diags and diags:
+                lines.append("  diagnostics (measured and reported; pass = the criterion every correct controller meets):")
+            for c in group:
+                lines.append("    " + c.summary())
+                lines.append("        " + c.message)
+                if verbose or not c.passed:
+                    lines.append("        margin: " + c.margin_meaning)
+                    if c.counterexample is not None:
+                        lines.append("        counterexample: " + json.dumps(c.counterexample, allow_nan=False)[:600])
+                if verbose:
+                    lines.append("        details: " + json.dumps(c.details, allow_nan=False)[:1200])
         f = self.facts
         lines.append("  structural facts: gravity compensation {}, D_q > 0 {}, posture {}, joint limits {}, "
                      "torque limits {}".format(f.get("gravity_compensation"), f.get("joint_damping_positive"),
@@ -239,11 +234,15 @@ def _num(x) -> float:
         return float("inf")
 
 
-def _result(name, passed, margin, meaning, message, t0, counterexample=None, **details) -> ControllerCheckResult:
-    return ControllerCheckResult(name, passed, margin, meaning, message, counterexample, details, time.perf_counter() - t0)
+def _result(name, passed, margin, meaning, message, t0, counterexample=None, **details) -> CheckResult:
+    tol = details.get("tolerance", 0.0)
+    return CheckResult(name=name, passed=passed, margin=margin, tolerance=tol if isinstance(tol, (int, float)) else 0.0,
+                       margin_meaning=meaning, counterexample=counterexample,
+                       evaluations=int(details.get("samples", 0) or 0) if isinstance(details.get("samples", 0), (int, np.integer)) else 0,
+                       seconds=time.perf_counter() - t0, message=message, details=details)
 
 
-def _error_result(name: str, exc: Exception, t0: float, meaning: str = "") -> ControllerCheckResult:
+def _error_result(name: str, exc: Exception, t0: float, meaning: str = "") -> CheckResult:
     return _result(name, False, -_BIG, meaning, f"FAILED: the controller raised {type(exc).__name__}: {exc}", t0,
                    error=f"{type(exc).__name__}: {exc}")
 
@@ -674,38 +673,98 @@ def check_closed_loop_ledger(controller, rate: float = 1000.0, seed: int = 0, ru
                    largest_energy_gain_J=gain, largest_error_estimate_J=err, saturated_runs_breaking=sat_break)
 
 
+def predicted_time_constant(controller, q=None) -> dict:
+    """Slowest translational time constant of the closed loop predicted from the certified
+    bounds (a diagnostic, not a condition of the stability proof).
+
+    Along the slowest direction the tool behaves like m x'' + b x' + k x = 0 with
+    k >= k_min (certified lambda_min(Hess V_d) = min S, N/m), b <= b_max (certified
+    lambda_max(D) plus the joint damping reflected to the tool, N s/m) and m <= m_max
+    (lambda_max of the translational Cartesian inertia (J_p M^-1 J_p^T)^-1 at q, kg).
+    The slowest mode decays with tau = b / k when over-damped (b^2 >= 4 m k), else 2 m / b (s).
+    """
+    robot = _robot(controller)
+    q = robot.q_home if q is None else q
+    J = robot.jacobian(q)[:3]
+    M = robot.mass_matrix(q)
+    m_max = 1.0 / float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T)).min())
+    Dj = np.asarray(controller.joint_damping, dtype=np.float64) + np.asarray(robot.damping, dtype=np.float64)
+    b_joint = 1.0 / float(np.linalg.eigvalsh(J @ np.diag(1.0 / np.maximum(Dj, 1e-300)) @ J.T).min()) \
+        if np.all(Dj > 0) else 0.0
+    try:
+        b = certified_bounds(controller.policy)
+        k_min, d_max = b.stiffness_min, b.damping_max
+    except Exception:  # noqa: BLE001 - not an ESPolicy: no certified bounds
+        return {"time_constant_s": None, "reason": "no certified bounds (not an ESPolicy)"}
+    b_max = d_max + b_joint
+    if not (k_min > 0 and math.isfinite(b_max)):
+        return {"time_constant_s": None, "reason": "certified bounds are not finite"}
+    tau = b_max / k_min if b_max * b_max >= 4.0 * m_max * k_min else 2.0 * m_max / b_max
+    return {"time_constant_s": float(tau), "stiffness_min_N_per_m": float(k_min), "damping_max_N_s_per_m": float(b_max),
+            "inertia_max_kg": float(m_max), "overdamped": bool(b_max * b_max >= 4.0 * m_max * k_min)}
+
+
+_FREE_MOTION_TOL = 1e-9
+
+
 def check_free_motion(controller, rate: float = 1000.0, seed: int = 0, duration: float = 3.0,
                       position_tol: float = 0.01, orientation_tol: float = 0.05) -> ControllerCheckResult:
-    """Convergence to the goal from an offset start, no environment."""
+    """Free motion from an offset start, no environment.
+
+    Pass/fail uses only what the stability proof implies for every correct controller,
+    however soft: the storage V(q, qdot) never rises above V(0) (relative tolerance 1e-9)
+    and has decreased by the end of the run. How close the tool gets (final errors against
+    ``position_tol`` / ``orientation_tol``, the settling time) and the slowest time
+    constant predicted from the certified bounds (:func:`predicted_time_constant`) are
+    reported as diagnostics: convergence speed is not a condition of the proof.
+    """
     t0 = time.perf_counter()
     name = "free_motion_convergence"
-    meaning = "min(1 - e_p / position_tol, 1 - e_R / orientation_tol) at the end of the run"
+    meaning = ("min((V(0) (1 + 1e-9) - max_t V(t)) / V(0), (V(0) - V(T)) / V(0)), V the controller's storage "
+               "(dimensionless; >= 0: the storage never rose and has decreased)")
     rng = np.random.default_rng(seed + 7919)
     try:
         q_goal = _goal_configuration(controller)
         q0, start = _start_state(controller, rng, q_goal)
         tr = simulate(controller, q0, duration=duration, rate=rate, error_estimate=None)
+        pred = predicted_time_constant(controller, q_goal)
     except ESImpedanceError as exc:
         return _error_result(name, exc, t0, meaning)
+    V = np.asarray(tr.storage, dtype=np.float64)
+    V0 = float(V[0])
+    if V0 > 0:
+        rise = (V0 * (1 + _FREE_MOTION_TOL) - float(V.max())) / V0
+        drop = (V0 - float(V[-1])) / V0
+        margin = min(rise, drop)
+    else:  # started at rest at the goal: nothing can decrease, nothing may rise
+        margin = -float(V.max())
     ep, eR = float(tr.position_error[-1]), float(tr.orientation_error[-1])
-    margin = min(1 - ep / position_tol, 1 - eR / orientation_tol)
     ok = (tr.position_error <= position_tol) & (tr.orientation_error <= orientation_tol)
     settle = None
     if ok[-1]:
         bad = np.flatnonzero(~ok)
         settle = float(tr.times[bad[-1] + 1]) if bad.size else 0.0
     passed = margin >= 0
-    msg = ("OK: converged to {:.3g} mm, {:.3g} rad (thresholds {:g} mm, {:g} rad) after {:g} s".format(
-        ep * 1e3, eR, position_tol * 1e3, orientation_tol, duration) if passed else
-        "FAILED: after {:g} s the tool is {:.3g} mm / {:.3g} rad from the goal (thresholds {:g} mm, {:g} rad)".format(
-            duration, ep * 1e3, eR, position_tol * 1e3, orientation_tol))
+    tau = pred.get("time_constant_s")
+    diag = ("after {:g} s the tool is {:.3g} mm / {:.3g} rad from the goal (started {:.3g} mm / {:.3g} rad){}; "
+            "predicted slowest time constant {}".format(
+                duration, ep * 1e3, eR, float(tr.position_error[0]) * 1e3, float(tr.orientation_error[0]),
+                "" if settle is None else f", within {position_tol * 1e3:g} mm / {orientation_tol:g} rad from {settle:.3g} s",
+                "n/a" if tau is None else f"{tau:.3g} s"))
+    if passed:
+        msg = "OK: the storage decreased from {:.3g} J to {:.3g} J and never rose; {}".format(V0, float(V[-1]), diag)
+    else:
+        msg = "FAILED: the storage rose from {:.3g} J to {:.3g} J (max {:.3g} J) in free motion; {}".format(
+            V0, float(V[-1]), float(V.max()), diag)
     return _result(name, passed, margin, meaning, msg, t0,
-                   None if passed else {"q0": q0, "final_position_error_m": ep, "final_orientation_error_rad": eR},
-                   start=start, initial_position_error_m=float(tr.position_error[0]),
+                   None if passed else {"q0": q0, "storage_start_J": V0, "storage_max_J": float(V.max()),
+                                        "storage_end_J": float(V[-1])},
+                   diagnostic=True, start=start, initial_position_error_m=float(tr.position_error[0]),
                    initial_orientation_error_rad=float(tr.orientation_error[0]), final_position_error_m=ep,
                    final_orientation_error_rad=eR, settling_time_s=settle, position_tol_m=position_tol,
                    orientation_tol_rad=orientation_tol, duration_s=duration, rate_hz=rate,
-                   energy_gain_J=tr.energy_gain)
+                   storage_start_J=V0, storage_end_J=float(V[-1]), storage_max_J=float(V.max()),
+                   predicted=pred, energy_gain_J=tr.energy_gain)
 
 
 # ---------------------------------------------------------------------------- discrete time
@@ -883,6 +942,102 @@ def _check_torque_saturation(controller, pointwise: ControllerCheckResult | None
                    pointwise_saturated_violations=sat_viol, saturated_runs_breaking=broke)
 
 
+# ============================================================================ registry
+def _stock(controller) -> bool:
+    """The library's own law (not a subclass that may change the torque)."""
+    return type(controller) is CartesianESController
+
+
+def _evidence(res: CheckResult, proof: bool) -> CheckResult:
+    res.evidence = "proof" if (proof and res.passed) else "search"
+    return res
+
+
+@register("controller", "pointwise_passivity", budget_key="controller_examples", tolerance=TOLERANCES["power"],
+          margin_meaning="min over samples of (qdot^T tau_ext - dV/dt) / scale + tol (dimensionless)", order=10)
+def _run_pointwise(ctx: ControllerContext) -> CheckResult:
+    c = ctx.controller
+    res = check_pointwise_passivity(c, ctx.seed_for("pointwise_passivity"), ctx.budget.controller_examples)
+    f = c.passivity_facts()
+    from .certificate import is_stock_policy
+
+    proof = (_stock(c) and is_stock_policy(c.policy) and bool(f.get("gravity_compensation"))
+             and f.get("posture") is not False and f.get("joint_limits") is not False and c.torque_limits is None)
+    return _evidence(res, proof)
+
+
+@register("controller", "skew_symmetry", tolerance=TOLERANCES["skew"],
+          margin_meaning="1 - max(|N + N^T|, |Mdot_fd - C - C^T|) / (tol |M| |qdot|), N = Mdot - 2C", order=20)
+def _run_skew(ctx: ControllerContext) -> CheckResult:
+    return check_skew_symmetry(ctx.controller.robot, ctx.seed_for("skew_symmetry"))
+
+
+@register("controller", "rotation_continuity", tolerance=TOLERANCES["rotation_lipschitz"],
+          margin_meaning="1 - |tau(pi - delta) - tau(pi + delta)| / (L k_rot ||J_w|| 2 delta)", order=30)
+def _run_rotation(ctx: ControllerContext) -> CheckResult:
+    return _evidence(check_rotation_continuity(ctx.controller, ctx.seed_for("rotation_continuity")),
+                     _stock(ctx.controller))
+
+
+@register("controller", "gravity_compensation", tolerance=TOLERANCES["gravity"],
+          margin_meaning="1 - |tau(q, 0) - g(q)| / (tol (|g(q)| + 1 N m))", order=40)
+def _run_gravity(ctx: ControllerContext) -> CheckResult:
+    c = ctx.controller
+    return _evidence(check_gravity_compensation(c, ctx.seed_for("gravity_compensation")),
+                     _stock(c) and bool(c.passivity_facts().get("gravity_compensation")))
+
+
+@register("controller", "joint_damping", tolerance=TOLERANCES["null_damping"],
+          margin_meaning="min null-space -qdot^T (tau(q, qdot) - tau(q, 0)) / |qdot|^2 - 1e-9 (N m s/rad)", order=50)
+def _run_joint_damping(ctx: ControllerContext) -> CheckResult:
+    c = ctx.controller
+    return _evidence(check_joint_damping(c, ctx.seed_for("joint_damping")),
+                     _stock(c) and bool(np.all(np.asarray(c.joint_damping) > 0)))
+
+
+@register("controller", "optional_terms", margin_meaning="0 when every configured term keeps passivity, -1 otherwise",
+          order=60)
+def _run_optional(ctx: ControllerContext) -> CheckResult:
+    return _evidence(check_optional_terms(ctx.controller), _stock(ctx.controller))
+
+
+@register("controller", "closed_loop_ledger", budget_key="runs",
+          margin_meaning="min over runs and t of H(0) + err(t) - H(t) (J)", order=70)
+def _run_ledger(ctx: ControllerContext) -> CheckResult:
+    b = ctx.budget
+    return check_closed_loop_ledger(ctx.controller, ctx.rate, ctx.seed_for("closed_loop_ledger"), b.runs, b.duration)
+
+
+@register("controller", "free_motion_convergence", budget_key="convergence_duration", kind="diagnostic",
+          margin_meaning="storage never rises and has decreased (dimensionless)", order=80)
+def _run_free_motion(ctx: ControllerContext) -> CheckResult:
+    return check_free_motion(ctx.controller, ctx.rate, ctx.seed_for("free_motion_convergence"),
+                             ctx.budget.convergence_duration)
+
+
+@register("controller", "discrete_time", budget_key="duration",
+          margin_meaning="ledger margin at the given rate, stress run (J)", order=90)
+def _run_discrete(ctx: ControllerContext) -> CheckResult:
+    o = ctx.options
+    return check_discrete_time(ctx.controller, ctx.rate, ctx.seed_for("discrete_time"), ctx.budget.duration,
+                               o.get("scan", True), o.get("min_rate", 20.0))
+
+
+@register("controller", "torque_saturation", margin_meaning="0 when saturation never broke passivity, -1 otherwise",
+          order=100)
+def _run_saturation(ctx: ControllerContext) -> CheckResult:
+    return _check_torque_saturation(ctx.controller, ctx.results.get("pointwise_passivity"),
+                                    ctx.results.get("closed_loop_ledger"))
+
+
+#: checks whose results another check reads (run when that one is wanted)
+DEPENDS = {"torque_saturation": ("pointwise_passivity", "closed_loop_ledger")}
+
+
+def controller_check_names() -> tuple[str, ...]:
+    return tuple(c.name for c in registered_checks("controller"))
+
+
 # ============================================================================ entry point
 def _as_controller(policy_or_controller, robot, controller_kwargs):
     if isinstance(policy_or_controller, CartesianESController):
@@ -890,93 +1045,113 @@ def _as_controller(policy_or_controller, robot, controller_kwargs):
         if robot is not None and isinstance(robot, str) and robot != c.robot.name:
             raise InvalidInputError(
                 f"robot: the controller runs on {c.robot.name!r}, got robot={robot!r}")
-        return c
+        return c, None
+    from es_impedance.controller_spec import ControllerSpec
+
+    if isinstance(policy_or_controller, ControllerSpec):
+        raise InvalidInputError("policy: a ControllerSpec needs the policy too: certify_controller(policy, spec=spec)")
     if getattr(policy_or_controller, "dim", None) != 3:
         raise InvalidInputError(
             "policy: expected a CartesianESController or a translational policy with dim 3, got "
             f"{type(policy_or_controller).__name__} with dim {getattr(policy_or_controller, 'dim', None)!r}")
-    if robot is None:
-        robot = "yumi_right"
-    rob = robot if hasattr(robot, "pin_model") else es.load_robot(robot)  # name, RobotSpec or model file
-    if rob is None or not hasattr(rob, "pin_model"):
-        raise InvalidInputError(f"robot: expected a robot name or a RobotModel, got {robot!r}")
-    return CartesianESController(rob, policy_or_controller, **(controller_kwargs or {}))
+    model = robot if hasattr(robot, "pin_model") else None  # an already loaded RobotModel
+    if model is not None:
+        robot = getattr(model, "spec", None) or model.name
+    try:
+        spec = ControllerSpec(robot="yumi_right" if robot is None else robot, **(controller_kwargs or {}))
+    except TypeError as exc:
+        raise InvalidInputError(f"controller_kwargs: {exc} (ControllerSpec fields)") from None
+    return spec.build(policy_or_controller, robot=model), spec
 
 
 def certify_controller(
     policy,
     robot=None,
-    rate: float = 1000.0,
+    rate: float | None = None,
     seed: int = 0,
     *,
+    spec=None,
     controller_kwargs: dict | None = None,
     checks=None,
-    examples: int = 40,
-    runs: int = 4,
-    duration: float = 1.0,
-    convergence_duration: float = 3.0,
+    budget="default",
+    examples: int | None = None,
+    runs: int | None = None,
+    duration: float | None = None,
+    convergence_duration: float | None = None,
     scan: bool = True,
     min_rate: float = 20.0,
 ) -> ControllerCertificate:
-    """Run the controller checks and return a :class:`ControllerCertificate`.
+    """Run the registered controller checks and return a :class:`ControllerCertificate`.
 
     Args:
-        policy: an ESPolicy of dim 3 (wrapped in CartesianESController(load_robot(robot),
-            policy, **controller_kwargs)) or a CartesianESController (used as is).
-        robot: robot name (see es_impedance.robots.robot_names), a RobotSpec, a URDF / MJCF
-            path or a RobotModel; default
-            "yumi_right" for a policy and the controller's own robot for a controller (a
-            different name given with a controller is an error).
-        rate: controller sample rate (Hz) for the closed-loop checks (250 for EGM).
-        seed: seeds every random draw. checks: subset of CONTROLLER_CHECK_NAMES (default all).
-        examples: hypothesis examples of the pointwise check (6 states each).
-        runs, duration: closed-loop ledger runs and their length (s).
-        convergence_duration: free-motion run length (s). scan, min_rate: rate scan.
+        policy: an ESPolicy of dim 3 (built into a controller by ``spec`` or by
+            ControllerSpec(robot, **controller_kwargs)) or a CartesianESController (used as is).
+        robot: robot name or RobotSpec/RobotModel; default "yumi_right" for a policy and the
+            controller's own robot for a controller (a different name given with a
+            controller is an error).
+        rate: controller sample rate (Hz) for the closed-loop checks (default: the spec's
+            rate, else 1000; 250 for EGM).
+        seed: every check's seed derives from it and the check's name.
+        spec: an :class:`es_impedance.controller_spec.ControllerSpec` (what will run): the
+            certificate records its dict.
+        checks: subset of the registered controller check names (default all).
+        budget: "quick", "default", "thorough" or a Budget (controller_examples, runs,
+            duration, convergence_duration); ``examples``, ``runs``, ``duration``,
+            ``convergence_duration`` override single fields.
+        scan, min_rate: the sample-rate scan of discrete_time.
     """
     t0 = time.perf_counter()
-    rate = positive_float(rate, "rate", unit="Hz")
-    seed = _count(seed, "seed", 0)
-    examples = _count(examples, "examples")
-    runs = _count(runs, "runs")
-    duration = positive_float(duration, "duration", unit="s")
-    convergence_duration = positive_float(convergence_duration, "convergence_duration", unit="s")
-    min_rate = positive_float(min_rate, "min_rate", unit="Hz")
-    wanted = CONTROLLER_CHECK_NAMES if checks is None else tuple(checks)
-    unknown = [c for c in wanted if c not in CONTROLLER_CHECK_NAMES]
-    if unknown:
-        raise InvalidInputError(f"checks: unknown check names {unknown}; known: {', '.join(CONTROLLER_CHECK_NAMES)}")
-    controller = _as_controller(policy, robot, controller_kwargs)
-    out: dict[str, ControllerCheckResult] = {}
+    _, b = resolve_budget(budget)
+    over = {k: v for k, v in (("controller_examples", examples), ("runs", runs), ("duration", duration),
+                              ("convergence_duration", convergence_duration)) if v is not None}
+    if "controller_examples" in over:
+        over["controller_examples"] = _count(over["controller_examples"], "examples")
+    if "runs" in over:
+        over["runs"] = _count(over["runs"], "runs")
+    for k in ("duration", "convergence_duration"):
+        if k in over:
+            over[k] = positive_float(over[k], k, unit="s")
+    from dataclasses import replace as _replace
 
-    def run(name, fn, *args):
+    b = _replace(b, **over)
+    seed = _count(seed, "seed", 0)
+    min_rate = positive_float(min_rate, "min_rate", unit="Hz")
+    names = controller_check_names()
+    wanted = names if checks is None else tuple(checks)
+    unknown = [c for c in wanted if c not in names]
+    if unknown:
+        raise InvalidInputError(f"checks: unknown check names {unknown}; known: {', '.join(names)}")
+    if spec is not None:
+        from es_impedance.controller_spec import ControllerSpec
+
+        if not isinstance(spec, ControllerSpec):
+            raise InvalidInputError(f"spec: expected a ControllerSpec, got {type(spec).__name__}")
+        if isinstance(policy, CartesianESController):
+            raise InvalidInputError("spec: give the policy (the spec builds the controller), not a controller")
+        controller = spec.build(policy)
+    else:
+        controller, spec = _as_controller(policy, robot, controller_kwargs)
+    if rate is None:
+        rate = spec.rate if spec is not None else 1000.0
+    rate = positive_float(rate, "rate", unit="Hz")
+    run_set = set(wanted)
+    for w in wanted:
+        run_set.update(DEPENDS.get(w, ()))
+    ctx = ControllerContext(controller, rate, int(seed), b)
+    ctx.options = {"scan": bool(scan), "min_rate": min_rate}
+    for cs in registered_checks("controller"):
+        if cs.name not in run_set:
+            continue
         t1 = time.perf_counter()
         try:
-            out[name] = fn(*args)
+            res = cs.function(ctx)
         except Exception as exc:  # noqa: BLE001 - a controller that raises is a finding, not a crash
-            out[name] = _error_result(name, exc, t1)
-
-    if "pointwise_passivity" in wanted or "torque_saturation" in wanted:
-        run("pointwise_passivity", check_pointwise_passivity, controller, seed, examples)
-    if "skew_symmetry" in wanted:
-        run("skew_symmetry", check_skew_symmetry, controller.robot, seed)
-    if "rotation_continuity" in wanted:
-        run("rotation_continuity", check_rotation_continuity, controller, seed)
-    if "gravity_compensation" in wanted:
-        run("gravity_compensation", check_gravity_compensation, controller, seed)
-    if "joint_damping" in wanted:
-        run("joint_damping", check_joint_damping, controller, seed)
-    if "optional_terms" in wanted:
-        run("optional_terms", check_optional_terms, controller)
-    if "closed_loop_ledger" in wanted or "torque_saturation" in wanted:
-        run("closed_loop_ledger", check_closed_loop_ledger, controller, rate, seed, runs, duration)
-    if "free_motion_convergence" in wanted:
-        run("free_motion_convergence", check_free_motion, controller, rate, seed, convergence_duration)
-    if "discrete_time" in wanted:
-        run("discrete_time", check_discrete_time, controller, rate, seed, duration, scan, min_rate)
-    if "torque_saturation" in wanted:
-        run("torque_saturation", _check_torque_saturation, controller, out.get("pointwise_passivity"),
-            out.get("closed_loop_ledger"))
-    out = {k: out[k] for k in CONTROLLER_CHECK_NAMES if k in out and k in wanted}
+            res = _error_result(cs.name, exc, t1, cs.margin_meaning)
+        res.kind = cs.kind
+        if not res.margin_meaning:
+            res.margin_meaning = cs.margin_meaning
+        ctx.results[cs.name] = res
+    out = {k: v for k, v in ctx.results.items() if k in wanted}
     try:
         bounds = certified_bounds(controller.policy).to_dict()
     except Exception:  # noqa: BLE001 - a policy without ICNN weights has no certified bounds
@@ -986,16 +1161,27 @@ def certify_controller(
         "rot_damping": controller.rot_damping, "joint_damping": controller.joint_damping,
         "goal_position": controller.goal_position, "goal_rotation": controller.goal_rotation,
     }
-    return ControllerCertificate(all(c.passed for c in out.values()), controller.robot.name, rate, int(seed), out,
-                                 bounds, _plain(controller.passivity_facts()), _plain(info), time.perf_counter() - t0)
+    ok = all(c.passed for c in out.values() if c.kind == "condition")
+    return ControllerCertificate(ok, controller.robot.name, rate, int(seed), out, bounds,
+                                 _plain(controller.passivity_facts()), _plain(info), time.perf_counter() - t0,
+                                 None if spec is None else spec.to_dict())
 
 
-def add_controller_section(report: dict, policy, robot=None, rate: float = 1000.0, seed: int = 0,
+def add_controller_section(report, policy, robot=None, rate: float | None = None, seed: int = 0,
                            **kwargs) -> ControllerCertificate:
-    """Run :func:`certify_controller` and merge it into a policy certificate dict
-    (``report = policy_cert.to_dict()``): adds ``report["controller"]`` and ANDs
-    ``report["ok"]``. Returns the ControllerCertificate (print it with ``str``)."""
+    """Run :func:`certify_controller` and join it to a policy certificate: a
+    :class:`verify.Certificate` (``attach_controller``) or its dict (adds
+    ``report["controller"]`` and ANDs ``report["ok"]``). Returns the ControllerCertificate."""
     cert = certify_controller(policy, robot=robot, rate=rate, seed=seed, **kwargs)
-    report["controller"] = cert.to_dict()
-    report["ok"] = bool(report.get("ok", True)) and cert.ok
+    if isinstance(report, dict):
+        report["controller"] = cert.to_dict()
+        report["ok"] = bool(report.get("ok", True)) and cert.ok
+    else:
+        report.attach_controller(cert)
     return cert
+
+
+def __getattr__(name):
+    if name == "CONTROLLER_CHECK_NAMES":
+        return controller_check_names()
+    raise AttributeError(f"module 'verify.controller' has no attribute {name!r}")

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields
 from typing import Any, Callable
 
 import numpy as np
@@ -41,6 +40,8 @@ from hypothesis import HealthCheck, Phase, Verbosity, given, settings
 from hypothesis import strategies as st
 
 from . import strategies as vst
+from .registry import check_seed
+from .results import CheckResult, finite_float, plain
 
 __all__ = [
     "CheckResult",
@@ -63,6 +64,7 @@ CHECK_NAMES = (
     "action_structure",
     "radial_unboundedness",
     "passivity",
+    "gradient_continuity",
 )
 
 EPS = float(np.finfo(np.float64).eps)
@@ -106,99 +108,8 @@ TOLERANCES: dict[str, float] = {
 
 
 # ============================================================================ results
-def _plain(obj: Any) -> Any:
-    """numpy -> plain Python; non-finite floats -> the strings 'inf', '-inf', 'nan'."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else repr(f)
-    return obj
-
-
-def _finite_float(x: Any, default: float) -> float:
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return default
-    if math.isnan(f):
-        return default
-    return float(np.clip(f, -np.finfo(np.float64).max, np.finfo(np.float64).max))
-
-
-@dataclass
-class CheckResult:
-    """Outcome of one behavioural check.
-
-    Attributes:
-        name: check name (see :data:`CHECK_NAMES`, or "activation").
-        passed: True when every sub-criterion held (margin >= 0), the policy evaluated
-            without error and no structural fact of this check failed.
-        margin: the worst normalised margin found (dimensionless, >= 0 means OK, < 0 a
-            violation; see ``margin_meaning``). NaN is reported as -max float.
-        tolerance: the main relative tolerance (dimensionless) already folded into margin.
-        margin_meaning: what the margin measures.
-        counterexample: the worst state found (plain lists/floats), or None.
-        evaluations: number of states at which policy methods were evaluated.
-        seconds: wall-clock time of the check (s).
-        message: one-line human-readable summary (names the reason on failure).
-        details: sub-margins per criterion and other facts (plain JSON types).
-        examples: number of hypothesis examples run.
-    """
-
-    name: str
-    passed: bool
-    margin: float
-    tolerance: float
-    margin_meaning: str
-    counterexample: dict | None
-    evaluations: int
-    seconds: float
-    message: str
-    details: dict = field(default_factory=dict)
-    examples: int = 0
-
-    def __post_init__(self) -> None:
-        self.passed = bool(self.passed)
-        self.margin = _finite_float(self.margin, -np.finfo(np.float64).max)
-        self.tolerance = _finite_float(self.tolerance, 0.0)
-        self.evaluations = int(self.evaluations)
-        self.examples = int(self.examples)
-        self.seconds = float(self.seconds)
-        self.counterexample = None if self.counterexample is None else _plain(self.counterexample)
-        self.details = _plain(self.details)
-
-    def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "CheckResult":
-        names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
-
-    def fail(self, reason: str) -> None:
-        """Mark failed and record ``reason`` (used for structural failures)."""
-        self.passed = False
-        reasons = list(self.details.get("failure_reasons", []))
-        reasons.append(reason)
-        self.details["failure_reasons"] = reasons
-        self.message = "FAILED: " + "; ".join(reasons) if self.message.startswith("OK") else self.message + "; " + reason
-
-    def summary(self) -> str:
-        status = "PASS" if self.passed else "FAIL"
-        crit = self.details.get("worst_criterion") or "-"
-        return (
-            f"{status}  {self.name:<26} margin {self.margin: .3e} [{crit}] (tol {self.tolerance:.1e}), "
-            f"{self.evaluations} evals, {self.examples} examples, {self.seconds:.2f} s"
-        )
+_plain = plain
+_finite_float = finite_float
 
 
 class PolicyEvaluationError(RuntimeError):
@@ -471,8 +382,9 @@ def _norm(a: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a, axis=-1)
 
 
-def _seed(seed: int, salt: int) -> int:
-    return (int(seed) * 7919 + salt) % (2**32)
+def _seed(seed: int, name: str) -> int:
+    """Seed of the search ``name`` derived from the certificate seed (no hand-numbered salts)."""
+    return check_seed(seed, name)
 
 
 # ============================================================================ convexity
@@ -545,7 +457,7 @@ def check_convexity(
         return worst
 
     strat = vst.state_pairs(dim, batch, 1e-6 * length_scale, 1e4 * length_scale, 1e-8 * length_scale)
-    _search(strat, body, examples, _seed(seed, 1), tr)
+    _search(strat, body, examples, _seed(seed, "convexity"), tr)
     return _result("convexity", tr, probe, tol, _CONVEXITY_MEANING, t0, {"has_hessian": probe.has_hessian})
 
 
@@ -585,7 +497,7 @@ def check_minimum_at_goal(
         V0[0] = float(probe.V(zero)[0])
         g0 = probe.G(zero)[0]
         g0n[0] = float(np.linalg.norm(g0))
-        rng = np.random.default_rng(_seed(seed, 2))
+        rng = np.random.default_rng(_seed(seed, "minimum_at_goal:ring"))
         ring = np.concatenate([np.eye(dim), -np.eye(dim), vst._unit_rows(rng, 8, dim, 0.0)]) * ell
         Vr, Gr = probe.V(ring), probe.G(ring)
         E_ref = float(np.max(probe.energy_scale(ring, Vr, Gr)))
@@ -624,7 +536,7 @@ def check_minimum_at_goal(
         return tr.offer("positivity", _positivity(X, V, E), lambda i: {"x": _row(X, i), "V(x)": float(V[i]), "E(x)": float(E[i])})
 
     _guarded(tr, goal)
-    _search(vst.states(dim, batch, 1e-9 * ell, 1e4 * ell), body, examples, _seed(seed, 3), tr)
+    _search(vst.states(dim, batch, 1e-9 * ell, 1e4 * ell), body, examples, _seed(seed, "minimum_at_goal"), tr)
     return _result("minimum_at_goal", tr, probe, tol_v, _MINIMUM_MEANING, t0, {"goal": facts})
 
 
@@ -675,12 +587,12 @@ def check_damping_positive_definite(
         decades = 10.0 ** np.arange(-8.0, math.log10(max_speed) + 1e-9)
         eye = np.eye(dim)
         axis = (decades[:, None, None] * np.concatenate([eye, -eye])[None]).reshape(-1, dim)
-        rng = np.random.default_rng(_seed(seed, 4))
+        rng = np.random.default_rng(_seed(seed, "damping_positive_definite:fixed"))
         rand = decades[:, None] * vst._unit_rows(rng, decades.size, dim, 0.0)
         evaluate(np.concatenate([np.zeros((1, dim)), axis, rand]) * vs)
 
     _guarded(tr, fixed)
-    _search(vst.states(dim, batch, 1e-8 * vs, max_speed * vs, include_zero=True), evaluate, examples, _seed(seed, 5), tr)
+    _search(vst.states(dim, batch, 1e-8 * vs, max_speed * vs, include_zero=True), evaluate, examples, _seed(seed, "damping_positive_definite"), tr)
     return _result("damping_positive_definite", tr, probe, tau, _DAMPING_MEANING, t0, {"max_speed": max_speed * vs})
 
 
@@ -721,7 +633,7 @@ def check_action_structure(
     def body(sample) -> float:
         x, v, fd_seed = sample
         if F_ref[0] is None:
-            F_ref[0] = probe.reference_force(ell, velocity_scale, _seed(seed, 11))
+            F_ref[0] = probe.reference_force(ell, velocity_scale, _seed(seed, "action_structure:reference_force"))
         u = probe.U(x, v)
         g = probe.G(x)
         D = probe.D(v)
@@ -790,7 +702,7 @@ def check_action_structure(
         vst.states(dim, batch, 1e-6 * velocity_scale, 1e4 * velocity_scale, include_zero=True),
         vst.seeds(),
     )
-    _search(strat, body, examples, _seed(seed, 6), tr)
+    _search(strat, body, examples, _seed(seed, "action_structure"), tr)
     return _result("action_structure", tr, probe, tol, _ACTION_MEANING, t0)
 
 
@@ -859,7 +771,7 @@ def check_radial_unboundedness(
         return worst
 
     strat = st.tuples(vst.directions(dim, rays), st.floats(0.0, 1.0))
-    _search(strat, body, examples, _seed(seed, 7), tr)
+    _search(strat, body, examples, _seed(seed, "radial_unboundedness"), tr)
     return _result("radial_unboundedness", tr, probe, tol, _RADIAL_MEANING, t0, {"max_radius": max_radius * ell})
 
 
@@ -964,10 +876,10 @@ def check_passivity(
 
     sys_strat = vst.systems(dim, length_scale=ell)
     pw = st.tuples(sys_strat, vst.states(dim, batch, 1e-4 * ell, 1e3 * ell), vst.states(dim, batch, 1e-4 * vs, 1e3 * vs))
-    _search(pw, pointwise, examples, _seed(seed, 8), tr)
+    _search(pw, pointwise, examples, _seed(seed, "passivity:pointwise"), tr)
     lg = st.tuples(sys_strat, vst.states(dim, trajectories, 1e-2 * ell, 3.0 * ell, explicit=1),
                    vst.states(dim, trajectories, 1e-2 * vs, 3.0 * vs, explicit=1))
-    _search(lg, ledger, ledger_examples, _seed(seed, 9), tr)
+    _search(lg, ledger, ledger_examples, _seed(seed, "passivity:ledger"), tr)
     details = {"ledger": ledger_info, "coriolis_skew_defect": skew[0]}
     return _result("passivity", tr, probe, tol, _PASSIVITY_MEANING, t0, details)
 
@@ -1134,7 +1046,7 @@ def check_activation(activation: Any, *, seed: int = 0, examples: int = 20, batc
         evaluate(np.concatenate([grid, -grid[1:]]))
 
     _guarded(tr, zero)
-    _search(vst.states(1, batch, 1e-10, 1e4, include_zero=True).map(lambda a: a[:, 0]), evaluate, examples, _seed(seed, 10), tr)
+    _search(vst.states(1, batch, 1e-10, 1e4, include_zero=True).map(lambda a: a[:, 0]), evaluate, examples, _seed(seed, "activation"), tr)
 
     declared = {"convex": act.convex, "nondecreasing": act.nondecreasing, "value_at_zero": act.value_at_zero,
                 "slope_at_zero": act.slope_at_zero, "slope_bound": act.slope_bound, "curvature_bound": act.curvature_bound}

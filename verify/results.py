@@ -1,0 +1,145 @@
+"""The one result type of every verify check (policy and controller) and the one JSON helper.
+
+A check result says whether a condition held (``passed``), how far from failing the worst
+case was (``margin``, >= 0 passes, dimensionless unless ``margin_meaning`` names a unit),
+and how that is known (``evidence``):
+
+* ``"proof"``: the condition follows from the object's structure (named in the
+  certificate's structural facts); the search still ran as a check of the implementation
+  against the structure and found nothing.
+* ``"search"``: no counterexample in ``evaluations`` evaluations over the stated domain.
+
+``kind`` is ``"condition"`` (decides pass/fail) or ``"diagnostic"`` (measured and
+reported; its ``passed`` records a criterion every correct object meets).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CheckResult", "EVIDENCE", "KINDS", "plain", "finite_float"]
+
+EVIDENCE = ("proof", "search")
+KINDS = ("condition", "diagnostic")
+_BIG = float(np.finfo(np.float64).max)
+
+
+def plain(obj: Any) -> Any:
+    """numpy -> plain Python; non-finite floats -> the strings 'inf', '-inf', 'nan'
+    (strict JSON). Idempotent: plain(plain(x)) == plain(x)."""
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else repr(f)
+    return obj
+
+
+def finite_float(x: Any, default: float = -_BIG) -> float:
+    """float(x) clipped to the finite range; NaN or not a number -> ``default``."""
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return default
+    if math.isnan(f):
+        return default
+    return float(np.clip(f, -_BIG, _BIG))
+
+
+@dataclass
+class CheckResult:
+    """Outcome of one check.
+
+    Attributes:
+        name: check name.
+        passed: True when the condition held (margin >= 0, no evaluation error, no
+            structural fact of this check failed).
+        margin: worst normalised margin found (>= 0 passes; never NaN: NaN is -max float).
+        tolerance: the main tolerance already folded into ``margin``.
+        margin_meaning: what the margin measures (and its unit).
+        counterexample: the worst state found (plain JSON types) or None.
+        evaluations: number of evaluations (states, samples or simulated runs).
+        seconds: wall-clock time of the check (s).
+        message: one line; starts with "OK" or "FAILED".
+        details: sub-margins and facts (plain JSON types).
+        examples: hypothesis examples run (0 for non-hypothesis checks).
+        evidence: "proof" or "search" (see the module docstring).
+        kind: "condition" or "diagnostic".
+    """
+
+    name: str
+    passed: bool
+    margin: float
+    tolerance: float = 0.0
+    margin_meaning: str = ""
+    counterexample: dict | None = None
+    evaluations: int = 0
+    seconds: float = 0.0
+    message: str = ""
+    details: dict = field(default_factory=dict)
+    examples: int = 0
+    evidence: str = "search"
+    kind: str = "condition"
+
+    def __post_init__(self) -> None:
+        self.passed = bool(self.passed)
+        self.margin = finite_float(self.margin)
+        self.tolerance = finite_float(self.tolerance, 0.0)
+        self.evaluations = int(self.evaluations)
+        self.examples = int(self.examples)
+        self.seconds = float(self.seconds)
+        self.counterexample = None if self.counterexample is None else plain(self.counterexample)
+        self.details = plain(self.details)
+        if self.evidence not in EVIDENCE:
+            raise ValueError(f"evidence: expected one of {EVIDENCE}, got {self.evidence!r}")
+        if self.kind not in KINDS:
+            raise ValueError(f"kind: expected one of {KINDS}, got {self.kind!r}")
+
+    @property
+    def proved(self) -> bool:
+        return self.passed and self.evidence == "proof"
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "CheckResult":
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+    def fail(self, reason: str) -> None:
+        """Mark failed and record ``reason`` (used for structural failures)."""
+        self.passed = False
+        reasons = list(self.details.get("failure_reasons", []))
+        reasons.append(reason)
+        self.details["failure_reasons"] = reasons
+        self.evidence = "search" if self.evidence == "proof" else self.evidence
+        self.message = "FAILED: " + "; ".join(reasons) if self.message.startswith("OK") else self.message + "; " + reason
+
+    def slack_text(self) -> str:
+        """The margin as slack beyond the tolerance: how far the worst case is from failing."""
+        if not self.passed:
+            return f"violated by {max(-self.margin, 0.0):.2e}"
+        if self.tolerance > 0 and self.margin <= self.tolerance * (1 + 1e-6):
+            return f"worst violation {max(self.tolerance - self.margin, 0.0):.1e} of {self.tolerance:.0e} allowed"
+        return f"slack {self.margin:.2e}"
+
+    def summary(self) -> str:
+        status = ("PASS" if self.passed else "FAIL") if self.kind == "condition" else ("diag" if self.passed else "DIAG")
+        how = self.evidence if self.kind == "condition" else "diagnostic"
+        crit = self.details.get("worst_criterion") if isinstance(self.details, dict) else None
+        crit = f" [{crit}]" if crit else ""
+        return (f"{status}  {self.name:<26} {how:<7} {self.slack_text()}{crit}, "
+                f"{self.evaluations} evals, {self.seconds:.2f} s")
