@@ -324,7 +324,7 @@ def relu_activation() -> es.Activation:
     return es.Activation(
         name="relu", params={}, g=g, dg=dg, d2g=d2g, torch_g=torch_g,
         convex=True, nondecreasing=True, value_at_zero=0.0, slope_at_zero=0.0,
-        slope_bound=1.0, curvature_bound=None, kernel_code=KERNEL_NONE,
+        slope_bound=1.0, curvature_bound=None, kernel_code=KERNEL_NONE, c1=False,
     )
 
 

@@ -1,6 +1,7 @@
 """Activations: values, derivatives against finite differences and torch, and the
 declared facts (convexity, monotonicity, value/slope at zero, bounds)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,6 +12,8 @@ from hypothesis import strategies as st
 
 import es_impedance as es
 from es_impedance.activations import activation_from_config
+
+import broken_policies as bp
 
 ACTS = [es.smooth_relu(0.01), es.smooth_relu(0.5), es.softplus()]
 reals = st.floats(-50, 50, allow_nan=False)
@@ -80,3 +83,31 @@ def test_config_round_trip_and_unknown_name():
         assert back.name == act.name and back.params == act.params
     with pytest.raises(ValueError, match="unknown name 'square'"):
         activation_from_config({"name": "square"})
+
+
+# ----------------------------------------------------------------------------- facts owned by the activation
+def test_activations_own_their_facts_and_an_unknown_kernel_id_raises():
+    for act in (es.smooth_relu(0.05), es.softplus()):
+        assert act.c1 is True and act.builtin and act.dcp is not None
+    relu = bp.relu_activation()
+    assert relu.c1 is False and not relu.builtin and relu.dcp is None
+    with pytest.raises(es.InvalidInputError, match="kernel_code"):
+        dataclasses.replace(es.softplus(), kernel_code=7)  # was silently run as softplus
+    with pytest.raises(es.InvalidInputError, match="kernel_code"):
+        dataclasses.replace(es.softplus(), kernel_code=True)
+    # a modified declaration is no longer the built-in (its facts are only checked behaviourally)
+    assert not dataclasses.replace(es.softplus(), curvature_bound=0.5).builtin
+
+
+def test_locate_minimum_uses_the_activations_own_dcp_form():
+    import cvxpy as cp
+
+    from es_impedance.minimum import psi_expression
+
+    pi = es.ESPolicy(2, (6,), (4,), icnn_bias=True, seed=2)
+    net = pi.potential_net
+    x = np.array([0.3, -0.2])
+    expr = psi_expression(cp.Constant(x), net.weights(), net.activation)
+    assert expr.value == pytest.approx(float(net.evaluate(net.params, x, order=0)[0]), rel=1e-9)
+    with pytest.raises(es.InvalidInputError, match="Activation.dcp is None"):
+        psi_expression(cp.Constant(x), net.weights(), bp.relu_activation())

@@ -94,7 +94,10 @@ def test_default_paper_sized_policy_passes_with_default_budget():
 def test_hand_written_policy_passes_without_structural_facts():
     cert = verify.certify(bp.spring_damper())
     assert cert.ok, cert.format()
-    assert cert.structural is None and "behavioural evidence only" in str(cert)
+    assert cert.structural is None and "search evidence only" in str(cert)
+    # a black box that passes is searched, never proved
+    assert not cert.proved and {c.evidence for c in cert.checks.values()} == {"search"}
+    assert cert.status_line().startswith("PASSED (searched: ") and "|x| <= 1.5 m" in cert.status_line()
 
 
 @settings(max_examples=10, suppress_health_check=[HealthCheck.nested_given, HealthCheck.too_slow])
@@ -158,7 +161,35 @@ def test_certify_validates_its_arguments():
     assert list(cert.checks) == ["convexity"] and cert.ok
 
 
-def test_object_without_the_protocol_fails_every_check():
-    cert = verify.certify(object(), budget="quick")
+def test_object_without_the_protocol_is_a_type_error_naming_the_missing_attributes():
+    with pytest.raises(TypeError, match="missing attributes: dim, potential, potential_grad, damping, action"):
+        verify.certify(object(), budget="quick")
+
+    class Half:
+        dim = 2
+
+        def potential(self, x):
+            return x[..., 0]
+
+    with pytest.raises(TypeError, match="missing attributes: potential_grad, damping, action"):
+        verify.certify(Half(), budget="quick")
+
+
+def test_policy_with_the_protocol_that_raises_fails_every_check():
+    class Broken:
+        dim = "two"
+        potential = potential_grad = damping = action = staticmethod(lambda *a: None)
+
+    cert = verify.certify(Broken(), budget="quick")
     assert not cert.ok and set(cert.failed) == set(verify.CHECK_NAMES)
     assert "policy.dim" in cert.checks["convexity"].message
+
+
+def test_certify_loads_a_policy_file_given_its_path(tmp_path):
+    path = tmp_path / "p.safetensors"
+    es.save_policy(es.ESPolicy(2, (6,), (4,), seed=0), path)
+    cert = verify.certify(str(path), budget="quick")
+    assert cert.ok and cert.proved and cert.policy["type"] == "ESPolicy"
+    assert cert.policy_sha256 == verify.file_sha256(path) and len(cert.policy_sha256) == 64
+    with pytest.raises(es.PolicyFileError):
+        verify.certify(tmp_path / "missing.safetensors")

@@ -57,11 +57,12 @@ def test_cli_passes_a_good_policy_and_writes_json(good_file, tmp_path):
     out = tmp_path / "cert.json"
     proc = run_cli(str(good_file), "--json", str(out), "--budget", "quick")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "PASSED" in proc.stdout
+    assert "result: PROVED" in proc.stdout  # a stock ESPolicy: every condition follows from its structure
     for name in verify.CHECK_NAMES:
         assert name in proc.stdout
     cert = verify.Certificate.from_json(out.read_text())
-    assert cert.ok and set(cert.checks) == set(verify.CHECK_NAMES)
+    assert cert.ok and cert.proved and set(cert.checks) == set(verify.CHECK_NAMES)
+    assert cert.policy_sha256 == verify.file_sha256(good_file)
 
 
 @needs_io
@@ -101,7 +102,10 @@ def test_cli_exits_2_for_a_truncated_file(good_file, tmp_path, capsys):
 def test_cli_exits_2_when_the_json_cannot_be_written(good_file, tmp_path, capsys):
     target = tmp_path / "missing_dir" / "sub" / "cert.json"
     assert main([str(good_file), "--json", str(target), "--budget", "quick"]) == 2
-    assert "cannot write" in capsys.readouterr().err
+    captured = capsys.readouterr()
+    # validated before any check runs: nothing was certified, one line on stderr
+    assert "--json" in captured.err and "does not exist" in captured.err and captured.err.count("\n") == 1
+    assert "Certificate" not in captured.out
 
 
 @pytest.mark.parametrize("argv", [[], ["a.safetensors", "--budget", "huge"], ["a.safetensors", "--seed", "x"]])

@@ -4,6 +4,7 @@ in one certificate and one exit status."""
 import json
 
 import es_impedance as es
+import verify
 from verify.__main__ import main
 
 
@@ -20,15 +21,26 @@ def test_robot_section_passes_and_joins_the_json(tmp_path, capsys):
     assert "Controller certificate" in capsys.readouterr().out
 
 
-def test_controller_failure_fails_the_run(tmp_path, capsys):
-    """The untrained default policy (S = 0.1 N/m) passes the policy checks but cannot hold
-    the arm near its goal: free-motion convergence fails, so the exit status is 1."""
+def test_a_fresh_soft_policy_certifies_on_the_arm_and_the_json_round_trips(tmp_path, capsys):
+    """The untrained default policy (S = 0.1 N/m) is provably stable: free-motion convergence
+    is a diagnostic (the tool is still far from the goal after 3 s, and that is reported),
+    so the run exits 0 and the one JSON reads back into the same Certificate."""
     ckpt, out = tmp_path / "soft.safetensors", tmp_path / "c.json"
     es.save_policy(es.ESPolicy(3, (8, 8), (4,)), ckpt)
-    assert main([str(ckpt), "--robot", "yumi_left", "--json", str(out)]) == 1
-    report = json.loads(out.read_text())
-    assert report["ok"] is False
-    assert report["controller"]["checks"]["free_motion_convergence"]["passed"] is False
+    assert main([str(ckpt), "--robot", "yumi_left", "--budget", "quick", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "diagnostics" in text and "predicted slowest time constant" in text
+    data = json.loads(out.read_text())
+    fm = data["controller"]["checks"]["free_motion_convergence"]
+    assert data["ok"] is True and fm["kind"] == "diagnostic" and fm["passed"] is True
+    assert fm["details"]["final_position_error_m"] > 0.01  # soft: not converged, and not a failure
+    assert fm["details"]["predicted"]["time_constant_s"] > 3.0
+    cert = verify.Certificate.from_dict(data)
+    assert cert.to_dict() == data and cert.ok and cert.controller.robot == "yumi_left"
+    assert cert.policy_proved and not cert.proved  # closed-loop checks are simulations
+    assert data["controller"]["spec"]["robot"] == "yumi_left"
+    assert data["domain"]["source"].startswith("reach of yumi_left")
+    assert main([str(ckpt), "--robot", "yumi_left", "--budget", "quick", "--require-proof"]) == 1
 
 
 def test_wrong_dimension_and_unknown_robot_are_bad_input(tmp_path, capsys):
@@ -40,3 +52,26 @@ def test_wrong_dimension_and_unknown_robot_are_bad_input(tmp_path, capsys):
     es.save_policy(_stiff_policy(), ckpt3)
     assert main([str(ckpt3), "--robot", "ur5"]) == 2
     assert "known robots" in capsys.readouterr().err
+
+
+def test_arguments_are_checked_before_any_check_runs(tmp_path, capsys):
+    ckpt = tmp_path / "p.safetensors"
+    es.save_policy(_stiff_policy(), ckpt)
+    for argv, needle in (
+        (["--robot", "yumi_rigth"], "unknown robot 'yumi_rigth'"),
+        (["--robot", "yumi_right", "--rate", "0"], "--rate"),
+        (["--velocity-scale", "1e308"], "--velocity-scale"),
+        (["--workspace", "-1"], "--workspace"),
+        (["--rate", "250"], "only used with --robot"),
+        (["--json", str(tmp_path / "no" / "c.json")], "does not exist"),
+        (["--spec", str(tmp_path / "nope.json")], "--spec"),
+    ):
+        code = None
+        try:
+            code = main([str(ckpt), *argv])
+        except SystemExit as exc:
+            code = exc.code
+        err = capsys.readouterr()
+        assert code == 2, argv
+        assert needle in err.err and err.err.count("\n") == 1, (argv, err.err)
+        assert "Certificate" not in err.out  # nothing was certified

@@ -51,7 +51,7 @@ def _seed(text: str) -> int:
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
-        print(f"error: {message}", file=sys.stderr)
+        print(f"error: {message} (usage: {self.prog} CHECKPOINT [options]; see --help)", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
 
 

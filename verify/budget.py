@@ -23,7 +23,7 @@ DEFAULT_MAX_SPEED = 1.0e4
 _COUNTS_FIXED = ("batch", "trajectories", "steps", "refine_steps", "bisections", "duration", "convergence_duration")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Budget:
     """Evaluations per check (each hypothesis example evaluates a batch of states).
 

@@ -4,10 +4,12 @@ YuMi arm over EGM (admittance mode), or against the loopback robot.
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --robot-ip 192.168.125.1
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 --loopback
 
-It certifies the policy first (``python -m verify CHECKPOINT --robot yumi_ARM --rate R``:
-the policy's checks and the Cartesian controller's on our arm model, at the virtual
-model's integration rate) and refuses to start when the certificate fails, unless
-``--force``. Exit codes: 0 clean stop (duration or Ctrl-C),
+It builds its controller from a :class:`es_impedance.ControllerSpec` (arm, goal, rate) and
+certifies exactly that spec first (``python -m verify CHECKPOINT --spec SPEC.json``: the
+policy's checks and the Cartesian controller's on our arm model, at the virtual model's
+integration rate); ``--certificate CERT.json`` reuses an existing certificate only when it
+passed and records this policy file's SHA-256 and this spec. It refuses to start when the
+certificate fails, unless ``--force``, and warns when the pass is only searched. Exit codes: 0 clean stop (duration or Ctrl-C),
 2 bad input, 3 certificate failed, 4 start refused, 5 safety stop.
 """
 
@@ -51,6 +53,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
                     help="run time (s; default: until Ctrl-C, or 8 s with --loopback)")
     ap.add_argument("--force", action="store_true", help="start even when the policy's certificate fails")
     ap.add_argument("--certify-budget", choices=("quick", "default", "thorough"), default="default")
+    ap.add_argument("--certificate", default=None, metavar="CERT.json",
+                    help="reuse this certificate when it passed for this policy file (SHA-256) and this controller "
+                         "spec; otherwise certify the spec that will run (and write CERT.json if it does not exist)")
     ap.add_argument("--layout", choices=("yumi", "yumi_joints7"), default="yumi",
                     help="joint layout on the wire (default: j7 as externalJoints[0])")
     ap.add_argument("--start-tolerance-deg", type=float, default=2.0,
@@ -77,23 +82,97 @@ def build_parser() -> argparse.ArgumentParser:
     return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
 
 
-def _certify(checkpoint: str, arm: str, budget: str, rate: float, force: bool) -> bool:
-    """The certificate gate: ``python -m verify CHECKPOINT --budget B --robot yumi_ARM
-    --rate R`` (the policy's checks and the controller's on our arm model at the virtual
-    model's integration rate), run as its own process, so that es_impedance never imports
-    the verification layer (see DESIGN: data flows one way). Its exit status decides:
-    0 passed, anything else refuses unless ``force``."""
-    cmd = [sys.executable, "-m", "verify", str(checkpoint), "--budget", budget, "--robot", f"yumi_{arm}",
-           "--rate", f"{rate:g}"]
-    t0 = time.perf_counter()
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-        code, report = done.returncode, (done.stdout + done.stderr).strip()
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        code, report = 2, f"could not run the verifier: {exc}"
-    took = time.perf_counter() - t0
-    if code == 0:
-        print(f"certificate: ok ({budget} budget, policy and controller at {rate:g} Hz, {took:.1f} s)")
+def file_sha256(path) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def certificate_matches(data, policy_sha256: str, spec) -> str | None:
+    """None when certificate ``data`` (Certificate.to_dict() JSON) passed for the policy file
+    with this SHA-256 and this ControllerSpec; else the reason it does not apply."""
+    if not isinstance(data, dict) or "ok" not in data:
+        return "not a certificate (no 'ok')"
+    if data.get("policy_sha256") != policy_sha256:
+        return (f"it certifies another policy file (sha256 {str(data.get('policy_sha256'))[:16]}..., this one "
+                f"{policy_sha256[:16]}...)")
+    ctrl = data.get("controller")
+    if not isinstance(ctrl, dict) or ctrl.get("spec") is None:
+        return "it has no controller section for a spec"
+    if ctrl["spec"] != spec.to_dict():
+        diff = sorted(k for k in set(ctrl["spec"]) | set(spec.to_dict()) if ctrl["spec"].get(k) != spec.to_dict().get(k))
+        return f"it certifies another controller spec (differs in {', '.join(diff)})"
+    if data.get("ok") is not True:
+        return "it FAILED"
+    return None
+
+
+def _warn_if_searched(data) -> None:
+    if data.get("proved"):
+        return
+    checks = data.get("checks", {})
+    searched = [k for k, c in checks.items() if c.get("kind", "condition") == "condition" and c.get("evidence") != "proof"]
+    if searched:
+        print(f"warning: the certificate PASSED only by search for the policy conditions {', '.join(searched)} "
+              f"(no counterexample found, not proved from the policy's structure)", file=sys.stderr)
+    else:
+        print("warning: the certificate PASSED but is not PROVED: the policy's conditions are proved; the "
+              "controller's closed-loop checks (ledgers, sample rate) are simulation evidence", file=sys.stderr)
+
+
+def _certify(checkpoint: str, spec, budget: str, force: bool, certificate: str | None = None) -> bool:
+    """The certificate gate for the controller that will run (``spec``).
+
+    With ``certificate``: accepted when it passed for this policy file's SHA-256 and this
+    spec (:func:`certificate_matches`). Otherwise ``python -m verify CHECKPOINT --spec
+    SPEC.json --json OUT`` certifies the spec, run as its own process so that es_impedance
+    never imports the verification layer (DESIGN: data flows one way). A pass is required
+    (unless ``force``); a pass that is only searched prints a warning."""
+    import os
+    import tempfile
+
+    sha = file_sha256(checkpoint)
+    if certificate is not None and os.path.exists(certificate):
+        try:
+            with open(certificate, encoding="utf-8") as fh:
+                data = json.load(fh)
+            why = certificate_matches(data, sha, spec)
+        except (OSError, ValueError) as exc:
+            why = f"unreadable ({exc})"
+        if why is None:
+            print(f"certificate: {certificate} passed for this policy (sha256 {sha[:16]}...) and this controller spec")
+            _warn_if_searched(data)
+            return True
+        print(f"certificate {certificate} not used: {why}; certifying the controller that will run", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="es_cert_") as tmp:
+        spec_path = os.path.join(tmp, "spec.json")
+        out = certificate if certificate is not None and not os.path.exists(certificate) else os.path.join(tmp, "c.json")
+        with open(spec_path, "w", encoding="utf-8") as fh:
+            fh.write(spec.to_json())
+        cmd = [sys.executable, "-m", "verify", str(checkpoint), "--budget", budget, "--spec", spec_path, "--json", out]
+        t0 = time.perf_counter()
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+            code, report = done.returncode, (done.stdout + done.stderr).strip()
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            code, report = 2, f"could not run the verifier: {exc}"
+        took = time.perf_counter() - t0
+        data = {}
+        if code in (0, 1):
+            try:
+                with open(out, encoding="utf-8") as fh:
+                    data = json.load(fh)
+            except (OSError, ValueError):
+                data = {}
+    if code == 0 and certificate_matches(data, sha, spec) is None:
+        print(f"certificate: ok ({budget} budget, policy and the controller that will run at {spec.rate:g} Hz, "
+              f"{took:.1f} s)" + (f"; written to {certificate}" if out == certificate else ""))
+        _warn_if_searched(data)
         return True
     print(report, file=sys.stderr)
     print(f"certificate: FAILED (python -m verify exit status {code}, {budget} budget, {took:.1f} s)", file=sys.stderr)
@@ -161,7 +240,6 @@ def run(args) -> int:
     import numpy as np
 
     import es_impedance as es
-    from es_impedance.cartesian import CartesianESController
 
     from .admittance import VirtualModelConfig
     from .control import ImpedanceLoop, try_realtime
@@ -189,14 +267,19 @@ def run(args) -> int:
         start_tolerance=np.radians(args.start_tolerance_deg),
     )
     safety.resolved(robot)  # bad safety arguments fail here, before certifying, any process or socket
-    if not _certify(args.policy, args.arm, args.certify_budget, rate, args.force):
-        print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
-        return 3
     p_home, R_home = robot.forward_kinematics(robot.q_home)
     goal = np.asarray(args.goal, dtype=np.float64) if args.goal else p_home + np.asarray(args.goal_offset)
-    # the law exactly as `python -m verify --robot` certifies it (joint limits are the
+    # the controller is built from the spec that is certified (joint limits are the
     # virtual model's inelastic stop, see SafetyConfig.joint_margin)
-    controller = CartesianESController(robot, policy, goal=(goal, R_home))
+    spec = es.ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate)
+    try:
+        controller = spec.build(policy, robot=robot)
+    except es.ESImpedanceError as exc:
+        print(f"error: the controller cannot be built: {exc}", file=sys.stderr)
+        return 2
+    if not _certify(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):
+        print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
+        return 3
     port = DEFAULT_PORTS[args.arm] if args.robot_port is None else args.robot_port
     if args.loopback:
         host = "127.0.0.1"
