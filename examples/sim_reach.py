@@ -30,7 +30,6 @@ import numpy as np  # noqa: E402
 
 import es_impedance as es  # noqa: E402
 import verify  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
 from es_impedance.envs.passive import Payload, Wall  # noqa: E402
 from es_impedance.robots import load_robot  # noqa: E402
 from es_impedance.simulation import simulate  # noqa: E402
@@ -56,7 +55,9 @@ def main(argv=None) -> int:
     policy = es.load_policy(args.policy) if args.policy else default_policy()
     p0, R0 = arm.forward_kinematics(arm.q_home)
     goal = p0 + np.array([0.0, 0.12, -0.08])
-    ctrl = CartesianESController(arm, policy, goal=(goal, R0))
+    # what runs is what is certified: one ControllerSpec builds the controller and is certified
+    spec = es.ControllerSpec(robot=arm.spec or arm.name, goal_position=goal, goal_rotation=R0, rate=args.rate)
+    ctrl = spec.build(policy, robot=arm)
     # a compliant wall 4 cm below the start, cutting through the straight path to the goal
     wall = Wall(point=p0 + np.array([0.0, 0.0, -0.04]), normal=np.array([0.0, 0.0, 1.0]), stiffness=2000.0, damping=20.0)
     payload = Payload(0.3)
@@ -103,7 +104,7 @@ def main(argv=None) -> int:
 
     cert = verify.certify(policy, seed=0)
     print(cert)
-    ccert = certify_controller(ctrl, rate=args.rate, seed=0)
+    ccert = certify_controller(policy, spec=spec, seed=0)
     print(ccert)
     return 0 if (cert.ok and ccert.ok and traj.ledger_holds) else 1
 

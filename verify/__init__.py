@@ -1,25 +1,29 @@
 """verify: check, rather than assume, the properties that the energy-shaping stability
-proof rests on.
+proof rests on, and say how each is known.
 
     import verify
     cert = verify.certify(policy, seed=0)   # any object with dim, potential,
-                                            # potential_grad, damping, action
-    cert.ok; cert.checks["passivity"].passed; cert.to_json()
+                                            # potential_grad, damping, action, or a path
+    cert.ok; cert.proved; cert.checks["passivity"].passed; cert.checks["passivity"].evidence
+    cert.to_json(); verify.Certificate.from_dict(cert.to_dict())   # exact round trip
+    verify.certify(policy, workspace=1.5, max_speed=1e4)           # the stated domain (m, m/s)
 
 Check names: "convexity", "minimum_at_goal", "damping_positive_definite",
-"action_structure", "radial_unboundedness", "passivity". Each check is also available on
-its own (``verify.check_convexity(policy)`` etc.) and returns a :class:`CheckResult`;
-``verify.check_activation(activation)`` checks an Activation's declared facts.
-``verify.strategies`` holds the hypothesis strategies (policies, states, inertias,
-passive contacts); ``verify.systems`` the random Lagrangian systems.
+"action_structure", "radial_unboundedness", "passivity", "gradient_continuity". Each
+result (:class:`CheckResult`, the one result type) carries ``evidence`` "proof" (follows
+from the policy's structure) or "search" (no counterexample in N evaluations over the
+domain), and ``kind`` "condition" or "diagnostic". Checks live in a registry
+(:func:`register`; a module ``verify/checks_<topic>.py`` is loaded automatically); seeds
+derive from the certificate seed and each check's name; :class:`Budget` has named fields.
 
-Controllers: ``verify.certify_controller(policy_or_controller, robot="yumi_right", rate=1000)``
-(pointwise passivity on the Pinocchio model, MuJoCo closed-loop energy ledgers with random
-passive environments, the sample rate at which the ledger breaks, broken-term detection)
-and ``verify.certified_bounds(policy)`` (stiffness, force and damping bounds from the
-weights alone). Both load lazily (they import MuJoCo and Pinocchio).
+Controllers: ``verify.certify_controller(policy, spec=es.ControllerSpec(...))`` or
+``(policy_or_controller, robot="yumi_right", rate=1000)`` (pointwise passivity on the
+Pinocchio model, MuJoCo closed-loop energy ledgers with random passive environments, the
+sample rate at which the ledger breaks, broken-term detection; free-motion convergence as
+a diagnostic) and ``verify.certified_bounds(policy)``. Both load lazily (MuJoCo, Pinocchio).
 
-Command line: ``python -m verify CHECKPOINT [--json OUT] [--robot yumi_right [--rate 1000]]``.
+Command line: ``python -m verify CHECKPOINT [--json OUT] [--robot ARM [--rate HZ] | --spec
+SPEC.json] [--workspace M] [--max-speed M_PER_S] [--require-proof]``.
 """
 
 from . import strategies, systems

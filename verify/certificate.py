@@ -1,12 +1,18 @@
-"""certify(policy) -> Certificate: run every behavioural check (and, for an ESPolicy, the
-structural facts) and collect margins, counterexamples and a JSON form.
+"""certify(policy) -> Certificate: run every registered policy check (hypothesis searches
+and the domain falsifier) and, for an ESPolicy, the structural facts; collect margins,
+counterexamples, evidence and one JSON form (with an optional controller section).
 
 Check names (the API contract): "convexity", "minimum_at_goal",
-"damping_positive_definite", "action_structure", "radial_unboundedness", "passivity".
+"damping_positive_definite", "action_structure", "radial_unboundedness", "passivity",
+"gradient_continuity".
 
-Structural facts of an :class:`es_impedance.ESPolicy` (read from its construction, not
-from behaviour) and the check that fails when a fact fails:
+Structural facts of an :class:`es_impedance.ESPolicy` (read from its construction) and the
+check each belongs to. A *required* fact that fails fails its check; a non-required one
+(stock_structure, activation_builtin, an undeclared C^1) only withholds the proof:
 
+    stock_structure                  library's own ESPolicy/ICNN/damping   action_structure (proof only)
+    activation_builtin               a built-in activation                 convexity (proof only)
+    activation_c1                    activation declared C^1               gradient_continuity
     z_weights_nonnegative            effective z-weights >= 0              convexity
     activation_declared_icnn         activation declared convex, nondecr.  convexity
     activation_behaviour             declarations hold behaviourally       convexity
@@ -16,8 +22,9 @@ from behaviour) and the check that fails when a fact fails:
     damping_eps_positive             eps > 0                               damping_positive_definite
     damping_d_min_positive           d_min > 0                             damping_positive_definite
 
-A structural failure fails its check (the reason is named in the check's message and
-``details["failure_reasons"]``) in addition to whatever the behavioural search found.
+Evidence: a check is "proof" when it passed, the policy is stock and every fact of
+:data:`PROOF_NEEDS` for it holds; otherwise "search" (no counterexample in the stated
+domain). ``Certificate.proved`` requires every condition proved.
 """
 
 from __future__ import annotations
