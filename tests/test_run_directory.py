@@ -270,3 +270,25 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     assert saved >= 2 and stdout == ""
     res = train(out, "block2d", iterations=saved + 1)  # the same run resumes
     assert res.resumed_from == saved and [r["iteration"] for r in read_log(out)] == list(range(saved + 1))
+
+
+def test_a_second_process_training_in_the_same_directory_is_refused(tmp_path):
+    run = tmp_path / "run"
+    train(run, "block2d", seed=3, iterations=2, stop_after=1, task_kwargs=FAST)
+    holder = subprocess.Popen(  # another process holding the directory's lock, as a running train does
+        [sys.executable, "-c", "import fcntl, sys, time\nf = open(sys.argv[1], 'a+')\n"
+         "fcntl.flock(f.fileno(), fcntl.LOCK_EX)\nprint('locked', flush=True)\ntime.sleep(60)\n",
+         str(run / train_module.LOCK_FILE)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        before = {p.name: p.read_bytes() for p in run.iterdir()}
+        with pytest.raises(InvalidInputError, match="another process is training"):
+            train(run, "block2d", seed=3, iterations=2, task_kwargs=FAST)
+        assert {p.name: p.read_bytes() for p in run.iterdir()} == before  # nothing touched
+    finally:
+        holder.kill()
+        holder.wait()
+    res = train(run, "block2d", seed=3, iterations=2, task_kwargs=FAST)  # the lock died with its process
+    assert res.resumed_from == 1
+    again = train(run, "block2d", seed=3, iterations=3, task_kwargs=FAST)  # sequential calls in one process
+    assert again.resumed_from == 2

@@ -38,7 +38,9 @@ A run never loses or blocks its directory:
   previous or the new state; rows logged after the last saved state are dropped on resume,
   a truncated last line of log.jsonl (a write cut short) is dropped with a warning naming
   the file, and temporary files of an interrupted write are removed;
-* runs of the earlier two-file layout (state.json + state.safetensors) still resume.
+* runs of the earlier two-file layout (state.json + state.safetensors) still resume;
+* one process at a time trains in a directory (an OS lock on ``.run.lock``, released when the
+  process ends, even by a crash): a second one is refused with a message.
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ STATE_METADATA_KEY = "es_impedance.train.state"
 #: Files of a run directory (the temporary files of their atomic writes are ".NAME.*.tmp").
 RUN_FILES = ("run.json", "log.csv", "log.jsonl", "state.safetensors", "state.json", "best.safetensors",
              "final.safetensors", "summary.json")
+LOCK_FILE = ".run.lock"  # held (flock) by the process training in the directory
 #: Test hook: called as ``_on_write(point, path)`` at every step of every write into a run
 #: directory (points "begin", "tmp-written", "replaced", "appended"); None in normal use.
 _on_write: Callable[[str, Path], None] | None = None
@@ -272,6 +275,7 @@ def train(
     finally:
         if own_backend:
             backend.close()
+        _unlock_run(out)
     return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
                        resumed_from)
 
@@ -339,7 +343,7 @@ def _preflight(out, config: TrainConfig, backend, num_workers) -> Path:
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"out: {out} exists and is not a directory")
     if out.is_dir():
-        entries = [e.name for e in out.iterdir() if not _is_temporary(e.name)]
+        entries = [e.name for e in out.iterdir() if not _is_temporary(e.name) and e.name != LOCK_FILE]
         if entries and "run.json" not in entries:
             ours = sorted(set(entries) & set(RUN_FILES))
             what = (f"it holds {ours} of a run but no run.json, so its settings are unknown and it cannot be resumed"
@@ -379,14 +383,46 @@ def _write_json(path: Path, obj) -> None:
     _atomic_write(path, (json.dumps(obj, indent=2, allow_nan=False) + "\n").encode())
 
 
+_LOCKS: dict[str, object] = {}  # run directory -> the open lock file this process holds
+
+
+def _lock_run(out: Path) -> None:
+    """Hold an exclusive lock on ``out/.run.lock`` (flock: released by the OS when the process
+    ends, so a crash never leaves a stale lock); a second process training in the same
+    directory is refused instead of interleaving its writes."""
+    import fcntl
+
+    key = str(out.resolve())
+    _unlock_run(out)  # this process's lock of an earlier call (sequential calls are fine)
+    f = open(out / LOCK_FILE, "a+")
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise InvalidInputError(f"out: another process is training in {out} (it holds {LOCK_FILE}); wait for it to "
+                                "finish or stop it, or use another directory") from None
+    _LOCKS[key] = f
+
+
+def _unlock_run(out) -> None:
+    f = _LOCKS.pop(str(Path(out).resolve()), None)
+    if f is not None:
+        f.close()  # closing the file releases the flock
+
+
 def _check_or_write_run(out: Path, config: TrainConfig) -> None:
-    """Refuse what :func:`_preflight` refuses (it may not have run), remove temporary files
-    of interrupted writes, then (re)write run.json."""
-    entries = [e.name for e in out.iterdir()]
-    if any(not _is_temporary(e) for e in entries) and "run.json" not in entries:
-        _preflight(out, config, "local", None)  # raises the explanation
-    if "run.json" in entries:
-        _stored_run_config(out, config)
+    """Refuse what :func:`_preflight` refuses (it may not have run), take the directory's
+    lock, remove temporary files of interrupted writes, then (re)write run.json."""
+    _lock_run(out)
+    entries = [e.name for e in out.iterdir() if e.name != LOCK_FILE]
+    try:
+        if any(not _is_temporary(e) for e in entries) and "run.json" not in entries:
+            _preflight(out, config, "local", None)  # raises the explanation
+        if "run.json" in entries:
+            _stored_run_config(out, config)
+    except BaseException:
+        _unlock_run(out)
+        raise
     for e in entries:
         if _is_temporary(e):
             (out / e).unlink(missing_ok=True)
@@ -474,6 +510,7 @@ def _load_state(out: Path, n: int):
         best["return"] = -math.inf if best["return"] is None else float(best["return"])
         elapsed = float(doc["elapsed_s"])
     except (OSError, ValueError, KeyError, TypeError, SafetensorError) as exc:
+        _unlock_run(out)
         raise InvalidInputError(f"out: cannot resume from {out}: the saved state is damaged ({exc})") from None
     return algo, best, arrays["best_theta"].copy(), elapsed
 
@@ -529,9 +566,14 @@ def read_log(out) -> list[dict]:
 def _truncate_logs(out: Path, iteration: int) -> list[dict]:
     """Keep the log rows of iterations < ``iteration`` (rows written after the last saved
     state, by a run killed in between, are dropped) and return them."""
-    rows = [r for r in read_log(out) if r["iteration"] < iteration]
+    try:
+        rows = [r for r in read_log(out) if r["iteration"] < iteration]
+    except InvalidInputError:
+        _unlock_run(out)
+        raise
     if len(rows) != iteration or any(r["iteration"] != i for i, r in enumerate(rows)):
         if iteration:
+            _unlock_run(out)
             raise InvalidInputError(f"out: cannot resume from {out}: log.jsonl lacks rows of iterations < {iteration}")
     buf_json = "".join(json.dumps(r, allow_nan=True) + "\n" for r in rows)
     buf_csv = _io.StringIO()
