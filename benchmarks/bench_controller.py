@@ -10,6 +10,9 @@ yumi_right and panda.) Per robot:
 * numpy reference: CartesianESController.torque_reference;
 * torch autograd: the same law with u = -dV_d/dx from torch autograd and torch algebra
   (Pinocchio for kinematics, as the fast path).
+* update with an energy tank (issue 12): the stateful step with a constant goal (target
+  <= 1.3x torque, <= 30 us median) and with a goal streamed along a circle through set_goal
+  (exact potential payments: two extra compiled potential evaluations per step).
 Then a 10 s closed-loop MuJoCo simulation at 1 kHz (gravity on, controller every physics
 step) and its real-time factor. Targets (issue 3): median <= 30 us, p99 <= 100 us, >= 15x
 torch, 30x headroom at 1 kHz. Figures are printed, never asserted.
@@ -89,6 +92,22 @@ def bench_robot(name: str, repeats: int) -> dict:
     assert np.allclose(ctrl.torque(q, qd), ctrl.torque_reference(q, qd), atol=1e-12)
 
     fast = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
+    # update() with an energy tank: constant goal (the steady state) and a moving goal
+    # (a 5 cm circle at 0.2 Hz streamed through set_goal, paid from the tank)
+    tanked = CartesianESController(arm, pi, tank=es.EnergyTank(5.0, 2.5), feedforward=True)
+    assert np.array_equal(tanked.update(q, qd, 1e-3), ctrl.torque(q, qd))
+    upd = time_call(lambda: tanked.update(q, qd, 1e-3), repeats=repeats)
+    fast2 = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
+    centre = tanked.goal_position.copy()
+    k = [0]
+
+    def moving():
+        k[0] += 1
+        a = 2 * np.pi * 0.2 * k[0] * 1e-3
+        tanked.set_goal(centre + 0.05 * np.array([0.0, np.cos(a) - 1.0, np.sin(a)]))
+        return tanked.update(q, qd, 1e-3)
+
+    mov = time_call(moving, repeats=repeats)
     ref = time_call(lambda: ctrl.torque_reference(q, qd), repeats=max(repeats // 5, 100))
     tor = time_call(lambda: law_t(q, qd), repeats=max(repeats // 10, 100))
     wall, rtf = closed_loop_rtf(ctrl)
@@ -98,6 +117,11 @@ def bench_robot(name: str, repeats: int) -> dict:
         "step_fast_median_s": fast["median"],
         "step_fast_p99_s": fast["p99"],
         "step_numpy_ref_median_s": ref["median"],
+        "update_tank_constant_goal_median_s": upd["median"],
+        "update_tank_constant_goal_p99_s": upd["p99"],
+        "update_tank_vs_torque": upd["median"] / min(fast["median"], fast2["median"]),
+        "update_tank_moving_goal_median_s": mov["median"],
+        "update_tank_moving_vs_torque": mov["median"] / min(fast["median"], fast2["median"]),
         "step_torch_autograd_median_s": tor["median"],
         "speedup_vs_torch": tor["median"] / fast["median"],
         "speedup_vs_numpy": ref["median"] / fast["median"],
@@ -108,6 +132,10 @@ def bench_robot(name: str, repeats: int) -> dict:
     print(f"Cartesian ES controller step, {arm.name} ({arm.nq} joints), policy dim 3 ICNN (24, 24) damping (12, 12)")
     print(f"  fast path      median {us(fast['median'])}  p99 {us(fast['p99'])}")
     print(f"  numpy ref      median {us(ref['median'])}  ({res['speedup_vs_numpy']:.1f}x the fast path)")
+    print(f"  update + tank  median {us(upd['median'])}  p99 {us(upd['p99'])}  (constant goal; "
+          f"{res['update_tank_vs_torque']:.2f}x torque, target <= 1.3x and <= 30 us)")
+    print(f"  update + tank  median {us(mov['median'])}  (goal streamed on a circle, set_goal + update; "
+          f"{res['update_tank_moving_vs_torque']:.2f}x torque)")
     print(f"  torch autograd median {us(tor['median'])}")
     print(f"  speed-up vs torch autograd {res['speedup_vs_torch']:.1f}x (target >= 15x); "
           f"1 kHz headroom {res['headroom_1khz']:.0f}x (target >= 30x)")

@@ -7,6 +7,7 @@ Public API::
     pi.action(x, v); pi.potential(x); pi.potential_grad(x); pi.damping(v)
     es.save_policy(pi, path); es.load_policy(path)
     es.locate_minimum(pi)
+    es.EnergyTank(capacity, initial)      # moving goals / stiffness that stay passive
 
 Importing the package registers the gymnasium ids ``es_impedance/Block2DInsertion-v0`` and
 ``es_impedance/PegInHole-v0`` (strings only; the tasks load on ``gym.make``).
@@ -50,6 +51,10 @@ def __getattr__(name):
         from . import robots
 
         return getattr(robots, name)
+    if name in ("EnergyTank", "TankState", "UpdateInfo"):
+        from . import tank
+
+        return getattr(tank, name)
     raise AttributeError(f"module 'es_impedance' has no attribute {name!r}")
 
 
@@ -59,6 +64,7 @@ __all__ = [
     "ControllerSpec",
     "DampingNetwork",
     "ESImpedanceError",
+    "EnergyTank",
     "ESPolicy",
     "ICNNPotential",
     "InvalidInputError",
@@ -71,6 +77,8 @@ __all__ = [
     "RobotModel",
     "RobotModelError",
     "RobotSpec",
+    "TankState",
+    "UpdateInfo",
     "load_policy",
     "load_robot",
     "locate_minimum",

@@ -57,26 +57,14 @@ def _dg(a, code, d):
     return e / (1.0 + e)
 
 
-@njit(cache=True)
-def _action_one(theta, I, F, off, x, v, out, pre, z, lam, lam2, xe, h1, h2, Lm):
+@njit(cache=True, inline="always")
+def _icnn_forward(theta, I, F, xe, pre, z):
+    """ICNN forward pass at xe = x + offset: pre-activations pre[k, i], outputs z[k, i];
+    Psi(xe) = z[I[1] - 1, 0]."""
     dim = I[0]
     nk = I[1]
     code = I[2]
-    nd = I[3]
-    nl = I[4]
-    eoff = I[5]
     d = F[0]
-    eps = F[1]
-    dmin = F[2]
-    lo = F[3]
-    hi = F[4]
-    for j in range(dim):
-        if not math.isfinite(x[j]):
-            return 1
-        if not math.isfinite(v[j]):
-            return 2
-        xe[j] = x[j] + off[j]
-    # ---- ICNN forward
     nprev = 0
     for k in range(nk):
         base = HEADER + 4 * k
@@ -100,6 +88,28 @@ def _action_one(theta, I, F, off, x, v, out, pre, z, lam, lam2, xe, h1, h2, Lm):
             pre[k, i] = s
             z[k, i] = _g(s, code, d)
         nprev = n
+
+
+@njit(cache=True)
+def _action_one(theta, I, F, off, x, v, out, pre, z, lam, lam2, xe, h1, h2, Lm):
+    dim = I[0]
+    nk = I[1]
+    code = I[2]
+    nd = I[3]
+    nl = I[4]
+    eoff = I[5]
+    d = F[0]
+    eps = F[1]
+    dmin = F[2]
+    lo = F[3]
+    hi = F[4]
+    for j in range(dim):
+        if not math.isfinite(x[j]):
+            return 1
+        if not math.isfinite(v[j]):
+            return 2
+        xe[j] = x[j] + off[j]
+    _icnn_forward(theta, I, F, xe, pre, z)
     # ---- ICNN backward: out[:] accumulates grad Psi
     for j in range(dim):
         out[j] = 0.0
@@ -286,10 +296,11 @@ def rotation_errors(R, goal_R, out):
 
 
 @njit(cache=True, inline="always")
-def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w, m, tau):
-    """tau = g + J_p^T u + J_w^T m - D_q qdot with m = -krot vee(skew(R goal_R^T)) - Drot w,
-    w = J_w qdot, for one state; w, m (3,) and tau (nq,) are outputs. False if tau is
-    not finite."""
+def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w_ref, w, m, tau):
+    """tau = g + J_p^T u + J_w^T m - D_q qdot with m = -krot vee(skew(R goal_R^T))
+    - Drot (w - w_ref), w = J_w qdot, for one state; w_ref (3,) the goal's angular
+    velocity (zero without feed-forward); w, m (3,) and tau (nq,) are outputs. False if
+    tau is not finite."""
     nq = qdot.shape[0]
     for i in range(3):
         s = 0.0
@@ -297,8 +308,11 @@ def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w, m, tau):
             s += J[3 + i, j] * qdot[j]
         w[i] = s
     _rotation_vee(R, goal_R, m)
+    e0 = w[0] - w_ref[0]
+    e1 = w[1] - w_ref[1]
+    e2 = w[2] - w_ref[2]
     for i in range(3):
-        m[i] = -krot * m[i] - (Drot[i, 0] * w[0] + Drot[i, 1] * w[1] + Drot[i, 2] * w[2])
+        m[i] = -krot * m[i] - (Drot[i, 0] * e0 + Drot[i, 1] * e1 + Drot[i, 2] * e2)
     ok = True
     for j in range(nq):
         t = g[j] - Dq[j] * qdot[j]
@@ -311,21 +325,30 @@ def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w, m, tau):
 
 
 @njit(cache=True)
-def law_rows(J, R, g, qdot, u, goal_R, Drot, krot, Dq, tau, m):
-    """_law_row for N states: J (N, 6, nq), R (N, 3, 3), g/qdot/tau (N, nq), u/m (N, 3).
-    Returns 0, or 4 when a torque is not finite."""
+def law_rows(J, R, g, qdot, u, goal_R, Drot, krot, Dq, W_ref, tau, m):
+    """_law_row for N states: J (N, 6, nq), R (N, 3, 3), g/qdot/tau (N, nq), u/m/W_ref
+    (N, 3). Returns 0, or 4 when a torque is not finite."""
     w = np.empty(3)
     ok = True
     for n in range(J.shape[0]):
-        ok &= _law_row(J[n], R[n], g[n], qdot[n], u[n], goal_R, Drot, krot, Dq, w, m[n], tau[n])
+        ok &= _law_row(J[n], R[n], g[n], qdot[n], u[n], goal_R, Drot, krot, Dq, W_ref[n], w, m[n], tau[n])
     return 0 if ok else 4
 
 
 @njit(cache=True)
-def cartesian_torque(theta, I, F, off, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, out):
-    """tau = g + J_p^T u(p - p*, J_p qdot) + J_w^T m_rot - D_q qdot, written into out
-    (u from the compiled policy, the rest from _law_row). Return codes as for the
-    action; 4 when tau is not finite.
+def cartesian_step(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux):
+    """The Cartesian law with stiffness scale ks and velocity feed-forward v_ref (6,) =
+    [xdot*; w*] (zeros: the plain law), tau written into out:
+
+        u = -ks grad V_d(x) - D(xdot - xdot*) (xdot - xdot*),   x = p - p*
+        tau = g + J_p^T u + J_w^T (-ks krot a(R) - Drot (w - w*)) - D_q qdot
+
+    (u from the compiled policy, the rest from _law_row). aux (4,) receives the energy
+    bookkeeping at this state: [0] V_d(x) (J, unscaled), [1] the dissipated power
+    e_v^T D e_v + e_w^T Drot e_w + qdot^T D_q qdot (W, e_v = xdot - xdot*, e_w = w - w*),
+    [2] the power the feed-forward injects, -(xdot*^T D e_v + w*^T Drot e_w) (W),
+    [3] |R - R*|_F^2 / 4 = V_rot / krot (unscaled). psi0 = Psi(offset) of the centring.
+    Return codes as for the action; 4 when tau is not finite.
     """
     nq = qdot.shape[0]
     x = np.empty(3)
@@ -336,14 +359,75 @@ def cartesian_torque(theta, I, F, off, J, p, R, qdot, g, goal_p, goal_R, Drot, k
         s = 0.0
         for j in range(nq):
             s += J[i, j] * qdot[j]
-        xd[i] = s
+        xd[i] = s - v_ref[i]
     pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
     code = _action_one(theta, I, F, off, x, xd, u, pre, z, lam, lam2, xe, h1, h2, Lm)
     if code != 0:
         return code
+    # _action_one leaves L in Lm and L^T v in h2: D v = L (L^T v) + d_min v; u = -grad V_d - D v
+    dmin = F[2]
+    lo = F[3]
+    hi = F[4]
+    eoff = I[5]
+    vd = z[I[1] - 1, 0] - psi0
+    pdiss = 0.0
+    pff = 0.0
+    for i in range(3):
+        dv = dmin * xd[i]
+        for j in range(i + 1):
+            dv += Lm[i, j] * h2[j]
+        if ks != 1.0:
+            u[i] = ks * (u[i] + dv) - dv
+        e = theta[eoff + i]
+        e = lo if e < lo else (hi if e > hi else e)
+        vd += 0.5 * e * x[i] * x[i]
+        pdiss += xd[i] * dv
+        pff -= v_ref[i] * dv
     w = np.empty(3)
     m = np.empty(3)
-    return 0 if _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w, m, out) else 4
+    w_ref = v_ref[3:]
+    if not _law_row(J, R, g, qdot, u, goal_R, Drot, ks * krot, Dq, w_ref, w, m, out):
+        return 4
+    vr = 0.0
+    for i in range(3):
+        for j in range(3):
+            d = R[i, j] - goal_R[i, j]
+            vr += d * d
+    for i in range(3):
+        ei = w[i] - w_ref[i]
+        de = Drot[i, 0] * (w[0] - w_ref[0]) + Drot[i, 1] * (w[1] - w_ref[1]) + Drot[i, 2] * (w[2] - w_ref[2])
+        pdiss += ei * de
+        pff -= w_ref[i] * de
+    for j in range(nq):
+        pdiss += Dq[j] * qdot[j] * qdot[j]
+    aux[0] = vd
+    aux[1] = pdiss
+    aux[2] = pff
+    aux[3] = 0.25 * vr
+    return 0
+
+
+@njit(cache=True)
+def shaped_potential(theta, I, F, off, psi0, x):
+    """V_d(x) = 1/2 x^T S x + Psi(x + off) - psi0 (J), by the same compiled ICNN forward
+    pass as the action; NaN when x or the result is not finite."""
+    dim = I[0]
+    nk = I[1]
+    w = I[6]
+    pre = np.empty((nk, w))
+    z = np.empty((nk, w))
+    xe = np.empty(dim)
+    for j in range(dim):
+        if not math.isfinite(x[j]):
+            return np.nan
+        xe[j] = x[j] + off[j]
+    _icnn_forward(theta, I, F, xe, pre, z)
+    vd = z[nk - 1, 0] - psi0
+    for i in range(dim):
+        e = theta[I[5] + i]
+        e = F[3] if e < F[3] else (F[4] if e > F[4] else e)
+        vd += 0.5 * e * x[i] * x[i]
+    return vd if math.isfinite(vd) else np.nan
 
 
 # ---------------------------------------------------------------------- admittance

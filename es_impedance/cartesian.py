@@ -55,6 +55,7 @@ from ._validation import (
 )
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
+from .tank import EnergyTank, GoalMotion
 
 __all__ = [
     "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "Kinematics", "tool_kinematics",
@@ -118,16 +119,17 @@ def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
     return out.reshape(R.shape[:-2] + (3,))
 
 
-def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping):
+def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping, w_ref=None):
     """The core law for given kinematics and translational force, batched over leading axes:
 
-        tau = g + J_p^T u + J_w^T m_rot - D_q qdot,   m_rot = -k_rot a(R) - D_rot J_w qdot
+        tau = g + J_p^T u + J_w^T m_rot - D_q qdot,   m_rot = -k_rot a(R) - D_rot (J_w qdot - w*)
 
     kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
-    u (..., 3). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of the law
-    (compiled, :func:`es_impedance._kernels.law_rows`): the controller's fast path, its
-    numpy reference, :meth:`CartesianESController.terms` and the batched rollouts that
-    evaluate u for a whole population in one policy call all use it.
+    u (..., 3), w_ref = w* (..., 3) the goal's angular velocity (rad/s; default zero, the
+    fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of
+    the law (compiled, :func:`es_impedance._kernels.law_rows`): the controller's fast
+    path, its numpy reference, :meth:`CartesianESController.terms` and the batched
+    rollouts that evaluate u for a whole population in one policy call all use it.
     """
     J = kin.J
     nq = J.shape[-1]
@@ -136,12 +138,13 @@ def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_dampi
     f64 = np.float64
     tau = np.empty((n, nq))
     m_rot = np.empty((n, 3))
+    W = np.zeros((n, 3)) if w_ref is None else np.ascontiguousarray(np.broadcast_to(w_ref, batch + (3,)), dtype=f64).reshape(n, 3)
     code = _kernels.law_rows(
         np.ascontiguousarray(J, dtype=f64).reshape(n, 6, nq), np.ascontiguousarray(kin.R, dtype=f64).reshape(n, 3, 3),
         np.ascontiguousarray(np.broadcast_to(kin.g, batch + (nq,)), dtype=f64).reshape(n, nq),
         np.ascontiguousarray(qdot, dtype=f64).reshape(n, nq), np.ascontiguousarray(u, dtype=f64).reshape(n, 3),
         np.ascontiguousarray(goal_rotation, dtype=f64), np.ascontiguousarray(np.broadcast_to(rot_damping, (3, 3)), dtype=f64),
-        float(rot_stiffness), np.ascontiguousarray(np.broadcast_to(joint_damping, (nq,)), dtype=f64), tau, m_rot,
+        float(rot_stiffness), np.ascontiguousarray(np.broadcast_to(joint_damping, (nq,)), dtype=f64), W, tau, m_rot,
     )
     if code:
         raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
@@ -212,7 +215,7 @@ class ControlTerms:
     saturated: np.ndarray  # bool per joint
 
 
-class CartesianESController:
+class CartesianESController(GoalMotion):
     """Cartesian ES impedance controller for a fixed-base arm.
 
     Args:
@@ -227,6 +230,18 @@ class CartesianESController:
         torque_limits: None, "robot" (the model's actuator range) or (lower, upper) arrays.
         goal: (position (3,), rotation (3, 3)); default the tool pose at home.
         gravity_compensation: add g(q) (keep True on a real arm).
+        tank: an :class:`~es_impedance.EnergyTank`: :meth:`set_goal` and
+            :meth:`set_stiffness_scale` then set targets that :meth:`update` approaches
+            as far as the tank pays (passive, see :mod:`es_impedance.tank`). None: goal and
+            stiffness changes apply at once, outside the guarantee.
+        max_goal_speed: m/s (> 0, may be inf): how fast the goal moves towards its target
+            in :meth:`update` (default 0.25 m/s with a tank; without a tank and without
+            this argument set_goal jumps).
+        max_goal_angular_speed: rad/s (> 0, may be inf), the same for the goal rotation
+            (default 1.0 rad/s with a tank).
+        feedforward: damp the velocity error to the moving goal, xdot - xdot*, w - w*,
+            instead of xdot, w (trajectory tracking); with a tank its injected power is paid
+            from the tank.
     """
 
     def __init__(
@@ -242,6 +257,10 @@ class CartesianESController:
         torque_limits=None,
         goal=None,
         gravity_compensation: bool = True,
+        tank: EnergyTank | None = None,
+        max_goal_speed: float | None = None,
+        max_goal_angular_speed: float | None = None,
+        feedforward: bool = False,
     ) -> None:
         self.robot = robot
         self.nq = robot.nq
@@ -269,10 +288,13 @@ class CartesianESController:
         self.joint_limits = self._check_limits(joint_limits)
         self.torque_limits = self._check_torque_limits(torque_limits)
         self._reach = self._reach_radius()
+        pin.forwardKinematics(self._model, self._data, robot.q_home)
+        self._shoulder = self._data.oMi[2].translation.copy()  # joint 2 origin (m), for the reach check
+        self._init_motion(tank, max_goal_speed, max_goal_angular_speed, feedforward)
         if goal is None:
             p, R = robot.forward_kinematics(robot.q_home)
             goal = (p, R)
-        self.set_goal(*goal)
+        self._set_goal_now(*self._check_goal(*goal))
 
     # ------------------------------------------------------------------ configuration
     def _check_task_directions(self, posture) -> None:
@@ -343,31 +365,50 @@ class CartesianESController:
         total += float(np.linalg.norm(f.placement.translation))
         return total
 
-    def set_goal(self, position, rotation=None) -> None:
-        """Set the goal pose p* (m, world frame) and R* (rotation matrix; default: keep the
-        current goal orientation). Raises InvalidInputError if malformed or out of reach."""
+    def _check_goal(self, position, rotation=None):
+        """Validated (p (3,), R (3, 3)) of a goal pose; rotation None: the current target's."""
         p = np.asarray(position, dtype=np.float64) if _numeric(position) else None
         if p is None or p.shape != (3,) or not np.isfinite(p).all():
             raise InvalidInputError(f"position: expected a finite goal position of shape (3,) in m, got {position!r}")
         if rotation is None:
-            if not hasattr(self, "goal_rotation"):
+            if not hasattr(self, "target_rotation"):
                 raise InvalidInputError("rotation: expected a goal rotation matrix (3, 3) for the first goal")
-            R = self.goal_rotation
+            R = self.target_rotation
         else:
             R = np.asarray(rotation, dtype=np.float64) if _numeric(rotation) else None
             if (R is None or R.shape != (3, 3) or not np.isfinite(R).all()
                     or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0):
                 raise InvalidInputError(f"rotation: expected a rotation matrix (3, 3), orthonormal with det +1, got {rotation!r}")
-        pin.forwardKinematics(self._model, self._data, self.robot.q_home)
-        shoulder = self._data.oMi[2].translation
-        dist = float(np.linalg.norm(p - shoulder))
+        d = p - self._shoulder
+        dist = math.sqrt(float(d @ d))
         if dist > self._reach:
             raise InvalidInputError(
                 f"position: goal {p.tolist()} m is {dist:.3f} m from the shoulder, beyond the arm's "
                 f"reach of {self._reach:.3f} m"
             )
+        return p.copy(), R.copy()
+
+    def set_goal(self, position, rotation=None) -> None:
+        """Set the goal pose p* (m, world frame) and R* (rotation matrix; default: keep the
+        current target orientation). Raises InvalidInputError if malformed or out of reach.
+
+        With a tank (or goal speed limits) this sets the TARGET: :meth:`update` moves the
+        goal the law uses (``goal_position``, ``goal_rotation``) towards it, no faster than
+        the speed limits and, with a tank, only as far as the tank pays. Without either
+        the goal jumps at once (not covered by the passivity guarantee)."""
+        p, R = self._check_goal(position, rotation)
+        if self._moves_gradually:
+            self.target_position, self.target_rotation = p, R
+            self._goal_settled = False
+        else:
+            self._set_goal_now(p, R)
+
+    def _set_goal_now(self, p, R) -> None:
         self.goal_position = p.copy()
         self.goal_rotation = R.copy()
+        self.target_position = p.copy()
+        self.target_rotation = R.copy()
+        self._goal_settled = True
 
     # ------------------------------------------------------------------ control law
     def kinematics(self, q, qdot) -> Kinematics:
@@ -396,38 +437,76 @@ class CartesianESController:
         q, qdot = self._check_state(q, qdot)
         return self._torque(q, qdot)
 
-    def _torque(self, q, qdot) -> np.ndarray:
-        """:meth:`torque` for q, qdot already float64 arrays of shape (nq,) (callers that
-        produce the state themselves, e.g. the admittance virtual arm). Non-finite input
-        still raises: the compiled kernel checks it (codes 1, 2)."""
+    def _uses_kernel(self) -> bool:
         pol = self.policy
-        if type(pol) is ESPolicy and pol.uses_kernel:
-            m, d = self._model, self._data
-            J = pin.computeFrameJacobian(m, d, q, self._fid, self._lwa)
-            oMf = pin.updateFramePlacement(m, d, self._fid)
-            g = pin.computeGeneralizedGravity(m, d, q) if self.gravity_compensation else self._zeros
-            tau = np.empty(self.nq)
-            code = _kernels.cartesian_torque(
-                pol._theta, pol._ints, pol._floats, pol._require_centred().offset, J, oMf.translation,
-                oMf.rotation, qdot, g, self.goal_position, self.goal_rotation, self.rot_damping,
-                self.rot_stiffness, self.joint_damping, tau,
+        return type(pol) is ESPolicy and pol.uses_kernel
+
+    def _torque(self, q, qdot, v_ref=None) -> np.ndarray:
+        """:meth:`torque` for q, qdot already float64 arrays of shape (nq,) (callers that
+        produce the state themselves, e.g. the admittance virtual arm), with velocity
+        feed-forward v_ref = [xdot*; w*] (6,) (None: none). Leaves the energy bookkeeping
+        of the state in self._aux (see _kernels.cartesian_step). Non-finite input still
+        raises: the compiled kernel checks it (codes 1, 2)."""
+        if not self._uses_kernel():
+            return self._step_reference(q, qdot, self._no_ff if v_ref is None else v_ref)
+        return self._law_at(q, qdot, self._frame(q), self._no_ff if v_ref is None else v_ref)
+
+    def _frame(self, q):
+        """(J, oMf) of the tool frame at q (one Pinocchio pass), for _law_at."""
+        J = pin.computeFrameJacobian(self._model, self._data, q, self._fid, self._lwa)
+        return J, pin.updateFramePlacement(self._model, self._data, self._fid)
+
+    def _law_at(self, q, qdot, frame, v_ref) -> np.ndarray:
+        """The compiled law at q, qdot with the tool frame (J, oMf) already computed."""
+        J, oMf = frame
+        pol = self.policy
+        g = pin.computeGeneralizedGravity(self._model, self._data, q) if self.gravity_compensation else self._zeros
+        tau = np.empty(self.nq)
+        c = pol._require_centred()
+        code = _kernels.cartesian_step(
+            pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
+            self.goal_position, self.goal_rotation, self.rot_damping, self.rot_stiffness, self.joint_damping,
+            self.stiffness_scale, v_ref, tau, self._aux,
+        )
+        if code:
+            raise NonFiniteOutputError(
+                "torque: the controller produced a non-finite torque (overflow in the policy "
+                "or the state); refusing to return it"
             )
-            if code:
-                raise NonFiniteOutputError(
-                    "torque: the controller produced a non-finite torque (overflow in the policy "
-                    "or the state); refusing to return it"
-                )
-            if self.posture is not None or self.joint_limits is not None:
-                posture, limits = self._extra_terms(q, J)
-                tau += posture + limits
-            if self.torque_limits is not None:
-                tau = np.clip(tau, *self.torque_limits)
-            return tau
-        return self.torque_reference(q, qdot)
+        if self.posture is not None or self.joint_limits is not None:
+            posture, limits = self._extra_terms(q, J)
+            tau += posture + limits
+        if self.torque_limits is not None:
+            tau = np.clip(tau, *self.torque_limits)
+        return tau
+
+    def _step_reference(self, q, qdot, v_ref) -> np.ndarray:
+        """numpy twin of the compiled step (:func:`es_impedance._kernels.cartesian_step`):
+        torque with stiffness scale and feed-forward, energy bookkeeping into self._aux."""
+        kin = self.kinematics(q, qdot)
+        pol = self.policy
+        x = kin.p - self.goal_position
+        ev, ew = kin.xdot - v_ref[:3], kin.w - v_ref[3:]
+        Dv = np.asarray(pol.damping(ev), dtype=np.float64) @ ev
+        grad = np.asarray(pol.potential_grad(x), dtype=np.float64)
+        ks = self.stiffness_scale
+        law, _ = law_torque(kin, qdot, -ks * grad - Dv, self.goal_rotation, ks * self.rot_stiffness, self.rot_damping,
+                            self.joint_damping, w_ref=v_ref[3:])
+        posture, limits = self._extra_terms(q, kin.J)
+        tau = law + posture + limits
+        if not np.isfinite(tau).all():
+            raise NonFiniteOutputError("torque: the controller produced a non-finite torque; refusing to return it")
+        if self.torque_limits is not None:
+            tau = np.clip(tau, *self.torque_limits)
+        Dw = self.rot_damping @ ew
+        E = kin.R - self.goal_rotation
+        self._aux[:] = (float(pol.potential(x)), float(ev @ Dv + ew @ Dw + np.sum(self.joint_damping * qdot * qdot)),
+                        -float(v_ref[:3] @ Dv + v_ref[3:] @ Dw), 0.25 * float(np.sum(E * E)))
+        return tau
 
     def torque_reference(self, q, qdot) -> np.ndarray:
         """numpy implementation of :meth:`torque` (the reference for the compiled path):
-        the policy's numpy action and :func:`law_torque`."""
+        the policy's action and :func:`law_torque` (as :meth:`terms`)."""
         return self.terms(q, qdot).tau
 
     def _extra_terms(self, q, J):
@@ -450,7 +529,10 @@ class CartesianESController:
         kin = self.kinematics(q, qdot)
         x = kin.p - self.goal_position
         u = np.asarray(self.policy.action(x, kin.xdot), dtype=np.float64)
-        law, m_rot = law_torque(kin, qdot, u, self.goal_rotation, self.rot_stiffness, self.rot_damping,
+        ks = self.stiffness_scale
+        if ks != 1.0:
+            u = u - (ks - 1.0) * np.asarray(self.policy.potential_grad(x), dtype=np.float64)
+        law, m_rot = law_torque(kin, qdot, u, self.goal_rotation, ks * self.rot_stiffness, self.rot_damping,
                                 self.joint_damping)
         J = kin.J
         posture, limits = self._extra_terms(q, J)
@@ -465,10 +547,11 @@ class CartesianESController:
 
     # ------------------------------------------------------------------ energy
     def rotational_potential(self, R):
-        """V_rot = k_rot (3 - tr(R R*^T)) / 2 = k_rot ||R - R*||_F^2 / 4 (J); the second form
-        is exactly >= 0 and accurate near the goal. R (3, 3) -> float, (..., 3, 3) -> (...)."""
+        """V_rot = k k_rot (3 - tr(R R*^T)) / 2 = k k_rot ||R - R*||_F^2 / 4 (J), k the
+        stiffness scale; the second form is exactly >= 0 and accurate near the goal.
+        R (3, 3) -> float, (..., 3, 3) -> (...)."""
         E = np.asarray(R, dtype=np.float64) - self.goal_rotation
-        V = 0.25 * self.rot_stiffness * np.sum(E * E, axis=(-2, -1))
+        V = 0.25 * self.stiffness_scale * self.rot_stiffness * np.sum(E * E, axis=(-2, -1))
         return float(V) if V.ndim == 0 else V
 
     def joint_potential(self, q):
@@ -485,15 +568,17 @@ class CartesianESController:
         return V
 
     def potential_energy(self, q) -> float:
-        """Controller potential V_d(p - p*) + V_rot(R) [+ V_posture + V_limits] (J)."""
+        """Controller potential k V_d(p - p*) + V_rot(R) [+ V_posture + V_limits] (J), k the
+        stiffness scale, relative to the current goal."""
         q = self.robot.check_q(q)
         p, R = self.robot.forward_kinematics(q)
-        return float(self.policy.potential(p - self.goal_position)) + self.rotational_potential(R) + float(
+        return self.stiffness_scale * float(self.policy.potential(p - self.goal_position)) + self.rotational_potential(R) + float(
             self.joint_potential(q)
         )
 
     def storage(self, q, qdot) -> float:
-        """Storage function V = controller potential + 1/2 qdot^T M(q) qdot (J)."""
+        """Storage function V = controller potential + 1/2 qdot^T M(q) qdot (J), relative to
+        the current goal (``goal_position``, ``goal_rotation``) and stiffness scale."""
         q, qdot = self._check_state(q, qdot)
         M = self.robot.mass_matrix(q)
         return self.potential_energy(q) + 0.5 * float(qdot @ M @ qdot)

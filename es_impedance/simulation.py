@@ -291,7 +291,8 @@ def _controller_energy(controller, q, qdot, P, R, V6):
     cls = type(controller)
     is_cart = isinstance(controller, CartesianESController)
     if is_cart and cls.potential_energy is CartesianESController.potential_energy:
-        V = np.asarray(controller.policy.potential(P - controller.goal_position), dtype=np.float64).reshape(n)
+        V = controller.stiffness_scale * np.asarray(controller.policy.potential(P - controller.goal_position),
+                                                    dtype=np.float64).reshape(n)
         if cls.rotational_potential is CartesianESController.rotational_potential:
             V = V + controller.rotational_potential(R)
         else:

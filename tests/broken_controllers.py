@@ -37,7 +37,14 @@ def correct_with_limits(robot, policy=None) -> CartesianESController:
     return CartesianESController(robot, policy or reasonable_policy(), joint_limits=JointLimitTerm(0.3, 20.0))
 
 
-CORRECT = {"plain": correct_plain, "posture": correct_with_posture, "joint_limits": correct_with_limits}
+def correct_with_tank(robot, policy=None) -> CartesianESController:
+    """Moving goals and stiffness paid from an energy tank (with velocity feed-forward)."""
+    return CartesianESController(robot, policy or reasonable_policy(), tank=es.EnergyTank(2.0, 1.0),
+                                 max_goal_speed=0.5, feedforward=True)
+
+
+CORRECT = {"plain": correct_plain, "posture": correct_with_posture, "joint_limits": correct_with_limits,
+           "tank": correct_with_tank}
 
 
 # ---------------------------------------------------------------------- broken
@@ -112,11 +119,19 @@ def energy_injecting(robot, policy=None) -> CartesianESController:
     return EnergyInjectingController(robot, policy or reasonable_policy())
 
 
+def moving_goal_without_tank(robot, policy=None) -> CartesianESController:
+    """The goal moves towards its target in update() (speed-limited) but nothing pays for
+    the potential it shifts: pumping the goal at the loop's natural frequency feeds energy in
+    without bound."""
+    return CartesianESController(robot, policy or reasonable_policy(), max_goal_speed=0.5)
+
+
 BROKEN = {
     "missing_gravity": missing_gravity,
     "projected_posture": projected_posture,
     "flip_rotation": flip_rotation,
     "zero_joint_damping": zero_joint_damping,
+    "moving_goal_without_tank": moving_goal_without_tank,
 }
 
 #: check names that must fail for each broken fixture
@@ -125,4 +140,5 @@ FLAGGED_BY = {
     "projected_posture": ("optional_terms", "pointwise_passivity"),
     "flip_rotation": ("rotation_continuity",),
     "zero_joint_damping": ("joint_damping",),
+    "moving_goal_without_tank": ("tank_ledger",),
 }

@@ -326,9 +326,10 @@ def power_balance(controller, q, qdot, tau_ext) -> dict:
     analytic_ok = not (_overridden(controller, "potential_energy") or _overridden(controller, "rotational_potential"))
     fd = _potential_rate_fd(controller, q, qdot)
     if analytic_ok:
+        ks = getattr(controller, "stiffness_scale", 1.0)  # the tank's stiffness scale (es_impedance.tank)
         g = controller.policy.potential_grad(p - controller.goal_position)
-        pot_terms.append(float(g @ xdot))
-        pot_terms.append(controller.rot_stiffness * float(w @ rotation_error(R, controller.goal_rotation)))
+        pot_terms.append(ks * float(g @ xdot))
+        pot_terms.append(ks * controller.rot_stiffness * float(w @ rotation_error(R, controller.goal_rotation)))
         post = controller.posture
         if post is not None and not post.projected:
             pot_terms.append(float((post.stiffness * (q - post.q_ref)) @ qdot))

@@ -1,0 +1,422 @@
+"""Energy tank: moving goals, changing stiffness and velocity feed-forward that stay passive.
+
+The fixed-goal guarantee (:mod:`es_impedance.cartesian`) is for the storage
+
+    V(q, qdot; g, k) = k V_d(p - p*) + k k_rot V_rot(R; R*) [+ V_joint(q)] + 1/2 qdot^T M qdot
+
+with a constant goal g = (p*, R*) and stiffness scale k: dV/dt = -P_diss + qdot^T tau_ext,
+P_diss = e_v^T D e_v + e_w^T D_rot e_w + qdot^T D_q qdot >= 0 (W). Moving the goal, changing
+k or damping towards a moving reference adds power that this argument does not account for:
+
+    P_goal  = -k grad V_d(x) . pdot*  -  k k_rot a(R R*^T) . w*       (goal motion)
+    P_stiff =  kdot (V_d(x) + k_rot V_rot(R))                          (stiffness change)
+    P_ff    = -(xdot*^T D e_v + w*^T D_rot e_w)                        (feed-forward)
+
+(pdot*, w* the goal's linear and angular velocity; e_v = xdot - xdot*, e_w = w - w*; a the
+rotation error vector of :func:`~es_impedance.cartesian.rotation_error`). The tank is an
+energy store T >= 0 (J) that pays every one of them and is filled by a fraction
+``fill_fraction`` (0 < f <= 1) of the dissipated power:
+
+    dT/dt = f P_diss - P_goal - P_stiff - P_ff,   0 <= T <= capacity
+
+With H = V + T (robot storage relative to the current goal, plus the tank),
+
+    dH/dt = -(1 - f) P_diss + qdot^T tau_ext <= qdot^T tau_ext     (continuous time)
+
+whenever the tank can pay: when T would go below zero the controller does not inject
+(the goal stops advancing, a stiffness increase waits, the feed-forward is dropped) until
+the tank refills, and at T = capacity the surplus is discarded (dH/dt only lower). So the
+closed loop is passive from tau_ext to qdot with the storage H, whatever the goal and
+stiffness schedule.
+
+Discrete time (what :meth:`CartesianESController.update` guarantees at control period dt).
+At each sample t_k, with the measured state (q_k, qdot_k) held fixed:
+
+1. Goal step. The goal moves towards the target by at most max_goal_speed dt (m) and
+   max_goal_angular_speed dt (rad, along the geodesic). Its EXACT cost at q_k,
+   dV = V(q_k; g_{k+1}) - V(q_k; g_k) (compiled potential evaluations, not a
+   linearisation), is withdrawn from the tank; a negative dV is returned to it. If the tank
+   cannot pay the whole step, the goal moves the fraction s = T / dV of it (V_d is convex
+   along the segment, so the translational cost of the fraction is <= s dV; the fraction is
+   re-evaluated exactly and dropped if it still costs more than T). Hence
+   V(q_k; g_{k+1}) + T_k' = V(q_k; g_k) + T_k exactly (minus what spills at capacity), and
+   T never goes below zero (to rounding, clamped at 0 only within 1e-12 J).
+2. Stiffness step: the same with dV = (k' - k)(V_d + k_rot V_rot) at q_k (exact: V is
+   linear in k); an increase the tank cannot pay is applied as far as it pays.
+3. Feed-forward: its sampled injected energy max(P_ff, 0) dt is withdrawn; if the tank
+   cannot pay it, the step runs without feed-forward.
+4. Refill: the tank receives f min(P_diss(t_{k-1}), P_diss(t_k)) dt_k, i.e. credit only for
+   the energy dissipated in the previous, completed period (the smaller of its end-point
+   powers).
+
+So goal motion and stiffness changes never raise H at the sampling instants. Between
+samples the arm runs the fixed-goal law with the torque held for dt (zero-order hold),
+whose energy ledger is the one ``verify.certify_controller`` certifies at its control
+rate; the refill (4) and the feed-forward debit (3) are sampled estimates, which is why
+f < 1 (default 0.5) keeps a margin. What is NOT guaranteed: without a tank, moving goals
+and stiffness changes (``set_goal`` jumps, ``set_stiffness_scale`` applies at once) are
+outside the passivity argument; torque saturation, as for the fixed goal; and tracking:
+when the tank is empty the goal waits, so a trajectory can lag behind its schedule.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from . import _kernels
+from ._validation import positive_float
+from .exceptions import InvalidInputError, NonFiniteOutputError
+
+__all__ = ["EnergyTank", "TankState", "UpdateInfo"]
+
+#: rounding allowance (J): a withdrawal that overdraws by less than this empties the tank
+ROUNDING = 1e-12
+#: goal-step fractions below this are not taken (the tank is as good as empty)
+MIN_FRACTION = 1e-9
+
+
+@dataclass(frozen=True)
+class TankState:
+    """A snapshot of an :class:`EnergyTank` (J), JSON round trip via to_dict/from_dict."""
+
+    capacity: float
+    energy: float
+    fill_fraction: float
+    deposited: float  # total credited (J), after the fill fraction, before spilling
+    withdrawn: float  # total paid out (J)
+    returned: float  # total given back by goal/stiffness steps that lowered V (J)
+    spilled: float  # total discarded at capacity (J)
+    refused: int  # payments the tank could not make in full
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TankState":
+        return cls(**{k: (int(d[k]) if k == "refused" else float(d[k])) for k in cls.__dataclass_fields__})
+
+
+class EnergyTank:
+    """Energy store (J) that pays a controller's non-passive power flows.
+
+    Args:
+        capacity: the most it holds (J), > 0. Bounds the energy a goal change can inject
+            at once: the robot storage can rise by at most ``capacity`` above what it
+            lost to damping.
+        initial: energy at start (J), 0 <= initial <= capacity (default: capacity / 2).
+        fill_fraction: f in (0, 1], the fraction of the dissipated power credited.
+
+    The controller calls :meth:`deposit` / :meth:`withdraw`; users read :attr:`energy`.
+    See the module docstring for the math.
+    """
+
+    def __init__(self, capacity: float, initial: float | None = None, fill_fraction: float = 0.5) -> None:
+        self.capacity = positive_float(capacity, "capacity")
+        if not math.isfinite(self.capacity):
+            raise InvalidInputError(f"capacity: expected a finite energy in J, got {capacity!r}")
+        if initial is None:
+            initial = 0.5 * self.capacity
+        if isinstance(initial, bool) or not isinstance(initial, (int, float)) or not math.isfinite(initial) \
+                or not 0.0 <= initial <= self.capacity:
+            raise InvalidInputError(f"initial: expected an energy in [0, capacity = {self.capacity}] J, got {initial!r}")
+        f = positive_float(fill_fraction, "fill_fraction")
+        if f > 1.0:
+            raise InvalidInputError(f"fill_fraction: expected a fraction in (0, 1], got {fill_fraction!r}")
+        self.fill_fraction = f
+        self._initial = float(initial)
+        self.reset(initial)
+
+    def reset(self, energy: float | None = None) -> None:
+        """Set the level (J; default: the initial level) and zero the counters."""
+        e = self._initial if energy is None else float(energy)
+        if not (math.isfinite(e) and 0.0 <= e <= self.capacity):
+            raise InvalidInputError(f"energy: expected an energy in [0, capacity = {self.capacity}] J, got {energy!r}")
+        self._energy = e
+        self.deposited = self.withdrawn = self.returned = self.spilled = 0.0
+        self.refused = 0
+
+    @property
+    def energy(self) -> float:
+        """Stored energy T (J), 0 <= T <= capacity."""
+        return self._energy
+
+    @property
+    def level(self) -> float:
+        """T / capacity in [0, 1]."""
+        return self._energy / self.capacity
+
+    def deposit(self, joules: float) -> float:
+        """Add ``joules`` (>= 0, already multiplied by the fill fraction where that applies);
+        what exceeds the capacity is discarded. Returns the amount discarded (J)."""
+        e = self._energy + joules
+        if e > self.capacity:
+            spill = e - self.capacity
+            self.spilled += spill
+            self._energy = self.capacity
+            return spill
+        self._energy = e
+        return 0.0
+
+    def credit_dissipation(self, power: float, dt: float) -> float:
+        """Deposit fill_fraction * power * dt (power in W >= 0, dt in s). Returns the spill."""
+        j = self.fill_fraction * power * dt
+        self.deposited += j
+        return self.deposit(j)
+
+    def can_pay(self, joules: float) -> bool:
+        return joules <= self._energy + ROUNDING
+
+    def withdraw(self, joules: float) -> bool:
+        """Pay ``joules`` (J): a negative amount is returned to the tank (clamped at
+        capacity). False (and nothing paid) when the tank holds less."""
+        if joules <= 0.0:
+            self.returned -= joules
+            self.deposit(-joules)
+            return True
+        if joules > self._energy + ROUNDING:
+            self.refused += 1
+            return False
+        self.withdrawn += joules
+        self._energy = max(0.0, self._energy - joules)
+        return True
+
+    def state(self) -> TankState:
+        return TankState(self.capacity, self._energy, self.fill_fraction, self.deposited, self.withdrawn,
+                         self.returned, self.spilled, self.refused)
+
+    def __repr__(self) -> str:
+        return f"EnergyTank(capacity={self.capacity}, energy={self._energy:.6g}, fill_fraction={self.fill_fraction})"
+
+
+@dataclass(frozen=True)
+class UpdateInfo:
+    """What one :meth:`CartesianESController.update` did (J; fractions in [0, 1])."""
+
+    goal_fraction: float  # fraction of the speed-limited goal step taken (1: all of it)
+    goal_cost: float  # exact potential change the goal step caused (J), paid by the tank
+    stiffness_cost: float  # the same for the stiffness step (J)
+    feedforward_cost: float  # sampled energy the feed-forward injects this period (J)
+    feedforward: bool  # whether the feed-forward ran
+    credited: float  # dissipation credit deposited (J, after the fill fraction)
+    tank_energy: float  # tank level after the step (J); nan without a tank
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "UpdateInfo":
+        return cls(**{k: (bool(d[k]) if k == "feedforward" else float(d[k])) for k in cls.__dataclass_fields__})
+
+
+def _speed(value, name: str, default: float) -> float:
+    if value is None:
+        return default
+    v = positive_float(value, name)
+    return v
+
+
+class GoalMotion:
+    """Moving goal, stiffness scale and feed-forward of
+    :class:`~es_impedance.cartesian.CartesianESController` (the discrete-time steps of the
+    module docstring). The controller provides the law (``_torque``), the kinematics and
+    the potentials; this class only moves the goal and the scale and keeps the tank's books.
+    """
+
+    def _init_motion(self, tank, max_goal_speed, max_goal_angular_speed, feedforward) -> None:
+        if tank is not None and not isinstance(tank, EnergyTank):
+            raise InvalidInputError(f"tank: expected an EnergyTank or None, got {type(tank).__name__}")
+        self.tank = tank
+        self._moves_gradually = tank is not None or max_goal_speed is not None or max_goal_angular_speed is not None
+        self.max_goal_speed = _speed(max_goal_speed, "max_goal_speed", 0.25 if tank is not None else math.inf)
+        self.max_goal_angular_speed = _speed(max_goal_angular_speed, "max_goal_angular_speed",
+                                             1.0 if tank is not None else math.inf)
+        if not isinstance(feedforward, bool):
+            raise InvalidInputError(f"feedforward: expected True or False, got {feedforward!r}")
+        self.feedforward = feedforward
+        self.stiffness_scale = 1.0
+        self.target_stiffness_scale = 1.0
+        self._no_ff = np.zeros(6)
+        self._v_ref = np.zeros(6)
+        self._aux = np.zeros(4)
+        self._p_prev = -1.0  # dissipated power at the previous update (W); < 0: none yet
+        self._dt_prev = 0.0
+        self._info = (1.0, 0.0, 0.0, 0.0, False, 0.0)
+
+    # ------------------------------------------------------------------ targets
+    def set_stiffness_scale(self, k: float) -> None:
+        """Scale k > 0 of the shaped potential V_d and the rotational stiffness (1: as
+        learned). With a tank the change is applied by :meth:`update` and paid from (an
+        increase) or returned to (a decrease) the tank, an increase only as far as the tank
+        pays; without a tank it applies at once (not covered by the guarantee)."""
+        k = positive_float(k, "k")
+        if not math.isfinite(k):
+            raise InvalidInputError(f"k: expected a finite stiffness scale > 0, got {k!r}")
+        self.target_stiffness_scale = k
+        if self.tank is None:
+            self.stiffness_scale = k
+
+    def total_energy(self, q, qdot) -> float:
+        """H = storage(q, qdot) + tank energy (J): the storage function of the closed loop
+        with the tank (without a tank: the storage)."""
+        T = 0.0 if self.tank is None else self.tank.energy
+        return self.storage(q, qdot) + T
+
+    def _motion_state(self) -> dict:
+        """Copy of everything :meth:`update` changes (for reruns from the same start)."""
+        tank = self.tank
+        return {
+            "goal": (self.goal_position.copy(), self.goal_rotation.copy()),
+            "target": (self.target_position.copy(), self.target_rotation.copy()),
+            "settled": self._goal_settled, "scale": (self.stiffness_scale, self.target_stiffness_scale),
+            "prev": (self._p_prev, self._dt_prev), "v_ref": self._v_ref.copy(), "info": self._info,
+            "tank": None if tank is None else (tank._energy, tank.deposited, tank.withdrawn, tank.returned,
+                                               tank.spilled, tank.refused),
+        }
+
+    def _restore_motion_state(self, state: dict) -> None:
+        self.goal_position, self.goal_rotation = (a.copy() for a in state["goal"])
+        self.target_position, self.target_rotation = (a.copy() for a in state["target"])
+        self._goal_settled = state["settled"]
+        self.stiffness_scale, self.target_stiffness_scale = state["scale"]
+        self._p_prev, self._dt_prev = state["prev"]
+        self._v_ref[:] = state["v_ref"]
+        self._info = state["info"]
+        if self.tank is not None and state["tank"] is not None:
+            t = self.tank
+            t._energy, t.deposited, t.withdrawn, t.returned, t.spilled, t.refused = state["tank"]
+
+    @property
+    def last_update(self) -> UpdateInfo:
+        """:class:`UpdateInfo` of the latest :meth:`update`."""
+        s, cg, cs, cf, ff, cr = self._info
+        return UpdateInfo(s, cg, cs, cf, ff, cr, math.nan if self.tank is None else self.tank.energy)
+
+    # ------------------------------------------------------------------ the control step
+    def update(self, q, qdot, dt) -> np.ndarray:
+        """The stateful control step: advance the goal, the stiffness scale and the tank by
+        dt (s, the control period the torque is held for) and return the joint torque
+        (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s).
+
+        With a constant goal and scale (and no feed-forward motion) the torque equals
+        :meth:`torque`; the tank is credited with fill_fraction of the dissipated energy."""
+        q, qdot = self._check_state(q, qdot)
+        if not (type(dt) is float and 0.0 < dt < math.inf):
+            dt = positive_float(dt, "dt", unit="s")
+            if not math.isfinite(dt):
+                raise InvalidInputError(f"dt: expected a finite control period > 0 in s, got {dt!r}")
+        tank = self.tank
+        cg = cs = cf = 0.0
+        frac = 1.0
+        kernel = self._uses_kernel()
+        frame = self._frame(q) if kernel else None
+        v_ref = self._no_ff
+        if not self._goal_settled or self.stiffness_scale != self.target_stiffness_scale:
+            if kernel:
+                p, R = frame[1].translation, frame[1].rotation
+            else:
+                p, R = self.robot.forward_kinematics(q)
+            frac, cg, cs = self._advance(p, R, dt)
+            if self.feedforward and frac > 0.0 and self._v_ref.any():
+                v_ref = self._v_ref
+        tau = self._law_at(q, qdot, frame, v_ref) if kernel else self._step_reference(q, qdot, v_ref)
+        aux = self._aux
+        ff = v_ref is not self._no_ff
+        if tank is None:
+            self._info = (frac, cg, cs, 0.0, ff, 0.0)
+            return tau
+        if ff and aux[2] > 0.0:
+            cf = float(aux[2]) * dt
+            if not tank.withdraw(cf):
+                cf, ff = 0.0, False
+                tau = self._law_at(q, qdot, frame, self._no_ff) if kernel else self._step_reference(q, qdot, self._no_ff)
+        P = float(aux[1])
+        credited = 0.0
+        if self._p_prev >= 0.0:
+            credited = tank.fill_fraction * (P if P < self._p_prev else self._p_prev) * self._dt_prev
+            tank.deposited += credited
+            tank.deposit(credited)
+        self._p_prev = P
+        self._dt_prev = dt
+        self._info = (frac, cg, cs, cf, ff, credited)
+        return tau
+
+    def _shaped(self, x) -> float:
+        """V_d(x) (J), compiled for built-in policies."""
+        pol = self.policy
+        if self._uses_kernel():
+            c = pol._require_centred()
+            v = _kernels.shaped_potential(pol._theta, pol._ints, pol._floats, c.offset, c.value, x)
+        else:
+            v = float(np.asarray(pol.potential(x)))
+        if not math.isfinite(v):
+            raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
+        return v
+
+    def _unscaled_potential(self, p, R, goal_p, goal_R) -> float:
+        """V_d(p - p*) + k_rot |R - R*|_F^2 / 4 (J): the goal-dependent potential at scale 1."""
+        E = R - goal_R
+        return self._shaped(p - goal_p) + 0.25 * self.rot_stiffness * float(np.sum(E * E))
+
+    def _advance(self, p, R, dt):
+        """Goal and stiffness steps with the tool at (p, R) (module docstring, steps 1 and
+        2). Sets the goal, the scale and self._v_ref; returns (goal fraction, goal cost,
+        stiffness cost)."""
+        tank = self.tank
+        gp, gR = self.goal_position, self.goal_rotation
+        ks = self.stiffness_scale
+        frac, cost_g, cost_s = 1.0, 0.0, 0.0
+        base = None
+        if not self._goal_settled:
+            dp = self.target_position - gp
+            dist = float(math.sqrt(dp @ dp))
+            lim = self.max_goal_speed * dt
+            full_p = dist <= lim
+            step_p = dp if full_p else dp * (lim / dist)
+            phi = pin.log3(self.target_rotation @ gR.T)
+            ang = float(math.sqrt(phi @ phi))
+            alim = self.max_goal_angular_speed * dt
+            full_r = ang <= alim
+            step_phi = phi if full_r else phi * (alim / ang)
+            new_p, new_R = gp + step_p, pin.exp3(step_phi) @ gR
+            if full_p and full_r:
+                new_p, new_R = self.target_position.copy(), self.target_rotation.copy()
+            if tank is not None:
+                V0 = self._unscaled_potential(p, R, gp, gR)
+                base = self._unscaled_potential(p, R, new_p, new_R)
+                cost_g = ks * (base - V0)
+                if not tank.can_pay(cost_g):
+                    frac = tank.energy / cost_g
+                    full_p = full_r = False
+                    if frac >= MIN_FRACTION:
+                        new_p, new_R = gp + frac * step_p, pin.exp3(frac * step_phi) @ gR
+                        base = self._unscaled_potential(p, R, new_p, new_R)
+                        cost_g = ks * (base - V0)
+                    if frac < MIN_FRACTION or not tank.can_pay(cost_g):  # empty, or not convex along the rotation: stay
+                        frac, cost_g, new_p, new_R, base = 0.0, 0.0, gp, gR, V0
+                tank.withdraw(cost_g)
+            self._v_ref[:3] = (new_p - gp) / dt
+            self._v_ref[3:] = (frac * step_phi) / dt
+            self.goal_position, self.goal_rotation = new_p, new_R
+            self._goal_settled = full_p and full_r
+        else:
+            self._v_ref[:] = 0.0
+        kt = self.target_stiffness_scale
+        if ks != kt:
+            if tank is None:
+                self.stiffness_scale = kt
+            else:
+                if base is None:
+                    base = self._unscaled_potential(p, R, self.goal_position, self.goal_rotation)
+                cost_s = (kt - ks) * base
+                if tank.can_pay(cost_s):
+                    self.stiffness_scale = kt
+                else:
+                    k_new = ks + tank.energy / base
+                    cost_s = (k_new - ks) * base
+                    self.stiffness_scale = k_new
+                tank.withdraw(cost_s)
+        return frac, cost_g, cost_s
