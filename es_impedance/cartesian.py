@@ -487,10 +487,12 @@ class CartesianESController(GoalMotion):
         pol = self.policy
         x = kin.p - self.goal_position
         ev, ew = kin.xdot - v_ref[:3], kin.w - v_ref[3:]
-        Dv = np.asarray(pol.damping(ev), dtype=np.float64) @ ev
-        grad = np.asarray(pol.potential_grad(x), dtype=np.float64)
+        Dv = np.asarray(pol.damping(ev), dtype=np.float64) @ ev  # for the bookkeeping
+        u = np.asarray(pol.action(x, ev), dtype=np.float64)  # the policy's own action (any policy object)
         ks = self.stiffness_scale
-        law, _ = law_torque(kin, qdot, -ks * grad - Dv, self.goal_rotation, ks * self.rot_stiffness, self.rot_damping,
+        if ks != 1.0:
+            u = u - (ks - 1.0) * np.asarray(pol.potential_grad(x), dtype=np.float64)
+        law, _ = law_torque(kin, qdot, u, self.goal_rotation, ks * self.rot_stiffness, self.rot_damping,
                             self.joint_damping, w_ref=v_ref[3:])
         posture, limits = self._extra_terms(q, kin.J)
         tau = law + posture + limits

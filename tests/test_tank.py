@@ -75,7 +75,7 @@ def test_update_with_tank_and_constant_goal_equals_torque(arm, extras):
 
 def test_compiled_step_matches_numpy_twin_with_scale_and_feedforward(arm):
     """The compiled step (stiffness scale, feed-forward, energy bookkeeping) equals its
-    numpy twin, which is built from the policy's potential gradient and damping."""
+    numpy twin (the policy's action, potential gradient and damping)."""
     c = CartesianESController(arm, policy(), posture=PostureTerm(1.0))
     c.stiffness_scale = 1.7
     rng = np.random.default_rng(2)
