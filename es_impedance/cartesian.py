@@ -230,7 +230,8 @@ class CartesianESController(GoalMotion):
         torque_limits: None, "robot" (the model's actuator range) or (lower, upper) arrays.
         goal: (position (3,), rotation (3, 3)); default the tool pose at home.
         gravity_compensation: add g(q) (keep True on a real arm).
-        tank: an :class:`~es_impedance.EnergyTank`: :meth:`set_goal` and
+        tank: an :class:`~es_impedance.EnergyTank` (or its JSON form {"capacity", "initial",
+            "fill_fraction"}, e.g. in ControllerSpec options): :meth:`set_goal` and
             :meth:`set_stiffness_scale` then set targets that :meth:`update` approaches
             as far as the tank pays (passive, see :mod:`es_impedance.tank`). None: goal and
             stiffness changes apply at once, outside the guarantee.

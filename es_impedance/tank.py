@@ -227,8 +227,14 @@ class GoalMotion:
     """
 
     def _init_motion(self, tank, max_goal_speed, max_goal_angular_speed, feedforward) -> None:
+        if isinstance(tank, dict):  # the JSON form (ControllerSpec options): {"capacity", "initial", "fill_fraction"}
+            unknown = set(tank) - {"capacity", "initial", "fill_fraction"}
+            if unknown or "capacity" not in tank:
+                raise InvalidInputError(f"tank: expected a dict with 'capacity' (and optionally 'initial', "
+                                        f"'fill_fraction'), got keys {sorted(tank)}")
+            tank = EnergyTank(**tank)
         if tank is not None and not isinstance(tank, EnergyTank):
-            raise InvalidInputError(f"tank: expected an EnergyTank or None, got {type(tank).__name__}")
+            raise InvalidInputError(f"tank: expected an EnergyTank, its dict or None, got {type(tank).__name__}")
         self.tank = tank
         self._moves_gradually = tank is not None or max_goal_speed is not None or max_goal_angular_speed is not None
         self.max_goal_speed = _speed(max_goal_speed, "max_goal_speed", 0.25 if tank is not None else math.inf)

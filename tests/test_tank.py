@@ -278,3 +278,14 @@ def test_scaled_controller_keeps_the_pointwise_power_balance(arm):
         b = power_balance(c, q, qd, rng.standard_normal(7))
         assert abs(b["dVdt"] - b["predicted"]) <= 1e-9 * b["scale"]
         assert abs(b["potential"] - b["potential_fd"]) <= 1e-6 * b["scale"] + b["fd_noise"]
+
+
+def test_tank_from_a_controller_spec(arm):
+    """The tank settings travel in a ControllerSpec's JSON options (what `es-impedance yumi
+    --trajectory` certifies and runs)."""
+    spec = es.ControllerSpec(robot="yumi_right", options={"tank": {"capacity": 2.0, "initial": 0.5},
+                                                         "max_goal_speed": 0.1, "feedforward": True})
+    c = es.ControllerSpec.from_json(spec.to_json()).build(policy(), robot=arm)
+    assert isinstance(c.tank, es.EnergyTank) and c.tank.energy == 0.5 and c.max_goal_speed == 0.1 and c.feedforward
+    with pytest.raises(es.InvalidInputError, match="tank"):
+        CartesianESController(arm, policy(), tank={"volume": 1.0})

@@ -249,8 +249,10 @@ class VirtualArm:
         else:
             torque, integrate = self.controller.torque_reference, self._integrate_reference
         bits = 0
-        for _ in range(self.substeps):
-            tau = torque(q, v) - self.damping * v
+        for k in range(self.substeps):
+            # the controller's stateful step once per control period (moves a goal streamed
+            # with set_goal through its tank), the pure law at the other substeps
+            tau = (self.controller.update(q, v, h * self.substeps) if k == 0 else torque(q, v)) - self.damping * v
             tau_ext = None
             if w is not None:
                 J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)

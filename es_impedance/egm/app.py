@@ -49,6 +49,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     group.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal tool position (m, base frame)")
     group.add_argument("--goal-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), default=(0.0, 0.05, -0.05),
                        help="goal relative to the home tool position (m; default 0 0.05 -0.05)")
+    ap.add_argument("--trajectory", default=None, metavar="CSV",
+                    help="goal trajectory: CSV with columns t, x, y, z (s, m, base frame), streamed through an "
+                         "energy tank (the first point is the first target; the last is held)")
+    ap.add_argument("--tank-capacity", type=float, default=2.0, help="energy tank capacity with --trajectory (J)")
+    ap.add_argument("--max-goal-speed", type=float, default=0.1, help="goal speed limit with --trajectory (m/s)")
     ap.add_argument("--seconds", type=float, default=None,
                     help="run time (s; default: until Ctrl-C, or 8 s with --loopback)")
     ap.add_argument("--force", action="store_true", help="start even when the policy's certificate fails")
@@ -220,6 +225,31 @@ def _end_child(proc) -> None:
     proc.stderr_file.close()
 
 
+def _load_trajectory(args, robot, controller_cls, policy):
+    """(GoalTrajectory, None) or (None, why): read and check --trajectory (every point
+    within the arm's reach) and the tank / speed arguments, before any process or socket."""
+    import math
+
+    from ..exceptions import InvalidInputError
+    from ..trajectory import GoalTrajectory
+
+    for name in ("tank_capacity", "max_goal_speed"):
+        v = getattr(args, name)
+        if not (isinstance(v, float) and math.isfinite(v) and v > 0):
+            return None, f"--{name.replace('_', '-')}: expected a finite number > 0, got {v!r}"
+    try:
+        traj = GoalTrajectory.from_csv(args.trajectory)
+        probe = controller_cls(robot, policy)
+        for i, p in enumerate(traj.positions):
+            try:
+                probe._check_goal(p)
+            except InvalidInputError as exc:
+                return None, f"--trajectory: point {i} (t = {traj.times[i]:g} s): {exc}"
+    except InvalidInputError as exc:
+        return None, f"--trajectory: {exc}"
+    return traj, None
+
+
 def run(args) -> int:
     why = _check_seconds(args.seconds)
     if why:
@@ -240,6 +270,7 @@ def run(args) -> int:
     import numpy as np
 
     import es_impedance as es
+    from es_impedance.cartesian import CartesianESController
 
     from .admittance import VirtualModelConfig
     from .control import ImpedanceLoop, try_realtime
@@ -267,11 +298,27 @@ def run(args) -> int:
         start_tolerance=np.radians(args.start_tolerance_deg),
     )
     safety.resolved(robot)  # bad safety arguments fail here, before certifying, any process or socket
+    trajectory = None
+    if args.trajectory is not None:  # likewise a bad trajectory
+        if args.goal is not None:
+            print("error: --trajectory: give either --goal or --trajectory", file=sys.stderr)
+            return 2
+        trajectory, why = _load_trajectory(args, robot, CartesianESController, policy)
+        if why:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
     p_home, R_home = robot.forward_kinematics(robot.q_home)
     goal = np.asarray(args.goal, dtype=np.float64) if args.goal else p_home + np.asarray(args.goal_offset)
     # the controller is built from the spec that is certified (joint limits are the
     # virtual model's inelastic stop, see SafetyConfig.joint_margin)
-    spec = es.ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate)
+    options = {}
+    if trajectory is not None:
+        # start with the goal where the arm is; the trajectory is streamed through the tank
+        goal = p_home
+        options = {"tank": {"capacity": args.tank_capacity, "initial": 0.5 * args.tank_capacity},
+                   "max_goal_speed": args.max_goal_speed, "feedforward": True}
+    spec = es.ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate,
+                             options=options)
     try:
         controller = spec.build(policy, robot=robot)
     except es.ESImpedanceError as exc:
@@ -280,6 +327,8 @@ def run(args) -> int:
     if not _certify(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):
         print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
         return 3
+    if trajectory is not None:
+        goal = trajectory.positions[-1]
     port = DEFAULT_PORTS[args.arm] if args.robot_port is None else args.robot_port
     if args.loopback:
         host = "127.0.0.1"
@@ -315,7 +364,15 @@ def run(args) -> int:
                 why = try_realtime(args.realtime)
                 print("real-time priority " + ("set" if why is None else f"not set ({why})"))
             print("streaming (Ctrl-C stops cleanly)", flush=True)
-            result = loop.run(duration=seconds)
+            on_cycle = None
+            if trajectory is not None:
+                period = SafetyConfig().period
+                t_first = float(trajectory.times[0])
+                controller.set_goal(trajectory.position(t_first))
+
+                def on_cycle(lp):  # the next target, at the time of the next cycle
+                    lp.controller.set_goal(trajectory.position(t_first + lp.cycles * period))
+            result = loop.run(duration=seconds, on_cycle=on_cycle)
         finally:
             if proc is not None:
                 _end_child(proc)
@@ -329,6 +386,10 @@ def run(args) -> int:
               f"max {st['max'] * 1e3:.3f} ms; compute > period in {100 * st['missed_fraction']:.2f} % of cycles; "
               f"feedback packets superseded unread {100 * st['skipped_fraction']:.2f} %")
     print(f"safety events: {kinds}")
+    if trajectory is not None:
+        print(f"trajectory: goal at {np.round(controller.goal_position, 4).tolist()} m (last target "
+              f"{np.round(trajectory.positions[-1], 4).tolist()} m); tank {controller.tank.energy:.3g} J of "
+              f"{controller.tank.capacity:g} J")
     fb = loop.last_feedback
     if fb is not None:
         p, _ = robot.forward_kinematics(fb.q)
