@@ -310,6 +310,11 @@ class GoalMotion:
         With a constant goal and scale (and no feed-forward motion) the torque equals
         :meth:`torque`; the tank is credited with fill_fraction of the dissipated energy."""
         q, qdot = self._check_state(q, qdot)
+        return self._update(q, qdot, dt)
+
+    def _update(self, q, qdot, dt) -> np.ndarray:
+        """:meth:`update` for q, qdot already float64 arrays (nq,) (callers that produce the
+        state themselves, as ``_torque``); non-finite states still raise (in the kernel)."""
         if not (type(dt) is float and 0.0 < dt < math.inf):
             dt = positive_float(dt, "dt", unit="s")
             if not math.isfinite(dt):

@@ -13,7 +13,7 @@ runs ``update``. Two runs of the same policy:
   goal follows the target exactly, which is not covered by the passivity guarantee).
 
 Prints the tracking error on the circle (RMS of |p - target|, over the samples where the
-tank holds energy) for both, how the jump was executed (peak tool speed, peak joint torque)
+tank holds energy) for both, how the jump was executed (peak tool and goal speed, time to 1 cm)
 and the energy ledger H(t) <= H(0) + err (H = storage + wall + tank). Writes
 OUT/yumi_track.png: the tool path against the target, the tank level, the ledger.
 Exits 1 when the tank run's ledger fails.

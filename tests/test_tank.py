@@ -71,6 +71,15 @@ def test_update_with_tank_and_constant_goal_equals_torque(arm, extras):
         assert np.array_equal(c.update(q, qd, DT), ref.torque(q, qd))
         assert np.array_equal(c.torque(q, qd), ref.torque(q, qd))
     assert c.tank.energy > 0.5  # credited from the dissipation
+    # after a goal motion has settled the goal is constant again: no stale feed-forward
+    c.set_goal(c.goal_position + [0.0, 0.0011, 0.0])  # the last step is a partial one
+    q, qd = states(arm, 1, seed=11)
+    for _ in range(20):
+        c.update(q[0], qd[0], DT)
+    assert c._goal_settled
+    ref.set_goal(c.goal_position)
+    for q, qd in zip(*states(arm, 5, seed=12)):
+        assert np.array_equal(c.update(q, qd, DT), ref.torque(q, qd))
 
 
 def test_compiled_step_matches_numpy_twin_with_scale_and_feedforward(arm):

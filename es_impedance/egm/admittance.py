@@ -245,14 +245,14 @@ class VirtualArm:
         q, v = self.q, self.v
         w = None if wrench is None or not np.any(wrench) else np.asarray(wrench, dtype=np.float64)
         if self.compiled:
-            torque, integrate = self.controller._torque, self._integrate_compiled
+            torque, integrate, update = self.controller._torque, self._integrate_compiled, self.controller._update
         else:
-            torque, integrate = self.controller.torque_reference, self._integrate_reference
+            torque, integrate, update = self.controller.torque_reference, self._integrate_reference, self.controller.update
         bits = 0
         for k in range(self.substeps):
             # the controller's stateful step once per control period (moves a goal streamed
             # with set_goal through its tank), the pure law at the other substeps
-            tau = (self.controller.update(q, v, h * self.substeps) if k == 0 else torque(q, v)) - self.damping * v
+            tau = (update(q, v, h * self.substeps) if k == 0 else torque(q, v)) - self.damping * v
             tau_ext = None
             if w is not None:
                 J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
