@@ -399,6 +399,7 @@ class CartesianESController(GoalMotion):
         the goal jumps at once (not covered by the passivity guarantee)."""
         p, R = self._check_goal(position, rotation)
         if self._moves_gradually:
+            self._rot_moving = self._rot_moving or not np.array_equal(R, self.goal_rotation)
             self.target_position, self.target_rotation = p, R
             self._goal_settled = False
         else:
@@ -410,6 +411,7 @@ class CartesianESController(GoalMotion):
         self.target_position = p.copy()
         self.target_rotation = R.copy()
         self._goal_settled = True
+        self._rot_moving = False
 
     # ------------------------------------------------------------------ control law
     def kinematics(self, q, qdot) -> Kinematics:

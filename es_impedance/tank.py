@@ -277,7 +277,7 @@ class GoalMotion:
         return {
             "goal": (self.goal_position.copy(), self.goal_rotation.copy()),
             "target": (self.target_position.copy(), self.target_rotation.copy()),
-            "settled": self._goal_settled, "scale": (self.stiffness_scale, self.target_stiffness_scale),
+            "settled": (self._goal_settled, self._rot_moving), "scale": (self.stiffness_scale, self.target_stiffness_scale),
             "prev": (self._p_prev, self._dt_prev), "v_ref": self._v_ref.copy(), "info": self._info,
             "tank": None if tank is None else (tank._energy, tank.deposited, tank.withdrawn, tank.returned,
                                                tank.spilled, tank.refused),
@@ -286,7 +286,7 @@ class GoalMotion:
     def _restore_motion_state(self, state: dict) -> None:
         self.goal_position, self.goal_rotation = (a.copy() for a in state["goal"])
         self.target_position, self.target_rotation = (a.copy() for a in state["target"])
-        self._goal_settled = state["settled"]
+        self._goal_settled, self._rot_moving = state["settled"]
         self.stiffness_scale, self.target_stiffness_scale = state["scale"]
         self._p_prev, self._dt_prev = state["prev"]
         self._v_ref[:] = state["v_ref"]
@@ -367,10 +367,14 @@ class GoalMotion:
             raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
         return v
 
+    def _rot_potential(self, R, goal_R) -> float:
+        """k_rot |R - R*|_F^2 / 4 (J), at scale 1."""
+        E = R - goal_R
+        return 0.25 * self.rot_stiffness * float(np.sum(E * E))
+
     def _unscaled_potential(self, p, R, goal_p, goal_R) -> float:
         """V_d(p - p*) + k_rot |R - R*|_F^2 / 4 (J): the goal-dependent potential at scale 1."""
-        E = R - goal_R
-        return self._shaped(p - goal_p) + 0.25 * self.rot_stiffness * float(np.sum(E * E))
+        return self._shaped(p - goal_p) + self._rot_potential(R, goal_R)
 
     def _advance(self, p, R, dt):
         """Goal and stiffness steps with the tool at (p, R) (module docstring, steps 1 and
@@ -387,23 +391,31 @@ class GoalMotion:
             lim = self.max_goal_speed * dt
             full_p = dist <= lim
             step_p = dp if full_p else dp * (lim / dist)
-            phi = pin.log3(self.target_rotation @ gR.T)
-            ang = float(math.sqrt(phi @ phi))
-            alim = self.max_goal_angular_speed * dt
-            full_r = ang <= alim
-            step_phi = phi if full_r else phi * (alim / ang)
-            new_p, new_R = gp + step_p, pin.exp3(step_phi) @ gR
+            rot_moving = self._rot_moving
+            if rot_moving:
+                phi = pin.log3(self.target_rotation @ gR.T)
+                ang = float(math.sqrt(phi @ phi))
+                alim = self.max_goal_angular_speed * dt
+                full_r = ang <= alim
+                step_phi = phi if full_r else phi * (alim / ang)
+                new_R = pin.exp3(step_phi) @ gR
+            else:
+                full_r, step_phi, new_R = True, self._no_ff[3:], gR
+            new_p = gp + step_p
             if full_p and full_r:
                 new_p, new_R = self.target_position.copy(), self.target_rotation.copy()
             if tank is not None:
-                V0 = self._unscaled_potential(p, R, gp, gR)
-                base = self._unscaled_potential(p, R, new_p, new_R)
+                rot0 = self._rot_potential(R, gR)
+                rot1 = self._rot_potential(R, new_R) if rot_moving else rot0
+                V0 = self._shaped(p - gp) + rot0
+                base = self._shaped(p - new_p) + rot1
                 cost_g = ks * (base - V0)
                 if not tank.can_pay(cost_g):
                     frac = tank.energy / cost_g
                     full_p = full_r = False
                     if frac >= MIN_FRACTION:
-                        new_p, new_R = gp + frac * step_p, pin.exp3(frac * step_phi) @ gR
+                        new_p = gp + frac * step_p
+                        new_R = pin.exp3(frac * step_phi) @ gR if rot_moving else gR
                         base = self._unscaled_potential(p, R, new_p, new_R)
                         cost_g = ks * (base - V0)
                     if frac < MIN_FRACTION or not tank.can_pay(cost_g):  # empty, or not convex along the rotation: stay
@@ -413,6 +425,8 @@ class GoalMotion:
             self._v_ref[3:] = (frac * step_phi) / dt
             self.goal_position, self.goal_rotation = new_p, new_R
             self._goal_settled = full_p and full_r
+            if full_r:
+                self._rot_moving = False
         else:
             self._v_ref[:] = 0.0
         kt = self.target_stiffness_scale
