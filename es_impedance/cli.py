@@ -65,6 +65,10 @@ def _task_kwargs(args) -> dict:
         if args.task != "peg":
             raise ValueError("--joint-noise: only the peg task has initial joint noise")
         kw["initial_joint_noise"] = args.joint_noise
+    if getattr(args, "robot", None) is not None:
+        if args.task != "peg":
+            raise ValueError("--robot: only the peg task runs on an arm")
+        kw["robot"] = args.robot
     return kw
 
 
@@ -255,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--start", default=None, help="block2d start: default, upper_left, right, or X,Y in m "
                                                   "(default: the task's, (0.4, -0.7))")
     tr.add_argument("--joint-noise", type=float, default=None, help="peg: initial joint noise sigma (rad; default 0)")
+    tr.add_argument("--robot", default=None,
+                    help="peg: the arm (default yumi_right; yumi_left, panda, panda_hand); the hole goes under its tool at home")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
     ev = sub.add_parser(

@@ -156,3 +156,35 @@ def test_egm_and_torque_loops_run_any_arm(which, mode, panda, arm6):
     assert res.reason == "duration" and res.clean
     p, _ = sim.tool_pose()
     assert np.linalg.norm(p - ctrl.goal_position) < 3e-3, np.linalg.norm(p - ctrl.goal_position)
+
+
+# ---------------------------------------------------------------------------- peg task and training
+def test_peg_on_the_panda_puts_the_hole_under_the_tool():
+    from es_impedance.envs.peg import PegInHole, hole_under_tool
+
+    env = PegInHole(robot="panda")
+    p_home, _ = env.robot.forward_kinematics(env.robot.q_home)  # the control frame: the peg tip
+    hole = np.array(env.config.hole_position)
+    assert np.abs(hole[:2] - p_home[:2]).max() <= 5e-4 and hole == pytest.approx(hole_under_tool("panda"))
+    assert hole_under_tool("yumi_right") == (0.38, -0.2, 0.0)  # YuMi keeps its documented hole
+    # The peg hangs along the flange axis: MuJoCo's tip site and Pinocchio's tip frame agree.
+    d = mujoco.MjData(env.model)
+    d.qpos[:] = env.q_start
+    mujoco.mj_forward(env.model, d)
+    np.testing.assert_allclose(d.site("peg_tip").xpos, env.robot.forward_kinematics(env.q_start)[0], atol=1e-9)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs[:3], env.tip_start - env.tip_goal, atol=1e-6)  # start 0.1 m beside, 0.14 m above
+
+
+def test_train_peg_on_the_panda_from_the_cli(tmp_path, capsys):
+    from es_impedance.cli import main
+
+    out = tmp_path / "peg_panda"
+    rc = main(["train", "peg", "--robot", "panda", "--iterations", "1", "--num-samples", "3", "--num-elites", "2",
+               "--out", str(out), "--quiet"])
+    assert rc == 0
+    assert json.loads((out / "run.json").read_text())["config"]["task_kwargs"] == {"robot": "panda"}
+    assert es.load_policy(out / "final.safetensors").num_params == 1236
+    capsys.readouterr()
+    assert main(["train", "block2d", "--robot", "panda", "--iterations", "1", "--out", str(tmp_path / "b")]) == 2
+    assert "--robot: only the peg task runs on an arm" in capsys.readouterr().err

@@ -240,3 +240,29 @@ def test_armature_override_reaches_both_models(tmp_path):
     q = np.array(rf.HOME6)
     np.testing.assert_allclose(np.diag(arm.mass_matrix(q) - bare.mass_matrix(q)), arm.armature, atol=1e-12)
     np.testing.assert_array_equal(arm.mj_spec().compile().dof_armature, arm.armature)
+
+
+def test_spec_json_file_resolves_its_model_relative_to_itself(tmp_path, monkeypatch):
+    sub = tmp_path / "robots"
+    sub.mkdir()
+    rf.write(sub, "arm6.urdf", rf.arm6_urdf())
+    (sub / "arm6.json").write_text(RobotSpec(name="mine", file="arm6.urdf", tool_frame="tool0").to_json())
+    monkeypatch.chdir(tmp_path)  # not the spec's folder
+    arm = load_robot("robots/arm6.json")
+    assert arm.name == "mine" and arm.mjcf_path == (sub / "arm6.urdf").resolve()
+    with pytest.raises(InvalidInputError, match=r"no such RobotSpec file"):
+        load_robot("robots/none.json")
+
+
+def test_prismatic_joint_and_posed_base_on_a_user_urdf(tmp_path):
+    types = ["revolute", "revolute", "prismatic", "revolute", "revolute", "revolute"]
+    path = rf.write(tmp_path, "arm_p.urdf", rf.arm6_urdf(joint_types=types))
+    yaw = 0.4
+    arm = load_robot(path, tool_frame="tool0", base_pos=(0.2, 0.1, 0.05), base_quat=(math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)))
+    assert arm.joint_names[2] == "joint3" and arm.mj_model.jnt_type[2] == 2  # mjJNT_SLIDE
+    qs = np.random.default_rng(1).uniform(arm.lower, arm.upper, size=(30, 6))
+    check_agreement(arm, qs, tol=1e-12)
+    plain = load_robot(path, tool_frame="tool0")
+    p0, p1 = plain.forward_kinematics(qs[0])[0], arm.forward_kinematics(qs[0])[0]
+    Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+    np.testing.assert_allclose(p1, [0.2, 0.1, 0.05] + Rz @ p0, atol=1e-12)

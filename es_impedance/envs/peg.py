@@ -13,6 +13,10 @@ The scene is built with ``mujoco.MjSpec`` from our own YuMi MJCF
   thickness 20 mm, on a table plate whose top is the hole's floor; opening centre at
   ``hole_position`` = (0.38, -0.20, 0.0) m (top face, world = YuMi body frame), right
   under the tool at the arm's home pose.
+* another arm: ``PegInHole(robot="panda")`` (any built-in robot name) hangs the same peg
+  from that arm's tool frame and, by default, places the hole under the tool at the
+  robot's home (:func:`hole_under_tool`: 0.25 m below it, rounded to 1 mm; the YuMi
+  numbers above are that rule's result).
 * contacts peg/hole frictionless (condim 1) with a pair margin of 0.002 m, as in the
   block task (on the peg only: MuJoCo adds the margins of a pair); ``contact_friction=mu``
   switches to condim 3 with friction mu.

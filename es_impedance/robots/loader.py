@@ -42,7 +42,7 @@ import pinocchio as pin
 from ..exceptions import InvalidInputError, RobotModelError
 from .agreement import check_agreement, crba_adds_armature
 from .model import RobotModel
-from .spec import BUILTIN_SPECS, RobotSpec, builtin_spec, robot_names
+from .spec import BUILTIN_SPECS, PACKAGE_PREFIX, RobotSpec, builtin_spec, robot_names
 
 _FILE_SUFFIXES = (".urdf", ".xml", ".mjcf")
 _ONE_DOF = {
@@ -70,6 +70,9 @@ def resolve_spec(robot, **overrides) -> RobotSpec:
         if not path.is_file():
             raise InvalidInputError(f"robot: no such RobotSpec file {str(robot)!r}")
         spec = RobotSpec.from_json(path.read_text())
+        if not spec.file.startswith(PACKAGE_PREFIX) and not Path(spec.file).expanduser().is_absolute():
+            # a relative model file is relative to the spec file, not to the working directory
+            spec = dataclasses.replace(spec, file=str((path.parent / spec.file).resolve()))
     elif isinstance(robot, (str, os.PathLike)) and Path(robot).suffix.lower() in _FILE_SUFFIXES:
         path = Path(robot).expanduser()
         if not path.is_file():

@@ -4,7 +4,9 @@ A :class:`RobotSpec` says everything :func:`es_impedance.load_robot` needs to tu
 URDF or MJCF file into a :class:`~es_impedance.robots.RobotModel`:
 
     file            the model file: a URDF (``.urdf``) or an MJCF (``.xml`` / ``.mjcf``)
-                    path, or ``"package:NAME"`` for a file shipped in es_impedance/robots
+                    path, or ``"package:NAME"`` for a file shipped in es_impedance/robots;
+                    a relative path is relative to the working directory, or to the
+                    ``.json`` file the spec was loaded from
     joints          the arm's joint names in chain order (root to tool); None: every
                     1-DOF joint on the path from the root to the tool frame. Any other
                     joint of the file (fingers, a second arm) is locked at 0 (or at its
