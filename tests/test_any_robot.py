@@ -139,7 +139,7 @@ def test_two_joints_are_refused(tmp_path):
 
 
 # ---------------------------------------------------------------------------- EGM / torque loop
-@pytest.mark.parametrize("which, mode", [("panda", "admittance"), ("arm6", "torque")])
+@pytest.mark.parametrize("which, mode", [("panda", "admittance"), ("arm6", "torque"), ("arm6", "admittance")])
 def test_egm_and_torque_loops_run_any_arm(which, mode, panda, arm6):
     from es_impedance.egm.control import ImpedanceLoop
     from es_impedance.egm.sim import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm

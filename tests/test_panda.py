@@ -179,3 +179,20 @@ def test_posed_root_panda_is_refused(panda, tmp_path):
         pytest.skip("the quirk is specific to pinocchio 4.1.0")
     with pytest.raises(RobotModelError, match=r"disagree on the tool position"):
         load_robot("panda", file=str(path))
+
+
+def test_coriolis_matches_mujoco_bias_and_mdot_minus_2c_is_skew(panda):
+    m = panda.mj_model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(7)
+    h = 1e-6
+    for q in configs(panda, 20, seed=8):
+        v = rng.normal(size=7)
+        d.qpos[:], d.qvel[:] = q, v
+        mujoco.mj_forward(m, d)
+        C = panda.coriolis_matrix(q, v)
+        np.testing.assert_allclose(C @ v + panda.gravity(q), d.qfrc_bias, atol=1e-11)
+        mdot = (panda.mass_matrix(q + h * v) - panda.mass_matrix(q - h * v)) / (2 * h)
+        assert np.abs(mdot - C - C.T).max() < 1e-6
+        # Broken fixture: the transposed factorisation gives the same C v only by accident.
+        assert np.abs((C.T @ v) - (C @ v)).max() > 1e-6

@@ -266,3 +266,22 @@ def test_prismatic_joint_and_posed_base_on_a_user_urdf(tmp_path):
     p0, p1 = plain.forward_kinematics(qs[0])[0], arm.forward_kinematics(qs[0])[0]
     Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
     np.testing.assert_allclose(p1, [0.2, 0.1, 0.05] + Rz @ p0, atol=1e-12)
+
+
+def test_position_servos_are_replaced_by_torque_motors_keeping_their_force_range(tmp_path):
+    servos = ('<position joint="j1" kp="100" forcerange="-20 20"/><position joint="j2" kp="100" forcerange="-15 15"/>'
+              '<position joint="j3" kp="50" forcerange="-7 7"/>')
+    arm = load_robot(rf.write(tmp_path, "servo.xml", rf.mini_mjcf(actuators=servos)), tool_frame="tip",
+                     velocity_limit=1.0)
+    m = arm.mj_model
+    assert m.nu == 3 and [m.actuator(a).name for a in range(3)] == ["j1_motor", "j2_motor", "j3_motor"]
+    np.testing.assert_array_equal(arm.torque_upper, [20, 15, 7])
+    np.testing.assert_array_equal(m.actuator_biastype, 0)  # no position feedback left in the model
+    np.testing.assert_array_equal(m.actuator_gainprm[:, 0], 1.0)
+
+
+def test_missing_mesh_names_the_file_and_the_package_uri_rule(tmp_path):
+    text = rf.arm6_urdf().replace('<geometry><cylinder radius="0.03" length="0.1"/></geometry>',
+                                  '<geometry><mesh filename="package://arm6/meshes/link.stl"/></geometry>', 1)
+    with pytest.raises(RobotModelError, match=r"cannot compile.*link\.stl.*package:// URIs"):
+        load_robot(rf.write(tmp_path, "mesh.urdf", text), tool_frame="tool0")

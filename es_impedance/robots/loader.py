@@ -14,8 +14,9 @@ adds the tool frame, and returns a :class:`RobotModel`. The steps, each refusing
    prismatic joints with position limits; every other joint is locked at 0;
 5. every arm joint moves some mass (a URDF link without ``<inertial>`` weighs nothing);
 6. torque and speed limits come from the spec, else the file (MJCF torque motors'
-   ``ctrlrange`` and ``<numeric name="max_joint_velocity">``; URDF ``<limit effort
-   velocity>``), else the load fails naming the keyword to pass;
+   ``ctrlrange``, a joint's ``actuatorfrcrange`` or an actuator's ``forcerange``, and
+   ``<numeric name="max_joint_velocity">``; URDF ``<limit effort velocity>``), else the
+   load fails naming the keyword to pass;
 7. Pinocchio and MuJoCo agree on the tool pose, the tool Jacobian, gravity and the mass
    matrix at q_home and 3 seeded configurations (:func:`check_agreement`); the first
    disagreement is named. This is what catches parser quirks such as Pinocchio 4.1.0
@@ -40,6 +41,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InvalidInputError, RobotModelError
+from .actuators import _per_joint, _set_motors, _torque_limits, _velocity_limits
 from .agreement import check_agreement, crba_adds_armature
 from .model import RobotModel
 from .spec import BUILTIN_SPECS, PACKAGE_PREFIX, RobotSpec, builtin_spec, robot_names
@@ -243,7 +245,11 @@ def _compile(mjs, where: str) -> mujoco.MjModel:
         if "mass and inertia" in msg:
             raise RobotModelError(f"{where}: no inertias: MuJoCo refuses a moving body without mass and inertia "
                                   f"(give every link an <inertial>): {msg}") from None
-        raise RobotModelError(f"{where}: MuJoCo cannot compile the model: {msg}") from None
+        hint = ""
+        if "Error opening file" in msg:
+            hint = (" (MuJoCo resolves mesh files relative to the model file and does not resolve ROS "
+                    "package:// URIs: make the paths relative or absolute)")
+        raise RobotModelError(f"{where}: MuJoCo cannot compile the model: {msg}{hint}") from None
 
 
 def _refuse_floating_base(full: pin.Model, mjs, where: str) -> None:
@@ -394,91 +400,10 @@ def _add_tool_site(mjs, raw: mujoco.MjModel, tool_frame: str, tool_name: str, of
     return tool_name
 
 
-def _per_joint(values, nq: int, what: str, broadcast: bool = True) -> np.ndarray:
-    arr = np.asarray(values, dtype=np.float64)
-    if broadcast and arr.size == 1:
-        arr = np.full(nq, float(arr.reshape(-1)[0]))
-    if arr.shape != (nq,):
-        raise InvalidInputError(f"{what}: expected {nq} values (one per arm joint), got {arr.size}")
-    return arr
 
 
-def _is_torque_motor(raw: mujoco.MjModel, a: int) -> bool:
-    return bool(
-        raw.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-        and raw.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
-        and raw.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED and raw.actuator_gainprm[a, 0] == 1.0
-        and raw.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
-        and raw.actuator_gear[a, 0] == 1.0 and not np.any(raw.actuator_gear[a, 1:])
-    )
 
 
-def _motor_of(raw: mujoco.MjModel, arm) -> dict[str, int]:
-    out = {}
-    for a in range(raw.nu):
-        if _is_torque_motor(raw, a):
-            out.setdefault(raw.joint(int(raw.actuator_trnid[a, 0])).name, a)
-    return {n: out[n] for n in arm if n in out}
-
-
-def _torque_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
-    """(nq, 2) torque range (N m): the spec, else the file's torque motors, else URDF effort."""
-    nq = len(arm)
-    if spec.torque_limit is not None:
-        lim = _per_joint(spec.torque_limit, nq, "torque_limit")
-        return np.c_[-lim, lim]
-    out = np.full((nq, 2), np.nan)
-    motors = _motor_of(raw, arm)
-    for i, name in enumerate(arm):
-        if name in motors and raw.actuator_ctrllimited[motors[name]]:
-            out[i] = raw.actuator_ctrlrange[motors[name]]
-        elif fmt == "urdf":
-            effort = full.effortLimit[full.idx_vs[full.getJointId(name)]]
-            if np.isfinite(effort) and effort > 0.0:
-                out[i] = (-effort, effort)
-    missing = [n for n, row in zip(arm, out) if not np.isfinite(row).all()]
-    if missing:
-        raise RobotModelError(f"{where}: no torque limits for joint(s) {missing} in the file (no torque motor with a "
-                              "ctrlrange, no <limit effort>): pass torque_limit= (N m, per joint)")
-    return out
-
-
-def _velocity_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
-    nq = len(arm)
-    if spec.velocity_limit is not None:
-        return _per_joint(spec.velocity_limit, nq, "velocity_limit")
-    try:
-        data = raw.numeric("max_joint_velocity").data.copy()
-    except KeyError:
-        data = None
-    if data is not None:
-        if data.shape != (nq,):
-            raise RobotModelError(f"{where}: <numeric name=\"max_joint_velocity\"> holds {data.size} values, expected "
-                                  f"{nq} (one per arm joint {list(arm)}); or pass velocity_limit=")
-        return data
-    if fmt == "urdf":
-        vel = np.array([full.velocityLimit[full.idx_vs[full.getJointId(n)]] for n in arm])
-        if np.all(np.isfinite(vel) & (vel > 0.0)):
-            return vel
-    raise RobotModelError(f"{where}: no joint speed limits in the file (MJCF <numeric name=\"max_joint_velocity\">, "
-                          "URDF <limit velocity>): pass velocity_limit= (rad/s, per joint)")
-
-
-def _set_motors(mjs, raw: mujoco.MjModel, arm, torque: np.ndarray) -> None:
-    """One direct torque motor per arm joint, in chain order, ctrlrange = the torque limits."""
-    motors = _motor_of(raw, arm)
-    keep = raw.nu == len(arm) and [motors.get(n) for n in arm] == list(range(len(arm)))
-    if not keep:
-        for act in list(mjs.actuators):
-            mjs.delete(act)
-    for i, name in enumerate(arm):
-        if keep:
-            act = mjs.actuators[i]
-        else:
-            act = mjs.add_actuator(name=f"{name}_motor", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            act.gear[0] = 1.0
-        act.ctrllimited = 1
-        act.ctrlrange = torque[i].copy()
 
 
 __all__ = ["RobotModel", "RobotSpec", "check_agreement", "load_robot", "mjcf_path", "resolve_spec", "robot_names"]
