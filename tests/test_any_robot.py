@@ -88,6 +88,12 @@ def test_verify_cli_with_robot_panda(tmp_path, capsys):
     soft = tmp_path / "soft.safetensors"
     es.save_policy(es.ESPolicy(3, (8, 8), (4,)), soft)
     assert verify_main([str(soft), "--robot", "panda", "--budget", "quick"]) == 0
+    # A broken controller on the Panda (no gravity compensation), given as a ControllerSpec: exit 1.
+    broken = tmp_path / "no_gravity.json"
+    broken.write_text(json.dumps(es.ControllerSpec(robot="panda", gravity_compensation=False).to_dict()))
+    assert verify_main([str(ckpt), "--spec", str(broken), "--budget", "quick", "--json", str(out)]) == 1
+    checks = json.loads(out.read_text())["controller"]["checks"]
+    assert checks["gravity_compensation"]["passed"] is False
 
 
 def test_verify_cli_with_a_robot_spec_file(tmp_path):
