@@ -1,6 +1,7 @@
 """A moving goal through an energy tank on the simulated YuMi right arm.
 
-    python examples/sim_yumi_track.py [--out out/yumi_track] [--rate 1000] [--no-error-estimate]
+    python examples/sim_yumi_track.py [--out out/yumi_track] [--rate 1000] [--turns 2] [--after-jump 3]
+                                      [--no-error-estimate]
 
 The target runs on a circle (radius 5 cm, 0.2 Hz, in the y-z plane, two turns) while a
 compliant wall (2000 N/m, 20 N s/m) cuts through the path; then it jumps 0.3 m. It is
@@ -49,6 +50,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/yumi_track")
     ap.add_argument("--rate", type=float, default=1000.0, help="controller rate (Hz)")
+    ap.add_argument("--turns", type=float, default=TURNS, help="turns of the circle before the jump")
     ap.add_argument("--after-jump", type=float, default=3.0, help="simulated time after the jump (s)")
     ap.add_argument("--no-error-estimate", action="store_true", help="skip the half-timestep rerun (3x faster)")
     args = ap.parse_args(argv)
@@ -57,7 +59,9 @@ def main(argv=None) -> int:
     arm = load_robot("yumi_right")
     policy = default_policy()
     p0, R0 = arm.forward_kinematics(arm.q_home)
-    t_jump = TURNS / FREQ
+    if not (args.turns > 0 and args.after_jump > 0):
+        ap.error("--turns and --after-jump: expected numbers > 0")
+    t_jump = args.turns / FREQ
     duration = t_jump + args.after_jump
 
     def target(t):

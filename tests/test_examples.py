@@ -34,3 +34,11 @@ def test_sim_reach_example_on_other_robots(tmp_path, robot):
     ex = _load("sim_reach")
     assert ex.main(["--robot", robot, "--out", str(tmp_path), "--duration", "1.0"]) == 0
     assert (tmp_path / f"{robot}_reach.png").stat().st_size > 0
+
+
+def test_yumi_track_example(tmp_path, capsys):
+    ex = _load("sim_yumi_track")
+    assert ex.main(["--out", str(tmp_path), "--turns", "0.2", "--after-jump", "0.5", "--no-error-estimate"]) == 0
+    assert (tmp_path / "yumi_track.png").stat().st_size > 0
+    out = capsys.readouterr().out
+    assert "with tank" in out and "without tank" in out and "holds" in out and "BROKEN" in out
