@@ -405,8 +405,9 @@ class GoalMotion:
             if full_p and full_r:
                 new_p, new_R = self.target_position.copy(), self.target_rotation.copy()
             if tank is not None:
-                rot0 = self._rot_potential(R, gR)
-                rot1 = self._rot_potential(R, new_R) if rot_moving else rot0
+                # the rotational potential only changes when the goal rotation moves
+                rot0 = self._rot_potential(R, gR) if rot_moving else 0.0
+                rot1 = self._rot_potential(R, new_R) if rot_moving else 0.0
                 V0 = self._shaped(p - gp) + rot0
                 base = self._shaped(p - new_p) + rot1
                 cost_g = ks * (base - V0)
@@ -416,11 +417,13 @@ class GoalMotion:
                     if frac >= MIN_FRACTION:
                         new_p = gp + frac * step_p
                         new_R = pin.exp3(frac * step_phi) @ gR if rot_moving else gR
-                        base = self._unscaled_potential(p, R, new_p, new_R)
+                        base = self._shaped(p - new_p) + (self._rot_potential(R, new_R) if rot_moving else 0.0)
                         cost_g = ks * (base - V0)
                     if frac < MIN_FRACTION or not tank.can_pay(cost_g):  # empty, or not convex along the rotation: stay
                         frac, cost_g, new_p, new_R, base = 0.0, 0.0, gp, gR, V0
                 tank.withdraw(cost_g)
+                if not rot_moving:
+                    base = None  # the full potential (with V_rot) is computed below if the stiffness step needs it
             self._v_ref[:3] = (new_p - gp) / dt
             self._v_ref[3:] = (frac * step_phi) / dt
             self.goal_position, self.goal_rotation = new_p, new_R
