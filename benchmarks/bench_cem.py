@@ -1,6 +1,6 @@
 """Speed of CEM evaluation on the block task (and the peg), in one run:
 
-    python benchmarks/bench_cem.py [--repeats N] [--full-block] [--full-peg] [--json OUT]
+    python benchmarks/bench_cem.py [--task block2d|peg] [--repeats N] [--full-block] [--full-peg] [--json OUT]
 
 1. One CEM iteration of the paper's block config (15 samples x 200 steps):
    our batched closed loop (Block2DInsertion.rollout_population: 15 MjData in lockstep,
@@ -11,7 +11,16 @@
    the same model, batch and horizon with random forces, both single-threaded.
    Target: >= 0.5.
 3. (--full-block / --full-peg) wall time of a full 100-iteration training run
-   (es_impedance.learn.train, the same code as ``es-impedance train``).
+   (es_impedance.learn.train, the same code as ``es-impedance train``, with --threads).
+
+``--task peg`` (one CEM iteration of the peg: 16 members x 200 policy steps x 5 physics
+steps, RK4): closed-loop physics steps/s of the batched rollout with the law's
+kinematics from the compiled MuJoCo-model kernel (serial), the same with the Pinocchio
+reference kinematics (the path before issue 13), the threaded rollout (``--threads``),
+and open-loop ``mujoco.rollout`` of the peg scene (same batch and steps, random torques
+within the limits, one thread). Prints closed/open (target >= 0.5), the threaded/serial
+speed-up and the kinematics speed-up. The timings are interleaved (A B C A B C ...) and
+the medians compared, so a shared machine slows all paths alike.
 Figures are printed, never asserted. Threads: torch and numba are limited to 1 thread.
 """
 
@@ -32,6 +41,7 @@ import torch  # noqa: E402
 from mujoco import rollout  # noqa: E402
 
 from es_impedance.envs.block2d import Block2DInsertion  # noqa: E402
+from es_impedance.envs.peg import PegInHole  # noqa: E402
 from es_impedance.learn import CEM, CEMConfig, make_policy, train  # noqa: E402
 from es_impedance.torch_reference import TorchESPolicy  # noqa: E402
 
@@ -65,7 +75,7 @@ def serial_torch(env: Block2DInsertion, policy, thetas) -> np.ndarray:
 def open_loop(env: Block2DInsertion, P: int, T: int):
     m = env.model
     d = mujoco.MjData(m)
-    d.qpos[:] = env.config.start
+    d.qpos[:] = env.config.start_set[0]
     mujoco.mj_forward(m, d)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state = np.empty(mujoco.mj_stateSize(m, spec))
@@ -81,15 +91,105 @@ def open_loop(env: Block2DInsertion, P: int, T: int):
     return run
 
 
+def interleaved(fns: dict, repeats: int) -> dict:
+    """Median seconds of each callable, timed in turn (A B C A B C ...)."""
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def peg_figures(args) -> dict:
+    env = PegInHole()
+    policy = make_policy("peg", 0)
+    cem = CEM(policy.get_params(), CEMConfig(init_std=0.2), seed=0)
+    thetas, _, _ = cem.ask(lambda th: env.initial_action_within_limits(policy, th))
+    thetas = np.vstack([thetas, cem.mean[None]])
+    P, T, fs = thetas.shape[0], env.horizon, env.config.frame_skip
+    steps = P * T * fs
+    m = env.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = env.q_start
+    mujoco.mj_forward(m, d)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, state, spec)
+    init = np.tile(state, (P, 1))
+    ctrl = np.random.default_rng(0).uniform(env.torque_lower, env.torque_upper, (P, T * fs, m.nu))
+    out_state = np.empty((P, T * fs, state.size))
+    out_sens = np.empty((P, T * fs, m.nsensordata))
+
+    def open_run():
+        rollout.rollout(m, d, init, ctrl, state=out_state, sensordata=out_sens)
+
+    def closed(source, threads):
+        def run():
+            env.set_kinematics(source)
+            return env.rollout_population(policy, thetas, threads=threads)
+        return run
+
+    fns = {"open": open_run, "serial": closed("mujoco", 1), "threaded": closed("mujoco", args.threads),
+           "pinocchio": closed("pinocchio", 1)}
+    for fn in fns.values():  # warm-up (numba compile, MjData pools)
+        fn()
+    same = bool(np.array_equal(closed("mujoco", 1)().returns, closed("mujoco", args.threads)().returns))
+    t = interleaved(fns, args.repeats)
+    fig = {
+        "task": "peg", "machine_threads": os.cpu_count(), "population": P, "horizon": T, "frame_skip": fs,
+        "physics_steps": steps, "threads": args.threads,
+        "open_loop_rollout_steps_per_s": steps / t["open"],
+        "closed_loop_serial_steps_per_s": steps / t["serial"],
+        "closed_loop_threaded_steps_per_s": steps / t["threaded"],
+        "closed_loop_pinocchio_steps_per_s": steps / t["pinocchio"],
+        "closed_over_open_ratio": t["open"] / t["serial"],
+        "threaded_over_serial_speedup": t["serial"] / t["threaded"],
+        "kinematics_speedup_vs_pinocchio": t["pinocchio"] / t["serial"],
+        "threaded_equals_serial": same,
+    }
+    print(f"one CEM iteration, peg task, {P} members x {T} policy steps x {fs} physics steps (RK4), "
+          f"medians of {args.repeats} interleaved runs:")
+    print(f"  open-loop mujoco.rollout (1 thread):        {fig['open_loop_rollout_steps_per_s']:10,.0f} physics steps/s")
+    print(f"  closed loop, MuJoCo-model kernel, serial:   {fig['closed_loop_serial_steps_per_s']:10,.0f} physics steps/s")
+    print(f"  closed loop, Pinocchio reference, serial:   {fig['closed_loop_pinocchio_steps_per_s']:10,.0f} physics steps/s")
+    print(f"  closed loop, {args.threads} threads:                  {fig['closed_loop_threaded_steps_per_s']:10,.0f} physics steps/s")
+    print(f"  closed / open = {fig['closed_over_open_ratio']:.2f} (target >= 0.5); threaded / serial = "
+          f"{fig['threaded_over_serial_speedup']:.2f}x (identical returns: {same}); kernel / Pinocchio = "
+          f"{fig['kinematics_speedup_vs_pinocchio']:.2f}x")
+    return fig
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", choices=["block2d", "peg"], default="block2d")
+    ap.add_argument("--threads", type=int, default=2, help="rollout threads (peg section, full runs)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--serial-repeats", type=int, default=1)
     ap.add_argument("--full-block", action="store_true", help="also time a 100-iteration block run")
     ap.add_argument("--full-peg", action="store_true", help="also time a 100-iteration peg run")
     ap.add_argument("--json", default=None, help="write the figures to this file")
     args = ap.parse_args(argv)
+    fig = peg_figures(args) if args.task == "peg" else block_figures(args)
+    for task, flag in (("block2d", args.full_block), ("peg", args.full_peg)):
+        if not flag:
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            res = train(tmp, task, seed=0, iterations=100, threads=args.threads)
+            wall = time.perf_counter() - t0
+        fig[f"full_{task}_run_s"] = wall
+        fig[f"full_{task}_final_success"] = res.final_evaluation["success"]
+        print(f"full 100-iteration {task} run (seed 0, paper settings, {args.threads} threads): {wall:.1f} s wall, "
+              f"final mean policy success {res.final_evaluation['success']}, return {res.final_evaluation['return']:.1f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(fig, f, indent=2)
+    return fig
 
+
+def block_figures(args) -> dict:
     env = Block2DInsertion()
     policy = make_policy("block2d", 0)
     cem = CEM(policy.get_params(), CEMConfig(init_std=0.25), seed=0)
@@ -126,21 +226,6 @@ def main(argv=None) -> dict:
     print(f"throughput (1 thread): closed loop {fig['closed_loop_steps_per_s']:,.0f} env steps/s, "
           f"open-loop mujoco.rollout {fig['open_loop_rollout_steps_per_s']:,.0f} steps/s")
     print(f"  closed / open = {fig['closed_over_open_ratio']:.2f} (target >= 0.5)")
-
-    for task, flag in (("block2d", args.full_block), ("peg", args.full_peg)):
-        if not flag:
-            continue
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            res = train(tmp, task, seed=0, iterations=100)
-            wall = time.perf_counter() - t0
-        fig[f"full_{task}_run_s"] = wall
-        fig[f"full_{task}_final_success"] = res.final_evaluation["success"]
-        print(f"full 100-iteration {task} run (seed 0): {wall:.1f} s wall, final mean policy success "
-              f"{res.final_evaluation['success']}, return {res.final_evaluation['return']:.1f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(fig, f, indent=2)
     return fig
 
 

@@ -215,7 +215,7 @@ def action_single(theta, I, F, off, x, v, out):
     return _action_one(theta, I, F, off, x, v, out, pre, z, lam, lam2, xe, h1, h2, Lm)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: rollout threads run members in parallel
 def action_population(theta, I, F, off, x, v, out):
     """theta (P, n), off (P, dim), x/v/out (P, B, dim)."""
     pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
@@ -324,7 +324,7 @@ def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w_ref, w, m, tau):
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: rollout threads (issue 13)
 def law_rows(J, R, g, qdot, u, goal_R, Drot, krot, Dq, W_ref, tau, m):
     """_law_row for N states: J (N, 6, nq), R (N, 3, 3), g/qdot/tau (N, nq), u/m/W_ref
     (N, 3). Returns 0, or 4 when a torque is not finite."""

@@ -3,6 +3,7 @@
     es-impedance new --dim 3 --icnn 24 24 --damping 12 12 [--bias] [--seed 0] --out P.safetensors
     es-impedance show P.safetensors
     es-impedance train {block2d,peg} --seed S --iterations N --out DIR [--backend local|ray]
+        [--starts K --start-noise SIGMA | --paper] [--start default,upper_left,right] [--threads 2]
     es-impedance eval DIR [--starts K --start-noise S] [--video out.mp4] [--plot out.png]
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
 
@@ -54,22 +55,56 @@ def _show(args) -> int:
     return 0
 
 
-def _task_kwargs(args) -> dict:
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _task_kwargs(args) -> tuple[dict, int]:
+    """(task_kwargs, K): the start distribution of a training run (robust by default,
+    the paper's single nominal start with --paper; see es_impedance.learn.tasks)."""
+    from .learn.tasks import task_spec
+
+    spec = task_spec(args.task)
     kw = {}
+    n_named = 1
     if args.start is not None:
         if args.task != "block2d":
-            raise ValueError("--start: only the block2d task has named starts; use --joint-noise for peg")
-        parts = args.start.split(",")
-        kw["start"] = args.start if len(parts) == 1 else [float(p) for p in parts]
+            raise ValueError("--start: only the block2d task has named starts; use --start-noise for peg")
+        parts = [p.strip() for p in args.start.split(",")]
+        if len(parts) == 2 and all(_is_number(p) for p in parts):
+            kw["start"] = [float(p) for p in parts]
+        else:
+            kw["start"] = args.start
+            n_named = len(parts)
     if args.joint_noise is not None:
         if args.task != "peg":
-            raise ValueError("--joint-noise: only the peg task has initial joint noise")
-        kw["initial_joint_noise"] = args.joint_noise
+            raise ValueError("--joint-noise: only the peg task has initial joint noise (use --start-noise)")
+        if args.start_noise is not None:
+            raise ValueError("--joint-noise: give either --joint-noise or --start-noise, not both")
+        args.start_noise = args.joint_noise
     if getattr(args, "robot", None) is not None:
         if args.task != "peg":
             raise ValueError("--robot: only the peg task runs on an arm")
         kw["robot"] = args.robot
-    return kw
+    if args.starts is not None and args.starts < 1:
+        raise ValueError(f"--starts: expected an integer >= 1, got {args.starts}")
+    if args.start_noise is not None and not args.start_noise >= 0:
+        raise ValueError(f"--start-noise: expected a number >= 0, got {args.start_noise}")
+    if args.paper:
+        if args.starts not in (None, 1) or args.start_noise not in (None, 0.0):
+            raise ValueError("--paper: the paper's single-start setting takes no --starts/--start-noise")
+        if n_named > 1:
+            raise ValueError("--paper: the paper trains from one start; give --start a single start")
+        return kw, 1
+    noise = spec.robust_noise if args.start_noise is None else args.start_noise
+    if noise:
+        kw[spec.noise_field] = noise
+    K = args.starts if args.starts is not None else n_named * -(-spec.robust_starts // n_named)
+    return kw, K
 
 
 def _duration(seconds: float) -> str:
@@ -116,8 +151,11 @@ class _ProgressBar:
 
 def _train(args) -> int:
     from .learn import CEMConfig, train
-    from .learn.tasks import default_init_std
+    from .learn.tasks import default_init_std, task_spec
 
+    task_kwargs, starts = _task_kwargs(args)
+    if args.min_std is None:
+        args.min_std = 0.0 if args.paper else task_spec(args.task).robust_min_std
     cem = CEMConfig(
         num_samples=args.num_samples, num_elites=args.num_elites,
         init_std=default_init_std(args.task) if args.init_std is None else args.init_std,
@@ -127,8 +165,8 @@ def _train(args) -> int:
     bar = None if args.quiet else _ProgressBar(f"{args.task} seed {args.seed}")
     try:
         res = train(
-            args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=_task_kwargs(args),
-            backend=args.backend, num_workers=args.workers, progress=bar,
+            args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
+            backend=args.backend, num_workers=args.workers, progress=bar, starts=starts, threads=args.threads,
         )
     except KeyboardInterrupt:
         from .learn import saved_iteration
@@ -146,6 +184,11 @@ def _train(args) -> int:
         f"(distance criterion {f['success_distance']}, final distance {f['final_distance']:.4f} m); "
         f"best sample return {b['return']:.1f} success {b['success']}"
     )
+    fresh = f.get("fresh_starts")
+    if fresh and fresh["n"] > 1:
+        print(f"final mean on {fresh['n']} fresh starts: success {fresh['success_rate']:.2f}, "
+              f"mean return {fresh['mean_return']:.1f} (best sample: {b['fresh_starts']['success_rate']:.2f}); "
+              "the deliverable is final.safetensors")
     print(f"wrote {args.out}/final.safetensors, best.safetensors, log.csv, log.jsonl, summary.json")
     return 0
 
@@ -253,12 +296,22 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--init-std", type=float, default=None,
                     help="initial CEM std (default: block2d 0.25 as the authors' final code, peg 0.2 as the paper)")
     tr.add_argument("--std-ddof", type=int, choices=[0, 1], default=1,
-                    help="elite std: 1 = unbiased (authors' code), 0 = maximum likelihood")
-    tr.add_argument("--min-std", type=float, default=0.0, help="floor on the CEM std (0 = none, as the paper)")
+                    help="elite std: 1 = unbiased (authors' code, default), 0 = maximum likelihood")
+    tr.add_argument("--min-std", type=float, default=None,
+                    help="floor on the CEM std (default 0.02; with --paper 0 = none, as the paper)")
     tr.add_argument("--no-reject", action="store_true", help="keep samples whose initial action exceeds the limits")
-    tr.add_argument("--start", default=None, help="block2d start: default, upper_left, right, or X,Y in m "
-                                                  "(default: the task's, (0.4, -0.7))")
-    tr.add_argument("--joint-noise", type=float, default=None, help="peg: initial joint noise sigma (rad; default 0)")
+    tr.add_argument("--start", default=None,
+                    help="block2d start(s): a name (default, upper_left, right), a comma list of names, or X,Y in m")
+    tr.add_argument("--starts", type=int, default=None,
+                    help="K starts per sample and iteration, common to all samples (default: block2d 5, peg 3; "
+                         "a list of n named starts: a multiple of n)")
+    tr.add_argument("--start-noise", type=float, default=None,
+                    help="sigma of the start distribution: block2d m per axis, peg rad per joint (default 0.05)")
+    tr.add_argument("--paper", action="store_true",
+                    help="the paper's setting: one nominal start per sample (K = 1, no noise)")
+    tr.add_argument("--threads", type=int, default=2, help="rollout threads (identical numbers for any value)")
+    tr.add_argument("--joint-noise", type=float, default=None,
+                    help="peg: the same as --start-noise (rad per joint)")
     tr.add_argument("--robot", default=None,
                     help="peg: the arm (default yumi_right; yumi_left, panda, panda_hand); the hole goes under its tool at home")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")

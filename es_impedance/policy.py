@@ -388,6 +388,23 @@ class ESPolicy:
             self._kernel_error(code, x, v)
         return out
 
+    def population_action_prepared(self, thetas, x, v, offsets) -> np.ndarray:
+        """:meth:`population_action` for a population checked once beforehand (the rollout
+        driver's per-step call, :class:`es_impedance.envs.rollout.Population`): thetas
+        (P, n) finite float64 C-contiguous, offsets (P, dim), x and v (P, dim) float64.
+        No validation or centring here; non-finite x, v or results still raise."""
+        if not self.uses_kernel:
+            return self.population_action_reference(thetas, x, v, offsets)
+        out = np.empty(x.shape)
+        P = x.shape[0]
+        code = _kernels.action_population(
+            thetas, self._ints, self._floats, offsets, np.ascontiguousarray(x).reshape(P, 1, self.dim),
+            np.ascontiguousarray(v).reshape(P, 1, self.dim), out.reshape(P, 1, self.dim),
+        )
+        if code:
+            self._kernel_error(code, x, v)
+        return out
+
     @_quiet
     def population_action_reference(self, thetas, x, v, offsets=None) -> np.ndarray:
         """numpy reference of :meth:`population_action` (batched matrix products)."""

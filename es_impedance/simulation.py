@@ -63,7 +63,7 @@ import mujoco
 import numpy as np
 
 from ._validation import positive_float
-from .envs.passive import ToolEnvironment, as_environment, build_scene
+from .passive import ToolEnvironment, as_environment, build_scene
 from .exceptions import InvalidInputError, NonFiniteOutputError
 
 __all__ = ["Trajectory", "simulate", "default_timestep", "MAX_DEFAULT_TIMESTEP"]

@@ -392,6 +392,10 @@ def stage_report(a) -> None:
                      f"{r['clipped_episodes']} | {paper.get(r['sigma'], '-')} |")
     else:
         L.append("not run")
+    sys.path.insert(0, str(HERE))
+    from robust import section as robust_section  # experiments/robust.py (issue 13)
+
+    L += robust_section(res)
     ver = res.get("verify")
     L += ["", "## Verification", ""]
     if ver:

@@ -10,7 +10,7 @@ import pytest
 
 from es_impedance.exceptions import InvalidInputError
 from es_impedance.learn import make_task, train
-from es_impedance.learn.baselines import ABLATIONS, NFPolicy, PopulationAdapter, ablation_setup, evaluate_population, run_cem
+from es_impedance.learn.baselines import ABLATIONS, NFPolicy, ablation_setup, evaluate_population, run_cem
 from es_impedance.learn.tasks import default_init_std
 
 
@@ -41,9 +41,10 @@ def test_adapter_rollout_equals_gymnasium_episode():
     assert res.success[0] == info["success"]
 
 
-def test_adapter_refuses_objects_without_the_population_interface():
-    with pytest.raises(InvalidInputError, match="expected an object with"):
-        PopulationAdapter(object())
+def test_rollouts_refuse_objects_without_the_population_interface():
+    env = make_task("block2d")
+    with pytest.raises(InvalidInputError, match="population policy with dim, num_params"):
+        evaluate_population(env, object(), np.zeros((1, 3)))
 
 
 def test_ablation_configurations():

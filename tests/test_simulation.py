@@ -10,7 +10,7 @@ from hypothesis import given, settings
 import broken_controllers as bc
 import es_impedance as es
 from es_impedance.cartesian import CartesianESController
-from es_impedance.envs import (
+from es_impedance.passive import (
     Obstacle,
     Payload,
     ToolEnvironment,

@@ -65,7 +65,7 @@ from hypothesis import strategies as st
 
 import es_impedance as es
 from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
-from es_impedance.envs.passive import random_environment, tool_geometry_center
+from es_impedance.passive import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
 from es_impedance.simulation import default_timestep, simulate
 

@@ -1,9 +1,9 @@
-"""Environments for the arm's tool. ``passive``: passive contacts, obstacles and payloads
-for closed-loop passivity tests (see :mod:`es_impedance.envs.passive`).
+"""Learning tasks with the gymnasium API: 2-D block insertion and YuMi peg-in-hole. Their
+gymnasium ids (:data:`ENV_IDS`) are registered by ``import es_impedance``.
 
-Learning tasks (gymnasium API): 2-D block insertion and YuMi peg-in-hole. Their gymnasium
-ids (:data:`ENV_IDS`) are registered by ``import es_impedance`` (importing this package
-needs no MuJoCo or Pinocchio: the names below load their modules on first use).
+Importing this package loads no MuJoCo or Pinocchio: the names below load their modules
+on first use. The passive test environments of the verifier live in
+:mod:`es_impedance.passive`.
 """
 
 from __future__ import annotations
@@ -13,16 +13,16 @@ import importlib
 from .registration import ENV_IDS, register_envs
 
 _LAZY = {
-    **{name: "passive" for name in (
-        "PAYLOAD_RATING", "Obstacle", "Payload", "Scene", "ToolEnvironment", "ToolSpring", "Wall",
-        "as_environment", "build_scene", "random_environment", "tool_environments", "tool_geometry_center",
-    )},
     "Block2DConfig": "block2d",
     "Block2DInsertion": "block2d",
     "PegConfig": "peg",
     "PegInHole": "peg",
     "RolloutResult": "rollout",
     "CameraView": "render",
+    "Population": "rollout",
+    "prepare_population": "rollout",
+    "run_episodes": "rollout",
+    "rollout_starts": "rollout",
 }
 
 

@@ -20,6 +20,12 @@ Our own scene, built from the reference facts of the energy-shaping paper's bloc
   actuators' ctrlrange: MuJoCo clamps a larger command, ``info["action_clipped"]`` says
   so; the policy's own force is never rescaled or squashed.
 * episode: T = 200 steps, frame_skip 1 (2 s at 100 Hz); zero initial velocity.
+* start distribution (robust training, :func:`Block2DInsertion.draw_starts`): ``start``
+  may list several starts (``"default,upper_left,right"`` or a sequence of names and
+  positions) and ``start_noise`` = sigma (m) adds N(0, sigma^2) per axis. Draw k of a
+  batch uses the listed start k mod n (stratified), ``reset(seed=...)`` picks one at
+  random; both from the given generator, so a seed fixes the draw. A noisy start is
+  clipped to the joint ranges and redrawn while the block would overlap a wall.
 
 Observation [e, xdot] (4,) with e = p - goal (m), xdot (m/s). Reward (per step, from the
 state after the step; :mod:`es_impedance.envs.rewards`):
@@ -54,7 +60,7 @@ from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
-from .rollout import RolloutResult, Trajectories, check_population
+from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
 
 __all__ = ["Block2DConfig", "Block2DInsertion", "BLOCK_STARTS", "BLOCK_WALLS", "block2d_xml"]
 
@@ -73,13 +79,17 @@ BLOCK_WALLS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
 }
 
 _LATERAL_TOLERANCE = 0.005  # m beyond the clearance that still counts as "in the slot"
+_JOINT_LOW = np.array([0.0, -1.0])  # slide-joint ranges (block centre, m)
+_JOINT_HIGH = np.array([1.0, 0.5])
 
 
 @dataclass(frozen=True)
 class Block2DConfig:
     """Every number of the block task (SI units). Defaults are the reference facts.
 
-    start: block-centre start (x, y) in m, or a name of :data:`BLOCK_STARTS`.
+    start: block-centre start (x, y) in m, a name of :data:`BLOCK_STARTS`, or several
+    (comma-separated names or a sequence of names/positions; stored as a tuple of pairs).
+    start_noise: sigma (m) of the per-axis Gaussian around the start (0: exact starts).
     goal: block-centre goal (m). horizon: T policy steps. frame_skip: physics steps per
     policy step. timestep: s. integrator: MuJoCo integrator name. force_limit: N per axis.
     block_half_size: m. block_mass: kg. joint_damping: N s/m. armature: kg.
@@ -89,6 +99,7 @@ class Block2DConfig:
     """
 
     start: tuple[float, float] | str = "default"
+    start_noise: float = 0.0
     goal: tuple[float, float] = (0.4, -0.1)
     horizon: int = 200
     frame_skip: int = 1
@@ -107,7 +118,9 @@ class Block2DConfig:
     success_criterion: str = "depth"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", _start_position(self.start))
+        starts = _start_set(self.start)
+        object.__setattr__(self, "start", starts[0] if len(starts) == 1 else starts)
+        require_positive_number(self.start_noise, "start_noise", allow_zero=True)
         object.__setattr__(self, "goal", _pair(self.goal, "goal"))
         for name in ("horizon", "frame_skip", "solver_iterations"):
             v = getattr(self, name)
@@ -129,9 +142,14 @@ class Block2DConfig:
         if not isinstance(self.reward, ShapedReward):
             raise InvalidInputError(f"reward: expected a ShapedReward, got {type(self.reward).__name__}")
 
+    @property
+    def start_set(self) -> tuple[tuple[float, float], ...]:
+        """The configured starts (one or more block-centre positions, m)."""
+        return (self.start,) if isinstance(self.start[0], float) else self.start
+
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["start"] = list(self.start)
+        d["start"] = [list(p) for p in self.start_set] if len(self.start_set) > 1 else list(self.start)
         d["goal"] = list(self.goal)
         d["block_half_size"] = list(self.block_half_size)
         return d
@@ -226,7 +244,7 @@ class Block2DInsertion(gym.Env):
         self.slot_depth = (bx - bsx) - self.slot_mouth_x
         half_gap = 0.5 * ((uy - sy) - (ly + lsy))
         self.lateral_tolerance = max(half_gap - config.block_half_size[1], 0.0) + _LATERAL_TOLERANCE
-        self._pool: list[mujoco.MjData] = []
+        self._pools: dict[int, list[mujoco.MjData]] = {}  # rollout-driver slot -> MjData pool
         self._t = 0
         self._min_dist = math.inf
         self._max_depth = 0.0
@@ -247,18 +265,56 @@ class Block2DInsertion(gym.Env):
         return np.where(inside, np.clip(depth, 0.0, self.slot_depth), 0.0)
 
     def initial_observation(self, start=None) -> np.ndarray:
-        """[start - goal, 0] (4,) for ``start`` (default the configured one)."""
-        p = np.array(self.config.start if start is None else _start_position(start))
+        """[start - goal, 0] (4,) for ``start`` (default the configured (first) one)."""
+        p = np.array(self.config.start_set[0] if start is None else _start_position(start))
         return np.concatenate([p - self.goal, np.zeros(2)])
 
-    def initial_action_within_limits(self, policy, thetas, offsets=None) -> np.ndarray:
-        """(P,) bool: |u_i(x0, 0)| <= force_limit on both axes for each member (the
-        authors' rejection test for CEM samples)."""
-        thetas, off = check_population(policy, thetas, 2, "block2d") if offsets is None else (thetas, offsets)
-        x0 = self.initial_observation()
-        P = thetas.shape[0]
-        u = policy.population_action(thetas, np.tile(x0[:2], (P, 1)), np.zeros((P, 2)), off)
-        return np.all(np.abs(u) <= self.force_limit, axis=1)
+    def nominal_starts(self) -> np.ndarray:
+        """(n, 2) the configured starts without noise (m)."""
+        return np.array(self.config.start_set, dtype=np.float64)
+
+    def draw_starts(self, rng: np.random.Generator, k: int, first: int = 0) -> np.ndarray:
+        """(k, 2) starts from the configured distribution (module docstring): draw i uses
+        the listed start (first + i) mod n plus N(0, start_noise^2) per axis, clipped to
+        the joint ranges and redrawn (same generator) while the block overlaps a wall."""
+        base = self.nominal_starts()[(first + np.arange(k)) % len(self.config.start_set)]
+        sigma = self.config.start_noise
+        if sigma == 0.0:
+            return base
+        out = np.empty_like(base)
+        for i in range(k):
+            for _ in range(1000):
+                p = np.clip(base[i] + sigma * rng.standard_normal(2), _JOINT_LOW, _JOINT_HIGH)
+                if not self._overlaps_wall(p):
+                    break
+            else:
+                raise InvalidInputError(f"start_noise: {sigma} m puts the block inside a wall in 1000 draws; use less noise")
+            out[i] = p
+        return out
+
+    def _overlaps_wall(self, pos) -> bool:
+        hx, hy = self.config.block_half_size[:2]
+        return any(abs(pos[0] - cx) < sx + hx and abs(pos[1] - cy) < sy + hy for (cx, cy), (sx, sy) in BLOCK_WALLS.values())
+
+    def _check_starts(self, starts) -> np.ndarray:
+        arr = np.asarray(starts, dtype=np.float64) if not isinstance(starts, str) else None
+        if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or not np.isfinite(arr).all():
+            raise InvalidInputError(f"starts: expected (E, 2) finite block-centre positions (m), got {np.shape(starts)}")
+        if np.any(arr < _JOINT_LOW) or np.any(arr > _JOINT_HIGH):
+            raise InvalidInputError("starts: expected x in [0, 1] and y in [-1, 0.5] (the joint ranges, m)")
+        return np.ascontiguousarray(arr)
+
+    def initial_action_within_limits(self, policy, thetas=None, offsets=None, starts=None) -> np.ndarray:
+        """(P,) bool: |u_i(x0, 0)| <= force_limit on both axes for each member at every
+        start of ``starts`` (K, 2) (default: the configured first start): the authors'
+        rejection test for CEM samples. ``policy`` may be a prepared Population."""
+        pop = policy if isinstance(policy, Population) else (
+            prepare_population(policy, thetas, 2, "block2d") if offsets is None
+            else Population(policy, np.ascontiguousarray(thetas, dtype=np.float64), offsets))
+        starts = self.nominal_starts()[:1] if starts is None else self._check_starts(starts)
+        P, K = pop.size, starts.shape[0]
+        u = pop.repeat(K).action(np.tile(starts - self.goal, (P, 1)), np.zeros((P * K, 2)))
+        return np.all(np.abs(u) <= self.force_limit, axis=1).reshape(P, K).all(axis=1)
 
     # ------------------------------------------------------------------ gymnasium API
     def _reset_data(self, data: mujoco.MjData, start, velocity) -> None:
@@ -273,7 +329,13 @@ class Block2DInsertion(gym.Env):
         unknown = set(options) - {"start", "velocity"}
         if unknown:
             raise InvalidInputError(f"options: expected keys 'start' and/or 'velocity', got {sorted(unknown)}")
-        start = np.array(_start_position(options.get("start", self.config.start)))
+        if "start" in options:
+            start = np.array(_start_position(options["start"]))
+        elif self.config.start_noise or len(self.config.start_set) > 1:
+            pick = int(self.np_random.integers(len(self.config.start_set)))
+            start = self.draw_starts(self.np_random, 1, first=pick)[0]
+        else:
+            start = np.array(self.config.start_set[0])
         vel = np.zeros(2) if options.get("velocity") is None else finite_vector(options["velocity"], "options['velocity']", 2)
         self._reset_data(self.data, start, vel)
         self._t = 0
@@ -341,71 +403,97 @@ class Block2DInsertion(gym.Env):
 
     # ------------------------------------------------------------------ batched rollout
     def rollout_population(
-        self, policy, thetas, seed=None, *, record: bool = False, member_offset: int = 0, start=None
+        self, policy, thetas, seed=None, *, record: bool = False, member_offset: int = 0, start=None,
+        threads: int = 1,
     ) -> RolloutResult:
-        """Closed-loop episodes of P energy-shaping policies in lockstep.
+        """Closed-loop episodes of P energy-shaping policies in lockstep (the rollout
+        driver :func:`~es_impedance.envs.rollout.run_episodes`).
 
         Args:
-            policy: an ESPolicy of dim 2 (the architecture; its own parameters are unused).
+            policy: an ESPolicy of dim 2 (the architecture; its own parameters are unused),
+                or a prepared :class:`~es_impedance.envs.rollout.Population` (thetas None).
             thetas: (P, policy.num_params) parameter vectors (or one vector (n,)).
-            seed, member_offset: unused (the block task is deterministic); accepted for
-                the common task interface.
+            seed, member_offset: unused (every member starts from the configured first
+                start); accepted for the common task interface.
             record: also return the trajectories.
             start: override the start (x, y) in m or a name of :data:`BLOCK_STARTS`.
+            threads: worker threads (result identical to threads=1).
         Returns:
             :class:`~es_impedance.envs.rollout.RolloutResult`; member p equals the episode of
             ``reset(); step(policy.action(...))`` x T with the parameters thetas[p].
         """
-        thetas, offsets = check_population(policy, thetas, 2, "block2d")
-        P = thetas.shape[0]
-        T, fs, m = self.horizon, self.config.frame_skip, self.model
-        start = np.array(self.config.start if start is None else _start_position(start))
-        while len(self._pool) < P:
-            self._pool.append(mujoco.MjData(m))
-        datas = self._pool[:P]
-        for d in datas:
-            self._reset_data(d, start, np.zeros(2))
-        qpos = [d.qpos for d in datas]
-        qvel = [d.qvel for d in datas]
-        ctrl = [d.ctrl for d in datas]
-        step = mujoco.mj_step
-        # (T + 1, P, 2) states and (T, P, 2) forces; rewards and criteria are computed
-        # from them after the loop, so the loop holds only the policy call and physics.
-        Xs = np.empty((T + 1, P, 2))
-        Vs = np.empty((T + 1, P, 2))
-        Us = np.empty((T, P, 2))
-        Xs[0] = start - self.goal
-        Vs[0] = 0.0
-        for t in range(T):
-            U = policy.population_action(thetas, Xs[t], Vs[t], offsets)
-            Us[t] = U
-            X, V = Xs[t + 1], Vs[t + 1]
-            for p in range(P):
-                ctrl[p][:] = U[p]
-                step(m, datas[p], fs)
-                X[p] = qpos[p]
-                V[p] = qvel[p]
-            X -= self.goal
+        pop = policy if isinstance(policy, Population) else prepare_population(policy, thetas, 2, "block2d")
+        p0 = np.array(self.config.start_set[0] if start is None else _start_position(start))
+        return run_episodes(self, pop, np.tile(p0, (pop.size, 1)), record=record, threads=threads)
+
+    def _episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> "_BlockBatch":
+        pool = self._pools.setdefault(slot, [])
+        while len(pool) < starts.shape[0]:
+            pool.append(mujoco.MjData(self.model))
+        return _BlockBatch(self, pool[: starts.shape[0]], starts)
+
+
+class _BlockBatch:
+    """Rollout-driver hooks of the block task: E MjData in lockstep. The loop stores the
+    states and forces; rewards and criteria are computed from them at the end, so a step
+    holds only the physics."""
+
+    def __init__(self, env: Block2DInsertion, datas, starts: np.ndarray) -> None:
+        self.env, self.datas = env, datas
+        E, T = starts.shape[0], env.horizon
+        for d, p in zip(datas, starts):
+            env._reset_data(d, p, np.zeros(2))
+        self.qpos = [d.qpos for d in datas]
+        self.qvel = [d.qvel for d in datas]
+        self.ctrl = [d.ctrl for d in datas]
+        # (T + 1, E, 2) states and (T, E, 2) forces
+        self.Xs = np.empty((T + 1, E, 2))
+        self.Vs = np.empty((T + 1, E, 2))
+        self.Us = np.empty((T, E, 2))
+        self.Xs[0] = starts - env.goal
+        self.Vs[0] = 0.0
+        self.t = 0
+
+    def observe(self):
+        return self.Xs[self.t], self.Vs[self.t]
+
+    def step(self, U) -> None:
+        env, t = self.env, self.t
+        m, fs, step = env.model, env.config.frame_skip, mujoco.mj_step
+        self.Us[t] = U
+        X, V = self.Xs[t + 1], self.Vs[t + 1]
+        qpos, qvel, ctrl, datas = self.qpos, self.qvel, self.ctrl, self.datas
+        for p in range(len(datas)):
+            ctrl[p][:] = U[p]
+            step(m, datas[p], fs)
+            X[p] = qpos[p]
+            V[p] = qvel[p]
+        X -= env.goal
+        self.t = t + 1
+
+    def finish(self, record: bool) -> RolloutResult:
+        env, Xs, Vs, Us = self.env, self.Xs, self.Vs, self.Us
+        T, cfg = env.horizon, env.config
         if not (np.isfinite(Xs).all() and np.isfinite(Vs).all()):
-            raise NonFiniteOutputError("rollout_population: the simulation produced a non-finite state")
+            raise NonFiniteOutputError("rollout: the simulation produced a non-finite state")
         # elementwise squares (not einsum): each member's numbers do not depend on the batch
         e2 = _sq(Xs[1:])
         final = np.zeros((T, 1), dtype=bool)
         final[-1] = True
-        rewards = self.reward_fn.step_reward(e2, _sq(Vs[1:]), _sq(Us), final)
-        depth = self.insertion_depth(Xs + self.goal)
-        min_d = np.sqrt(np.minimum(e2.min(axis=0), float(Xs[0, 0] @ Xs[0, 0])))
+        rewards = env.reward_fn.step_reward(e2, _sq(Vs[1:]), _sq(Us), final)
+        depth = env.insertion_depth(Xs + env.goal)
+        min_d = np.sqrt(np.minimum(e2.min(axis=0), _sq(Xs[0])))
         max_depth = depth.max(axis=0)
-        s_depth = max_depth >= self.config.success_depth
-        s_dist = min_d < self.config.success_distance
+        s_depth = max_depth >= cfg.success_depth
+        s_dist = min_d < cfg.success_distance
         X = Xs[-1]
         tr = None
         if record:
             obs = np.concatenate([Xs, Vs], axis=-1).transpose(1, 0, 2).copy()
             tr = Trajectories(obs, Us.transpose(1, 0, 2).copy(), rewards.T.copy())
         return RolloutResult(
-            returns=np.cumsum(rewards, axis=0)[-1],  # sequential: the same sum for any P
-            success=(s_depth if self.config.success_criterion == "depth" else s_dist).copy(),
+            returns=np.cumsum(rewards, axis=0)[-1],  # sequential: the same sum for any batch
+            success=(s_depth if cfg.success_criterion == "depth" else s_dist).copy(),
             success_depth=s_depth,
             success_distance=s_dist,
             final_error=X.copy(),
@@ -413,7 +501,7 @@ class Block2DInsertion(gym.Env):
             min_distance=min_d,
             max_depth=max_depth,
             final_depth=depth[-1].copy(),
-            clipped_steps=np.count_nonzero(np.any(np.abs(Us) > self.force_limit, axis=2), axis=0),
+            clipped_steps=np.count_nonzero(np.any(np.abs(Us) > env.force_limit, axis=2), axis=0),
             initial_action=Us[0].copy(),
             trajectories=tr,
         )
@@ -433,6 +521,18 @@ def _pair(value, name) -> tuple[float, float]:
     if arr.shape != (2,) or not np.isfinite(arr).all():
         raise InvalidInputError(f"{name}: expected a finite position (x, y) in m, got {value!r}")
     return float(arr[0]), float(arr[1])
+
+
+def _start_set(start) -> tuple[tuple[float, float], ...]:
+    """One or several starts: a name, "a,b,c", (x, y), or a sequence of names/positions."""
+    if isinstance(start, str):
+        names = [n.strip() for n in start.split(",")]
+        if len(names) > 1 and not all(names):
+            raise InvalidInputError(f"start: expected comma-separated names of {sorted(BLOCK_STARTS)}, got {start!r}")
+        return tuple(_start_position(n) for n in names)
+    if isinstance(start, (list, tuple)) and start and all(isinstance(s, (str, list, tuple, np.ndarray)) for s in start):
+        return tuple(_start_position(s) for s in start)
+    return (_start_position(start),)
 
 
 def _start_position(start) -> tuple[float, float]:

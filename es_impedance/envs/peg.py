@@ -20,6 +20,11 @@ The scene is built with ``mujoco.MjSpec`` from our own YuMi MJCF
 * contacts peg/hole frictionless (condim 1) with a pair margin of 0.002 m, as in the
   block task (on the peg only: MuJoCo adds the margins of a pair); ``contact_friction=mu``
   switches to condim 3 with friction mu.
+* ``hole_shape="round"``: a cylindrical hole of radius ``hole_half_width`` built from
+  ``hole_segments`` box walls whose inner faces are tangent to that circle (a regular
+  polygon, 24 sides by default). :data:`PHYSICAL_HOLE` is the paper's physical variant
+  as an evaluation scene: round, 1 mm radial clearance around our peg, friction 0.3, no
+  contact margin (a 2 mm margin would be larger than the clearance).
 * physics: timestep 0.01 s, RK4, gravity ON (-9.81 m/s^2); the arm's joint damping
   (1.06, 1.09, 0.61, 0.08, 0.08, 0.08, 0.1 N m s/rad) and armature are the model's.
 
@@ -57,7 +62,8 @@ Reward per step (state after the step; :mod:`es_impedance.envs.rewards`):
 with e_tip the peg-tip error to the goal (m), theta the rotation error angle (rad).
 
 Success. Insertion depth = the hole's top z minus the tip's z while the tip is inside
-the opening (|tip_xy - centre_xy|_inf <= half width), in [0, 0.04] m.
+the opening (|tip_xy - centre_xy|_inf <= half width; a round hole: |tip_xy - centre_xy|_2 <=
+radius), in [0, 0.04] m.
 
 * ``success_depth`` (DEFAULT ``success``): the paper's criterion, max_t depth >= 35 mm.
 * ``success_distance``: the authors' code criterion, min_t |tip_xy - goal_xy| < 4 mm.
@@ -83,6 +89,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from .._chain import HingeChain
 from .._validation import (
     finite_vector,
     is_numeric,
@@ -99,11 +106,15 @@ from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
-from .rollout import RolloutResult, Trajectories, check_population
+from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
 
-__all__ = ["PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
+__all__ = ["PHYSICAL_HOLE", "PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
 
 _DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
+
+
+#: Config overrides of the paper's physical hole as a second evaluation scene (module docstring).
+PHYSICAL_HOLE = {"hole_shape": "round", "hole_half_width": 0.024, "contact_friction": 0.3, "margin": 0.0}
 
 
 @dataclass(frozen=True)
@@ -113,7 +124,9 @@ class PegConfig:
     robot: a built-in robot name (``es_impedance.robots.robot_names()``: "yumi_right",
     "yumi_left", "panda", "panda_hand"). peg_radius, peg_length (m), peg_density (kg/m^3),
     grasp_offset: tool frame to the peg's top face (m). hole_position: centre of the
-    opening's top face (m); None: under the tool at the robot's home (:func:`hole_under_tool`). hole_half_width (m), hole_depth (m), wall_thickness (m).
+    opening's top face (m); None: under the tool at the robot's home (:func:`hole_under_tool`).
+    hole_half_width (m; the radius of a round hole), hole_shape: "square" | "round",
+    hole_segments: walls of a round hole, hole_depth (m), wall_thickness (m).
     start_offset: tip start relative to hole_position (m). goal_depth: tip goal below the
     opening (m). tool_rotation: goal orientation of the control frame (also the start's).
     timestep (s), integrator, frame_skip, horizon (policy steps), gravity (bool).
@@ -131,6 +144,8 @@ class PegConfig:
     grasp_offset: float = 0.09
     hole_position: tuple[float, float, float] | None = None
     hole_half_width: float = 0.025
+    hole_shape: str = "square"
+    hole_segments: int = 24
     hole_depth: float = 0.04
     wall_thickness: float = 0.02
     start_offset: tuple[float, float, float] = (0.1, 0.0, 0.1)
@@ -165,7 +180,7 @@ class PegConfig:
             require_positive_number(self.rot_damping, "rot_damping")
         if self.contact_friction is not None:
             require_positive_number(self.contact_friction, "contact_friction")
-        for name in ("frame_skip", "horizon"):
+        for name in ("frame_skip", "horizon", "hole_segments"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InvalidInputError(f"{name}: expected a positive integer, got {v!r}")
@@ -184,7 +199,8 @@ class PegConfig:
         if self.goal_depth > self.hole_depth:
             raise InvalidInputError(f"goal_depth: expected at most hole_depth = {self.hole_depth} m, got {self.goal_depth}")
         choices = {"integrator": ("RK4", "Euler", "implicit", "implicitfast"), "control_frame": ("tip", "flange"),
-                   "inner_loop": ("physics", "hold"), "success_criterion": ("depth", "distance")}
+                   "inner_loop": ("physics", "hold"), "success_criterion": ("depth", "distance"),
+                   "hole_shape": ("square", "round")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise InvalidInputError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
@@ -262,15 +278,23 @@ def build_peg_scene(config: PegConfig):
 
     hx, hy, hz = config.hole_position
     a, t, depth = config.hole_half_width, config.wall_thickness, config.hole_depth
-    walls = {
-        "hole_wall_px": ((a + t / 2, 0.0), (t / 2, a + t)),
-        "hole_wall_nx": ((-a - t / 2, 0.0), (t / 2, a + t)),
-        "hole_wall_py": ((0.0, a + t / 2), (a, t / 2)),
-        "hole_wall_ny": ((0.0, -a - t / 2), (a, t / 2)),
-    }
+    # name -> ((dx, dy) centre offset, (sx, sy) half-sizes, yaw angle)
+    if config.hole_shape == "square":
+        walls = {
+            "hole_wall_px": ((a + t / 2, 0.0), (t / 2, a + t), 0.0),
+            "hole_wall_nx": ((-a - t / 2, 0.0), (t / 2, a + t), 0.0),
+            "hole_wall_py": ((0.0, a + t / 2), (a, t / 2), 0.0),
+            "hole_wall_ny": ((0.0, -a - t / 2), (a, t / 2), 0.0),
+        }
+    else:
+        n = config.hole_segments
+        half_chord = (a + t) * math.tan(math.pi / n)  # covers the ring out to radius a + t
+        walls = {f"hole_wall_{k}": (((a + t / 2) * math.cos(2 * math.pi * k / n), (a + t / 2) * math.sin(2 * math.pi * k / n)),
+                                     (t / 2, half_chord), 2 * math.pi * k / n) for k in range(n)}
     world = spec.worldbody
-    for name, ((dx, dy), (sx, sy)) in walls.items():
+    for name, ((dx, dy), (sx, sy), yaw) in walls.items():
         world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=[hx + dx, hy + dy, hz - depth / 2],
+                       quat=[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)],
                        size=[sx, sy, depth / 2], contype=1, conaffinity=1, margin=0.0,
                        rgba=[0.5, 0.5, 0.55, 1.0], **contact)
     world.add_geom(name="hole_floor", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[hx, hy, hz - depth - 0.01],
@@ -390,7 +414,15 @@ class PegInHole(gym.Env):
             camera = CameraView(lookat=(mid[0], mid[1], mid[2] + 0.05), distance=0.85, azimuth=150.0, elevation=-20.0)
         self._renderer = SceneRenderer(self.model, camera, *_size(render_size))
         self.metadata = {**self.metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
-        self._pool: list[mujoco.MjData] = []
+        self._pools: dict[int, list[mujoco.MjData]] = {}  # rollout-driver slot -> MjData pool
+        self._pin_datas: dict = {}  # rollout-driver slot -> Pinocchio data (threads never share one)
+        try:
+            self._chain = HingeChain(self.model, self.robot.tool_site_id, gravity=config.gravity)
+        except ESImpedanceError:
+            self._chain = None  # not a hinge tree: Pinocchio kinematics
+        self._source = "pinocchio" if self._chain is None else "mujoco"
+        self._law_args = (np.ascontiguousarray(self.goal_rotation), np.ascontiguousarray(np.broadcast_to(self.rot_damping, (3, 3))),
+                          self.rot_stiffness, np.ascontiguousarray(self.joint_damping))
         self._started = False
 
     # ------------------------------------------------------------------ task facts
@@ -408,7 +440,11 @@ class PegInHole(gym.Env):
         """Depth (m) of the peg tip below the opening for tip positions (..., 3), while the
         tip is inside the opening; 0 otherwise; at most the hole depth."""
         tip = np.asarray(tip, dtype=np.float64)
-        inside = np.max(np.abs(tip[..., :2] - self.hole_position[:2]), axis=-1) <= self.config.hole_half_width
+        d = tip[..., :2] - self.hole_position[:2]
+        if self.config.hole_shape == "round":
+            inside = np.hypot(d[..., 0], d[..., 1]) <= self.config.hole_half_width
+        else:
+            inside = np.max(np.abs(d), axis=-1) <= self.config.hole_half_width
         depth = np.clip(self.hole_position[2] - tip[..., 2], 0.0, self.config.hole_depth)
         return np.where(inside, depth, 0.0)
 
@@ -421,27 +457,61 @@ class PegInHole(gym.Env):
         rng = np.random.default_rng([0 if seed is None else int(seed), int(member)])
         return np.clip(self.q_start + sigma * rng.standard_normal(self.nq), self.robot.lower, self.robot.upper)
 
-    def initial_action_within_limits(self, policy, thetas, offsets=None, seed=None) -> np.ndarray:
+    def initial_action_within_limits(self, policy, thetas=None, offsets=None, seed=None, starts=None) -> np.ndarray:
         """(P,) bool: the joint torques of each member's law at its initial state are
-        within the actuator limits (the rejection test for CEM samples)."""
-        thetas, off = check_population(policy, thetas, 3, "peg") if offsets is None else (thetas, offsets)
-        P = thetas.shape[0]
-        Q = np.stack([self.initial_qpos(seed, p) for p in range(P)])
-        kin = self._kinematics(Q, np.zeros((P, self.nq)))
-        U = policy.population_action(thetas, kin.x, kin.law.xdot, off)
-        tau = self._torque(kin, np.zeros((P, self.nq)), U)[0]
-        return np.all((tau >= self.torque_lower) & (tau <= self.torque_upper), axis=1)
+        within the actuator limits (the rejection test for CEM samples). Initial states:
+        every posture of ``starts`` (K, nq) for every member, or (default) member p's own
+        draw ``initial_qpos(seed, p)``. ``policy`` may be a prepared Population."""
+        pop = policy if isinstance(policy, Population) else (
+            prepare_population(policy, thetas, 3, "peg") if offsets is None
+            else Population(policy, np.ascontiguousarray(thetas, dtype=np.float64), offsets))
+        P = pop.size
+        if starts is None:
+            K, Q = 1, np.stack([self.initial_qpos(seed, p) for p in range(P)])
+        else:
+            starts = self._check_starts(starts)
+            K = starts.shape[0]
+            Q, pop = np.tile(starts, (P, 1)), pop.repeat(K)
+        kin = self._kinematics(Q, np.zeros_like(Q))
+        U = pop.action(kin.x, kin.law.xdot)
+        tau = self._torque(kin, np.zeros_like(Q), U)[0]
+        ok = np.all((tau >= self.torque_lower) & (tau <= self.torque_upper), axis=1)
+        return ok.reshape(P, K).all(axis=1)
 
     # ------------------------------------------------------------------ the law, vectorised over members
-    def _kinematics(self, Q, Qd) -> "PegKinematics":
+    def set_kinematics(self, source: str) -> None:
+        """Where the law's kinematics come from: "mujoco" (default: one compiled batched
+        call, :class:`~es_impedance._chain.HingeChain`, read from the MjModel and checked
+        against MuJoCo at construction) or "pinocchio" (the reference: one Pinocchio pass
+        per member). Both agree to ~1e-14 per state."""
+        if source not in ("mujoco", "pinocchio"):
+            raise InvalidInputError(f"source: expected 'mujoco' or 'pinocchio', got {source!r}")
+        if source == "mujoco" and self._chain is None:
+            raise InvalidInputError(f"source: the model of {self.config.robot!r} is not a hinge tree; only 'pinocchio'")
+        self._source = source
+
+    def _kinematics(self, Q, Qd, pd=None) -> "PegKinematics":
         """Per member (P rows): the law's :class:`~es_impedance.cartesian.Kinematics` of the
-        control frame, its position error x (P, 3) and the peg tip (P, 3)."""
-        law = tool_kinematics(self._pm, self._pd, self._fid, Q, Qd, self.config.gravity)
+        control frame, its position error x (P, 3) and the peg tip (P, 3). Source: the
+        compiled MuJoCo-model kernel or Pinocchio (:meth:`set_kinematics`); ``pd`` is the
+        caller's Pinocchio data (threads never share one)."""
+        if self._source == "mujoco":
+            p, R, J, g, v6 = self._chain(Q, Qd)
+            law = Kinematics(p, R, J, g, v6[:, :3], v6[:, 3:])
+        else:
+            law = tool_kinematics(self._pm, self._pd if pd is None else pd, self._fid, Q, Qd, self.config.gravity)
         return PegKinematics(law, law.p - self.goal_position, law.p + law.R @ self._r_tip)
 
     def _torque(self, kin: "PegKinematics", Qd, U):
         """tau (P, nq) of the law with translational force U (P, 3), and m_rot (P, 3)."""
         return law_torque(kin.law, Qd, U, self.goal_rotation, self.rot_stiffness, self.rot_damping, self.joint_damping)
+
+    def _substep_torque(self, Q, Qd, U, pd):
+        """tau, m_rot at the state Q, Qd (the kinematics are not needed otherwise): one
+        fused compiled call (kinematics + law) with the MuJoCo-model kernel."""
+        if self._source == "mujoco":
+            return self._chain.torque(Q, Qd, U, *self._law_args)
+        return self._torque(self._kinematics(Q, Qd, pd), Qd, U)
 
     def _rotation_angle2(self, R) -> np.ndarray:
         """theta^2 of R R*^T, from |R - R*|_F^2 = 8 sin^2(theta / 2)."""
@@ -449,31 +519,35 @@ class PegInHole(gym.Env):
         s = np.sqrt(np.clip(np.einsum("pij,pij->p", E, E) / 8.0, 0.0, 1.0))
         return (2.0 * np.arcsin(s)) ** 2
 
-    def _advance(self, datas, kin, U):
+    def _advance(self, datas, kin, U, Q, Qd, pd=None, views=None):
         """One policy step for all members: u held, the rest of the law at the physics
-        rate (inner_loop "physics") or the whole torque held ("hold"). Returns
-        (clipped (P,) bool, m_rot (P, 3) at the start of the step)."""
+        rate (inner_loop "physics") or the whole torque held ("hold"). Q, Qd (P, nq) hold
+        the members' current state and receive the new one; views: cached (ctrl, qpos,
+        qvel) arrays of the datas. Returns (clipped (P,) bool, m_rot (P, 3) at the start
+        of the step)."""
         P = len(datas)
-        m = self.model
+        ctrl, qpos, qvel = views if views is not None else _views(datas)
+        m, step = self.model, mujoco.mj_step
         fs = self.config.frame_skip
-        Qd = np.stack([d.qvel for d in datas])
         tau, m_rot0 = self._torque(kin, Qd, U)
-        clipped = np.zeros(P, dtype=bool)
+        lo, hi = self.torque_lower, self.torque_upper
+        clipped = np.any((tau < lo) | (tau > hi), axis=1)
         if self.config.inner_loop == "hold":
-            clipped |= np.any((tau < self.torque_lower) | (tau > self.torque_upper), axis=1)
-            for p, d in enumerate(datas):
-                d.ctrl[:] = tau[p]
-                mujoco.mj_step(m, d, nstep=fs)
+            for p in range(P):
+                ctrl[p][:] = tau[p]
+                step(m, datas[p], fs)
+                Q[p] = qpos[p]
+                Qd[p] = qvel[p]
             return clipped, m_rot0
         for k in range(fs):
             if k:
-                Q = np.stack([d.qpos for d in datas])
-                Qd = np.stack([d.qvel for d in datas])
-                tau, _ = self._torque(self._kinematics(Q, Qd), Qd, U)
-            clipped |= np.any((tau < self.torque_lower) | (tau > self.torque_upper), axis=1)
-            for p, d in enumerate(datas):
-                d.ctrl[:] = tau[p]
-                mujoco.mj_step(m, d)
+                tau, _ = self._substep_torque(Q, Qd, U, pd)
+                clipped |= np.any((tau < lo) | (tau > hi), axis=1)
+            for p in range(P):
+                ctrl[p][:] = tau[p]
+                step(m, datas[p])
+                Q[p] = qpos[p]
+                Qd[p] = qvel[p]
         return clipped, m_rot0
 
     # ------------------------------------------------------------------ gymnasium API
@@ -527,8 +601,9 @@ class PegInHole(gym.Env):
         u = finite_vector(action, "action", 3)
         applied = u if self.action_bound is None else np.clip(u, -self.action_bound, self.action_bound)
         action_clipped = bool(np.any(applied != u))
-        clipped, m_rot = self._advance([self.data], self._kin, applied[None])
-        q, qd = self.data.qpos.copy(), self.data.qvel.copy()
+        Q, Qd = self.data.qpos[None].copy(), self.data.qvel[None].copy()
+        clipped, m_rot = self._advance([self.data], self._kin, applied[None], Q, Qd)
+        q, qd = Q[0], Qd[0]
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
         self._kin = self._kinematics(q[None], qd[None])
@@ -572,77 +647,125 @@ class PegInHole(gym.Env):
         }
 
     # ------------------------------------------------------------------ batched rollout
-    def rollout_population(self, policy, thetas, seed=None, *, record: bool = False, member_offset: int = 0) -> RolloutResult:
-        """Closed-loop episodes of P energy-shaping policies in lockstep.
+    def rollout_population(self, policy, thetas=None, seed=None, *, record: bool = False, member_offset: int = 0,
+                           threads: int = 1) -> RolloutResult:
+        """Closed-loop episodes of P energy-shaping policies in lockstep (the rollout
+        driver :func:`~es_impedance.envs.rollout.run_episodes`).
 
         Args:
-            policy: an ESPolicy of dim 3 (the architecture; its own parameters are unused).
+            policy: an ESPolicy of dim 3 (the architecture; its own parameters are unused),
+                or a prepared :class:`~es_impedance.envs.rollout.Population` (thetas None).
             thetas: (P, policy.num_params) parameter vectors (or one vector (n,)).
             seed: seed of the initial joint noise (member p uses default_rng([seed, p +
                 member_offset])); irrelevant when initial_joint_noise = 0.
             record: also return the trajectories.
             member_offset: index of thetas[0] in a larger population (for workers that
                 evaluate a slice, so the draws do not depend on the split).
+            threads: worker threads (result identical to threads=1).
         Returns:
             :class:`~es_impedance.envs.rollout.RolloutResult` (error and distances of the
             peg tip; final_error is the tip error).
         """
-        thetas, offsets = check_population(policy, thetas, 3, "peg")
-        P, T = thetas.shape[0], self.horizon
-        while len(self._pool) < P:
-            self._pool.append(mujoco.MjData(self.model))
-        datas = self._pool[:P]
-        Q = np.stack([self.initial_qpos(seed, member_offset + p) for p in range(P)])
-        for p, d in enumerate(datas):
-            self._reset_data(d, Q[p])
-        kin = self._kinematics(Q, np.zeros((P, self.nq)))
-        returns = np.zeros(P)
-        tip = kin.tip
-        min_xy = np.linalg.norm(tip[:, :2] - self.tip_goal[:2], axis=1)
-        max_depth = self.insertion_depth(tip)
-        clipped_steps = np.zeros(P, dtype=np.int64)
+        pop = policy if isinstance(policy, Population) else prepare_population(policy, thetas, 3, "peg")
+        Q = np.stack([self.initial_qpos(seed, member_offset + p) for p in range(pop.size)])
+        return run_episodes(self, pop, Q, record=record, threads=threads)
+
+    def nominal_starts(self) -> np.ndarray:
+        """(1, nq) the start posture without noise (rad)."""
+        return self.q_start[None].copy()
+
+    def draw_starts(self, rng: np.random.Generator, k: int, first: int = 0) -> np.ndarray:
+        """(k, nq) start postures from the configured distribution: q_start + sigma
+        N(0, I) per joint (sigma = initial_joint_noise, rad), clipped to the joint limits
+        (``first`` is unused: the peg has one nominal start)."""
+        sigma = self.config.initial_joint_noise
+        base = np.tile(self.q_start, (k, 1))
+        if sigma == 0.0:
+            return base
+        return np.clip(base + sigma * rng.standard_normal((k, self.nq)), self.robot.lower, self.robot.upper)
+
+    def _check_starts(self, starts) -> np.ndarray:
+        arr = np.asarray(starts, dtype=np.float64) if is_numeric(starts) else None
+        if arr is None or arr.ndim != 2 or arr.shape[1] != self.nq or not np.isfinite(arr).all():
+            raise InvalidInputError(f"starts: expected (E, {self.nq}) finite joint postures (rad), got {np.shape(starts)}")
+        if np.any(arr < self.robot.lower - 1e-12) or np.any(arr > self.robot.upper + 1e-12):
+            raise InvalidInputError("starts: expected joint postures within the robot's joint limits")
+        return np.ascontiguousarray(arr)
+
+    def _episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> "_PegBatch":
+        pool = self._pools.setdefault(slot, [])
+        while len(pool) < starts.shape[0]:
+            pool.append(mujoco.MjData(self.model))
+        if slot not in self._pin_datas:
+            self._pin_datas[slot] = self._pm.createData()
+        return _PegBatch(self, pool[: starts.shape[0]], starts, self._pin_datas[slot], record)
+
+
+class _PegBatch:
+    """Rollout-driver hooks of the peg task: E MjData in lockstep, the law vectorised
+    over the episodes, per-worker Pinocchio data."""
+
+    def __init__(self, env: PegInHole, datas, Q: np.ndarray, pd, record: bool) -> None:
+        self.env, self.datas, self.pd = env, datas, pd
+        E, T = Q.shape[0], env.horizon
+        for d, q in zip(datas, Q):
+            env._reset_data(d, q)
+        self.views = _views(datas)
+        self.Q, self.Qd = np.array(Q, dtype=np.float64), np.zeros((E, env.nq))
+        self.kin = env._kinematics(self.Q, self.Qd, pd)
+        tip = self.kin.tip
+        self.returns = np.zeros(E)
+        self.min_xy = np.linalg.norm(tip[:, :2] - env.tip_goal[:2], axis=1)
+        self.max_depth = env.insertion_depth(tip)
+        self.clipped_steps = np.zeros(E, dtype=np.int64)
+        self.u0 = None
+        self.t = 0
+        self.obs = self.act = self.rew = None
         if record:
-            obs_tr = np.empty((P, T + 1, 6))
-            act_tr = np.empty((P, T, 3))
-            rew_tr = np.empty((P, T))
-            obs_tr[:, 0, :3], obs_tr[:, 0, 3:] = kin.x, kin.law.xdot
-        u0 = None
-        for t in range(T):
-            U = policy.population_action(thetas, kin.x, kin.law.xdot, offsets)
-            if u0 is None:
-                u0 = U.copy()
-            clipped, m_rot = self._advance(datas, kin, U)
-            Q = np.stack([d.qpos for d in datas])
-            Qd = np.stack([d.qvel for d in datas])
-            if not (np.isfinite(Q).all() and np.isfinite(Qd).all()):
-                raise NonFiniteOutputError("rollout_population: the simulation produced a non-finite state")
-            kin = self._kinematics(Q, Qd)
-            r = self._reward(kin, U, m_rot, t == T - 1)
-            returns += r
-            tip = kin.tip
-            np.minimum(min_xy, np.linalg.norm(tip[:, :2] - self.tip_goal[:2], axis=1), out=min_xy)
-            np.maximum(max_depth, self.insertion_depth(tip), out=max_depth)
-            clipped_steps += clipped
-            if record:
-                obs_tr[:, t + 1, :3], obs_tr[:, t + 1, 3:] = kin.x, kin.law.xdot
-                act_tr[:, t], rew_tr[:, t] = U, r
-        e = kin.tip - self.tip_goal
-        s_depth = max_depth >= self.config.success_depth
-        s_dist = min_xy < self.config.success_distance
-        final_depth = self.insertion_depth(kin.tip)
+            self.obs, self.act, self.rew = np.empty((E, T + 1, 6)), np.empty((E, T, 3)), np.empty((E, T))
+            self.obs[:, 0, :3], self.obs[:, 0, 3:] = self.kin.x, self.kin.law.xdot
+
+    def observe(self):
+        return self.kin.x, self.kin.law.xdot
+
+    def step(self, U) -> None:
+        env, datas, t = self.env, self.datas, self.t
+        if self.u0 is None:
+            self.u0 = U.copy()
+        Q, Qd = self.Q, self.Qd
+        clipped, m_rot = env._advance(datas, self.kin, U, Q, Qd, self.pd, self.views)
+        if not (np.isfinite(Q).all() and np.isfinite(Qd).all()):
+            raise NonFiniteOutputError("rollout: the simulation produced a non-finite state")
+        kin = self.kin = env._kinematics(Q, Qd, self.pd)
+        r = env._reward(kin, U, m_rot, t == env.horizon - 1)
+        self.returns += r
+        tip = kin.tip
+        np.minimum(self.min_xy, np.linalg.norm(tip[:, :2] - env.tip_goal[:2], axis=1), out=self.min_xy)
+        np.maximum(self.max_depth, env.insertion_depth(tip), out=self.max_depth)
+        self.clipped_steps += clipped
+        if self.obs is not None:
+            self.obs[:, t + 1, :3], self.obs[:, t + 1, 3:] = kin.x, kin.law.xdot
+            self.act[:, t], self.rew[:, t] = U, r
+        self.t = t + 1
+
+    def finish(self, record: bool) -> RolloutResult:
+        env, cfg = self.env, self.env.config
+        e = self.kin.tip - env.tip_goal
+        s_depth = self.max_depth >= cfg.success_depth
+        s_dist = self.min_xy < cfg.success_distance
         return RolloutResult(
-            returns=returns,
-            success=(s_depth if self.config.success_criterion == "depth" else s_dist).copy(),
+            returns=self.returns,
+            success=(s_depth if cfg.success_criterion == "depth" else s_dist).copy(),
             success_depth=s_depth,
             success_distance=s_dist,
             final_error=e,
             final_distance=np.linalg.norm(e, axis=1),
-            min_distance=min_xy,
-            max_depth=max_depth,
-            final_depth=final_depth,
-            clipped_steps=clipped_steps,
-            initial_action=u0,
-            trajectories=Trajectories(obs_tr, act_tr, rew_tr) if record else None,
+            min_distance=self.min_xy,
+            max_depth=self.max_depth,
+            final_depth=env.insertion_depth(self.kin.tip),
+            clipped_steps=self.clipped_steps,
+            initial_action=self.u0,
+            trajectories=Trajectories(self.obs, self.act, self.rew) if record else None,
         )
 
 
@@ -656,7 +779,11 @@ class PegKinematics(NamedTuple):
     tip: np.ndarray
 
 
-# ---------------------------------------------------------------------- helpers
+def _views(datas) -> tuple[list, list, list]:
+    """(ctrl, qpos, qvel) numpy views of each MjData (fetched once per batch)."""
+    return [d.ctrl for d in datas], [d.qpos for d in datas], [d.qvel for d in datas]
+
+
 def _triple(value, name) -> tuple[float, float, float]:
     arr = np.asarray(value, dtype=np.float64) if is_numeric(value) else None
     if arr is None or arr.shape != (3,) or not np.isfinite(arr).all():

@@ -1,9 +1,12 @@
 """Evaluation backends: who runs the rollouts of a CEM population.
 
     backend.evaluate(thetas (P, n), seed) -> RolloutResult      member order preserved
+    backend.evaluate_starts(population, starts (K, ...)) -> RolloutResult of P x K
+        episodes, member-major (episode p K + k: member p from start k)
 
 * :class:`LocalBackend` ("local", the default): in-process, one batched closed-loop
-  rollout of all P members (ONE population_action call per policy step).
+  rollout of all P members (ONE population_action call per policy step), optionally
+  split over ``threads`` threads (identical numbers).
 * :class:`RayBackend` ("ray", optional extra ``pip install es_impedance[ray]``): the
   population is split into contiguous slices over Ray actors; each actor holds its own
   environment and runs a batched rollout of its slice. Member p always draws its initial
@@ -15,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InvalidInputError
-from ..envs.rollout import RolloutResult
+from ..envs.rollout import Population, RolloutResult, prepare_population, rollout_starts
 from .tasks import make_policy, make_task
 
 __all__ = ["EvaluationBackend", "LocalBackend", "RayBackend", "make_backend"]
@@ -27,6 +30,9 @@ class EvaluationBackend:
     name = "abstract"
 
     def evaluate(self, thetas, seed=None) -> RolloutResult:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def evaluate_starts(self, population, starts, record: bool = False) -> RolloutResult:  # pragma: no cover
         raise NotImplementedError
 
     def close(self) -> None:
@@ -42,12 +48,24 @@ class EvaluationBackend:
 class _RolloutWorker:
     """One environment and policy template; evaluates slices of a population."""
 
-    def __init__(self, task: str, task_kwargs: dict | None, policy_kwargs: dict | None) -> None:
+    def __init__(self, task: str, task_kwargs: dict | None, policy_kwargs: dict | None, policy=None,
+                 threads: int = 1) -> None:
+        self.task = task
         self.env = make_task(task, task_kwargs)
-        self.policy = make_policy(task, 0, policy_kwargs)
+        self.policy = make_policy(task, 0, policy_kwargs) if policy is None else policy
+        self.threads = threads
+
+    def population(self, population) -> Population:
+        if isinstance(population, Population):
+            return population
+        return prepare_population(self.policy, population, self.env.dim, self.task)
 
     def evaluate(self, thetas, seed, member_offset: int = 0, record: bool = False) -> RolloutResult:
-        return self.env.rollout_population(self.policy, thetas, seed, record=record, member_offset=member_offset)
+        return self.env.rollout_population(self.population(thetas), None, seed, record=record,
+                                           member_offset=member_offset, threads=self.threads)
+
+    def evaluate_starts(self, population, starts, record: bool = False) -> RolloutResult:
+        return rollout_starts(self.env, self.population(population), starts, record=record, threads=self.threads)
 
 
 class LocalBackend(EvaluationBackend):
@@ -55,8 +73,9 @@ class LocalBackend(EvaluationBackend):
 
     name = "local"
 
-    def __init__(self, task: str, task_kwargs: dict | None = None, policy_kwargs: dict | None = None) -> None:
-        self._worker = _RolloutWorker(task, task_kwargs, policy_kwargs)
+    def __init__(self, task: str, task_kwargs: dict | None = None, policy_kwargs: dict | None = None, *,
+                 policy=None, threads: int = 1) -> None:
+        self._worker = _RolloutWorker(task, task_kwargs, policy_kwargs, policy, threads)
 
     @property
     def env(self):
@@ -64,6 +83,9 @@ class LocalBackend(EvaluationBackend):
 
     def evaluate(self, thetas, seed=None, record: bool = False) -> RolloutResult:
         return self._worker.evaluate(thetas, seed, 0, record)
+
+    def evaluate_starts(self, population, starts, record: bool = False) -> RolloutResult:
+        return self._worker.evaluate_starts(population, starts, record)
 
 
 class RayBackend(EvaluationBackend):
@@ -129,6 +151,14 @@ class RayBackend(EvaluationBackend):
         ]
         return RolloutResult.concatenate(self._ray.get(futures))
 
+    def evaluate_starts(self, population, starts, record: bool = False) -> RolloutResult:
+        thetas = population.thetas if isinstance(population, Population) else np.asarray(population, dtype=np.float64)
+        if thetas.ndim != 2 or thetas.shape[0] < 1:
+            raise InvalidInputError(f"thetas: expected shape (P, n) with P >= 1, got {thetas.shape}")
+        slices = [s for s in np.array_split(np.arange(thetas.shape[0]), len(self.workers)) if s.size]
+        futures = [w.evaluate_starts.remote(thetas[s], starts, record) for w, s in zip(self.workers, slices)]
+        return RolloutResult.concatenate(self._ray.get(futures))
+
     def close(self) -> None:
         for w in getattr(self, "workers", []):
             self._ray.kill(w)
@@ -143,7 +173,10 @@ def make_backend(name: str, task: str, task_kwargs: dict | None = None, policy_k
     """"local" -> LocalBackend, "ray" -> RayBackend(**kwargs)."""
     check_backend_args(name, kwargs.get("num_workers"))
     if name == "local":
-        return LocalBackend(task, task_kwargs, policy_kwargs)
+        return LocalBackend(task, task_kwargs, policy_kwargs, policy=kwargs.get("policy"), threads=kwargs.get("threads", 1))
+    kwargs.pop("threads", None)
+    if kwargs.pop("policy", None) is not None:
+        raise InvalidInputError("policy: a custom policy family runs on the local backend only")
     return RayBackend(task, task_kwargs, policy_kwargs, **kwargs)
 
 

@@ -10,6 +10,14 @@ settings 1 of 3 final policies is inserted (CEM's std collapses by iteration ~30
 others rest on the hole's rim, where the learned potential restricted to the rim plane has
 its minimum); a std floor ``min_std=0.02`` (``--min-std 0.02``) gave 3 of 3 within 60
 iterations, and init std 0.3 inserted seed 0 too.
+
+Robust training (``es-impedance train`` without ``--paper``): every sample is scored on
+K starts per iteration drawn from the task's start distribution, the config field
+``noise_field`` with sigma ``robust_noise`` (block: m per axis, peg: rad per joint).
+The defaults (experiments/RESULTS.md): block K = 5, sigma = 0.05 m; peg K = 3,
+sigma = 0.05 rad; both with a CEM std floor of 0.02 (the per-iteration starts make the
+elite selection noisy and the std collapses by iteration ~35 without it, measured on the
+block). ``--paper``: K = 1, sigma = 0, no floor (the paper's single nominal start).
 """
 
 from __future__ import annotations
@@ -19,7 +27,8 @@ from dataclasses import dataclass, fields
 from ..exceptions import InvalidInputError
 from ..policy import ESPolicy
 
-__all__ = ["TASKS", "TaskSpec", "default_init_std", "make_task", "make_task_config", "make_policy", "task_names"]
+__all__ = ["TASKS", "TaskSpec", "default_init_std", "make_task", "make_task_config", "make_policy", "task_names",
+           "task_spec"]
 
 
 @dataclass(frozen=True)
@@ -29,16 +38,20 @@ class TaskSpec:
     config_path: str
     policy_kwargs: dict
     default_init_std: float
+    noise_field: str = "start_noise"  # the config field of the start noise sigma
+    robust_starts: int = 5  # K of robust training (starts per sample and iteration)
+    robust_noise: float = 0.05  # sigma of robust training (units of noise_field)
+    robust_min_std: float = 0.02  # CEM std floor of robust training (the paper: none)
 
 
 TASKS: dict[str, TaskSpec] = {
     "block2d": TaskSpec(
         "block2d", "es_impedance.envs.block2d:Block2DInsertion", "es_impedance.envs.block2d:Block2DConfig",
-        {"dim": 2, "icnn_hidden": [16, 16], "damping_hidden": [8, 8]}, 0.25,
+        {"dim": 2, "icnn_hidden": [16, 16], "damping_hidden": [8, 8]}, 0.25, "start_noise", 5, 0.05,
     ),
     "peg": TaskSpec(
         "peg", "es_impedance.envs.peg:PegInHole", "es_impedance.envs.peg:PegConfig",
-        {"dim": 3, "icnn_hidden": [24, 24], "damping_hidden": [12, 12]}, 0.2,
+        {"dim": 3, "icnn_hidden": [24, 24], "damping_hidden": [12, 12]}, 0.2, "initial_joint_noise", 3, 0.05,
     ),
 }
 
@@ -51,6 +64,11 @@ def _spec(name) -> TaskSpec:
     if not isinstance(name, str) or name not in TASKS:
         raise InvalidInputError(f"task: expected one of {', '.join(map(repr, TASKS))}, got {name!r}")
     return TASKS[name]
+
+
+def task_spec(name: str) -> TaskSpec:
+    """The :class:`TaskSpec` of task ``name``."""
+    return _spec(name)
 
 
 def default_init_std(name: str) -> float:

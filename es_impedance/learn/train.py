@@ -4,13 +4,28 @@
 
 Each iteration k (0-based):
 
+0. draw the iteration's K starts from the task's start distribution (``starts`` = K;
+   the task's ``start``/``start_noise`` or ``initial_joint_noise``) with the generator
+   SeedSequence([seed, k]): the same K starts for every sample (common random numbers);
+   K = 1 without noise is the nominal start (the paper's setting);
 1. draw N_s samples from the CEM Gaussian; with ``reject_initial_action`` a sample whose
-   law at the initial state exceeds the actuator limits (block: |u_i(x0)| > 5 N; peg: a
-   joint torque outside its range) is redrawn;
-2. roll out the N_s samples AND the current mean in one batched call (the mean's episode
-   is the learning-curve point "mean policy"); evaluation seed = SeedSequence([seed, k]);
-3. update the CEM from the samples' returns; track the best sample so far;
+   law at any of the K initial states exceeds the actuator limits (block: |u_i(x0)| > 5 N;
+   peg: a joint torque outside its range) is redrawn;
+2. prepare the population once (validated, centred) and roll out the N_s samples AND the
+   current mean on the K starts in one batched call of (N_s + 1) K episodes (the mean's
+   episodes are the learning-curve point "mean policy"); a sample's score is its mean
+   return over the K starts;
+3. update the CEM from the scores; track the best sample so far;
 4. append one row to ``log.csv`` and ``log.jsonl``, then atomically rewrite the state.
+
+At the end the final mean and the best sample are evaluated on the nominal start(s) and
+on :data:`EVAL_STARTS` fresh starts drawn from the distribution with a generator no
+iteration uses (summary.json, both checkpoints). The deliverable is ``final.safetensors``
+(the final mean, honest on fresh starts); ``best.safetensors`` is the best single sample
+on its own iteration's starts.
+
+``out=None`` trains in memory (no files, no resume): the baselines' loop
+(:func:`~es_impedance.learn.baselines.run_cem`) with any population policy family.
 
 The run directory holds::
 
@@ -63,6 +78,7 @@ from safetensors import SafetensorError
 
 from .. import __version__
 from ..exceptions import InvalidInputError
+from ..envs.rollout import Population, mean_over_starts, prepare_population
 from .backends import EvaluationBackend, check_backend_args, make_backend
 from .cem import CEM, CEMConfig
 from .tasks import default_init_std, make_policy, make_task, make_task_config, task_names
@@ -85,8 +101,9 @@ LOG_FIELDS = (
     "success_rate", "success_depth_rate", "success_distance_rate",
     "mean_policy_return", "mean_policy_success", "mean_policy_success_distance",
     "mean_policy_final_distance", "best_return", "cem_std_mean", "redraws", "still_rejected",
-    "clipped_fraction", "wall_s", "elapsed_s",
+    "clipped_fraction", "wall_s", "elapsed_s", "mean_policy_success_rate",
 )
+EVAL_STARTS = 20  # fresh starts of the final evaluation (when the start distribution has noise)
 TIMING_FIELDS = ("wall_s", "elapsed_s")
 
 
@@ -100,8 +117,12 @@ class TrainConfig:
     cem: CEMConfig = field(default_factory=CEMConfig)
     task_kwargs: dict = field(default_factory=dict)
     policy_kwargs: dict = field(default_factory=dict)
+    starts: int = 1
 
     def __post_init__(self) -> None:
+        if isinstance(self.starts, bool) or not isinstance(self.starts, (int, np.integer)) or self.starts < 1:
+            raise InvalidInputError(f"starts: expected an integer >= 1 (starts per sample and iteration), got {self.starts!r}")
+        object.__setattr__(self, "starts", int(self.starts))
         if self.task not in task_names():
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -143,6 +164,7 @@ class TrainResult:
     final_evaluation: dict
     best_evaluation: dict
     resumed_from: int
+    trajectories: dict = field(default_factory=dict)
 
 
 def train(
@@ -158,6 +180,12 @@ def train(
     num_workers: int | None = None,
     progress: Callable[[dict, int], None] | None = None,
     stop_after: int | None = None,
+    starts: int = 1,
+    threads: int = 1,
+    policy=None,
+    init_mean=None,
+    frozen=None,
+    record_iterations: tuple = (),
 ) -> TrainResult:
     """Train (or resume) a CEM run in directory ``out`` (see the module docstring).
 
@@ -174,73 +202,109 @@ def train(
         progress: called after every iteration with (row, total iterations).
         stop_after: stop (resumably) after this many iterations in this call (for tests
             and for time-sliced runs).
+        starts: K, starts per sample and iteration (module docstring; 1 = the paper).
+        threads: rollout threads of the local backend (identical numbers for any value).
+        policy: a policy template of another family (anything with the population
+            interface, e.g. the NF baseline) instead of the task's ESPolicy; only with
+            ``out=None``. init_mean: initial CEM mean (default: the template's
+            parameters). frozen: bool mask (n,) of parameters kept at their initial value
+            (CEM std 0). record_iterations: iterations whose mean-policy observations are
+            returned in ``TrainResult.trajectories`` (k -> (T + 1, obs_dim); -1: the final
+            mean on its first nominal start).
     """
     if task not in task_names():
         raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
     cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
     if iterations is not None:
         cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
-    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}))
-    out = _preflight(out, config, backend, num_workers)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_run(out, config)
+    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts)
+    custom = policy is not None or init_mean is not None or frozen is not None
+    if custom and out is not None:
+        raise InvalidInputError("out: a custom policy, init_mean or frozen mask trains in memory only (out=None): "
+                                "run.json cannot rebuild it to resume")
+    if out is not None:
+        out = _preflight(out, config, backend, num_workers)
+        out.mkdir(parents=True, exist_ok=True)
+        _check_or_write_run(out, config)
+    elif not isinstance(backend, EvaluationBackend):
+        check_backend_args(backend, num_workers)
 
-    policy = make_policy(task, config.seed, config.policy_kwargs)
+    if policy is None:
+        policy = make_policy(task, config.seed, config.policy_kwargs)
     env = make_task(task, config.task_kwargs)
-    state = _load_state(out, policy.num_params)
+    mean0 = policy.get_params() if init_mean is None else np.array(init_mean, dtype=np.float64)
+    state = None if out is None else _load_state(out, policy.num_params)
     if state is None:
-        algo = CEM(policy.get_params(), cem_cfg, np.random.default_rng(np.random.SeedSequence([config.seed, 0xCE])))
+        algo = CEM(mean0, cem_cfg, np.random.default_rng(np.random.SeedSequence([config.seed, 0xCE])))
+        if frozen is not None:
+            frozen = np.asarray(frozen, dtype=bool)
+            if frozen.shape != mean0.shape:
+                raise InvalidInputError(f"frozen: expected a bool mask of shape {mean0.shape}, got {frozen.shape}")
+            algo.std[frozen] = 0.0
         best = {"return": -math.inf, "iteration": None, "sample": None}
-        best_theta = policy.get_params()
+        best_theta = mean0.copy()
         elapsed = 0.0
         rows: list[dict] = []
-        _truncate_logs(out, 0)
+        if out is not None:
+            _truncate_logs(out, 0)
     else:
         algo, best, best_theta, elapsed = state
         algo.config = cem_cfg
         rows = _truncate_logs(out, algo.iteration)
     resumed_from = algo.iteration
+    K = config.starts
+    trajectories: dict = {}
 
     own_backend = not isinstance(backend, EvaluationBackend)
     if own_backend:
         kwargs = {} if num_workers is None else {"num_workers": num_workers}
-        backend = make_backend(backend, task, config.task_kwargs, config.policy_kwargs, **kwargs)
+        if custom:
+            kwargs["policy"] = policy
+        backend = make_backend(backend, task, config.task_kwargs, config.policy_kwargs, threads=threads, **kwargs)
     try:
         total = cem_cfg.iterations
         done_here = 0
         while algo.iteration < total and (stop_after is None or done_here < stop_after):
             k = algo.iteration
             t0 = time.perf_counter()
+            starts_k = iteration_starts(env, config.seed, k, K)
+            prepared = _PreparedRows(policy, env.dim, task)
             accept = None
             if cem_cfg.reject_initial_action:
                 def accept(th):
-                    return env.initial_action_within_limits(policy, th)
+                    return env.initial_action_within_limits(prepared(th), starts=starts_k)
             thetas, redraws, still = algo.ask(accept)
-            eval_seed = int(np.random.SeedSequence([config.seed, k]).generate_state(1)[0])
-            res = backend.evaluate(np.vstack([thetas, algo.mean[None]]), eval_seed)
-            samples, mean_res = res.select(slice(0, -1)), res.select(slice(-1, None))
-            elite = algo.tell(thetas, samples.returns)
-            i_best = int(np.argmax(samples.returns))
-            improved = samples.returns[i_best] > best["return"]
+            pop = prepared.population(np.vstack([thetas, algo.mean[None]]))
+            res = backend.evaluate_starts(pop, starts_k, record=k in record_iterations)
+            if k in record_iterations:
+                trajectories[k] = res.trajectories.obs[-K].copy()
+            scores = mean_over_starts(res, K)
+            n_s = thetas.shape[0]
+            samples, mean_res = res.select(slice(0, n_s * K)), res.select(slice(n_s * K, None))
+            elite = algo.tell(thetas, scores[:n_s])
+            if frozen is not None:
+                algo.std[frozen] = 0.0  # frozen stays frozen under a std floor too
+            i_best = int(np.argmax(scores[:n_s]))
+            improved = scores[i_best] > best["return"]
             if improved:
-                best = {"return": float(samples.returns[i_best]), "iteration": k, "sample": i_best}
+                best = {"return": float(scores[i_best]), "iteration": k, "sample": i_best}
                 best_theta = thetas[i_best].copy()
             wall = time.perf_counter() - t0
             elapsed += wall
             row = {
                 "iteration": k,
-                "mean_return": float(samples.returns.mean()),
-                "std_return": float(samples.returns.std()),
-                "min_return": float(samples.returns.min()),
-                "max_return": float(samples.returns.max()),
-                "elite_return": float(samples.returns[elite].mean()),
+                "mean_return": float(scores[:n_s].mean()),
+                "std_return": float(scores[:n_s].std()),
+                "min_return": float(scores[:n_s].min()),
+                "max_return": float(scores[:n_s].max()),
+                "elite_return": float(scores[elite].mean()),
                 "success_rate": float(samples.success.mean()),
                 "success_depth_rate": float(samples.success_depth.mean()),
                 "success_distance_rate": float(samples.success_distance.mean()),
-                "mean_policy_return": float(mean_res.returns[0]),
-                "mean_policy_success": bool(mean_res.success[0]),
-                "mean_policy_success_distance": bool(mean_res.success_distance[0]),
-                "mean_policy_final_distance": float(mean_res.final_distance[0]),
+                "mean_policy_return": float(scores[-1]),
+                "mean_policy_success": bool(mean_res.success.all()),
+                "mean_policy_success_distance": bool(mean_res.success_distance.all()),
+                "mean_policy_final_distance": float(mean_res.final_distance.mean()),
                 "best_return": best["return"],
                 "cem_std_mean": float(algo.std.mean()),
                 "redraws": int(redraws),
@@ -248,12 +312,14 @@ def train(
                 "clipped_fraction": float(np.mean(samples.clipped_steps > 0)),
                 "wall_s": wall,
                 "elapsed_s": elapsed,
+                "mean_policy_success_rate": float(mean_res.success.mean()),
             }
-            if improved:
-                policy.set_params(best_theta)
-                _save_policy(policy, out / "best.safetensors")
-            _append_log(out, row)
-            _save_state(out, algo, best, best_theta, elapsed)
+            if out is not None:
+                if improved:
+                    policy.set_params(best_theta)
+                    _save_policy(policy, out / "best.safetensors")
+                _append_log(out, row)
+                _save_state(out, algo, best, best_theta, elapsed)
             rows.append(row)
             done_here += 1
             if progress is not None:
@@ -261,23 +327,96 @@ def train(
 
         final_eval = best_eval = {}
         if algo.iteration >= total:
-            both = backend.evaluate(np.vstack([algo.mean, best_theta]), int(np.random.SeedSequence([config.seed, total]).generate_state(1)[0]))
-            final_eval = _evaluation(both.select(slice(0, 1)))
-            best_eval = _evaluation(both.select(slice(1, 2)))
-            policy.set_params(algo.mean)
-            _save_policy(policy, out / "final.safetensors")
-            summary = {
-                "task": task, "seed": config.seed, "iterations": total, "elapsed_s": elapsed,
-                "final_mean": final_eval, "best_sample": {**best_eval, **best},
-                "first_mean_success_iteration": next((r["iteration"] for r in rows if r["mean_policy_success"]), None),
-            }
-            _write_json(out / "summary.json", summary)
+            both = _PreparedRows(policy, env.dim, task).population(np.vstack([algo.mean, best_theta]))
+            final_eval, best_eval, summary = _final_evaluation(env, backend, both, config, -1 in record_iterations)
+            if -1 in record_iterations:
+                trajectories[-1] = summary.pop("_trajectory")
+            if out is not None:
+                policy.set_params(algo.mean)
+                _save_policy(policy, out / "final.safetensors")
+                summary = {
+                    "task": task, "seed": config.seed, "iterations": total, "elapsed_s": elapsed, **summary,
+                    "best_sample": {**summary["best_sample"], **best},
+                    "first_mean_success_iteration": next((r["iteration"] for r in rows if r["mean_policy_success"]), None),
+                }
+                _write_json(out / "summary.json", summary)
     finally:
         if own_backend:
             backend.close()
-        _unlock_run(out)
+        if out is not None:
+            _unlock_run(out)
     return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
-                       resumed_from)
+                       resumed_from, trajectories)
+
+
+def iteration_starts(env, seed: int, k: int, K: int) -> np.ndarray:
+    """The K starts of iteration k (common to all samples): ``env.draw_starts`` with the
+    generator SeedSequence([seed, k]); K = 1 without noise is the nominal start."""
+    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, k])), K)
+
+
+def evaluation_starts(env, seed: int, n: int = EVAL_STARTS) -> np.ndarray:
+    """Fresh starts for the final evaluation (generator SeedSequence([seed, 0xE7A1]), which
+    no training iteration uses): n draws, or the nominal start(s) when the distribution
+    has no noise."""
+    if not _has_noise(env):
+        return env.nominal_starts()
+    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0xE7A1])), n)
+
+
+def _has_noise(env) -> bool:
+    c = env.config
+    return bool(getattr(c, "start_noise", 0.0) or getattr(c, "initial_joint_noise", 0.0))
+
+
+class _PreparedRows:
+    """Prepare (validate, centre) candidate rows once per iteration: the rejection test
+    and the rollout share the prepared rows (looked up by their bytes)."""
+
+    def __init__(self, policy, dim: int, task: str) -> None:
+        self.policy, self.dim, self.task = policy, dim, task
+        self.offsets: dict[bytes, np.ndarray] = {}
+
+    def __call__(self, thetas) -> Population:
+        pop = prepare_population(self.policy, thetas, self.dim, self.task)
+        for th, off in zip(pop.thetas, pop.offsets):
+            self.offsets[th.tobytes()] = off
+        return pop
+
+    def population(self, thetas) -> Population:
+        thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+        missing = [i for i, th in enumerate(thetas) if th.tobytes() not in self.offsets]
+        if missing:
+            self(thetas[missing])
+        offsets = np.stack([self.offsets[th.tobytes()] for th in thetas])
+        return Population(self.policy, thetas, offsets)
+
+
+def _final_evaluation(env, backend, both: Population, config: TrainConfig, record: bool):
+    """(final_eval, best_eval, summary part): the final mean and the best sample on the
+    nominal start(s) and on fresh starts (:func:`evaluation_starts`)."""
+    nominal = env.nominal_starts()
+    res = backend.evaluate_starts(both, nominal, record=record)
+    n = nominal.shape[0]
+    fresh_starts = evaluation_starts(env, config.seed)
+    fresh = backend.evaluate_starts(both, fresh_starts) if _has_noise(env) else res
+    m = fresh_starts.shape[0]
+    evals = []
+    for i in range(2):
+        ev = _evaluation(res.select(slice(i * n, i * n + 1)))
+        ev["nominal_success_rate"] = float(res.success[i * n:(i + 1) * n].mean())
+        part = fresh.select(slice(i * m, (i + 1) * m))
+        ev["fresh_starts"] = {"n": m, **part.summary(), "success_depth_rate": float(part.success_depth.mean())}
+        evals.append(ev)
+    summary = {
+        "starts": config.starts, "task_kwargs": config.task_kwargs,
+        "deliverable": "final.safetensors: the final CEM mean, evaluated on fresh starts (final_mean.fresh_starts); "
+                       "best.safetensors is the best single sample on its own iteration's starts",
+        "final_mean": evals[0], "best_sample": evals[1],
+    }
+    if record:
+        summary["_trajectory"] = res.trajectories.obs[0].copy()
+    return evals[0], evals[1], summary
 
 
 # ---------------------------------------------------------------------- files
@@ -366,6 +505,7 @@ def _stored_run_config(out: Path, config: TrainConfig) -> dict:
         theirs = stored["config"]
         if not isinstance(theirs, dict):
             raise TypeError("config is not an object")
+        theirs = {"starts": 1, **theirs}  # runs written before robust CEM: one start
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InvalidInputError(f"out: {out} holds an unreadable run.json ({exc}); use an empty directory") from None
     a = {**theirs, "cem": {**theirs.get("cem", {}), "iterations": None}}
@@ -580,7 +720,7 @@ def _truncate_logs(out: Path, iteration: int) -> list[dict]:
     w = csv.writer(buf_csv)
     w.writerow(LOG_FIELDS)
     for r in rows:
-        w.writerow([_format(r[k]) for k in LOG_FIELDS])
+        w.writerow([_format(r.get(k, "")) for k in LOG_FIELDS])
     _atomic_write(out / "log.jsonl", buf_json.encode())
     _atomic_write(out / "log.csv", buf_csv.getvalue().encode())
     return rows

@@ -1,0 +1,219 @@
+"""Robust CEM experiments (issue 13): training over start distributions, next to the paper's
+single-start setting, and the generalisation of both.
+
+    python experiments/robust.py --stages train eval report     # everything (hours on 2 cores)
+    python experiments/robust.py --stages eval report           # evaluate existing runs
+
+Stages (runs in experiments/runs/<name>_s<seed>/, a run with a summary.json is reused):
+
+* train:  ``es_impedance.learn.train`` with the defaults of ``es-impedance train``:
+          block2d_robust (K = 5 starts per sample and iteration, sigma = 0.05 m per axis,
+          CEM std floor 0.02), block2d_named (the three named starts, no noise: K = 6),
+          peg_robust (K = 3, sigma = 0.05 rad per joint, floor 0.02, --peg-iterations).
+* eval:   the FINAL CEM means (the deliverable) of the paper runs (<task>_es_s*, from
+          run_all.py) and of the robust runs on starts no training iteration used:
+          block: the nominal start, 20 starts at sigma = 0.05 m (numpy default_rng(2026),
+          the same starts for every policy), the three named starts;
+          peg: initial joint noise sigma in {0, 0.02, 0.04, 0.05, 0.1} rad, 20 trials each
+          (default_rng(2026 + 1000 sigma)), on our scene and on the paper's physical hole
+          (``es_impedance.envs.peg.PHYSICAL_HOLE``: round, 1 mm clearance, friction 0.3).
+* report: stores everything in results.json ("robust"); ``run_all.py --stages report``
+          renders it into RESULTS.md (:func:`section`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RUNS = HERE / "runs"
+RESULTS_JSON = HERE / "results.json"
+SIGMAS = (0.0, 0.02, 0.04, 0.05, 0.1)
+BLOCK_SIGMA, N_FRESH, EVAL_SEED = 0.05, 20, 2026
+PAPER_PEG = {0.02: "100 %", 0.04: "80 %", 0.05: "60 %", 0.1: "33.3 %"}
+TARGET_PEG = {0.02: "100 %", 0.04: "95 %", 0.05: "90 %", 0.1: "80 %"}
+
+CONFIGS = {  # name -> (task, train kwargs)
+    "block2d_robust": ("block2d", {"starts": 5, "task_kwargs": {"start_noise": 0.05}, "min_std": 0.02}),
+    "block2d_named": ("block2d", {"starts": 6, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02}),
+    "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
+}
+
+
+def _load() -> dict:
+    return json.loads(RESULTS_JSON.read_text()) if RESULTS_JSON.exists() else {}
+
+
+def _store(key: str, value) -> None:
+    res = _load()
+    res[key] = value
+    RESULTS_JSON.write_text(json.dumps(res, indent=1) + "\n")
+
+
+def stage_train(a) -> None:
+    from es_impedance.learn import CEMConfig, train
+    from es_impedance.learn.tasks import default_init_std
+
+    for name in a.configs:
+        task, kw = CONFIGS[name]
+        iterations = a.peg_iterations if task == "peg" else a.iterations
+        for s in a.seeds:
+            out = RUNS / f"{name}_s{s}"
+            if (out / "summary.json").exists():
+                continue
+            cem = CEMConfig(init_std=default_init_std(task), iterations=iterations, min_std=kw["min_std"])
+            t0 = time.perf_counter()
+            train(out, task, s, cem=cem, task_kwargs=kw["task_kwargs"], starts=kw["starts"], threads=a.threads)
+            print(f"{name} seed {s}: {time.perf_counter() - t0:.0f} s", flush=True)
+
+
+def _final(path: Path):
+    import es_impedance as es
+
+    return es.load_policy(path / "final.safetensors")
+
+
+def _rate(env, policy, starts) -> dict:
+    from es_impedance.envs.rollout import prepare_population, rollout_starts
+
+    pop = prepare_population(policy, policy.get_params(), env.dim, "eval")
+    res = rollout_starts(env, pop, starts, threads=2)
+    return {"n": int(starts.shape[0]), "success": float(res.success.mean()), "n_success": int(res.success.sum()),
+            "success_distance": float(res.success_distance.mean()), "mean_return": float(res.returns.mean()),
+            "mean_max_depth_mm": float(1e3 * res.max_depth.mean())}
+
+
+def eval_block(path: Path) -> dict:
+    from es_impedance.envs.block2d import Block2DInsertion
+
+    policy = _final(path)
+    env = Block2DInsertion(start_noise=BLOCK_SIGMA)
+    fresh = env.draw_starts(np.random.default_rng(EVAL_SEED), N_FRESH)
+    named = Block2DInsertion(start="default,upper_left,right").nominal_starts()
+    return {"nominal": _rate(env, policy, env.nominal_starts()), "fresh": _rate(env, policy, fresh),
+            "named": _rate(env, policy, named)}
+
+
+def eval_peg(path: Path, trials: int) -> dict:
+    from es_impedance.envs.peg import PHYSICAL_HOLE, PegInHole
+
+    policy = _final(path)
+    out = {}
+    for scene, kw in (("ours", {}), ("physical_hole", PHYSICAL_HOLE)):
+        env = PegInHole(**kw)
+        rows = []
+        for sigma in SIGMAS:
+            draw = PegInHole(**kw, initial_joint_noise=sigma) if sigma else env
+            starts = draw.draw_starts(np.random.default_rng(EVAL_SEED + int(round(1000 * sigma))), trials if sigma else 1)
+            rows.append({"sigma": sigma, **_rate(env, policy, starts)})
+        out[scene] = rows
+    return out
+
+
+def stage_eval(a) -> None:
+    res = _load().get("robust", {})
+    res.setdefault("block", {})
+    res.setdefault("peg", {})
+    for path in sorted(RUNS.glob("block2d_*_s*")):
+        kind = path.name.rsplit("_s", 1)[0]
+        if path.name in res["block"] and not a.force:
+            continue
+        if kind in ("block2d_es", "block2d_robust", "block2d_named") and (path / "final.safetensors").exists():
+            res["block"][path.name] = eval_block(path)
+            _store("robust", {**res, "settings": _settings(a)})
+            print(path.name, res["block"][path.name]["fresh"], flush=True)
+    for path in sorted(RUNS.glob("peg_*_s*")):
+        kind = path.name.rsplit("_s", 1)[0]
+        if path.name in res["peg"] and not a.force:
+            continue
+        if kind in ("peg_es", "peg_robust") and (path / "final.safetensors").exists():
+            t0 = time.perf_counter()
+            res["peg"][path.name] = eval_peg(path, a.trials)
+            _store("robust", {**res, "settings": _settings(a)})
+            print(path.name, [r["success"] for r in res["peg"][path.name]["ours"]], f"{time.perf_counter() - t0:.0f} s",
+                  flush=True)
+    _store("robust", {**res, "settings": _settings(a)})
+
+
+def _settings(a) -> dict:
+    return {"block_sigma": BLOCK_SIGMA, "n_fresh": N_FRESH, "eval_seed": EVAL_SEED, "peg_trials": a.trials}
+
+
+def _summary(name: str) -> dict | None:
+    f = RUNS / name / "summary.json"
+    return json.loads(f.read_text()) if f.exists() else None
+
+
+def _runs(res_part: dict, kind: str) -> list[str]:
+    return sorted(k for k in res_part if k.rsplit("_s", 1)[0] == kind)
+
+
+def section(results: dict) -> list[str]:
+    """RESULTS.md lines of the robust experiments (rendered by run_all.py's report)."""
+    rob = results.get("robust")
+    L = ["", "## Robust training (issue 13) next to the paper's setting", ""]
+    if not rob:
+        return L + ["not run (`python experiments/robust.py --stages train eval`)"]
+    st = rob["settings"]
+    L += ["Final CEM means (the deliverable; `best.safetensors` is the best single sample on its own "
+          "iteration's starts) evaluated on starts no training iteration used. Paper setting = "
+          "`es-impedance train --paper` (runs/<task>_es_s*, one nominal start); robust = the defaults of "
+          "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m; peg: K = 3, "
+          "sigma = 0.05 rad; CEM std floor 0.02; common random numbers). Wall: training time per run on the "
+          "shared 2-core machine (6 developers' tests running at once: inflated, compare within this table only).",
+          "", f"### Block ({st['n_fresh']} fresh starts at sigma = {st['block_sigma']} m, numpy default_rng({st['eval_seed']}))", "",
+          "| setting | seed | nominal start | fresh starts inserted | three named starts | wall s |", "|---|---|---|---|---|---|"]
+    for kind, label in (("block2d_es", "paper"), ("block2d_robust", "robust K=5"), ("block2d_named", "named starts K=6")):
+        for name in _runs(rob["block"], kind):
+            r, summ = rob["block"][name], _summary(name) or {}
+            L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | {'yes' if r['nominal']['success'] else 'no'} | "
+                     f"{r['fresh']['n_success']}/{r['fresh']['n']} | {r['named']['n_success']}/3 | "
+                     f"{summ.get('elapsed_s', float('nan')):.0f} |")
+    for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
+                         ("physical_hole", "the paper's physical hole (round, 1 mm clearance, friction 0.3)")):
+        L += ["", f"### Peg generalisation, {title}: success (depth >= 35 mm) over {st['peg_trials']} trials per sigma", "",
+              "| setting | seed | sigma 0 | 0.02 | 0.04 | 0.05 | 0.1 rad | wall s |", "|---|---|---|---|---|---|---|---|"]
+        for kind, label in (("peg_es", "paper"), ("peg_robust", "robust K=3")):
+            for name in _runs(rob["peg"], kind):
+                rows = rob["peg"][name][scene]
+                summ = _summary(name) or {}
+                L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | " + " | ".join(f"{100 * r['success']:.0f} %" for r in rows)
+                         + f" | {summ.get('elapsed_s', float('nan')):.0f} |")
+        L.append("| paper's table (physical robot) | | - | " + " | ".join(PAPER_PEG[s] for s in SIGMAS[1:]) + " | |")
+        L.append("| issue 13 target | | - | " + " | ".join(TARGET_PEG[s] for s in SIGMAS[1:]) + " | |")
+    return L
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stages", nargs="+", default=["train", "eval", "report"], choices=["train", "eval", "report"])
+    ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--peg-iterations", type=int, default=80)
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--force", action="store_true", help="re-evaluate runs already in results.json")
+    a = ap.parse_args(argv)
+    if "train" in a.stages:
+        stage_train(a)
+    if "eval" in a.stages:
+        stage_eval(a)
+    if "report" in a.stages:
+        subprocess_report()
+
+
+def subprocess_report() -> None:
+    import subprocess
+
+    subprocess.run([sys.executable, str(HERE / "run_all.py"), "--stages", "report"], check=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""`es-impedance train` start distributions: robust defaults, named starts, --paper, and
+summary.json with both checkpoints evaluated on fresh starts."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from es_impedance.cli import main
+
+SMALL = ["--iterations", "1", "--num-samples", "3", "--num-elites", "2", "--quiet"]
+
+
+def run_json(out):
+    return json.loads((out / "run.json").read_text())["config"]
+
+
+def test_robust_default_and_summary_with_both_checkpoints(tmp_path, capsys):
+    out = tmp_path / "robust"
+    assert main(["train", "block2d", "--out", str(out), *SMALL]) == 0
+    cfg = run_json(out)
+    assert cfg["starts"] == 5 and cfg["task_kwargs"] == {"start_noise": 0.05} and cfg["cem"]["min_std"] == 0.02
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["deliverable"].startswith("final.safetensors")
+    for key in ("final_mean", "best_sample"):
+        fresh = summary[key]["fresh_starts"]
+        assert fresh["n"] == 20 and 0.0 <= fresh["success_rate"] <= 1.0
+    assert "fresh starts" in capsys.readouterr().out
+
+
+def test_named_starts_and_paper_setting(tmp_path):
+    named = tmp_path / "named"
+    assert main(["train", "block2d", "--out", str(named), "--start", "default,upper_left,right",
+                 "--start-noise", "0", *SMALL]) == 0
+    cfg = run_json(named)
+    assert cfg["starts"] == 6 and cfg["task_kwargs"] == {"start": "default,upper_left,right"}
+    summary = json.loads((named / "summary.json").read_text())
+    assert summary["final_mean"]["fresh_starts"]["n"] == 3  # no noise: the three named starts
+    paper = tmp_path / "paper"
+    assert main(["train", "peg", "--paper", "--out", str(paper), *SMALL]) == 0
+    cfg = run_json(paper)
+    assert cfg["starts"] == 1 and cfg["task_kwargs"] == {} and cfg["cem"]["min_std"] == 0.0
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--paper", "--starts", "3"], "--paper"),
+    (["--paper", "--start", "default,right"], "--paper"),
+    (["--starts", "0"], "--starts"),
+    (["--start-noise", "-1"], "--start-noise"),
+])
+def test_bad_start_settings_are_refused(tmp_path, capsys, extra, message):
+    out = tmp_path / "bad"
+    assert main(["train", "block2d", "--out", str(out), *SMALL, *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert not (out / "run.json").exists()
