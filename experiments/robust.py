@@ -175,6 +175,24 @@ def section(results: dict) -> list[str]:
             L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | {'yes' if r['nominal']['success'] else 'no'} | "
                      f"{r['fresh']['n_success']}/{r['fresh']['n']} | {r['named']['n_success']}/3 | "
                      f"{summ.get('elapsed_s', float('nan')):.0f} |")
+    L += ["", "Against the issue's targets (from the tables here):", ""]
+    for kind, label in (("block2d_es", "block, paper setting"), ("block2d_robust", "block, robust K=5"),
+                        ("block2d_named", "block, three named starts K=6")):
+        names = _runs(rob["block"], kind)
+        if names:
+            nom = int(sum(rob["block"][n]["nominal"]["success"] for n in names))
+            ge90 = sum(rob["block"][n]["fresh"]["success"] >= 0.9 for n in names)
+            all3 = sum(rob["block"][n]["named"]["n_success"] == 3 for n in names)
+            L.append(f"* {label}: nominal start {nom}/{len(names)} seeds; >= 90 % of the fresh starts on {ge90}/"
+                     f"{len(names)} seeds; all three named starts on {all3}/{len(names)} seeds.")
+    for kind, label in (("peg_es", "peg, paper setting"), ("peg_robust", "peg, robust K=3")):
+        names = _runs(rob["peg"], kind)
+        if names:
+            ins = sum(rob["peg"][n]["ours"][0]["success"] == 1.0 for n in names)
+            met = sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100 for r in rob["peg"][n]["ours"][1:])
+                      for n in names)
+            L.append(f"* {label}: inserts from the nominal start on {ins}/{len(names)} seeds; meets the generalisation "
+                     f"target on our scene on {met}/{len(names)} seeds.")
     for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
                          ("physical_hole", "the paper's physical hole (round, 1 mm clearance, friction 0.3)")):
         L += ["", f"### Peg generalisation, {title}: success (depth >= 35 mm) over {st['peg_trials']} trials per sigma", "",
