@@ -252,7 +252,7 @@ def test_progress_line_has_an_eta(tmp_path, capsys):
 def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "es_impedance.cli", "train", "block2d", "--iterations", "100000", "--out", str(out),
-           "--quiet"]
+           "--quiet", "--paper"]  # --paper: the settings of train()'s defaults, so the API call below resumes it
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
