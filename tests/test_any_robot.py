@@ -187,7 +187,7 @@ def test_train_peg_on_the_panda_from_the_cli(tmp_path, capsys):
 
     out = tmp_path / "peg_panda"
     rc = main(["train", "peg", "--robot", "panda", "--iterations", "1", "--num-samples", "3", "--num-elites", "2",
-               "--out", str(out), "--quiet"])
+               "--out", str(out), "--quiet", "--paper"])  # --paper: one nominal start (no noise in task_kwargs)
     assert rc == 0
     assert json.loads((out / "run.json").read_text())["config"]["task_kwargs"] == {"robot": "panda"}
     assert es.load_policy(out / "final.safetensors").num_params == 1236
