@@ -132,6 +132,8 @@ class CheckResult:
         """The margin as slack beyond the tolerance: how far the worst case is from failing."""
         if not self.passed:
             return f"violated by {max(-self.margin, 0.0):.2e}"
+        if self.margin == 0.0:
+            return "holds (no violation)"
         if self.tolerance > 0 and self.margin <= self.tolerance * (1 + 1e-6):
             return f"worst violation {max(self.tolerance - self.margin, 0.0):.1e} of {self.tolerance:.0e} allowed"
         return f"slack {self.margin:.2e}"

@@ -1,0 +1,393 @@
+"""Closed-loop controller checks in MuJoCo: energy ledgers with random passive
+environments, free motion (a diagnostic), the discrete-time ledger and the sample-rate
+scan, torque saturation (see verify.controller)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from dataclasses import dataclass, field, fields
+
+import hypothesis
+import numpy as np
+import pinocchio as pin
+from hypothesis import HealthCheck, Phase, Verbosity, given, settings
+from hypothesis import strategies as st
+
+import es_impedance as es
+from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
+from es_impedance.envs.passive import random_environment, tool_geometry_center
+from es_impedance.exceptions import ESImpedanceError, InvalidInputError
+from es_impedance.simulation import default_timestep, simulate
+
+from .bounds import certified_bounds, sampled_extremes
+from .results import CheckResult
+from .results import plain as _plain
+from .registry import check_seed
+from .controller_base import (
+    TOLERANCES,
+    ControllerCheckResult,
+    _BIG,
+    positive_float,
+    _result,
+    _error_result,
+    _settings,
+    _robot,
+    _overridden,
+    _probe_copy,
+    _count,
+    _random_q,
+    _potential_rate_fd,
+    power_balance,
+    _axis_angle,
+)
+
+
+# ---------------------------------------------------------------------------- closed loop
+def _goal_configuration(controller) -> np.ndarray:
+    robot = _robot(controller)
+    p, R = robot.forward_kinematics(robot.q_home)
+    if np.linalg.norm(p - controller.goal_position) < 1e-9 and np.abs(R - controller.goal_rotation).max() < 1e-9:
+        return robot.q_home.copy()
+    return robot.ik(controller.goal_position, controller.goal_rotation, q0=robot.q_home)
+
+
+def _start_state(controller, rng: np.random.Generator, q_goal: np.ndarray, max_offset=0.1, max_angle=0.3,
+                 tries: int = 6) -> tuple[np.ndarray, dict]:
+    robot = _robot(controller)
+    for i in range(tries):
+        scale = 0.7**i
+        d = rng.standard_normal(3)
+        off = d / np.linalg.norm(d) * rng.uniform(0.3, 1.0) * max_offset * scale
+        n = rng.standard_normal(3)
+        ang = rng.uniform(0.0, max_angle) * scale
+        R = _axis_angle(n / np.linalg.norm(n), ang) @ controller.goal_rotation
+        try:
+            q = robot.ik(controller.goal_position + off, R, q0=q_goal, restarts=2, seed=int(rng.integers(1 << 30)))
+        except InvalidInputError:
+            continue
+        return q, {"offset_m": off, "angle_rad": ang}
+    return q_goal.copy(), {"offset_m": [0.0, 0.0, 0.0], "angle_rad": 0.0}
+
+
+def check_closed_loop_ledger(controller, rate: float = 1000.0, seed: int = 0, runs: int = 4, duration: float = 1.0,
+                             environments=None) -> ControllerCheckResult:
+    """Energy ledger in MuJoCo with random passive environments and payloads."""
+    t0 = time.perf_counter()
+    name = "closed_loop_ledger"
+    meaning = "min over runs and t of H(0) + err(t) - H(t) (J; 0 when H never exceeds H(0))"
+    robot = _robot(controller)
+    rng = np.random.default_rng(seed)
+    per_run = []
+    worst, ce = math.inf, None
+    sat_break = 0
+    try:
+        q_goal = _goal_configuration(controller)
+        tool_center = tool_geometry_center(robot, q_goal)
+        for i in range(runs):
+            q0, start = _start_state(controller, rng, q_goal)
+            if environments is not None:
+                env = environments[i % len(environments)]
+            else:
+                env = random_environment(robot, rng, center=controller.goal_position, q0=q0,
+                                         obstacle_center=tool_center, kinds=("spring", "wall", "obstacle"),
+                                         max_elements=2)
+            tr = simulate(controller, q0, duration=duration, rate=rate, environment=env)
+            s = tr.summary()
+            s["start"] = start
+            s["environment"] = tr.environment
+            per_run.append(s)
+            if tr.saturation_events and tr.worst_margin < 0:
+                sat_break += 1
+            if tr.worst_margin < worst:
+                worst, ce = tr.worst_margin, {"q0": q0, "environment": tr.environment, "margin_J": tr.worst_margin,
+                                        "energy_gain_J": tr.energy_gain, "error_estimate_J": tr.error_estimate}
+    except ESImpedanceError as exc:
+        return _error_result(name, exc, t0, meaning)
+    passed = worst >= 0
+    gain = max((r["energy_gain_J"] for r in per_run), default=0.0)
+    err = max((r["error_estimate_J"] for r in per_run), default=0.0)
+    msg = ("OK: H(t) <= H(0) + err(t) in {} runs with random passive environments (largest energy gain {:.3g} J, "
+           "largest error estimate {:.3g} J)".format(runs, gain, err)
+           if passed else "FAILED: the stored energy grew above its initial value by {:.3g} J (beyond the integrator's "
+           "error estimate) in a passive environment".format(-worst))
+    return _result(name, passed, worst, meaning, msg, t0, None if passed else ce, rate_hz=rate, runs=per_run,
+                   largest_energy_gain_J=gain, largest_error_estimate_J=err, saturated_runs_breaking=sat_break)
+
+
+def predicted_time_constant(controller, q=None) -> dict:
+    """Slowest translational time constant of the closed loop predicted from the certified
+    bounds (a diagnostic, not a condition of the stability proof).
+
+    Along the slowest direction the tool behaves like m x'' + b x' + k x = 0 with
+    k >= k_min (certified lambda_min(Hess V_d) = min S, N/m), b <= b_max (certified
+    lambda_max(D) plus the joint damping reflected to the tool, N s/m) and m <= m_max
+    (lambda_max of the translational Cartesian inertia (J_p M^-1 J_p^T)^-1 at q, kg).
+    The slowest mode decays with tau = b / k when over-damped (b^2 >= 4 m k), else 2 m / b (s).
+    """
+    robot = _robot(controller)
+    q = robot.q_home if q is None else q
+    J = robot.jacobian(q)[:3]
+    M = robot.mass_matrix(q)
+    m_max = 1.0 / float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T)).min())
+    Dj = np.asarray(controller.joint_damping, dtype=np.float64) + np.asarray(robot.damping, dtype=np.float64)
+    b_joint = 1.0 / float(np.linalg.eigvalsh(J @ np.diag(1.0 / np.maximum(Dj, 1e-300)) @ J.T).min()) \
+        if np.all(Dj > 0) else 0.0
+    try:
+        b = certified_bounds(controller.policy)
+        k_min, d_max = b.stiffness_min, b.damping_max
+    except Exception:  # noqa: BLE001 - not an ESPolicy: no certified bounds
+        return {"time_constant_s": None, "reason": "no certified bounds (not an ESPolicy)"}
+    b_max = d_max + b_joint
+    if not (k_min > 0 and math.isfinite(b_max)):
+        return {"time_constant_s": None, "reason": "certified bounds are not finite"}
+    tau = b_max / k_min if b_max * b_max >= 4.0 * m_max * k_min else 2.0 * m_max / b_max
+    return {"time_constant_s": float(tau), "stiffness_min_N_per_m": float(k_min), "damping_max_N_s_per_m": float(b_max),
+            "inertia_max_kg": float(m_max), "overdamped": bool(b_max * b_max >= 4.0 * m_max * k_min)}
+
+
+_FREE_MOTION_TOL = 1e-9
+
+
+def check_free_motion(controller, rate: float = 1000.0, seed: int = 0, duration: float = 3.0,
+                      position_tol: float = 0.01, orientation_tol: float = 0.05) -> ControllerCheckResult:
+    """Free motion from an offset start, no environment.
+
+    Pass/fail uses only what the stability proof implies for every correct controller,
+    however soft: the storage V(q, qdot) never rises above V(0) (relative tolerance 1e-9)
+    and has decreased by the end of the run. How close the tool gets (final errors against
+    ``position_tol`` / ``orientation_tol``, the settling time) and the slowest time
+    constant predicted from the certified bounds (:func:`predicted_time_constant`) are
+    reported as diagnostics: convergence speed is not a condition of the proof.
+    """
+    t0 = time.perf_counter()
+    name = "free_motion_convergence"
+    meaning = ("min((V(0) (1 + 1e-9) - max_t V(t)) / V(0), (V(0) - V(T)) / V(0)), V the controller's storage "
+               "(dimensionless; >= 0: the storage never rose and has decreased)")
+    rng = np.random.default_rng(check_seed(seed, "free_motion_convergence:start"))
+    try:
+        q_goal = _goal_configuration(controller)
+        q0, start = _start_state(controller, rng, q_goal)
+        tr = simulate(controller, q0, duration=duration, rate=rate, error_estimate=None)
+        pred = predicted_time_constant(controller, q_goal)
+    except ESImpedanceError as exc:
+        return _error_result(name, exc, t0, meaning)
+    V = np.asarray(tr.storage, dtype=np.float64)
+    V0 = float(V[0])
+    if V0 > 0:
+        rise = (V0 * (1 + _FREE_MOTION_TOL) - float(V.max())) / V0
+        drop = (V0 - float(V[-1])) / V0
+        margin = min(rise, drop)
+    else:  # started at rest at the goal: nothing can decrease, nothing may rise
+        margin = -float(V.max())
+    ep, eR = float(tr.position_error[-1]), float(tr.orientation_error[-1])
+    ok = (tr.position_error <= position_tol) & (tr.orientation_error <= orientation_tol)
+    settle = None
+    if ok[-1]:
+        bad = np.flatnonzero(~ok)
+        settle = float(tr.times[bad[-1] + 1]) if bad.size else 0.0
+    passed = margin >= 0
+    tau = pred.get("time_constant_s")
+    diag = ("after {:g} s the tool is {:.3g} mm / {:.3g} rad from the goal (started {:.3g} mm / {:.3g} rad){}; "
+            "predicted slowest time constant {}".format(
+                duration, ep * 1e3, eR, float(tr.position_error[0]) * 1e3, float(tr.orientation_error[0]),
+                "" if settle is None else f", within {position_tol * 1e3:g} mm / {orientation_tol:g} rad from {settle:.3g} s",
+                "n/a" if tau is None else f"{tau:.3g} s"))
+    if passed:
+        msg = "OK: the storage decreased from {:.3g} J to {:.3g} J and never rose; {}".format(V0, float(V[-1]), diag)
+    else:
+        msg = "FAILED: the storage rose from {:.3g} J to {:.3g} J (max {:.3g} J) in free motion; {}".format(
+            V0, float(V[-1]), float(V.max()), diag)
+    return _result(name, passed, margin, meaning, msg, t0,
+                   None if passed else {"q0": q0, "storage_start_J": V0, "storage_max_J": float(V.max()),
+                                        "storage_end_J": float(V[-1])},
+                   diagnostic=True, start=start, initial_position_error_m=float(tr.position_error[0]),
+                   initial_orientation_error_rad=float(tr.orientation_error[0]), final_position_error_m=ep,
+                   final_orientation_error_rad=eR, settling_time_s=settle, position_tol_m=position_tol,
+                   orientation_tol_rad=orientation_tol, duration_s=duration, rate_hz=rate,
+                   storage_start_J=V0, storage_end_J=float(V[-1]), storage_max_J=float(V.max()),
+                   predicted=pred, energy_gain_J=tr.energy_gain)
+
+
+# ---------------------------------------------------------------------------- discrete time
+@dataclass
+class RateScan:
+    """Sample rates tried (Hz), their ledger margins (J), the highest rate found breaking."""
+
+    rates: list
+    margins: list
+    holds: list
+    notes: list
+    breaking_rate: float | None
+    lowest_holding_rate: float | None
+    estimates: dict
+    min_rate: float = 0.0
+
+    def to_dict(self) -> dict:
+        return _plain({"rates_hz": self.rates, "margins_J": self.margins, "holds": self.holds, "notes": self.notes,
+                       "min_rate_hz": self.min_rate,
+                       "breaking_rate_hz": self.breaking_rate, "lowest_holding_rate_hz": self.lowest_holding_rate,
+                       "estimates": self.estimates})
+
+
+def critical_rate_estimates(controller, q=None) -> dict:
+    """Sample rates below which a sampled spring is expected to lose passivity / stability.
+
+    k: translational stiffness, certified (lambda_max of Hess V_d over all x) and sampled;
+    m_min = lambda_min of the translational Cartesian inertia (J_p M^-1 J_p^T)^-1 at q;
+    b_min = the certified lower bound of D plus the joint damping (controller D_q and the
+    robot's D_joint) reflected to the tool, 1 / lambda_max(J_p (D_q + D_joint)^-1 J_p^T).
+    Nyquist: f = sqrt(k / m_min) / pi (two samples per period of the fastest mode);
+    Colgate-Schenkel: a ZOH spring k with damping b is passive if b > k T / 2, f = k / (2 b).
+    """
+    robot = _robot(controller)
+    q = robot.q_home if q is None else q
+    J = robot.jacobian(q)[:3]
+    M = robot.mass_matrix(q)
+    m_min = 1.0 / float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T)).max())
+    Dj = np.asarray(controller.joint_damping) + np.asarray(robot.damping)
+    b_joint = 1.0 / float(np.linalg.eigvalsh(J @ np.diag(1.0 / np.maximum(Dj, 1e-300)) @ J.T).max()) if np.all(Dj > 0) else 0.0
+    pol = controller.policy
+    try:
+        b = certified_bounds(pol)
+        k_cert, d_min = b.stiffness_max, b.damping_min
+    except Exception:  # noqa: BLE001 - not an ESPolicy: no certified bounds
+        k_cert, d_min = math.inf, 0.0
+    k_samp = float(sampled_extremes(pol, n=1024, seed=0)["stiffness_max"]) if hasattr(pol, "potential_hessian") else k_cert
+    b_min = d_min + b_joint
+
+    def est(k):
+        return (math.sqrt(k / m_min) / math.pi if math.isfinite(k) else _BIG,
+                k / (2 * b_min) if b_min > 0 and math.isfinite(k) else _BIG)
+
+    nc, cc = est(k_cert)
+    ns, cs = est(k_samp)
+    return {"stiffness_certified_N_per_m": k_cert, "stiffness_sampled_N_per_m": k_samp, "m_min_kg": m_min,
+            "damping_min_N_s_per_m": b_min, "policy_damping_min_N_s_per_m": d_min,
+            "joint_damping_at_tool_N_s_per_m": b_joint, "nyquist_rate_certified_hz": nc,
+            "colgate_rate_certified_hz": cc, "nyquist_rate_sampled_hz": ns, "colgate_rate_sampled_hz": cs}
+
+
+_RUNAWAY_J = 1.0  # J: a stress run whose energy grows by this much has clearly broken the ledger
+
+
+def _stress_rng(seed: int) -> np.random.Generator:
+    """The stress run's generator: the same for the scan and the single-rate check."""
+    return np.random.default_rng(check_seed(seed, "discrete_time:stress"))
+
+
+def _stress_state(controller, rng, q_goal, speed=0.2):
+    robot = _robot(controller)
+    J = robot.jacobian(q_goal)
+    d = rng.standard_normal(3)
+    v6 = np.concatenate([speed * d / np.linalg.norm(d), np.zeros(3)])
+    return q_goal, np.linalg.pinv(J) @ v6
+
+
+def _ledger_at_rate(controller, q0, qdot0, rate, duration):
+    try:
+        tr = simulate(controller, q0, qdot0, duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J)
+    except ESImpedanceError as exc:
+        return -_BIG, f"diverged: {type(exc).__name__}", None
+    note = "stopped early" if tr.stopped_early else ""
+    return tr.worst_margin, note, tr
+
+
+def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate: float = 20.0, duration: float = 1.0,
+                      factor: float = math.sqrt(2.0), bisections: int = 3) -> RateScan:
+    """Scan sample rates rate, rate / factor, ... >= min_rate; bisect (log scale) between the
+    lowest holding and the highest breaking rate. Ledger margin as in simulate()."""
+    rate = positive_float(rate, "rate", unit="Hz")
+    min_rate = positive_float(min_rate, "min_rate", unit="Hz")
+    duration = positive_float(duration, "duration", unit="s")
+    if not (isinstance(factor, (int, float)) and math.isfinite(factor) and factor > 1.0):
+        raise InvalidInputError(f"factor: expected a finite number > 1, got {factor!r}")
+    if isinstance(bisections, bool) or not isinstance(bisections, (int, np.integer)) or bisections < 0:
+        raise InvalidInputError(f"bisections: expected an integer >= 0, got {bisections!r}")
+    rng = _stress_rng(seed)
+    q_goal = _goal_configuration(controller)
+    q0, qdot0 = _stress_state(controller, rng, q_goal)
+    rates, margins, holds, notes = [], [], [], []
+
+    def run(r):
+        m, note, tr = _ledger_at_rate(controller, q0, qdot0, r, duration)
+        rates.append(float(r)); margins.append(float(m)); holds.append(bool(m >= 0)); notes.append(note)
+        return m >= 0
+
+    r = float(rate)
+    hold_r, break_r = None, None
+    while r >= min_rate * (1 - 1e-9):
+        if run(r):
+            hold_r = r
+            r /= factor
+        else:
+            break_r = r
+            break
+    if break_r is not None and hold_r is not None:
+        for _ in range(bisections):
+            mid = math.sqrt(hold_r * break_r)
+            if run(mid):
+                hold_r = mid
+            else:
+                break_r = mid
+    return RateScan(rates, margins, holds, notes, break_r, hold_r, critical_rate_estimates(controller, q_goal), min_rate)
+
+
+def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duration: float = 1.0, scan: bool = True,
+                        min_rate: float = 20.0) -> ControllerCheckResult:
+    """Ledger at ``rate`` in a sampling-stress run, plus the breaking-rate scan."""
+    t0 = time.perf_counter()
+    name = "discrete_time"
+    meaning = "ledger margin min_t H(0) + err(t) - H(t) (J) at the given rate, stress run"
+    try:
+        if scan:
+            sc = scan_sample_rates(controller, rate, seed, min_rate=min_rate, duration=duration)
+            margin = sc.margins[0]
+            scan_d = sc.to_dict()
+        else:
+            rng = _stress_rng(seed)
+            q0, qdot0 = _stress_state(controller, rng, _goal_configuration(controller))
+            margin, _, _ = _ledger_at_rate(controller, q0, qdot0, rate, duration)
+            scan_d = None
+    except ESImpedanceError as exc:
+        return _error_result(name, exc, t0, meaning)
+    passed = margin >= 0
+    if passed:
+        msg = "OK: the ledger holds at {:g} Hz".format(rate)
+        if scan_d is not None:
+            br = scan_d["breaking_rate_hz"]
+            msg += "; it breaks at {}".format("no rate >= {:g} Hz".format(min_rate) if br is None else f"{br:.4g} Hz")
+    else:
+        msg = "FAILED: the energy ledger breaks at the sample rate {:g} Hz (margin {:.3g} J)".format(rate, margin)
+    det = {"rate_hz": rate, "timestep_s": default_timestep(rate), "duration_s": duration}
+    if scan_d is not None:
+        det["scan"] = scan_d
+    return _result(name, passed, margin, meaning, msg, t0, None if passed else {"rate_hz": rate}, **det)
+
+
+def _check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
+                             ledger: ControllerCheckResult | None) -> ControllerCheckResult:
+    t0 = time.perf_counter()
+    limits = getattr(controller, "torque_limits", None)
+    sat_viol = int(pointwise.details.get("saturated_violations", 0)) if pointwise else 0
+    sat_samples = int(pointwise.details.get("saturated_samples", 0)) if pointwise else 0
+    runs = ledger.details.get("runs", []) if ledger else []
+    events = sum(int(r.get("saturation_events", 0)) for r in runs)
+    exceed = sum(int(r.get("actuator_limit_exceedances", 0)) for r in runs)
+    broke = int(ledger.details.get("saturated_runs_breaking", 0)) if ledger else 0
+    passed = sat_viol == 0 and broke == 0
+    msg = ("OK: " + ("no torque limits configured" if limits is None else
+                     f"{events} saturated control samples in closed loop, none broke the ledger")
+           if passed else "FAILED: torque saturation broke passivity ({} pointwise violations at saturated states, "
+           "{} closed-loop runs)".format(sat_viol, broke))
+    if exceed:
+        msg += f"; {exceed} control samples exceeded the robot's actuator range (would clip on the arm)"
+    return _result("torque_saturation", passed, 0.0 if passed else -1.0,
+                   "0 when saturation never broke passivity, -1 otherwise", msg, t0, None,
+                   torque_limits_configured=limits is not None, closed_loop_saturation_events=events,
+                   actuator_range_exceedances=exceed, pointwise_saturated_samples=sat_samples,
+                   pointwise_saturated_violations=sat_viol, saturated_runs_breaking=broke)
+
+
