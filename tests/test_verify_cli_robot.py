@@ -38,6 +38,8 @@ def test_a_fresh_soft_policy_certifies_on_the_arm_and_the_json_round_trips(tmp_p
     cert = verify.Certificate.from_dict(data)
     assert cert.to_dict() == data and cert.ok and cert.controller.robot == "yumi_left"
     assert cert.policy_proved and not cert.proved  # closed-loop checks are simulations
+    assert cert.status_line().startswith("PASSED (policy PROVED; controller conditions searched/simulated: ")
+    assert "closed_loop_ledger" in cert.status_line() and "gravity_compensation" not in cert.status_line()
     assert data["controller"]["spec"]["robot"] == "yumi_left"
     assert data["domain"]["source"].startswith("reach of yumi_left")
     assert main([str(ckpt), "--robot", "yumi_left", "--budget", "quick", "--require-proof"]) == 1

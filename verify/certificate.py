@@ -179,6 +179,10 @@ class Certificate:
             return f"FAILED ({', '.join(self.failed)})"
         if self.proved:
             return "PROVED"
+        if self.policy_proved:  # the controller's sampled-data conditions are simulation evidence
+            searched = [n for n, c in self.controller.checks.items() if c.kind == "condition" and c.evidence != "proof"]
+            return (f"PASSED (policy PROVED; controller conditions searched/simulated: {', '.join(searched)}; "
+                    f"seed {self.seed})")
         d = Domain.from_dict(self.domain)
         return (f"PASSED (searched: {self.evaluations} evaluations over {d.describe()}, seed {self.seed})")
 
