@@ -73,7 +73,7 @@ from .bounds import certified_bounds, sampled_extremes
 from .results import CheckResult
 from .results import plain as _plain
 from .budget import BUDGETS, Budget, resolve_budget
-from .controller_base import TOLERANCES, ControllerCheckResult, _BIG, _count, _error_result, positive_float, power_balance
+from .controller_base import TOLERANCES, ControllerCheckResult, _BIG, _count, _error_result, _result, positive_float, power_balance  # noqa: F401
 from .controller_closed_loop import (
     RateScan,
     _check_torque_saturation,
