@@ -4,8 +4,8 @@ Our own scene, built from the reference facts of the energy-shaping paper's bloc
 
 * physics: timestep 0.01 s, RK4, gravity 0, 20 solver iterations; joint damping
   1 N s/m and armature 0.04 kg on both slide joints; frictionless contacts (condim 1),
-  contact margin 0.002 m. The margin sits on the block only (walls 0): MuJoCo 3+/4 adds
-  the two geoms' margins of a pair (older versions took the larger one), so this gives
+  contact margin 0.002 m. The margin sits on the block only (walls 0): MuJoCo >= 3.5
+  sums the two geoms' margins of a pair, <= 3.4 takes the larger, so this gives
   the authors' pair margin of 0.002 m under either rule. With the 2 mm clearance per side
   the slot is then just wide enough (contacts activate at the margin).
 * block: box of half-sizes 0.05 x 0.048 x 0.05 m (100 x 96 mm footprint), 1 kg, on two

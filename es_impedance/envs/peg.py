@@ -18,8 +18,8 @@ The scene is built with ``mujoco.MjSpec`` from our own YuMi MJCF
   robot's home (:func:`hole_under_tool`: 0.25 m below it, rounded to 1 mm; the YuMi
   numbers above are that rule's result).
 * contacts peg/hole frictionless (condim 1) with a pair margin of 0.002 m, as in the
-  block task (on the peg only: MuJoCo adds the margins of a pair); ``contact_friction=mu``
-  switches to condim 3 with friction mu.
+  block task (on the peg only: MuJoCo >= 3.5 sums the margins of a pair, <= 3.4 takes
+  the larger); ``contact_friction=mu`` switches to condim 3 with friction mu.
 * ``hole_shape="round"``: a cylindrical hole of radius ``hole_half_width`` built from
   ``hole_segments`` box walls whose inner faces are tangent to that circle (a regular
   polygon, 24 sides by default). :data:`PHYSICAL_HOLE` is the paper's physical variant
