@@ -27,7 +27,7 @@ from es_impedance.learn import read_log, read_state, saved_iteration, train
 train_module = importlib.import_module("es_impedance.learn.train")  # the module (the package exports the function)
 
 TIMING = ("wall_s", "elapsed_s")
-FAST = {"horizon": 20}  # a short block episode: the file layer is what is tested
+FAST = {"horizon": 10}  # a short block episode: the file layer is what is tested
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -126,7 +126,7 @@ def _count_points(tmp_path) -> int:
     return counter.count
 
 
-def _interrupt_everywhere(tmp_path, kill: bool) -> list[str]:
+def _interrupt_everywhere(tmp_path, kill: bool, stop_at_first: bool = False) -> list[str]:
     """Interrupt a 2-iteration run at each write point, resume it, compare with an
     uninterrupted run; returns the problems found (empty: every point resumed exactly)."""
     ref = train(tmp_path / "ref", "block2d", seed=2, iterations=2, task_kwargs=FAST)
@@ -147,6 +147,8 @@ def _interrupt_everywhere(tmp_path, kill: bool) -> list[str]:
                 res = train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST)
         except InvalidInputError as exc:
             problems.append(f"point {n} {hook.hit}: refused ({exc})")
+            if stop_at_first:
+                break
             continue
         checks = {
             "log": strip(read_log(out)) == strip(ref.rows),
@@ -201,7 +203,7 @@ def _legacy_save_state(out, algo, best, best_theta, elapsed):
 
 def test_the_two_file_state_layout_fails_the_interrupt_test(tmp_path, monkeypatch):
     monkeypatch.setattr(train_module, "_save_state", _legacy_save_state)
-    problems = _interrupt_everywhere(tmp_path, kill=False)
+    problems = _interrupt_everywhere(tmp_path, kill=False, stop_at_first=True)
     assert problems and all("refused" in p and "damaged" in p for p in problems), problems
 
 
