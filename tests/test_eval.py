@@ -62,6 +62,14 @@ def test_fresh_starts_are_reproducible_and_round_trip_json(peg_run):
     assert a.start_noise == 0.03 and a.noise_units == "rad" and 0.0 <= a.success_rate <= 1.0
 
 
+def test_block_fresh_starts_come_from_the_start_noise(block_run):
+    ev, paths, _ = evaluate_run(block_run, starts=4, start_noise=0.05)
+    starts = np.array([e.start for e in ev.episodes])
+    assert ev.n == 4 and ev.noise_units == "m" and len({tuple(p) for p in starts}) == 4
+    assert np.abs(starts - np.array([0.4, -0.7])).max() < 0.3  # around the nominal start
+    assert all(np.array_equal(p[0], s) for p, s in zip(paths, starts))
+
+
 def test_cli_eval_writes_the_video_plot_and_json(block_run, tmp_path, capsys):
     import imageio_ffmpeg
 

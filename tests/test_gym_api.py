@@ -149,14 +149,15 @@ def test_sb3_refuses_the_unbounded_peg_and_runs_on_both_tasks_unchanged():
 
 
 # ---------------------------------------------------------------------- seeded resets
-def test_reset_seed_draws_from_the_configured_start_distribution():
-    env = gym.make(PEG, horizon=2, initial_joint_noise=0.05)
-    o0, _ = env.reset(seed=0)
-    o1, _ = env.reset(seed=1)
-    o0b, _ = env.reset(seed=0)
-    assert not np.allclose(o0, o1)
-    np.testing.assert_array_equal(o0, o0b)
-    fixed = gym.make(PEG, horizon=2)  # no distribution: every seed gives the nominal start
+@pytest.mark.parametrize("env_id, distribution", [
+    (PEG, {"initial_joint_noise": 0.05}), (BLOCK, {"start_noise": 0.05}), (BLOCK, {"start": "default,upper_left,right"}),
+])
+def test_reset_seed_draws_from_the_configured_start_distribution(env_id, distribution):
+    env = gym.make(env_id, horizon=2, **distribution)
+    draws = [env.reset(seed=s)[0] for s in range(6)]
+    assert len({tuple(np.round(o, 12)) for o in draws}) > 1  # seeds give different starts
+    np.testing.assert_array_equal(env.reset(seed=0)[0], draws[0])  # the same seed, the same start
+    fixed = gym.make(env_id, horizon=2)  # no distribution: every seed gives the nominal start
     np.testing.assert_array_equal(fixed.reset(seed=0)[0], fixed.reset(seed=1)[0])
 
 
