@@ -17,6 +17,7 @@ from .activations import Activation, smooth_relu, softplus
 from .controller_spec import ControllerSpec
 from .damping import DampingNetwork
 from .exceptions import (
+    ConcurrentUseError,
     ESImpedanceError,
     InvalidInputError,
     MinimumError,
@@ -25,6 +26,7 @@ from .exceptions import (
     PolicyFileError,
     RenderError,
     RobotModelError,
+    SimulationUnstableError,
 )
 from .policy import Centering, ESPolicy
 from .potential import ICNNPotential
@@ -61,6 +63,7 @@ def __getattr__(name):
 __all__ = [
     "Activation",
     "Centering",
+    "ConcurrentUseError",
     "ControllerSpec",
     "DampingNetwork",
     "ESImpedanceError",
@@ -77,6 +80,7 @@ __all__ = [
     "RobotModel",
     "RobotModelError",
     "RobotSpec",
+    "SimulationUnstableError",
     "TankState",
     "UpdateInfo",
     "load_policy",

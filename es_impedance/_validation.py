@@ -11,11 +11,48 @@ import numpy as np
 from .exceptions import InvalidInputError
 
 
-def as_state(value, name: str, dim: int) -> np.ndarray:
-    """float64 array of shape (..., dim) with finite entries."""
+_REAL_KINDS = frozenset("fiu")
+
+
+def _has_non_real(seq) -> bool:
+    """A bool, complex, str or bytes anywhere in nested lists / tuples (numpy would
+    upcast [1.0, True] to [1.0, 1.0] without a trace)."""
+    for v in seq:
+        if isinstance(v, (list, tuple)):
+            if _has_non_real(v):
+                return True
+        elif isinstance(v, (bool, np.bool_, complex, np.complexfloating, str, bytes)):
+            return True
+    return False
+
+
+def real_array(value, name: str) -> np.ndarray:
+    """``value`` as float64, refusing what numpy would silently convert: complex numbers
+    (the imaginary part dropped), strings ("1.5" parsed) and booleans (True -> 1.0)."""
+    if isinstance(value, np.ndarray) and value.dtype == np.float64:
+        return value
+    if isinstance(value, (list, tuple)) and _has_non_real(value):
+        raise InvalidInputError(f"{name}: expected real numbers, got {value!r}")
+    raw = value if isinstance(value, np.ndarray) else np.asarray(value)
+    if raw.dtype.kind not in _REAL_KINDS and raw.dtype.kind != "O":
+        kind = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes"}.get(raw.dtype.kind, str(raw.dtype))
+        raise InvalidInputError(f"{name}: expected real numbers, got an array of {kind} (dtype {raw.dtype})")
+    if raw.dtype.kind == "O" and any(isinstance(v, (bool, np.bool_, complex, str, bytes)) for v in raw.flat):
+        raise InvalidInputError(f"{name}: expected real numbers, got {value!r}")
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        return np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: expected an array of real numbers, got {type(value).__name__}") from None
+
+
+def as_state(value, name: str, dim: int) -> np.ndarray:
+    """float64 array of shape (..., dim) with finite entries (real numbers only: complex,
+    string and boolean arrays are refused, see :func:`real_array`)."""
+    try:
+        arr = real_array(value, name)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InvalidInputError):
+            raise
         raise InvalidInputError(
             f"{name}: expected an array of shape (..., {dim}) of real numbers, got {type(value).__name__}"
         ) from None
@@ -70,14 +107,18 @@ def positive_float(value, name: str, allow_zero: bool = False, unit: str | None 
 
 
 def param_vector(theta, name: str, size: int, batched: bool = False) -> np.ndarray:
-    """float64 parameter vector (size,) or, when batched, matrix (P, size); finite."""
+    """float64 parameter vector (size,) or, when batched, matrix (P, size) with P >= 1; finite."""
     try:
-        arr = np.asarray(theta, dtype=np.float64)
-    except (TypeError, ValueError):
+        arr = real_array(theta, name)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InvalidInputError):
+            raise
         raise InvalidInputError(f"{name}: expected an array of real numbers, got {type(theta).__name__}") from None
     if batched:
         if arr.ndim != 2 or arr.shape[1] != size:
             raise InvalidInputError(f"{name}: expected shape (P, {size}), got shape {arr.shape}")
+        if arr.shape[0] == 0:
+            raise InvalidInputError(f"{name}: expected at least one parameter vector (P >= 1), got shape {arr.shape}")
     elif arr.shape != (size,):
         raise InvalidInputError(f"{name}: expected shape ({size},), got shape {arr.shape}")
     if not np.isfinite(arr).all():
@@ -146,10 +187,12 @@ def require_positive_number(value, name: str, allow_zero: bool = False) -> None:
 
 
 def finite_vector(value, name: str, n: int) -> np.ndarray:
-    """Exactly shape (n,), finite float64 (no broadcasting of scalars)."""
+    """Exactly shape (n,), finite float64 (no broadcasting of scalars; real numbers only)."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        arr = real_array(value, name)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InvalidInputError):
+            raise
         raise InvalidInputError(f"{name}: expected {n} real numbers, got {type(value).__name__}") from None
     if arr.shape != (n,):
         raise InvalidInputError(f"{name}: expected shape ({n},), got shape {arr.shape}")

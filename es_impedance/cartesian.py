@@ -46,6 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
+from ._exclusive import exclusive, new_guard
 from ._validation import (
     is_numeric as _numeric,
     nonneg_vector as _nonneg_vector,
@@ -243,6 +244,11 @@ class CartesianESController(GoalMotion):
         feedforward: damp the velocity error to the moving goal, xdot - xdot*, w - w*,
             instead of xdot, w (trajectory tracking); with a tank its injected power is paid
             from the tank.
+
+    Threads: the controller computes in one Pinocchio workspace, so one thread at a time
+    may be inside it; a second thread entering while the first is inside raises
+    :class:`~es_impedance.exceptions.ConcurrentUseError` (never a silently wrong torque).
+    Use one controller (and one robot model, ``es.load_robot``) per thread.
     """
 
     def __init__(
@@ -278,6 +284,10 @@ class CartesianESController(GoalMotion):
         self.gravity_compensation = bool(gravity_compensation)
         self._model = robot.pin_model
         self._data = robot.pin_model.createData()
+        self._use_lock = new_guard()  # one thread at a time in _data (see es_impedance._exclusive)
+        # a sane state: no joint more than pi rad beyond a limit (1e300 rad is not a pose)
+        self._q_lo = np.asarray(robot.lower, dtype=np.float64) - math.pi
+        self._q_hi = np.asarray(robot.upper, dtype=np.float64) + math.pi
         self._fid = robot.tool_frame_id
         self._lwa = pin.LOCAL_WORLD_ALIGNED
         self._zeros = np.zeros(self.nq)
@@ -389,6 +399,7 @@ class CartesianESController(GoalMotion):
             )
         return p.copy(), R.copy()
 
+    @exclusive
     def set_goal(self, position, rotation=None) -> None:
         """Set the goal pose p* (m, world frame) and R* (rotation matrix; default: keep the
         current target orientation). Raises InvalidInputError if malformed or out of reach.
@@ -414,6 +425,7 @@ class CartesianESController(GoalMotion):
         self._rot_moving = False
 
     # ------------------------------------------------------------------ control law
+    @exclusive
     def kinematics(self, q, qdot) -> Kinematics:
         """:class:`Kinematics` of the tool frame at q, qdot (nq,) or (..., nq) (rad, rad/s);
         g is zero when gravity compensation is off."""
@@ -433,8 +445,15 @@ class CartesianESController(GoalMotion):
         if qa.shape != (self.nq,) or va.shape != (self.nq,) or not (np.isfinite(qa).all() and np.isfinite(va).all()):
             qa = self.robot.check_q(q, "q")
             va = self.robot.check_q(qdot, "qdot")
+        if not ((qa >= self._q_lo).all() and (qa <= self._q_hi).all()):
+            i = int(np.argmax(np.maximum(self._q_lo - qa, qa - self._q_hi)))
+            raise InvalidInputError(
+                f"q: joint {self.robot.joint_names[i]} at {qa[i]:.6g} rad is more than pi rad outside its limits "
+                f"[{self.robot.lower[i]:.4f}, {self.robot.upper[i]:.4f}] rad: not a state of this arm (units? deg?)"
+            )
         return qa, va
 
+    @exclusive
     def torque(self, q, qdot) -> np.ndarray:
         """Joint torque tau (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s)."""
         q, qdot = self._check_state(q, qdot)
@@ -444,6 +463,7 @@ class CartesianESController(GoalMotion):
         pol = self.policy
         return type(pol) is ESPolicy and pol.uses_kernel
 
+    @exclusive
     def _torque(self, q, qdot, v_ref=None) -> np.ndarray:
         """:meth:`torque` for q, qdot already float64 arrays of shape (nq,) (callers that
         produce the state themselves, e.g. the admittance virtual arm), with velocity
@@ -528,6 +548,7 @@ class CartesianESController(GoalMotion):
             limits = self.joint_limits.stiffness * (below - above)
         return posture, limits
 
+    @exclusive
     def terms(self, q, qdot) -> ControlTerms:
         """All terms of the law at (q, qdot), for analysis and verification."""
         q, qdot = self._check_state(q, qdot)
@@ -572,6 +593,7 @@ class CartesianESController(GoalMotion):
             V = V + 0.5 * self.joint_limits.stiffness * np.sum(below**2 + above**2, axis=-1)
         return V
 
+    @exclusive
     def potential_energy(self, q) -> float:
         """Controller potential k V_d(p - p*) + V_rot(R) [+ V_posture + V_limits] (J), k the
         stiffness scale, relative to the current goal."""
@@ -581,6 +603,7 @@ class CartesianESController(GoalMotion):
             self.joint_potential(q)
         )
 
+    @exclusive
     def storage(self, q, qdot) -> float:
         """Storage function V = controller potential + 1/2 qdot^T M(q) qdot (J), relative to
         the current goal (``goal_position``, ``goal_rotation``) and stiffness scale."""
@@ -588,6 +611,7 @@ class CartesianESController(GoalMotion):
         M = self.robot.mass_matrix(q)
         return self.potential_energy(q) + 0.5 * float(qdot @ M @ qdot)
 
+    @exclusive
     def dissipation(self, q, qdot) -> float:
         """Power dissipated by the law: xdot^T D xdot + w^T D_rot w + qdot^T D_q qdot (W)."""
         q, qdot = self._check_state(q, qdot)

@@ -48,3 +48,15 @@ class RobotModelError(ESImpedanceError, ValueError):
     """A robot model file cannot serve as a fixed-base arm (missing tool frame, a joint
     that is not 1-DOF, a floating base, links without inertia, missing limits), or
     Pinocchio and MuJoCo read it differently. The message names the first problem."""
+
+
+class ConcurrentUseError(ESImpedanceError, RuntimeError):
+    """An object that owns one computation workspace (a controller's Pinocchio data) was
+    entered by a second thread while a first was inside it. Results would be silently
+    wrong, so the second call raises instead; use one object per thread."""
+
+
+class SimulationUnstableError(ESImpedanceError, RuntimeError):
+    """MuJoCo flagged the simulation as unstable (a warning in ``data.warning``, e.g. a
+    bad acceleration that triggers its automatic reset): the state it would return is a
+    reset, not a consequence of the action, so it is not returned."""

@@ -13,7 +13,13 @@ File layout (``.safetensors`` recommended as suffix)::
          "centering": {"status": "not_needed" | "centred" | "pending",
                        "offset": [x*...] or null, "value": Psi(x*) or null,
                        "solver": ..., "solver_status": ..., "solve_time": ...},
-         "sha256": {"theta": hex, "centering_offset": hex}}   # of the little-endian bytes
+         "sha256": {"theta": hex, "centering_offset": hex,    # of the little-endian bytes
+                    "header": hex}}                            # of the rest of the header
+
+The "header" digest covers every other header field (sorted-key JSON without "sha256"),
+so a flipped bit in the config (an activation's smoothing 0.01 -> 4.01 still parses) is
+caught like one in the tensors. Files written before it existed (no "header" entry) load
+as before.
 
 Only safetensors (a JSON header and raw little-endian arrays) and :mod:`json` are
 parsed; nothing is ever unpickled or executed.
@@ -38,13 +44,13 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .activations import activation_from_config
 from .damping import DampingNetwork
+from ._files import temp_beside
 from .exceptions import ESImpedanceError, InvalidInputError, PolicyFileError
 from .policy import ESPolicy
 from .potential import ICNNPotential
@@ -111,6 +117,7 @@ def save_policy(policy: ESPolicy, path) -> None:
         "centering": centering,
         "sha256": {k: _digest(v) for k, v in tensors.items()},
     }
+    header["sha256"]["header"] = _header_digest(header)
     try:
         text = json.dumps(header, allow_nan=False, sort_keys=True)
     except ValueError as exc:
@@ -120,9 +127,11 @@ def save_policy(policy: ESPolicy, path) -> None:
     tmp = None
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        fd, tmp = temp_beside(p)  # the umask decides the mode (mkstemp: always 0600)
+        mode = os.fstat(fd).st_mode & 0o777
         os.close(fd)
-        save_file(tensors, tmp, metadata={METADATA_KEY: text})
+        save_file(tensors, tmp, metadata={METADATA_KEY: text})  # (re)creates the file 0600
+        os.chmod(tmp, mode)
         os.replace(tmp, p)
         tmp = None
     except OSError as exc:
@@ -203,8 +212,10 @@ def load_policy(path) -> ESPolicy:
     if "centering_offset" in raw:
         offset = _vector(raw["centering_offset"], "centering_offset", config["dim"], err)
     digests = header["sha256"]
-    if not isinstance(digests, dict) or set(digests) != set(raw):
-        raise err(f"sha256: expected checksums for {sorted(raw)}, got {digests!r}")
+    if not isinstance(digests, dict) or set(digests) - {"header"} != set(raw):
+        raise err(f"sha256: expected checksums for {sorted(raw)} (and the header), got {digests!r}")
+    if "header" in digests and digests["header"] != _header_digest(header):
+        raise err("the header does not match its sha256 checksum (corrupted file)")
     for k, arr in (("theta", theta), ("centering_offset", offset)):
         if arr is not None and digests[k] != _digest(arr):
             raise err(f"tensor {k!r} does not match its sha256 checksum (corrupted file)")
@@ -234,8 +245,22 @@ def _parse_header(meta, err) -> dict:
     def no_constants(name):
         raise ValueError(f"non-finite number {name} in JSON")
 
+    def finite_float(text):
+        value = float(text)
+        if not math.isfinite(value):
+            raise ValueError(f"number {text[:40]} overflows float64")
+        return value
+
+    def bounded_int(text):
+        # json would build any integer (a 400-digit one overflows every later float());
+        # nothing in a policy header needs more than 2**53
+        if len(text.lstrip("-")) > 16 or abs(int(text)) > 2**53:
+            raise ValueError(f"integer {text[:40]}{'...' if len(text) > 40 else ''} is out of range (|n| <= 2**53)")
+        return int(text)
+
     try:
-        header = json.loads(meta[METADATA_KEY], parse_constant=no_constants)
+        header = json.loads(meta[METADATA_KEY], parse_constant=no_constants, parse_float=finite_float,
+                            parse_int=bounded_int)
     except ValueError as exc:
         raise err(f"metadata {METADATA_KEY!r} is not valid JSON: {exc}") from None
     if not isinstance(header, dict):
@@ -382,6 +407,12 @@ def _expect_null(stored: dict, keys, err) -> None:
     for k in keys:
         if stored[k] is not None:
             raise err(f"centering.{k}: expected null for status {stored['status']!r}, got {stored[k]!r}")
+
+
+def _header_digest(header: dict) -> str:
+    """sha256 of the header without its "sha256" field (sorted-key JSON)."""
+    rest = {k: v for k, v in header.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(rest, sort_keys=True, allow_nan=False).encode()).hexdigest()
 
 
 def _digest(arr: np.ndarray) -> str:

@@ -24,6 +24,7 @@ dim 3, ICNN (24, 24), damping (12, 12): 1236 (the authors' counts).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -33,7 +34,7 @@ import numpy as np
 
 from . import _kernels
 from ._params import Layout
-from ._validation import as_state, check_finite_output, param_vector
+from ._validation import as_state, check_finite_output, param_vector, real_array
 from .activations import KERNEL_NONE, Activation
 from .damping import DampingNetwork
 from .exceptions import InvalidInputError, NonFiniteOutputError, NotCenteredError
@@ -192,8 +193,11 @@ class ESPolicy:
     # ------------------------------------------------------------------ centring
     @property
     def centering(self) -> Centering:
+        """A snapshot of where the minimum was moved: its ``offset`` is a copy, so changing
+        it cannot move the policy's equilibrium behind a "centred" status."""
         self._check_centering_current()
-        return self._centering
+        c = self._centering
+        return dataclasses.replace(c, offset=c.offset.copy())
 
     @property
     def needs_centering(self) -> bool:
@@ -222,7 +226,8 @@ class ESPolicy:
             self._centering = Centering("pending", self._zero_offset, 0.0)
 
     def _require_centred(self) -> Centering:
-        c = self.centering
+        self._check_centering_current()
+        c = self._centering
         if not c.ready:
             raise NotCenteredError(
                 "this policy's potential has biases (or g(0) != 0) and its minimum has not been "
@@ -266,8 +271,8 @@ class ESPolicy:
     def action(self, x, v) -> np.ndarray:
         """u = -grad V_d(x) - D(v) v, x and v (..., dim) broadcasting -> (..., dim), N."""
         if self.uses_kernel:
-            xa = np.asarray(x, dtype=np.float64)
-            va = np.asarray(v, dtype=np.float64)
+            xa = real_array(x, "x")
+            va = real_array(v, "v")
             dim = self.dim
             if xa.shape == (dim,) and va.shape == (dim,):
                 c = self._require_centred()

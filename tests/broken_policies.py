@@ -351,3 +351,25 @@ BROKEN = {
     indefinite_damping_at_speed: "damping_positive_definite",
     non_gradient_action: "action_structure",
 }
+
+
+# ----------------------------------------------------------------------------- subtle injection
+class SlightlyWeakDampingPolicy(es.ESPolicy):
+    """Applies 0.999 D(v) v while damping() reports D(v): the power identity
+    dV/dt = v.f - v.D.v is off by 0.001 v.D.v. Violates "passivity" (power_identity) by a
+    margin far below the gross violations (found only by a tight pointwise identity)."""
+
+    factor = 0.999
+
+    def action(self, x, v):
+        u = super().action(x, v)
+        v = np.asarray(v, dtype=np.float64)
+        Dv = np.einsum("...ij,...j->...i", self.damping(v), v)
+        return u + (1.0 - self.factor) * Dv
+
+    def action_reference(self, x, v):
+        return self.action(x, v)
+
+
+def slightly_weak_damping(dim: int = 2, seed: int = 0) -> es.ESPolicy:
+    return SlightlyWeakDampingPolicy(dim, (8, 8), (6, 6), seed=seed)

@@ -61,6 +61,7 @@ from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
 from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
+from .stability import check_action_energy, check_start_clear, check_warnings
 
 __all__ = ["Block2DConfig", "Block2DInsertion", "BLOCK_STARTS", "BLOCK_WALLS", "block2d_xml"]
 
@@ -338,6 +339,7 @@ class Block2DInsertion(gym.Env):
             start = np.array(self.config.start_set[0])
         vel = np.zeros(2) if options.get("velocity") is None else finite_vector(options["velocity"], "options['velocity']", 2)
         self._reset_data(self.data, start, vel)
+        check_start_clear(self.model, self.data, "options['start']" if "start" in options else "config.start")
         self._t = 0
         self._min_dist = float(np.linalg.norm(start - self.goal))
         self._max_depth = float(self.insertion_depth(start))
@@ -366,9 +368,11 @@ class Block2DInsertion(gym.Env):
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
         u = finite_vector(action, "action", 2)
+        check_action_energy(u)
         clipped = bool(np.any(np.abs(u) > self.force_limit))
         self.data.ctrl[:] = u
         mujoco.mj_step(self.model, self.data, nstep=self.config.frame_skip)
+        check_warnings(self.data, "step")
         self._t += 1
         obs = self._obs()
         if not np.isfinite(obs).all():
@@ -443,6 +447,7 @@ class _BlockBatch:
         E, T = starts.shape[0], env.horizon
         for d, p in zip(datas, starts):
             env._reset_data(d, p, np.zeros(2))
+            check_start_clear(env.model, d, "start")
         self.qpos = [d.qpos for d in datas]
         self.qvel = [d.qvel for d in datas]
         self.ctrl = [d.ctrl for d in datas]
@@ -472,6 +477,8 @@ class _BlockBatch:
         self.t = t + 1
 
     def finish(self, record: bool) -> RolloutResult:
+        for p, d in enumerate(self.datas):
+            check_warnings(d, f"rollout_population member {p}")
         env, Xs, Vs, Us = self.env, self.Xs, self.Vs, self.Us
         T, cfg = env.horizon, env.config
         if not (np.isfinite(Xs).all() and np.isfinite(Vs).all()):

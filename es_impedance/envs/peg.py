@@ -107,6 +107,7 @@ from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
 from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
+from .stability import check_action_energy, check_start_clear, check_warnings
 
 __all__ = ["PHYSICAL_HOLE", "PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
 
@@ -563,12 +564,18 @@ class PegInHole(gym.Env):
             raise InvalidInputError(f"options: expected only the key 'qpos', got {sorted(set(options) - {'qpos'})}")
         if "qpos" in options:
             q = self.robot.check_q(options["qpos"], "options['qpos']")
+            if not self.robot.within_limits(q):
+                i = int(np.argmax(np.maximum(self.robot.lower - q, q - self.robot.upper)))
+                raise InvalidInputError(
+                    f"options['qpos']: joint {self.robot.joint_names[i]} at {q[i]:.6g} rad is outside its limits "
+                    f"[{self.robot.lower[i]:.4f}, {self.robot.upper[i]:.4f}] rad")
         else:
             sigma = self.config.initial_joint_noise
             q = self.q_start.copy()
             if sigma:
                 q = np.clip(q + sigma * self.np_random.standard_normal(self.nq), self.robot.lower, self.robot.upper)
         self._reset_data(self.data, q)
+        check_start_clear(self.model, self.data, "options['qpos']" if "qpos" in options else "start")
         self._kin = self._kinematics(q[None], np.zeros((1, self.nq)))
         self._t = 0
         self._clipped = 0
@@ -599,11 +606,13 @@ class PegInHole(gym.Env):
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
         u = finite_vector(action, "action", 3)
+        check_action_energy(u)
         applied = u if self.action_bound is None else np.clip(u, -self.action_bound, self.action_bound)
         action_clipped = bool(np.any(applied != u))
         Q, Qd = self.data.qpos[None].copy(), self.data.qvel[None].copy()
         clipped, m_rot = self._advance([self.data], self._kin, applied[None], Q, Qd)
         q, qd = Q[0], Qd[0]
+        check_warnings(self.data, "step")
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
         self._kin = self._kinematics(q[None], qd[None])
@@ -749,6 +758,8 @@ class _PegBatch:
         self.t = t + 1
 
     def finish(self, record: bool) -> RolloutResult:
+        for p, d in enumerate(self.datas):
+            check_warnings(d, f"rollout_population member {p}")
         env, cfg = self.env, self.env.config
         e = self.kin.tip - env.tip_goal
         s_depth = self.max_depth >= cfg.success_depth

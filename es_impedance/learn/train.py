@@ -66,7 +66,6 @@ import io as _io
 import json
 import math
 import os
-import tempfile
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -446,8 +445,10 @@ def _save_policy(policy, path: Path) -> None:
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
+    from .._files import temp_beside
+
     _point("begin", path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = temp_beside(path)  # mode from the umask, like any file the user creates
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
