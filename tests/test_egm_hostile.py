@@ -342,7 +342,9 @@ def test_torque_mode_stops_at_the_joint_limit(arm, policy):
     assert res.reason == "feedback_limit" and not res.clean
     ev = loop.log.of_kind("joint_limit")
     assert ev and "torque mode" in ev[0].message
-    assert loop.last_feedback.q[1] < arm.lower[1] + loop.safety.joint_margin
+    # stopped at the soft limit, not later by the hard-limit check on the measurement
+    assert arm.lower[1] < loop.last_feedback.q[1] < arm.lower[1] + loop.safety.joint_margin
+    assert "feedback_limit" not in loop.log.kinds()
 
 
 # ------------------------------------------------------------------ binding
