@@ -110,6 +110,9 @@ class UncentredPolicy(es.ESPolicy):
     def centering(self) -> Centering:
         return Centering("centred", np.zeros(self.dim), 0.0, solver="none (fixture)", solver_status="forged")
 
+    def _require_centred(self) -> Centering:  # act on the forged centring (the policy reads its own state)
+        return self.centering
+
 
 def uncentred_biases(dim: int = 2, seed: int = 1) -> es.ESPolicy:
     """ICNN biases enabled and non-zero, no re-centring: V_d(0) = Psi(0) > 0 and

@@ -1,10 +1,11 @@
 """ABB Externally Guided Motion (EGM) for the Cartesian ES controller on a YuMi arm.
 
-    from es_impedance.egm import EGMSession, ImpedanceLoop, SafetyConfig
+    from es_impedance.egm import EGMSession, ImpedanceLoop, SafetyConfig, interface_towards
     from es_impedance.cartesian import CartesianESController
 
     ctrl = CartesianESController(robot, policy, goal=(p_goal, R_goal))
-    with EGMSession(6512, host="0.0.0.0") as egm:            # the right arm's port
+    host = interface_towards("192.168.125.1")                # the PC's address on the robot network
+    with EGMSession(6512, host=host, robot_ip="192.168.125.1") as egm:   # the right arm's port
         loop = ImpedanceLoop(ctrl, egm, mode="admittance", safety=SafetyConfig())
         loop.start(q_expected=robot.q_home)                   # refuses when unsafe
         result = loop.run()                                   # until Ctrl-C
@@ -12,7 +13,9 @@
 
 Modules: :mod:`.wire` (SI <-> degrees / mm and YuMi's joint layout, the one conversion
 point), :mod:`.session` (the EGM session over abb-robot-client), :mod:`.admittance` (the
-virtual model), :mod:`.safety` (watchdog, limits, event log), :mod:`.control` (the loop,
+virtual model), :mod:`.safety` (watchdog, limits, event log), :mod:`.plausibility` (feedback
+checked before it is trusted, the reference rate-limited against its previous value),
+:mod:`.control` (the loop,
 admittance and torque modes), :mod:`.sim` (MuJoCo arm with an ABB-like inner loop and a
 torque interface), :mod:`.loopback` (a simulated robot speaking EGM on 127.0.0.1),
 :mod:`.app` (the ``es-impedance yumi`` command), :mod:`.pauses` (how often the machine
@@ -27,7 +30,8 @@ _EXPORTS = {
     "EGMError": "errors", "WireError": "errors", "StartRefused": "errors", "UnsupportedCommand": "errors",
     "JointLayout": "wire", "YUMI_LAYOUT": "wire", "YUMI_JOINTS7_LAYOUT": "wire", "Feedback": "wire",
     "angles_to_wire": "wire", "angles_from_wire": "wire",
-    "EGMSession": "session",
+    "EGMSession": "session", "interface_towards": "session",
+    "FeedbackGate": "plausibility", "ReferenceLimiter": "plausibility",
     "VirtualArm": "admittance", "VirtualModelConfig": "admittance",
     "SafetyConfig": "safety", "SafetyEvent": "safety", "SafetyLog": "safety", "Watchdog": "safety",
     "ImpedanceLoop": "control", "RunResult": "control", "CycleStats": "control", "try_realtime": "control",
