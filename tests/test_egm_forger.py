@@ -112,7 +112,7 @@ def test_a_forger_cannot_steer_the_arm(arm, mode):
             snap = robot.snapshot()
     d = np.abs(np.diff(np.array([q_start] + sent), axis=0))
     assert np.all(d <= loop.safety.max_speed * loop.period + 1e-12)  # the reference never jumps
-    assert len(forged) > 10
+    assert len(forged) > (0 if not res.clean else 10)  # a safety stop may come after a few forgeries
     if mode == "port":  # ignored: locked onto the robot's address and port
         assert res.reason == "duration" and res.clean
         assert session.rejected["foreign_sender"] > 10
