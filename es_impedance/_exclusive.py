@@ -7,7 +7,8 @@ error). Methods decorated with :func:`exclusive` take the object's re-entrant lo
 without waiting: the same thread may nest calls, a second thread gets
 :class:`~es_impedance.exceptions.ConcurrentUseError` at once (never a wait, which would
 hide a design error and add latency to a control loop). Cost: one uncontended
-``RLock`` acquire/release per call (well under a microsecond).
+``RLock`` acquire/release and a wrapper call per guarded call; measured on a shared VM
+(torque(), which nests two guarded calls): about 3 us of 22 us per call.
 """
 
 from __future__ import annotations
