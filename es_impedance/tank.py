@@ -68,6 +68,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
+from ._exclusive import exclusive
 from ._validation import positive_float
 from .exceptions import InvalidInputError, NonFiniteOutputError
 
@@ -253,6 +254,7 @@ class GoalMotion:
         self._info = (1.0, 0.0, 0.0, 0.0, False, 0.0)
 
     # ------------------------------------------------------------------ targets
+    @exclusive
     def set_stiffness_scale(self, k: float) -> None:
         """Scale k > 0 of the shaped potential V_d and the rotational stiffness (1: as
         learned). With a tank the change is applied by :meth:`update` and paid from (an
@@ -302,6 +304,7 @@ class GoalMotion:
         return UpdateInfo(s, cg, cs, cf, ff, cr, math.nan if self.tank is None else self.tank.energy)
 
     # ------------------------------------------------------------------ the control step
+    @exclusive
     def update(self, q, qdot, dt) -> np.ndarray:
         """The stateful control step: advance the goal, the stiffness scale and the tank by
         dt (s, the control period the torque is held for) and return the joint torque
@@ -312,6 +315,7 @@ class GoalMotion:
         q, qdot = self._check_state(q, qdot)
         return self._update(q, qdot, dt)
 
+    @exclusive
     def _update(self, q, qdot, dt) -> np.ndarray:
         """:meth:`update` for q, qdot already float64 arrays (nq,) (callers that produce the
         state themselves, as ``_torque``); non-finite states still raise (in the kernel)."""

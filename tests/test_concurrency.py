@@ -27,7 +27,8 @@ def test_a_second_thread_inside_the_controller_gets_a_clear_error(ctrl):
 
     def other():
         for call in (lambda: ctrl.torque(q, qd), lambda: ctrl.terms(q, qd), lambda: ctrl.set_goal(ctrl.goal_position),
-                     lambda: ctrl._torque(q, qd)):
+                     lambda: ctrl._torque(q, qd), lambda: ctrl.update(q, qd, 1e-3),
+                     lambda: ctrl._update(q, qd, 1e-3), lambda: ctrl.set_stiffness_scale(1.0)):
             try:
                 call()
             except es.ConcurrentUseError as exc:
@@ -38,7 +39,7 @@ def test_a_second_thread_inside_the_controller_gets_a_clear_error(ctrl):
         t.start()
         t.join(10)
         ctrl.torque(q, qd)  # re-entrant for the thread that is inside
-    assert len(caught) == 4 and "one CartesianESController" in caught[0] and "per thread" in caught[0]
+    assert len(caught) == 7 and "one CartesianESController" in caught[0] and "per thread" in caught[0]
     ctrl.torque(q, qd)  # free again
 
 
