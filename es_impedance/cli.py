@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 
 import numpy as np
@@ -163,6 +164,9 @@ def _train(args) -> int:
         min_std=args.min_std,
     )
     bar = None if args.quiet else _ProgressBar(f"{args.task} seed {args.seed}")
+    # Ctrl-C must stop the run even when this process inherited SIGINT ignored (a background
+    # job of a non-interactive shell does): Python then installs no KeyboardInterrupt handler.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         res = train(
             args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
@@ -176,6 +180,8 @@ def _train(args) -> int:
         print(f"{lead}interrupted at iteration {saved_iteration(args.out)}; run the same command to resume",
               file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
     if res.resumed_from:
         print(f"resumed {args.out} at iteration {res.resumed_from}")
     f, b = res.final_evaluation, res.best_evaluation

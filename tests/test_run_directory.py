@@ -256,7 +256,10 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     cmd = [sys.executable, "-m", "es_impedance.cli", "train", "block2d", "--iterations", "100000", "--out", str(out),
            "--quiet", "--paper"]  # --paper: the settings of train()'s defaults, so the API call below resumes it
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # SIGINT ignored in the child, as for a background job of a non-interactive shell (CI):
+    # the CLI must still stop on Ctrl-C
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         deadline = time.monotonic() + 120
         while saved_iteration(out) < 2 and time.monotonic() < deadline and proc.poll() is None:
