@@ -33,26 +33,10 @@ from es_impedance.egm.loopback import LoopbackRobot  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402
 from es_impedance.egm.session import EGMSession  # noqa: E402
 from es_impedance.egm.wire import encode_robot_message  # noqa: E402
+from egm_fixtures import arm, short_gil_slices, stiff_policy  # noqa: E402,F401 (pytest fixtures)
 
 ROOT = Path(__file__).resolve().parents[1]
 SAFETY_STOPS = {"session_conflict", "implausible_feedback", "feedback_lost"}
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return es.load_robot("yumi_right")
-
-
-@pytest.fixture(scope="module", autouse=True)
-def short_gil_slices():
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(2e-4)
-    yield
-    sys.setswitchinterval(old)
-
-
-def stiff_policy():
-    return es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0)
 
 
 def _loop(arm, session, **safety):
