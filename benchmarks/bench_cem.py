@@ -15,7 +15,9 @@
 
 ``--task peg`` (one CEM iteration of the peg: 16 members x 200 policy steps x 5 physics
 steps, RK4): closed-loop physics steps/s of the batched rollout with the law's
-kinematics from the compiled MuJoCo-model kernel (serial), the same with the Pinocchio
+kinematics from the compiled MuJoCo-model kernel and the physics steps in one compiled
+call per policy step (serial; ``es_impedance.envs.sims``), the same with the physics
+steps in a Python loop (``mujoco.mj_step`` per member), the same with the Pinocchio
 reference kinematics (the path before issue 13), the threaded rollout (``--threads``),
 and open-loop ``mujoco.rollout`` of the peg scene (same batch and steps, random torques
 within the limits, one thread). Prints closed/open (target >= 0.5), the threaded/serial
@@ -125,17 +127,26 @@ def peg_figures(args) -> dict:
     def open_run():
         rollout.rollout(m, d, init, ctrl, state=out_state, sensordata=out_sens)
 
-    def closed(source, threads):
+    from es_impedance.envs import sims
+
+    compiled_default = sims.COMPILED
+    sims.COMPILED = False
+    python_env = PegInHole()  # the same rollout with the physics steps in a Python loop
+    sims.COMPILED = compiled_default
+
+    def closed(source, threads, e=env):
         def run():
-            env.set_kinematics(source)
-            return env.rollout_population(policy, thetas, threads=threads)
+            e.set_kinematics(source)
+            return e.rollout_population(policy, thetas, threads=threads)
         return run
 
     fns = {"open": open_run, "serial": closed("mujoco", 1), "threaded": closed("mujoco", args.threads),
-           "pinocchio": closed("pinocchio", 1)}
+           "python_loop": closed("mujoco", 1, python_env), "pinocchio": closed("pinocchio", 1)}
     for fn in fns.values():  # warm-up (numba compile, MjData pools)
         fn()
-    same = bool(np.array_equal(closed("mujoco", 1)().returns, closed("mujoco", args.threads)().returns))
+    serial_returns = closed("mujoco", 1)().returns
+    same = bool(np.array_equal(serial_returns, closed("mujoco", args.threads)().returns)
+                and np.array_equal(serial_returns, closed("mujoco", 1, python_env)().returns))
     t = interleaved(fns, args.repeats)
     fig = {
         "task": "peg", "machine_threads": os.cpu_count(), "population": P, "horizon": T, "frame_skip": fs,
@@ -144,6 +155,9 @@ def peg_figures(args) -> dict:
         "closed_loop_serial_steps_per_s": steps / t["serial"],
         "closed_loop_threaded_steps_per_s": steps / t["threaded"],
         "closed_loop_pinocchio_steps_per_s": steps / t["pinocchio"],
+        "closed_loop_python_loop_steps_per_s": steps / t["python_loop"],
+        "compiled_stepping": bool(compiled_default),
+        "compiled_over_python_loop_speedup": t["python_loop"] / t["serial"],
         "closed_over_open_ratio": t["open"] / t["serial"],
         "threaded_over_serial_speedup": t["serial"] / t["threaded"],
         "kinematics_speedup_vs_pinocchio": t["pinocchio"] / t["serial"],
@@ -153,11 +167,13 @@ def peg_figures(args) -> dict:
           f"medians of {args.repeats} interleaved runs:")
     print(f"  open-loop mujoco.rollout (1 thread):        {fig['open_loop_rollout_steps_per_s']:10,.0f} physics steps/s")
     print(f"  closed loop, MuJoCo-model kernel, serial:   {fig['closed_loop_serial_steps_per_s']:10,.0f} physics steps/s")
+    print(f"  closed loop, physics in a Python loop:      {fig['closed_loop_python_loop_steps_per_s']:10,.0f} physics steps/s")
     print(f"  closed loop, Pinocchio reference, serial:   {fig['closed_loop_pinocchio_steps_per_s']:10,.0f} physics steps/s")
     print(f"  closed loop, {args.threads} threads:                  {fig['closed_loop_threaded_steps_per_s']:10,.0f} physics steps/s")
     print(f"  closed / open = {fig['closed_over_open_ratio']:.2f} (target >= 0.5); threaded / serial = "
-          f"{fig['threaded_over_serial_speedup']:.2f}x (identical returns: {same}); kernel / Pinocchio = "
-          f"{fig['kinematics_speedup_vs_pinocchio']:.2f}x")
+          f"{fig['threaded_over_serial_speedup']:.2f}x (identical returns, threaded and Python loop: {same}); kernel / Pinocchio = "
+          f"{fig['kinematics_speedup_vs_pinocchio']:.2f}x; compiled stepping / Python loop = "
+          f"{fig['compiled_over_python_loop_speedup']:.2f}x")
     return fig
 
 

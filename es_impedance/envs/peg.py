@@ -107,6 +107,7 @@ from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
 from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
+from .sims import MemberSims
 from .stability import check_action_energy, check_start_clear, check_warnings
 
 __all__ = ["PHYSICAL_HOLE", "PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
@@ -415,7 +416,8 @@ class PegInHole(gym.Env):
             camera = CameraView(lookat=(mid[0], mid[1], mid[2] + 0.05), distance=0.85, azimuth=150.0, elevation=-20.0)
         self._renderer = SceneRenderer(self.model, camera, *_size(render_size))
         self.metadata = {**self.metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
-        self._pools: dict[int, list[mujoco.MjData]] = {}  # rollout-driver slot -> MjData pool
+        self._sims = MemberSims(self.model, 1, [self.data])  # the single environment's simulation
+        self._pools: dict[int, MemberSims] = {}  # rollout-driver slot -> its simulations (threads never share)
         self._pin_datas: dict = {}  # rollout-driver slot -> Pinocchio data (threads never share one)
         try:
             self._chain = HingeChain(self.model, self.robot.tool_site_id, gravity=config.gravity)
@@ -507,56 +509,35 @@ class PegInHole(gym.Env):
         """tau (P, nq) of the law with translational force U (P, 3), and m_rot (P, 3)."""
         return law_torque(kin.law, Qd, U, self.goal_rotation, self.rot_stiffness, self.rot_damping, self.joint_damping)
 
-    def _substep_torque(self, Q, Qd, U, pd):
-        """tau, m_rot at the state Q, Qd (the kinematics are not needed otherwise): one
-        fused compiled call (kinematics + law) with the MuJoCo-model kernel."""
-        if self._source == "mujoco":
-            return self._chain.torque(Q, Qd, U, *self._law_args)
-        return self._torque(self._kinematics(Q, Qd, pd), Qd, U)
-
     def _rotation_angle2(self, R) -> np.ndarray:
         """theta^2 of R R*^T, from |R - R*|_F^2 = 8 sin^2(theta / 2)."""
         E = R - self.goal_rotation
         s = np.sqrt(np.clip(np.einsum("pij,pij->p", E, E) / 8.0, 0.0, 1.0))
         return (2.0 * np.arcsin(s)) ** 2
 
-    def _advance(self, datas, kin, U, Q, Qd, pd=None, views=None):
+    def _advance(self, sims, kin, U, Q, Qd, pd=None):
         """One policy step for all members: u held, the rest of the law at the physics
-        rate (inner_loop "physics") or the whole torque held ("hold"). Q, Qd (P, nq) hold
-        the members' current state and receive the new one; views: cached (ctrl, qpos,
-        qvel) arrays of the datas. Returns (clipped (P,) bool, m_rot (P, 3) at the start
-        of the step)."""
-        P = len(datas)
-        ctrl, qpos, qvel = views if views is not None else _views(datas)
-        m, step = self.model, mujoco.mj_step
+        rate (inner_loop "physics") or the whole torque held ("hold"). sims: the members'
+        simulations (:mod:`~es_impedance.envs.sims`); Q, Qd (P, nq) hold the members'
+        current state and receive the new one. Returns (clipped (P,) bool, m_rot (P, 3) at
+        the start of the step)."""
         fs = self.config.frame_skip
-        tau, m_rot0 = self._torque(kin, Qd, U)
         lo, hi = self.torque_lower, self.torque_upper
+        if self.config.inner_loop == "physics" and self._source == "mujoco":
+            return sims.step_law(self._chain, self._law_args, U, Q, Qd, fs, lo, hi)
+        tau, m_rot0 = self._torque(kin, Qd, U)
         clipped = np.any((tau < lo) | (tau > hi), axis=1)
         if self.config.inner_loop == "hold":
-            for p in range(P):
-                ctrl[p][:] = tau[p]
-                step(m, datas[p], fs)
-                Q[p] = qpos[p]
-                Qd[p] = qvel[p]
+            sims.step(tau, Q, Qd, fs)
             return clipped, m_rot0
         for k in range(fs):
             if k:
-                tau, _ = self._substep_torque(Q, Qd, U, pd)
+                tau, _ = self._torque(self._kinematics(Q, Qd, pd), Qd, U)
                 clipped |= np.any((tau < lo) | (tau > hi), axis=1)
-            for p in range(P):
-                ctrl[p][:] = tau[p]
-                step(m, datas[p])
-                Q[p] = qpos[p]
-                Qd[p] = qvel[p]
+            sims.step(tau, Q, Qd)
         return clipped, m_rot0
 
     # ------------------------------------------------------------------ gymnasium API
-    def _reset_data(self, data, q) -> None:
-        mujoco.mj_resetData(self.model, data)
-        data.qpos[:] = q
-        mujoco.mj_forward(self.model, data)
-
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         options = options or {}
@@ -574,7 +555,7 @@ class PegInHole(gym.Env):
             q = self.q_start.copy()
             if sigma:
                 q = np.clip(q + sigma * self.np_random.standard_normal(self.nq), self.robot.lower, self.robot.upper)
-        self._reset_data(self.data, q)
+        self._sims.reset(q[None])
         check_start_clear(self.model, self.data, "options['qpos']" if "qpos" in options else "start")
         self._kin = self._kinematics(q[None], np.zeros((1, self.nq)))
         self._t = 0
@@ -610,7 +591,7 @@ class PegInHole(gym.Env):
         applied = u if self.action_bound is None else np.clip(u, -self.action_bound, self.action_bound)
         action_clipped = bool(np.any(applied != u))
         Q, Qd = self.data.qpos[None].copy(), self.data.qvel[None].copy()
-        clipped, m_rot = self._advance([self.data], self._kin, applied[None], Q, Qd)
+        clipped, m_rot = self._advance(self._sims, self._kin, applied[None], Q, Qd)
         q, qd = Q[0], Qd[0]
         check_warnings(self.data, "step")
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
@@ -702,24 +683,26 @@ class PegInHole(gym.Env):
         return np.ascontiguousarray(arr)
 
     def _episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> "_PegBatch":
-        pool = self._pools.setdefault(slot, [])
-        while len(pool) < starts.shape[0]:
-            pool.append(mujoco.MjData(self.model))
+        E = starts.shape[0]
+        sims = self._pools.get(slot)
+        if sims is None or sims.size < E:
+            sims = self._pools[slot] = MemberSims(self.model, E)
+        elif sims.size > E:
+            sims = MemberSims(self.model, E, sims.datas[:E])
         if slot not in self._pin_datas:
             self._pin_datas[slot] = self._pm.createData()
-        return _PegBatch(self, pool[: starts.shape[0]], starts, self._pin_datas[slot], record)
+        return _PegBatch(self, sims, starts, self._pin_datas[slot], record)
 
 
 class _PegBatch:
-    """Rollout-driver hooks of the peg task: E MjData in lockstep, the law vectorised
-    over the episodes, per-worker Pinocchio data."""
+    """Rollout-driver hooks of the peg task: E simulations in lockstep (one threaded
+    MuJoCo call per physics step), the law vectorised over the episodes, per-worker
+    Pinocchio data."""
 
-    def __init__(self, env: PegInHole, datas, Q: np.ndarray, pd, record: bool) -> None:
-        self.env, self.datas, self.pd = env, datas, pd
+    def __init__(self, env: PegInHole, sims, Q: np.ndarray, pd, record: bool) -> None:
+        self.env, self.sims, self.pd = env, sims, pd
         E, T = Q.shape[0], env.horizon
-        for d, q in zip(datas, Q):
-            env._reset_data(d, q)
-        self.views = _views(datas)
+        sims.reset(Q)
         self.Q, self.Qd = np.array(Q, dtype=np.float64), np.zeros((E, env.nq))
         self.kin = env._kinematics(self.Q, self.Qd, pd)
         tip = self.kin.tip
@@ -738,11 +721,11 @@ class _PegBatch:
         return self.kin.x, self.kin.law.xdot
 
     def step(self, U) -> None:
-        env, datas, t = self.env, self.datas, self.t
+        env, t = self.env, self.t
         if self.u0 is None:
             self.u0 = U.copy()
         Q, Qd = self.Q, self.Qd
-        clipped, m_rot = env._advance(datas, self.kin, U, Q, Qd, self.pd, self.views)
+        clipped, m_rot = env._advance(self.sims, self.kin, U, Q, Qd, self.pd)
         if not (np.isfinite(Q).all() and np.isfinite(Qd).all()):
             raise NonFiniteOutputError("rollout: the simulation produced a non-finite state")
         kin = self.kin = env._kinematics(Q, Qd, self.pd)
@@ -758,8 +741,7 @@ class _PegBatch:
         self.t = t + 1
 
     def finish(self, record: bool) -> RolloutResult:
-        for p, d in enumerate(self.datas):
-            check_warnings(d, f"rollout_population member {p}")
+        self.sims.check_warnings("rollout_population")
         env, cfg = self.env, self.env.config
         e = self.kin.tip - env.tip_goal
         s_depth = self.max_depth >= cfg.success_depth
@@ -788,11 +770,6 @@ class PegKinematics(NamedTuple):
     law: Kinematics
     x: np.ndarray
     tip: np.ndarray
-
-
-def _views(datas) -> tuple[list, list, list]:
-    """(ctrl, qpos, qvel) numpy views of each MjData (fetched once per batch)."""
-    return [d.ctrl for d in datas], [d.qpos for d in datas], [d.qvel for d in datas]
 
 
 def _triple(value, name) -> tuple[float, float, float]:
