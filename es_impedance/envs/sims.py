@@ -48,7 +48,6 @@ def _load_libmujoco() -> bool:
         return False
     try:
         import llvmlite.binding as llvm
-        from llvmlite import ir  # noqa: F401
 
         libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
         if not libs:
