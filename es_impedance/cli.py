@@ -91,6 +91,7 @@ def _task_kwargs(args) -> tuple[dict, int]:
         if args.task != "peg":
             raise ValueError("--robot: only the peg task runs on an arm")
         kw["robot"] = args.robot
+    kw.update(_hole_kwargs(args))
     if args.starts is not None and args.starts < 1:
         raise ValueError(f"--starts: expected an integer >= 1, got {args.starts}")
     if args.start_noise is not None and not args.start_noise >= 0:
@@ -106,6 +107,18 @@ def _task_kwargs(args) -> tuple[dict, int]:
         kw[spec.noise_field] = noise
     K = args.starts if args.starts is not None else n_named * -(-spec.robust_starts // n_named)
     return kw, K
+
+
+def _hole_kwargs(args) -> dict:
+    """The peg scene's hole settings of ``--hole`` ({} for the default scene)."""
+    hole = getattr(args, "hole", None)
+    if hole is None:
+        return {}
+    if args.task != "peg":
+        raise ValueError("--hole: only the peg task has a hole")
+    from .envs.peg_scene import PHYSICAL_HOLE
+
+    return dict(PHYSICAL_HOLE) if hole == "physical" else {}
 
 
 def _duration(seconds: float) -> str:
@@ -219,6 +232,7 @@ def _eval(args) -> int:
 
     ev, paths, (frames, fps) = evaluate_run(
         args.run_dir, checkpoint=args.checkpoint, starts=args.starts, start_noise=args.start_noise, seed=args.seed,
+        hole=args.hole,
         video_episodes=args.video_episodes if args.video else 0, render_size=(args.width, args.height),
     )
     print(ev.line())
@@ -320,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="peg: the same as --start-noise (rad per joint)")
     tr.add_argument("--robot", default=None,
                     help="peg: the arm (default yumi_right; yumi_left, panda, panda_hand); the hole goes under its tool at home")
+    tr.add_argument("--hole", choices=["sim", "physical"], default=None,
+                    help="peg: sim = the authors' scene (square, 2 mm clearance, frictionless; default), physical = "
+                         "the paper's physical hole (round, 1 mm clearance, friction 0.3)")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
     ev = sub.add_parser(
@@ -336,6 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--start-noise", type=float, default=None,
                     help="start noise sigma: block2d m per axis, peg rad per joint (default: the run's own)")
     ev.add_argument("--seed", type=int, default=1_000_000, help="episode k resets with seed SEED + k")
+    ev.add_argument("--hole", choices=["sim", "physical"], default=None,
+                    help="peg: evaluate in this scene instead of the run's own (sim: the authors' square hole, "
+                         "physical: the paper's round 1 mm-clearance hole with friction)")
     ev.add_argument("--video", default=None, help="write a video of the first episodes (.mp4 or .gif)")
     ev.add_argument("--video-episodes", type=int, default=3, help="episodes in the video")
     ev.add_argument("--width", type=int, default=320, help="video width (pixels)")

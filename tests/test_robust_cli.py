@@ -54,3 +54,36 @@ def test_bad_start_settings_are_refused(tmp_path, capsys, extra, message):
     assert main(["train", "block2d", "--out", str(out), *SMALL, *extra]) == 2
     assert message in capsys.readouterr().err
     assert not (out / "run.json").exists()
+
+
+def test_peg_hole_choice_trains_and_evaluates_in_the_physical_scene(tmp_path, capsys):
+    """--hole physical trains in the paper's physical hole (recorded in run.json, so a resume
+    or an eval rebuilds that scene); eval --hole overrides the run's scene; the block refuses it."""
+    from es_impedance import save_policy
+    from es_impedance.envs.peg import PHYSICAL_HOLE, PegInHole
+    from es_impedance.learn.evaluate import evaluate_run, load_run_policy, play_episode
+
+    phys = tmp_path / "phys"
+    assert main(["train", "peg", "--paper", "--hole", "physical", "--out", str(phys), *SMALL]) == 0
+    assert run_json(phys)["task_kwargs"] == PHYSICAL_HOLE
+    sim = tmp_path / "sim"
+    assert main(["train", "peg", "--paper", "--out", str(sim), *SMALL]) == 0
+    # a stiff policy (S at its upper clamp) that drives the peg into the hole's rim and walls
+    _, policy, _ = load_run_policy(sim)
+    theta = policy.get_params()
+    eta = policy.layout["eta"]
+    theta[eta.offset:eta.offset + 3] = policy.eta_bounds[1]
+    policy.set_params(theta)
+    stiff = tmp_path / "stiff.safetensors"
+    save_policy(policy, stiff)
+    returns = {scene: play_episode(PegInHole(**kw), policy)[0].ret for scene, kw in (("sim", {}), ("physical", PHYSICAL_HOLE))}
+    assert returns["sim"] != returns["physical"]
+    assert evaluate_run(sim, checkpoint=str(stiff), starts=1)[0].episodes[0].ret == returns["sim"]
+    assert evaluate_run(sim, checkpoint=str(stiff), starts=1, hole="physical")[0].episodes[0].ret == returns["physical"]
+    assert evaluate_run(phys, checkpoint=str(stiff), starts=1)[0].episodes[0].ret == returns["physical"]
+    assert evaluate_run(phys, checkpoint=str(stiff), starts=1, hole="sim")[0].episodes[0].ret == returns["sim"]
+    capsys.readouterr()
+    assert main(["train", "block2d", "--hole", "physical", "--out", str(tmp_path / "b"), *SMALL]) == 2
+    assert "--hole: only the peg task" in capsys.readouterr().err
+    with pytest.raises(Exception, match="hole"):
+        evaluate_run(sim, starts=1, hole="round")

@@ -188,14 +188,15 @@ def load_run_policy(run_dir, checkpoint: str = "final"):
 
 def evaluate_run(run_dir, *, checkpoint: str = "final", starts: int = 20, start_noise: float | None = None,
                  seed: int = DEFAULT_SEED, video_episodes: int = 0, render_size=(320, 320),
-                 frame_stride: int | None = None):
+                 frame_stride: int | None = None, hole: str | None = None):
     """Evaluate a run's checkpoint (module docstring).
 
     Returns (RunEvaluation, paths, (frames, fps)): paths, one (T + 1, dim) array of world
     positions (m) of the controlled point per episode; frames, RGB (H, W, 3) uint8 of the
     first ``video_episodes`` episodes, one per ``frame_stride`` policy steps (default: about
     50 frames per simulated second, at most one per step); fps, the frame rate that plays
-    them in real time.
+    them in real time. hole (peg only): None = the run's own scene, "sim" = the authors'
+    square hole, "physical" = :data:`~es_impedance.envs.peg_scene.PHYSICAL_HOLE`.
     """
     from .tasks import make_task
 
@@ -208,9 +209,20 @@ def evaluate_run(run_dir, *, checkpoint: str = "final", starts: int = 20, start_
     if start_noise is not None and (isinstance(start_noise, bool) or not isinstance(start_noise, (int, float))
                                     or not math.isfinite(start_noise) or start_noise < 0):
         raise InvalidInputError(f"start_noise: expected a finite number >= 0, got {start_noise!r}")
+    if hole not in (None, "sim", "physical"):
+        raise InvalidInputError(f"hole: expected None, 'sim' or 'physical', got {hole!r}")
     config, policy, label = load_run_policy(run_dir, checkpoint)
     task = config["task"]
     kwargs = dict(config.get("task_kwargs") or {})
+    if hole is not None:
+        if task != "peg":
+            raise InvalidInputError(f"hole: only the peg task has a hole, this run is {task!r}")
+        from ..envs.peg_scene import PHYSICAL_HOLE
+
+        for name in PHYSICAL_HOLE:
+            kwargs.pop(name, None)
+        if hole == "physical":
+            kwargs.update(PHYSICAL_HOLE)
     if start_noise is not None:
         kwargs[NOISE_FIELDS[task]] = float(start_noise)
     noise = float(kwargs.get(NOISE_FIELDS[task], 0.0))
