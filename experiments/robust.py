@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from es_impedance.envs.peg_scene import PHYSICAL_HOLE
+
 HERE = Path(__file__).resolve().parent
 RUNS = HERE / "runs"
 RESULTS_JSON = HERE / "results.json"
@@ -39,10 +41,16 @@ BLOCK_SIGMA, N_FRESH, EVAL_SEED = 0.05, 20, 2026
 PAPER_PEG = {0.02: "100 %", 0.04: "80 %", 0.05: "60 %", 0.1: "33.3 %"}
 TARGET_PEG = {0.02: "100 %", 0.04: "95 %", 0.05: "90 %", 0.1: "80 %"}
 
+#: peg run kinds in the tables: name prefix -> label
+PEG_KINDS = (("peg_es", "paper"), ("peg_robust", "robust K=3, sigma 0.05"), ("peg_robust_k4", "robust K=4, sigma 0.1"),
+             ("peg_physical", "robust K=4, sigma 0.1, trained in the physical hole"))
+
 CONFIGS = {  # name -> (task, train kwargs)
     "block2d_robust": ("block2d", {"starts": 5, "task_kwargs": {"start_noise": 0.05}, "min_std": 0.02}),
     "block2d_named": ("block2d", {"starts": 6, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02}),
     "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
+    "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
+    "peg_physical": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}, "min_std": 0.02}),
 }
 
 
@@ -132,7 +140,7 @@ def stage_eval(a) -> None:
         kind = path.name.rsplit("_s", 1)[0]
         if path.name in res["peg"] and not a.force:
             continue
-        if kind in ("peg_es", "peg_robust") and (path / "final.safetensors").exists():
+        if kind in dict(PEG_KINDS) and (path / "final.safetensors").exists():
             t0 = time.perf_counter()
             res["peg"][path.name] = eval_peg(path, a.trials)
             _store("robust", {**res, "settings": _settings(a)})
@@ -185,19 +193,20 @@ def section(results: dict) -> list[str]:
             all3 = sum(rob["block"][n]["named"]["n_success"] == 3 for n in names)
             L.append(f"* {label}: nominal start {nom}/{len(names)} seeds; >= 90 % of the fresh starts on {ge90}/"
                      f"{len(names)} seeds; all three named starts on {all3}/{len(names)} seeds.")
-    for kind, label in (("peg_es", "peg, paper setting"), ("peg_robust", "peg, robust K=3")):
+    for kind, label in PEG_KINDS:
         names = _runs(rob["peg"], kind)
         if names:
             ins = sum(rob["peg"][n]["ours"][0]["success"] == 1.0 for n in names)
-            met = sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100 for r in rob["peg"][n]["ours"][1:])
-                      for n in names)
-            L.append(f"* {label}: inserts from the nominal start on {ins}/{len(names)} seeds; meets the generalisation "
-                     f"target on our scene on {met}/{len(names)} seeds.")
+            met = {scene: sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100
+                                  for r in rob["peg"][n][scene][1:]) for n in names) for scene in ("ours", "physical_hole")}
+            L.append(f"* peg, {label}: inserts from the nominal start on {ins}/{len(names)} seeds; meets the "
+                     f"generalisation target on our scene on {met['ours']}/{len(names)} seeds, in the physical hole on "
+                     f"{met['physical_hole']}/{len(names)} seeds.")
     for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
                          ("physical_hole", "the paper's physical hole (round, 1 mm clearance, friction 0.3)")):
         L += ["", f"### Peg generalisation, {title}: success (depth >= 35 mm) over {st['peg_trials']} trials per sigma", "",
               "| setting | seed | sigma 0 | 0.02 | 0.04 | 0.05 | 0.1 rad | wall s |", "|---|---|---|---|---|---|---|---|"]
-        for kind, label in (("peg_es", "paper"), ("peg_robust", "robust K=3")):
+        for kind, label in PEG_KINDS:
             for name in _runs(rob["peg"], kind):
                 rows = rob["peg"][name][scene]
                 summ = _summary(name) or {}
