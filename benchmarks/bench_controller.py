@@ -10,9 +10,12 @@ yumi_right and panda.) Per robot:
 * numpy reference: CartesianESController.torque_reference;
 * torch autograd: the same law with u = -dV_d/dx from torch autograd and torch algebra
   (Pinocchio for kinematics, as the fast path).
-* update with an energy tank (issue 12): the stateful step with a constant goal (target
-  <= 1.3x torque, <= 30 us median) and with a goal streamed along a circle through set_goal
-  (exact potential payments: two extra compiled potential evaluations per step).
+* update with an energy tank (issue 12; one compiled call per step, _kernels.update_step):
+  with a constant goal; with a MOVING goal (update alone, the target far away so the goal
+  advances every call: translating, then translating and rotating); and streaming (set_goal
+  on a 5 cm circle + update per call, as a 1 kHz teleoperation/trajectory stream). Target
+  (issue 12): each <= 1.3x torque and <= 30 us median; the ratios divide by the faster of
+  two torque timings taken in the same run.
 Then a 10 s closed-loop MuJoCo simulation at 1 kHz (gravity on, controller every physics
 step) and its real-time factor. Targets (issue 3): median <= 30 us, p99 <= 100 us, >= 15x
 torch, 30x headroom at 1 kHz. Figures are printed, never asserted.
@@ -92,22 +95,38 @@ def bench_robot(name: str, repeats: int) -> dict:
     assert np.allclose(ctrl.torque(q, qd), ctrl.torque_reference(q, qd), atol=1e-12)
 
     fast = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
-    # update() with an energy tank: constant goal (the steady state) and a moving goal
-    # (a 5 cm circle at 0.2 Hz streamed through set_goal, paid from the tank)
+    # update() with an energy tank: constant goal (the steady state)
     tanked = CartesianESController(arm, pi, tank=es.EnergyTank(5.0, 2.5), feedforward=True)
     assert np.array_equal(tanked.update(q, qd, 1e-3), ctrl.torque(q, qd))
     upd = time_call(lambda: tanked.update(q, qd, 1e-3), repeats=repeats)
-    fast2 = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
-    centre = tanked.goal_position.copy()
+    # moving goal, update alone: a target 0.3 m (and 1 rad) away at 0.02 m/s (0.05 rad/s), so
+    # the goal advances on every call of the run and never arrives; a tank that never runs dry
+    p0, R0 = tanked.goal_position.copy(), tanked.goal_rotation.copy()
+    movers = {}
+    for kind, rot in (("translating", None), ("rotating", pin.exp3(np.array([0.0, 0.0, 1.0])) @ R0)):
+        c = CartesianESController(arm, pi, tank=es.EnergyTank(1e3, 1e3), feedforward=True, max_goal_speed=0.02,
+                                  max_goal_angular_speed=0.05)
+        c.set_goal(p0 + [0.0, 0.3, 0.0], rot)
+        r = time_call(lambda c=c: c.update(q, qd, 1e-3), repeats=repeats)
+        n = repeats + 50  # time_call's warm-up calls too
+        moved = float(np.linalg.norm(c.goal_position - p0))
+        assert not c._goal_settled and c.last_update.goal_fraction == 1.0 and abs(moved - 0.02 * n * 1e-3) < 1e-9, (
+            f"{kind}: the goal did not advance on every call")
+        movers[kind] = r
+    # streaming: set_goal on a 5 cm circle at 0.2 Hz + update, per call (the points are made
+    # beforehand, as a stream delivers them: the timing is set_goal + update only)
+    a = 2 * np.pi * 0.2 * 1e-3 * np.arange(1, repeats + 51)
+    circle = tanked.goal_position + 0.05 * np.stack([0.0 * a, np.cos(a) - 1.0, np.sin(a)], axis=1)
     k = [0]
 
-    def moving():
+    def streaming():
         k[0] += 1
-        a = 2 * np.pi * 0.2 * k[0] * 1e-3
-        tanked.set_goal(centre + 0.05 * np.array([0.0, np.cos(a) - 1.0, np.sin(a)]))
+        tanked.set_goal(circle[k[0] - 1])
         return tanked.update(q, qd, 1e-3)
 
-    mov = time_call(moving, repeats=repeats)
+    mov = time_call(streaming, repeats=repeats)
+    fast2 = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
+    base = min(fast["median"], fast2["median"])
     ref = time_call(lambda: ctrl.torque_reference(q, qd), repeats=max(repeats // 5, 100))
     tor = time_call(lambda: law_t(q, qd), repeats=max(repeats // 10, 100))
     wall, rtf = closed_loop_rtf(ctrl)
@@ -119,9 +138,15 @@ def bench_robot(name: str, repeats: int) -> dict:
         "step_numpy_ref_median_s": ref["median"],
         "update_tank_constant_goal_median_s": upd["median"],
         "update_tank_constant_goal_p99_s": upd["p99"],
-        "update_tank_vs_torque": upd["median"] / min(fast["median"], fast2["median"]),
-        "update_tank_moving_goal_median_s": mov["median"],
-        "update_tank_moving_vs_torque": mov["median"] / min(fast["median"], fast2["median"]),
+        "update_tank_vs_torque": upd["median"] / base,
+        "update_tank_moving_goal_median_s": movers["translating"]["median"],
+        "update_tank_moving_goal_p99_s": movers["translating"]["p99"],
+        "update_tank_moving_vs_torque": movers["translating"]["median"] / base,
+        "update_tank_rotating_goal_median_s": movers["rotating"]["median"],
+        "update_tank_rotating_vs_torque": movers["rotating"]["median"] / base,
+        "set_goal_update_streaming_median_s": mov["median"],
+        "set_goal_update_streaming_p99_s": mov["p99"],
+        "set_goal_update_streaming_vs_torque": mov["median"] / base,
         "step_torch_autograd_median_s": tor["median"],
         "speedup_vs_torch": tor["median"] / fast["median"],
         "speedup_vs_numpy": ref["median"] / fast["median"],
@@ -134,8 +159,14 @@ def bench_robot(name: str, repeats: int) -> dict:
     print(f"  numpy ref      median {us(ref['median'])}  ({res['speedup_vs_numpy']:.1f}x the fast path)")
     print(f"  update + tank  median {us(upd['median'])}  p99 {us(upd['p99'])}  (constant goal; "
           f"{res['update_tank_vs_torque']:.2f}x torque, target <= 1.3x and <= 30 us)")
-    print(f"  update + tank  median {us(mov['median'])}  (goal streamed on a circle, set_goal + update; "
+    mt, mr = movers["translating"], movers["rotating"]
+    print(f"  update + tank  median {us(mt['median'])}  p99 {us(mt['p99'])}  (moving goal, update alone; "
           f"{res['update_tank_moving_vs_torque']:.2f}x torque)")
+    print(f"  update + tank  median {us(mr['median'])}  p99 {us(mr['p99'])}  (goal translating and rotating; "
+          f"{res['update_tank_rotating_vs_torque']:.2f}x torque)")
+    print(f"  set_goal + update median {us(mov['median'])}  p99 {us(mov['p99'])}  (goal streamed on a 5 cm circle; "
+          f"{res['set_goal_update_streaming_vs_torque']:.2f}x torque)")
+    print(f"  (ratios against torque median {us(base)}, the faster of two timings in this run)")
     print(f"  torch autograd median {us(tor['median'])}")
     print(f"  speed-up vs torch autograd {res['speedup_vs_torch']:.1f}x (target >= 15x); "
           f"1 kHz headroom {res['headroom_1khz']:.0f}x (target >= 30x)")

@@ -56,6 +56,7 @@ from ._validation import (
 )
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
+from ._kernels import M_ROT_MOVING, M_SETTLED
 from .tank import EnergyTank, GoalMotion
 
 __all__ = [
@@ -408,7 +409,25 @@ class CartesianESController(GoalMotion):
         goal the law uses (``goal_position``, ``goal_rotation``) towards it, no faster than
         the speed limits and, with a tank, only as far as the tank pays. Without either
         the goal jumps at once (not covered by the passivity guarantee)."""
-        p, R = self._check_goal(position, rotation)
+        R = self.target_rotation if rotation is None else rotation
+        if (type(position) is np.ndarray and type(R) is np.ndarray and position.shape == (3,) and R.shape == (3, 3)
+                and position.dtype == np.float64 and R.dtype == np.float64):
+            # fast path for goals streamed at the control rate: one compiled check
+            same = _kernels.check_goal(position, R, self.goal_rotation, self._shoulder, self._reach)
+            if same >= 0:
+                p = position.copy()
+                if rotation is not None:
+                    R = R.copy()
+                if self._moves_gradually:
+                    ms = self._ms
+                    if same == 1:
+                        ms[M_ROT_MOVING] = 1.0
+                    self.target_position, self.target_rotation = p, R
+                    ms[M_SETTLED] = 0.0
+                else:
+                    self._set_goal_now(p, R)
+                return
+        p, R = self._check_goal(position, rotation)  # converts, or names what is wrong
         if self._moves_gradually:
             self._rot_moving = self._rot_moving or not np.array_equal(R, self.goal_rotation)
             self.target_position, self.target_rotation = p, R

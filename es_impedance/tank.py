@@ -69,15 +69,32 @@ import pinocchio as pin
 
 from . import _kernels
 from ._exclusive import exclusive
+from ._kernels import (
+    M_COST_F, M_COST_G, M_COST_S, M_CREDIT, M_DT, M_DT_PREV, M_FEEDFORWARD, M_FF_ON, M_FRAC, M_KS, M_KT,
+    M_MOVED, M_P_PREV, M_ROT_MOVING, M_SETTLED, M_SIZE, M_TANK, M_VMAX, M_WMAX, MIN_FRACTION, ROUNDING,
+    T_CAPACITY, T_DEPOSITED, T_ENERGY, T_FILL, T_REFUSED, T_RETURNED, T_SIZE, T_SPILLED, T_WITHDRAWN,
+)
 from ._validation import positive_float
 from .exceptions import InvalidInputError, NonFiniteOutputError
+from .policy import ESPolicy
 
 __all__ = ["EnergyTank", "TankState", "UpdateInfo"]
 
-#: rounding allowance (J): a withdrawal that overdraws by less than this empties the tank
-ROUNDING = 1e-12
-#: goal-step fractions below this are not taken (the tank is as good as empty)
-MIN_FRACTION = 1e-9
+
+class _Slot:
+    """An attribute stored in slot ``i`` of the owner's float64 state array ``array``
+    (read by the compiled update step without Python attribute look-ups)."""
+
+    def __init__(self, array: str, i: int, kind=float, doc: str = "") -> None:
+        self.array, self.i, self.kind, self.__doc__ = array, i, kind, doc
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        return self.kind(getattr(obj, self.array)[self.i])
+
+    def __set__(self, obj, value) -> None:
+        getattr(obj, self.array)[self.i] = value
 
 
 @dataclass(frozen=True)
@@ -115,19 +132,31 @@ class EnergyTank:
     See the module docstring for the math.
     """
 
+    capacity = _Slot("_s", T_CAPACITY, doc="the most the tank holds (J)")
+    fill_fraction = _Slot("_s", T_FILL, doc="fraction of the dissipated power credited")
+    deposited = _Slot("_s", T_DEPOSITED, doc="total credited (J), after the fill fraction, before spilling")
+    withdrawn = _Slot("_s", T_WITHDRAWN, doc="total paid out (J)")
+    returned = _Slot("_s", T_RETURNED, doc="total given back by steps that lowered the potential (J)")
+    spilled = _Slot("_s", T_SPILLED, doc="total discarded at capacity (J)")
+    refused = _Slot("_s", T_REFUSED, int, doc="payments the tank could not make in full")
+
     def __init__(self, capacity: float, initial: float | None = None, fill_fraction: float = 0.5) -> None:
-        self.capacity = positive_float(capacity, "capacity")
-        if not math.isfinite(self.capacity):
+        cap = positive_float(capacity, "capacity")
+        if not math.isfinite(cap):
             raise InvalidInputError(f"capacity: expected a finite energy in J, got {capacity!r}")
         if initial is None:
-            initial = 0.5 * self.capacity
+            initial = 0.5 * cap
         if isinstance(initial, bool) or not isinstance(initial, (int, float)) or not math.isfinite(initial) \
-                or not 0.0 <= initial <= self.capacity:
-            raise InvalidInputError(f"initial: expected an energy in [0, capacity = {self.capacity}] J, got {initial!r}")
+                or not 0.0 <= initial <= cap:
+            raise InvalidInputError(f"initial: expected an energy in [0, capacity = {cap}] J, got {initial!r}")
         f = positive_float(fill_fraction, "fill_fraction")
         if f > 1.0:
             raise InvalidInputError(f"fill_fraction: expected a fraction in (0, 1], got {fill_fraction!r}")
-        self.fill_fraction = f
+        # the whole state in one float64 array (slots _kernels.T_*), which the compiled
+        # update step (_kernels.update_step) reads and writes in place
+        self._s = np.zeros(T_SIZE)
+        self._s[T_CAPACITY] = cap
+        self._s[T_FILL] = f
         self._initial = float(initial)
         self.reset(initial)
 
@@ -136,19 +165,15 @@ class EnergyTank:
         e = self._initial if energy is None else float(energy)
         if not (math.isfinite(e) and 0.0 <= e <= self.capacity):
             raise InvalidInputError(f"energy: expected an energy in [0, capacity = {self.capacity}] J, got {energy!r}")
-        self._energy = e
-        self.deposited = self.withdrawn = self.returned = self.spilled = 0.0
-        self.refused = 0
+        self._s[[T_ENERGY, T_DEPOSITED, T_WITHDRAWN, T_RETURNED, T_SPILLED, T_REFUSED]] = (e, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    @property
-    def energy(self) -> float:
-        """Stored energy T (J), 0 <= T <= capacity."""
-        return self._energy
+    energy = property(lambda self: float(self._s[T_ENERGY]), doc="stored energy T (J), 0 <= T <= capacity")
+    _energy = _Slot("_s", T_ENERGY)
 
     @property
     def level(self) -> float:
         """T / capacity in [0, 1]."""
-        return self._energy / self.capacity
+        return self.energy / self.capacity
 
     def deposit(self, joules: float) -> float:
         """Add ``joules`` (>= 0, already multiplied by the fill fraction where that applies);
@@ -192,6 +217,12 @@ class EnergyTank:
     def __repr__(self) -> str:
         return f"EnergyTank(capacity={self.capacity}, energy={self._energy:.6g}, fill_fraction={self.fill_fraction})"
 
+    def __copy__(self) -> "EnergyTank":
+        t = object.__new__(EnergyTank)
+        t.__dict__.update(self.__dict__)
+        t._s = self._s.copy()
+        return t
+
 
 @dataclass(frozen=True)
 class UpdateInfo:
@@ -223,9 +254,25 @@ def _speed(value, name: str, default: float) -> float:
 class GoalMotion:
     """Moving goal, stiffness scale and feed-forward of
     :class:`~es_impedance.cartesian.CartesianESController` (the discrete-time steps of the
-    module docstring). The controller provides the law (``_torque``), the kinematics and
-    the potentials; this class only moves the goal and the scale and keeps the tank's books.
+    module docstring). The controller provides the law, the kinematics and the potentials;
+    this class moves the goal and the scale and keeps the tank's books: for built-in
+    policies in ONE compiled call per :meth:`update` (:func:`es_impedance._kernels.update_step`:
+    goal advance, exact payments, law, feed-forward payment, credit), otherwise in its numpy
+    twin :meth:`_update_reference` (the reference the tests compare the compiled step with).
+
+    The motion state lives in one float64 array ``_ms`` (slots ``_kernels.M_*``) that the
+    compiled step reads and writes in place; the attributes below are views of its slots.
     """
+
+    stiffness_scale = _Slot("_ms", M_KS, doc="stiffness scale k the law uses now (1: as learned)")
+    target_stiffness_scale = _Slot("_ms", M_KT, doc="the scale set_stiffness_scale asked for")
+    max_goal_speed = _Slot("_ms", M_VMAX, doc="goal speed limit (m/s)")
+    max_goal_angular_speed = _Slot("_ms", M_WMAX, doc="goal angular speed limit (rad/s)")
+    feedforward = _Slot("_ms", M_FEEDFORWARD, bool, doc="damping on xdot - xdot*, w - w* (tracking)")
+    _goal_settled = _Slot("_ms", M_SETTLED, bool)  # goal == target (no goal step to take)
+    _rot_moving = _Slot("_ms", M_ROT_MOVING, bool)  # the goal rotation still moves towards the target's
+    _p_prev = _Slot("_ms", M_P_PREV)  # dissipated power at the previous update (W); < 0: none yet
+    _dt_prev = _Slot("_ms", M_DT_PREV)
 
     def _init_motion(self, tank, max_goal_speed, max_goal_angular_speed, feedforward) -> None:
         if isinstance(tank, dict):  # the JSON form (ControllerSpec options): {"capacity", "initial", "fill_fraction"}
@@ -236,22 +283,44 @@ class GoalMotion:
             tank = EnergyTank(**tank)
         if tank is not None and not isinstance(tank, EnergyTank):
             raise InvalidInputError(f"tank: expected an EnergyTank, its dict or None, got {type(tank).__name__}")
+        if not isinstance(feedforward, bool):
+            raise InvalidInputError(f"feedforward: expected True or False, got {feedforward!r}")
+        self._ms = np.zeros(M_SIZE)
+        self._no_tank = np.zeros(T_SIZE)  # what the compiled step gets without a tank (unused)
         self.tank = tank
         self._moves_gradually = tank is not None or max_goal_speed is not None or max_goal_angular_speed is not None
         self.max_goal_speed = _speed(max_goal_speed, "max_goal_speed", 0.25 if tank is not None else math.inf)
         self.max_goal_angular_speed = _speed(max_goal_angular_speed, "max_goal_angular_speed",
                                              1.0 if tank is not None else math.inf)
-        if not isinstance(feedforward, bool):
-            raise InvalidInputError(f"feedforward: expected True or False, got {feedforward!r}")
         self.feedforward = feedforward
         self.stiffness_scale = 1.0
         self.target_stiffness_scale = 1.0
         self._no_ff = np.zeros(6)
         self._v_ref = np.zeros(6)
         self._aux = np.zeros(4)
-        self._p_prev = -1.0  # dissipated power at the previous update (W); < 0: none yet
+        self._p_prev = -1.0
         self._dt_prev = 0.0
-        self._info = (1.0, 0.0, 0.0, 0.0, False, 0.0)
+        self._set_info(1.0, 0.0, 0.0, 0.0, False, 0.0)
+
+    @property
+    def tank(self) -> EnergyTank | None:
+        """The :class:`EnergyTank` that pays goal motion and stiffness changes (None: none)."""
+        return self._tank
+
+    @tank.setter
+    def tank(self, tank) -> None:
+        if tank is not None and not isinstance(tank, EnergyTank):
+            raise InvalidInputError(f"tank: expected an EnergyTank or None, got {type(tank).__name__}")
+        self._tank = tank
+        self._tk = self._no_tank if tank is None else tank._s
+        self._ms[M_TANK] = 0.0 if tank is None else 1.0
+
+    def __copy__(self):
+        """Shallow copy (as copy.copy) whose motion state is its own (the tank stays shared)."""
+        c = object.__new__(type(self))
+        c.__dict__.update(self.__dict__)
+        c._ms, c._v_ref, c._aux = self._ms.copy(), self._v_ref.copy(), self._aux.copy()
+        return c
 
     # ------------------------------------------------------------------ targets
     @exclusive
@@ -279,29 +348,28 @@ class GoalMotion:
         return {
             "goal": (self.goal_position.copy(), self.goal_rotation.copy()),
             "target": (self.target_position.copy(), self.target_rotation.copy()),
-            "settled": (self._goal_settled, self._rot_moving), "scale": (self.stiffness_scale, self.target_stiffness_scale),
-            "prev": (self._p_prev, self._dt_prev), "v_ref": self._v_ref.copy(), "info": self._info,
-            "tank": None if tank is None else (tank._energy, tank.deposited, tank.withdrawn, tank.returned,
-                                               tank.spilled, tank.refused),
+            "ms": self._ms.copy(), "v_ref": self._v_ref.copy(),
+            "tank": None if tank is None else tank._s.copy(),
         }
 
     def _restore_motion_state(self, state: dict) -> None:
         self.goal_position, self.goal_rotation = (a.copy() for a in state["goal"])
         self.target_position, self.target_rotation = (a.copy() for a in state["target"])
-        self._goal_settled, self._rot_moving = state["settled"]
-        self.stiffness_scale, self.target_stiffness_scale = state["scale"]
-        self._p_prev, self._dt_prev = state["prev"]
+        self._ms[:] = state["ms"]
         self._v_ref[:] = state["v_ref"]
-        self._info = state["info"]
         if self.tank is not None and state["tank"] is not None:
-            t = self.tank
-            t._energy, t.deposited, t.withdrawn, t.returned, t.spilled, t.refused = state["tank"]
+            self.tank._s[:] = state["tank"]
+
+    def _set_info(self, frac, cost_g, cost_s, cost_f, ff, credited) -> None:
+        self._ms[[M_FRAC, M_COST_G, M_COST_S, M_COST_F, M_FF_ON, M_CREDIT]] = (frac, cost_g, cost_s, cost_f,
+                                                                              float(ff), credited)
 
     @property
     def last_update(self) -> UpdateInfo:
         """:class:`UpdateInfo` of the latest :meth:`update`."""
-        s, cg, cs, cf, ff, cr = self._info
-        return UpdateInfo(s, cg, cs, cf, ff, cr, math.nan if self.tank is None else self.tank.energy)
+        ms = self._ms
+        return UpdateInfo(float(ms[M_FRAC]), float(ms[M_COST_G]), float(ms[M_COST_S]), float(ms[M_COST_F]),
+                          bool(ms[M_FF_ON]), float(ms[M_CREDIT]), math.nan if self.tank is None else self.tank.energy)
 
     # ------------------------------------------------------------------ the control step
     @exclusive
@@ -313,60 +381,101 @@ class GoalMotion:
         With a constant goal and scale (and no feed-forward motion) the torque equals
         :meth:`torque`; the tank is credited with fill_fraction of the dissipated energy."""
         q, qdot = self._check_state(q, qdot)
-        return self._update(q, qdot, dt)
+        return self._step(q, qdot, dt)
 
     @exclusive
     def _update(self, q, qdot, dt) -> np.ndarray:
         """:meth:`update` for q, qdot already float64 arrays (nq,) (callers that produce the
         state themselves, as ``_torque``); non-finite states still raise (in the kernel)."""
+        return self._step(q, qdot, dt)
+
+    def _step(self, q, qdot, dt) -> np.ndarray:
+        """update/_update once the lock is held and q, qdot are float64 arrays (nq,)."""
         if not (type(dt) is float and 0.0 < dt < math.inf):
             dt = positive_float(dt, "dt", unit="s")
             if not math.isfinite(dt):
                 raise InvalidInputError(f"dt: expected a finite control period > 0 in s, got {dt!r}")
+        pol = self.policy
+        if not (type(pol) is ESPolicy and pol.uses_kernel):
+            return self._update_reference(q, qdot, dt)
+        ms = self._ms
+        ms[M_DT] = dt
+        model, data = self._model, self._data
+        J = pin.computeFrameJacobian(model, data, q, self._fid, self._lwa)
+        oMf = pin.updateFramePlacement(model, data, self._fid)
+        g = pin.computeGeneralizedGravity(model, data, q) if self.gravity_compensation else self._zeros
+        c = pol._require_centred()
+        gp, gR = self.goal_position, self.goal_rotation
+        if ms[M_SETTLED]:
+            new_p, new_R = gp, gR  # not written: the goal does not move
+        else:
+            new_p, new_R = np.empty(3), np.empty((3, 3))
+        tau = np.empty(self.nq)
+        code = _kernels.update_step(
+            pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
+            self.rot_damping, self.rot_stiffness, self.joint_damping, gp, gR, self.target_position,
+            self.target_rotation, new_p, new_R, self._v_ref, ms, self._tk, tau, self._aux,
+        )
+        if code:
+            if code == _kernels.BAD_POTENTIAL:
+                raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
+            raise NonFiniteOutputError(
+                "torque: the controller produced a non-finite torque (overflow in the policy "
+                "or the state); refusing to return it"
+            )
+        if ms[M_MOVED]:
+            self.goal_position, self.goal_rotation = new_p, new_R
+        if self.posture is not None or self.joint_limits is not None:
+            posture, limits = self._extra_terms(q, J)
+            tau += posture + limits
+        if self.torque_limits is not None:
+            tau = np.clip(tau, *self.torque_limits)
+        return tau
+
+    # ------------------------------------------------------------------ numpy twin
+    def _update_reference(self, q, qdot, dt) -> np.ndarray:
+        """numpy twin of the compiled step (:func:`es_impedance._kernels.update_step`), for
+        policies the kernel does not serve and as the tests' reference: the goal and
+        stiffness steps of :meth:`_advance` (the policy's numpy potential, Pinocchio's
+        log3/exp3), the law of ``_step_reference``, the feed-forward payment and the credit
+        through the :class:`EnergyTank` methods. dt already validated."""
+        if not (np.isfinite(q).all() and np.isfinite(qdot).all()):
+            raise NonFiniteOutputError("torque: the state is not finite; refusing to compute a torque")
         tank = self.tank
         cg = cs = cf = 0.0
         frac = 1.0
-        kernel = self._uses_kernel()
-        frame = self._frame(q) if kernel else None
         v_ref = self._no_ff
         if not self._goal_settled or self.stiffness_scale != self.target_stiffness_scale:
-            if kernel:
-                p, R = frame[1].translation, frame[1].rotation
-            else:
-                p, R = self.robot.forward_kinematics(q)
+            p, R = self.robot.forward_kinematics(q)
             frac, cg, cs = self._advance(p, R, dt)
             if self.feedforward and frac > 0.0 and self._v_ref.any():
                 v_ref = self._v_ref
-        tau = self._law_at(q, qdot, frame, v_ref) if kernel else self._step_reference(q, qdot, v_ref)
+        tau = self._step_reference(q, qdot, v_ref)
         aux = self._aux
         ff = v_ref is not self._no_ff
         if tank is None:
-            self._info = (frac, cg, cs, 0.0, ff, 0.0)
+            self._set_info(frac, cg, cs, 0.0, ff, 0.0)
             return tau
         if ff and aux[2] > 0.0:
             cf = float(aux[2]) * dt
             if not tank.withdraw(cf):
                 cf, ff = 0.0, False
-                tau = self._law_at(q, qdot, frame, self._no_ff) if kernel else self._step_reference(q, qdot, self._no_ff)
+                tau = self._step_reference(q, qdot, self._no_ff)
         P = float(aux[1])
         credited = 0.0
-        if self._p_prev >= 0.0:
-            credited = tank.fill_fraction * (P if P < self._p_prev else self._p_prev) * self._dt_prev
+        prev = self._p_prev
+        if prev >= 0.0:
+            credited = tank.fill_fraction * (P if P < prev else prev) * self._dt_prev
             tank.deposited += credited
             tank.deposit(credited)
         self._p_prev = P
         self._dt_prev = dt
-        self._info = (frac, cg, cs, cf, ff, credited)
+        self._set_info(frac, cg, cs, cf, ff, credited)
         return tau
 
     def _shaped(self, x) -> float:
-        """V_d(x) (J), compiled for built-in policies."""
-        pol = self.policy
-        if self._uses_kernel():
-            c = pol._require_centred()
-            v = _kernels.shaped_potential(pol._theta, pol._ints, pol._floats, c.offset, c.value, x)
-        else:
-            v = float(np.asarray(pol.potential(x)))
+        """V_d(x) (J) by the policy's own (numpy) potential."""
+        v = float(np.asarray(self.policy.potential(x)))
         if not math.isfinite(v):
             raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
         return v
@@ -382,8 +491,8 @@ class GoalMotion:
 
     def _advance(self, p, R, dt):
         """Goal and stiffness steps with the tool at (p, R) (module docstring, steps 1 and
-        2). Sets the goal, the scale and self._v_ref; returns (goal fraction, goal cost,
-        stiffness cost)."""
+        2), numpy twin of the first half of update_step. Sets the goal, the scale and
+        self._v_ref; returns (goal fraction, goal cost, stiffness cost)."""
         tank = self.tank
         gp, gR = self.goal_position, self.goal_rotation
         ks = self.stiffness_scale
@@ -395,7 +504,8 @@ class GoalMotion:
             lim = self.max_goal_speed * dt
             full_p = dist <= lim
             step_p = dp if full_p else dp * (lim / dist)
-            rot_moving = self._rot_moving
+            # the target rotation is the goal's: no step (log3 of ~I is rounding noise)
+            rot_moving = self._rot_moving and not np.array_equal(self.target_rotation, gR)
             if rot_moving:
                 phi = pin.log3(self.target_rotation @ gR.T)
                 ang = float(math.sqrt(phi @ phi))
