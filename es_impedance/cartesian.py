@@ -59,6 +59,8 @@ from .policy import ESPolicy
 from ._kernels import M_ROT_MOVING, M_SETTLED
 from .tank import EnergyTank, GoalMotion
 
+_F64 = np.dtype(np.float64)
+
 __all__ = [
     "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "Kinematics", "tool_kinematics",
     "rotation_error", "law_torque", "limit_excess", "default_rot_damping",
@@ -409,10 +411,10 @@ class CartesianESController(GoalMotion):
         goal the law uses (``goal_position``, ``goal_rotation``) towards it, no faster than
         the speed limits and, with a tank, only as far as the tank pays. Without either
         the goal jumps at once (not covered by the passivity guarantee)."""
-        R = self.target_rotation if rotation is None else rotation
-        if (type(position) is np.ndarray and type(R) is np.ndarray and position.shape == (3,) and R.shape == (3, 3)
-                and position.dtype == np.float64 and R.dtype == np.float64):
-            # fast path for goals streamed at the control rate: one compiled check
+        if type(position) is np.ndarray and position.shape == (3,) and position.dtype is _F64 and (
+                rotation is None or (type(rotation) is np.ndarray and rotation.shape == (3, 3) and rotation.dtype is _F64)):
+            # fast path for goals streamed at the control rate (float64 arrays): one compiled check
+            R = self.target_rotation if rotation is None else rotation
             same = _kernels.check_goal(position, R, self.goal_rotation, self._shoulder, self._reach)
             if same >= 0:
                 p = position.copy()
