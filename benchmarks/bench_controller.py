@@ -14,8 +14,8 @@ yumi_right and panda.) Per robot:
   with a constant goal; with a MOVING goal (update alone, the target far away so the goal
   advances every call: translating, then translating and rotating); and streaming (set_goal
   on a 5 cm circle + update per call, as a 1 kHz teleoperation/trajectory stream). Target
-  (issue 12): each <= 1.3x torque and <= 30 us median; the ratios divide by the faster of
-  two torque timings taken in the same run.
+  (issue 12): each <= 1.3x torque and <= 30 us median; torque and these four are timed
+  interleaved (one call of each per round) so that their ratios hold on a shared machine.
 Then a 10 s closed-loop MuJoCo simulation at 1 kHz (gravity on, controller every physics
 step) and its real-time factor. Targets (issue 3): median <= 30 us, p99 <= 100 us, >= 15x
 torch, 30x headroom at 1 kHz. Figures are printed, never asserted.
@@ -66,6 +66,24 @@ def torch_law(ctrl: CartesianESController, tp: TorchESPolicy):
     return tau
 
 
+def time_interleaved(fns: dict, repeats: int, warmup: int = 50) -> dict:
+    """time_call for several functions at once: each round calls every function once, so
+    a load change on a shared machine affects all of them alike (their ratios hold)."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    samples = {name: np.empty(repeats) for name in fns}
+    clock = time.perf_counter
+    items = list(fns.items())
+    for i in range(repeats):
+        for name, fn in items:
+            t0 = clock()
+            fn()
+            samples[name][i] = clock() - t0
+    return {name: {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "mean": float(x.mean())}
+            for name, x in samples.items()}
+
+
 def closed_loop_rtf(ctrl: CartesianESController, seconds: float = 10.0) -> tuple[float, float]:
     """Wall time and real-time factor of a 1 kHz closed loop (one torque per physics step)."""
     arm = ctrl.robot
@@ -94,11 +112,10 @@ def bench_robot(name: str, repeats: int) -> dict:
     assert np.allclose(ctrl.torque(q, qd), law_t(q, qd), atol=1e-10)
     assert np.allclose(ctrl.torque(q, qd), ctrl.torque_reference(q, qd), atol=1e-12)
 
-    fast = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
-    # update() with an energy tank: constant goal (the steady state)
+    # torque and the update() variants, timed INTERLEAVED (one call of each per round), so
+    # that load changes on a shared machine hit all of them alike and the ratios hold
     tanked = CartesianESController(arm, pi, tank=es.EnergyTank(5.0, 2.5), feedforward=True)
     assert np.array_equal(tanked.update(q, qd, 1e-3), ctrl.torque(q, qd))
-    upd = time_call(lambda: tanked.update(q, qd, 1e-3), repeats=repeats)
     # moving goal, update alone: a target 0.3 m (and 1 rad) away at 0.02 m/s (0.05 rad/s), so
     # the goal advances on every call of the run and never arrives; a tank that never runs dry
     p0, R0 = tanked.goal_position.copy(), tanked.goal_rotation.copy()
@@ -107,26 +124,35 @@ def bench_robot(name: str, repeats: int) -> dict:
         c = CartesianESController(arm, pi, tank=es.EnergyTank(1e3, 1e3), feedforward=True, max_goal_speed=0.02,
                                   max_goal_angular_speed=0.05)
         c.set_goal(p0 + [0.0, 0.3, 0.0], rot)
-        r = time_call(lambda c=c: c.update(q, qd, 1e-3), repeats=repeats)
-        n = repeats + 50  # time_call's warm-up calls too
-        moved = float(np.linalg.norm(c.goal_position - p0))
-        assert not c._goal_settled and c.last_update.goal_fraction == 1.0 and abs(moved - 0.02 * n * 1e-3) < 1e-9, (
-            f"{kind}: the goal did not advance on every call")
-        movers[kind] = r
+        movers[kind] = c
     # streaming: set_goal on a 5 cm circle at 0.2 Hz + update, per call (the points are made
     # beforehand, as a stream delivers them: the timing is set_goal + update only)
-    a = 2 * np.pi * 0.2 * 1e-3 * np.arange(1, repeats + 51)
-    circle = tanked.goal_position + 0.05 * np.stack([0.0 * a, np.cos(a) - 1.0, np.sin(a)], axis=1)
+    streamer = CartesianESController(arm, pi, tank=es.EnergyTank(5.0, 2.5), feedforward=True)
+    warmup = 50
+    a = 2 * np.pi * 0.2 * 1e-3 * np.arange(1, repeats + warmup + 1)
+    circle = p0 + 0.05 * np.stack([0.0 * a, np.cos(a) - 1.0, np.sin(a)], axis=1)
     k = [0]
 
     def streaming():
         k[0] += 1
-        tanked.set_goal(circle[k[0] - 1])
-        return tanked.update(q, qd, 1e-3)
+        streamer.set_goal(circle[k[0] - 1])
+        return streamer.update(q, qd, 1e-3)
 
-    mov = time_call(streaming, repeats=repeats)
-    fast2 = time_call(lambda: ctrl.torque(q, qd), repeats=repeats)
-    base = min(fast["median"], fast2["median"])
+    t = time_interleaved({
+        "torque": lambda: ctrl.torque(q, qd),
+        "constant": lambda: tanked.update(q, qd, 1e-3),
+        "translating": lambda: movers["translating"].update(q, qd, 1e-3),
+        "rotating": lambda: movers["rotating"].update(q, qd, 1e-3),
+        "streaming": streaming,
+    }, repeats=repeats, warmup=warmup)
+    for kind, c in movers.items():
+        moved = float(np.linalg.norm(c.goal_position - p0))
+        assert not c._goal_settled and c.last_update.goal_fraction == 1.0 and abs(
+            moved - 0.02 * (repeats + warmup) * 1e-3) < 1e-9, f"{kind}: the goal did not advance on every call"
+    assert np.allclose(streamer.goal_position, circle[-1], atol=1e-12)  # the stream was followed
+    fast, upd, mov = t["torque"], t["constant"], t["streaming"]
+    movers = {kind: t[kind] for kind in movers}
+    base = fast["median"]
     ref = time_call(lambda: ctrl.torque_reference(q, qd), repeats=max(repeats // 5, 100))
     tor = time_call(lambda: law_t(q, qd), repeats=max(repeats // 10, 100))
     wall, rtf = closed_loop_rtf(ctrl)
@@ -166,7 +192,7 @@ def bench_robot(name: str, repeats: int) -> dict:
           f"{res['update_tank_rotating_vs_torque']:.2f}x torque)")
     print(f"  set_goal + update median {us(mov['median'])}  p99 {us(mov['p99'])}  (goal streamed on a 5 cm circle; "
           f"{res['set_goal_update_streaming_vs_torque']:.2f}x torque)")
-    print(f"  (ratios against torque median {us(base)}, the faster of two timings in this run)")
+    print("  (torque and the four update rows timed interleaved, one call of each per round)")
     print(f"  torch autograd median {us(tor['median'])}")
     print(f"  speed-up vs torch autograd {res['speedup_vs_torch']:.1f}x (target >= 15x); "
           f"1 kHz headroom {res['headroom_1khz']:.0f}x (target >= 30x)")

@@ -57,6 +57,14 @@ f < 1 (default 0.5) keeps a margin. What is NOT guaranteed: without a tank, movi
 and stiffness changes (``set_goal`` jumps, ``set_stiffness_scale`` applies at once) are
 outside the passivity argument; torque saturation, as for the fixed goal; and tracking:
 when the tank is empty the goal waits, so a trajectory can lag behind its schedule.
+
+Implementation. For the built-in policy networks, steps 1-4 and the law are ONE compiled
+call per update (:func:`es_impedance._kernels.update_step`; the goal rotation's log/exp
+are its own, compared with Pinocchio's in the tests), reading and writing the motion state
+(``GoalMotion._ms``) and the tank's state (``EnergyTank._s``) in place; other policies run
+the numpy twin ``GoalMotion._update_reference`` (Pinocchio log3/exp3, the policy's own
+potential and action, the EnergyTank methods), which is also the reference the compiled
+step is tested against, to 1e-12, step by step.
 """
 
 from __future__ import annotations
