@@ -416,7 +416,7 @@ def cartesian_step(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Dro
                 np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), pre, z, lam, lam2, xe, h1, h2, Lm)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _shaped(theta, I, F, off, psi0, x, pre, z, xe):
     """V_d(x) with the work arrays given; NaN when x or the result is not finite."""
     dim = I[0]
@@ -462,7 +462,7 @@ MIN_FRACTION = 1e-9
 BAD_POTENTIAL = 5  # update_step: the shaped potential at a goal is not finite
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _tank_deposit(tk, joules):
     """Add joules (>= 0) to the tank; what exceeds the capacity spills."""
     e = tk[T_ENERGY] + joules
@@ -473,7 +473,7 @@ def _tank_deposit(tk, joules):
         tk[T_ENERGY] = e
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _tank_withdraw(tk, joules):
     """EnergyTank.withdraw: pay joules (a negative amount is returned); False (nothing
     paid, one refusal counted) when the tank holds less than joules - ROUNDING."""
@@ -490,7 +490,7 @@ def _tank_withdraw(tk, joules):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _exp3(phi, out):
     """out (3, 3) = exp(hat(phi)) (Rodrigues), phi (3,) in rad."""
     t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
@@ -516,7 +516,7 @@ def _exp3(phi, out):
     out[2, 1] += a * phi[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _log3(M, phi):
     """phi (3,) = log(M) of a rotation matrix M (3, 3): the rotation vector, |phi| in [0, pi]."""
     v0 = 0.5 * (M[2, 1] - M[1, 2])
@@ -551,7 +551,7 @@ def _log3(M, phi):
         phi[i] = nk * theta * n[i] / nrm
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _matmul3(A, B, out, transpose_b):
     """out = A B (transpose_b: A B^T) for (3, 3) matrices."""
     for i in range(3):
