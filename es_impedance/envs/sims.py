@@ -135,12 +135,13 @@ class MemberSims:
         self._ctrl = [d.ctrl for d in self.datas]
         self._qpos = [d.qpos for d in self.datas]
         self._qvel = [d.qvel for d in self.datas]
-        self._addresses = (
-            np.array([d._address for d in self.datas], dtype=np.int64),
-            *(np.array([a.ctypes.data for a in arrs], dtype=np.int64) for arrs in (self._qpos, self._qvel, self._ctrl)),
-        )
         self._scratch = None
-        self._compiled = COMPILED and _compiled_step_matches(model)
+        self._compiled = COMPILED and hasattr(model, "_address") and _compiled_step_matches(model)
+        if self._compiled:
+            self._addresses = (
+                np.array([d._address for d in self.datas], dtype=np.int64),
+                *(np.array([a.ctypes.data for a in arrs], dtype=np.int64) for arrs in (self._qpos, self._qvel, self._ctrl)),
+            )
 
     @property
     def size(self) -> int:
