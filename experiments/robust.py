@@ -42,15 +42,18 @@ PAPER_PEG = {0.02: "100 %", 0.04: "80 %", 0.05: "60 %", 0.1: "33.3 %"}
 TARGET_PEG = {0.02: "100 %", 0.04: "95 %", 0.05: "90 %", 0.1: "80 %"}
 
 #: peg run kinds in the tables: name prefix -> label
-PEG_KINDS = (("peg_es", "paper"), ("peg_robust", "robust K=3, sigma 0.05"), ("peg_robust_k4", "robust K=4, sigma 0.1"),
-             ("peg_physical", "robust K=4, sigma 0.1, trained in the physical hole"))
+PEG_KINDS = (("peg_es", "paper"), ("peg_robust", "robust K=3, sigma 0.05, floor 0.02"),
+             ("peg_robust_k4_floor02", "robust K=4, sigma 0.1, floor 0.02"),
+             ("peg_robust_k4", "robust K=4, sigma 0.1, floor 0.05"),
+             ("peg_physical", "robust K=4, sigma 0.1, floor 0.05, trained in the physical hole"))
 
 CONFIGS = {  # name -> (task, train kwargs)
     "block2d_robust": ("block2d", {"starts": 5, "task_kwargs": {"start_noise": 0.05}, "min_std": 0.02}),
     "block2d_named": ("block2d", {"starts": 6, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02}),
     "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
-    "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
-    "peg_physical": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}, "min_std": 0.02}),
+    "peg_robust_k4_floor02": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
+    "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.05}),
+    "peg_physical": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}, "min_std": 0.05}),
 }
 
 
