@@ -10,7 +10,7 @@ yumi_right and panda.) Per robot:
 * numpy reference: CartesianESController.torque_reference;
 * torch autograd: the same law with u = -dV_d/dx from torch autograd and torch algebra
   (Pinocchio for kinematics, as the fast path).
-* update with an energy tank (issue 12; one compiled call per step, _kernels.update_step):
+* update with an energy tank (issue 12; one compiled call per step, _goal_step.update_step):
   with a constant goal; with a MOVING goal (update alone, the target far away so the goal
   advances every call: translating, then translating and rotating); and streaming (set_goal
   on a 5 cm circle + update per call, as a 1 kHz teleoperation/trajectory stream). Target

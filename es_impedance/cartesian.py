@@ -56,7 +56,7 @@ from ._validation import (
 )
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
-from ._kernels import M_ROT_MOVING, M_SETTLED
+from ._goal_step import M_ROT_MOVING, M_SETTLED, check_goal
 from .tank import EnergyTank, GoalMotion
 
 _F64 = np.dtype(np.float64)
@@ -415,7 +415,7 @@ class CartesianESController(GoalMotion):
                 rotation is None or (type(rotation) is np.ndarray and rotation.shape == (3, 3) and rotation.dtype is _F64)):
             # fast path for goals streamed at the control rate (float64 arrays): one compiled check
             R = self.target_rotation if rotation is None else rotation
-            same = _kernels.check_goal(position, R, self.goal_rotation, self._shoulder, self._reach)
+            same = check_goal(position, R, self.goal_rotation, self._shoulder, self._reach)
             if same >= 0:
                 p = position.copy()
                 if rotation is not None:

@@ -59,7 +59,7 @@ outside the passivity argument; torque saturation, as for the fixed goal; and tr
 when the tank is empty the goal waits, so a trajectory can lag behind its schedule.
 
 Implementation. For the built-in policy networks, steps 1-4 and the law are ONE compiled
-call per update (:func:`es_impedance._kernels.update_step`; the goal rotation's log/exp
+call per update (:func:`es_impedance._goal_step.update_step`; the goal rotation's log/exp
 are its own, compared with Pinocchio's in the tests), reading and writing the motion state
 (``GoalMotion._ms``) and the tank's state (``EnergyTank._s``) in place; other policies run
 the numpy twin ``GoalMotion._update_reference`` (Pinocchio log3/exp3, the policy's own
@@ -75,9 +75,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import _goal_step
 from ._exclusive import exclusive
-from ._kernels import (
+from ._goal_step import (
     M_COST_F, M_COST_G, M_COST_S, M_CREDIT, M_DT, M_DT_PREV, M_FEEDFORWARD, M_FF_ON, M_FRAC, M_KS, M_KT,
     M_MOVED, M_P_PREV, M_ROT_MOVING, M_SETTLED, M_SIZE, M_TANK, M_VMAX, M_WMAX, MIN_FRACTION, ROUNDING,
     T_CAPACITY, T_DEPOSITED, T_ENERGY, T_FILL, T_REFUSED, T_RETURNED, T_SIZE, T_SPILLED, T_WITHDRAWN,
@@ -160,8 +160,8 @@ class EnergyTank:
         f = positive_float(fill_fraction, "fill_fraction")
         if f > 1.0:
             raise InvalidInputError(f"fill_fraction: expected a fraction in (0, 1], got {fill_fraction!r}")
-        # the whole state in one float64 array (slots _kernels.T_*), which the compiled
-        # update step (_kernels.update_step) reads and writes in place
+        # the whole state in one float64 array (slots _goal_step.T_*), which the compiled
+        # update step (_goal_step.update_step) reads and writes in place
         self._s = np.zeros(T_SIZE)
         self._s[T_CAPACITY] = cap
         self._s[T_FILL] = f
@@ -264,11 +264,11 @@ class GoalMotion:
     :class:`~es_impedance.cartesian.CartesianESController` (the discrete-time steps of the
     module docstring). The controller provides the law, the kinematics and the potentials;
     this class moves the goal and the scale and keeps the tank's books: for built-in
-    policies in ONE compiled call per :meth:`update` (:func:`es_impedance._kernels.update_step`:
+    policies in ONE compiled call per :meth:`update` (:func:`es_impedance._goal_step.update_step`:
     goal advance, exact payments, law, feed-forward payment, credit), otherwise in its numpy
     twin :meth:`_update_reference` (the reference the tests compare the compiled step with).
 
-    The motion state lives in one float64 array ``_ms`` (slots ``_kernels.M_*``) that the
+    The motion state lives in one float64 array ``_ms`` (slots ``_goal_step.M_*``) that the
     compiled step reads and writes in place; the attributes below are views of its slots.
     """
 
@@ -419,13 +419,13 @@ class GoalMotion:
         else:
             new_p, new_R = np.empty(3), np.empty((3, 3))
         tau = np.empty(self.nq)
-        code = _kernels.update_step(
+        code = _goal_step.update_step(
             pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
             self.rot_damping, self.rot_stiffness, self.joint_damping, gp, gR, self.target_position,
             self.target_rotation, new_p, new_R, self._v_ref, ms, self._tk, tau, self._aux,
         )
         if code:
-            if code == _kernels.BAD_POTENTIAL:
+            if code == _goal_step.BAD_POTENTIAL:
                 raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
             raise NonFiniteOutputError(
                 "torque: the controller produced a non-finite torque (overflow in the policy "
@@ -442,7 +442,7 @@ class GoalMotion:
 
     # ------------------------------------------------------------------ numpy twin
     def _update_reference(self, q, qdot, dt) -> np.ndarray:
-        """numpy twin of the compiled step (:func:`es_impedance._kernels.update_step`), for
+        """numpy twin of the compiled step (:func:`es_impedance._goal_step.update_step`), for
         policies the kernel does not serve and as the tests' reference: the goal and
         stiffness steps of :meth:`_advance` (the policy's numpy potential, Pinocchio's
         log3/exp3), the law of ``_step_reference``, the feed-forward payment and the credit

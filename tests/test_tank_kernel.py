@@ -1,4 +1,4 @@
-"""The compiled goal step (es_impedance._kernels.update_step: goal advance, exact tank
+"""The compiled goal step (es_impedance._goal_step.update_step: goal advance, exact tank
 payments with the partial step and its re-check, stiffness payment, law, feed-forward
 payment, credit; one compiled call per update) equals its numpy twin
 (GoalMotion._update_reference: Pinocchio log3/exp3, the policy's numpy potential and
@@ -15,7 +15,7 @@ import pinocchio as pin
 import pytest
 
 import es_impedance as es
-from es_impedance import _kernels
+from es_impedance import _goal_step
 from es_impedance.cartesian import CartesianESController, JointLimitTerm, PostureTerm
 from es_impedance.robots import load_robot
 
@@ -180,9 +180,9 @@ def test_log3_exp3_match_pinocchio():
         for _ in range(5):
             axis = rng.normal(size=3)
             v = axis / np.linalg.norm(axis) * angle
-            _kernels._exp3(v, E)
+            _goal_step._exp3(v, E)
             assert np.abs(E - pin.exp3(v)).max() <= 1e-14
-            _kernels._log3(pin.exp3(v), phi)
+            _goal_step._log3(pin.exp3(v), phi)
             assert np.abs(phi - v).max() <= (1e-13 if angle < 3.0 else 1e-9)
 
 
@@ -194,7 +194,7 @@ def test_nonfinite_state_raises_before_the_goal_or_tank_change(arm):
         with pytest.raises(es.NonFiniteOutputError):
             c._update(np.asarray(q, dtype=np.float64), qd, DT)
         after = c._motion_state()
-        after["ms"][_kernels.M_DT] = before["ms"][_kernels.M_DT]  # the input dt is stored first
+        after["ms"][_goal_step.M_DT] = before["ms"][_goal_step.M_DT]  # the input dt is stored first
         assert np.array_equal(after["ms"], before["ms"]) and np.array_equal(after["tank"], before["tank"])
         assert np.array_equal(after["goal"][0], before["goal"][0])
 
