@@ -105,7 +105,12 @@ def _task_kwargs(args) -> tuple[dict, int]:
     noise = spec.robust_noise if args.start_noise is None else args.start_noise
     if noise:
         kw[spec.noise_field] = noise
-    K = args.starts if args.starts is not None else n_named * -(-spec.robust_starts // n_named)
+    if args.starts is not None:
+        K = args.starts
+    elif noise:
+        K = n_named * -(-spec.robust_starts // n_named)  # K >= robust_starts, a multiple of the named starts
+    else:
+        K = n_named  # exact starts: a repeated start scores the same episode again (identical CEM, K/n times the cost)
     return kw, K
 
 
@@ -324,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="block2d start(s): a name (default, upper_left, right), a comma list of names, or X,Y in m")
     tr.add_argument("--starts", type=int, default=None,
                     help="K starts per sample and iteration, common to all samples (default: block2d 5, peg 3; "
-                         "a list of n named starts: a multiple of n)")
+                         "a list of n named starts: a multiple of n with noise, n without)")
     tr.add_argument("--start-noise", type=float, default=None,
                     help="sigma of the start distribution: block2d m per axis, peg rad per joint (default 0.05)")
     tr.add_argument("--paper", action="store_true",

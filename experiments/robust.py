@@ -8,7 +8,8 @@ Stages (runs in experiments/runs/<name>_s<seed>/, a run with a summary.json is r
 
 * train:  ``es_impedance.learn.train`` with the defaults of ``es-impedance train``:
           block2d_robust (K = 5 starts per sample and iteration, sigma = 0.05 m per axis,
-          CEM std floor 0.02), block2d_named (the three named starts, no noise: K = 6),
+          CEM std floor 0.02), block2d_named (the three named starts, no noise: K = 3, each
+          once),
           peg_robust (K = 3, sigma = 0.05 rad per joint, floor 0.02, --peg-iterations).
 * eval:   the FINAL CEM means (the deliverable) of the paper runs (<task>_es_s*, from
           run_all.py) and of the robust runs on starts no training iteration used:
@@ -47,14 +48,55 @@ PEG_KINDS = (("peg_es", "paper"), ("peg_robust", "robust K=3, sigma 0.05, floor 
              ("peg_robust_k4", "robust K=4, sigma 0.1, floor 0.05"),
              ("peg_physical", "robust K=4, sigma 0.1, floor 0.05, trained in the physical hole"))
 
-CONFIGS = {  # name -> (task, train kwargs)
+#: block run kinds in the tables: name prefix -> label
+BLOCK_KINDS = (("block2d_es", "paper"), ("block2d_robust", "robust K=5, sigma 0.05"),
+               ("block2d_named", "three named starts K=3"))
+
+CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM settings other than the task default)
     "block2d_robust": ("block2d", {"starts": 5, "task_kwargs": {"start_noise": 0.05}, "min_std": 0.02}),
-    "block2d_named": ("block2d", {"starts": 6, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02}),
+    # exact starts, each once: K = 3 runs the same CEM as the former K = 6 (each start twice) at half the cost
+    "block2d_named": ("block2d", {"starts": 3, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02}),
     "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
     "peg_robust_k4_floor02": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
     "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.05}),
     "peg_physical": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}, "min_std": 0.05}),
 }
+
+
+#: why the block targets are missed (numbers: experiments/block_right_start.py and the issue-13 notes)
+BLOCK_NOTES = [
+    "Why the block targets are missed (`python experiments/block_right_start.py` prints the numbers):",
+    "",
+    "* The learned field depends on the direction only. Psi is an ICNN without biases (smooth ReLU), so beyond the "
+    "smoothing scale Psi(2e) = 2 Psi(e) and -grad Psi is a function of the direction of e from the goal (named-start "
+    "policy, seed 0: grad Psi(e) = grad Psi(2e) = (1.594, -3.311) N at e = (0.2, -0.3) m); S is diagonal and small "
+    "after training (0.001-0.9 N/m).",
+    "* Right start (0.9, -0.3): the block reaches the back wall's right face (block centre x = 0.6 m, directions -56 to "
+    "+56 deg from the goal) and, the contact being frictionless, slides along it to where the force's y-component "
+    "changes sign: up below about -5 deg, down above, so it rests at y = -0.09 m, 0.2 m from the goal. Going around "
+    "below needs the opposite sign over the whole lower face down to the corner direction (-56 deg), then a leftward "
+    "force under the walls (-56 to -108 deg): a field only the right start visits. A partial change moves the resting "
+    "point down the face, away from the goal, and lowers the return; only the complete one pays. Random ES policies "
+    "(300 per init std 0.25/0.5/1/2 around fresh initialisations) insert from the right start 0 of 1200 times "
+    "(default start 34, upper-left 116); CEM from the right start alone (init std 0.25 and 0.5, 100-150 iterations, "
+    "population 15 and 30), with noise around the named starts (sigma 0.05, 0.1), with an extra start below the "
+    "corner (0.9, -0.45), and a curriculum moving the start up from (0.9, -0.45) all ended on the face.",
+    "* The policy class can do it: u = -grad Psi(e) - d v with the convex smooth-max potential Psi(e) = "
+    "tau logsumexp(G e / tau) of four force pieces (G, tau, d in the script; passive, minimum 3 mm from the goal) "
+    "inserts from the right start in the same MuJoCo scene, 48.6 mm deep, by sliding down the face past the corner "
+    "and going under the walls. It does not insert from the other two starts: a single law for all three is a "
+    "search problem that CEM with 15 samples per iteration over 559 parameters does not solve.",
+    "* Fresh starts: the misses of the robust runs end pressed on the lower wall's left face 10-95 mm below the "
+    "slot mouth, or under the lower wall. The block enters the 2 mm-clearance slot only if the force's y-component "
+    "changes sign within about 1 deg of the slot axis on that face (2 mm at 0.1 m); in the misses it lies 6-43 deg "
+    "below the axis, and starts that arrive slowly (left of the nominal start) stop there. The success rate on 20 fresh starts varies "
+    "from seed to seed (the CEM mean keeps moving: its own success on the iteration's 5 starts swings between 0 and 5 "
+    "until the last iteration). Tried on 5 seeds each (fresh starts inserted of 20): the defaults 16/20/20/18/20; "
+    "init std 0.5 17/18/20/20/20; 150 iterations 18/19/15/19/9; init std 0.5 and 6 elites 20/17/20/11; "
+    "on seed 0 only: K = 10 17, 200 iterations 18, std floor 0.05 11, 0.01 13, population 30 (6 elites) 15, "
+    "training sigma 0.07 11, S initialised at 1 N/m 8, training from default and upper_left (sigma 0.05) 20 "
+    "(seeds 1-3: 16, 0, 14). None meets >= 90 % on 5/5 seeds; the defaults stay.",
+]
 
 
 def _load() -> dict:
@@ -78,7 +120,8 @@ def stage_train(a) -> None:
             out = RUNS / f"{name}_s{s}"
             if (out / "summary.json").exists():
                 continue
-            cem = CEMConfig(init_std=default_init_std(task), iterations=iterations, min_std=kw["min_std"])
+            cem = CEMConfig(init_std=kw.get("init_std", default_init_std(task)), iterations=kw.get("iterations", iterations),
+                            min_std=kw["min_std"])
             t0 = time.perf_counter()
             train(out, task, s, cem=cem, task_kwargs=kw["task_kwargs"], starts=kw["starts"], threads=a.threads)
             print(f"{name} seed {s}: {time.perf_counter() - t0:.0f} s", flush=True)
@@ -135,7 +178,7 @@ def stage_eval(a) -> None:
         kind = path.name.rsplit("_s", 1)[0]
         if path.name in res["block"] and not a.force:
             continue
-        if kind in ("block2d_es", "block2d_robust", "block2d_named") and (path / "final.safetensors").exists():
+        if kind in dict(BLOCK_KINDS) and (path / "final.safetensors").exists():
             res["block"][path.name] = eval_block(path)
             _store("robust", {**res, "settings": _settings(a)})
             print(path.name, res["block"][path.name]["fresh"], flush=True)
@@ -180,15 +223,15 @@ def section(results: dict) -> list[str]:
           "shared 2-core machine (6 developers' tests running at once: inflated, compare within this table only).",
           "", f"### Block ({st['n_fresh']} fresh starts at sigma = {st['block_sigma']} m, numpy default_rng({st['eval_seed']}))", "",
           "| setting | seed | nominal start | fresh starts inserted | three named starts | wall s |", "|---|---|---|---|---|---|"]
-    for kind, label in (("block2d_es", "paper"), ("block2d_robust", "robust K=5"), ("block2d_named", "named starts K=6")):
+    for kind, label in BLOCK_KINDS:
         for name in _runs(rob["block"], kind):
             r, summ = rob["block"][name], _summary(name) or {}
             L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | {'yes' if r['nominal']['success'] else 'no'} | "
                      f"{r['fresh']['n_success']}/{r['fresh']['n']} | {r['named']['n_success']}/3 | "
                      f"{summ.get('elapsed_s', float('nan')):.0f} |")
     L += ["", "Against the issue's targets (from the tables here):", ""]
-    for kind, label in (("block2d_es", "block, paper setting"), ("block2d_robust", "block, robust K=5"),
-                        ("block2d_named", "block, three named starts K=6")):
+    for kind, label in BLOCK_KINDS:
+        label = f"block, {label}"
         names = _runs(rob["block"], kind)
         if names:
             nom = int(sum(rob["block"][n]["nominal"]["success"] for n in names))
@@ -205,6 +248,8 @@ def section(results: dict) -> list[str]:
             L.append(f"* peg, {label}: inserts from the nominal start on {ins}/{len(names)} seeds; meets the "
                      f"generalisation target on our scene on {met['ours']}/{len(names)} seeds, in the physical hole on "
                      f"{met['physical_hole']}/{len(names)} seeds.")
+    if _runs(rob["block"], "block2d_named"):
+        L += ["", *BLOCK_NOTES]
     for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
                          ("physical_hole", "the paper's physical hole (round, 1 mm clearance, friction 0.3)")):
         L += ["", f"### Peg generalisation, {title}: success (depth >= 35 mm) over {st['peg_trials']} trials per sigma", "",

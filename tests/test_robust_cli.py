@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from es_impedance.cli import main
@@ -34,13 +35,32 @@ def test_named_starts_and_paper_setting(tmp_path):
     assert main(["train", "block2d", "--out", str(named), "--start", "default,upper_left,right",
                  "--start-noise", "0", *SMALL]) == 0
     cfg = run_json(named)
-    assert cfg["starts"] == 6 and cfg["task_kwargs"] == {"start": "default,upper_left,right"}
+    # no noise: each named start once (a repeated exact start would score the same episode again)
+    assert cfg["starts"] == 3 and cfg["task_kwargs"] == {"start": "default,upper_left,right"}
     summary = json.loads((named / "summary.json").read_text())
     assert summary["final_mean"]["fresh_starts"]["n"] == 3  # no noise: the three named starts
     paper = tmp_path / "paper"
     assert main(["train", "peg", "--paper", "--out", str(paper), *SMALL]) == 0
     cfg = run_json(paper)
     assert cfg["starts"] == 1 and cfg["task_kwargs"] == {} and cfg["cem"]["min_std"] == 0.0
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.05])
+def test_exact_named_starts_once_each_give_the_same_cem_as_repeated(noise):
+    """Why the CLI trains exact named starts with K = n: K = 2n repeats each exact start and
+    scores the same episodes again, so the CEM (elites, means, stds) is identical. With noise
+    (the broken case for that claim) the 2n starts are different draws and the runs differ."""
+    from es_impedance.learn import CEMConfig, train
+
+    cem = CEMConfig(num_samples=4, num_elites=2, init_std=0.25, iterations=2, min_std=0.02)
+    kw = {"start": "default,upper_left,right", "start_noise": noise}
+    once, twice = (train(None, "block2d", 0, cem=cem, task_kwargs=kw, starts=k, threads=1) for k in (3, 6))
+    scores = [np.array([[r[k] for k in ("max_return", "min_return", "mean_policy_return")] for r in res.rows])
+              for res in (once, twice)]
+    same_scores = np.allclose(*scores, rtol=1e-12, atol=0.0)
+    assert same_scores == (noise == 0.0)
+    if noise == 0.0:
+        np.testing.assert_array_equal(once.final_params, twice.final_params)
 
 
 @pytest.mark.parametrize("extra, message", [
