@@ -94,7 +94,7 @@ BLOCK_NOTES = [
     "until the last iteration). Tried on 5 seeds each (fresh starts inserted of 20): the defaults 16/20/20/18/20; "
     "init std 0.5 17/18/20/20/20; 150 iterations 18/19/15/19/9; init std 0.5 and 6 elites 20/17/20/11; "
     "on seed 0 only: K = 10 17, 200 iterations 18, std floor 0.05 11, 0.01 13, population 30 (6 elites) 15, "
-    "training sigma 0.07 11, S initialised at 1 N/m 8, training from default and upper_left (sigma 0.05) 20 "
+    "training sigma 0.07 11, 6 elites 8, S initialised at 1 N/m (init std 0.5) 8, training from default and upper_left (sigma 0.05) 20 "
     "(seeds 1-3: 16, 0, 14). None meets >= 90 % on 5/5 seeds; the defaults stay.",
 ]
 
