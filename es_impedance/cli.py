@@ -323,15 +323,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--std-ddof", type=int, choices=[0, 1], default=1,
                     help="elite std: 1 = unbiased (authors' code, default), 0 = maximum likelihood")
     tr.add_argument("--min-std", type=float, default=None,
-                    help="floor on the CEM std (default 0.02; with --paper 0 = none, as the paper)")
+                    help="floor on the CEM std (default: block2d 0.02, peg 0.05; with --paper 0 = none, as the paper)")
     tr.add_argument("--no-reject", action="store_true", help="keep samples whose initial action exceeds the limits")
     tr.add_argument("--start", default=None,
                     help="block2d start(s): a name (default, upper_left, right), a comma list of names, or X,Y in m")
     tr.add_argument("--starts", type=int, default=None,
-                    help="K starts per sample and iteration, common to all samples (default: block2d 5, peg 3; "
+                    help="K starts per sample and iteration, common to all samples (default: block2d 5, peg 4; "
                          "a list of n named starts: a multiple of n with noise, n without)")
     tr.add_argument("--start-noise", type=float, default=None,
-                    help="sigma of the start distribution: block2d m per axis, peg rad per joint (default 0.05)")
+                    help="sigma of the start distribution: block2d m per axis (default 0.05), peg rad per joint "
+                         "(default 0.1)")
     tr.add_argument("--paper", action="store_true",
                     help="the paper's setting: one nominal start per sample (K = 1, no noise)")
     tr.add_argument("--threads", type=int, default=2, help="rollout threads (identical numbers for any value)")

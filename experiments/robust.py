@@ -218,9 +218,11 @@ def section(results: dict) -> list[str]:
     L += ["Final CEM means (the deliverable; `best.safetensors` is the best single sample on its own "
           "iteration's starts) evaluated on starts no training iteration used. Paper setting = "
           "`es-impedance train --paper` (runs/<task>_es_s*, one nominal start); robust = the defaults of "
-          "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m; peg: K = 3, "
-          "sigma = 0.05 rad; CEM std floor 0.02; common random numbers). Wall: training time per run on the "
-          "shared 2-core machine (6 developers' tests running at once: inflated, compare within this table only).",
+          "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m, CEM std floor 0.02; "
+          "peg: K = 4, sigma = 0.1 rad, floor 0.05, 80 iterations: the `peg_robust_k4` rows; common random numbers). "
+          "The other peg rows are the settings tried before (K = 3, sigma = 0.05, floor 0.02: the former default) and "
+          "the same robust setting trained in the paper's physical hole (`--hole physical`). Wall: training time "
+          "per run on the 2-core machine shared with other runs (inflated, compare within this table only).",
           "", f"### Block ({st['n_fresh']} fresh starts at sigma = {st['block_sigma']} m, numpy default_rng({st['eval_seed']}))", "",
           "| setting | seed | nominal start | fresh starts inserted | three named starts | wall s |", "|---|---|---|---|---|---|"]
     for kind, label in BLOCK_KINDS:

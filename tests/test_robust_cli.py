@@ -30,6 +30,13 @@ def test_robust_default_and_summary_with_both_checkpoints(tmp_path, capsys):
     assert "fresh starts" in capsys.readouterr().out
 
 
+def test_peg_robust_default(tmp_path):
+    out = tmp_path / "peg"
+    assert main(["train", "peg", "--out", str(out), *SMALL]) == 0
+    cfg = run_json(out)
+    assert cfg["starts"] == 4 and cfg["task_kwargs"] == {"initial_joint_noise": 0.1} and cfg["cem"]["min_std"] == 0.05
+
+
 def test_named_starts_and_paper_setting(tmp_path):
     named = tmp_path / "named"
     assert main(["train", "block2d", "--out", str(named), "--start", "default,upper_left,right",

@@ -241,7 +241,7 @@ def test_help_shows_the_defaults(capsys):
     assert exc.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
     for shown in ("--seed SEED seeds the policy initialisation, CEM and evaluations (default: 0)",
-                  "(default: 100)", "(default: 15)", "(default: 3)", "(default: local)", "(default 0.02; with --paper 0"):
+                  "(default: 100)", "(default: 15)", "(default: 3)", "(default: local)", "(default: block2d 0.02, peg 0.05; with --paper 0"):
         assert shown in text, shown
 
 

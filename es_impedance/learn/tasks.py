@@ -14,10 +14,13 @@ iterations, and init std 0.3 inserted seed 0 too.
 Robust training (``es-impedance train`` without ``--paper``): every sample is scored on
 K starts per iteration drawn from the task's start distribution, the config field
 ``noise_field`` with sigma ``robust_noise`` (block: m per axis, peg: rad per joint).
-The defaults (experiments/RESULTS.md): block K = 5, sigma = 0.05 m; peg K = 3,
-sigma = 0.05 rad; both with a CEM std floor of 0.02 (the per-iteration starts make the
-elite selection noisy and the std collapses by iteration ~35 without it, measured on the
-block). ``--paper``: K = 1, sigma = 0, no floor (the paper's single nominal start).
+The defaults (experiments/RESULTS.md): block K = 5, sigma = 0.05 m, CEM std floor 0.02
+(the per-iteration starts make the elite selection noisy and the std collapses by
+iteration ~35 without it, measured on the block); peg K = 4, sigma = 0.1 rad, floor 0.05
+(K = 3 at sigma 0.05 with floor 0.02 met the generalisation target on 2 of 4 seeds, K = 4
+at sigma 0.1 with floor 0.02 stalled outside the hole on seed 3 with its std at the floor
+by iteration 20; with floor 0.05 all seeds insert from every start we tried). ``--paper``:
+K = 1, sigma = 0, no floor (the paper's single nominal start).
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ TASKS: dict[str, TaskSpec] = {
     ),
     "peg": TaskSpec(
         "peg", "es_impedance.envs.peg:PegInHole", "es_impedance.envs.peg:PegConfig",
-        {"dim": 3, "icnn_hidden": [24, 24], "damping_hidden": [12, 12]}, 0.2, "initial_joint_noise", 3, 0.05,
+        {"dim": 3, "icnn_hidden": [24, 24], "damping_hidden": [12, 12]}, 0.2, "initial_joint_noise", 4, 0.1, 0.05,
     ),
 }
 
