@@ -166,3 +166,41 @@ def test_ray_backend_matches_local(tmp_path):
     strip = [{k: v for k, v in r.items() if k not in ("wall_s", "elapsed_s")} for r in local_run.rows]
     assert strip == [{k: v for k, v in r.items() if k not in ("wall_s", "elapsed_s")} for r in ray_run.rows]
     assert np.array_equal(ray_run.final_params, local_run.final_params)
+
+
+class _PartlyUncentrable:
+    """Broken fixture: a block policy family whose potential minimum cannot be located
+    (MinimumError, as a failed convex solve) for parameter rows with theta[0] < 0."""
+
+    def __init__(self) -> None:
+        self.inner = make_policy("block2d", 0)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def population_centering(self, thetas):
+        from es_impedance.exceptions import MinimumError
+
+        thetas = np.atleast_2d(thetas)
+        if np.any(thetas[:, 0] < 0.0):
+            raise MinimumError("locate_minimum (minimise Psi): solver CLARABEL failed (fixture)")
+        return self.inner.population_centering(thetas)
+
+
+def test_samples_whose_minimum_cannot_be_located_are_redrawn_not_fatal():
+    """A CEM sample that cannot be centred is never rolled out: it is redrawn like a sample
+    over the actuator limits (train no longer aborts on the first failed solve); without
+    the rejection test the failure still raises (nothing is rolled out uncentred)."""
+    from es_impedance.exceptions import MinimumError
+
+    fixture = _PartlyUncentrable()
+    mean = fixture.get_params()
+    mean[0] = 0.05  # about a third of the draws at std 0.1 have theta[0] < 0
+    cem = CEMConfig(num_samples=6, num_elites=2, init_std=0.1, iterations=2)
+    res = train(None, "block2d", 0, cem=cem, policy=fixture, init_mean=mean, threads=1,
+                task_kwargs={"horizon": 20})
+    assert sum(r["redraws"] for r in res.rows) > 0 and all(r["still_rejected"] == 0 for r in res.rows)
+    with pytest.raises(MinimumError):
+        train(None, "block2d", 0, cem=CEMConfig(num_samples=6, num_elites=2, init_std=0.1, iterations=2,
+                                                reject_initial_action=False),
+              policy=fixture, init_mean=mean, threads=1, task_kwargs={"horizon": 20})

@@ -10,7 +10,9 @@ Each iteration k (0-based):
    K = 1 without noise is the nominal start (the paper's setting);
 1. draw N_s samples from the CEM Gaussian; with ``reject_initial_action`` a sample whose
    law at any of the K initial states exceeds the actuator limits (block: |u_i(x0)| > 5 N;
-   peg: a joint torque outside its range) is redrawn;
+   peg: a joint torque outside its range) is redrawn, and so is a sample of a biased
+   potential whose minimum cannot be located (:class:`~es_impedance.exceptions.MinimumError`:
+   it could not be centred, so it is never rolled out; counted in the log's ``redraws``);
 2. prepare the population once (validated, centred) and roll out the N_s samples AND the
    current mean on the K starts in one batched call of (N_s + 1) K episodes (the mean's
    episodes are the learning-curve point "mean policy"); a sample's score is its mean
@@ -76,7 +78,7 @@ import numpy as np
 from safetensors import SafetensorError
 
 from .. import __version__
-from ..exceptions import InvalidInputError
+from ..exceptions import InvalidInputError, MinimumError
 from ..envs.rollout import Population, mean_over_starts, prepare_population
 from .backends import EvaluationBackend, check_backend_args, make_backend
 from .cem import CEM, CEMConfig
@@ -271,7 +273,10 @@ def train(
             accept = None
             if cem_cfg.reject_initial_action:
                 def accept(th):
-                    return env.initial_action_within_limits(prepared(th), starts=starts_k)
+                    ok = prepared.centrable(th)
+                    if ok.any():
+                        ok[ok] = env.initial_action_within_limits(prepared.population(th[ok]), starts=starts_k)
+                    return ok
             thetas, redraws, still = algo.ask(accept)
             pop = prepared.population(np.vstack([thetas, algo.mean[None]]))
             res = backend.evaluate_starts(pop, starts_k, record=k in record_iterations)
@@ -375,12 +380,30 @@ class _PreparedRows:
     def __init__(self, policy, dim: int, task: str) -> None:
         self.policy, self.dim, self.task = policy, dim, task
         self.offsets: dict[bytes, np.ndarray] = {}
+        self.uncentrable = 0  # rows whose minimum could not be located (MinimumError)
 
     def __call__(self, thetas) -> Population:
         pop = prepare_population(self.policy, thetas, self.dim, self.task)
         for th, off in zip(pop.thetas, pop.offsets):
             self.offsets[th.tobytes()] = off
         return pop
+
+    def centrable(self, thetas) -> np.ndarray:
+        """(k,) bool: which rows could be prepared (the others' minimum could not be
+        located: MinimumError); the prepared rows are kept for the rollout."""
+        thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+        try:
+            self(thetas)
+            return np.ones(thetas.shape[0], dtype=bool)
+        except MinimumError:
+            ok = np.zeros(thetas.shape[0], dtype=bool)
+            for i, th in enumerate(thetas):
+                try:
+                    self(th[None])
+                    ok[i] = True
+                except MinimumError:
+                    self.uncentrable += 1
+            return ok
 
     def population(self, thetas) -> Population:
         thetas = np.ascontiguousarray(thetas, dtype=np.float64)
