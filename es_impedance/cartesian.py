@@ -512,6 +512,11 @@ class CartesianESController(GoalMotion):
             self.goal_position, self.goal_rotation, self.rot_damping, self.rot_stiffness, self.joint_damping,
             self.stiffness_scale, v_ref, tau, self._aux,
         )
+        return self._finish_torque(code, q, J, tau)
+
+    def _finish_torque(self, code: int, q, J, tau) -> np.ndarray:
+        """A compiled law's torque: refused when the kernel reported a non-finite result
+        (``code`` != 0), else plus the posture and joint-limit terms, within the torque limits."""
         if code:
             raise NonFiniteOutputError(
                 "torque: the controller produced a non-finite torque (overflow in the policy "

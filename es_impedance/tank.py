@@ -424,21 +424,11 @@ class GoalMotion:
             self.rot_damping, self.rot_stiffness, self.joint_damping, gp, gR, self.target_position,
             self.target_rotation, new_p, new_R, self._v_ref, ms, self._tk, tau, self._aux,
         )
-        if code:
-            if code == _goal_step.BAD_POTENTIAL:
-                raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
-            raise NonFiniteOutputError(
-                "torque: the controller produced a non-finite torque (overflow in the policy "
-                "or the state); refusing to return it"
-            )
-        if ms[M_MOVED]:
+        if code == _goal_step.BAD_POTENTIAL:
+            raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
+        if ms[M_MOVED] and not code:
             self.goal_position, self.goal_rotation = new_p, new_R
-        if self.posture is not None or self.joint_limits is not None:
-            posture, limits = self._extra_terms(q, J)
-            tau += posture + limits
-        if self.torque_limits is not None:
-            tau = np.clip(tau, *self.torque_limits)
-        return tau
+        return self._finish_torque(code, q, J, tau)
 
     # ------------------------------------------------------------------ numpy twin
     def _update_reference(self, q, qdot, dt) -> np.ndarray:
