@@ -116,14 +116,13 @@ def _task_kwargs(args) -> tuple[dict, int]:
 
 def _hole_kwargs(args) -> dict:
     """The peg scene's hole settings of ``--hole`` ({} for the default scene)."""
-    hole = getattr(args, "hole", None)
-    if hole is None:
+    if args.hole is None:
         return {}
     if args.task != "peg":
         raise ValueError("--hole: only the peg task has a hole")
     from .envs.peg_scene import PHYSICAL_HOLE
 
-    return dict(PHYSICAL_HOLE) if hole == "physical" else {}
+    return dict(PHYSICAL_HOLE) if args.hole == "physical" else {}
 
 
 def _duration(seconds: float) -> str:

@@ -31,11 +31,14 @@ def _run(sims, env, Q0, K, policy_steps, reference: bool):
     Q, Qd = Q0.copy(), np.zeros_like(Q0)
     sims.reset(Q0)
     clipped, m_rots, ncon = [], [], 0
-    step = sims.step_law_reference if reference else sims.step_law
     for _ in range(policy_steps):
         kin = env._kinematics(Q, Qd)
         U = -K * kin.x - 10.0 * kin.law.xdot
-        c, m = step(env._chain, env._law_args, U, Q, Qd, env.config.frame_skip, env.torque_lower, env.torque_upper)
+        args = (Q, Qd, env.config.frame_skip, env.torque_lower, env.torque_upper)
+        if reference:
+            c, m = sims.step_law_reference(lambda Q, Qd: env._chain.torque(Q, Qd, U, *env._law_args), *args)
+        else:
+            c, m = sims.step_law(env._chain, env._law_args, U, *args)
         clipped.append(c.copy())
         m_rots.append(m.copy())
         ncon = max(ncon, max(d.ncon for d in sims.datas))

@@ -293,16 +293,11 @@ class PegInHole(gym.Env):
         if self.config.inner_loop == "physics" and self._source == "mujoco":
             return sims.step_law(self._chain, self._law_args, U, Q, Qd, fs, lo, hi)
         tau, m_rot0 = self._torque(kin, Qd, U)
-        clipped = np.any((tau < lo) | (tau > hi), axis=1)
         if self.config.inner_loop == "hold":
             sims.step(tau, Q, Qd, fs)
-            return clipped, m_rot0
-        for k in range(fs):
-            if k:
-                tau, _ = self._torque(self._kinematics(Q, Qd, pd), Qd, U)
-                clipped |= np.any((tau < lo) | (tau > hi), axis=1)
-            sims.step(tau, Q, Qd)
-        return clipped, m_rot0
+            return np.any((tau < lo) | (tau > hi), axis=1), m_rot0
+        law = lambda Q, Qd: self._torque(self._kinematics(Q, Qd, pd), Qd, U)  # noqa: E731 - Pinocchio kinematics
+        return sims.step_law_reference(law, Q, Qd, fs, lo, hi, first=(tau, m_rot0))
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed=None, options=None):
@@ -455,7 +450,7 @@ class PegInHole(gym.Env):
         if sims is None or sims.size < E:
             sims = self._pools[slot] = MemberSims(self.model, E)
         elif sims.size > E:
-            sims = MemberSims(self.model, E, sims.datas[:E])
+            sims = sims.head(E)
         if slot not in self._pin_datas:
             self._pin_datas[slot] = self._pm.createData()
         return _PegBatch(self, sims, starts, self._pin_datas[slot], record)

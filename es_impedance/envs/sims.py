@@ -129,14 +129,16 @@ def step_law_members(model, datas, qpos, qvel, ctrl, Q, Qd, U, fs, lo, hi, clipp
 class MemberSims:
     """E MjData of ``model`` in lockstep (one per episode; never shared between threads)."""
 
-    def __init__(self, model: mujoco.MjModel, size: int, datas=None) -> None:
+    def __init__(self, model: mujoco.MjModel, size: int, datas=None, *, _verified: bool | None = None) -> None:
         self.model = model
         self.datas = list(datas) if datas is not None else [mujoco.MjData(model) for _ in range(size)]
         self._ctrl = [d.ctrl for d in self.datas]
         self._qpos = [d.qpos for d in self.datas]
         self._qvel = [d.qvel for d in self.datas]
         self._scratch = None
-        self._compiled = COMPILED and hasattr(model, "_address") and _compiled_step_matches(model)
+        if _verified is None:
+            _verified = COMPILED and hasattr(model, "_address") and _compiled_step_matches(model)
+        self._compiled = _verified
         if self._compiled:
             self._addresses = (
                 np.array([d._address for d in self.datas], dtype=np.int64),
@@ -146,6 +148,10 @@ class MemberSims:
     @property
     def size(self) -> int:
         return len(self.datas)
+
+    def head(self, n: int) -> "MemberSims":
+        """The first n simulations (the same MjData; the compiled step is not checked again)."""
+        return MemberSims(self.model, n, self.datas[:n], _verified=self._compiled)
 
     @property
     def compiled(self) -> bool:
@@ -172,7 +178,7 @@ class MemberSims:
         the model; law_args: (goal_R, Drot, k_rot, D_q) as ``HingeChain.torque`` takes them.
         Returns (clipped (E,) bool, m_rot (E, 3) at the first step)."""
         if not self.compiled:
-            return self.step_law_reference(chain, law_args, U, Q, Qd, fs, lo, hi)
+            return self.step_law_reference(lambda Q, Qd: chain.torque(Q, Qd, U, *law_args), Q, Qd, fs, lo, hi)
         E, nq = Q.shape
         if self._scratch is None or self._scratch[0].shape[0] != E:
             self._scratch = (np.zeros((E, 3)), np.empty((E, 3)), np.empty((E, 3, 3)), np.empty((E, 6, nq)),
@@ -191,13 +197,15 @@ class MemberSims:
             Qd[:] = Qdc
         return clipped, m_rot0
 
-    def step_law_reference(self, chain, law_args, U, Q, Qd, fs: int, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`step_law` in Python: one ``HingeChain.torque`` and E ``mujoco.mj_step``
-        calls per physics step (the reference; identical results)."""
+    def step_law_reference(self, torque, Q, Qd, fs: int, lo, hi, first=None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step_law` in Python, for any law: ``torque(Q, Qd) -> (tau (E, nq), m_rot
+        (E, 3))`` evaluated at every physics step (``first``: its value at the current state,
+        when the caller has it), then E ``mujoco.mj_step`` calls (the reference; with
+        ``HingeChain.torque`` the results equal the compiled loop's bit for bit)."""
         clipped = np.zeros(Q.shape[0], dtype=np.bool_)
         m_rot0 = None
-        for _ in range(fs):
-            tau, m_rot = chain.torque(Q, Qd, U, *law_args)
+        for k in range(fs):
+            tau, m_rot = first if (k == 0 and first is not None) else torque(Q, Qd)
             if m_rot0 is None:
                 m_rot0 = m_rot.copy()
             clipped |= np.any((tau < lo) | (tau > hi), axis=1)
