@@ -25,6 +25,7 @@ from es_impedance.exceptions import InvalidInputError
 from es_impedance.learn import read_log, read_state, saved_iteration, train
 
 train_module = importlib.import_module("es_impedance.learn.train")  # the module (the package exports the function)
+run_dir = importlib.import_module("es_impedance.learn.run_dir")  # files, state, log and lock of a run
 
 TIMING = ("wall_s", "elapsed_s")
 FAST = {"horizon": 10}  # a short block episode: the file layer is what is tested
@@ -118,11 +119,11 @@ class _Interrupt:
 
 def _count_points(tmp_path) -> int:
     counter = _Interrupt(-1, False)
-    train_module._on_write = counter
+    run_dir._on_write = counter
     try:
         train(tmp_path / "count", "block2d", seed=2, iterations=2, task_kwargs=FAST)
     finally:
-        train_module._on_write = None
+        run_dir._on_write = None
     return counter.count
 
 
@@ -135,12 +136,12 @@ def _interrupt_everywhere(tmp_path, kill: bool, stop_at_first: bool = False) -> 
     for n in range(_count_points(tmp_path)):
         out = tmp_path / f"{'kill' if kill else 'int'}{n}"
         hook = _Interrupt(n, kill)
-        train_module._on_write = hook
+        run_dir._on_write = hook
         try:
             with pytest.raises(KeyboardInterrupt):
                 train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST)
         finally:
-            train_module._on_write = None
+            run_dir._on_write = None
         try:
             with pytest.warns(RuntimeWarning, match="log.jsonl") if kill and hook.hit == ("appended", "log.jsonl") \
                     else _no_warning():
@@ -194,11 +195,11 @@ def _legacy_save_state(out, algo, best, best_theta, elapsed):
     arrays, meta = algo.state()
     arrays["best_theta"] = np.asarray(best_theta, dtype=np.float64)
     arrays = {k: np.ascontiguousarray(v, dtype="<f8") for k, v in arrays.items()}
-    train_module._atomic_write(out / "state.safetensors", save(arrays))
+    run_dir._atomic_write(out / "state.safetensors", save(arrays))
     doc = {"format": "es_impedance.train.state", "format_version": 1, "iteration": algo.iteration, "cem": meta,
            "best": {**best, "return": best["return"] if math.isfinite(best["return"]) else None},
-           "elapsed_s": elapsed, "sha256": {k: train_module._digest(v) for k, v in arrays.items()}}
-    train_module._write_json(out / "state.json", doc)
+           "elapsed_s": elapsed, "sha256": {k: run_dir._digest(v) for k, v in arrays.items()}}
+    run_dir._write_json(out / "state.json", doc)
 
 
 def test_the_two_file_state_layout_fails_the_interrupt_test(tmp_path, monkeypatch):
@@ -283,7 +284,7 @@ def test_a_second_process_training_in_the_same_directory_is_refused(tmp_path):
     holder = subprocess.Popen(  # another process holding the directory's lock, as a running train does
         [sys.executable, "-c", "import fcntl, sys, time\nf = open(sys.argv[1], 'a+')\n"
          "fcntl.flock(f.fileno(), fcntl.LOCK_EX)\nprint('locked', flush=True)\ntime.sleep(60)\n",
-         str(run / train_module.LOCK_FILE)], stdout=subprocess.PIPE, text=True)
+         str(run / run_dir.LOCK_FILE)], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
         before = {p.name: p.read_bytes() for p in run.iterdir()}
