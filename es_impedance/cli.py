@@ -174,6 +174,10 @@ def _train(args) -> int:
     task_kwargs, starts = _task_kwargs(args)
     if args.min_std is None:
         args.min_std = 0.0 if args.paper else task_spec(args.task).robust_min_std
+    if args.validation is None:
+        args.validation = 0 if args.paper else task_spec(args.task).robust_validation
+    elif args.validation < 0:
+        raise ValueError(f"--validation: expected an integer >= 0, got {args.validation}")
     cem = CEMConfig(
         num_samples=args.num_samples, num_elites=args.num_elites,
         init_std=default_init_std(args.task) if args.init_std is None else args.init_std,
@@ -188,6 +192,7 @@ def _train(args) -> int:
         res = train(
             args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
             backend=args.backend, num_workers=args.workers, progress=bar, starts=starts, threads=args.threads,
+            validation=args.validation,
         )
     except KeyboardInterrupt:
         from .learn import saved_iteration
@@ -207,12 +212,18 @@ def _train(args) -> int:
         f"(distance criterion {f['success_distance']}, final distance {f['final_distance']:.4f} m); "
         f"best sample return {b['return']:.1f} success {b['success']}"
     )
-    fresh = f.get("fresh_starts")
+    fresh, v = f.get("fresh_starts"), res.validated_evaluation
     if fresh and fresh["n"] > 1:
         print(f"final mean on {fresh['n']} fresh starts: success {fresh['success_rate']:.2f}, "
-              f"mean return {fresh['mean_return']:.1f} (best sample: {b['fresh_starts']['success_rate']:.2f}); "
-              "the deliverable is final.safetensors")
-    print(f"wrote {args.out}/final.safetensors, best.safetensors, log.csv, log.jsonl, summary.json")
+              f"mean return {fresh['mean_return']:.1f} (best sample: {b['fresh_starts']['success_rate']:.2f})"
+              + ("" if v else "; the deliverable is final.safetensors"))
+    if v:
+        it = v["validation"]["iteration"]
+        print(f"validated mean (the mean of iteration {it}, best on {v['validation']['n']} validation starts): "
+              f"success {v['fresh_starts']['success_rate']:.2f} on the fresh starts, mean return "
+              f"{v['fresh_starts']['mean_return']:.1f}; the deliverable is validated.safetensors")
+    print(f"wrote {args.out}/final.safetensors, best.safetensors{', validated.safetensors' if v else ''}, "
+          "log.csv, log.jsonl, summary.json")
     return 0
 
 
@@ -332,6 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--start-noise", type=float, default=None,
                     help="sigma of the start distribution: block2d m per axis (default 0.05), peg rad per joint "
                          "(default 0.1)")
+    tr.add_argument("--validation", type=int, default=None, metavar="V",
+                    help="score every iteration's CEM mean on V validation starts (apart from the training and "
+                         "the fresh evaluation starts) and deliver the best as validated.safetensors "
+                         "(default: block2d 20, peg 0 = off; 0 with --paper)")
     tr.add_argument("--paper", action="store_true",
                     help="the paper's setting: one nominal start per sample (K = 1, no noise)")
     tr.add_argument("--threads", type=int, default=2, help="rollout threads (identical numbers for any value)")
@@ -353,7 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "display) and the potential/trajectory plot with the learning curve.",
     )
     ev.add_argument("run_dir", help="a run directory written by `es-impedance train`")
-    ev.add_argument("--checkpoint", default="final", help="final (the final CEM mean), best (best sample) or a file")
+    ev.add_argument("--checkpoint", default="deliverable",
+                    help="deliverable (validated for a run trained with validation, else final), final (the final "
+                         "CEM mean), validated (the mean best on the validation starts), best (best sample) or a file")
     ev.add_argument("--starts", type=int, default=20, help="episodes (starts) when the start distribution has noise")
     ev.add_argument("--start-noise", type=float, default=None,
                     help="start noise sigma: block2d m per axis, peg rad per joint (default: the run's own)")

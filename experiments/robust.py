@@ -8,11 +8,12 @@ Stages (runs in experiments/runs/<name>_s<seed>/, a run with a summary.json is r
 
 * train:  ``es_impedance.learn.train`` with the defaults of ``es-impedance train``:
           block2d_robust (K = 5 starts per sample and iteration, sigma = 0.05 m per axis,
-          CEM std floor 0.02), block2d_named (the three named starts, no noise: K = 3, each
-          once),
+          CEM std floor 0.02, 20 validation starts), block2d_named (the three named starts,
+          no noise: K = 3, each once; validated on those three),
           peg_robust (K = 3, sigma = 0.05 rad per joint, floor 0.02, --peg-iterations).
-* eval:   the FINAL CEM means (the deliverable) of the paper runs (<task>_es_s*, from
-          run_all.py) and of the robust runs on starts no training iteration used:
+* eval:   the FINAL CEM means of the paper runs (<task>_es_s*, from run_all.py) and of the
+          robust runs, and the VALIDATED means (the deliverable of a run with validation:
+          block training's default) on starts no training iteration used:
           block: the nominal start, 20 starts at sigma = 0.05 m (numpy default_rng(2026),
           the same starts for every policy), the three named starts;
           peg: initial joint noise sigma in {0, 0.02, 0.04, 0.05, 0.1} rad, 20 trials each
@@ -53,9 +54,11 @@ BLOCK_KINDS = (("block2d_es", "paper"), ("block2d_robust", "robust K=5, sigma 0.
                ("block2d_named", "three named starts K=3"))
 
 CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM settings other than the task default)
-    "block2d_robust": ("block2d", {"starts": 5, "task_kwargs": {"start_noise": 0.05}, "min_std": 0.02}),
+    # validation: every iteration's mean scored on 20 validation starts, the best delivered (the CLI default)
+    "block2d_robust": ("block2d", {"starts": 5, "task_kwargs": {"start_noise": 0.05}, "min_std": 0.02, "validation": 20}),
     # exact starts, each once: K = 3 runs the same CEM as the former K = 6 (each start twice) at half the cost
-    "block2d_named": ("block2d", {"starts": 3, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02}),
+    "block2d_named": ("block2d", {"starts": 3, "task_kwargs": {"start": "default,upper_left,right"}, "min_std": 0.02,
+                                  "validation": 20}),
     "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
     "peg_robust_k4_floor02": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
     "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.05}),
@@ -123,14 +126,15 @@ def stage_train(a) -> None:
             cem = CEMConfig(init_std=kw.get("init_std", default_init_std(task)), iterations=kw.get("iterations", iterations),
                             min_std=kw["min_std"])
             t0 = time.perf_counter()
-            train(out, task, s, cem=cem, task_kwargs=kw["task_kwargs"], starts=kw["starts"], threads=a.threads)
+            train(out, task, s, cem=cem, task_kwargs=kw["task_kwargs"], starts=kw["starts"], threads=a.threads,
+                  validation=kw.get("validation", 0))
             print(f"{name} seed {s}: {time.perf_counter() - t0:.0f} s", flush=True)
 
 
-def _final(path: Path):
+def _final(path: Path, checkpoint: str = "final"):
     import es_impedance as es
 
-    return es.load_policy(path / "final.safetensors")
+    return es.load_policy(path / f"{checkpoint}.safetensors")
 
 
 def _rate(env, policy, starts) -> dict:
@@ -146,12 +150,19 @@ def _rate(env, policy, starts) -> dict:
 def eval_block(path: Path) -> dict:
     from es_impedance.envs.block2d import Block2DInsertion
 
-    policy = _final(path)
     env = Block2DInsertion(start_noise=BLOCK_SIGMA)
     fresh = env.draw_starts(np.random.default_rng(EVAL_SEED), N_FRESH)
     named = Block2DInsertion(start="default,upper_left,right").nominal_starts()
-    return {"nominal": _rate(env, policy, env.nominal_starts()), "fresh": _rate(env, policy, fresh),
-            "named": _rate(env, policy, named)}
+
+    def rates(policy):
+        return {"nominal": _rate(env, policy, env.nominal_starts()), "fresh": _rate(env, policy, fresh),
+                "named": _rate(env, policy, named)}
+
+    out = rates(_final(path))
+    if (path / "validated.safetensors").exists():
+        out["validated"] = rates(_final(path, "validated"))
+        out["validated"]["iteration"] = _summary(path.name)["validated_mean"]["validation"]["iteration"]
+    return out
 
 
 def eval_peg(path: Path, trials: int) -> dict:
@@ -215,22 +226,33 @@ def section(results: dict) -> list[str]:
     if not rob:
         return L + ["not run (`python experiments/robust.py --stages train eval`)"]
     st = rob["settings"]
-    L += ["Final CEM means (the deliverable; `best.safetensors` is the best single sample on its own "
+    L += ["CEM means (the deliverables; `best.safetensors` is the best single sample on its own "
           "iteration's starts) evaluated on starts no training iteration used. Paper setting = "
           "`es-impedance train --paper` (runs/<task>_es_s*, one nominal start); robust = the defaults of "
-          "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m, CEM std floor 0.02; "
+          "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m, CEM std floor 0.02, "
+          "20 validation starts; "
           "peg: K = 4, sigma = 0.1 rad, floor 0.05, 80 iterations: the `peg_robust_k4` rows; common random numbers). "
           "The other peg rows are the settings tried before (K = 3, sigma = 0.05, floor 0.02: the former default) and "
           "the same robust setting trained in the paper's physical hole (`--hole physical`). Wall: training time "
           "per run on the 2-core machine shared with other runs (inflated, compare within this table only).",
           "", f"### Block ({st['n_fresh']} fresh starts at sigma = {st['block_sigma']} m, numpy default_rng({st['eval_seed']}))", "",
-          "| setting | seed | nominal start | fresh starts inserted | three named starts | wall s |", "|---|---|---|---|---|---|"]
+          "Final mean = the last CEM mean (`final.safetensors`); validated mean = the CEM mean of the iteration "
+          "that scored best on the run's 20 validation starts (`validated.safetensors`, the deliverable of a run "
+          "with validation, the default of block training; its validation starts are drawn apart from the "
+          "training starts and from the fresh starts of this table), with that iteration.", "",
+          "| setting | seed | final mean: nominal start | fresh starts inserted | three named starts | "
+          "validated mean (iteration): nominal start | fresh starts inserted | three named starts | wall s |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for kind, label in BLOCK_KINDS:
         for name in _runs(rob["block"], kind):
             r, summ = rob["block"][name], _summary(name) or {}
-            L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | {'yes' if r['nominal']['success'] else 'no'} | "
-                     f"{r['fresh']['n_success']}/{r['fresh']['n']} | {r['named']['n_success']}/3 | "
-                     f"{summ.get('elapsed_s', float('nan')):.0f} |")
+            cells = [f"{'yes' if r['nominal']['success'] else 'no'}", f"{r['fresh']['n_success']}/{r['fresh']['n']}",
+                     f"{r['named']['n_success']}/3"]
+            v = r.get("validated")
+            cells += ([f"{'yes' if v['nominal']['success'] else 'no'} ({v['iteration']})",
+                       f"{v['fresh']['n_success']}/{v['fresh']['n']}", f"{v['named']['n_success']}/3"] if v else ["-"] * 3)
+            L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | " + " | ".join(cells) +
+                     f" | {summ.get('elapsed_s', float('nan')):.0f} |")
     L += ["", "Against the issue's targets (from the tables here):", ""]
     for kind, label in BLOCK_KINDS:
         label = f"block, {label}"
@@ -239,8 +261,14 @@ def section(results: dict) -> list[str]:
             nom = int(sum(rob["block"][n]["nominal"]["success"] for n in names))
             ge90 = sum(rob["block"][n]["fresh"]["success"] >= 0.9 for n in names)
             all3 = sum(rob["block"][n]["named"]["n_success"] == 3 for n in names)
-            L.append(f"* {label}: nominal start {nom}/{len(names)} seeds; >= 90 % of the fresh starts on {ge90}/"
-                     f"{len(names)} seeds; all three named starts on {all3}/{len(names)} seeds.")
+            L.append(f"* {label}, final mean: nominal start {nom}/{len(names)} seeds; >= 90 % of the fresh starts on "
+                     f"{ge90}/{len(names)} seeds; all three named starts on {all3}/{len(names)} seeds.")
+            vals = [rob["block"][n]["validated"] for n in names if "validated" in rob["block"][n]]
+            if vals:
+                L.append(f"* {label}, validated mean (the deliverable): nominal start "
+                         f"{sum(bool(v['nominal']['success']) for v in vals)}/{len(vals)} seeds; >= 90 % of the fresh "
+                         f"starts on {sum(v['fresh']['success'] >= 0.9 for v in vals)}/{len(vals)} seeds; all three "
+                         f"named starts on {sum(v['named']['n_success'] == 3 for v in vals)}/{len(vals)} seeds.")
     for kind, label in PEG_KINDS:
         names = _runs(rob["peg"], kind)
         if names:

@@ -22,9 +22,10 @@ def test_robust_default_and_summary_with_both_checkpoints(tmp_path, capsys):
     assert main(["train", "block2d", "--out", str(out), *SMALL]) == 0
     cfg = run_json(out)
     assert cfg["starts"] == 5 and cfg["task_kwargs"] == {"start_noise": 0.05} and cfg["cem"]["min_std"] == 0.02
+    assert cfg["validation"] == 20  # the block's CEM means are validated by default
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["deliverable"].startswith("final.safetensors")
-    for key in ("final_mean", "best_sample"):
+    assert summary["deliverable"].startswith("validated.safetensors")
+    for key in ("final_mean", "best_sample", "validated_mean"):
         fresh = summary[key]["fresh_starts"]
         assert fresh["n"] == 20 and 0.0 <= fresh["success_rate"] <= 1.0
     assert "fresh starts" in capsys.readouterr().out
@@ -35,6 +36,7 @@ def test_peg_robust_default(tmp_path):
     assert main(["train", "peg", "--out", str(out), *SMALL]) == 0
     cfg = run_json(out)
     assert cfg["starts"] == 4 and cfg["task_kwargs"] == {"initial_joint_noise": 0.1} and cfg["cem"]["min_std"] == 0.05
+    assert cfg["validation"] == 0
 
 
 def test_named_starts_and_paper_setting(tmp_path):
@@ -49,7 +51,7 @@ def test_named_starts_and_paper_setting(tmp_path):
     paper = tmp_path / "paper"
     assert main(["train", "peg", "--paper", "--out", str(paper), *SMALL]) == 0
     cfg = run_json(paper)
-    assert cfg["starts"] == 1 and cfg["task_kwargs"] == {} and cfg["cem"]["min_std"] == 0.0
+    assert cfg["starts"] == 1 and cfg["task_kwargs"] == {} and cfg["cem"]["min_std"] == 0.0 and cfg["validation"] == 0
 
 
 @pytest.mark.parametrize("noise", [0.0, 0.05])

@@ -117,35 +117,36 @@ class _Interrupt:
         raise KeyboardInterrupt
 
 
-def _count_points(tmp_path) -> int:
+def _count_points(tmp_path, validation: int = 0) -> int:
     counter = _Interrupt(-1, False)
     run_dir._on_write = counter
     try:
-        train(tmp_path / "count", "block2d", seed=2, iterations=2, task_kwargs=FAST)
+        train(tmp_path / f"count{validation}", "block2d", seed=2, iterations=2, task_kwargs=FAST, validation=validation)
     finally:
         run_dir._on_write = None
     return counter.count
 
 
-def _interrupt_everywhere(tmp_path, kill: bool, stop_at_first: bool = False) -> list[str]:
+def _interrupt_everywhere(tmp_path, kill: bool, stop_at_first: bool = False, validation: int = 0) -> list[str]:
     """Interrupt a 2-iteration run at each write point, resume it, compare with an
     uninterrupted run; returns the problems found (empty: every point resumed exactly)."""
-    ref = train(tmp_path / "ref", "block2d", seed=2, iterations=2, task_kwargs=FAST)
+    V = {"validation": validation}
+    ref = train(tmp_path / "ref", "block2d", seed=2, iterations=2, task_kwargs=FAST, **V)
     ref_best = es.load_policy(tmp_path / "ref" / "best.safetensors").get_params()
     problems = []
-    for n in range(_count_points(tmp_path)):
+    for n in range(_count_points(tmp_path, validation)):
         out = tmp_path / f"{'kill' if kill else 'int'}{n}"
         hook = _Interrupt(n, kill)
         run_dir._on_write = hook
         try:
             with pytest.raises(KeyboardInterrupt):
-                train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST)
+                train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST, **V)
         finally:
             run_dir._on_write = None
         try:
             with pytest.warns(RuntimeWarning, match="log.jsonl") if kill and hook.hit == ("appended", "log.jsonl") \
                     else _no_warning():
-                res = train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST)
+                res = train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST, **V)
         except InvalidInputError as exc:
             problems.append(f"point {n} {hook.hit}: refused ({exc})")
             if stop_at_first:
@@ -156,6 +157,9 @@ def _interrupt_everywhere(tmp_path, kill: bool, stop_at_first: bool = False) -> 
             "final": np.array_equal(res.final_params, ref.final_params),
             "best": np.array_equal(es.load_policy(out / "best.safetensors").get_params(), ref_best),
             "summary": json.loads((out / "summary.json").read_text())["final_mean"] == ref.final_evaluation,
+            "validated": not validation or (np.array_equal(res.validated_params, ref.validated_params)
+                                            and np.array_equal(es.load_policy(out / "validated.safetensors").get_params(),
+                                                               ref.validated_params)),
             "no temporary files": not [p for p in out.iterdir() if p.name.endswith(".tmp")],
             "csv rows": len((out / "log.csv").read_text().splitlines()) == 3,
         }
@@ -180,12 +184,17 @@ def test_ctrl_c_at_every_write_point_resumes_to_the_uninterrupted_run(tmp_path):
     assert _interrupt_everywhere(tmp_path, kill=False) == []
 
 
+def test_ctrl_c_at_every_write_point_of_a_validated_run_resumes(tmp_path):
+    assert _count_points(tmp_path, 2) > _count_points(tmp_path)  # validated.safetensors: its own writes
+    assert _interrupt_everywhere(tmp_path, kill=False, validation=2) == []
+
+
 def test_a_kill_at_every_write_point_resumes_to_the_uninterrupted_run(tmp_path):
     # leftover temporary files and a last log line cut in the middle
     assert _interrupt_everywhere(tmp_path, kill=True) == []
 
 
-def _legacy_save_state(out, algo, best, best_theta, elapsed):
+def _legacy_save_state(out, algo, best, best_theta, elapsed, validated=None, validated_theta=None):
     """The broken fixture: the former layout, tensors and their JSON in two files written
     one after the other (format 1)."""
     import math

@@ -4,8 +4,9 @@
     print(ev.success_rate, ev.mean_max_depth, ev.mean_return); ev.to_json()
 
 The run's task is rebuilt from its run.json (task, task settings, policy sizes) and the
-checkpoint ("final": the final CEM mean, the run's deliverable; "best": the best single
-sample; or a policy file) is played through the gymnasium API, one episode per start:
+checkpoint ("deliverable", the default: "validated" for a run trained with validation,
+else "final"; "final": the final CEM mean; "validated": the CEM mean that scored best on
+the run's validation starts; "best": the best single sample; or a policy file) is played through the gymnasium API, one episode per start:
 ``u = policy.action(x, xdot)`` at every policy step, exactly the law the batched training
 rollouts evaluate.
 
@@ -165,14 +166,22 @@ def play_episode(env, policy, *, seed=None, options=None, film: bool = False, fr
     return ep, np.array(path), frames
 
 
-def load_run_policy(run_dir, checkpoint: str = "final"):
-    """(run config dict, ESPolicy, checkpoint label) for ``checkpoint`` "final", "best" or a
-    policy file path."""
+CHECKPOINTS = ("deliverable", "final", "validated", "best")
+
+
+def load_run_policy(run_dir, checkpoint: str = "deliverable"):
+    """(run config dict, ESPolicy, checkpoint label) for ``checkpoint`` "deliverable"
+    (module docstring), "final", "validated", "best" or a policy file path."""
     from ..io import load_policy
 
     run_dir = Path(run_dir)
     config = _run_config(run_dir)
-    if checkpoint in ("final", "best"):
+    if checkpoint == "deliverable":
+        checkpoint = "validated" if config.get("validation", 0) else "final"
+    if checkpoint in CHECKPOINTS:
+        if checkpoint == "validated" and not config.get("validation", 0):
+            raise InvalidInputError(f"checkpoint: the run {run_dir} was trained without validation (--validation 0): "
+                                    "it has no validated.safetensors; use final or best")
         path = run_dir / f"{checkpoint}.safetensors"
         if not path.exists():
             hint = ("the run has not finished: resume it (run the same train command) or use --checkpoint best"
@@ -181,12 +190,12 @@ def load_run_policy(run_dir, checkpoint: str = "final"):
     else:
         path = Path(checkpoint)
         if not path.is_file():
-            raise InvalidInputError(f"checkpoint: expected 'final', 'best' or a policy file, got {checkpoint!r}")
+            raise InvalidInputError(f"checkpoint: expected one of {CHECKPOINTS} or a policy file, got {checkpoint!r}")
     policy = load_policy(path)
-    return config, policy, checkpoint if checkpoint in ("final", "best") else str(path)
+    return config, policy, checkpoint if checkpoint in CHECKPOINTS else str(path)
 
 
-def evaluate_run(run_dir, *, checkpoint: str = "final", starts: int = 20, start_noise: float | None = None,
+def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, start_noise: float | None = None,
                  seed: int = DEFAULT_SEED, video_episodes: int = 0, render_size=(320, 320),
                  frame_stride: int | None = None, hole: str | None = None):
     """Evaluate a run's checkpoint (module docstring).

@@ -63,7 +63,7 @@ RUN_FORMAT_VERSION = 2  # 2: the state is one file (state.safetensors with its J
 STATE_METADATA_KEY = "es_impedance.train.state"
 #: Files of a run directory (the temporary files of their atomic writes are ".NAME.*.tmp").
 RUN_FILES = ("run.json", "log.csv", "log.jsonl", "state.safetensors", "state.json", "best.safetensors",
-             "final.safetensors", "summary.json")
+             "validated.safetensors", "final.safetensors", "summary.json")
 LOCK_FILE = ".run.lock"  # held (flock) by the process training in the directory
 #: Test hook: called as ``_on_write(point, path)`` at every step of every write into a run
 #: directory (points "begin", "tmp-written", "replaced", "appended"); None in normal use.
@@ -75,6 +75,7 @@ LOG_FIELDS = (
     "mean_policy_return", "mean_policy_success", "mean_policy_success_distance",
     "mean_policy_final_distance", "best_return", "cem_std_mean", "redraws", "still_rejected",
     "clipped_fraction", "wall_s", "elapsed_s", "mean_policy_success_rate",
+    "validation_success_rate", "validation_return",
 )
 
 
@@ -153,7 +154,7 @@ def _stored_run_config(out: Path, config: TrainConfig) -> dict:
         theirs = stored["config"]
         if not isinstance(theirs, dict):
             raise TypeError("config is not an object")
-        theirs = {"starts": 1, **theirs}  # runs written before robust CEM: one start
+        theirs = {"starts": 1, "validation": 0, **theirs}  # runs written before robust CEM / validation
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InvalidInputError(f"out: {out} holds an unreadable run.json ({exc}); use an empty directory") from None
     a = {**theirs, "cem": {**theirs.get("cem", {}), "iterations": None}}
@@ -222,19 +223,24 @@ def _digest(arr: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(arr, dtype="<f8").tobytes()).hexdigest()
 
 
-def _save_state(out: Path, algo: CEM, best: dict, best_theta: np.ndarray, elapsed: float) -> None:
+def _save_state(out: Path, algo: CEM, best: dict, best_theta: np.ndarray, elapsed: float,
+                validated: dict | None = None, validated_theta: np.ndarray | None = None) -> None:
     """The resumable state as ONE atomically replaced file: tensors, and the JSON document
-    (iteration, CEM generator, best, checksums) in the safetensors header."""
+    (iteration, CEM generator, best, validated mean, checksums) in the safetensors header."""
     from safetensors.numpy import save
 
     arrays, meta = algo.state()
     arrays["best_theta"] = np.asarray(best_theta, dtype=np.float64)
+    if validated is not None:
+        arrays["validated_theta"] = np.asarray(validated_theta, dtype=np.float64)
     arrays = {k: np.ascontiguousarray(v, dtype="<f8") for k, v in arrays.items()}
     doc = {
         "format": RUN_FORMAT + ".state", "format_version": RUN_FORMAT_VERSION, "iteration": algo.iteration,
         "cem": meta, "best": {**best, "return": best["return"] if math.isfinite(best["return"]) else None},
         "elapsed_s": elapsed, "sha256": {k: _digest(v) for k, v in arrays.items()},
     }
+    if validated is not None:
+        doc["validated"] = validated
     text = json.dumps(doc, allow_nan=False)
     _atomic_write(out / "state.safetensors", save(arrays, metadata={STATE_METADATA_KEY: text}))
     legacy = out / "state.json"  # the two-file layout of format 1: superseded by the file above
@@ -281,12 +287,15 @@ def saved_iteration(out) -> int:
 
 
 def _load_state(out: Path, n: int):
+    """(CEM, best, best_theta, elapsed, validated, validated_theta) of the saved state, or
+    None when none was saved; a damaged state raises InvalidInputError."""
     try:
         got = _read_state_file(out)
         if got is None:
             return None
         doc, arrays = got
-        for k in ("mean", "std", "best_theta"):
+        validating = "validated" in doc
+        for k in ("mean", "std", "best_theta") + (("validated_theta",) if validating else ()):
             if arrays[k].shape != (n,) or arrays[k].dtype != np.float64:
                 raise ValueError(f"tensor {k!r}: expected float64 ({n},), got {arrays[k].dtype} {arrays[k].shape}")
             if _digest(arrays[k]) != doc["sha256"][k]:
@@ -297,14 +306,16 @@ def _load_state(out: Path, n: int):
         best = dict(doc["best"])
         best["return"] = -math.inf if best["return"] is None else float(best["return"])
         elapsed = float(doc["elapsed_s"])
+        validated = dict(doc["validated"]) if validating else {"iteration": None, "success_rate": None, "return": None}
+        validated_theta = arrays["validated_theta" if validating else "mean"].copy()
     except (OSError, ValueError, KeyError, TypeError, SafetensorError) as exc:
         _unlock_run(out)
         raise InvalidInputError(f"out: cannot resume from {out}: the saved state is damaged ({exc})") from None
-    return algo, best, arrays["best_theta"].copy(), elapsed
+    return algo, best, arrays["best_theta"].copy(), elapsed, validated, validated_theta
 
 
 def _format(v) -> str:
-    return repr(v) if isinstance(v, float) else str(v)
+    return "" if v is None else repr(v) if isinstance(v, float) else str(v)
 
 
 def _append_log(out: Path, row: dict) -> None:

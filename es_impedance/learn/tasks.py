@@ -19,8 +19,15 @@ The defaults (experiments/RESULTS.md): block K = 5, sigma = 0.05 m, CEM std floo
 iteration ~35 without it, measured on the block); peg K = 4, sigma = 0.1 rad, floor 0.05
 (K = 3 at sigma 0.05 with floor 0.02 met the generalisation target on 2 of 4 seeds, K = 4
 at sigma 0.1 with floor 0.02 stalled outside the hole on seed 3 with its std at the floor
-by iteration 20; with floor 0.05 all seeds insert from every start we tried). ``--paper``:
-K = 1, sigma = 0, no floor (the paper's single nominal start).
+by iteration 20; with floor 0.05 all seeds insert from every start we tried). The block's
+CEM mean keeps moving under the floor (its success on its own 5 starts swings between 0 and
+5 until the last iteration), so block training also scores every iteration's mean on 20
+validation starts and delivers the best one (``robust_validation``; ``validated.safetensors``,
+:func:`~es_impedance.learn.train`): measured over seeds 0-4 it inserts from 18, 20, 18, 20,
+20 of the 20 fresh starts of experiments/RESULTS.md (the final mean 16, 20, 20, 18, 20). The peg
+trains without it (its final means already meet the target on our scene; 20 more 7-DOF
+episodes per iteration would cost a third more time). ``--paper``: K = 1, sigma = 0, no
+floor, no validation (the paper's single nominal start).
 """
 
 from __future__ import annotations
@@ -45,12 +52,14 @@ class TaskSpec:
     robust_starts: int = 5  # K of robust training (starts per sample and iteration)
     robust_noise: float = 0.05  # sigma of robust training (units of noise_field)
     robust_min_std: float = 0.02  # CEM std floor of robust training (the paper: none)
+    robust_validation: int = 0  # validation starts of the CEM means in robust training (0: none)
 
 
 TASKS: dict[str, TaskSpec] = {
     "block2d": TaskSpec(
         "block2d", "es_impedance.envs.block2d:Block2DInsertion", "es_impedance.envs.block2d:Block2DConfig",
         {"dim": 2, "icnn_hidden": [16, 16], "damping_hidden": [8, 8]}, 0.25, "start_noise", 5, 0.05,
+        robust_validation=20,
     ),
     "peg": TaskSpec(
         "peg", "es_impedance.envs.peg:PegInHole", "es_impedance.envs.peg:PegConfig",

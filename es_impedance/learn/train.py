@@ -17,14 +17,20 @@ Each iteration k (0-based):
    current mean on the K starts in one batched call of (N_s + 1) K episodes (the mean's
    episodes are the learning-curve point "mean policy"); a sample's score is its mean
    return over the K starts;
-3. update the CEM from the scores; track the best sample so far;
+3. with ``validation`` = V > 0, score the current mean (the one the samples were drawn
+   around) on the V validation starts (:func:`validation_starts`: the same V every
+   iteration, from a generator neither the iterations nor the final evaluation use) and
+   keep the best mean so far (most insertions, then highest mean return; the first such
+   mean on a tie); then update the CEM from the scores and track the best sample so far;
 4. append one row to ``log.csv`` and ``log.jsonl``, then atomically rewrite the state.
 
-At the end the final mean and the best sample are evaluated on the nominal start(s) and
-on :data:`EVAL_STARTS` fresh starts drawn from the distribution with a generator no
-iteration uses (summary.json, both checkpoints). The deliverable is ``final.safetensors``
-(the final mean, honest on fresh starts); ``best.safetensors`` is the best single sample
-on its own iteration's starts.
+At the end the final mean (a validation candidate too), the best sample and the validated
+mean are evaluated on the nominal start(s) and on :data:`EVAL_STARTS` fresh starts drawn
+from the distribution with a generator no iteration and no validation uses (summary.json,
+every checkpoint). The deliverable is ``validated.safetensors`` when the run validates
+(the CEM mean keeps moving under a std floor, and the last one is a draw of that walk),
+else ``final.safetensors``; both are honest on the fresh starts. ``best.safetensors`` is
+the best single sample on its own iteration's starts.
 
 ``out=None`` trains in memory (no files, no resume): the baselines' loop
 (:func:`~es_impedance.learn.baselines.run_cem`) with any population policy family.
@@ -83,11 +89,16 @@ class TrainConfig:
     task_kwargs: dict = field(default_factory=dict)
     policy_kwargs: dict = field(default_factory=dict)
     starts: int = 1
+    validation: int = 0
 
     def __post_init__(self) -> None:
         if isinstance(self.starts, bool) or not isinstance(self.starts, (int, np.integer)) or self.starts < 1:
             raise InvalidInputError(f"starts: expected an integer >= 1 (starts per sample and iteration), got {self.starts!r}")
         object.__setattr__(self, "starts", int(self.starts))
+        if isinstance(self.validation, bool) or not isinstance(self.validation, (int, np.integer)) or self.validation < 0:
+            raise InvalidInputError(f"validation: expected an integer >= 0 (validation starts of the CEM mean), "
+                                    f"got {self.validation!r}")
+        object.__setattr__(self, "validation", int(self.validation))
         if self.task not in task_names():
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -130,6 +141,8 @@ class TrainResult:
     best_evaluation: dict
     resumed_from: int
     trajectories: dict = field(default_factory=dict)
+    validated_params: np.ndarray | None = None
+    validated_evaluation: dict = field(default_factory=dict)
 
 
 def train(
@@ -151,6 +164,7 @@ def train(
     init_mean=None,
     frozen=None,
     record_iterations: tuple = (),
+    validation: int = 0,
 ) -> TrainResult:
     """Train (or resume) a CEM run in directory ``out`` (see the module docstring).
 
@@ -176,13 +190,18 @@ def train(
             (CEM std 0). record_iterations: iterations whose mean-policy observations are
             returned in ``TrainResult.trajectories`` (k -> (T + 1, obs_dim); -1: the final
             mean on its first nominal start).
+        validation: V > 0 also scores the CEM mean of every iteration (and the final one) on
+            V validation starts (:func:`validation_starts`: the same V every iteration, drawn
+            apart from the training and the fresh evaluation starts) and keeps the best
+            (most insertions, then highest mean return) as ``validated.safetensors`` (module
+            docstring).
     """
     if task not in task_names():
         raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
     cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
     if iterations is not None:
         cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
-    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts)
+    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation)
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
         raise InvalidInputError("out: a custom policy, init_mean or frozen mask trains in memory only (out=None): "
@@ -208,17 +227,20 @@ def train(
             algo.std[frozen] = 0.0
         best = {"return": -math.inf, "iteration": None, "sample": None}
         best_theta = mean0.copy()
+        validated = {"iteration": None, "success_rate": None, "return": None}
+        validated_theta = mean0.copy()
         elapsed = 0.0
         rows: list[dict] = []
         if out is not None:
             _truncate_logs(out, 0)
     else:
-        algo, best, best_theta, elapsed = state
+        algo, best, best_theta, elapsed, validated, validated_theta = state
         algo.config = cem_cfg
         rows = _truncate_logs(out, algo.iteration)
     resumed_from = algo.iteration
     K = config.starts
     trajectories: dict = {}
+    val_starts = validation_starts(env, config.seed, config.validation) if config.validation else None
 
     own_backend = not isinstance(backend, EvaluationBackend)
     if own_backend:
@@ -248,6 +270,11 @@ def train(
                 trajectories[k] = res.trajectories.obs[-K].copy()
             scores = mean_over_starts(res, K)
             n_s = thetas.shape[0]
+            val = None if val_starts is None else _validate(backend, val_starts, prepared, algo.mean)
+            val_improved = val is not None and _better(val, validated)
+            if val_improved:
+                validated = {"iteration": k, **val}
+                validated_theta = algo.mean.copy()
             samples, mean_res = res.select(slice(0, n_s * K)), res.select(slice(n_s * K, None))
             elite = algo.tell(thetas, scores[:n_s])
             if frozen is not None:
@@ -281,27 +308,46 @@ def train(
                 "wall_s": wall,
                 "elapsed_s": elapsed,
                 "mean_policy_success_rate": float(mean_res.success.mean()),
+                "validation_success_rate": None if val is None else val["success_rate"],
+                "validation_return": None if val is None else val["return"],
             }
             if out is not None:
                 if improved:
                     policy.set_params(best_theta)
                     _save_policy(policy, out / "best.safetensors")
+                if val_improved:
+                    policy.set_params(validated_theta)
+                    _save_policy(policy, out / "validated.safetensors")
                 _append_log(out, row)
-                _save_state(out, algo, best, best_theta, elapsed)
+                _save_state(out, algo, best, best_theta, elapsed, validated if val_starts is not None else None,
+                            validated_theta)
             rows.append(row)
             done_here += 1
             if progress is not None:
                 progress(row, total)
 
-        final_eval = best_eval = {}
+        final_eval = best_eval = validated_eval = {}
         if algo.iteration >= total:
-            both = _PreparedRows(policy, env.dim, task).population(np.vstack([algo.mean, best_theta]))
-            final_eval, best_eval, summary = _final_evaluation(env, backend, both, config, -1 in record_iterations)
+            prepared = _PreparedRows(policy, env.dim, task)
+            if val_starts is not None and validated["iteration"] != total:
+                val = _validate(backend, val_starts, prepared, algo.mean)  # the final mean is a candidate too
+                if _better(val, validated):
+                    validated = {"iteration": total, **val}
+                    validated_theta = algo.mean.copy()
+            members = [algo.mean, best_theta] + ([validated_theta] if val_starts is not None else [])
+            evaluated = prepared.population(np.vstack(members))
+            final_eval, best_eval, summary = _final_evaluation(env, backend, evaluated, config, -1 in record_iterations)
+            if val_starts is not None:
+                validated_eval = {**summary["validated_mean"], "validation": {"n": config.validation, **validated}}
+                summary["validated_mean"] = validated_eval
             if -1 in record_iterations:
                 trajectories[-1] = summary.pop("_trajectory")
             if out is not None:
                 policy.set_params(algo.mean)
                 _save_policy(policy, out / "final.safetensors")
+                if val_starts is not None:
+                    policy.set_params(validated_theta)
+                    _save_policy(policy, out / "validated.safetensors")
                 summary = {
                     "task": task, "seed": config.seed, "iterations": total, "elapsed_s": elapsed, **summary,
                     "best_sample": {**summary["best_sample"], **best},
@@ -314,7 +360,8 @@ def train(
         if out is not None:
             _unlock_run(out)
     return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
-                       resumed_from, trajectories)
+                       resumed_from, trajectories, validated_theta.copy() if val_starts is not None else None,
+                       validated_eval)
 
 
 def iteration_starts(env, seed: int, k: int, K: int) -> np.ndarray:
@@ -330,6 +377,28 @@ def evaluation_starts(env, seed: int, n: int = EVAL_STARTS) -> np.ndarray:
     if not _has_noise(env):
         return env.nominal_starts()
     return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0xE7A1])), n)
+
+
+def validation_starts(env, seed: int, n: int) -> np.ndarray:
+    """The n validation starts of the CEM means (generator SeedSequence([seed, 0x7A11]):
+    neither a training iteration nor the final evaluation uses it); the nominal start(s)
+    when the distribution has no noise."""
+    if not _has_noise(env):
+        return env.nominal_starts()
+    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0x7A11])), n)
+
+
+def _validate(backend, starts: np.ndarray, prepared: "_PreparedRows", mean: np.ndarray) -> dict:
+    """The CEM mean on the validation starts: {"success_rate", "return"} (mean over starts)."""
+    res = backend.evaluate_starts(prepared.population(mean[None]), starts)
+    return {"success_rate": float(res.success.mean()), "return": float(res.returns.mean())}
+
+
+def _better(val: dict, validated: dict) -> bool:
+    """Most insertions first, then the highest mean return (the first such mean is kept)."""
+    if validated["iteration"] is None:
+        return True
+    return (val["success_rate"], val["return"]) > (validated["success_rate"], validated["return"])
 
 
 def _has_noise(env) -> bool:
@@ -378,28 +447,35 @@ class _PreparedRows:
         return Population(self.policy, thetas, offsets)
 
 
-def _final_evaluation(env, backend, both: Population, config: TrainConfig, record: bool):
-    """(final_eval, best_eval, summary part): the final mean and the best sample on the
-    nominal start(s) and on fresh starts (:func:`evaluation_starts`)."""
+def _final_evaluation(env, backend, members: Population, config: TrainConfig, record: bool):
+    """(final_eval, best_eval, summary part): the final mean, the best sample and (with
+    validation) the validated mean on the nominal start(s) and on fresh starts
+    (:func:`evaluation_starts`)."""
     nominal = env.nominal_starts()
-    res = backend.evaluate_starts(both, nominal, record=record)
+    res = backend.evaluate_starts(members, nominal, record=record)
     n = nominal.shape[0]
     fresh_starts = evaluation_starts(env, config.seed)
-    fresh = backend.evaluate_starts(both, fresh_starts) if _has_noise(env) else res
+    fresh = backend.evaluate_starts(members, fresh_starts) if _has_noise(env) else res
     m = fresh_starts.shape[0]
     evals = []
-    for i in range(2):
+    for i in range(members.thetas.shape[0]):
         ev = _evaluation(res.select(slice(i * n, i * n + 1)))
         ev["nominal_success_rate"] = float(res.success[i * n:(i + 1) * n].mean())
         part = fresh.select(slice(i * m, (i + 1) * m))
         ev["fresh_starts"] = {"n": m, **part.summary(), "success_depth_rate": float(part.success_depth.mean())}
         evals.append(ev)
-    summary = {
-        "starts": config.starts, "task_kwargs": config.task_kwargs,
-        "deliverable": "final.safetensors: the final CEM mean, evaluated on fresh starts (final_mean.fresh_starts); "
-                       "best.safetensors is the best single sample on its own iteration's starts",
-        "final_mean": evals[0], "best_sample": evals[1],
-    }
+    if len(evals) > 2:
+        deliverable = ("validated.safetensors: the CEM mean that scored best on the validation starts (apart from "
+                       "the training and the fresh starts), evaluated on fresh starts (validated_mean.fresh_starts); "
+                       "final.safetensors is the last CEM mean, best.safetensors the best single sample on its own "
+                       "iteration's starts")
+    else:
+        deliverable = ("final.safetensors: the final CEM mean, evaluated on fresh starts (final_mean.fresh_starts); "
+                       "best.safetensors is the best single sample on its own iteration's starts")
+    summary = {"starts": config.starts, "task_kwargs": config.task_kwargs, "deliverable": deliverable,
+               "final_mean": evals[0], "best_sample": evals[1]}
+    if len(evals) > 2:
+        summary["validated_mean"] = evals[2]
     if record:
         summary["_trajectory"] = res.trajectories.obs[0].copy()
     return evals[0], evals[1], summary
