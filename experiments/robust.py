@@ -68,7 +68,8 @@ CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM setti
 
 #: why the block targets are missed (numbers: experiments/block_right_start.py and the issue-13 notes)
 BLOCK_NOTES = [
-    "Why the block targets are missed (`python experiments/block_right_start.py` prints the numbers):",
+    "Why the final means miss the block targets, and why the named-starts one is still missed "
+    "(`python experiments/block_right_start.py` prints the numbers):",
     "",
     "* The learned field depends on the direction only. Psi is an ICNN without biases (smooth ReLU), so beyond the "
     "smoothing scale Psi(2e) = 2 Psi(e) and -grad Psi is a function of the direction of e from the goal (named-start "
@@ -98,7 +99,12 @@ BLOCK_NOTES = [
     "init std 0.5 17/18/20/20/20; 150 iterations 18/19/15/19/9; init std 0.5 and 6 elites 20/17/20/11; "
     "on seed 0 only: K = 10 17, 200 iterations 18, std floor 0.05 11, 0.01 13, population 30 (6 elites) 15, "
     "training sigma 0.07 11, 6 elites 8, S initialised at 1 N/m (init std 0.5) 8, training from default and upper_left (sigma 0.05) 20 "
-    "(seeds 1-3: 16, 0, 14). None meets >= 90 % on 5/5 seeds; the defaults stay.",
+    "(seeds 1-3: 16, 0, 14). None of these final means meets >= 90 % on 5/5 seeds. What does: validation "
+    "(`--validation 20`, now the block default): the same CEM runs (validation changes no draw: the final means "
+    "above are reproduced exactly) also score each iteration's mean on 20 validation starts and deliver the best; "
+    "those validated means insert from 18, 20, 18, 20, 20 of the 20 fresh starts (seeds 0-4; chosen at iterations "
+    "17, 94, 97, 96, 28), so the fresh-start target is met on 5/5 seeds by the deliverable. Validation does not help "
+    "the named starts: no mean of any run inserts from the right start.",
 ]
 
 
