@@ -114,6 +114,27 @@ def _task_kwargs(args) -> tuple[dict, int]:
     return kw, K
 
 
+def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
+    """(V, every, scenes) of --validation, --validation-every, --validation-hole (task
+    defaults; none with --paper)."""
+    from .learn.tasks import task_spec
+
+    spec = task_spec(args.task)
+    for name, value in (("--validation", args.validation), ("--validation-every", args.validation_every)):
+        if value is not None and value < (0 if name == "--validation" else 1):
+            raise ValueError(f"{name}: expected an integer >= {0 if name == '--validation' else 1}, got {value}")
+    if args.validation_hole is not None and args.task != "peg":
+        raise ValueError("--validation-hole: only the peg task has a hole")
+    V = (0 if args.paper else spec.robust_validation) if args.validation is None else args.validation
+    every = spec.robust_validation_every if args.validation_every is None else args.validation_every
+    holes = spec.robust_validation_holes if args.validation_hole is None else tuple(args.validation_hole)
+    if not V:
+        return 0, 1, []
+    from .envs.peg_scene import hole_scene
+
+    return V, every, [hole_scene(task_kwargs, h) for h in holes]
+
+
 def _hole_kwargs(args) -> dict:
     """The peg scene's hole settings of ``--hole`` ({} for the default scene)."""
     if args.hole is None:
@@ -174,10 +195,7 @@ def _train(args) -> int:
     task_kwargs, starts = _task_kwargs(args)
     if args.min_std is None:
         args.min_std = 0.0 if args.paper else task_spec(args.task).robust_min_std
-    if args.validation is None:
-        args.validation = 0 if args.paper else task_spec(args.task).robust_validation
-    elif args.validation < 0:
-        raise ValueError(f"--validation: expected an integer >= 0, got {args.validation}")
+    validation, every, scenes = _validation_args(args, task_kwargs)
     cem = CEMConfig(
         num_samples=args.num_samples, num_elites=args.num_elites,
         init_std=default_init_std(args.task) if args.init_std is None else args.init_std,
@@ -192,7 +210,7 @@ def _train(args) -> int:
         res = train(
             args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
             backend=args.backend, num_workers=args.workers, progress=bar, starts=starts, threads=args.threads,
-            validation=args.validation,
+            validation=validation, validation_every=every, validation_scenes=scenes,
         )
     except KeyboardInterrupt:
         from .learn import saved_iteration
@@ -344,9 +362,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sigma of the start distribution: block2d m per axis (default 0.05), peg rad per joint "
                          "(default 0.1)")
     tr.add_argument("--validation", type=int, default=None, metavar="V",
-                    help="score every iteration's CEM mean on V validation starts (apart from the training and "
-                         "the fresh evaluation starts) and deliver the best as validated.safetensors "
-                         "(default: block2d 20, peg 0 = off; 0 with --paper)")
+                    help="score the CEM means on V validation starts per scene (apart from the training and the "
+                         "fresh evaluation starts) and deliver the best as validated.safetensors "
+                         "(default: block2d 20, peg 10; 0 = off, the default with --paper)")
+    tr.add_argument("--validation-every", type=int, default=None, metavar="N",
+                    help="validate the mean of every N-th iteration and the final one (default: block2d 1, peg 5)")
+    tr.add_argument("--validation-hole", nargs="+", choices=["sim", "physical"], default=None,
+                    help="peg: the holes to validate in (default: sim physical, our square hole and the paper's "
+                         "physical one)")
     tr.add_argument("--paper", action="store_true",
                     help="the paper's setting: one nominal start per sample (K = 1, no noise)")
     tr.add_argument("--threads", type=int, default=2, help="rollout threads (identical numbers for any value)")

@@ -61,7 +61,11 @@ CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM setti
                                   "validation": 20}),
     "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
     "peg_robust_k4_floor02": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
-    "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.05}),
+    # the peg default: validated every 5th iteration on 10 starts in each hole (ours and the paper's physical one)
+    "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.05,
+                              "validation": 10, "validation_every": 5,
+                              "validation_scenes": [{"initial_joint_noise": 0.1},
+                                                    {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}]}),
     "peg_physical": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}, "min_std": 0.05}),
 }
 
@@ -133,7 +137,8 @@ def stage_train(a) -> None:
                             min_std=kw["min_std"])
             t0 = time.perf_counter()
             train(out, task, s, cem=cem, task_kwargs=kw["task_kwargs"], starts=kw["starts"], threads=a.threads,
-                  validation=kw.get("validation", 0))
+                  validation=kw.get("validation", 0), validation_every=kw.get("validation_every", 1),
+                  validation_scenes=kw.get("validation_scenes"))
             print(f"{name} seed {s}: {time.perf_counter() - t0:.0f} s", flush=True)
 
 
@@ -174,16 +179,22 @@ def eval_block(path: Path) -> dict:
 def eval_peg(path: Path, trials: int) -> dict:
     from es_impedance.envs.peg import PHYSICAL_HOLE, PegInHole
 
-    policy = _final(path)
-    out = {}
-    for scene, kw in (("ours", {}), ("physical_hole", PHYSICAL_HOLE)):
-        env = PegInHole(**kw)
-        rows = []
-        for sigma in SIGMAS:
-            draw = PegInHole(**kw, initial_joint_noise=sigma) if sigma else env
-            starts = draw.draw_starts(np.random.default_rng(EVAL_SEED + int(round(1000 * sigma))), trials if sigma else 1)
-            rows.append({"sigma": sigma, **_rate(env, policy, starts)})
-        out[scene] = rows
+    def rates(policy):
+        out = {}
+        for scene, kw in (("ours", {}), ("physical_hole", PHYSICAL_HOLE)):
+            env = PegInHole(**kw)
+            rows = []
+            for sigma in SIGMAS:
+                draw = PegInHole(**kw, initial_joint_noise=sigma) if sigma else env
+                starts = draw.draw_starts(np.random.default_rng(EVAL_SEED + int(round(1000 * sigma))), trials if sigma else 1)
+                rows.append({"sigma": sigma, **_rate(env, policy, starts)})
+            out[scene] = rows
+        return out
+
+    out = rates(_final(path))
+    if (path / "validated.safetensors").exists():
+        out["validated"] = rates(_final(path, "validated"))
+        out["validated"]["iteration"] = _summary(path.name)["validated_mean"]["validation"]["iteration"]
     return out
 
 
@@ -275,15 +286,23 @@ def section(results: dict) -> list[str]:
                          f"{sum(bool(v['nominal']['success']) for v in vals)}/{len(vals)} seeds; >= 90 % of the fresh "
                          f"starts on {sum(v['fresh']['success'] >= 0.9 for v in vals)}/{len(vals)} seeds; all three "
                          f"named starts on {sum(v['named']['n_success'] == 3 for v in vals)}/{len(vals)} seeds.")
+    def peg_bullet(label: str, evals: list) -> str:
+        ins = sum(e["ours"][0]["success"] == 1.0 for e in evals)
+        met = {scene: sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100 for r in e[scene][1:])
+                          for e in evals) for scene in ("ours", "physical_hole")}
+        both = sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100
+                       for scene in ("ours", "physical_hole") for r in e[scene][1:]) for e in evals)
+        return (f"* peg, {label}: inserts from the nominal start on {ins}/{len(evals)} seeds; meets the "
+                f"generalisation target on our scene on {met['ours']}/{len(evals)} seeds, in the physical hole on "
+                f"{met['physical_hole']}/{len(evals)} seeds, in both on {both}/{len(evals)} seeds.")
+
     for kind, label in PEG_KINDS:
         names = _runs(rob["peg"], kind)
         if names:
-            ins = sum(rob["peg"][n]["ours"][0]["success"] == 1.0 for n in names)
-            met = {scene: sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100
-                                  for r in rob["peg"][n][scene][1:]) for n in names) for scene in ("ours", "physical_hole")}
-            L.append(f"* peg, {label}: inserts from the nominal start on {ins}/{len(names)} seeds; meets the "
-                     f"generalisation target on our scene on {met['ours']}/{len(names)} seeds, in the physical hole on "
-                     f"{met['physical_hole']}/{len(names)} seeds.")
+            L.append(peg_bullet(f"{label}, final mean", [rob["peg"][n] for n in names]))
+            vals = [rob["peg"][n]["validated"] for n in names if "validated" in rob["peg"][n]]
+            if vals:
+                L.append(peg_bullet(f"{label}, validated mean (the deliverable)", vals))
     if _runs(rob["block"], "block2d_named"):
         L += ["", *BLOCK_NOTES]
     for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
@@ -292,10 +311,15 @@ def section(results: dict) -> list[str]:
               "| setting | seed | sigma 0 | 0.02 | 0.04 | 0.05 | 0.1 rad | wall s |", "|---|---|---|---|---|---|---|---|"]
         for kind, label in PEG_KINDS:
             for name in _runs(rob["peg"], kind):
-                rows = rob["peg"][name][scene]
                 summ = _summary(name) or {}
-                L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | " + " | ".join(f"{100 * r['success']:.0f} %" for r in rows)
-                         + f" | {summ.get('elapsed_s', float('nan')):.0f} |")
+                run = rob["peg"][name]
+                for which, ev in (("", run), ("validated", run.get("validated"))):
+                    if ev is None:
+                        continue
+                    tag = f"{label}, validated mean (iteration {ev['iteration']})" if which else label
+                    L.append(f"| {tag} | {name.rsplit('_s', 1)[1]} | "
+                             + " | ".join(f"{100 * r['success']:.0f} %" for r in ev[scene])
+                             + f" | {summ.get('elapsed_s', float('nan')):.0f} |")
         L.append("| paper's table (physical robot) | | - | " + " | ".join(PAPER_PEG[s] for s in SIGMAS[1:]) + " | |")
         L.append("| issue 13 target | | - | " + " | ".join(TARGET_PEG[s] for s in SIGMAS[1:]) + " | |")
     return L

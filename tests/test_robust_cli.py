@@ -36,7 +36,10 @@ def test_peg_robust_default(tmp_path):
     assert main(["train", "peg", "--out", str(out), *SMALL]) == 0
     cfg = run_json(out)
     assert cfg["starts"] == 4 and cfg["task_kwargs"] == {"initial_joint_noise": 0.1} and cfg["cem"]["min_std"] == 0.05
-    assert cfg["validation"] == 0
+    # validated every 5th iteration in both holes: ours and the paper's physical one
+    assert cfg["validation"] == 10 and cfg["validation_every"] == 5
+    assert [sc.get("hole_shape", "square") for sc in cfg["validation_scenes"]] == ["square", "round"]
+    assert all(sc["initial_joint_noise"] == 0.1 for sc in cfg["validation_scenes"])
 
 
 def test_named_starts_and_paper_setting(tmp_path):

@@ -19,7 +19,8 @@ from es_impedance.learn import CEMConfig, read_log, train
 from es_impedance.learn.evaluate import load_run_policy
 from es_impedance.learn.run_dir import _read_state_file
 from es_impedance.learn.tasks import make_policy, make_task
-from es_impedance.learn.train import evaluation_starts, iteration_starts, validation_starts
+from es_impedance.learn.train import evaluation_starts, iteration_starts
+from es_impedance.learn.validation import validation_starts
 
 TASK = {"horizon": 60, "start_noise": 0.05}
 CEM_SMALL = CEMConfig(num_samples=4, num_elites=2, init_std=0.25, iterations=4, min_std=0.02)
@@ -116,7 +117,7 @@ def test_cli_validation_defaults_and_errors(tmp_path, capsys):
 
 
 def test_the_selection_rule_insertions_first_then_return_first_on_a_tie():
-    from es_impedance.learn.train import _better
+    from es_impedance.learn.validation import better as _better
 
     none = {"iteration": None, "success_rate": None, "return": None}
     kept = {"iteration": 3, "success_rate": 0.9, "return": -2000.0}
@@ -125,3 +126,51 @@ def test_the_selection_rule_insertions_first_then_return_first_on_a_tie():
     assert not _better({"success_rate": 0.85, "return": -1000.0}, kept)
     assert _better({"success_rate": 0.9, "return": -1999.0}, kept)
     assert not _better({"success_rate": 0.9, "return": -2000.0}, kept)  # a tie keeps the earlier mean
+
+
+def test_validation_every_n_iterations_over_several_scenes(tmp_path):
+    """Two scenes (two start distributions of the block) validated every 2nd iteration: the
+    kept mean is the best of the due iterations' means and the final one, scored over both."""
+    scenes = [TASK, {**TASK, "start": "upper_left"}]
+    out = tmp_path / "run"
+    means = [make_policy("block2d", 5).get_params()]
+    for _ in range(CEM_SMALL.iterations):
+        train(out, "block2d", 5, cem=CEM_SMALL, task_kwargs=TASK, starts=2, validation=V, validation_every=2,
+              validation_scenes=scenes, stop_after=1)
+        means.append(_read_state_file(out)[1]["mean"].copy())
+    envs = [make_task("block2d", sc) for sc in scenes]
+    starts = [validation_starts(e, 5, V) for e in envs]
+    assert not np.array_equal(starts[0], starts[1])
+
+    def both(theta):
+        res = [rollout_starts(e, prepare_population(make_policy("block2d", 0), theta[None], 2, "block2d"), st)
+               for e, st in zip(envs, starts)]
+        return (float(np.concatenate([r.success for r in res]).mean()),
+                float(np.concatenate([r.returns for r in res]).mean()))
+
+    due = [0, 2, CEM_SMALL.iterations]  # every 2nd iteration, then the final mean
+    rows = read_log(out)
+    assert [r["validation_return"] is not None for r in rows] == [k % 2 == 0 for k in range(CEM_SMALL.iterations)]
+    scores = {k: both(means[k]) for k in due}
+    for k in due[:-1]:
+        assert (rows[k]["validation_success_rate"], rows[k]["validation_return"]) == pytest.approx(scores[k], rel=1e-12)
+    k_best = max(due, key=lambda k: scores[k])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["validated_mean"]["validation"]["iteration"] == k_best
+    assert summary["validated_mean"]["validation"]["scenes"] == scenes
+    assert np.array_equal(es.load_policy(out / "validated.safetensors").get_params(), means[k_best])
+    with pytest.raises(InvalidInputError, match="validation_every"):
+        train(None, "block2d", 1, validation=2, validation_every=0)
+    with pytest.raises(InvalidInputError, match="strat"):  # a scene's settings are checked before anything runs
+        train(tmp_path / "bad", "block2d", 1, validation=2, validation_scenes=[{"strat": 1}])
+    assert not (tmp_path / "bad").exists()
+
+
+def test_peg_hole_scenes():
+    from es_impedance.envs.peg_scene import PHYSICAL_HOLE, hole_scene
+
+    kw = {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}
+    assert hole_scene(kw, "sim") == {"initial_joint_noise": 0.1}
+    assert hole_scene({"initial_joint_noise": 0.1}, "physical") == kw
+    with pytest.raises(InvalidInputError, match="hole"):
+        hole_scene(kw, "square")

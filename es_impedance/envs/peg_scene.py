@@ -21,13 +21,25 @@ from ..exceptions import ESImpedanceError, InvalidInputError
 from ..robots import load_robot
 from .rewards import ShapedReward
 
-__all__ = ["HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "build_peg_scene", "hole_under_tool"]
+__all__ = ["HOLES", "HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "build_peg_scene", "hole_scene", "hole_under_tool"]
 
 _DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 
 
 #: Config overrides of the paper's physical hole as a second evaluation scene (module docstring).
 PHYSICAL_HOLE = {"hole_shape": "round", "hole_half_width": 0.024, "contact_friction": 0.3, "margin": 0.0}
+HOLES = ("sim", "physical")
+
+
+def hole_scene(task_kwargs: dict, hole: str) -> dict:
+    """``task_kwargs`` of the peg task with its hole replaced: "sim" = our square hole (the
+    config defaults), "physical" = :data:`PHYSICAL_HOLE`; every other setting kept."""
+    if hole not in HOLES:
+        raise InvalidInputError(f"hole: expected one of {HOLES}, got {hole!r}")
+    kwargs = {k: v for k, v in dict(task_kwargs).items() if k not in PHYSICAL_HOLE}
+    if hole == "physical":
+        kwargs.update(PHYSICAL_HOLE)
+    return kwargs
 
 
 @dataclass(frozen=True)

@@ -226,12 +226,9 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
     if hole is not None:
         if task != "peg":
             raise InvalidInputError(f"hole: only the peg task has a hole, this run is {task!r}")
-        from ..envs.peg_scene import PHYSICAL_HOLE
+        from ..envs.peg_scene import hole_scene
 
-        for name in PHYSICAL_HOLE:
-            kwargs.pop(name, None)
-        if hole == "physical":
-            kwargs.update(PHYSICAL_HOLE)
+        kwargs = hole_scene(kwargs, hole)
     if start_noise is not None:
         kwargs[NOISE_FIELDS[task]] = float(start_noise)
     noise = float(kwargs.get(NOISE_FIELDS[task], 0.0))

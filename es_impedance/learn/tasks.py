@@ -25,9 +25,13 @@ CEM mean keeps moving under the floor (its success on its own 5 starts swings be
 validation starts and delivers the best one (``robust_validation``; ``validated.safetensors``,
 :func:`~es_impedance.learn.train`): measured over seeds 0-4 it inserts from 18, 20, 18, 20,
 20 of the 20 fresh starts of experiments/RESULTS.md (the final mean 16, 20, 20, 18, 20). The peg
-trains without it (its final means already meet the target on our scene; 20 more 7-DOF
-episodes per iteration would cost a third more time). ``--paper``: K = 1, sigma = 0, no
-floor, no validation (the paper's single nominal start).
+validates every 5th iteration's mean on 10 starts in each of two holes, ours and the paper's
+physical one (``robust_validation_holes``): its final means meet the generalisation target
+on our scene but only 2 of 5 in the physical hole, while earlier means of the same runs
+insert in both (measured on seed 4: the means of iterations 35, 40 and 50 inserted from 16/16
+starts at sigma 0.05 in both holes, the final one 8/16 in the physical hole); every 5th
+iteration keeps the cost at about 6 % of the training rollouts. ``--paper``: K = 1,
+sigma = 0, no floor, no validation (the paper's single nominal start).
 """
 
 from __future__ import annotations
@@ -53,6 +57,8 @@ class TaskSpec:
     robust_noise: float = 0.05  # sigma of robust training (units of noise_field)
     robust_min_std: float = 0.02  # CEM std floor of robust training (the paper: none)
     robust_validation: int = 0  # validation starts of the CEM means in robust training (0: none)
+    robust_validation_every: int = 1  # iterations between validations
+    robust_validation_holes: tuple = ()  # peg: the holes to validate in ("sim", "physical"); (): the training scene
 
 
 TASKS: dict[str, TaskSpec] = {
@@ -64,6 +70,7 @@ TASKS: dict[str, TaskSpec] = {
     "peg": TaskSpec(
         "peg", "es_impedance.envs.peg:PegInHole", "es_impedance.envs.peg:PegConfig",
         {"dim": 3, "icnn_hidden": [24, 24], "damping_hidden": [12, 12]}, 0.2, "initial_joint_noise", 4, 0.1, 0.05,
+        robust_validation=10, robust_validation_every=5, robust_validation_holes=("sim", "physical"),
     ),
 }
 

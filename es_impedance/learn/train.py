@@ -17,11 +17,10 @@ Each iteration k (0-based):
    current mean on the K starts in one batched call of (N_s + 1) K episodes (the mean's
    episodes are the learning-curve point "mean policy"); a sample's score is its mean
    return over the K starts;
-3. with ``validation`` = V > 0, score the current mean (the one the samples were drawn
-   around) on the V validation starts (:func:`validation_starts`: the same V every
-   iteration, from a generator neither the iterations nor the final evaluation use) and
-   keep the best mean so far (most insertions, then highest mean return; the first such
-   mean on a tie); then update the CEM from the scores and track the best sample so far;
+3. with ``validation`` = V > 0 (every ``validation_every``-th iteration), score the current
+   mean (the one the samples were drawn around) on V validation starts per validation
+   scene and keep the best mean so far (:mod:`~es_impedance.learn.validation`); then
+   update the CEM from the scores and track the best sample so far;
 4. append one row to ``log.csv`` and ``log.jsonl``, then atomically rewrite the state.
 
 At the end the final mean (a validation candidate too), the best sample and the validated
@@ -71,7 +70,8 @@ from .run_dir import (
     read_state,
     saved_iteration,
 )
-from .tasks import default_init_std, make_policy, make_task, task_names
+from .tasks import default_init_std, make_policy, make_task, make_task_config, task_names
+from .validation import Validation, better, has_start_noise
 
 __all__ = ["TrainConfig", "TrainResult", "train", "LOG_FIELDS", "read_log", "read_state", "saved_iteration"]
 
@@ -90,6 +90,8 @@ class TrainConfig:
     policy_kwargs: dict = field(default_factory=dict)
     starts: int = 1
     validation: int = 0
+    validation_every: int = 1
+    validation_scenes: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if isinstance(self.starts, bool) or not isinstance(self.starts, (int, np.integer)) or self.starts < 1:
@@ -99,6 +101,17 @@ class TrainConfig:
             raise InvalidInputError(f"validation: expected an integer >= 0 (validation starts of the CEM mean), "
                                     f"got {self.validation!r}")
         object.__setattr__(self, "validation", int(self.validation))
+        every = self.validation_every
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise InvalidInputError(f"validation_every: expected an integer >= 1 (iterations between validations), "
+                                    f"got {every!r}")
+        object.__setattr__(self, "validation_every", int(every))
+        scenes = self.validation_scenes
+        if not isinstance(scenes, (list, tuple)) or not all(isinstance(d, dict) for d in scenes):
+            raise InvalidInputError(f"validation_scenes: expected a list of task_kwargs dicts, got {scenes!r}")
+        for d in scenes:
+            make_task_config(self.task, d)  # every field and value of each scene
+        object.__setattr__(self, "validation_scenes", json.loads(json.dumps([dict(d) for d in scenes])))
         if self.task not in task_names():
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -165,6 +178,8 @@ def train(
     frozen=None,
     record_iterations: tuple = (),
     validation: int = 0,
+    validation_every: int = 1,
+    validation_scenes: list | None = None,
 ) -> TrainResult:
     """Train (or resume) a CEM run in directory ``out`` (see the module docstring).
 
@@ -190,18 +205,20 @@ def train(
             (CEM std 0). record_iterations: iterations whose mean-policy observations are
             returned in ``TrainResult.trajectories`` (k -> (T + 1, obs_dim); -1: the final
             mean on its first nominal start).
-        validation: V > 0 also scores the CEM mean of every iteration (and the final one) on
-            V validation starts (:func:`validation_starts`: the same V every iteration, drawn
-            apart from the training and the fresh evaluation starts) and keeps the best
-            (most insertions, then highest mean return) as ``validated.safetensors`` (module
-            docstring).
+        validation: V > 0 also scores the CEM mean of every ``validation_every``-th iteration
+            (and the final one) on V validation starts per scene (the same every time, drawn
+            apart from the training and the fresh evaluation starts) and keeps the best (most
+            insertions, then highest mean return) as ``validated.safetensors``
+            (:mod:`~es_impedance.learn.validation`). validation_scenes: task_kwargs of the
+            scenes to validate in (default: the training scene).
     """
     if task not in task_names():
         raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
     cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
     if iterations is not None:
         cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
-    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation)
+    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
+                         validation_every, list(validation_scenes or []))
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
         raise InvalidInputError("out: a custom policy, init_mean or frozen mask trains in memory only (out=None): "
@@ -227,7 +244,7 @@ def train(
             algo.std[frozen] = 0.0
         best = {"return": -math.inf, "iteration": None, "sample": None}
         best_theta = mean0.copy()
-        validated = {"iteration": None, "success_rate": None, "return": None}
+        validated = Validation.none()
         validated_theta = mean0.copy()
         elapsed = 0.0
         rows: list[dict] = []
@@ -240,7 +257,7 @@ def train(
     resumed_from = algo.iteration
     K = config.starts
     trajectories: dict = {}
-    val_starts = validation_starts(env, config.seed, config.validation) if config.validation else None
+    validating = config.validation > 0
 
     own_backend = not isinstance(backend, EvaluationBackend)
     if own_backend:
@@ -248,7 +265,14 @@ def train(
         if custom:
             kwargs["policy"] = policy
         backend = make_backend(backend, task, config.task_kwargs, config.policy_kwargs, threads=threads, **kwargs)
+    checker = None
     try:
+        if validating:
+            def scene_backend(kwargs):
+                return make_backend("local", task, kwargs, config.policy_kwargs, threads=threads,
+                                    policy=policy if custom else None)
+            checker = Validation(task, config.seed, config.validation, config.validation_every,
+                                 config.validation_scenes, env, backend, scene_backend)
         total = cem_cfg.iterations
         done_here = 0
         while algo.iteration < total and (stop_after is None or done_here < stop_after):
@@ -270,8 +294,8 @@ def train(
                 trajectories[k] = res.trajectories.obs[-K].copy()
             scores = mean_over_starts(res, K)
             n_s = thetas.shape[0]
-            val = None if val_starts is None else _validate(backend, val_starts, prepared, algo.mean)
-            val_improved = val is not None and _better(val, validated)
+            val = checker.score(prepared.population(algo.mean[None])) if validating and checker.due(k) else None
+            val_improved = val is not None and better(val, validated)
             if val_improved:
                 validated = {"iteration": k, **val}
                 validated_theta = algo.mean.copy()
@@ -319,7 +343,7 @@ def train(
                     policy.set_params(validated_theta)
                     _save_policy(policy, out / "validated.safetensors")
                 _append_log(out, row)
-                _save_state(out, algo, best, best_theta, elapsed, validated if val_starts is not None else None,
+                _save_state(out, algo, best, best_theta, elapsed, validated if validating else None,
                             validated_theta)
             rows.append(row)
             done_here += 1
@@ -329,23 +353,25 @@ def train(
         final_eval = best_eval = validated_eval = {}
         if algo.iteration >= total:
             prepared = _PreparedRows(policy, env.dim, task)
-            if val_starts is not None and validated["iteration"] != total:
-                val = _validate(backend, val_starts, prepared, algo.mean)  # the final mean is a candidate too
-                if _better(val, validated):
+            if validating and validated["iteration"] != total:
+                val = checker.score(prepared.population(algo.mean[None]))  # the final mean is a candidate too
+                if better(val, validated):
                     validated = {"iteration": total, **val}
                     validated_theta = algo.mean.copy()
-            members = [algo.mean, best_theta] + ([validated_theta] if val_starts is not None else [])
+            members = [algo.mean, best_theta] + ([validated_theta] if validating else [])
             evaluated = prepared.population(np.vstack(members))
             final_eval, best_eval, summary = _final_evaluation(env, backend, evaluated, config, -1 in record_iterations)
-            if val_starts is not None:
-                validated_eval = {**summary["validated_mean"], "validation": {"n": config.validation, **validated}}
+            if validating:
+                validated_eval = {**summary["validated_mean"], "validation": {
+                    "n": config.validation, "every": config.validation_every,
+                    "scenes": config.validation_scenes or [config.task_kwargs], **validated}}
                 summary["validated_mean"] = validated_eval
             if -1 in record_iterations:
                 trajectories[-1] = summary.pop("_trajectory")
             if out is not None:
                 policy.set_params(algo.mean)
                 _save_policy(policy, out / "final.safetensors")
-                if val_starts is not None:
+                if validating:
                     policy.set_params(validated_theta)
                     _save_policy(policy, out / "validated.safetensors")
                 summary = {
@@ -355,12 +381,14 @@ def train(
                 }
                 _write_json(out / "summary.json", summary)
     finally:
+        if checker is not None:
+            checker.close()
         if own_backend:
             backend.close()
         if out is not None:
             _unlock_run(out)
     return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
-                       resumed_from, trajectories, validated_theta.copy() if val_starts is not None else None,
+                       resumed_from, trajectories, validated_theta.copy() if validating else None,
                        validated_eval)
 
 
@@ -374,36 +402,9 @@ def evaluation_starts(env, seed: int, n: int = EVAL_STARTS) -> np.ndarray:
     """Fresh starts for the final evaluation (generator SeedSequence([seed, 0xE7A1]), which
     no training iteration uses): n draws, or the nominal start(s) when the distribution
     has no noise."""
-    if not _has_noise(env):
+    if not has_start_noise(env):
         return env.nominal_starts()
     return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0xE7A1])), n)
-
-
-def validation_starts(env, seed: int, n: int) -> np.ndarray:
-    """The n validation starts of the CEM means (generator SeedSequence([seed, 0x7A11]):
-    neither a training iteration nor the final evaluation uses it); the nominal start(s)
-    when the distribution has no noise."""
-    if not _has_noise(env):
-        return env.nominal_starts()
-    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0x7A11])), n)
-
-
-def _validate(backend, starts: np.ndarray, prepared: "_PreparedRows", mean: np.ndarray) -> dict:
-    """The CEM mean on the validation starts: {"success_rate", "return"} (mean over starts)."""
-    res = backend.evaluate_starts(prepared.population(mean[None]), starts)
-    return {"success_rate": float(res.success.mean()), "return": float(res.returns.mean())}
-
-
-def _better(val: dict, validated: dict) -> bool:
-    """Most insertions first, then the highest mean return (the first such mean is kept)."""
-    if validated["iteration"] is None:
-        return True
-    return (val["success_rate"], val["return"]) > (validated["success_rate"], validated["return"])
-
-
-def _has_noise(env) -> bool:
-    c = env.config
-    return bool(getattr(c, "start_noise", 0.0) or getattr(c, "initial_joint_noise", 0.0))
 
 
 class _PreparedRows:
@@ -455,7 +456,7 @@ def _final_evaluation(env, backend, members: Population, config: TrainConfig, re
     res = backend.evaluate_starts(members, nominal, record=record)
     n = nominal.shape[0]
     fresh_starts = evaluation_starts(env, config.seed)
-    fresh = backend.evaluate_starts(members, fresh_starts) if _has_noise(env) else res
+    fresh = backend.evaluate_starts(members, fresh_starts) if has_start_noise(env) else res
     m = fresh_starts.shape[0]
     evals = []
     for i in range(members.thetas.shape[0]):

@@ -1,0 +1,85 @@
+"""Validation of the CEM means during training (``train(..., validation=V)``).
+
+Under a CEM std floor the mean keeps moving until the last iteration, so the last mean is
+one draw of a random walk. Validation scores the mean of every ``every``-th iteration (the
+mean the iteration's samples were drawn around) and the final mean on the same V
+validation starts per scene, and keeps the best: the most insertions over all validation
+episodes, then the highest mean return; on a tie the earlier mean.
+
+Scenes: by default the training scene only. ``scenes`` lists the task settings of other
+scenes to validate in as well (complete ``task_kwargs`` dicts; for the peg
+:func:`~es_impedance.envs.peg_scene.hole_scene` builds the paper's physical hole or our
+square one), so that the delivered mean is the one that works in all of them. The
+validation starts are drawn with the generator SeedSequence([seed, 0x7A11]), which no
+training iteration and no final evaluation uses; the nominal start(s) when the start
+distribution has no noise. Validation draws nothing from the CEM's generator: a run's CEM
+means are the same with and without it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Validation", "validation_starts"]
+
+_NONE = {"iteration": None, "success_rate": None, "return": None}
+
+
+def has_start_noise(env) -> bool:
+    """Whether the env's start distribution has noise (block start_noise, peg joint noise)."""
+    c = env.config
+    return bool(getattr(c, "start_noise", 0.0) or getattr(c, "initial_joint_noise", 0.0))
+
+
+def validation_starts(env, seed: int, n: int) -> np.ndarray:
+    """The n validation starts of ``env`` (module docstring): (n, start dim)."""
+    if not has_start_noise(env):
+        return env.nominal_starts()
+    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0x7A11])), n)
+
+
+def better(score: dict, kept: dict) -> bool:
+    """Most insertions first, then the highest mean return; a tie keeps the earlier mean."""
+    if kept["iteration"] is None:
+        return True
+    return (score["success_rate"], score["return"]) > (kept["success_rate"], kept["return"])
+
+
+class Validation:
+    """The validation scenes of a run: their starts and backends (the training backend for
+    the training scene, a local one per other scene). ``score(population)`` rolls the
+    one-member population out on every scene's starts."""
+
+    def __init__(self, task: str, seed: int, n: int, every: int, scenes: list, train_env, train_backend,
+                 make_scene_backend) -> None:
+        from .tasks import make_task
+
+        self.n, self.every = n, every
+        self.parts = []  # (backend, starts, owned)
+        if not scenes:
+            self.parts.append((train_backend, validation_starts(train_env, seed, n), False))
+        for kwargs in scenes:
+            env = make_task(task, kwargs)
+            self.parts.append((make_scene_backend(kwargs), validation_starts(env, seed, n), True))
+
+    def due(self, k: int) -> bool:
+        """Whether iteration k's mean is validated."""
+        return k % self.every == 0
+
+    def score(self, population) -> dict:
+        """{"success_rate", "return"}: means over all validation episodes of all scenes."""
+        succ, ret = [], []
+        for backend, starts, _ in self.parts:
+            res = backend.evaluate_starts(population, starts)
+            succ.append(res.success)
+            ret.append(res.returns)
+        return {"success_rate": float(np.concatenate(succ).mean()), "return": float(np.concatenate(ret).mean())}
+
+    def close(self) -> None:
+        for backend, _, owned in self.parts:
+            if owned:
+                backend.close()
+
+    @staticmethod
+    def none() -> dict:
+        return dict(_NONE)
