@@ -210,7 +210,7 @@ def _train(args) -> int:
         res = train(
             args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
             backend=args.backend, num_workers=args.workers, progress=bar, starts=starts, threads=args.threads,
-            validation=validation, validation_every=every, validation_scenes=scenes,
+            validation=validation, validation_every=every, validation_scenes=scenes, init_from=args.init_from,
         )
     except KeyboardInterrupt:
         from .learn import saved_iteration
@@ -361,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--start-noise", type=float, default=None,
                     help="sigma of the start distribution: block2d m per axis (default 0.05), peg rad per joint "
                          "(default 0.1)")
+    tr.add_argument("--init-from", default=None, metavar="POLICY",
+                    help="warm start: the initial CEM mean is this policy file's parameters (the task's "
+                         "architecture; the run keeps a copy, init.safetensors, and resumes only with the same file)")
     tr.add_argument("--validation", type=int, default=None, metavar="V",
                     help="score the CEM means on V validation starts per scene (apart from the training and the "
                          "fresh evaluation starts) and deliver the best as validated.safetensors "

@@ -8,7 +8,9 @@ The run directory holds::
     state.safetensors   the resumable state as ONE file: CEM mean and std, best sample
                         (float64 tensors) and, in its header, the iteration, CEM generator
                         state, best return and tensor checksums
+    init.safetensors    the warm-start policy (``init_from``; its SHA-256 is in run.json)
     best.safetensors    best sample so far (save_policy)
+    validated.safetensors  the validated CEM mean (with validation)
     final.safetensors   the final CEM mean (save_policy), written when the run completes
     summary.json        final evaluation of the mean and of the best sample
 
@@ -63,7 +65,7 @@ RUN_FORMAT_VERSION = 2  # 2: the state is one file (state.safetensors with its J
 STATE_METADATA_KEY = "es_impedance.train.state"
 #: Files of a run directory (the temporary files of their atomic writes are ".NAME.*.tmp").
 RUN_FILES = ("run.json", "log.csv", "log.jsonl", "state.safetensors", "state.json", "best.safetensors",
-             "validated.safetensors", "final.safetensors", "summary.json")
+             "validated.safetensors", "final.safetensors", "summary.json", "init.safetensors")
 LOCK_FILE = ".run.lock"  # held (flock) by the process training in the directory
 #: Test hook: called as ``_on_write(point, path)`` at every step of every write into a run
 #: directory (points "begin", "tmp-written", "replaced", "appended"); None in normal use.
@@ -154,7 +156,7 @@ def _stored_run_config(out: Path, config: TrainConfig) -> dict:
         theirs = stored["config"]
         if not isinstance(theirs, dict):
             raise TypeError("config is not an object")
-        theirs = {"starts": 1, "validation": 0, "validation_every": 1, "validation_scenes": [], **theirs}  # runs written before robust CEM / validation
+        theirs = {"starts": 1, "validation": 0, "validation_every": 1, "validation_scenes": [], "init_sha256": None, **theirs}  # runs written before robust CEM / validation
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InvalidInputError(f"out: {out} holds an unreadable run.json ({exc}); use an empty directory") from None
     a = {**theirs, "cem": {**theirs.get("cem", {}), "iterations": None}}

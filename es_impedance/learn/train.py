@@ -42,8 +42,10 @@ continued with another configuration.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -58,6 +60,7 @@ from .cem import CEM, CEMConfig
 from .run_dir import (
     LOG_FIELDS,
     _append_log,
+    _atomic_write,
     _check_or_write_run,
     _load_state,
     _preflight,
@@ -92,6 +95,7 @@ class TrainConfig:
     validation: int = 0
     validation_every: int = 1
     validation_scenes: list = field(default_factory=list)
+    init_sha256: str | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.starts, bool) or not isinstance(self.starts, (int, np.integer)) or self.starts < 1:
@@ -180,6 +184,7 @@ def train(
     validation: int = 0,
     validation_every: int = 1,
     validation_scenes: list | None = None,
+    init_from=None,
 ) -> TrainResult:
     """Train (or resume) a CEM run in directory ``out`` (see the module docstring).
 
@@ -211,14 +216,22 @@ def train(
             insertions, then highest mean return) as ``validated.safetensors``
             (:mod:`~es_impedance.learn.validation`). validation_scenes: task_kwargs of the
             scenes to validate in (default: the training scene).
+        init_from: a policy file of the task's architecture whose parameters are the initial
+            CEM mean (a warm start, e.g. to fine-tune a trained or a distilled policy); a run
+            directory keeps a copy (init.safetensors) and its SHA-256 in run.json, so resuming
+            needs the same file.
     """
     if task not in task_names():
         raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
     cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
     if iterations is not None:
         cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
+    init_policy, init_bytes = (None, None) if init_from is None else _read_init(init_from, task, seed, policy_kwargs)
+    if init_from is not None and init_mean is not None:
+        raise InvalidInputError("init_from: give either init_from (a policy file) or init_mean, not both")
     config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
-                         validation_every, list(validation_scenes or []))
+                         validation_every, list(validation_scenes or []),
+                         None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest())
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
         raise InvalidInputError("out: a custom policy, init_mean or frozen mask trains in memory only (out=None): "
@@ -227,12 +240,16 @@ def train(
         out = _preflight(out, config, backend, num_workers)
         out.mkdir(parents=True, exist_ok=True)
         _check_or_write_run(out, config)
+        if init_bytes is not None:
+            _atomic_write(out / "init.safetensors", init_bytes)
     elif not isinstance(backend, EvaluationBackend):
         check_backend_args(backend, num_workers)
 
     if policy is None:
         policy = make_policy(task, config.seed, config.policy_kwargs)
     env = make_task(task, config.task_kwargs)
+    if init_policy is not None:
+        init_mean = init_policy.get_params()
     mean0 = policy.get_params() if init_mean is None else np.array(init_mean, dtype=np.float64)
     state = None if out is None else _load_state(out, policy.num_params)
     if state is None:
@@ -390,6 +407,22 @@ def train(
     return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
                        resumed_from, trajectories, validated_theta.copy() if validating else None,
                        validated_eval)
+
+
+def _read_init(path, task: str, seed: int, policy_kwargs: dict | None):
+    """(policy, file bytes) of a warm-start policy file; refused unless its architecture is
+    the task's (with ``policy_kwargs``)."""
+    from ..io import load_policy
+
+    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
+        raise InvalidInputError(f"init_from: expected a policy file path, got {path!r}")
+    pol = load_policy(path)  # PolicyFileError names what is wrong with the file
+    want = make_policy(task, seed, policy_kwargs).config()
+    if pol.config() != want:
+        diff = sorted(k for k in set(want) | set(pol.config()) if want.get(k) != pol.config().get(k))
+        raise InvalidInputError(f"init_from: {path} is not a policy of the {task} task's architecture (differs in "
+                                f"{diff}: file {[pol.config().get(k) for k in diff]}, task {[want.get(k) for k in diff]})")
+    return pol, Path(path).read_bytes()
 
 
 def iteration_starts(env, seed: int, k: int, K: int) -> np.ndarray:
