@@ -51,7 +51,8 @@ PEG_KINDS = (("peg_es", "paper"), ("peg_robust", "robust K=3, sigma 0.05, floor 
 
 #: block run kinds in the tables: name prefix -> label
 BLOCK_KINDS = (("block2d_es", "paper"), ("block2d_robust", "robust K=5, sigma 0.05"),
-               ("block2d_named", "three named starts K=3"))
+               ("block2d_named", "three named starts K=3"),
+               ("block2d_named_warm", "three named starts K=3, warm start from a distilled law"))
 
 CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM settings other than the task default)
     # validation: every iteration's mean scored on 20 validation starts, the best delivered (the CLI default)
@@ -109,6 +110,16 @@ BLOCK_NOTES = [
     "those validated means insert from 18, 20, 18, 20, 20 of the 20 fresh starts (seeds 0-4; chosen at iterations "
     "17, 94, 97, 96, 28), so the fresh-start target is met on 5/5 seeds by the deliverable. Validation does not help "
     "the named starts: no mean of any run inserts from the right start.",
+    "* Named starts through a warm start (`python experiments/block_named_warm.py`, the "
+    "`three named starts K=3, warm start` rows): a six-piece smooth-max convex law that inserts from all three "
+    "named starts (100 / 75 / 100 mm) was found by a CEM over that 14-parameter family with a shaped score (return, "
+    "per-start success bonus, slot capture, face penalty; with the return alone it fell back to the face). Distilled "
+    "into the task's ES policy by least squares it inserts from all three (100 / 86 / 100 mm); CEM fine-tuning on the "
+    "three named starts from it (`--init-from`, init std 0.01, 100 iterations) keeps all three on seeds 0, 3, 4 and "
+    "loses upper_left on seeds 1 and 2 (larger init stds lose the right start too). The solution is fragile: 1 % "
+    "relative noise on the law keeps all three in 33 of 100 draws, and the fine-tuned policies insert from 0 of the "
+    "20 fresh starts around the nominal one (sigma 5 cm). So the class holds a law for all three, CEM keeps it from a distilled warm start on 3/5 "
+    "seeds, and finds it from a random start on 0/5: the named-starts target is not met by training alone.",
 ]
 
 
