@@ -259,7 +259,9 @@ def section(results: dict) -> list[str]:
           "`es-impedance train --paper` (runs/<task>_es_s*, one nominal start); robust = the defaults of "
           "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m, CEM std floor 0.02, "
           "20 validation starts; "
-          "peg: K = 4, sigma = 0.1 rad, floor 0.05, 80 iterations: the `peg_robust_k4` rows; common random numbers). "
+          "peg: K = 4, sigma = 0.1 rad, floor 0.05, 80 iterations, the means of every 5th iteration validated on 10 "
+          "starts in each hole, ours and the paper's physical one: the `peg_robust_k4` rows, final and validated "
+          "means; common random numbers). "
           "The other peg rows are the settings tried before (K = 3, sigma = 0.05, floor 0.02: the former default) and "
           "the same robust setting trained in the paper's physical hole (`--hole physical`). Wall: training time "
           "per run on the 2-core machine shared with other runs (inflated, compare within this table only).",

@@ -96,6 +96,18 @@ def test_a_different_configuration_is_refused_not_continued(tmp_path):
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before
 
 
+def test_a_setting_only_the_stored_run_has_is_named(tmp_path):
+    """A run.json of another library version with a setting this one lacks (even one whose
+    value is None) is refused with a message naming it, not an empty difference."""
+    run = tmp_path / "run"
+    train(run, "block2d", seed=3, iterations=2, stop_after=1, task_kwargs=FAST)
+    doc = json.loads((run / "run.json").read_text())
+    doc["config"]["future_setting"] = None
+    (run / "run.json").write_text(json.dumps(doc))
+    with pytest.raises(InvalidInputError, match=r"differs in \['future_setting'\]: stored \[None\], requested \['<absent>'\]"):
+        train(run, "block2d", seed=3, iterations=2, task_kwargs=FAST)
+
+
 # ---------------------------------------------------------------------- interrupts at every point
 class _Interrupt:
     """Raises KeyboardInterrupt at the n-th write point; ``kill`` also leaves what a killed

@@ -162,10 +162,11 @@ def _stored_run_config(out: Path, config: TrainConfig) -> dict:
     a = {**theirs, "cem": {**theirs.get("cem", {}), "iterations": None}}
     b = {**mine, "cem": {**mine["cem"], "iterations": None}}
     if a != b:
-        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        missing = "<absent>"  # a setting only one side has (a run.json of another library version)
+        diff = sorted(k for k in set(a) | set(b) if a.get(k, missing) != b.get(k, missing))
         raise InvalidInputError(
-            f"out: {out} holds a different run (differs in {diff}: stored {[a.get(k) for k in diff]}, "
-            f"requested {[b.get(k) for k in diff]}); use another directory to start a new run"
+            f"out: {out} holds a different run (differs in {diff}: stored {[a.get(k, missing) for k in diff]}, "
+            f"requested {[b.get(k, missing) for k in diff]}); use another directory to start a new run"
         )
     return theirs
 

@@ -297,14 +297,14 @@ def train(
             t0 = time.perf_counter()
             starts_k = iteration_starts(env, config.seed, k, K)
             prepared = _PreparedRows(policy, env.dim, task)
-            accept = None
-            if cem_cfg.reject_initial_action:
-                def accept(th):
-                    ok = prepared.centrable(th)
-                    if ok.any():
-                        ok[ok] = env.initial_action_within_limits(prepared.population(th[ok]), starts=starts_k)
-                    return ok
-            thetas, redraws, still = algo.ask(accept)
+
+            def accept(th):
+                ok = prepared.centrable(th)
+                if ok.any():
+                    ok[ok] = env.initial_action_within_limits(prepared.population(th[ok]), starts=starts_k)
+                return ok
+
+            thetas, redraws, still = algo.ask(accept if cem_cfg.reject_initial_action else None)
             pop = prepared.population(np.vstack([thetas, algo.mean[None]]))
             res = backend.evaluate_starts(pop, starts_k, record=k in record_iterations)
             if k in record_iterations:
