@@ -40,6 +40,7 @@ RUNS = HERE / "runs"
 RESULTS_JSON = HERE / "results.json"
 SIGMAS = (0.0, 0.02, 0.04, 0.05, 0.1)
 BLOCK_SIGMA, N_FRESH, EVAL_SEED = 0.05, 20, 2026
+N_LARGE, LARGE_SEED = 400, 777  # a larger fresh sample for the block's success rates (default_rng(777))
 PAPER_PEG = {0.02: "100 %", 0.04: "80 %", 0.05: "60 %", 0.1: "33.3 %"}
 TARGET_PEG = {0.02: "100 %", 0.04: "95 %", 0.05: "90 %", 0.1: "80 %"}
 
@@ -108,7 +109,11 @@ BLOCK_NOTES = [
     "(`--validation 20`, now the block default): the same CEM runs (validation changes no draw: the final means "
     "above are reproduced exactly) also score each iteration's mean on 20 validation starts and deliver the best; "
     "those validated means insert from 18, 20, 18, 20, 20 of the 20 fresh starts (seeds 0-4; chosen at iterations "
-    "17, 94, 97, 96, 28), so the fresh-start target is met on 5/5 seeds by the deliverable. Validation does not help "
+    "17, 94, 97, 96, 28), so the fresh-start target is met on 5/5 seeds by the deliverable. On 400 further fresh "
+    "starts the validated means insert 80.0, 94.2, 89.5, 95.2, 98.2 % (the final means 75.0, 86.8, 95.5, 85.0, "
+    "87.0 %): validation raises the rate on 4 of 5 seeds, but the rate itself is >= 90 % on 3/5 (seed 0's CEM walk "
+    "never passes a mean much better than 80 %; 50 validation starts instead of 20 picked its final mean). "
+    "Validation does not help "
     "the named starts: no mean of any run inserts from the right start.",
     "* Named starts through a warm start (`python experiments/block_named_warm.py`, the "
     "`three named starts K=3, warm start` rows): a six-piece smooth-max convex law that inserts from all three "
@@ -174,11 +179,12 @@ def eval_block(path: Path) -> dict:
 
     env = Block2DInsertion(start_noise=BLOCK_SIGMA)
     fresh = env.draw_starts(np.random.default_rng(EVAL_SEED), N_FRESH)
+    large = env.draw_starts(np.random.default_rng(LARGE_SEED), N_LARGE)
     named = Block2DInsertion(start="default,upper_left,right").nominal_starts()
 
     def rates(policy):
         return {"nominal": _rate(env, policy, env.nominal_starts()), "fresh": _rate(env, policy, fresh),
-                "named": _rate(env, policy, named)}
+                "fresh_large": _rate(env, policy, large), "named": _rate(env, policy, named)}
 
     out = rates(_final(path))
     if (path / "validated.safetensors").exists():
@@ -270,17 +276,23 @@ def section(results: dict) -> list[str]:
           "that scored best on the run's 20 validation starts (`validated.safetensors`, the deliverable of a run "
           "with validation, the default of block training; its validation starts are drawn apart from the "
           "training starts and from the fresh starts of this table), with that iteration.", "",
-          "| setting | seed | final mean: nominal start | fresh starts inserted | three named starts | "
-          "validated mean (iteration): nominal start | fresh starts inserted | three named starts | wall s |",
-          "|---|---|---|---|---|---|---|---|---|"]
+          f"The \"of {N_LARGE}\" columns: the success rate on {N_LARGE} further fresh starts (default_rng({LARGE_SEED})), "
+          "a closer estimate of the rate the 20 starts sample.", "",
+          f"| setting | seed | final mean: nominal start | fresh starts inserted | of {N_LARGE} | three named starts | "
+          f"validated mean (iteration): nominal start | fresh starts inserted | of {N_LARGE} | three named starts | wall s |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for kind, label in BLOCK_KINDS:
         for name in _runs(rob["block"], kind):
             r, summ = rob["block"][name], _summary(name) or {}
+            def large(e):
+                return f"{100 * e['fresh_large']['success']:.1f} %" if "fresh_large" in e else "-"
+
             cells = [f"{'yes' if r['nominal']['success'] else 'no'}", f"{r['fresh']['n_success']}/{r['fresh']['n']}",
-                     f"{r['named']['n_success']}/3"]
+                     large(r), f"{r['named']['n_success']}/3"]
             v = r.get("validated")
             cells += ([f"{'yes' if v['nominal']['success'] else 'no'} ({v['iteration']})",
-                       f"{v['fresh']['n_success']}/{v['fresh']['n']}", f"{v['named']['n_success']}/3"] if v else ["-"] * 3)
+                       f"{v['fresh']['n_success']}/{v['fresh']['n']}", large(v), f"{v['named']['n_success']}/3"]
+                      if v else ["-"] * 4)
             L.append(f"| {label} | {name.rsplit('_s', 1)[1]} | " + " | ".join(cells) +
                      f" | {summ.get('elapsed_s', float('nan')):.0f} |")
     L += ["", "Against the issue's targets (from the tables here):", ""]
