@@ -367,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--validation", type=int, default=None, metavar="V",
                     help="score the CEM means on V validation starts per scene (apart from the training and the "
                          "fresh evaluation starts) and deliver the best as validated.safetensors "
-                         "(default: block2d 20, peg 10; 0 = off, the default with --paper)")
+                         "(default: block2d 20, peg 20; 0 = off, the default with --paper)")
     tr.add_argument("--validation-every", type=int, default=None, metavar="N",
                     help="validate the mean of every N-th iteration and the final one (default: block2d 1, peg 5)")
     tr.add_argument("--validation-hole", nargs="+", choices=["sim", "physical"], default=None,

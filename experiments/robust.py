@@ -63,9 +63,9 @@ CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM setti
                                   "validation": 20}),
     "peg_robust": ("peg", {"starts": 3, "task_kwargs": {"initial_joint_noise": 0.05}, "min_std": 0.02}),
     "peg_robust_k4_floor02": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.02}),
-    # the peg default: validated every 5th iteration on 10 starts in each hole (ours and the paper's physical one)
+    # the peg default: validated every 5th iteration on 20 starts in each hole (ours and the paper's physical one)
     "peg_robust_k4": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1}, "min_std": 0.05,
-                              "validation": 10, "validation_every": 5,
+                              "validation": 20, "validation_every": 5,
                               "validation_scenes": [{"initial_joint_noise": 0.1},
                                                     {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}]}),
     "peg_physical": ("peg", {"starts": 4, "task_kwargs": {"initial_joint_noise": 0.1, **PHYSICAL_HOLE}, "min_std": 0.05}),
@@ -265,7 +265,7 @@ def section(results: dict) -> list[str]:
           "`es-impedance train --paper` (runs/<task>_es_s*, one nominal start); robust = the defaults of "
           "`es-impedance train` (block: K = 5 starts per sample and iteration, sigma = 0.05 m, CEM std floor 0.02, "
           "20 validation starts; "
-          "peg: K = 4, sigma = 0.1 rad, floor 0.05, 80 iterations, the means of every 5th iteration validated on 10 "
+          "peg: K = 4, sigma = 0.1 rad, floor 0.05, 80 iterations, the means of every 5th iteration validated on 20 "
           "starts in each hole, ours and the paper's physical one: the `peg_robust_k4` rows, final and validated "
           "means; common random numbers). "
           "The other peg rows are the settings tried before (K = 3, sigma = 0.05, floor 0.02: the former default) and "

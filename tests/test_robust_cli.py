@@ -37,7 +37,7 @@ def test_peg_robust_default(tmp_path):
     cfg = run_json(out)
     assert cfg["starts"] == 4 and cfg["task_kwargs"] == {"initial_joint_noise": 0.1} and cfg["cem"]["min_std"] == 0.05
     # validated every 5th iteration in both holes: ours and the paper's physical one
-    assert cfg["validation"] == 10 and cfg["validation_every"] == 5
+    assert cfg["validation"] == 20 and cfg["validation_every"] == 5
     assert [sc.get("hole_shape", "square") for sc in cfg["validation_scenes"]] == ["square", "round"]
     assert all(sc["initial_joint_noise"] == 0.1 for sc in cfg["validation_scenes"])
 
