@@ -120,9 +120,10 @@ def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
     from .learn.tasks import task_spec
 
     spec = task_spec(args.task)
-    for name, value in (("--validation", args.validation), ("--validation-every", args.validation_every)):
-        if value is not None and value < (0 if name == "--validation" else 1):
-            raise ValueError(f"{name}: expected an integer >= {0 if name == '--validation' else 1}, got {value}")
+    if args.validation is not None and args.validation < 0:
+        raise ValueError(f"--validation: expected an integer >= 0, got {args.validation}")
+    if args.validation_every is not None and args.validation_every < 1:
+        raise ValueError(f"--validation-every: expected an integer >= 1, got {args.validation_every}")
     if args.validation_hole is not None and args.task != "peg":
         raise ValueError("--validation-hole: only the peg task has a hole")
     V = (0 if args.paper else spec.robust_validation) if args.validation is None else args.validation

@@ -19,8 +19,8 @@ from es_impedance.learn import CEMConfig, read_log, train
 from es_impedance.learn.evaluate import load_run_policy
 from es_impedance.learn.run_dir import _read_state_file
 from es_impedance.learn.tasks import make_policy, make_task
-from es_impedance.learn.train import evaluation_starts, iteration_starts
-from es_impedance.learn.validation import validation_starts
+from es_impedance.learn.train import iteration_starts
+from es_impedance.learn.validation import evaluation_starts, validation_starts
 
 TASK = {"horizon": 60, "start_noise": 0.05}
 CEM_SMALL = CEMConfig(num_samples=4, num_elites=2, init_std=0.25, iterations=4, min_std=0.02)

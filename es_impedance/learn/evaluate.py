@@ -6,7 +6,8 @@
 The run's task is rebuilt from its run.json (task, task settings, policy sizes) and the
 checkpoint ("deliverable", the default: "validated" for a run trained with validation,
 else "final"; "final": the final CEM mean; "validated": the CEM mean that scored best on
-the run's validation starts; "best": the best single sample; or a policy file) is played through the gymnasium API, one episode per start:
+the run's validation starts; "best": the best single sample; or a policy file) is played
+through the gymnasium API, one episode per start:
 ``u = policy.action(x, xdot)`` at every policy step, exactly the law the batched training
 rollouts evaluate.
 

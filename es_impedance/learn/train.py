@@ -24,12 +24,13 @@ Each iteration k (0-based):
 4. append one row to ``log.csv`` and ``log.jsonl``, then atomically rewrite the state.
 
 At the end the final mean (a validation candidate too), the best sample and the validated
-mean are evaluated on the nominal start(s) and on :data:`EVAL_STARTS` fresh starts drawn
-from the distribution with a generator no iteration and no validation uses (summary.json,
-every checkpoint). The deliverable is ``validated.safetensors`` when the run validates
-(the CEM mean keeps moving under a std floor, and the last one is a draw of that walk),
-else ``final.safetensors``; both are honest on the fresh starts. ``best.safetensors`` is
-the best single sample on its own iteration's starts.
+mean are evaluated on the nominal start(s) and on fresh starts drawn from the distribution
+with a generator no iteration and no validation uses
+(:func:`~es_impedance.learn.validation.final_evaluation`; summary.json, every checkpoint).
+The deliverable is ``validated.safetensors`` when the run validates (the CEM mean keeps
+moving under a std floor, and the last one is a draw of that walk), else
+``final.safetensors``; both are honest on the fresh starts. ``best.safetensors`` is the best
+single sample on its own iteration's starts.
 
 ``out=None`` trains in memory (no files, no resume): the baselines' loop
 (:func:`~es_impedance.learn.baselines.run_cem`) with any population policy family.
@@ -74,11 +75,10 @@ from .run_dir import (
     saved_iteration,
 )
 from .tasks import default_init_std, make_policy, make_task, make_task_config, task_names
-from .validation import Validation, better, has_start_noise
+from .validation import Validation, better, final_evaluation
 
 __all__ = ["TrainConfig", "TrainResult", "train", "LOG_FIELDS", "read_log", "read_state", "saved_iteration"]
 
-EVAL_STARTS = 20  # fresh starts of the final evaluation (when the start distribution has noise)
 
 
 @dataclass(frozen=True)
@@ -377,7 +377,7 @@ def train(
                     validated_theta = algo.mean.copy()
             members = [algo.mean, best_theta] + ([validated_theta] if validating else [])
             evaluated = prepared.population(np.vstack(members))
-            final_eval, best_eval, summary = _final_evaluation(env, backend, evaluated, config, -1 in record_iterations)
+            final_eval, best_eval, summary = final_evaluation(env, backend, evaluated, config, -1 in record_iterations)
             if validating:
                 validated_eval = {**summary["validated_mean"], "validation": {
                     "n": config.validation, "every": config.validation_every,
@@ -431,15 +431,6 @@ def iteration_starts(env, seed: int, k: int, K: int) -> np.ndarray:
     return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, k])), K)
 
 
-def evaluation_starts(env, seed: int, n: int = EVAL_STARTS) -> np.ndarray:
-    """Fresh starts for the final evaluation (generator SeedSequence([seed, 0xE7A1]), which
-    no training iteration uses): n draws, or the nominal start(s) when the distribution
-    has no noise."""
-    if not has_start_noise(env):
-        return env.nominal_starts()
-    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0xE7A1])), n)
-
-
 class _PreparedRows:
     """Prepare (validate, centre) candidate rows once per iteration: the rejection test
     and the rollout share the prepared rows (looked up by their bytes)."""
@@ -479,49 +470,3 @@ class _PreparedRows:
             self(thetas[missing])
         offsets = np.stack([self.offsets[th.tobytes()] for th in thetas])
         return Population(self.policy, thetas, offsets)
-
-
-def _final_evaluation(env, backend, members: Population, config: TrainConfig, record: bool):
-    """(final_eval, best_eval, summary part): the final mean, the best sample and (with
-    validation) the validated mean on the nominal start(s) and on fresh starts
-    (:func:`evaluation_starts`)."""
-    nominal = env.nominal_starts()
-    res = backend.evaluate_starts(members, nominal, record=record)
-    n = nominal.shape[0]
-    fresh_starts = evaluation_starts(env, config.seed)
-    fresh = backend.evaluate_starts(members, fresh_starts) if has_start_noise(env) else res
-    m = fresh_starts.shape[0]
-    evals = []
-    for i in range(members.thetas.shape[0]):
-        ev = _evaluation(res.select(slice(i * n, i * n + 1)))
-        ev["nominal_success_rate"] = float(res.success[i * n:(i + 1) * n].mean())
-        part = fresh.select(slice(i * m, (i + 1) * m))
-        ev["fresh_starts"] = {"n": m, **part.summary(), "success_depth_rate": float(part.success_depth.mean())}
-        evals.append(ev)
-    if len(evals) > 2:
-        deliverable = ("validated.safetensors: the CEM mean that scored best on the validation starts (apart from "
-                       "the training and the fresh starts), evaluated on fresh starts (validated_mean.fresh_starts); "
-                       "final.safetensors is the last CEM mean, best.safetensors the best single sample on its own "
-                       "iteration's starts")
-    else:
-        deliverable = ("final.safetensors: the final CEM mean, evaluated on fresh starts (final_mean.fresh_starts); "
-                       "best.safetensors is the best single sample on its own iteration's starts")
-    summary = {"starts": config.starts, "task_kwargs": config.task_kwargs, "deliverable": deliverable,
-               "final_mean": evals[0], "best_sample": evals[1]}
-    if len(evals) > 2:
-        summary["validated_mean"] = evals[2]
-    if record:
-        summary["_trajectory"] = res.trajectories.obs[0].copy()
-    return evals[0], evals[1], summary
-
-
-def _evaluation(res) -> dict:
-    return {
-        "return": float(res.returns[0]),
-        "success": bool(res.success[0]),
-        "success_depth": bool(res.success_depth[0]),
-        "success_distance": bool(res.success_distance[0]),
-        "final_distance": float(res.final_distance[0]),
-        "max_depth": float(res.max_depth[0]),
-        "clipped_steps": int(res.clipped_steps[0]),
-    }

@@ -1,4 +1,5 @@
-"""Validation of the CEM means during training (``train(..., validation=V)``).
+"""The CEM means on held-out starts: validation during training (``train(...,
+validation=V)``) and the final evaluation of a run's checkpoints.
 
 Under a CEM std floor the mean keeps moving until the last iteration, so the last mean is
 one draw of a random walk. Validation scores the mean of every ``every``-th iteration (the
@@ -20,7 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Validation", "validation_starts"]
+__all__ = ["EVAL_STARTS", "Validation", "evaluation_starts", "final_evaluation", "validation_starts"]
+
+EVAL_STARTS = 20  # fresh starts of the final evaluation (when the start distribution has noise)
 
 _NONE = {"iteration": None, "success_rate": None, "return": None}
 
@@ -83,3 +86,58 @@ class Validation:
     @staticmethod
     def none() -> dict:
         return dict(_NONE)
+
+
+def evaluation_starts(env, seed: int, n: int = EVAL_STARTS) -> np.ndarray:
+    """Fresh starts for the final evaluation (generator SeedSequence([seed, 0xE7A1]), which
+    no training iteration uses): n draws, or the nominal start(s) when the distribution
+    has no noise."""
+    if not has_start_noise(env):
+        return env.nominal_starts()
+    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0xE7A1])), n)
+
+
+def final_evaluation(env, backend, members, config, record: bool):
+    """(final_eval, best_eval, summary part): the final mean, the best sample and (with
+    validation) the validated mean on the nominal start(s) and on fresh starts
+    (:func:`evaluation_starts`); ``config`` is the run's TrainConfig."""
+    nominal = env.nominal_starts()
+    res = backend.evaluate_starts(members, nominal, record=record)
+    n = nominal.shape[0]
+    fresh_starts = evaluation_starts(env, config.seed)
+    fresh = backend.evaluate_starts(members, fresh_starts) if has_start_noise(env) else res
+    m = fresh_starts.shape[0]
+    evals = []
+    for i in range(members.thetas.shape[0]):
+        ev = _evaluation(res.select(slice(i * n, i * n + 1)))
+        ev["nominal_success_rate"] = float(res.success[i * n:(i + 1) * n].mean())
+        part = fresh.select(slice(i * m, (i + 1) * m))
+        ev["fresh_starts"] = {"n": m, **part.summary(), "success_depth_rate": float(part.success_depth.mean())}
+        evals.append(ev)
+    if len(evals) > 2:
+        deliverable = ("validated.safetensors: the CEM mean that scored best on the validation starts (apart from "
+                       "the training and the fresh starts), evaluated on fresh starts (validated_mean.fresh_starts); "
+                       "final.safetensors is the last CEM mean, best.safetensors the best single sample on its own "
+                       "iteration's starts")
+    else:
+        deliverable = ("final.safetensors: the final CEM mean, evaluated on fresh starts (final_mean.fresh_starts); "
+                       "best.safetensors is the best single sample on its own iteration's starts")
+    summary = {"starts": config.starts, "task_kwargs": config.task_kwargs, "deliverable": deliverable,
+               "final_mean": evals[0], "best_sample": evals[1]}
+    if len(evals) > 2:
+        summary["validated_mean"] = evals[2]
+    if record:
+        summary["_trajectory"] = res.trajectories.obs[0].copy()
+    return evals[0], evals[1], summary
+
+
+def _evaluation(res) -> dict:
+    return {
+        "return": float(res.returns[0]),
+        "success": bool(res.success[0]),
+        "success_depth": bool(res.success_depth[0]),
+        "success_distance": bool(res.success_distance[0]),
+        "final_distance": float(res.final_distance[0]),
+        "max_depth": float(res.max_depth[0]),
+        "clipped_steps": int(res.clipped_steps[0]),
+    }
