@@ -31,8 +31,8 @@ on our scene but only 2 of 5 in the physical hole, while earlier means of the sa
 insert in both (measured on seed 4: the means of iterations 35, 40 and 50 inserted from 16/16
 starts at sigma 0.05 in both holes, the final one 8/16 in the physical hole). With 20
 validation starts per hole the validated means meet the target in both holes on 5/5 seeds
-(10 starts: 4/5); every 5th iteration adds 40 episodes per 5 iterations to the 68 of each iteration (about 12 % more
-episodes; counted, not timed). ``--paper``: K = 1,
+(10 starts: 4/5); validating every 5th iteration adds 40 episodes per 5 iterations to the
+68 of each iteration (about 12 % more episodes; counted, not timed). ``--paper``: K = 1,
 sigma = 0, no floor, no validation (the paper's single nominal start).
 """
 
