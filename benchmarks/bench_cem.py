@@ -12,6 +12,10 @@
    Target: >= 0.5.
 3. (--full-block / --full-peg) wall time of a full 100-iteration training run
    (es_impedance.learn.train, the same code as ``es-impedance train``, with --threads).
+   For the peg it also prints the seconds spent inside MuJoCo's ``mj_step`` over all the
+   run's episodes (each episode's own MjData timers, :class:`PhysicsTimers`) and the floor
+   they set: that time over the number of threads is the least wall any schedule of the
+   same physics can take on that many cores.
 
 ``--task peg`` (one CEM iteration of the peg: 16 members x 200 policy steps x 5 physics
 steps, RK4): closed-loop physics steps/s of the batched rollout with the law's
@@ -32,6 +36,7 @@ import argparse
 import json
 import os
 import tempfile
+import threading
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -91,6 +96,47 @@ def open_loop(env: Block2DInsertion, P: int, T: int):
         rollout.rollout(m, d, init, ctrl, state=out_state, sensordata=out_sens)
 
     return run
+
+
+class PhysicsTimers:
+    """Seconds spent inside MuJoCo's ``mj_step`` over every peg episode run while active,
+    read from each episode's own MjData timers (``mjTIMER_STEP``, and the collision
+    narrow phase ``mjTIMER_COL_NARROW``, summed over RK4 stages) when the episode
+    finishes; mj_resetData zeroes them at each episode's reset. Summed over threads, so
+    ``step_s / threads`` is the least wall time any schedule of those physics steps
+    can take on that many cores. Measurement only: the episodes are not changed.
+    """
+
+    def __init__(self) -> None:
+        self.step_s = self.narrow_s = 0.0
+        self.steps = 0
+        self._original = None
+
+    def __enter__(self) -> "PhysicsTimers":
+        self._original = original = PegInHole._episode_batch
+        step_i, narrow_i = int(mujoco.mjtTimer.mjTIMER_STEP), int(mujoco.mjtTimer.mjTIMER_COL_NARROW)
+        lock = threading.Lock()
+
+        def timed_batch(env, *args, **kwargs):
+            batch = original(env, *args, **kwargs)
+            finish = batch.finish
+
+            def finish_timed(record):
+                with lock:
+                    for d in batch.sims.datas:
+                        self.step_s += d.timer[step_i].duration
+                        self.narrow_s += d.timer[narrow_i].duration
+                        self.steps += d.timer[step_i].number
+                return finish(record)
+
+            batch.finish = finish_timed
+            return batch
+
+        PegInHole._episode_batch = timed_batch
+        return self
+
+    def __exit__(self, *exc) -> None:
+        PegInHole._episode_batch = self._original
 
 
 def interleaved(fns: dict, repeats: int) -> dict:
@@ -191,7 +237,8 @@ def main(argv=None) -> dict:
     for task, flag in (("block2d", args.full_block), ("peg", args.full_peg)):
         if not flag:
             continue
-        with tempfile.TemporaryDirectory() as tmp:
+        timers = PhysicsTimers()
+        with tempfile.TemporaryDirectory() as tmp, timers:
             t0 = time.perf_counter()
             res = train(tmp, task, seed=0, iterations=100, threads=args.threads)
             wall = time.perf_counter() - t0
@@ -199,6 +246,15 @@ def main(argv=None) -> dict:
         fig[f"full_{task}_final_success"] = res.final_evaluation["success"]
         print(f"full 100-iteration {task} run (seed 0, paper settings, {args.threads} threads): {wall:.1f} s wall, "
               f"final mean policy success {res.final_evaluation['success']}, return {res.final_evaluation['return']:.1f}")
+        if task == "peg":
+            floor = timers.step_s / args.threads
+            fig.update(full_peg_physics_steps=timers.steps, full_peg_mj_step_s=timers.step_s,
+                       full_peg_narrow_phase_share=timers.narrow_s / timers.step_s,
+                       full_peg_mj_step_us=timers.step_s / timers.steps * 1e6, full_peg_physics_floor_s=floor)
+            print(f"  inside mj_step: {timers.step_s:.1f} s summed over the threads ({timers.steps:,} steps, "
+                  f"{fig['full_peg_mj_step_us']:.1f} us each, {100 * fig['full_peg_narrow_phase_share']:.0f} % of it "
+                  f"the collision narrow phase): no schedule on {args.threads} cores goes below {floor:.1f} s "
+                  f"(target <= 30 s); the rest of the run: {wall - floor:.1f} s")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(fig, f, indent=2)
