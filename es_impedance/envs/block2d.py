@@ -56,7 +56,7 @@ import numpy as np
 
 from .._validation import finite_vector, require_positive_number
 from ..exceptions import InvalidInputError, NonFiniteOutputError
-from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
+from .render import RENDER_MODES, CameraView, RgbArrayRendering, SceneRenderer, check_render_mode
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .rewards import ShapedReward
@@ -190,7 +190,7 @@ def block2d_xml(config: Block2DConfig) -> str:
 """
 
 
-class Block2DInsertion(gym.Env):
+class Block2DInsertion(RgbArrayRendering, gym.Env):
     """The 2-D block insertion task with the gymnasium API (see the module docstring).
 
     Args:
@@ -350,17 +350,6 @@ class Block2DInsertion(gym.Env):
 
     def _obs(self) -> np.ndarray:
         return np.concatenate([self.data.qpos - self.goal, self.data.qvel])
-
-    def render(self):
-        """The current scene as an RGB array (H, W, 3) uint8 (``render_mode="rgb_array"``)."""
-        if self.render_mode is None:
-            raise InvalidInputError("render: this environment was made with render_mode=None; make it with "
-                                    "render_mode='rgb_array' to get frames")
-        return self._renderer.render(self.data)
-
-    def close(self) -> None:
-        self._renderer.close()
-        super().close()
 
     def step(self, action):
         if not self._started:

@@ -97,7 +97,7 @@ from .._validation import (
 from ..cartesian import CartesianESController, Kinematics, default_rot_damping, law_torque, tool_kinematics
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
-from .render import RENDER_MODES, CameraView, SceneRenderer, check_render_mode
+from .render import RENDER_MODES, CameraView, RgbArrayRendering, SceneRenderer, check_render_mode
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .peg_scene import HOLE_BELOW_TOOL, PHYSICAL_HOLE, PegConfig, build_peg_scene, hole_under_tool
@@ -108,7 +108,7 @@ from .stability import check_action_energy, check_start_clear, check_warnings
 __all__ = ["HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
 
 
-class PegInHole(gym.Env):
+class PegInHole(RgbArrayRendering, gym.Env):
     """Peg-in-hole with the YuMi arm, gymnasium API (see the module docstring).
 
     Args:
@@ -331,17 +331,6 @@ class PegInHole(gym.Env):
 
     def _obs(self) -> np.ndarray:
         return np.concatenate([self._kin.x[0], self._kin.law.xdot[0]]).astype(self.observation_dtype, copy=False)
-
-    def render(self):
-        """The current scene as an RGB array (H, W, 3) uint8 (``render_mode="rgb_array"``)."""
-        if self.render_mode is None:
-            raise InvalidInputError("render: this environment was made with render_mode=None; make it with "
-                                    "render_mode='rgb_array' to get frames")
-        return self._renderer.render(self.data)
-
-    def close(self) -> None:
-        self._renderer.close()
-        super().close()
 
     def step(self, action):
         if not self._started:

@@ -26,7 +26,7 @@ import numpy as np
 from .._validation import require_positive_number
 from ..exceptions import InvalidInputError, RenderError
 
-__all__ = ["CameraView", "SceneRenderer", "RENDER_MODES", "observation_dtype", "check_render_mode", "gl_hint",
+__all__ = ["CameraView", "RgbArrayRendering", "SceneRenderer", "RENDER_MODES", "observation_dtype", "check_render_mode", "gl_hint",
            "ensure_headless_gl", "render_size"]
 
 RENDER_MODES = ("rgb_array",)
@@ -143,3 +143,20 @@ class SceneRenderer:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class RgbArrayRendering:
+    """``render()`` and ``close()`` of a task environment that keeps its
+    :class:`SceneRenderer` in ``self._renderer`` and its MjData in ``self.data``; mixed in
+    before ``gymnasium.Env``."""
+
+    def render(self):
+        """The current scene as an RGB array (H, W, 3) uint8 (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            raise InvalidInputError("render: this environment was made with render_mode=None; make it with "
+                                    "render_mode='rgb_array' to get frames")
+        return self._renderer.render(self.data)
+
+    def close(self) -> None:
+        self._renderer.close()
+        super().close()
