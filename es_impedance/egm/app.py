@@ -277,7 +277,7 @@ def run(args) -> int:
     from .errors import StartRefused
     from .safety import SafetyConfig
     from .session import EGMSession
-    from .wire import layout_from_name
+    from .conversions import layout_from_name
 
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")

@@ -30,77 +30,28 @@ torque). A transport is any object with ``receive(timeout) -> Feedback | None``,
 from __future__ import annotations
 
 import gc
-import os
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..exceptions import ESImpedanceError, InvalidInputError
 from .admittance import StepFlags, VirtualArm, VirtualModelConfig
+from .conversions import JointLayout, angles_to_wire, wrench_from_wire
 from .errors import StartRefused
+from .limit_events import LimitEvents
+from .messages import Feedback
 from .plausibility import FeedbackGate, ReferenceLimiter
 from .safety import SafetyConfig, SafetyLog, Watchdog
-from .wire import Feedback, JointLayout, angles_to_wire, wrench_from_wire
+from .start_checks import collect_start_samples, start_refusal
+from .timing import CycleStats, try_realtime
 
 __all__ = ["ImpedanceLoop", "RunResult", "CycleStats", "try_realtime"]
 
-
-def try_realtime(priority: int = 80, pid: int = 0) -> str | None:
-    """Give process ``pid`` (0: this one) the SCHED_FIFO real-time policy at ``priority``.
-    Returns None on success or the reason it was not possible (needs privileges, Linux)."""
-    try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(int(priority)))
-    except (AttributeError, OSError, ValueError) as exc:
-        return f"{type(exc).__name__}: {exc}"
-    return None
-
-_LIMIT_KINDS = ("speed", "acceleration", "joint", "tracking")
 _SAFETY_STOPS = frozenset({"feedback_lost", "robot_stopped", "feedback_limit", "controller_error",
                            "implausible_feedback", "session_conflict"})
-_LIMIT_EVENT = {"speed": "speed_limit", "acceleration": "acceleration_limit", "joint": "joint_limit",
-                "tracking": "tracking_limit"}
-
-
-@dataclass
-class CycleStats:
-    """Per-cycle compute times (s): from the feedback packet being readable to the
-    command being sent (receive + parse, model update, policy, integration, send)."""
-
-    compute: list = field(default_factory=list)
-    receive: list = field(default_factory=list)  # the receive + parse part of compute
-    # kernel arrival stamp -> command sent (s): compute plus the time the process took to
-    # notice the packet (wake-up, or a pause of the machine); transports with stamps only
-    latency: list = field(default_factory=list)
-    skipped: int = 0  # feedback packets superseded unread (two or more waiting at once)
-
-    def summary(self, period: float) -> dict:
-        c = np.asarray(self.compute, dtype=np.float64)
-        if c.size == 0:
-            return {"cycles": 0}
-        missed = int(np.count_nonzero(c > period))
-        r = np.asarray(self.receive, dtype=np.float64)
-        lat = np.asarray(self.latency, dtype=np.float64)
-        latency = {}
-        if lat.size:
-            latency = {"latency_median": float(np.median(lat)), "latency_p99": float(np.percentile(lat, 99)),
-                       "latency_over_period": int(np.count_nonzero(lat > period))}
-        return {
-            "cycles": int(c.size),
-            "mean": float(c.mean()),
-            "median": float(np.median(c)),
-            "p99": float(np.percentile(c, 99)),
-            "receive_median": float(np.median(r)) if r.size else None,
-            "receive_p99": float(np.percentile(r, 99)) if r.size else None,
-            "max": float(c.max()),
-            "over_period": missed,
-            "missed_fraction": missed / c.size,  # compute longer than the period
-            "skipped_packets": int(self.skipped),
-            "skipped_fraction": int(self.skipped) / (c.size + int(self.skipped)),
-            **latency,
-        }
 
 
 @dataclass
@@ -173,7 +124,7 @@ class ImpedanceLoop:
         self.cycles = 0
         self.last_feedback: Feedback | None = None
         self.last_command: tuple | None = None  # (q_ref, qd_ref) or (tau,)
-        self._active = {k: 0 for k in (*_LIMIT_KINDS, "rate")}
+        self._limits = LimitEvents()
         self._conflicts0 = 0
         self._stop_request: str | None = None
         self._sigint_prev = None
@@ -222,16 +173,6 @@ class ImpedanceLoop:
             raise InvalidInputError(f"reason: {reason!r} is reserved for safety stops")
         self._stop_request = reason
 
-    def _limit_flags(self, t: float, flags: StepFlags) -> None:
-        for k in _LIMIT_KINDS:
-            on = getattr(flags, k)
-            n = self._active[k]
-            if on and n == 0:
-                self.log.record(t, _LIMIT_EVENT[k], f"{k} limit active", q=self.virtual.q, v=self.virtual.v)
-            elif not on and n > 0:
-                self.log.record(t, "limit_cleared", f"{k} limit released after {n} cycles", limit=k, cycles=n)
-            self._active[k] = n + 1 if on else 0
-
     # ------------------------------------------------------------------ start
     def _refuse(self, reason: str, message: str, **details) -> None:
         self.log.record(self.clock(), "start_refused", message, reason=reason, **details)
@@ -255,80 +196,13 @@ class ImpedanceLoop:
         gc.collect()
         if hasattr(self.transport, "reset_sequence"):
             self.transport.reset_sequence()
-        t0 = self.clock()
-        samples: list[Feedback] = []
-        stale = []  # (gap s, tm repeated) of every broken run of samples
-        while len(samples) < s.start_samples:
-            remaining = s.start_timeout - (self.clock() - t0)
-            if remaining <= 0:
-                break
-            fb = self.transport.receive(timeout=min(remaining, s.start_max_gap * 1.5 + 0.05))
-            if fb is None:
-                if samples and self.clock() - samples[-1].received > s.start_max_gap:
-                    stale.append(self.clock() - samples[-1].received)
-                    samples = []
-                continue
-            if samples and fb.received - samples[-1].received > s.start_max_gap:
-                stale.append(fb.received - samples[-1].received)
-                samples = []
-            elif samples and fb.tm is not None and samples[-1].tm is not None and fb.tm == samples[-1].tm:
-                stale.append(0.0)
-                samples = []
-            samples.append(fb)
-        if len(samples) < s.start_samples:
-            if stale:
-                self._refuse(
-                    "stale_feedback",
-                    f"stale feedback: no {s.start_samples} consecutive packets at most "
-                    f"{1e3 * s.start_max_gap:.1f} ms apart with advancing robot time within {s.start_timeout} s "
-                    f"(largest gap {1e3 * max(stale):.1f} ms)",
-                    gaps=stale[:20],
-                )
-            self._refuse(
-                "no_feedback",
-                f"no feedback: {len(samples)} of {s.start_samples} valid packets within {s.start_timeout} s",
-                received=len(samples),
-            )
+        samples, stale = collect_start_samples(self.transport, s, self.clock)
+        refusal = start_refusal(samples, stale, s, self.robot, q_expected)
+        if refusal is not None:
+            reason, message, details = refusal
+            self._refuse(reason, message, **details)
         fb = samples[-1]
-        missing = [name for name, value in (("motorState", fb.motors_on), ("rapidExecState", fb.rapid_running),
-                                            ("mciState", fb.mci_state)) if value is None]
-        if missing:
-            self._refuse("robot_state_unknown",
-                         f"feedback lacks {', '.join(missing)}: cannot tell that the motors are on, RAPID runs "
-                         f"and EGM is active, so the robot is not treated as running")
-        if fb.motors_on is False:
-            self._refuse("motors_off", "robot motors are off")
-        if fb.rapid_running is False:
-            self._refuse("rapid_stopped", "RAPID execution is stopped")
-        if fb.mci_state in ("stopped", "error"):
-            self._refuse("egm_not_running", f"EGM motion state is {fb.mci_state}")
         q = fb.q
-        if np.any(q < s.lower) or np.any(q > s.upper):
-            i = int(np.argmax(np.maximum(s.lower - q, q - s.upper)))
-            self._refuse(
-                "near_joint_limit",
-                f"joint {self.robot.joint_names[i]} at {q[i]:.4f} rad is within {s.joint_margin} rad of its "
-                f"limits [{s.hard_lower[i]:.4f}, {s.hard_upper[i]:.4f}]",
-                q=q,
-            )
-        dt = samples[-1].received - samples[0].received
-        if fb.qdot is not None:
-            speed = float(np.max(np.abs(fb.qdot)))
-        else:
-            speed = float(np.max(np.abs(samples[-1].q - samples[0].q))) / max(dt, 1e-9)
-        if speed > s.start_max_speed:
-            self._refuse("robot_moving", f"robot moving at {speed:.4f} rad/s (at most {s.start_max_speed})",
-                         speed=speed)
-        if q_expected is not None:
-            err = np.abs(q - q_expected)
-            if err.max() > s.start_tolerance:
-                i = int(np.argmax(err))
-                self._refuse(
-                    "far_from_model",
-                    f"robot far from the virtual model's start: joint {self.robot.joint_names[i]} differs by "
-                    f"{err[i]:.4f} rad (at most {s.start_tolerance} rad); max error {np.degrees(err.max()):.2f} deg",
-                    error=err, q=q, q_expected=q_expected,
-                )
         if self.virtual is not None:
             self.virtual.reset(q)
         self.limiter.reset(q)
@@ -373,7 +247,7 @@ class ImpedanceLoop:
             flags = va.step(self._wrench(fb))
             q_free = va.q.copy()
             flags.tracking = va.clamp_to(fb.q)
-            self._limit_flags(t, flags)
+            self._limits.virtual(self.log, t, flags, va.q, va.v)
             ok = self._send_reference(t, va.q != q_free if flags.tracking else None)
         else:
             if fb.qdot is None:
@@ -391,12 +265,7 @@ class ImpedanceLoop:
             speed=bool(np.any(np.abs(fb.qdot) > s.max_speed)),
             joint=bool(np.any(fb.q < s.lower) or np.any(fb.q > s.upper)),
         )
-        for k in ("speed", "joint"):
-            on, n = getattr(flags, k), self._active[k]
-            if on and n == 0:
-                self.log.record(t, _LIMIT_EVENT[k], f"measured {k} beyond its limit (torque mode): stopping",
-                                q=fb.q, qdot=fb.qdot)
-            self._active[k] = n + 1 if on else 0
+        self._limits.measured(self.log, t, flags, fb.q, fb.qdot)
         if flags.speed or flags.joint:
             self._stop_request = self._stop_request or "feedback_limit"
 
@@ -409,14 +278,7 @@ class ImpedanceLoop:
         if cut.any():
             va.q = q_ref.copy()
             va.v = np.where(cut, self.limiter.d / self.period, va.v)
-            if self._active["rate"] == 0:
-                self.log.record(t, "rate_limit", "reference cut to the speed / acceleration limits against the "
-                                "previously streamed reference", joints=np.flatnonzero(cut), q=q_ref)
-            self._active["rate"] += 1
-        elif self._active["rate"]:
-            self.log.record(t, "limit_cleared", f"rate limit released after {self._active['rate']} cycles",
-                            limit="rate", cycles=self._active["rate"])
-            self._active["rate"] = 0
+        self._limits.rate(self.log, t, cut, q_ref)
         qd_ref = va.v.copy()
         self.last_command = (q_ref, qd_ref)
         self.gate.reference = q_ref

@@ -39,9 +39,11 @@ import time
 import numpy as np
 
 from ..exceptions import InvalidInputError
+from .conversions import YUMI_LAYOUT, JointLayout
 from .errors import WireError
+from .messages import decode_sensor_message, encode_robot_message
+from .sequence import SequenceFilter
 from .sim import SimulatedArm, table
-from .wire import YUMI_LAYOUT, JointLayout, SequenceFilter, decode_sensor_message, encode_robot_message
 
 __all__ = ["LoopbackRobot", "spawn_loopback_process", "main"]
 

@@ -10,15 +10,15 @@ increasing sequence numbers); the robot's packets are parsed with the library's 
   non-loopback bind needs ``robot_ip`` (the first sender on an open network must not own
   the session), and the session then locks onto the address and port of the first
   accepted packet from that IP;
-* the unit and joint-order conversion (:mod:`es_impedance.egm.wire`, SI inside);
+* the unit and joint-order conversion (:mod:`es_impedance.egm.conversions`, SI inside);
 * rejection, without a crash, of undecodable packets, packets missing fields or with the
   wrong joint counts or non-finite values, packets from another sender than the robot it
   locked on, and out-of-order or repeated sequence numbers (each rejection counted and
   reported to ``on_reject``); a jump of the sequence number is accepted only when
-  several consecutive packets agree (:class:`~es_impedance.egm.wire.SequenceFilter`), and
-  a packet reusing an accepted sequence number with other joints (and every 25th
-  out-of-order packet) is counted in :attr:`conflicts` (a second sender on the robot's
-  address);
+  several consecutive packets agree
+  (:class:`~es_impedance.egm.sequence.SequenceFilter`), and a packet reusing an accepted
+  sequence number with other joints (and every 25th out-of-order packet) is counted in
+  :attr:`conflicts` (a second sender on the robot's address);
 * an optional plausibility ``gate`` (the control loop installs its
   :class:`~es_impedance.egm.plausibility.FeedbackGate`) that sees each packet before the
   sequence filter, so an implausible forgery cannot advance the sequence;
@@ -43,16 +43,10 @@ from typing import Callable
 import numpy as np
 
 from ..exceptions import InvalidInputError
+from .conversions import YUMI_LAYOUT, JointLayout, angles_to_wire
 from .errors import UnsupportedCommand, WireError
-from .wire import (
-    YUMI_LAYOUT,
-    Feedback,
-    JointLayout,
-    SequenceFilter,
-    angles_to_wire,
-    decode_robot_message,
-    protobuf_module,
-)
+from .messages import Feedback, decode_robot_message, protobuf_module
+from .sequence import SequenceFilter
 
 __all__ = ["EGMSession", "interface_towards"]
 
@@ -136,7 +130,7 @@ class EGMSession:
             (without it, on loopback: of the first valid sender).
         max_seq_jump, resync_after: sequence-number jump accepted at once, and the
             consecutive agreeing packets needed to resynchronise after a larger one
-            (see :class:`~es_impedance.egm.wire.SequenceFilter`).
+            (see :class:`~es_impedance.egm.sequence.SequenceFilter`).
         gate: plausibility check with ``check(fb)``, ``commit(fb)`` and ``reject()``
             (see :class:`~es_impedance.egm.plausibility.FeedbackGate`), or None.
         on_reject: called as on_reject(reason, message) for each rejected packet.

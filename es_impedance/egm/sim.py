@@ -31,7 +31,7 @@ import numpy as np
 
 from ..exceptions import InvalidInputError
 from .errors import UnsupportedCommand
-from .wire import Feedback
+from .messages import Feedback
 
 __all__ = ["Box", "table", "SimulatedArm", "MuJoCoTorqueTransport", "MuJoCoEGMTransport"]
 
