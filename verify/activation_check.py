@@ -7,25 +7,10 @@ import time
 from typing import Any
 
 import numpy as np
-from hypothesis import strategies as st
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import (
-    EPS,
-    TOLERANCES,
-    PolicyEvaluationError,
-    _guarded,
-    _make_probe,
-    _norm,
-    _Probe,
-    _ratio,
-    _result,
-    _row,
-    _search,
-    _seed,
-    _Tracker,
-)
+from .search import EPS, PolicyEvaluationError, _guarded, _ratio, _result, _search, _seed, _Tracker
 
 __all__ = ['check_activation']
 

@@ -34,7 +34,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -44,21 +44,8 @@ import es_impedance as es
 from . import policy_checks  # noqa: F401 - registers the built-in policy checks
 from .structure import _fact, is_stock_policy, structural_facts  # noqa: F401 - re-exported
 from .budget import BUDGETS, Budget, Domain, arm_reach, resolve_budget
-from .properties import (
-    CHECK_NAMES,
-    TOLERANCES,
-    CheckResult,
-    PolicyEvaluationError,
-    _Probe,
-    check_action_structure,
-    check_activation,
-    check_convexity,
-    check_damping_positive_definite,
-    check_minimum_at_goal,
-    check_passivity,
-    check_radial_unboundedness,
-)
-from .registry import PolicyContext, register
+from .properties import TOLERANCES, CheckResult
+from .registry import PolicyContext
 from .registry import checks as registered_checks
 from .results import plain as _plain
 

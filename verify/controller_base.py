@@ -5,27 +5,17 @@ what each check tests)."""
 from __future__ import annotations
 
 import copy
-import json
 import math
 import time
-from dataclasses import dataclass, field, fields
 
-import hypothesis
 import numpy as np
 import pinocchio as pin
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings
-from hypothesis import strategies as st
 
-import es_impedance as es
 from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
-from es_impedance.envs.passive import random_environment, tool_geometry_center
-from es_impedance.exceptions import ESImpedanceError, InvalidInputError
-from es_impedance.simulation import default_timestep, simulate
+from es_impedance.exceptions import InvalidInputError
 
-from .bounds import certified_bounds, sampled_extremes
 from .results import CheckResult
-from .results import plain as _plain
-from .search import _settings  # the one hypothesis configuration of every verify search
+from .search import _settings  # noqa: F401 - the one hypothesis configuration of every verify search
 
 #: Tolerances (relative unless a unit is given).
 TOLERANCES = {

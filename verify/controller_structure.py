@@ -4,41 +4,25 @@ damping, optional terms (see verify.controller)."""
 
 from __future__ import annotations
 
-import copy
-import json
 import math
 import time
-from dataclasses import dataclass, field, fields
 
 import hypothesis
 import numpy as np
-import pinocchio as pin
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
-import es_impedance as es
-from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
-from es_impedance.envs.passive import random_environment, tool_geometry_center
-from es_impedance.exceptions import ESImpedanceError, InvalidInputError
-from es_impedance.simulation import default_timestep, simulate
+from es_impedance.exceptions import ESImpedanceError
 
-from .bounds import certified_bounds, sampled_extremes
-from .results import CheckResult
-from .results import plain as _plain
 from .controller_base import (
     TOLERANCES,
     ControllerCheckResult,
-    _BIG,
-    positive_float,
     _result,
     _error_result,
     _settings,
     _robot,
-    _overridden,
     _probe_copy,
-    _count,
     _random_q,
-    _potential_rate_fd,
     power_balance,
     _axis_angle,
 )

@@ -4,7 +4,6 @@ action = -grad V_d - D(v) v with grad V_d consistent with V_d (see verify.search
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -12,21 +11,7 @@ from hypothesis import strategies as st
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import (
-    EPS,
-    TOLERANCES,
-    PolicyEvaluationError,
-    _guarded,
-    _make_probe,
-    _norm,
-    _Probe,
-    _ratio,
-    _result,
-    _row,
-    _search,
-    _seed,
-    _Tracker,
-)
+from .search import EPS, TOLERANCES, _CheckRun, _guarded, _norm, _ratio, _row, _search, _seed
 
 __all__ = ['check_damping_positive_definite', 'check_action_structure']
 
@@ -51,13 +36,11 @@ def check_damping_positive_definite(
     """D(v) symmetric and positive definite at v = 0, at axis-aligned velocities of every
     decade from 1e-8 to ``max_speed`` (x velocity_scale) and at hypothesis-drawn velocities
     with log-uniform magnitudes over that range."""
-    t0 = time.perf_counter()
     tau, tol_s = TOLERANCES["damping_ratio"], TOLERANCES["damping_symmetry"]
-    probe, bad = _make_probe(policy, "damping_positive_definite", _DAMPING_MEANING, tau, t0)
-    if bad is not None:
-        return bad
-    tr = _Tracker()
-    dim = probe.dim
+    run = _CheckRun(policy, "damping_positive_definite", _DAMPING_MEANING, tau)
+    if run.probe is None:
+        return run.result()
+    probe, tr, dim = run.probe, run.tracker, run.probe.dim
     vs = float(velocity_scale)
 
     def evaluate(v) -> float:
@@ -84,7 +67,7 @@ def check_damping_positive_definite(
 
     _guarded(tr, fixed)
     _search(vst.states(dim, batch, 1e-8 * vs, max_speed * vs, include_zero=True), evaluate, examples, _seed(seed, "damping_positive_definite"), tr)
-    return _result("damping_positive_definite", tr, probe, tau, _DAMPING_MEANING, t0, {"max_speed": max_speed * vs})
+    return run.result({"max_speed": max_speed * vs})
 
 
 # ============================================================================ action structure
@@ -109,13 +92,11 @@ def check_action_structure(
 ) -> CheckResult:
     """action(x, v) = -grad V_d(x) - D(v) v (batched and single-state calls), and
     potential_grad consistent with central finite differences of potential."""
-    t0 = time.perf_counter()
     tol, tol_fd = TOLERANCES["action"], TOLERANCES["finite_difference"]
-    probe, bad = _make_probe(policy, "action_structure", _ACTION_MEANING, tol, t0)
-    if bad is not None:
-        return bad
-    tr = _Tracker()
-    dim = probe.dim
+    run = _CheckRun(policy, "action_structure", _ACTION_MEANING, tol)
+    if run.probe is None:
+        return run.result()
+    probe, tr, dim = run.probe, run.tracker, run.probe.dim
     ell = float(length_scale)
     steps = 10.0 ** -np.arange(1.0, 7.01, 1.5)  # relative FD steps 1e-1 .. 1e-7
 
@@ -194,6 +175,6 @@ def check_action_structure(
         vst.seeds(),
     )
     _search(strat, body, examples, _seed(seed, "action_structure"), tr)
-    return _result("action_structure", tr, probe, tol, _ACTION_MEANING, t0)
+    return run.result()
 
 

@@ -4,7 +4,6 @@ energy ledgers (see verify.search and verify.systems)."""
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -12,21 +11,7 @@ from hypothesis import strategies as st
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import (
-    EPS,
-    TOLERANCES,
-    PolicyEvaluationError,
-    _guarded,
-    _make_probe,
-    _norm,
-    _Probe,
-    _ratio,
-    _result,
-    _row,
-    _search,
-    _seed,
-    _Tracker,
-)
+from .search import TOLERANCES, _CheckRun, _norm, _Probe, _ratio, _row, _search, _seed
 
 __all__ = ['check_passivity']
 
@@ -65,13 +50,11 @@ def check_passivity(
     W the energy dissipated by D and the contacts' dampers (see
     :class:`verify.systems.LedgerRun`).
     """
-    t0 = time.perf_counter()
     tol, tol_l, safety = TOLERANCES["power_identity"], TOLERANCES["ledger"], TOLERANCES["ledger_safety"]
-    probe, bad = _make_probe(policy, "passivity", _PASSIVITY_MEANING, tol, t0)
-    if bad is not None:
-        return bad
-    tr = _Tracker()
-    dim = probe.dim
+    run = _CheckRun(policy, "passivity", _PASSIVITY_MEANING, tol)
+    if run.probe is None:
+        return run.result()
+    probe, tr, dim = run.probe, run.tracker, run.probe.dim
     ell, vs = float(length_scale), float(velocity_scale)
     ledger_info: dict[str, Any] = {"runs": 0, "worst_residual": -math.inf, "worst_error_bound": 0.0,
                                    "initial_steps": [], "accepted_steps": 0, "rejected_steps": 0}
@@ -137,7 +120,7 @@ def check_passivity(
                    vst.states(dim, trajectories, 1e-2 * vs, 3.0 * vs, explicit=1))
     _search(lg, ledger, ledger_examples, _seed(seed, "passivity:ledger"), tr)
     details = {"ledger": ledger_info, "coriolis_skew_defect": skew[0]}
-    return _result("passivity", tr, probe, tol, _PASSIVITY_MEANING, t0, details)
+    return run.result(details)
 
 
 class _Counted:

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -12,21 +11,7 @@ from hypothesis import strategies as st
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import (
-    EPS,
-    TOLERANCES,
-    PolicyEvaluationError,
-    _guarded,
-    _make_probe,
-    _norm,
-    _Probe,
-    _ratio,
-    _result,
-    _row,
-    _search,
-    _seed,
-    _Tracker,
-)
+from .search import TOLERANCES, _CheckRun, _guarded, _norm, _ratio, _row, _search, _seed
 
 __all__ = ['check_convexity', 'check_minimum_at_goal', 'check_radial_unboundedness']
 
@@ -51,13 +36,11 @@ def check_convexity(
     """Convexity of V_d: midpoint and first-order conditions on pairs of states (near
     pairs at separations down to 1e-8, far pairs up to 1e4 length_scale) and, where
     ``potential_hessian`` exists, its smallest eigenvalue."""
-    t0 = time.perf_counter()
     tol, tol_h = TOLERANCES["convexity"], TOLERANCES["hessian_psd"]
-    probe, bad = _make_probe(policy, "convexity", _CONVEXITY_MEANING, tol, t0)
-    if bad is not None:
-        return bad
-    tr = _Tracker()
-    dim = probe.dim
+    run = _CheckRun(policy, "convexity", _CONVEXITY_MEANING, tol)
+    if run.probe is None:
+        return run.result()
+    probe, tr, dim = run.probe, run.tracker, run.probe.dim
 
     def body(sample) -> float:
         a, b = sample
@@ -102,7 +85,7 @@ def check_convexity(
 
     strat = vst.state_pairs(dim, batch, 1e-6 * length_scale, 1e4 * length_scale, 1e-8 * length_scale)
     _search(strat, body, examples, _seed(seed, "convexity"), tr)
-    return _result("convexity", tr, probe, tol, _CONVEXITY_MEANING, t0, {"has_hessian": probe.has_hessian})
+    return run.result({"has_hessian": probe.has_hessian})
 
 
 # ============================================================================ minimum at goal
@@ -126,13 +109,11 @@ def check_minimum_at_goal(
 ) -> CheckResult:
     """V_d(0) = 0, grad V_d(0) = 0 and V_d(x) > 0 for x != 0 (the goal is the strict
     global minimum), each to a relative tolerance."""
-    t0 = time.perf_counter()
     tol_v, tol_x, tol_p = TOLERANCES["goal_value"], TOLERANCES["goal_offset"], TOLERANCES["positivity"]
-    probe, bad = _make_probe(policy, "minimum_at_goal", _MINIMUM_MEANING, tol_v, t0)
-    if bad is not None:
-        return bad
-    tr = _Tracker()
-    dim = probe.dim
+    run = _CheckRun(policy, "minimum_at_goal", _MINIMUM_MEANING, tol_v)
+    if run.probe is None:
+        return run.result()
+    probe, tr, dim = run.probe, run.tracker, run.probe.dim
     ell = float(length_scale)
     facts: dict[str, Any] = {}
     g0n = [0.0]
@@ -188,7 +169,7 @@ def check_minimum_at_goal(
 
     _guarded(tr, goal)
     _search(vst.states(dim, batch, 1e-9 * ell, 1e4 * ell), body, examples, _seed(seed, "minimum_at_goal"), tr)
-    return _result("minimum_at_goal", tr, probe, tol_v, _MINIMUM_MEANING, t0, {"goal": facts})
+    return run.result({"goal": facts})
 
 
 # ============================================================================ radial unboundedness
@@ -212,13 +193,11 @@ def check_radial_unboundedness(
     """V_d grows along rays: increasing on a log-spaced radius grid from 1e-3 to
     ``max_radius`` (x length_scale), with a positive radial slope and at least
     square-root growth at large radius."""
-    t0 = time.perf_counter()
     tol, tol_s, rho_min = TOLERANCES["positivity"], TOLERANCES["radial_slope"], TOLERANCES["radial_growth"]
-    probe, bad = _make_probe(policy, "radial_unboundedness", _RADIAL_MEANING, tol, t0)
-    if bad is not None:
-        return bad
-    tr = _Tracker()
-    dim = probe.dim
+    run = _CheckRun(policy, "radial_unboundedness", _RADIAL_MEANING, tol)
+    if run.probe is None:
+        return run.result()
+    probe, tr, dim = run.probe, run.tracker, run.probe.dim
     ell = float(length_scale)
     top = math.log10(max_radius)
     nr = int(round(2 * (top + 3))) + 1
@@ -257,6 +236,6 @@ def check_radial_unboundedness(
 
     strat = st.tuples(vst.directions(dim, rays), st.floats(0.0, 1.0))
     _search(strat, body, examples, _seed(seed, "radial_unboundedness"), tr)
-    return _result("radial_unboundedness", tr, probe, tol, _RADIAL_MEANING, t0, {"max_radius": max_radius * ell})
+    return run.result({"max_radius": max_radius * ell})
 
 

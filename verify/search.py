@@ -353,13 +353,31 @@ def _result(
     )
 
 
-def _make_probe(policy: Any, name: str, meaning: str, tolerance: float, t0: float) -> tuple[_Probe | None, CheckResult | None]:
-    try:
-        return _Probe(policy), None
-    except PolicyEvaluationError as exc:
-        tr = _Tracker()
-        tr.error = exc
-        return None, _result(name, tr, None, tolerance, meaning, t0)
+class _CheckRun:
+    """One run of a behavioural check: what its result reports (the check's name, the
+    meaning of its margin, the tolerance, the start time) and, while it runs, the probe of
+    the policy and the tracker of worst margins.
+
+    ``probe`` is None when the policy does not follow the protocol; the tracker then holds
+    that error, so :meth:`result` reports a failed check with no evaluations.
+    """
+
+    def __init__(self, policy: Any, name: str, meaning: str, tolerance: float) -> None:
+        self.t0 = time.perf_counter()
+        self.name = name
+        self.meaning = meaning
+        self.tolerance = tolerance
+        self.tracker = _Tracker()
+        self.probe: _Probe | None
+        try:
+            self.probe = _Probe(policy)
+        except PolicyEvaluationError as exc:
+            self.probe = None
+            self.tracker.error = exc
+
+    def result(self, details: dict | None = None) -> CheckResult:
+        """The :class:`CheckResult` of this run so far (see :func:`_result`)."""
+        return _result(self.name, self.tracker, self.probe, self.tolerance, self.meaning, self.t0, details)
 
 
 def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
