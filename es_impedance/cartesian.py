@@ -4,13 +4,9 @@
           [+ tau_posture(q)] [+ tau_limits(q)]                       then [saturation]
 
 * u is any :class:`~es_impedance.ESPolicy` of dim 3 (translation, N), x = p - p* in m.
-* Rotation: the smooth trace potential V_rot = k_rot (3 - tr(R_e)) / 2 = k_rot (1 - cos theta)
-  with R_e = R R*^T (world-frame error, theta its angle), and
-  m_rot = -k_rot vee((R_e - R_e^T) / 2) - D_rot w   (N m).
-  It is C^infinity in R (no quaternion hemisphere flip, so no torque discontinuity at
-  theta = pi); the price is a second, unstable equilibrium at theta = pi, where the
-  restoring torque k_rot sin(theta) vanishes. Convergence is therefore almost global
-  (all initial orientations but a set of measure zero), and passivity is global.
+* Rotation: the smooth trace potential V_rot = k_rot (1 - cos theta) and its moment m_rot
+  (almost globally convergent, globally passive; see :mod:`es_impedance.cartesian_law`,
+  which holds the law's kinematics and torque functions).
 * D_q > 0 (N m s/rad) damps the null space of a redundant (7-DOF) arm.
 * Any arm with nq >= 3 joints: for nq < 6 some tool directions cannot be controlled (the
   controller's ``uncontrollable`` twists, named in a warning); for nq = 6 there is no
@@ -22,25 +18,16 @@ Storage function (J):
     V = V_d(p - p*) + V_rot(R) + 1/2 qdot^T M(q) qdot  [+ V_posture(q)] [+ V_limits(q)]
     dV/dt = -xdot^T D xdot - w^T D_rot w - qdot^T D_q qdot + qdot^T tau_ext <= qdot^T tau_ext
 
-Optional terms and the passivity inequality:
-
-* posture (:class:`PostureTerm`, unprojected): tau = -K_n (q - q_ref), a joint-space
-  potential added to V: KEEPS the inequality. With ``projected=True`` the torque is
-  projected into the Jacobian null space (N^T tau, N = I - J^+ J): no longer the gradient
-  of any potential, so it BREAKS the inequality in general (``verify`` reports it).
-* joint limits (:class:`JointLimitTerm`): a one-sided quadratic potential in the last
-  ``margin`` rad before each limit, added to V: KEEPS the inequality.
-* torque limits: clipping tau to the actuator range changes the torque whenever it is
-  active, so the inequality is only guaranteed while no joint saturates; ``terms()``
-  reports saturation and the verifier counts it.
+The optional terms (:class:`PostureTerm`, :class:`JointLimitTerm`, torque limits) and
+which of them keep this inequality: :mod:`es_impedance.control_terms`. Moving goals and
+stiffness paid from an energy tank: :mod:`es_impedance.goal_motion`. The law's functions
+and the terms' types are re-exported here (``from es_impedance.cartesian import ...``).
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -49,15 +36,18 @@ from . import _kernels
 from ._exclusive import exclusive, new_guard
 from ._validation import (
     is_numeric as _numeric,
-    nonneg_vector as _nonneg_vector,
     positive_float as _positive_scalar,
     positive_vector as _positive_vector,
     spd_matrix as _spd_matrix,
 )
+from .cartesian_law import Kinematics, default_rot_damping, law_torque, rotation_error, tool_kinematics
+from .control_terms import (ControlTerms, JointLimitTerm, PostureTerm, check_joint_limits, check_posture,
+                            check_torque_limits, joint_term_potential, joint_term_torques, limit_excess)
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .policy import ESPolicy
 from ._goal_step import M_ROT_MOVING, M_SETTLED, check_goal
-from .tank import EnergyTank, GoalMotion
+from .goal_motion import GoalMotion
+from .tank import EnergyTank
 
 _F64 = np.dtype(np.float64)
 
@@ -65,158 +55,6 @@ __all__ = [
     "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "Kinematics", "tool_kinematics",
     "rotation_error", "law_torque", "limit_excess", "default_rot_damping",
 ]
-
-
-class Kinematics(NamedTuple):
-    """Tool kinematics and gravity at joint states, batched over leading axes (SI units).
-
-    Build with :func:`tool_kinematics` (Pinocchio) or from any other source of the same
-    quantities (e.g. MuJoCo's site Jacobian, which matches Pinocchio's LOCAL_WORLD_ALIGNED
-    frame Jacobian); :func:`law_torque` reads it by name.
-    """
-
-    p: np.ndarray  # (..., 3) tool position (m, world frame)
-    R: np.ndarray  # (..., 3, 3) tool orientation (world <- tool)
-    J: np.ndarray  # (..., 6, nq) [J_p; J_w], LOCAL_WORLD_ALIGNED (m/rad, 1)
-    g: np.ndarray  # (..., nq) gravity torque g(q) (N m); zeros without gravity compensation
-    xdot: np.ndarray  # (..., 3) J_p qdot (m/s)
-    w: np.ndarray  # (..., 3) J_w qdot (rad/s)
-
-
-def tool_kinematics(model, data, frame_id: int, q, qdot, gravity: bool = True) -> Kinematics:
-    """:class:`Kinematics` of Pinocchio frame ``frame_id`` at q, qdot (..., nq), float64
-    arrays (not validated: callers check their state). One Pinocchio pass per state."""
-    nq = q.shape[-1]
-    lwa = pin.LOCAL_WORLD_ALIGNED
-    if q.ndim == 1:
-        J = pin.computeFrameJacobian(model, data, q, frame_id, lwa)
-        oMf = pin.updateFramePlacement(model, data, frame_id)
-        g = pin.computeGeneralizedGravity(model, data, q) if gravity else np.zeros(nq)
-        return Kinematics(oMf.translation, oMf.rotation, J, g, J[:3] @ qdot, J[3:] @ qdot)
-    batch = q.shape[:-1]
-    Q = q.reshape(-1, nq)
-    n = Q.shape[0]
-    J = np.empty((n, 6, nq))
-    p = np.empty((n, 3))
-    R = np.empty((n, 3, 3))
-    g = np.zeros((n, nq))
-    for i in range(n):
-        J[i] = pin.computeFrameJacobian(model, data, Q[i], frame_id, lwa)
-        oMf = pin.updateFramePlacement(model, data, frame_id)
-        p[i] = oMf.translation
-        R[i] = oMf.rotation
-        if gravity:
-            g[i] = pin.computeGeneralizedGravity(model, data, Q[i])
-    v6 = np.einsum("nij,nj->ni", J, qdot.reshape(n, nq))
-    return Kinematics(p.reshape(*batch, 3), R.reshape(*batch, 3, 3), J.reshape(*batch, 6, nq),
-                      g.reshape(*batch, nq), v6[:, :3].reshape(*batch, 3), v6[:, 3:].reshape(*batch, 3))
-
-
-def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
-    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta). R (..., 3, 3) -> (..., 3).
-
-    The law's own implementation (compiled, shared with the controller's fast path)."""
-    R = np.asarray(R, dtype=np.float64)
-    flat = np.ascontiguousarray(R.reshape(-1, 3, 3))
-    out = np.empty((flat.shape[0], 3))
-    _kernels.rotation_errors(flat, np.ascontiguousarray(R_goal, dtype=np.float64), out)
-    return out.reshape(R.shape[:-2] + (3,))
-
-
-def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping, w_ref=None):
-    """The core law for given kinematics and translational force, batched over leading axes:
-
-        tau = g + J_p^T u + J_w^T m_rot - D_q qdot,   m_rot = -k_rot a(R) - D_rot (J_w qdot - w*)
-
-    kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
-    u (..., 3), w_ref = w* (..., 3) the goal's angular velocity (rad/s; default zero, the
-    fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of
-    the law (compiled, :func:`es_impedance._kernels.law_rows`): the controller's fast
-    path, its numpy reference, :meth:`CartesianESController.terms` and the batched
-    rollouts that evaluate u for a whole population in one policy call all use it.
-    """
-    J = kin.J
-    nq = J.shape[-1]
-    batch = J.shape[:-2]
-    n = int(np.prod(batch)) if batch else 1
-    f64 = np.float64
-    tau = np.empty((n, nq))
-    m_rot = np.empty((n, 3))
-    W = np.zeros((n, 3)) if w_ref is None else np.ascontiguousarray(np.broadcast_to(w_ref, batch + (3,)), dtype=f64).reshape(n, 3)
-    code = _kernels.law_rows(
-        np.ascontiguousarray(J, dtype=f64).reshape(n, 6, nq), np.ascontiguousarray(kin.R, dtype=f64).reshape(n, 3, 3),
-        np.ascontiguousarray(np.broadcast_to(kin.g, batch + (nq,)), dtype=f64).reshape(n, nq),
-        np.ascontiguousarray(qdot, dtype=f64).reshape(n, nq), np.ascontiguousarray(u, dtype=f64).reshape(n, 3),
-        np.ascontiguousarray(goal_rotation, dtype=f64), np.ascontiguousarray(np.broadcast_to(rot_damping, (3, 3)), dtype=f64),
-        float(rot_stiffness), np.ascontiguousarray(np.broadcast_to(joint_damping, (nq,)), dtype=f64), W, tau, m_rot,
-    )
-    if code:
-        raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
-    return tau.reshape(batch + (nq,)), m_rot.reshape(batch + (3,))
-
-
-def limit_excess(q, lower, upper, margin: float):
-    """(below, above) >= 0 (rad): how far q (..., nq) is inside the ``margin`` before each
-    lower / upper joint limit. The joint-limit term is tau = k (below - above),
-    V = 1/2 k sum(below^2 + above^2) (one formula for the torque, the potential and
-    verify)."""
-    return np.maximum(0.0, lower + margin - q), np.maximum(0.0, q - (upper - margin))
-
-
-def default_rot_damping(robot, rot_stiffness: float) -> float:
-    """sqrt(lambda_max(Lambda_rot) k_rot) (N m s/rad), Lambda_rot the rotational block of
-    the Cartesian inertia (J M^-1 J^T)^-1 at the robot's home posture (the authors'
-    D_rot = max(sqrt(M_rot K_rot)))."""
-    q = robot.q_home
-    J = robot.jacobian(q)
-    inv_lam = J @ np.linalg.solve(robot.mass_matrix(q), J.T)
-    # nq < 6 (or a singular home): the Cartesian inertia on the directions the tool can move in
-    lam = np.linalg.inv(inv_lam) if np.linalg.matrix_rank(J) == 6 else np.linalg.pinv(inv_lam)
-    return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * rot_stiffness))
-
-
-@dataclass(frozen=True)
-class PostureTerm:
-    """Joint-space posture spring tau = -K_n (q - q_ref), V = 1/2 (q - q_ref)^T K_n (q - q_ref).
-
-    stiffness: N m/rad, scalar or (nq,), >= 0. q_ref: rad (default: the robot's home).
-    projected: project into the task null space (breaks passivity, see module doc).
-    """
-
-    stiffness: float | np.ndarray = 1.0
-    q_ref: np.ndarray | None = None
-    projected: bool = False
-
-
-@dataclass(frozen=True)
-class JointLimitTerm:
-    """Repulsive potential V = 1/2 k sum(max(0, lower + margin - q)^2 + max(0, q - upper + margin)^2).
-
-    margin: rad (> 0); stiffness: N m/rad (> 0).
-    """
-
-    margin: float = 0.1
-    stiffness: float = 10.0
-
-
-@dataclass(frozen=True)
-class ControlTerms:
-    """Every term of one controller evaluation (SI units)."""
-
-    tau: np.ndarray  # final joint torque (N m), after saturation
-    tau_unsaturated: np.ndarray
-    gravity: np.ndarray
-    translational: np.ndarray  # J_p^T u
-    rotational: np.ndarray  # J_w^T m_rot
-    joint_damping: np.ndarray  # -D_q qdot
-    posture: np.ndarray
-    joint_limits: np.ndarray
-    x: np.ndarray  # p - p* (m)
-    xdot: np.ndarray  # J_p qdot (m/s)
-    w: np.ndarray  # J_w qdot (rad/s)
-    u: np.ndarray  # ES force (N)
-    m_rot: np.ndarray  # rotational moment (N m)
-    saturated: np.ndarray  # bool per joint
 
 
 class CartesianESController(GoalMotion):
@@ -230,7 +68,7 @@ class CartesianESController(GoalMotion):
             sqrt(lambda_max(Lambda_rot) k_rot) with Lambda_rot the rotational block of the
             Cartesian inertia at home (the authors' max(sqrt(M_rot K_rot))).
         joint_damping: D_q (N m s/rad), scalar or (nq,), > 0.
-        posture, joint_limits: optional terms (see module docstring).
+        posture, joint_limits: optional terms (see :mod:`es_impedance.control_terms`).
         torque_limits: None, "robot" (the model's actuator range) or (lower, upper) arrays.
         goal: (position (3,), rotation (3, 3)); default the tool pose at home.
         gravity_compensation: add g(q) (keep True on a real arm).
@@ -298,9 +136,9 @@ class CartesianESController(GoalMotion):
         if rot_damping is None:
             rot_damping = default_rot_damping(robot, self.rot_stiffness)
         self.rot_damping = _spd_matrix(rot_damping, "rot_damping")
-        self.posture = self._check_posture(posture)
-        self.joint_limits = self._check_limits(joint_limits)
-        self.torque_limits = self._check_torque_limits(torque_limits)
+        self.posture = check_posture(posture, robot)
+        self.joint_limits = check_joint_limits(joint_limits, robot)
+        self.torque_limits = check_torque_limits(torque_limits, robot)
         self._reach = self._reach_radius()
         pin.forwardKinematics(self._model, self._data, robot.q_home)
         self._shoulder = self._data.oMi[2].translation.copy()  # joint 2 origin (m), for the reach check
@@ -330,41 +168,6 @@ class CartesianESController(GoalMotion):
             raise InvalidInputError(
                 f"posture: projected=True acts in the Jacobian null space, but {self.robot.name} has "
                 f"{self.nq} joints and no null space at home (nq - rank J = 0); use projected=False")
-
-    def _check_posture(self, posture):
-        if posture is None:
-            return None
-        if not isinstance(posture, PostureTerm):
-            raise InvalidInputError(f"posture: expected a PostureTerm or None, got {type(posture).__name__}")
-        k = _nonneg_vector(posture.stiffness, "posture.stiffness", self.nq)
-        q_ref = self.robot.q_home if posture.q_ref is None else self.robot.check_q(posture.q_ref, "posture.q_ref")
-        return PostureTerm(k, np.array(q_ref, dtype=np.float64), bool(posture.projected))
-
-    def _check_limits(self, limits):
-        if limits is None:
-            return None
-        if not isinstance(limits, JointLimitTerm):
-            raise InvalidInputError(f"joint_limits: expected a JointLimitTerm or None, got {type(limits).__name__}")
-        margin = _positive_scalar(limits.margin, "joint_limits.margin")
-        if np.any(2 * margin >= self.robot.upper - self.robot.lower):
-            raise InvalidInputError(f"joint_limits.margin: {margin} rad is wider than half a joint's range")
-        return JointLimitTerm(margin, _positive_scalar(limits.stiffness, "joint_limits.stiffness"))
-
-    def _check_torque_limits(self, limits):
-        if limits is None:
-            return None
-        if isinstance(limits, str):
-            if limits != "robot":
-                raise InvalidInputError(f"torque_limits: expected None, 'robot' or (lower, upper), got {limits!r}")
-            return np.array(self.robot.torque_lower), np.array(self.robot.torque_upper)
-        try:
-            lo, hi = (np.asarray(a, dtype=np.float64) for a in limits)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"torque_limits: expected (lower, upper) arrays, got {limits!r}") from None
-        lo, hi = np.broadcast_to(lo, (self.nq,)).copy(), np.broadcast_to(hi, (self.nq,)).copy()
-        if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or np.any(lo >= 0) or np.any(hi <= 0):
-            raise InvalidInputError(f"torque_limits: expected finite lower < 0 < upper per joint, got {lo}, {hi}")
-        return lo, hi
 
     def _reach_radius(self) -> float:
         """Upper bound on the distance from the shoulder (joint 2 origin) to the tool:
@@ -562,17 +365,7 @@ class CartesianESController(GoalMotion):
 
     def _extra_terms(self, q, J):
         """(posture, joint-limit) torques (nq,) at q; J the tool Jacobian (projection)."""
-        posture = np.zeros(self.nq)
-        limits = np.zeros(self.nq)
-        if self.posture is not None:
-            posture = -self.posture.stiffness * (q - self.posture.q_ref)
-            if self.posture.projected:
-                N = np.eye(self.nq) - np.linalg.pinv(J) @ J
-                posture = N.T @ posture
-        if self.joint_limits is not None:
-            below, above = limit_excess(q, self.robot.lower, self.robot.upper, self.joint_limits.margin)
-            limits = self.joint_limits.stiffness * (below - above)
-        return posture, limits
+        return joint_term_torques(self.posture, self.joint_limits, self.robot, q, J)
 
     @exclusive
     def terms(self, q, qdot) -> ControlTerms:
@@ -609,15 +402,7 @@ class CartesianESController(GoalMotion):
     def joint_potential(self, q):
         """V_posture + V_limits (J) of the optional joint-space terms (0 when none are
         configured or the posture term is projected), q (..., nq) -> (...)."""
-        q = np.asarray(q, dtype=np.float64)
-        V = np.zeros(q.shape[:-1])
-        if self.posture is not None and not self.posture.projected:
-            e = q - self.posture.q_ref
-            V = V + 0.5 * np.sum(self.posture.stiffness * e * e, axis=-1)
-        if self.joint_limits is not None:
-            below, above = limit_excess(q, self.robot.lower, self.robot.upper, self.joint_limits.margin)
-            V = V + 0.5 * self.joint_limits.stiffness * np.sum(below**2 + above**2, axis=-1)
-        return V
+        return joint_term_potential(self.posture, self.joint_limits, self.robot, q)
 
     @exclusive
     def potential_energy(self, q) -> float:
@@ -652,7 +437,8 @@ class CartesianESController(GoalMotion):
                 + np.sum(self.joint_damping * qdot * qdot, axis=-1))
 
     def passivity_facts(self) -> dict:
-        """Which configured terms keep the passivity inequality (see module docstring)."""
+        """Which configured terms keep the passivity inequality (see
+        :mod:`es_impedance.control_terms`)."""
         return {
             "gravity_compensation": self.gravity_compensation,
             "joint_damping_positive": bool(np.all(self.joint_damping > 0)),

@@ -188,7 +188,8 @@ class ControllerSpec:
     def build(self, policy, robot=None):
         """The CartesianESController this spec describes, with ``policy`` (dim 3).
         ``robot``: an already loaded RobotModel of this spec's robot (saves a load)."""
-        from .cartesian import CartesianESController, JointLimitTerm, PostureTerm
+        from .cartesian import CartesianESController
+        from .control_terms import JointLimitTerm, PostureTerm
 
         rob = self.robot_model() if robot is None else robot
         if self.goal_position is None or self.goal_rotation is None:

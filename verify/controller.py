@@ -64,7 +64,9 @@ from hypothesis import HealthCheck, Phase, Verbosity, given, settings
 from hypothesis import strategies as st
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController, limit_excess, rotation_error
+from es_impedance.cartesian import CartesianESController
+from es_impedance.cartesian_law import rotation_error
+from es_impedance.control_terms import limit_excess
 from es_impedance.passive import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
 from es_impedance.simulation import default_timestep, simulate

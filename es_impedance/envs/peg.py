@@ -94,7 +94,8 @@ from .._validation import (
     require_positive_number,
     spd_matrix,
 )
-from ..cartesian import CartesianESController, Kinematics, default_rot_damping, law_torque, tool_kinematics
+from ..cartesian import CartesianESController
+from ..cartesian_law import Kinematics, default_rot_damping, law_torque, tool_kinematics
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
 from ..policy import ESPolicy
 from .render import RENDER_MODES, CameraView, RgbArrayRendering, SceneRenderer, check_render_mode
@@ -261,7 +262,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
         self._source = source
 
     def _kinematics(self, Q, Qd, pd=None) -> "PegKinematics":
-        """Per member (P rows): the law's :class:`~es_impedance.cartesian.Kinematics` of the
+        """Per member (P rows): the law's :class:`~es_impedance.cartesian_law.Kinematics` of the
         control frame, its position error x (P, 3) and the peg tip (P, 3). Source: the
         compiled MuJoCo-model kernel or Pinocchio (:meth:`set_kinematics`); ``pd`` is the
         caller's Pinocchio data (threads never share one)."""

@@ -1,0 +1,133 @@
+"""The Cartesian energy-shaping law of an arm, as free functions (Jacobian transpose).
+
+    tau = g(q) + J_p^T u(p - p*, J_p qdot) + J_w^T m_rot(R, w) - D_q qdot
+
+* u is any :class:`~es_impedance.ESPolicy` of dim 3 (translation, N), x = p - p* in m.
+* Rotation: the smooth trace potential V_rot = k_rot (3 - tr(R_e)) / 2 = k_rot (1 - cos theta)
+  with R_e = R R*^T (world-frame error, theta its angle), and
+  m_rot = -k_rot vee((R_e - R_e^T) / 2) - D_rot w   (N m).
+  It is C^infinity in R (no quaternion hemisphere flip, so no torque discontinuity at
+  theta = pi); the price is a second, unstable equilibrium at theta = pi, where the
+  restoring torque k_rot sin(theta) vanishes. Convergence is therefore almost global
+  (all initial orientations but a set of measure zero), and passivity is global.
+
+:func:`tool_kinematics` gives the :class:`Kinematics` the law reads (Pinocchio),
+:func:`rotation_error` the rotation error vector a(R), :func:`law_torque` the torque (the
+one implementation, compiled), :func:`default_rot_damping` the default D_rot. The
+controller that holds the goal, the optional terms and the energy bookkeeping is
+:class:`~es_impedance.cartesian.CartesianESController`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from . import _kernels
+from .exceptions import NonFiniteOutputError
+
+__all__ = ["Kinematics", "tool_kinematics", "rotation_error", "law_torque", "default_rot_damping"]
+
+
+class Kinematics(NamedTuple):
+    """Tool kinematics and gravity at joint states, batched over leading axes (SI units).
+
+    Build with :func:`tool_kinematics` (Pinocchio) or from any other source of the same
+    quantities (e.g. MuJoCo's site Jacobian, which matches Pinocchio's LOCAL_WORLD_ALIGNED
+    frame Jacobian); :func:`law_torque` reads it by name.
+    """
+
+    p: np.ndarray  # (..., 3) tool position (m, world frame)
+    R: np.ndarray  # (..., 3, 3) tool orientation (world <- tool)
+    J: np.ndarray  # (..., 6, nq) [J_p; J_w], LOCAL_WORLD_ALIGNED (m/rad, 1)
+    g: np.ndarray  # (..., nq) gravity torque g(q) (N m); zeros without gravity compensation
+    xdot: np.ndarray  # (..., 3) J_p qdot (m/s)
+    w: np.ndarray  # (..., 3) J_w qdot (rad/s)
+
+
+def tool_kinematics(model, data, frame_id: int, q, qdot, gravity: bool = True) -> Kinematics:
+    """:class:`Kinematics` of Pinocchio frame ``frame_id`` at q, qdot (..., nq), float64
+    arrays (not validated: callers check their state). One Pinocchio pass per state."""
+    nq = q.shape[-1]
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    if q.ndim == 1:
+        J = pin.computeFrameJacobian(model, data, q, frame_id, lwa)
+        oMf = pin.updateFramePlacement(model, data, frame_id)
+        g = pin.computeGeneralizedGravity(model, data, q) if gravity else np.zeros(nq)
+        return Kinematics(oMf.translation, oMf.rotation, J, g, J[:3] @ qdot, J[3:] @ qdot)
+    batch = q.shape[:-1]
+    Q = q.reshape(-1, nq)
+    n = Q.shape[0]
+    J = np.empty((n, 6, nq))
+    p = np.empty((n, 3))
+    R = np.empty((n, 3, 3))
+    g = np.zeros((n, nq))
+    for i in range(n):
+        J[i] = pin.computeFrameJacobian(model, data, Q[i], frame_id, lwa)
+        oMf = pin.updateFramePlacement(model, data, frame_id)
+        p[i] = oMf.translation
+        R[i] = oMf.rotation
+        if gravity:
+            g[i] = pin.computeGeneralizedGravity(model, data, Q[i])
+    v6 = np.einsum("nij,nj->ni", J, qdot.reshape(n, nq))
+    return Kinematics(p.reshape(*batch, 3), R.reshape(*batch, 3, 3), J.reshape(*batch, 6, nq),
+                      g.reshape(*batch, nq), v6[:, :3].reshape(*batch, 3), v6[:, 3:].reshape(*batch, 3))
+
+
+def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
+    """a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T; |a| = sin(theta). R (..., 3, 3) -> (..., 3).
+
+    The law's own implementation (compiled, shared with the controller's fast path)."""
+    R = np.asarray(R, dtype=np.float64)
+    flat = np.ascontiguousarray(R.reshape(-1, 3, 3))
+    out = np.empty((flat.shape[0], 3))
+    _kernels.rotation_errors(flat, np.ascontiguousarray(R_goal, dtype=np.float64), out)
+    return out.reshape(R.shape[:-2] + (3,))
+
+
+def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping, w_ref=None):
+    """The core law for given kinematics and translational force, batched over leading axes:
+
+        tau = g + J_p^T u + J_w^T m_rot - D_q qdot,   m_rot = -k_rot a(R) - D_rot (J_w qdot - w*)
+
+    kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
+    u (..., 3), w_ref = w* (..., 3) the goal's angular velocity (rad/s; default zero, the
+    fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of
+    the law (compiled, :func:`es_impedance._kernels.law_rows`): the controller's fast
+    path, its numpy reference,
+    :meth:`~es_impedance.cartesian.CartesianESController.terms` and the batched
+    rollouts that evaluate u for a whole population in one policy call all use it.
+    """
+    J = kin.J
+    nq = J.shape[-1]
+    batch = J.shape[:-2]
+    n = int(np.prod(batch)) if batch else 1
+    f64 = np.float64
+    tau = np.empty((n, nq))
+    m_rot = np.empty((n, 3))
+    W = np.zeros((n, 3)) if w_ref is None else np.ascontiguousarray(np.broadcast_to(w_ref, batch + (3,)), dtype=f64).reshape(n, 3)
+    code = _kernels.law_rows(
+        np.ascontiguousarray(J, dtype=f64).reshape(n, 6, nq), np.ascontiguousarray(kin.R, dtype=f64).reshape(n, 3, 3),
+        np.ascontiguousarray(np.broadcast_to(kin.g, batch + (nq,)), dtype=f64).reshape(n, nq),
+        np.ascontiguousarray(qdot, dtype=f64).reshape(n, nq), np.ascontiguousarray(u, dtype=f64).reshape(n, 3),
+        np.ascontiguousarray(goal_rotation, dtype=f64), np.ascontiguousarray(np.broadcast_to(rot_damping, (3, 3)), dtype=f64),
+        float(rot_stiffness), np.ascontiguousarray(np.broadcast_to(joint_damping, (nq,)), dtype=f64), W, tau, m_rot,
+    )
+    if code:
+        raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
+    return tau.reshape(batch + (nq,)), m_rot.reshape(batch + (3,))
+
+
+def default_rot_damping(robot, rot_stiffness: float) -> float:
+    """sqrt(lambda_max(Lambda_rot) k_rot) (N m s/rad), Lambda_rot the rotational block of
+    the Cartesian inertia (J M^-1 J^T)^-1 at the robot's home posture (the authors'
+    D_rot = max(sqrt(M_rot K_rot)))."""
+    q = robot.q_home
+    J = robot.jacobian(q)
+    inv_lam = J @ np.linalg.solve(robot.mass_matrix(q), J.T)
+    # nq < 6 (or a singular home): the Cartesian inertia on the directions the tool can move in
+    lam = np.linalg.inv(inv_lam) if np.linalg.matrix_rank(J) == 6 else np.linalg.pinv(inv_lam)
+    return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * rot_stiffness))
