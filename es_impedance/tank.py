@@ -211,13 +211,3 @@ class UpdateInfo:
     @classmethod
     def from_dict(cls, d: dict) -> "UpdateInfo":
         return cls(**{k: (bool(d[k]) if k == "feedforward" else float(d[k])) for k in cls.__dataclass_fields__})
-
-
-def __getattr__(name):
-    # GoalMotion (the controller's moving goals, which spend the tank) moved to
-    # es_impedance.goal_motion; loaded lazily, since that module imports this one.
-    if name == "GoalMotion":
-        from .goal_motion import GoalMotion
-
-        return GoalMotion
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
