@@ -50,7 +50,7 @@ import numpy as np
 
 from .activations import activation_from_config
 from .damping import DampingNetwork
-from ._files import temp_beside
+from ._files import array_sha256, temp_beside
 from .exceptions import ESImpedanceError, InvalidInputError, PolicyFileError
 from .policy import ESPolicy
 from .potential import ICNNPotential
@@ -115,7 +115,7 @@ def save_policy(policy: ESPolicy, path) -> None:
         "num_params": int(policy.num_params),
         "parameter_layout": policy.parameter_table(),
         "centering": centering,
-        "sha256": {k: _digest(v) for k, v in tensors.items()},
+        "sha256": {k: array_sha256(v) for k, v in tensors.items()},
     }
     header["sha256"]["header"] = _header_digest(header)
     try:
@@ -217,7 +217,7 @@ def load_policy(path) -> ESPolicy:
     if "header" in digests and digests["header"] != _header_digest(header):
         raise err("the header does not match its sha256 checksum (corrupted file)")
     for k, arr in (("theta", theta), ("centering_offset", offset)):
-        if arr is not None and digests[k] != _digest(arr):
+        if arr is not None and digests[k] != array_sha256(arr):
             raise err(f"tensor {k!r} does not match its sha256 checksum (corrupted file)")
     _check_sizes_fit(config, n, err)
     try:
@@ -413,10 +413,6 @@ def _header_digest(header: dict) -> str:
     """sha256 of the header without its "sha256" field (sorted-key JSON)."""
     rest = {k: v for k, v in header.items() if k != "sha256"}
     return hashlib.sha256(json.dumps(rest, sort_keys=True, allow_nan=False).encode()).hexdigest()
-
-
-def _digest(arr: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(arr, dtype="<f8").tobytes()).hexdigest()
 
 
 def _is_int(v) -> bool:

@@ -12,6 +12,7 @@ from safetensors import safe_open
 from safetensors.numpy import save_file
 
 import broken_policies as bp
+from es_impedance._files import array_sha256
 import es_impedance as es
 import es_impedance.io as esio
 import verify
@@ -43,7 +44,7 @@ def test_a_theta_of_shape_n_by_1_is_rejected(tmp_path):
     es.save_policy(es.ESPolicy(2, (8, 8), (6, 6), seed=0), path)
     header, tensors = _header_and_tensors(path)
     theta = tensors["theta"].reshape(-1, 1)
-    header["sha256"]["theta"] = esio._digest(theta)
+    header["sha256"]["theta"] = array_sha256(theta)
     save_file({"theta": theta}, str(path), metadata={esio.METADATA_KEY: json.dumps(header)})
     with pytest.raises(es.PolicyFileError, match=r"tensor 'theta': expected shape \(\d+,\), got \(\d+, 1\)"):
         es.load_policy(path)

@@ -11,6 +11,7 @@ import pytest
 from safetensors import safe_open
 from safetensors.numpy import load_file, save_file
 
+from es_impedance._files import array_sha256
 import es_impedance as es
 from networks import softplus_bowl, softplus_policy
 import es_impedance.io as esio
@@ -142,7 +143,7 @@ def _read(path):
 
 def _write(path, header, tensors, rehash=True):
     if rehash and isinstance(header, dict) and isinstance(header.get("sha256"), dict):
-        header["sha256"] = {k: esio._digest(v) for k, v in tensors.items() if v.dtype == np.float64}
+        header["sha256"] = {k: array_sha256(v) for k, v in tensors.items() if v.dtype == np.float64}
     text = header if isinstance(header, str) else json.dumps(header)
     save_file(tensors, str(path), metadata={esio.METADATA_KEY: text})
 

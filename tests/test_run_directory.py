@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from es_impedance._files import array_sha256
 import es_impedance as es
 from es_impedance.cli import main
 from es_impedance.exceptions import InvalidInputError
@@ -219,7 +220,7 @@ def _legacy_save_state(out, algo, best, best_theta, elapsed, validated=None, val
     run_dir._atomic_write(out / "state.safetensors", save(arrays))
     doc = {"format": "es_impedance.train.state", "format_version": 1, "iteration": algo.iteration, "cem": meta,
            "best": {**best, "return": best["return"] if math.isfinite(best["return"]) else None},
-           "elapsed_s": elapsed, "sha256": {k: run_dir._digest(v) for k, v in arrays.items()}}
+           "elapsed_s": elapsed, "sha256": {k: array_sha256(v) for k, v in arrays.items()}}
     run_dir._write_json(out / "state.json", doc)
 
 

@@ -29,7 +29,6 @@ domain). ``Certificate.proved`` requires every condition proved.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -40,6 +39,7 @@ from typing import Any
 import numpy as np
 
 import es_impedance as es
+from es_impedance._files import file_sha256
 
 from . import policy_checks  # noqa: F401 - registers the built-in policy checks
 from .structure import _fact, is_stock_policy, structural_facts  # noqa: F401 - re-exported
@@ -70,15 +70,6 @@ PROOF_NEEDS: dict[str, tuple[str, ...]] = {
     "passivity": ("z_weights_nonnegative", "activation_declared_icnn", "potential_centred",
                   "damping_eps_positive", "damping_d_min_positive"),
 }
-
-
-def file_sha256(path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 @dataclass

@@ -23,6 +23,8 @@ import subprocess
 import sys
 import time
 
+from .._files import file_sha256
+
 DEFAULT_PORTS = {"left": 6511, "right": 6512}
 
 
@@ -85,17 +87,6 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def build_parser() -> argparse.ArgumentParser:
     return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
-
-
-def file_sha256(path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def certificate_matches(data, policy_sha256: str, spec) -> str | None:

@@ -37,7 +37,6 @@ A run never loses or blocks its directory:
 from __future__ import annotations
 
 import csv
-import hashlib
 import io as _io
 import json
 import math
@@ -50,6 +49,7 @@ import numpy as np
 from safetensors import SafetensorError
 
 from .. import __version__
+from .._files import array_sha256
 from ..exceptions import InvalidInputError
 from .backends import EvaluationBackend, check_backend_args
 from .cem import CEM
@@ -222,10 +222,6 @@ def _check_or_write_run(out: Path, config: TrainConfig) -> None:
                                    "library_version": __version__, "config": config.to_dict()})
 
 
-def _digest(arr: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(arr, dtype="<f8").tobytes()).hexdigest()
-
-
 def _save_state(out: Path, algo: CEM, best: dict, best_theta: np.ndarray, elapsed: float,
                 validated: dict | None = None, validated_theta: np.ndarray | None = None) -> None:
     """The resumable state as ONE atomically replaced file: tensors, and the JSON document
@@ -240,7 +236,7 @@ def _save_state(out: Path, algo: CEM, best: dict, best_theta: np.ndarray, elapse
     doc = {
         "format": RUN_FORMAT + ".state", "format_version": RUN_FORMAT_VERSION, "iteration": algo.iteration,
         "cem": meta, "best": {**best, "return": best["return"] if math.isfinite(best["return"]) else None},
-        "elapsed_s": elapsed, "sha256": {k: _digest(v) for k, v in arrays.items()},
+        "elapsed_s": elapsed, "sha256": {k: array_sha256(v) for k, v in arrays.items()},
     }
     if validated is not None:
         doc["validated"] = validated
@@ -301,7 +297,7 @@ def _load_state(out: Path, n: int):
         for k in ("mean", "std", "best_theta") + (("validated_theta",) if validating else ()):
             if arrays[k].shape != (n,) or arrays[k].dtype != np.float64:
                 raise ValueError(f"tensor {k!r}: expected float64 ({n},), got {arrays[k].dtype} {arrays[k].shape}")
-            if _digest(arrays[k]) != doc["sha256"][k]:
+            if array_sha256(arrays[k]) != doc["sha256"][k]:
                 raise ValueError(f"tensor {k!r}: checksum mismatch")
         algo = CEM.from_state({"mean": arrays["mean"], "std": arrays["std"]}, doc["cem"])
         if algo.iteration != doc["iteration"]:
