@@ -131,7 +131,7 @@ def _prepare(args):
         import dataclasses
 
         spec = dataclasses.replace(spec, rate=args.rate)
-    from .certificate import file_sha256
+    from es_impedance._files import file_sha256
 
     try:
         policy = es.load_policy(args.checkpoint)

@@ -42,7 +42,7 @@ import es_impedance as es
 from es_impedance._files import file_sha256
 
 from . import policy_checks  # noqa: F401 - registers the built-in policy checks
-from .structure import _fact, is_stock_policy, structural_facts  # noqa: F401 - re-exported
+from .structure import structural_facts
 from .budget import BUDGETS, Budget, Domain, arm_reach, resolve_budget
 from .properties import TOLERANCES, CheckResult
 from .registry import PolicyContext

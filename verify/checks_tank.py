@@ -98,7 +98,7 @@ def _applicable(controller) -> bool:
 
 
 def _result(name, passed, margin, meaning, message, t0, counterexample=None, **details):
-    from .controller import _result as controller_result
+    from .controller_base import _result as controller_result
 
     return controller_result(name, passed, margin, meaning, message, t0, counterexample, **details)
 
@@ -126,7 +126,7 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
     per_run, worst, worst_ce = [], math.inf, None
     min_tank, max_speed = math.inf, 0.0
     try:
-        from .controller import _goal_configuration, _start_state
+        from .controller_closed_loop import _goal_configuration, _start_state
 
         q_goal = _goal_configuration(controller)
         centre = tool_geometry_center(robot, q_goal)

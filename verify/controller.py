@@ -51,36 +51,23 @@ The policy's certified bounds (verify.bounds.certified_bounds) are in ``cert.bou
 
 from __future__ import annotations
 
-import copy
 import json
-import math
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
-import hypothesis
 import numpy as np
-import pinocchio as pin
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings
-from hypothesis import strategies as st
 
-import es_impedance as es
 from es_impedance.cartesian import CartesianESController
-from es_impedance.cartesian_law import rotation_error
-from es_impedance.control_terms import limit_excess
-from es_impedance.passive import random_environment, tool_geometry_center
-from es_impedance.exceptions import ESImpedanceError, InvalidInputError
-from es_impedance.simulation import default_timestep, simulate
+from es_impedance.exceptions import InvalidInputError
 
-from .bounds import certified_bounds, sampled_extremes
+from .bounds import certified_bounds
 from .results import CheckResult
 from .results import plain as _plain
-from .budget import BUDGETS, Budget, resolve_budget
-from .controller_base import TOLERANCES, ControllerCheckResult, _BIG, _count, _error_result, _result, positive_float, power_balance  # noqa: F401
+from .budget import resolve_budget
+from .controller_base import TOLERANCES, ControllerCheckResult, _count, _error_result, positive_float, power_balance
 from .controller_closed_loop import (
     RateScan,
     _check_torque_saturation,
-    _goal_configuration,
-    _start_state,
     check_closed_loop_ledger,
     check_discrete_time,
     check_free_motion,
@@ -247,7 +234,7 @@ def _run_pointwise(ctx: ControllerContext) -> CheckResult:
     c = ctx.controller
     res = check_pointwise_passivity(c, ctx.seed_for("pointwise_passivity"), ctx.budget.controller_examples)
     f = c.passivity_facts()
-    from .certificate import is_stock_policy
+    from .structure import is_stock_policy
 
     proof = (_stock(c) and is_stock_policy(c.policy) and bool(f.get("gravity_compensation"))
              and f.get("posture") is not False and f.get("joint_limits") is not False and c.torque_limits is None)

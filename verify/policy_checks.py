@@ -13,7 +13,6 @@ from .properties import (
     TOLERANCES,
     CheckResult,
     PolicyEvaluationError,
-    _Probe,
     check_action_structure,
     check_convexity,
     check_damping_positive_definite,
@@ -22,6 +21,7 @@ from .properties import (
     check_radial_unboundedness,
 )
 from .registry import PolicyContext, register
+from .search import _Probe
 from .results import plain as _plain
 
 # ============================================================================ checks
@@ -70,7 +70,7 @@ def _run_convexity(ctx: PolicyContext) -> CheckResult:
     res = check_convexity(ctx.policy, seed=ctx.seed, examples=b.convexity, batch=b.batch,
                           length_scale=ctx.length_scale)
     if b.cover > 0:
-        probe, exc = _probe_or_none(ctx.policy)
+        probe, _ = _probe_or_none(ctx.policy)
         if probe is None:
             return res
         try:

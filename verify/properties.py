@@ -8,8 +8,8 @@ from .activation_check import check_activation
 from .damping_checks import check_action_structure, check_damping_positive_definite
 from .passivity import check_passivity
 from .potential_checks import check_convexity, check_minimum_at_goal, check_radial_unboundedness
-from .results import CheckResult, finite_float, plain
-from .search import CHECK_NAMES, EPS, TOLERANCES, PolicyEvaluationError, _Probe, _plain
+from .results import CheckResult
+from .search import CHECK_NAMES, TOLERANCES, PolicyEvaluationError
 
 __all__ = [
     "CheckResult",
