@@ -5,7 +5,7 @@ robot in MuJoCo (gravity on). At every control sample t_k = k / rate it feeds th
 (``goal(t) -> position`` or ``(position, rotation)`` passed to ``set_goal``; ``stiffness(t)
 -> k`` passed to ``set_stiffness_scale``), calls ``update(q, qdot, 1 / rate)`` and holds the
 torque over the physics substeps (zero-order hold). Environment forces (springs, walls of
-:mod:`es_impedance.envs.passive`) act at every physics step; rigid obstacles through MuJoCo's
+:mod:`es_impedance.passive`) act at every physics step; rigid obstacles through MuJoCo's
 contacts.
 
 Ledger (J), one row per physics step, the goal, scale and tank as they are after the
@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 from ._validation import positive_float
-from .envs.passive import as_environment, build_scene
+from .passive import as_environment, build_scene
 from .exceptions import InvalidInputError, NonFiniteOutputError
 from .simulation import _BADQACC, default_timestep
 

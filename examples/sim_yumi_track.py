@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 
 import es_impedance as es  # noqa: E402
 from es_impedance.cartesian import CartesianESController  # noqa: E402
-from es_impedance.envs.passive import Wall  # noqa: E402
+from es_impedance.passive import Wall  # noqa: E402
 from es_impedance.robots import load_robot  # noqa: E402
 from es_impedance.tracking import simulate_tracking  # noqa: E402
 
