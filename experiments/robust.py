@@ -90,7 +90,13 @@ BLOCK_NOTES = [
     "(300 per init std 0.25/0.5/1/2 around fresh initialisations) insert from the right start 0 of 1200 times "
     "(default start 34, upper-left 116); CEM from the right start alone (init std 0.25 and 0.5, 100-150 iterations, "
     "population 15 and 30), with noise around the named starts (sigma 0.05, 0.1), with an extra start below the "
-    "corner (0.9, -0.45), and a curriculum moving the start up from (0.9, -0.45) all ended on the face.",
+    "corner (0.9, -0.45), and a curriculum moving the start up from (0.9, -0.45) all ended on the face. So did CEM "
+    "on the three named starts with ten times the population (150 samples, 15 elites, init std 0.5, 100 iterations, "
+    "seed 0: default and upper_left inserted with returns -1908 and -1023, right on the face at -3627) and with an "
+    "ICNN with biases (seed 0, 100 iterations: none of the three). The return does not stand in the way: the "
+    "warm-started policies below that insert from the right start score -3160 to -3250 there, the policies on the "
+    "face -3622 to -3666; what is missing is a slope from the face to them (`python experiments/block_named_search.py "
+    "population|bias`).",
     "* The policy class can do it: u = -grad Psi(e) - d v with the convex smooth-max potential Psi(e) = "
     "tau logsumexp(G e / tau) of four force pieces (G, tau, d in the script; passive, minimum 3 mm from the goal) "
     "inserts from the right start in the same MuJoCo scene, 48.6 mm deep, by sliding down the face past the corner "
