@@ -18,7 +18,7 @@ Gravity from the subtree sums (backward pass) M_j = sum m_b, S_j = sum m_b c_b o
 bodies below joint j: g_j = -gvec . (z_j x (S_j - M_j a_j)).
 
 One compiled call serves a whole batch (``nogil``: rollout threads run in parallel);
-:meth:`HingeChain.torque` fuses it with the Cartesian law (``_kernels.law_rows``, the law's
+:meth:`HingeChain.torque` fuses it with the Cartesian law (``_law_kernels.law_rows``, the law's
 one implementation) for the physics substeps of a rollout, one call per substep;
 :class:`HingeChain` checks itself against MuJoCo at construction (1e-9) and refuses a
 model it cannot represent (other joint types, several joints on a body), so callers can
@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from ._kernels import law_rows
+from ._law_kernels import law_rows
 from .exceptions import ESImpedanceError, NonFiniteOutputError
 
 __all__ = ["HingeChain"]

@@ -2,7 +2,7 @@
 per :meth:`~es_impedance.cartesian.CartesianESController.update` advances the goal at its
 speed limits (translation, geodesic rotation), pays the exact potential changes of the goal
 and stiffness moves from the tank (with the partial step s = T / dV re-checked), runs the
-law (:func:`es_impedance._kernels._law`, its one implementation), pays the feed-forward
+law (:func:`es_impedance._law_kernels._law`, its one implementation), pays the feed-forward
 power and credits the tank (the math: :mod:`es_impedance.goal_motion`'s module docstring). Its
 numpy twin, the reference the tests compare it with, is ``GoalMotion._update_reference``.
 """
@@ -14,7 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ._kernels import BAD_V, BAD_X, _frob2, _law, _scratch, _shaped
+from ._kernels import BAD_V, BAD_X, _scratch
+from ._law_kernels import _frob2, _law, _shaped
 
 # ---------------------------------------------------------------------- the goal step
 # One compiled call per CartesianESController.update: the speed-limited goal advance, the

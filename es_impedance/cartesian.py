@@ -32,7 +32,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import _law_kernels
 from ._exclusive import exclusive, new_guard
 from ._validation import (
     is_numeric as _numeric,
@@ -292,7 +292,7 @@ class CartesianESController(GoalMotion):
         """:meth:`torque` for q, qdot already float64 arrays of shape (nq,) (callers that
         produce the state themselves, e.g. the admittance virtual arm), with velocity
         feed-forward v_ref = [xdot*; w*] (6,) (None: none). Leaves the energy bookkeeping
-        of the state in self._aux (see _kernels.cartesian_step). Non-finite input still
+        of the state in self._aux (see _law_kernels.cartesian_step). Non-finite input still
         raises: the compiled kernel checks it (codes 1, 2)."""
         if not self._uses_kernel():
             return self._step_reference(q, qdot, self._no_ff if v_ref is None else v_ref)
@@ -310,7 +310,7 @@ class CartesianESController(GoalMotion):
         g = pin.computeGeneralizedGravity(self._model, self._data, q) if self.gravity_compensation else self._zeros
         tau = np.empty(self.nq)
         c = pol._require_centred()
-        code = _kernels.cartesian_step(
+        code = _law_kernels.cartesian_step(
             pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
             self.goal_position, self.goal_rotation, self.rot_damping, self.rot_stiffness, self.joint_damping,
             self.stiffness_scale, v_ref, tau, self._aux,
@@ -333,7 +333,7 @@ class CartesianESController(GoalMotion):
         return tau
 
     def _step_reference(self, q, qdot, v_ref) -> np.ndarray:
-        """numpy twin of the compiled step (:func:`es_impedance._kernels.cartesian_step`):
+        """numpy twin of the compiled step (:func:`es_impedance._law_kernels.cartesian_step`):
         torque with stiffness scale and feed-forward, energy bookkeeping into self._aux."""
         kin = self.kinematics(q, qdot)
         pol = self.policy

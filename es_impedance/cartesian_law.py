@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import _law_kernels
 from .exceptions import NonFiniteOutputError
 
 __all__ = ["Kinematics", "tool_kinematics", "rotation_error", "law_torque", "default_rot_damping"]
@@ -84,7 +84,7 @@ def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=np.float64)
     flat = np.ascontiguousarray(R.reshape(-1, 3, 3))
     out = np.empty((flat.shape[0], 3))
-    _kernels.rotation_errors(flat, np.ascontiguousarray(R_goal, dtype=np.float64), out)
+    _law_kernels.rotation_errors(flat, np.ascontiguousarray(R_goal, dtype=np.float64), out)
     return out.reshape(R.shape[:-2] + (3,))
 
 
@@ -96,7 +96,7 @@ def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_dampi
     kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
     u (..., 3), w_ref = w* (..., 3) the goal's angular velocity (rad/s; default zero, the
     fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of
-    the law (compiled, :func:`es_impedance._kernels.law_rows`): the controller's fast
+    the law (compiled, :func:`es_impedance._law_kernels.law_rows`): the controller's fast
     path, its numpy reference,
     :meth:`~es_impedance.cartesian.CartesianESController.terms` and the batched
     rollouts that evaluate u for a whole population in one policy call all use it.
@@ -109,7 +109,7 @@ def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_dampi
     tau = np.empty((n, nq))
     m_rot = np.empty((n, 3))
     W = np.zeros((n, 3)) if w_ref is None else np.ascontiguousarray(np.broadcast_to(w_ref, batch + (3,)), dtype=f64).reshape(n, 3)
-    code = _kernels.law_rows(
+    code = _law_kernels.law_rows(
         np.ascontiguousarray(J, dtype=f64).reshape(n, 6, nq), np.ascontiguousarray(kin.R, dtype=f64).reshape(n, 3, 3),
         np.ascontiguousarray(np.broadcast_to(kin.g, batch + (nq,)), dtype=f64).reshape(n, nq),
         np.ascontiguousarray(qdot, dtype=f64).reshape(n, nq), np.ascontiguousarray(u, dtype=f64).reshape(n, 3),

@@ -17,10 +17,8 @@ from es_impedance.passive import (
     ToolSpring,
     Wall,
     build_scene,
-    random_environment,
-    tool_environments,
-    tool_geometry_center,
 )
+from es_impedance.random_environments import random_environment, tool_environments, tool_geometry_center
 from es_impedance.exceptions import InvalidInputError, NonFiniteOutputError
 from es_impedance.simulation import default_timestep, simulate
 

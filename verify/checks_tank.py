@@ -6,7 +6,7 @@ They apply to a controller whose goal moves in ``update`` (an
 checks report "not applicable". From the same seeded runs
 (:func:`es_impedance.tracking.simulate_tracking`, MuJoCo, gravity on, at the certified
 control rate), each with a random passive environment
-(:func:`es_impedance.passive.random_environment`) and a goal trajectory cycling through
+(:func:`es_impedance.random_environments.random_environment`) and a goal trajectory cycling through
 
 * ``circle``: a slow circle (radius 5 cm, 0.2 Hz) in a random plane through the goal;
 * ``steps``: 2..4 target jumps of 5..15 cm at random times;
@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from es_impedance.passive import random_environment, tool_geometry_center
+from es_impedance.random_environments import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError
 from es_impedance.tracking import natural_frequency, simulate_tracking
 

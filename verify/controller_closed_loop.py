@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from es_impedance.passive import random_environment, tool_geometry_center
+from es_impedance.random_environments import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
 from es_impedance.simulation import default_timestep, simulate
 

@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .. import _kernels
 from ..exceptions import InvalidInputError, NonFiniteOutputError
+from ._admittance_kernel import ACCELERATION, JOINT, NEED_MINV, SPEED, virtual_integrate
 from .safety import ResolvedSafety
 
 __all__ = ["VirtualModelConfig", "VirtualArm", "StepFlags"]
@@ -87,7 +87,7 @@ class VirtualArm:
     :meth:`step`. See the module docstring for the dynamics and the guarantee.
 
     ``compiled`` (default) integrates with the numba kernel
-    :func:`es_impedance._kernels.virtual_integrate` and the controller's compiled torque;
+    :func:`es_impedance.egm._admittance_kernel.virtual_integrate` and the controller's compiled torque;
     ``compiled=False`` runs the numpy reference of the same step (the controller's
     :meth:`~es_impedance.cartesian.CartesianESController.torque_reference`), which tests
     compare it against."""
@@ -218,23 +218,23 @@ class VirtualArm:
         r = float(np.max(np.abs(dv) / self._amax_h))
         if r > 1.0:
             dv /= r
-            bits |= _kernels.ACCELERATION
+            bits |= ACCELERATION
         v = v + dv
         if self._joint_stop(q, v, h):
-            bits |= _kernels.JOINT
+            bits |= JOINT
         if self._speed_scale(v):
-            bits |= _kernels.SPEED
+            bits |= SPEED
         return q + h * v, v, bits
 
     def _integrate_compiled(self, q, v, a):
-        """The same substep in :func:`es_impedance._kernels.virtual_integrate` (M^-1 only
+        """The same substep in :func:`es_impedance.egm._admittance_kernel.virtual_integrate` (M^-1 only
         when a joint stop needs it)."""
         s = self.safety
         qn, vn = np.empty(self.nq), np.empty(self.nq)
         args = (self.h, self._amax_h, s.lower, s.upper, s.max_speed, qn, vn)
-        bits = _kernels.virtual_integrate(q, v, a, self._no_minv, *args)
-        if bits & _kernels.NEED_MINV:
-            bits = _kernels.virtual_integrate(q, v, a, self._minv(q), *args)
+        bits = virtual_integrate(q, v, a, self._no_minv, *args)
+        if bits & NEED_MINV:
+            bits = virtual_integrate(q, v, a, self._minv(q), *args)
         return qn, vn, bits
 
     def step(self, wrench=None) -> StepFlags:
@@ -267,8 +267,8 @@ class VirtualArm:
         np.clip(q, self.safety.hard_lower, self.safety.hard_upper, out=q)
         self.q, self.v = q, v
         self.steps += 1
-        return StepFlags(speed=bool(bits & _kernels.SPEED), acceleration=bool(bits & _kernels.ACCELERATION),
-                         joint=bool(bits & _kernels.JOINT))
+        return StepFlags(speed=bool(bits & SPEED), acceleration=bool(bits & ACCELERATION),
+                         joint=bool(bits & JOINT))
 
     def brake(self) -> StepFlags:
         """One period of braking (hold): the speed falls toward zero at the acceleration
