@@ -77,6 +77,14 @@ def check_finite_output(arr: np.ndarray, what: str) -> np.ndarray:
     return arr
 
 
+def integer_at_least(value, name: str, minimum: int, what: str | None = None) -> int:
+    """An integer (not a bool) >= ``minimum``; ``what`` says in the message what it counts."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise InvalidInputError(f"{name}: expected an integer >= {minimum}" + (f" ({what})" if what else "")
+                                + f", got {value!r}")
+    return int(value)
+
+
 def positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise InvalidInputError(f"{name}: expected a positive integer, got {value!r}")

@@ -91,7 +91,12 @@ def _task_kwargs(args) -> tuple[dict, int]:
         if args.task != "peg":
             raise ValueError("--robot: only the peg task runs on an arm")
         kw["robot"] = args.robot
-    kw.update(_hole_kwargs(args))
+    if args.hole is not None:
+        if args.task != "peg":
+            raise ValueError("--hole: only the peg task has a hole")
+        from .envs.peg_scene import hole_scene
+
+        kw = hole_scene(kw, args.hole)
     if args.starts is not None and args.starts < 1:
         raise ValueError(f"--starts: expected an integer >= 1, got {args.starts}")
     if args.start_noise is not None and not args.start_noise >= 0:
@@ -134,17 +139,6 @@ def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
     from .envs.peg_scene import hole_scene
 
     return V, every, [hole_scene(task_kwargs, h) for h in holes]
-
-
-def _hole_kwargs(args) -> dict:
-    """The peg scene's hole settings of ``--hole`` ({} for the default scene)."""
-    if args.hole is None:
-        return {}
-    if args.task != "peg":
-        raise ValueError("--hole: only the peg task has a hole")
-    from .envs.peg_scene import PHYSICAL_HOLE
-
-    return dict(PHYSICAL_HOLE) if args.hole == "physical" else {}
 
 
 def _duration(seconds: float) -> str:

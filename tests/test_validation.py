@@ -174,3 +174,17 @@ def test_peg_hole_scenes():
     assert hole_scene({"initial_joint_noise": 0.1}, "physical") == kw
     with pytest.raises(InvalidInputError, match="hole"):
         hole_scene(kw, "square")
+
+
+def test_a_final_mean_that_validates_best_is_the_delivered_file(tmp_path):
+    # validation_every beyond the run: the candidates are iteration 0's mean and the final mean
+    out = tmp_path / "run"
+    res = train(out, "block2d", 0, cem=CEM_SMALL, task_kwargs=TASK, starts=2, validation=V, validation_every=10)
+    env = make_task("block2d", TASK)
+    starts = validation_starts(env, 0, V)
+    first, final = make_policy("block2d", 0).get_params(), es.load_policy(out / "final.safetensors").get_params()
+    assert _score(final, starts) > _score(first, starts)  # the case this test is about
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["validated_mean"]["validation"]["iteration"] == CEM_SMALL.iterations
+    assert np.array_equal(es.load_policy(out / "validated.safetensors").get_params(), final)
+    assert np.array_equal(res.validated_params, final)

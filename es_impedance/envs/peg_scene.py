@@ -1,8 +1,41 @@
 """The peg-in-hole scene: :class:`PegConfig` (every number of the task), the MuJoCo model of
 an arm holding the peg over the hole and the matching Pinocchio model
 (:func:`build_peg_scene`), the default hole position (:func:`hole_under_tool`) and the
-paper's physical hole as a second evaluation scene (:data:`PHYSICAL_HOLE`). The task, its
-numbers and their sources are described in :mod:`es_impedance.envs.peg`.
+paper's physical hole as a second evaluation scene (:data:`PHYSICAL_HOLE`). The task on it
+(control, rates, reward, success, starts) is described in :mod:`es_impedance.envs.peg`.
+
+The scene is built with ``mujoco.MjSpec`` from our own YuMi MJCF
+(:mod:`es_impedance.robots`):
+
+* the peg: a solid cylinder, radius 0.023 m (the authors' code; the paper's text says
+  diameter 23 mm: ``PegConfig(peg_radius=0.0115, hole_half_width=0.0125)`` gives the
+  paper's 23 mm peg in a 25 mm hole), length 0.08 m, density 2000 kg/m^3 (0.266 kg),
+  fixed to the gripper body along the flange z axis, its top face ``grasp_offset`` =
+  0.09 m from the flange (the gripper's length), so the tip is 0.17 m from the flange. A
+  site ``peg_tip`` marks the centre of the tip face.
+* the hole: four box walls around a 50 x 50 mm square opening, 40 mm deep, wall
+  thickness 20 mm, on a table plate whose top is the hole's floor; opening centre at
+  ``hole_position`` = (0.38, -0.20, 0.0) m (top face, world = YuMi body frame), right
+  under the tool at the arm's home pose.
+* another arm: ``PegInHole(robot="panda")`` (any built-in robot name) hangs the same peg
+  from that arm's tool frame and, by default, places the hole under the tool at the
+  robot's home (:func:`hole_under_tool`: 0.25 m below it, rounded to 1 mm; the YuMi
+  numbers above are that rule's result).
+* contacts peg/hole frictionless (condim 1) with a pair margin of 0.002 m, as in the
+  block task (on the peg only: MuJoCo >= 3.5 sums the margins of a pair, <= 3.4 takes
+  the larger); ``contact_friction=mu`` switches to condim 3 with friction mu.
+* ``hole_shape="round"``: a cylindrical hole of radius ``hole_half_width`` built from
+  ``hole_segments`` box walls whose inner faces are tangent to that circle (a regular
+  polygon, 24 sides by default). :data:`PHYSICAL_HOLE` is the paper's physical variant
+  as an evaluation scene: round, 1 mm radial clearance around our peg, friction 0.3, no
+  contact margin (a 2 mm margin would be larger than the clearance).
+* physics: timestep 0.01 s, RK4, gravity ON (-9.81 m/s^2); the arm's joint damping
+  (1.06, 1.09, 0.61, 0.08, 0.08, 0.08, 0.1 N m s/rad) and armature are the model's.
+
+Pinocchio sees the same arm plus the peg: the peg's mass and inertia are added to the
+last link and a frame ``peg_tip`` is added at the tip, so gravity compensation g(q)
+includes the payload and the controller's frame can be the tip (checked against MuJoCo
+at construction: tip pose, g(q) and M(q) agree to 1e-9).
 """
 
 from __future__ import annotations

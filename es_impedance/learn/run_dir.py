@@ -54,6 +54,7 @@ from ..exceptions import InvalidInputError
 from .backends import EvaluationBackend, check_backend_args
 from .cem import CEM
 from .tasks import make_policy, make_task_config
+from .validation import Validation
 
 if TYPE_CHECKING:
     from .train import TrainConfig
@@ -305,7 +306,7 @@ def _load_state(out: Path, n: int):
         best = dict(doc["best"])
         best["return"] = -math.inf if best["return"] is None else float(best["return"])
         elapsed = float(doc["elapsed_s"])
-        validated = dict(doc["validated"]) if validating else {"iteration": None, "success_rate": None, "return": None}
+        validated = dict(doc["validated"]) if validating else Validation.none()
         validated_theta = arrays["validated_theta" if validating else "mean"].copy()
     except (OSError, ValueError, KeyError, TypeError, SafetensorError) as exc:
         _unlock_run(out)

@@ -54,6 +54,7 @@ from typing import Callable
 
 import numpy as np
 
+from .._validation import integer_at_least
 from ..exceptions import InvalidInputError, MinimumError
 from ..envs.rollout import Population, mean_over_starts, prepare_population
 from .backends import EvaluationBackend, check_backend_args, make_backend
@@ -98,18 +99,10 @@ class TrainConfig:
     init_sha256: str | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.starts, bool) or not isinstance(self.starts, (int, np.integer)) or self.starts < 1:
-            raise InvalidInputError(f"starts: expected an integer >= 1 (starts per sample and iteration), got {self.starts!r}")
-        object.__setattr__(self, "starts", int(self.starts))
-        if isinstance(self.validation, bool) or not isinstance(self.validation, (int, np.integer)) or self.validation < 0:
-            raise InvalidInputError(f"validation: expected an integer >= 0 (validation starts of the CEM mean), "
-                                    f"got {self.validation!r}")
-        object.__setattr__(self, "validation", int(self.validation))
-        every = self.validation_every
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-            raise InvalidInputError(f"validation_every: expected an integer >= 1 (iterations between validations), "
-                                    f"got {every!r}")
-        object.__setattr__(self, "validation_every", int(every))
+        for name, minimum, what in (("starts", 1, "starts per sample and iteration"),
+                                    ("validation", 0, "validation starts of the CEM mean"),
+                                    ("validation_every", 1, "iterations between validations")):
+            object.__setattr__(self, name, integer_at_least(getattr(self, name), name, minimum, what))
         scenes = self.validation_scenes
         if not isinstance(scenes, (list, tuple)) or not all(isinstance(d, dict) for d in scenes):
             raise InvalidInputError(f"validation_scenes: expected a list of task_kwargs dicts, got {scenes!r}")
@@ -118,9 +111,7 @@ class TrainConfig:
         object.__setattr__(self, "validation_scenes", json.loads(json.dumps([dict(d) for d in scenes])))
         if self.task not in task_names():
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise InvalidInputError(f"seed: expected an integer >= 0, got {self.seed!r}")
-        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "seed", integer_at_least(self.seed, "seed", 0))
         if not isinstance(self.cem, CEMConfig):
             raise InvalidInputError(f"cem: expected a CEMConfig, got {type(self.cem).__name__}")
         for name in ("task_kwargs", "policy_kwargs"):
@@ -226,9 +217,9 @@ def train(
     cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
     if iterations is not None:
         cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
-    init_policy, init_bytes = (None, None) if init_from is None else _read_init(init_from, task, seed, policy_kwargs)
     if init_from is not None and init_mean is not None:
         raise InvalidInputError("init_from: give either init_from (a policy file) or init_mean, not both")
+    init_policy, init_bytes = (None, None) if init_from is None else _read_init(init_from, task, seed, policy_kwargs)
     config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
                          validation_every, list(validation_scenes or []),
                          None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest())
@@ -370,9 +361,11 @@ def train(
         final_eval = best_eval = validated_eval = {}
         if algo.iteration >= total:
             prepared = _PreparedRows(policy, env.dim, task)
-            if validating and validated["iteration"] != total:
+            final_validated = False
+            if validating:
                 val = checker.score(prepared.population(algo.mean[None]))  # the final mean is a candidate too
-                if better(val, validated):
+                final_validated = better(val, validated)
+                if final_validated:
                     validated = {"iteration": total, **val}
                     validated_theta = algo.mean.copy()
             members = [algo.mean, best_theta] + ([validated_theta] if validating else [])
@@ -388,7 +381,7 @@ def train(
             if out is not None:
                 policy.set_params(algo.mean)
                 _save_policy(policy, out / "final.safetensors")
-                if validating:
+                if final_validated:  # an earlier validated mean was saved when it was found
                     policy.set_params(validated_theta)
                     _save_policy(policy, out / "validated.safetensors")
                 summary = {

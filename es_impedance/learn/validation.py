@@ -34,11 +34,17 @@ def has_start_noise(env) -> bool:
     return bool(getattr(c, "start_noise", 0.0) or getattr(c, "initial_joint_noise", 0.0))
 
 
-def validation_starts(env, seed: int, n: int) -> np.ndarray:
-    """The n validation starts of ``env`` (module docstring): (n, start dim)."""
+def _starts_apart(env, seed: int, salt: int, n: int) -> np.ndarray:
+    """n starts drawn with the generator SeedSequence([seed, salt]) (a stream no training
+    iteration uses), or the nominal start(s) when the distribution has no noise."""
     if not has_start_noise(env):
         return env.nominal_starts()
-    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0x7A11])), n)
+    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, salt])), n)
+
+
+def validation_starts(env, seed: int, n: int) -> np.ndarray:
+    """The n validation starts of ``env`` (module docstring): (n, start dim)."""
+    return _starts_apart(env, seed, 0x7A11, n)
 
 
 def better(score: dict, kept: dict) -> bool:
@@ -90,11 +96,9 @@ class Validation:
 
 def evaluation_starts(env, seed: int, n: int = EVAL_STARTS) -> np.ndarray:
     """Fresh starts for the final evaluation (generator SeedSequence([seed, 0xE7A1]), which
-    no training iteration uses): n draws, or the nominal start(s) when the distribution
-    has no noise."""
-    if not has_start_noise(env):
-        return env.nominal_starts()
-    return env.draw_starts(np.random.default_rng(np.random.SeedSequence([seed, 0xE7A1])), n)
+    no training iteration and no validation uses): n draws, or the nominal start(s) when
+    the distribution has no noise."""
+    return _starts_apart(env, seed, 0xE7A1, n)
 
 
 def final_evaluation(env, backend, members, config, record: bool):
