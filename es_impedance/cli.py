@@ -4,6 +4,7 @@
     es-impedance show P.safetensors
     es-impedance train {block2d,peg} --seed S --iterations N --out DIR [--backend local|ray]
         [--starts K --start-noise SIGMA | --paper] [--start default,upper_left,right] [--threads 2]
+        [--reward-distance euclidean|geodesic] [--start-score mean|worst --success-bonus B]
     es-impedance eval DIR [--starts K --start-noise S] [--video out.mp4] [--plot out.png]
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
 
@@ -97,6 +98,12 @@ def _task_kwargs(args) -> tuple[dict, int]:
         from .envs.peg_scene import hole_scene
 
         kw = hole_scene(kw, args.hole)
+    if getattr(args, "reward_distance", None) is not None:
+        if args.task != "block2d":
+            raise ValueError("--reward-distance: only the block2d task has walls to go around")
+        if args.paper and args.reward_distance != "euclidean":
+            raise ValueError("--paper: the paper's reward uses the euclidean distance; drop --reward-distance")
+        kw["reward_distance"] = args.reward_distance
     if args.starts is not None and args.starts < 1:
         raise ValueError(f"--starts: expected an integer >= 1, got {args.starts}")
     if args.start_noise is not None and not args.start_noise >= 0:
@@ -191,6 +198,8 @@ def _train(args) -> int:
     if args.min_std is None:
         args.min_std = 0.0 if args.paper else task_spec(args.task).robust_min_std
     validation, every, scenes = _validation_args(args, task_kwargs)
+    if args.paper and (args.start_score != "mean" or args.success_bonus != 0.0):
+        raise ValueError("--paper: the paper scores a sample by its return; drop --start-score/--success-bonus")
     cem = CEMConfig(
         num_samples=args.num_samples, num_elites=args.num_elites,
         init_std=default_init_std(args.task) if args.init_std is None else args.init_std,
@@ -206,6 +215,7 @@ def _train(args) -> int:
             args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
             backend=args.backend, num_workers=args.workers, progress=bar, starts=starts, threads=args.threads,
             validation=validation, validation_every=every, validation_scenes=scenes, init_from=args.init_from,
+            start_score=args.start_score, success_bonus=args.success_bonus,
         )
     except KeyboardInterrupt:
         from .learn import saved_iteration
@@ -356,6 +366,13 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--start-noise", type=float, default=None,
                     help="sigma of the start distribution: block2d m per axis (default 0.05), peg rad per joint "
                          "(default 0.1)")
+    tr.add_argument("--reward-distance", choices=["euclidean", "geodesic"], default=None,
+                    help="block2d: the distance in the reward's position term; geodesic = the shortest path "
+                         "around the walls (default: euclidean, the paper's)")
+    tr.add_argument("--start-score", choices=["mean", "worst"], default="mean",
+                    help="a sample's score over its K starts: the mean or the worst start's (return + bonus)")
+    tr.add_argument("--success-bonus", type=float, default=0.0, metavar="B",
+                    help="added to an episode's return when it succeeds, before --start-score")
     tr.add_argument("--init-from", default=None, metavar="POLICY",
                     help="warm start: the initial CEM mean is this policy file's parameters (the task's "
                          "architecture; the run keeps a copy, init.safetensors, and resumes only with the same file)")

@@ -90,7 +90,9 @@ BLOCK_NOTES = [
     "(300 per init std 0.25/0.5/1/2 around fresh initialisations) insert from the right start 0 of 1200 times "
     "(default start 34, upper-left 116); CEM from the right start alone (init std 0.25 and 0.5, 100-150 iterations, "
     "population 15 and 30), with noise around the named starts (sigma 0.05, 0.1), with an extra start below the "
-    "corner (0.9, -0.45), and a curriculum moving the start up from (0.9, -0.45) all ended on the face. So did CEM "
+    "corner (0.9, -0.45), and a curriculum moving the start up from (0.9, -0.45) all ended on the face (all with the "
+    "paper's euclidean reward, the cause: with the geodesic reward of the next subsection the right start alone is "
+    "learnt). So did CEM "
     "on the three named starts with ten times the population (150 samples, 15 elites, init std 0.5, 100 iterations, "
     "seed 0: default and upper_left inserted with returns -1908 and -1023, right on the face at -3627) and with an "
     "ICNN with biases (seed 0, 100 iterations: none of the three). The return does not stand in the way: the "
@@ -130,7 +132,8 @@ BLOCK_NOTES = [
     "loses upper_left on seeds 1 and 2 (larger init stds lose the right start too). The solution is fragile: 1 % "
     "relative noise on the law keeps all three in 33 of 100 draws, and the fine-tuned policies insert from 0 of the "
     "20 fresh starts around the nominal one (sigma 5 cm). So the class holds a law for all three, CEM keeps it from a distilled warm start on 3/5 "
-    "seeds, and finds it from a random start on 0/5: the named-starts target is not met by training alone.",
+    "seeds, and finds it from a random start on 0/5 with the paper's reward (with the geodesic reward and the "
+    "worst-start score: the next subsection).",
 ]
 
 
@@ -336,6 +339,9 @@ def section(results: dict) -> list[str]:
                 L.append(peg_bullet(f"{label}, validated mean (the deliverable)", vals))
     if _runs(rob["block"], "block2d_named"):
         L += ["", *BLOCK_NOTES]
+        from block_geodesic import section as geodesic_section  # experiments/block_geodesic.py
+
+        L += geodesic_section()
     for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
                          ("physical_hole", "the paper's physical hole (round, 1 mm clearance, friction 0.3)")):
         L += ["", f"### Peg generalisation, {title}: success (depth >= 35 mm) over {st['peg_trials']} trials per sigma", "",

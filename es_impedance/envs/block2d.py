@@ -34,7 +34,11 @@ state after the step; :mod:`es_impedance.envs.rewards`):
     r_t = -c shape(|e_t|) - 0.1 |xdot_t|^2 - 1e-3 |u_t|^2,   c = 10 on the last step, else 1
 
 with u the commanded force (the penalty sees what the policy asked for). At the start
-r = -21.3 and a policy that barely moves the block scores about -4.4e3.
+r = -21.3 and a policy that barely moves the block scores about -4.4e3. With
+``reward_distance="geodesic"`` the position term is shape(d) with d the length of the
+shortest path of the block centre to the goal around the walls instead of |e| (a block
+pressed on the back wall's right face is about 1 m from the goal, not 0.2 m, and moving
+down the face towards the way round is rewarded; :mod:`es_impedance.envs.geodesic`).
 
 Success. ``insertion depth`` = how far the block's leading face (x + 0.05) is past the
 slot mouth x = 0.35, counted while the block is in the slot (|y + 0.1| <= 2 mm
@@ -61,12 +65,15 @@ from .render import RENDER_MODES, CameraView, RgbArrayRendering, SceneRenderer, 
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .block_scene import BLOCK_STARTS, BLOCK_WALLS, JOINT_HIGH, JOINT_LOW, Block2DConfig, block2d_xml, start_position
+from .block_scene import wall_boxes
+from .geodesic import GeodesicDistance
 from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
 from .stability import check_action_energy, check_start_clear, check_warnings
 
 __all__ = ["Block2DConfig", "Block2DInsertion", "BLOCK_STARTS", "BLOCK_WALLS", "block2d_xml"]
 
 _LATERAL_TOLERANCE = 0.005  # m beyond the clearance that still counts as "in the slot"
+_CONTACT_SLACK = 0.001  # m: the geodesic's walls are this much smaller, so a contact pressed in stays outside
 
 
 class Block2DInsertion(RgbArrayRendering, gym.Env):
@@ -110,6 +117,8 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         self.force_limit = float(config.force_limit)
         self.horizon = config.horizon
         self.reward_fn = config.reward
+        self.geodesic = (GeodesicDistance(self.goal, wall_boxes(config, _CONTACT_SLACK))
+                         if config.reward_distance == "geodesic" else None)
         lim = self.force_limit
         self.action_space = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float64)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=self.observation_dtype)
@@ -143,6 +152,14 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
             depth <= self.slot_depth + _LATERAL_TOLERANCE
         )
         return np.where(inside, np.clip(depth, 0.0, self.slot_depth), 0.0)
+
+    def reward_distance2(self, e) -> np.ndarray:
+        """d^2 (m^2) of the reward's position term at errors e = p - goal (..., 2): |e|^2, or
+        the squared geodesic distance (``config.reward_distance``)."""
+        if self.geodesic is None:
+            return _sq(e)
+        d = self.geodesic(np.asarray(e) + self.goal)
+        return d * d
 
     def initial_observation(self, start=None) -> np.ndarray:
         """[start - goal, 0] (4,) for ``start`` (default the configured (first) one)."""
@@ -247,7 +264,8 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
         final = self._t >= self.horizon
         e2 = float(obs[:2] @ obs[:2])
-        reward = float(self.reward_fn.step_reward(e2, float(obs[2:] @ obs[2:]), float(u @ u), final))
+        d2 = float(self.reward_distance2(obs[None, :2])[0])
+        reward = float(self.reward_fn.step_reward(d2, float(obs[2:] @ obs[2:]), float(u @ u), final))
         self._min_dist = min(self._min_dist, math.sqrt(e2))
         self._max_depth = max(self._max_depth, float(self.insertion_depth(self.data.qpos)))
         self._clipped += int(clipped)
@@ -355,7 +373,8 @@ class _BlockBatch:
         e2 = _sq(Xs[1:])
         final = np.zeros((T, 1), dtype=bool)
         final[-1] = True
-        rewards = env.reward_fn.step_reward(e2, _sq(Vs[1:]), _sq(Us), final)
+        d2 = e2 if env.geodesic is None else env.reward_distance2(Xs[1:])
+        rewards = env.reward_fn.step_reward(d2, _sq(Vs[1:]), _sq(Us), final)
         depth = env.insertion_depth(Xs + env.goal)
         min_d = np.sqrt(np.minimum(e2.min(axis=0), _sq(Xs[0])))
         max_depth = depth.max(axis=0)

@@ -15,7 +15,10 @@ from .._validation import require_positive_number
 from ..exceptions import InvalidInputError
 from .rewards import ShapedReward
 
-__all__ = ["BLOCK_STARTS", "BLOCK_WALLS", "JOINT_HIGH", "JOINT_LOW", "Block2DConfig", "block2d_xml", "start_position"]
+__all__ = [
+    "BLOCK_STARTS", "BLOCK_WALLS", "JOINT_HIGH", "JOINT_LOW", "REWARD_DISTANCES", "Block2DConfig", "block2d_xml",
+    "start_position", "wall_boxes",
+]
 
 #: Named starts (block-centre positions, m): the reference start and the code's others.
 BLOCK_STARTS: dict[str, tuple[float, float]] = {
@@ -30,6 +33,9 @@ BLOCK_WALLS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
     "lower": ((0.4, -0.25), (0.05, 0.1)),
     "back": ((0.5, -0.10), (0.05, 0.25)),
 }
+
+#: the distances the reward's position term can use (:attr:`Block2DConfig.reward_distance`)
+REWARD_DISTANCES = ("euclidean", "geodesic")
 
 JOINT_LOW = np.array([0.0, -1.0])  # slide-joint ranges (block centre, m)
 JOINT_HIGH = np.array([1.0, 0.5])
@@ -48,6 +54,10 @@ class Block2DConfig:
     solver_iterations, margin (m): MuJoCo settings. reward: :class:`ShapedReward`.
     success_depth: insertion depth threshold (m, paper 0.025). success_distance: distance
     threshold of the code's criterion (m, 0.025). success_criterion: "depth" | "distance".
+    reward_distance: the distance d in the reward's position term shape(d): "euclidean"
+    (the paper: d = |e|) or "geodesic" (d = the length of the shortest path of the block
+    centre to the goal around the walls, :mod:`es_impedance.envs.geodesic`; the success
+    criteria and the observation do not change).
     """
 
     start: tuple[float, float] | str = "default"
@@ -68,6 +78,7 @@ class Block2DConfig:
     success_depth: float = 0.025
     success_distance: float = 0.025
     success_criterion: str = "depth"
+    reward_distance: str = "euclidean"
 
     def __post_init__(self) -> None:
         starts = _start_set(self.start)
@@ -91,6 +102,8 @@ class Block2DConfig:
             raise InvalidInputError(f"integrator: expected 'RK4', 'Euler', 'implicit' or 'implicitfast', got {self.integrator!r}")
         if self.success_criterion not in ("depth", "distance"):
             raise InvalidInputError(f"success_criterion: expected 'depth' or 'distance', got {self.success_criterion!r}")
+        if self.reward_distance not in REWARD_DISTANCES:
+            raise InvalidInputError(f"reward_distance: expected one of {list(REWARD_DISTANCES)}, got {self.reward_distance!r}")
         if not isinstance(self.reward, ShapedReward):
             raise InvalidInputError(f"reward: expected a ShapedReward, got {type(self.reward).__name__}")
 
@@ -105,6 +118,15 @@ class Block2DConfig:
         d["goal"] = list(self.goal)
         d["block_half_size"] = list(self.block_half_size)
         return d
+
+
+def wall_boxes(config: Block2DConfig, slack: float = 0.0) -> np.ndarray:
+    """(3, 2, 2) the walls in the plane of the block centre: box k is (low, high) corner (m)
+    of the centres at which the block would overlap wall k (the wall grown by the block's
+    half-sizes), shrunk by ``slack`` (m) on every side."""
+    half = np.asarray(config.block_half_size[:2])
+    return np.array([[np.subtract(c, np.add(h, half) - slack), np.add(c, np.add(h, half) - slack)]
+                     for c, h in BLOCK_WALLS.values()])
 
 
 def block2d_xml(config: Block2DConfig) -> str:

@@ -157,7 +157,8 @@ def _stored_run_config(out: Path, config: TrainConfig) -> dict:
         theirs = stored["config"]
         if not isinstance(theirs, dict):
             raise TypeError("config is not an object")
-        theirs = {"starts": 1, "validation": 0, "validation_every": 1, "validation_scenes": [], "init_sha256": None, **theirs}  # runs written before robust CEM / validation
+        theirs = {"starts": 1, "validation": 0, "validation_every": 1, "validation_scenes": [], "init_sha256": None,
+                  "start_score": "mean", "success_bonus": 0.0, **theirs}  # runs written before robust CEM / validation / scores
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InvalidInputError(f"out: {out} holds an unreadable run.json ({exc}); use an empty directory") from None
     a = {**theirs, "cem": {**theirs.get("cem", {}), "iterations": None}}

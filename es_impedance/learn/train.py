@@ -16,7 +16,8 @@ Each iteration k (0-based):
 2. prepare the population once (validated, centred) and roll out the N_s samples AND the
    current mean on the K starts in one batched call of (N_s + 1) K episodes (the mean's
    episodes are the learning-curve point "mean policy"); a sample's score is its mean
-   return over the K starts;
+   return over the K starts (``start_score``/``success_bonus``: the worst start's, and a
+   bonus per successful episode, :mod:`~es_impedance.learn.scores`);
 3. with ``validation`` = V > 0 (every ``validation_every``-th iteration), score the current
    mean (the one the samples were drawn around) on V validation starts per validation
    scene and keep the best mean so far (:mod:`~es_impedance.learn.validation`); then
@@ -75,6 +76,7 @@ from .run_dir import (
     read_state,
     saved_iteration,
 )
+from .scores import StartScore
 from .tasks import default_init_std, make_policy, make_task, make_task_config, task_names
 from .validation import Validation, better, final_evaluation
 
@@ -97,6 +99,8 @@ class TrainConfig:
     validation_every: int = 1
     validation_scenes: list = field(default_factory=list)
     init_sha256: str | None = None
+    start_score: str = "mean"
+    success_bonus: float = 0.0
 
     def __post_init__(self) -> None:
         for name, minimum, what in (("starts", 1, "starts per sample and iteration"),
@@ -112,6 +116,7 @@ class TrainConfig:
         if self.task not in task_names():
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
         object.__setattr__(self, "seed", integer_at_least(self.seed, "seed", 0))
+        object.__setattr__(self, "success_bonus", self.score.success_bonus)
         if not isinstance(self.cem, CEMConfig):
             raise InvalidInputError(f"cem: expected a CEMConfig, got {type(self.cem).__name__}")
         for name in ("task_kwargs", "policy_kwargs"):
@@ -122,6 +127,11 @@ class TrainConfig:
                 object.__setattr__(self, name, json.loads(json.dumps(value)))
             except (TypeError, ValueError):
                 raise InvalidInputError(f"{name}: expected JSON-serialisable values, got {value!r}") from None
+
+    @property
+    def score(self) -> StartScore:
+        """How a sample's K episodes make its CEM score (:mod:`~es_impedance.learn.scores`)."""
+        return StartScore(self.start_score, self.success_bonus)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -176,6 +186,8 @@ def train(
     validation_every: int = 1,
     validation_scenes: list | None = None,
     init_from=None,
+    start_score: str = "mean",
+    success_bonus: float = 0.0,
 ) -> TrainResult:
     """Train (or resume) a CEM run in directory ``out`` (see the module docstring).
 
@@ -211,6 +223,10 @@ def train(
             CEM mean (a warm start, e.g. to fine-tune a trained or a distilled policy); a run
             directory keeps a copy (init.safetensors) and its SHA-256 in run.json, so resuming
             needs the same file.
+        start_score, success_bonus: a sample's score from its K episodes: "mean" (default)
+            or "worst" over the starts of return + success_bonus * success
+            (:mod:`~es_impedance.learn.scores`). The log's return columns stay mean returns;
+            ``best_return`` and ``best.safetensors`` follow the score.
     """
     if task not in task_names():
         raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
@@ -222,7 +238,8 @@ def train(
     init_policy, init_bytes = (None, None) if init_from is None else _read_init(init_from, task, seed, policy_kwargs)
     config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
                          validation_every, list(validation_scenes or []),
-                         None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest())
+                         None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest(), start_score,
+                         success_bonus)
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
         raise InvalidInputError("out: a custom policy, init_mean or frozen mask trains in memory only (out=None): "
@@ -283,6 +300,7 @@ def train(
                                  config.validation_scenes, env, backend, scene_backend)
         total = cem_cfg.iterations
         done_here = 0
+        score_rule = config.score
         while algo.iteration < total and (stop_after is None or done_here < stop_after):
             k = algo.iteration
             t0 = time.perf_counter()
@@ -300,7 +318,8 @@ def train(
             res = backend.evaluate_starts(pop, starts_k, record=k in record_iterations)
             if k in record_iterations:
                 trajectories[k] = res.trajectories.obs[-K].copy()
-            scores = mean_over_starts(res, K)
+            returns = mean_over_starts(res, K)
+            scores = returns if score_rule.is_mean_return else score_rule(res, K)
             n_s = thetas.shape[0]
             val = checker.score(prepared.population(algo.mean[None])) if validating and checker.due(k) else None
             val_improved = val is not None and better(val, validated)
@@ -320,15 +339,15 @@ def train(
             elapsed += wall
             row = {
                 "iteration": k,
-                "mean_return": float(scores[:n_s].mean()),
-                "std_return": float(scores[:n_s].std()),
-                "min_return": float(scores[:n_s].min()),
-                "max_return": float(scores[:n_s].max()),
-                "elite_return": float(scores[elite].mean()),
+                "mean_return": float(returns[:n_s].mean()),
+                "std_return": float(returns[:n_s].std()),
+                "min_return": float(returns[:n_s].min()),
+                "max_return": float(returns[:n_s].max()),
+                "elite_return": float(returns[elite].mean()),
                 "success_rate": float(samples.success.mean()),
                 "success_depth_rate": float(samples.success_depth.mean()),
                 "success_distance_rate": float(samples.success_distance.mean()),
-                "mean_policy_return": float(scores[-1]),
+                "mean_policy_return": float(returns[-1]),
                 "mean_policy_success": bool(mean_res.success.all()),
                 "mean_policy_success_distance": bool(mean_res.success_distance.all()),
                 "mean_policy_final_distance": float(mean_res.final_distance.mean()),
