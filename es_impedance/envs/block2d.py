@@ -264,7 +264,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
         final = self._t >= self.horizon
         e2 = float(obs[:2] @ obs[:2])
-        d2 = float(self.reward_distance2(obs[None, :2])[0])
+        d2 = e2 if self.geodesic is None else float(self.reward_distance2(obs[None, :2])[0])
         reward = float(self.reward_fn.step_reward(d2, float(obs[2:] @ obs[2:]), float(u @ u), final))
         self._min_dist = min(self._min_dist, math.sqrt(e2))
         self._max_depth = max(self._max_depth, float(self.insertion_depth(self.data.qpos)))
