@@ -29,6 +29,7 @@ bench: setup
 	$(PY) benchmarks/bench_certify.py
 	$(PY) benchmarks/bench_controller.py
 	$(PY) benchmarks/bench_cem.py --full-block
+	$(PY) benchmarks/bench_geodesic.py
 	$(PY) benchmarks/bench_egm.py --seconds 60
 
 clean:

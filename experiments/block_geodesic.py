@@ -167,9 +167,6 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-    if any("best_inserted" not in r for rows in results.values() for r in rows):  # rows written before that column
-        results = {stage: [r if "best_inserted" in r else _with_best(r) for r in rows] for stage, rows in results.items()}
-        RESULTS.write_text(json.dumps(results, indent=1) + "\n")
     if args.stage != "report":
         with ProcessPoolExecutor(args.workers) as pool:
             results[args.stage] = list(pool.map(_run, _jobs(args.stage)))

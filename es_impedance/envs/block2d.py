@@ -117,6 +117,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         self.force_limit = float(config.force_limit)
         self.horizon = config.horizon
         self.reward_fn = config.reward
+        self._walls = wall_boxes(config)  # (3, 2, 2): centres at which the block overlaps a wall
         self.geodesic = (GeodesicDistance(self.goal, wall_boxes(config, _CONTACT_SLACK))
                          if config.reward_distance == "geodesic" else None)
         lim = self.force_limit
@@ -153,11 +154,12 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         )
         return np.where(inside, np.clip(depth, 0.0, self.slot_depth), 0.0)
 
-    def reward_distance2(self, e) -> np.ndarray:
-        """d^2 (m^2) of the reward's position term at errors e = p - goal (..., 2): |e|^2, or
-        the squared geodesic distance (``config.reward_distance``)."""
+    def reward_distance2(self, e, e2=None):
+        """d^2 (m^2) of the reward's position term at errors e = p - goal (..., 2): |e|^2
+        (``e2`` when the caller has it), or the squared geodesic distance
+        (``config.reward_distance``)."""
         if self.geodesic is None:
-            return _sq(e)
+            return _sq(np.asarray(e)) if e2 is None else e2
         d = self.geodesic(np.asarray(e) + self.goal)
         return d * d
 
@@ -190,8 +192,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         return out
 
     def _overlaps_wall(self, pos) -> bool:
-        hx, hy = self.config.block_half_size[:2]
-        return any(abs(pos[0] - cx) < sx + hx and abs(pos[1] - cy) < sy + hy for (cx, cy), (sx, sy) in BLOCK_WALLS.values())
+        return bool(((self._walls[:, 0] < pos) & (pos < self._walls[:, 1])).all(axis=1).any())
 
     def _check_starts(self, starts) -> np.ndarray:
         arr = np.asarray(starts, dtype=np.float64) if not isinstance(starts, str) else None
@@ -264,7 +265,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
         final = self._t >= self.horizon
         e2 = float(obs[:2] @ obs[:2])
-        d2 = e2 if self.geodesic is None else float(self.reward_distance2(obs[None, :2])[0])
+        d2 = float(self.reward_distance2(obs[:2], e2))
         reward = float(self.reward_fn.step_reward(d2, float(obs[2:] @ obs[2:]), float(u @ u), final))
         self._min_dist = min(self._min_dist, math.sqrt(e2))
         self._max_depth = max(self._max_depth, float(self.insertion_depth(self.data.qpos)))
@@ -373,7 +374,7 @@ class _BlockBatch:
         e2 = _sq(Xs[1:])
         final = np.zeros((T, 1), dtype=bool)
         final[-1] = True
-        d2 = e2 if env.geodesic is None else env.reward_distance2(Xs[1:])
+        d2 = env.reward_distance2(Xs[1:], e2)
         rewards = env.reward_fn.step_reward(d2, _sq(Vs[1:]), _sq(Us), final)
         depth = env.insertion_depth(Xs + env.goal)
         min_d = np.sqrt(np.minimum(e2.min(axis=0), _sq(Xs[0])))
