@@ -4,7 +4,8 @@
     es-impedance show P.safetensors
     es-impedance train {block2d,peg} --seed S --iterations N --out DIR [--backend local|ray]
         [--starts K --start-noise SIGMA | --paper] [--start default,upper_left,right] [--threads 2]
-        [--reward-distance euclidean|geodesic] [--start-score mean|worst --success-bonus B]
+        [--reward-distance euclidean|geodesic] [--start-score mean|worst|successes --success-bonus B]
+        [--restarts R --screen-iterations N]
     es-impedance eval DIR [--starts K --start-noise S] [--video out.mp4] [--plot out.png]
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
 
@@ -200,6 +201,13 @@ def _train(args) -> int:
     validation, every, scenes = _validation_args(args, task_kwargs)
     if args.paper and (args.start_score != "mean" or args.success_bonus != 0.0):
         raise ValueError("--paper: the paper scores a sample by its return; drop --start-score/--success-bonus")
+    if args.paper and args.restarts != 1:
+        raise ValueError("--paper: the paper runs one CEM per seed; drop --restarts")
+    if args.restarts < 1:
+        raise ValueError(f"--restarts: expected an integer >= 1, got {args.restarts}")
+    if args.restarts > 1 and not 1 <= args.screen_iterations < args.iterations:
+        raise ValueError(f"--screen-iterations: expected 1 <= N < --iterations ({args.iterations}), "
+                         f"got {args.screen_iterations}")
     cem = CEMConfig(
         num_samples=args.num_samples, num_elites=args.num_elites,
         init_std=default_init_std(args.task) if args.init_std is None else args.init_std,
@@ -211,24 +219,38 @@ def _train(args) -> int:
     # job of a non-interactive shell does): Python then installs no KeyboardInterrupt handler.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        res = train(
-            args.out, task=args.task, seed=args.seed, cem=cem, task_kwargs=task_kwargs,
-            backend=args.backend, num_workers=args.workers, progress=bar, starts=starts, threads=args.threads,
-            validation=validation, validation_every=every, validation_scenes=scenes, init_from=args.init_from,
-            start_score=args.start_score, success_bonus=args.success_bonus,
+        kwargs = dict(
+            cem=cem, task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers, progress=bar,
+            starts=starts, threads=args.threads, validation=validation, validation_every=every,
+            validation_scenes=scenes, init_from=args.init_from, start_score=args.start_score,
+            success_bonus=args.success_bonus,
         )
+        if args.restarts > 1:
+            from .learn.restarts import train_with_restarts
+
+            run = train_with_restarts(args.out, args.task, args.seed, restarts=args.restarts,
+                                      screen_iterations=args.screen_iterations, iterations=args.iterations,
+                                      **kwargs)
+            res, record = run.result, run.record
+        else:
+            res, record = train(args.out, task=args.task, seed=args.seed, **kwargs), None
     except KeyboardInterrupt:
         from .learn import saved_iteration
 
         # every file is replaced atomically: the directory holds the last completed iteration
         lead = "\n" if bar is not None and bar.open_line else ""
-        print(f"{lead}interrupted at iteration {saved_iteration(args.out)}; run the same command to resume",
-              file=sys.stderr)
+        where = "" if args.restarts > 1 else f" at iteration {saved_iteration(args.out)}"
+        print(f"{lead}interrupted{where}; run the same command to resume", file=sys.stderr)
         return 130
     finally:
         signal.signal(signal.SIGINT, previous)
     if res.resumed_from:
-        print(f"resumed {args.out} at iteration {res.resumed_from}")
+        print(f"resumed {res.out} at iteration {res.resumed_from}")
+    if record is not None:
+        c = record.candidates[record.chosen]
+        scores = ", ".join(f"r{x.index} {x.screen_score:.1f}" for x in record.candidates)
+        print(f"restarts: screening scores after {record.screen_iterations} iterations {scores}; ran on r{c.index} "
+              f"(seed {c.seed}) and copied it into {args.out} (restarts.json)")
     f, b = res.final_evaluation, res.best_evaluation
     print(
         f"{args.task} seed {args.seed}: final mean return {f['return']:.1f} success {f['success']} "
@@ -236,7 +258,11 @@ def _train(args) -> int:
         f"best sample return {b['return']:.1f} success {b['success']}"
     )
     fresh, v = f.get("fresh_starts"), res.validated_evaluation
-    if fresh and fresh["n"] > 1:
+    if fresh and fresh["n"] > 1 and not v and not _has_start_noise(args.task, task_kwargs):
+        print(f"final mean on the {fresh['n']} training starts (no start noise): success {fresh['success_rate']:.2f}, "
+              f"mean return {fresh['mean_return']:.1f}; best sample on the same starts (they scored it): success "
+              f"{b['fresh_starts']['success_rate']:.2f} (best.safetensors; --checkpoint best in es-impedance eval)")
+    elif fresh and fresh["n"] > 1:
         print(f"final mean on {fresh['n']} fresh starts: success {fresh['success_rate']:.2f}, "
               f"mean return {fresh['mean_return']:.1f} (best sample: {b['fresh_starts']['success_rate']:.2f})"
               + ("" if v else "; the deliverable is final.safetensors"))
@@ -248,6 +274,13 @@ def _train(args) -> int:
     print(f"wrote {args.out}/final.safetensors, best.safetensors{', validated.safetensors' if v else ''}, "
           "log.csv, log.jsonl, summary.json")
     return 0
+
+
+def _has_start_noise(task: str, task_kwargs: dict) -> bool:
+    from .learn.tasks import make_task_config
+    from .learn.validation import config_has_start_noise
+
+    return config_has_start_noise(make_task_config(task, task_kwargs))
 
 
 def _eval(args) -> int:
@@ -369,10 +402,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--reward-distance", choices=["euclidean", "geodesic"], default=None,
                     help="block2d: the distance in the reward's position term; geodesic = the shortest path "
                          "around the walls (default: euclidean, the paper's)")
-    tr.add_argument("--start-score", choices=["mean", "worst"], default="mean",
-                    help="a sample's score over its K starts: the mean or the worst start's (return + bonus)")
+    tr.add_argument("--start-score", choices=["mean", "worst", "successes"], default="mean",
+                    help="a sample's score over its K starts: the mean or the worst start's (return + bonus), "
+                         "or successes: the bonus per successful start plus the worst return")
     tr.add_argument("--success-bonus", type=float, default=0.0, metavar="B",
                     help="added to an episode's return when it succeeds, before --start-score")
+    tr.add_argument("--restarts", type=int, default=1, metavar="R",
+                    help="screen R candidate runs (seeds S, S+1000, ...) for --screen-iterations and run the best "
+                         "on (es_impedance.learn.restarts; default 1: one run)")
+    tr.add_argument("--screen-iterations", type=int, default=40, metavar="N",
+                    help="with --restarts: iterations each candidate runs before the choice")
     tr.add_argument("--init-from", default=None, metavar="POLICY",
                     help="warm start: the initial CEM mean is this policy file's parameters (the task's "
                          "architecture; the run keeps a copy, init.safetensors, and resumes only with the same file)")

@@ -4,6 +4,8 @@ RESULTS.md "Robust training").
     python experiments/block_geodesic.py right          # 10 runs, ~3 min on two cores
     python experiments/block_geodesic.py named          # 10 runs, ~8 min
     python experiments/block_geodesic.py curriculum     # 5 runs, ~4 min (after right)
+    python experiments/block_geodesic.py successes      # 5 runs, ~4 min
+    python experiments/block_geodesic.py restarts       # 5 runs of 3 candidates, ~4 min
     python experiments/block_geodesic.py report         # the tables of block_geodesic.json
 
 The paper's reward measures the straight-line distance to the goal. From the right start
@@ -27,6 +29,12 @@ validation (the paper's CEM with three times the samples), seeds 0-4.
 * curriculum: the three named starts, geodesic, worst + bonus, from the final mean of the
   right-start geodesic run of the same seed (``init_from``, init std 0.1):
   runs/block2d_named_geodesic_curriculum_s<seed>.
+* successes: the three named starts, geodesic, scored by 2000 per start inserted from plus
+  the worst return (``start_score="successes"``), fresh initialisation:
+  runs/block2d_named_geodesic_successes_s<seed>.
+* restarts: the same with 3 candidate runs screened for 40 iterations, the best run on
+  (:func:`es_impedance.learn.restarts.train_with_restarts`):
+  runs/block2d_named_geodesic_restarts_s<seed> (the candidates under candidates/).
 
 Every final mean is rolled out from the three named starts in the task as the paper
 defines it (euclidean reward, so the returns of all rows compare) and the result is stored
@@ -49,6 +57,7 @@ NAMED = ",".join(NAMES)
 SEEDS = (0, 1, 2, 3, 4)
 CEM = dict(num_samples=45, num_elites=9, init_std=0.25)
 BONUS = 2000.0
+RESTARTS, SCREEN = 3, 40
 
 
 def _run(job: dict) -> dict:
@@ -57,19 +66,29 @@ def _run(job: dict) -> dict:
     from block_named_search import named_start_scores
     from es_impedance.learn import CEMConfig, train
 
+    from es_impedance.learn.restarts import train_with_restarts
+
     out = RUNS / f"{job['name']}_s{job['seed']}"
     init_from = job.get("init_from")
     t0 = time.perf_counter()
-    train(out, "block2d", seed=job["seed"], iterations=100, starts=len(job["start"].split(",")), validation=0,
-          task_kwargs=dict(start=job["start"], reward_distance=job["reward"]),
-          cem=CEMConfig(**{**CEM, "init_std": job.get("init_std", CEM["init_std"])}),
-          start_score=job.get("score", "mean"), success_bonus=job.get("bonus", 0.0),
-          **({} if init_from is None else {"init_from": init_from}))
+    kwargs = dict(starts=len(job["start"].split(",")), validation=0,
+                  task_kwargs=dict(start=job["start"], reward_distance=job["reward"]),
+                  cem=CEMConfig(**{**CEM, "init_std": job.get("init_std", CEM["init_std"])}),
+                  start_score=job.get("score", "mean"), success_bonus=job.get("bonus", 0.0),
+                  **({} if init_from is None else {"init_from": init_from}))
+    extra = {}
+    if job.get("restarts"):
+        run = train_with_restarts(out, "block2d", job["seed"], restarts=job["restarts"],
+                                  screen_iterations=job["screen"], iterations=100, **kwargs)
+        extra = {"screen_scores": [round(c.screen_score, 1) for c in run.record.candidates],
+                 "chosen": run.record.chosen}
+    else:
+        train(out, "block2d", seed=job["seed"], iterations=100, **kwargs)
     wall = time.perf_counter() - t0
     inserted, depth, returns = named_start_scores(out / "final.safetensors")
     return _with_best({**job, "run": out.name, "inserted": [bool(s) for s in inserted],
                        "depth_mm": np.round(1000 * depth, 1).tolist(), "returns": np.round(returns, 1).tolist(),
-                       "wall_s": round(wall, 1)})
+                       "wall_s": round(wall, 1), **extra})
 
 
 def _with_best(row: dict) -> dict:
@@ -87,6 +106,10 @@ def _jobs(stage: str) -> list[dict]:
     if stage == "named":
         return [dict(name=f"block2d_named_geodesic_{score}", seed=s, start=NAMED, reward="geodesic", score=score,
                      bonus=BONUS if score == "worst" else 0.0) for score in ("mean", "worst") for s in SEEDS]
+    if stage in ("successes", "restarts"):
+        more = dict(restarts=RESTARTS, screen=SCREEN) if stage == "restarts" else {}
+        return [dict(name=f"block2d_named_geodesic_{stage}", seed=s, start=NAMED, reward="geodesic", score="successes",
+                     bonus=BONUS, **more) for s in SEEDS]
     return [dict(name="block2d_named_geodesic_curriculum", seed=s, start=NAMED, reward="geodesic", score="worst",
                  bonus=BONUS, init_std=0.1, init_from=str(RUNS / f"block2d_right_geodesic_s{s}" / "final.safetensors"))
             for s in SEEDS]
@@ -98,7 +121,12 @@ def _table(rows: list[dict]) -> list[str]:
          "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         score = r.get("score", "mean") + (f" + {r['bonus']:.0f} per success" if r.get("bonus") else "")
+        if r.get("score") == "successes":
+            score = f"{r['bonus']:.0f} per success + worst return"
         start = r["start"] + (" (from the right-start run)" if r.get("init_from") else "")
+        if r.get("restarts"):
+            start += (f" ({r['restarts']} candidates screened {r['screen']} iterations, scores "
+                      f"{' / '.join(f'{x:.0f}' for x in r['screen_scores'])}, ran on r{r['chosen']})")
         L.append(f"| {r['run']} | {start} | {r['reward']} | {score} | "
                  f"{' / '.join('yes' if s else 'no' for s in r['inserted'])} | "
                  f"{' / '.join(f'{d:.0f}' for d in r['depth_mm'])} | {' / '.join(f'{x:.0f}' for x in r['returns'])} | "
@@ -112,6 +140,20 @@ def _count(rows: list[dict], name: str, k: int | None, key: str = "inserted") ->
     mine = [r for r in rows if r["name"] == name]
     hits = sum(all(r[key]) if k is None else r[key][k] for r in mine)
     return f"{hits}/{len(mine)}"
+
+
+def target_bullets() -> list[str]:
+    """The named-starts target lines of RESULTS.md's list "Against the issue's targets"."""
+    if not RESULTS.exists():
+        return []
+    rest = json.loads(RESULTS.read_text()).get("restarts", [])
+    if not rest:
+        return []
+    name = "block2d_named_geodesic_restarts"
+    return [f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts "
+            f"(`experiments/block_geodesic.py`): the best sample (the deliverable: no start noise, so its score is its "
+            f"result on these starts) inserts from all three on {_count(rest, name, None, 'best_inserted')} seeds; the "
+            f"final mean on {_count(rest, name, None)}."]
 
 
 def section() -> list[str]:
@@ -151,11 +193,31 @@ def section() -> list[str]:
               "of the block centre at y = -0.1 m, without being caught (default between y = -0.18 and 0.12 m, "
               "upper_left between -0.18 and 0.03 m, sampled every 20 steps); from the right start it comes round (under or "
               "over the walls) from further left, slower, "
-              "and enters. The named-starts target (all three on 5/5 seeds) is not met.",
+              "and enters.",
               "* Wall: per run, two runs at a time on the 2-core machine. The `named` rows ran with the first version "
               "of the distance's visibility test (the same distances, equal on 27,600 random points; about five times "
               "slower), which inflates their wall times."]
-    for stage in ("right", "named", "curriculum"):
+    succ, rest = res.get("successes", []), res.get("restarts", [])
+    if succ:
+        L += [f"* Scored by the successes first (`--start-score successes --success-bonus 2000`: 2000 per start "
+              f"inserted from plus the worst start's return; with `worst` a start that is lost is not seen while "
+              f"another failed start's return is lower), fresh initialisation: all three on "
+              f"{_count(succ, 'block2d_named_geodesic_successes', None)} seeds (best sample: "
+              f"{_count(succ, 'block2d_named_geodesic_successes', None, 'best_inserted')}). The way round that the "
+              "right start learns is set in the first iterations by the initial policy's field: the seeds whose "
+              "initial field slides the block up the back wall's face learn the way over the top, and from that "
+              "field the block passes the slot mouth too fast from default and upper_left (seeds 1 and 3; the "
+              "others go down the face and under the walls)."]
+    if rest:
+        chosen = ", ".join(f"seed {r['seed']}: r{r['chosen']}" for r in rest)
+        L += [f"* With restarts (`--restarts {RESTARTS} --screen-iterations {SCREEN}`, "
+              f"es_impedance.learn.restarts: {RESTARTS} candidate runs, seeds S, S + 1000, S + 2000, screened "
+              f"{SCREEN} iterations, the one with the best score run on to 100; {chosen}): the best sample inserts "
+              f"from all three on {_count(rest, 'block2d_named_geodesic_restarts', None, 'best_inserted')} seeds, "
+              f"the final mean on {_count(rest, 'block2d_named_geodesic_restarts', None)}. With no start noise a "
+              "sample's score is its result on exactly these three starts, so best.safetensors is the deliverable "
+              "for the named-starts target. Cost: 3 x 40 + 60 = 180 iterations per seed."]
+    for stage in ("right", "named", "curriculum", "successes", "restarts"):
         if stage in res:
             L += ["", *_table(res[stage])]
     return L
@@ -163,7 +225,7 @@ def section() -> list[str]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=["right", "named", "curriculum", "report"])
+    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "report"])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}

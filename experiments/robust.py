@@ -74,7 +74,8 @@ CONFIGS = {  # name -> (task, train kwargs; "init_std" / "iterations": CEM setti
 
 #: why the block targets are missed (numbers: experiments/block_right_start.py and the issue-13 notes)
 BLOCK_NOTES = [
-    "Why the final means miss the block targets, and why the named-starts one is still missed "
+    "Why the final means miss the block targets, and why the named starts are missed without the geodesic reward "
+    "and restarts, the next subsection "
     "(`python experiments/block_right_start.py` prints the numbers):",
     "",
     "* The learned field depends on the direction only. Psi is an ICNN without biases (smooth ReLU), so beyond the "
@@ -320,6 +321,10 @@ def section(results: dict) -> list[str]:
                          f"{sum(bool(v['nominal']['success']) for v in vals)}/{len(vals)} seeds; >= 90 % of the fresh "
                          f"starts on {sum(v['fresh']['success'] >= 0.9 for v in vals)}/{len(vals)} seeds; all three "
                          f"named starts on {sum(v['named']['n_success'] == 3 for v in vals)}/{len(vals)} seeds.")
+    from block_geodesic import target_bullets  # experiments/block_geodesic.py
+
+    L += target_bullets()
+
     def peg_bullet(label: str, evals: list) -> str:
         ins = sum(e["ours"][0]["success"] == 1.0 for e in evals)
         met = {scene: sum(all(r["success"] >= float(TARGET_PEG[r["sigma"]].rstrip(" %")) / 100 for r in e[scene][1:])

@@ -31,10 +31,14 @@ def test_rules_by_hand():
     assert np.array_equal(StartScore("worst")(res, 3), [-5.0, -2.5])
     assert np.array_equal(StartScore("worst", 10.0)(res, 3), [-5.0, -2.5])    # a start without success decides
     assert np.array_equal(StartScore("mean", 3.0)(res, 3), [-1.0, -6.5 / 3])
+    # successes: 10 per successful start + the worst return (not the worst of return + bonus)
+    assert np.array_equal(StartScore("successes", 10.0)(res, 3), [20.0 - 5.0, -2.5])
+    assert np.array_equal(StartScore("successes")(res, 3), [-5.0, -2.5])
     assert StartScore().is_mean_return and not StartScore("worst").is_mean_return
 
 
-@pytest.mark.parametrize("rule, bonus", [("mean", 0.0), ("worst", 0.0), ("worst", 500.0), ("mean", 3000.0)])
+@pytest.mark.parametrize("rule, bonus", [("mean", 0.0), ("worst", 0.0), ("worst", 500.0), ("mean", 3000.0),
+                                         ("successes", 500.0)])
 def test_train_updates_the_cem_from_the_chosen_score(rule, bonus):
     res = train(None, "block2d", seed=3, iterations=1, starts=3, task_kwargs=TASK, start_score=rule, success_bonus=bonus,
                 cem=CEMConfig(init_std=0.5, iterations=1))
@@ -44,8 +48,11 @@ def test_train_updates_the_cem_from_the_chosen_score(rule, bonus):
     algo = CEM(pi.get_params(), CEMConfig(init_std=0.5, iterations=1), np.random.default_rng(np.random.SeedSequence([3, 0xCE])))
     thetas, _, _ = algo.ask(lambda th: env.initial_action_within_limits(pi, th, starts=starts))
     separate = [env.rollout_population(pi, thetas, start=tuple(s)) for s in starts]
-    R = np.stack([r.returns for r in separate], axis=1) + bonus * np.stack([r.success for r in separate], axis=1)
+    S = np.stack([r.success for r in separate], axis=1)
+    R = np.stack([r.returns for r in separate], axis=1) + bonus * S
     scores = R.mean(axis=1) if rule == "mean" else R.min(axis=1)
+    if rule == "successes":
+        scores = bonus * S.sum(axis=1) + (R - bonus * S).min(axis=1)
     means = np.stack([r.returns for r in separate], axis=1).mean(axis=1)
     assert res.rows[0]["mean_return"] == pytest.approx(means.mean(), rel=1e-12)   # the log keeps returns
     if bonus:

@@ -7,11 +7,14 @@
 * :mod:`.backends`: "local" (in-process, vectorised) and "ray" evaluation backends.
 * :mod:`.tasks`: the tasks by name with the paper's policy sizes.
 * :mod:`.train`: the training loop, logs and resumable state (``es-impedance train``).
+* :mod:`.scores`: a sample's score from its K episodes (mean, worst start, successes first).
+* :mod:`.restarts`: R candidate runs screened, the best run on (``--restarts``).
 """
 
 from .backends import EvaluationBackend, LocalBackend, RayBackend, make_backend
 from .cem import CEM, CEMConfig
 from .tasks import TASKS, make_policy, make_task, task_names
+from .restarts import RestartsRecord, RestartsResult, train_with_restarts
 from .train import LOG_FIELDS, TrainConfig, TrainResult, read_log, read_state, saved_iteration, train
 
 __all__ = [
@@ -21,6 +24,8 @@ __all__ = [
     "LOG_FIELDS",
     "LocalBackend",
     "RayBackend",
+    "RestartsRecord",
+    "RestartsResult",
     "TASKS",
     "TrainConfig",
     "TrainResult",
@@ -32,4 +37,5 @@ __all__ = [
     "saved_iteration",
     "task_names",
     "train",
+    "train_with_restarts",
 ]

@@ -65,6 +65,8 @@ RUN_FORMAT = "es_impedance.train"
 RUN_FORMAT_VERSION = 2  # 2: the state is one file (state.safetensors with its JSON in the header)
 STATE_METADATA_KEY = "es_impedance.train.state"
 #: Files of a run directory (the temporary files of their atomic writes are ".NAME.*.tmp").
+#: the record of a run with restarts (:mod:`es_impedance.learn.restarts`); a plain train refuses its directory
+RESTARTS_FILE = "restarts.json"
 RUN_FILES = ("run.json", "log.csv", "log.jsonl", "state.safetensors", "state.json", "best.safetensors",
              "validated.safetensors", "final.safetensors", "summary.json", "init.safetensors")
 LOCK_FILE = ".run.lock"  # held (flock) by the process training in the directory
@@ -134,6 +136,9 @@ def _preflight(out, config: TrainConfig, backend, num_workers) -> Path:
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"out: {out} exists and is not a directory")
     if out.is_dir():
+        if (out / RESTARTS_FILE).exists():
+            raise InvalidInputError(f"out: {out} is a run with restarts ({RESTARTS_FILE}): resume it with the same "
+                                    "--restarts (es_impedance.learn.restarts.train_with_restarts)")
         entries = [e.name for e in out.iterdir() if not _is_temporary(e.name) and e.name != LOCK_FILE]
         if entries and "run.json" not in entries:
             ours = sorted(set(entries) & set(RUN_FILES))

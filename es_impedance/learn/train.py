@@ -16,8 +16,9 @@ Each iteration k (0-based):
 2. prepare the population once (validated, centred) and roll out the N_s samples AND the
    current mean on the K starts in one batched call of (N_s + 1) K episodes (the mean's
    episodes are the learning-curve point "mean policy"); a sample's score is its mean
-   return over the K starts (``start_score``/``success_bonus``: the worst start's, and a
-   bonus per successful episode, :mod:`~es_impedance.learn.scores`);
+   return over the K starts (``start_score``/``success_bonus``: the worst start's, a bonus
+   per successful episode, or the number of successful starts first,
+   :mod:`~es_impedance.learn.scores`);
 3. with ``validation`` = V > 0 (every ``validation_every``-th iteration), score the current
    mean (the one the samples were drawn around) on V validation starts per validation
    scene and keep the best mean so far (:mod:`~es_impedance.learn.validation`); then
@@ -224,7 +225,8 @@ def train(
             directory keeps a copy (init.safetensors) and its SHA-256 in run.json, so resuming
             needs the same file.
         start_score, success_bonus: a sample's score from its K episodes: "mean" (default)
-            or "worst" over the starts of return + success_bonus * success
+            or "worst" over the starts of return + success_bonus * success, or "successes"
+            (success_bonus per successful start + the worst return)
             (:mod:`~es_impedance.learn.scores`). The log's return columns stay mean returns;
             ``best_return`` and ``best.safetensors`` follow the score.
     """

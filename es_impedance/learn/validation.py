@@ -30,7 +30,11 @@ _NONE = {"iteration": None, "success_rate": None, "return": None}
 
 def has_start_noise(env) -> bool:
     """Whether the env's start distribution has noise (block start_noise, peg joint noise)."""
-    c = env.config
+    return config_has_start_noise(env.config)
+
+
+def config_has_start_noise(c) -> bool:
+    """Whether a task config's start distribution has noise (block start_noise, peg joint noise)."""
     return bool(getattr(c, "start_noise", 0.0) or getattr(c, "initial_joint_noise", 0.0))
 
 
