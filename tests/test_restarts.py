@@ -66,6 +66,23 @@ def test_the_same_call_resumes_without_training_again(restarted):
     np.testing.assert_array_equal(again.result.final_params, run.result.final_params)
 
 
+def test_an_interrupted_screening_resumes(restarted, tmp_path):
+    _, run = restarted
+    out = tmp_path / "run"
+
+    def interrupt(row, total):
+        if row["candidate"] == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_with_restarts(out, "block2d", SEED, restarts=3, screen_iterations=1, iterations=3, progress=interrupt,
+                            **KW)
+    assert RestartsRecord.from_dict(json.loads((out / RESTARTS_FILE).read_text())).chosen == -1
+    again = train_with_restarts(out, "block2d", SEED, restarts=3, screen_iterations=1, iterations=3, **KW)
+    assert again.record == run.record
+    np.testing.assert_array_equal(again.result.final_params, run.result.final_params)
+
+
 def test_bad_restarts_are_refused(restarted, tmp_path):
     out, _ = restarted
     with pytest.raises(InvalidInputError, match="restarts"):

@@ -65,7 +65,8 @@ class CandidateScore:
 
 @dataclass(frozen=True)
 class RestartsRecord:
-    """What ``restarts.json`` holds: the settings, the candidates and the chosen index."""
+    """What ``restarts.json`` holds: the settings, the candidates and the chosen index
+    (no candidates and chosen -1 while the screening runs)."""
 
     seed: int
     restarts: int
@@ -119,7 +120,9 @@ def train_with_restarts(out, task: str = "block2d", seed: int = 0, *, restarts: 
 
 
 def _run(out: Path, task, seed, restarts, screen_iterations, total, train_kwargs) -> RestartsResult:
-    _check_out(out, seed, restarts, screen_iterations, total)
+    if _check_out(out, seed, restarts, screen_iterations, total):
+        # the settings first, so that an interrupted screening resumes in the same directory
+        _write_record(out, RestartsRecord(seed, restarts, screen_iterations, total, (), -1))
     progress = train_kwargs.pop("progress", None)
     candidates = []
     for r in range(restarts):
@@ -150,12 +153,13 @@ def _tagged(progress, r):
     return lambda row, total: progress({**row, "candidate": r}, total)
 
 
-def _check_out(out: Path, seed, restarts, screen_iterations, total) -> None:
+def _check_out(out: Path, seed, restarts, screen_iterations, total) -> bool:
+    """Refuse an ``out`` that is not this run with restarts; True when it is new (empty)."""
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"out: {out} is a file, expected a directory")
     if not out.exists() or not any(out.iterdir()):
         out.mkdir(parents=True, exist_ok=True)
-        return
+        return True
     path = out / RESTARTS_FILE
     if not path.exists():
         raise InvalidInputError(f"out: {out} is not empty and has no {RESTARTS_FILE}: it is not a run with restarts "
@@ -169,6 +173,7 @@ def _check_out(out: Path, seed, restarts, screen_iterations, total) -> None:
         if theirs != mine:
             raise InvalidInputError(f"{name}: the run in {out} was made with {name}={theirs}, got {mine}; "
                                     "use the same value to resume or another directory")
+    return False
 
 
 def _write_record(out: Path, record: RestartsRecord) -> None:
