@@ -177,8 +177,9 @@ class _ProgressBar:
         eta = self._wall / self._n * max(total - done, 0)
         fill = int(round(self.width * done / total))
         bar = "#" * fill + "." * (self.width - fill)
+        label = self.label + (f" candidate r{row['candidate']}" if "candidate" in row else "")
         line = (
-            f"{self.label} [{bar}] {done:>4}/{total}  R {row['mean_return']:9.1f}  best {row['best_return']:9.1f}  "
+            f"{label} [{bar}] {done:>4}/{total}  R {row['mean_return']:9.1f}  best {row['best_return']:9.1f}  "
             f"success {row['success_rate']:.2f} (dist {row['success_distance_rate']:.2f})  "
             f"mean policy {'ok' if row['mean_policy_success'] else '--'}  {row['wall_s']:.2f} s/it  "
             f"ETA {_duration(eta)}"

@@ -123,3 +123,18 @@ def test_cli_restarts(tmp_path, capsys):
     assert main(["train", "block2d", "--restarts", "2", "--screen-iterations", "2", "--iterations", "2",
                  "--out", str(tmp_path / "s"), *small]) == 2
     assert "--screen-iterations" in capsys.readouterr().err and not (tmp_path / "s").exists()
+
+
+def test_the_progress_line_names_the_candidate():
+    import io
+
+    from es_impedance.cli import _ProgressBar
+
+    stream = io.StringIO()
+    bar = _ProgressBar("block2d seed 0", stream)
+    row = {"iteration": 0, "wall_s": 0.5, "mean_return": -1.0, "best_return": -0.5, "success_rate": 0.0,
+           "success_distance_rate": 0.0, "mean_policy_success": False}
+    bar({**row, "candidate": 2}, 40)
+    bar(row, 40)
+    first, second = stream.getvalue().splitlines()
+    assert first.startswith("block2d seed 0 candidate r2 [") and second.startswith("block2d seed 0 [")
