@@ -91,6 +91,14 @@ def test_bad_restarts_are_refused(restarted, tmp_path):
         train_with_restarts(tmp_path / "b", "block2d", restarts=2, screen_iterations=3, iterations=3, **KW)
     with pytest.raises(InvalidInputError, match="stop_after"):
         train_with_restarts(tmp_path / "c", "block2d", restarts=2, screen_iterations=1, iterations=3, stop_after=1, **KW)
+    # a bad train argument is refused before anything is written
+    with pytest.raises(InvalidInputError, match="start_noise"):
+        train_with_restarts(tmp_path / "d", "block2d", restarts=2, screen_iterations=1, iterations=3,
+                            **{**KW, "task_kwargs": {**TASK, "start_noise": -1.0}})
+    with pytest.raises(InvalidInputError, match="start_score"):
+        train_with_restarts(tmp_path / "e", "block2d", restarts=2, screen_iterations=1, iterations=3,
+                            **{**KW, "start_score": "median"})
+    assert not (tmp_path / "d").exists() and not (tmp_path / "e").exists()
     # another number of restarts on the same directory
     with pytest.raises(InvalidInputError, match="restarts=3"):
         train_with_restarts(out, "block2d", SEED, restarts=2, screen_iterations=1, iterations=3, **KW)

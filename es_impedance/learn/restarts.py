@@ -33,15 +33,14 @@ separates the two.
 from __future__ import annotations
 
 import json
-import shutil
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .._validation import integer_at_least
 from ..exceptions import InvalidInputError
-from .run_dir import RESTARTS_FILE, RUN_FILES
-from .train import TrainResult, train
+from .run_dir import RESTARTS_FILE, RUN_FILES, _atomic_write
+from .train import TrainResult, check_train_args, train
 
 __all__ = ["RESTART_SEED_STRIDE", "RESTARTS_FILE", "CandidateScore", "RestartsRecord", "RestartsResult",
            "train_with_restarts"]
@@ -120,7 +119,11 @@ def train_with_restarts(out, task: str = "block2d", seed: int = 0, *, restarts: 
 
 
 def _run(out: Path, task, seed, restarts, screen_iterations, total, train_kwargs) -> RestartsResult:
-    if _check_out(out, seed, restarts, screen_iterations, total):
+    _check_out(out, seed, restarts, screen_iterations)
+    # every argument checked before anything is written (candidate 0 stands for them all)
+    check_train_args(out / "candidates" / "r0", task, seed, screen_iterations, **train_kwargs)
+    if not out.exists() or not any(out.iterdir()):
+        out.mkdir(parents=True, exist_ok=True)
         # the settings first, so that an interrupted screening resumes in the same directory
         _write_record(out, RestartsRecord(seed, restarts, screen_iterations, total, (), -1))
     progress = train_kwargs.pop("progress", None)
@@ -141,9 +144,7 @@ def _run(out: Path, task, seed, restarts, screen_iterations, total, train_kwargs
     source = out / candidates[chosen].run
     for name in RUN_FILES:
         if name not in _STATE_FILES and (source / name).exists():
-            tmp = out / f".{name}.tmp"
-            shutil.copyfile(source / name, tmp)
-            tmp.replace(out / name)
+            _atomic_write(out / name, (source / name).read_bytes())
     return RestartsResult(result, record)
 
 
@@ -153,13 +154,12 @@ def _tagged(progress, r):
     return lambda row, total: progress({**row, "candidate": r}, total)
 
 
-def _check_out(out: Path, seed, restarts, screen_iterations, total) -> bool:
-    """Refuse an ``out`` that is not this run with restarts; True when it is new (empty)."""
+def _check_out(out: Path, seed, restarts, screen_iterations) -> None:
+    """Refuse an ``out`` that is neither new (missing or empty) nor this run with restarts."""
     if out.exists() and not out.is_dir():
         raise InvalidInputError(f"out: {out} is a file, expected a directory")
     if not out.exists() or not any(out.iterdir()):
-        out.mkdir(parents=True, exist_ok=True)
-        return True
+        return
     path = out / RESTARTS_FILE
     if not path.exists():
         raise InvalidInputError(f"out: {out} is not empty and has no {RESTARTS_FILE}: it is not a run with restarts "
@@ -173,10 +173,7 @@ def _check_out(out: Path, seed, restarts, screen_iterations, total) -> bool:
         if theirs != mine:
             raise InvalidInputError(f"{name}: the run in {out} was made with {name}={theirs}, got {mine}; "
                                     "use the same value to resume or another directory")
-    return False
 
 
 def _write_record(out: Path, record: RestartsRecord) -> None:
-    tmp = out / f".{RESTARTS_FILE}.tmp"
-    tmp.write_text(json.dumps(record.to_dict(), indent=2) + "\n")
-    tmp.replace(out / RESTARTS_FILE)
+    _atomic_write(out / RESTARTS_FILE, (json.dumps(record.to_dict(), indent=2) + "\n").encode())

@@ -64,9 +64,9 @@ __all__ = ["LOCK_FILE", "LOG_FIELDS", "RUN_FILES", "read_log", "read_state", "sa
 RUN_FORMAT = "es_impedance.train"
 RUN_FORMAT_VERSION = 2  # 2: the state is one file (state.safetensors with its JSON in the header)
 STATE_METADATA_KEY = "es_impedance.train.state"
-#: Files of a run directory (the temporary files of their atomic writes are ".NAME.*.tmp").
 #: the record of a run with restarts (:mod:`es_impedance.learn.restarts`); a plain train refuses its directory
 RESTARTS_FILE = "restarts.json"
+#: Files of a run directory (the temporary files of their atomic writes are ".NAME.*.tmp").
 RUN_FILES = ("run.json", "log.csv", "log.jsonl", "state.safetensors", "state.json", "best.safetensors",
              "validated.safetensors", "final.safetensors", "summary.json", "init.safetensors")
 LOCK_FILE = ".run.lock"  # held (flock) by the process training in the directory

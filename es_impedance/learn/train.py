@@ -230,18 +230,10 @@ def train(
             (:mod:`~es_impedance.learn.scores`). The log's return columns stay mean returns;
             ``best_return`` and ``best.safetensors`` follow the score.
     """
-    if task not in task_names():
-        raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
-    cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
-    if iterations is not None:
-        cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
-    if init_from is not None and init_mean is not None:
-        raise InvalidInputError("init_from: give either init_from (a policy file) or init_mean, not both")
-    init_policy, init_bytes = (None, None) if init_from is None else _read_init(init_from, task, seed, policy_kwargs)
-    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
-                         validation_every, list(validation_scenes or []),
-                         None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest(), start_score,
-                         success_bonus)
+    config, init_policy, init_bytes = _run_config(task, seed, iterations, cem, task_kwargs, policy_kwargs, starts,
+                                                  validation, validation_every, validation_scenes, init_from,
+                                                  init_mean, start_score, success_bonus)
+    cem_cfg = config.cem
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
         raise InvalidInputError("out: a custom policy, init_mean or frozen mask trains in memory only (out=None): "
@@ -421,6 +413,43 @@ def train(
     return TrainResult(out, rows, algo.mean.copy(), best_theta.copy(), float(best["return"]), final_eval, best_eval,
                        resumed_from, trajectories, validated_theta.copy() if validating else None,
                        validated_eval)
+
+
+def _run_config(task, seed, iterations, cem, task_kwargs, policy_kwargs, starts, validation, validation_every,
+                validation_scenes, init_from, init_mean, start_score, success_bonus):
+    """(TrainConfig, init policy or None, init file bytes or None) of :func:`train`'s
+    arguments, every one checked; writes nothing."""
+    if task not in task_names():
+        raise InvalidInputError(f"task: expected one of {task_names()}, got {task!r}")
+    cem_cfg = cem if cem is not None else CEMConfig(init_std=default_init_std(task))
+    if iterations is not None:
+        cem_cfg = CEMConfig(**{**cem_cfg.to_dict(), "iterations": iterations})
+    if init_from is not None and init_mean is not None:
+        raise InvalidInputError("init_from: give either init_from (a policy file) or init_mean, not both")
+    init_policy, init_bytes = (None, None) if init_from is None else _read_init(init_from, task, seed, policy_kwargs)
+    config = TrainConfig(task, seed, cem_cfg, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
+                         validation_every, list(validation_scenes or []),
+                         None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest(), start_score,
+                         success_bonus)
+    return config, init_policy, init_bytes
+
+
+def check_train_args(out, task: str = "block2d", seed: int = 0, iterations: int | None = None, *,
+                     cem: CEMConfig | None = None, task_kwargs: dict | None = None, policy_kwargs: dict | None = None,
+                     starts: int = 1, validation: int = 0, validation_every: int = 1,
+                     validation_scenes: list | None = None, init_from=None, start_score: str = "mean",
+                     success_bonus: float = 0.0, backend: str | EvaluationBackend = "local",
+                     num_workers: int | None = None, **_writes_nothing) -> None:
+    """Check :func:`train`'s arguments for a run in ``out`` as train does before it writes
+    anything (the settings, the backend, the directory), without writing anything; raises
+    InvalidInputError. The other train arguments (progress, threads, ...) are accepted and
+    not looked at."""
+    config, _, _ = _run_config(task, seed, iterations, cem, task_kwargs, policy_kwargs, starts, validation,
+                               validation_every, validation_scenes, init_from, None, start_score, success_bonus)
+    if out is not None:
+        _preflight(out, config, backend, num_workers)
+    elif not isinstance(backend, EvaluationBackend):
+        check_backend_args(backend, num_workers)
 
 
 def _read_init(path, task: str, seed: int, policy_kwargs: dict | None):
