@@ -14,6 +14,7 @@ derivative ``d2g`` in numpy (float64, elementwise, any shape) and a torch versio
 from __future__ import annotations
 
 import math
+import types
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -27,6 +28,8 @@ __all__ = [
     "smooth_relu",
     "softplus",
     "activation_from_config",
+    "builtin_names",
+    "is_builtin_instance",
     "KERNEL_SMOOTH_RELU",
     "KERNEL_SOFTPLUS",
     "KERNEL_NONE",
@@ -90,15 +93,9 @@ class Activation:
 
     @property
     def builtin(self) -> bool:
-        """True when this is a built-in activation (rebuilt from its config it is equal):
+        """True when this is a genuine built-in activation (:func:`is_builtin_instance`):
         its declared facts are the mathematical facts stated in its factory's docstring."""
-        factory = _FACTORIES.get(self.name)
-        if factory is None:
-            return False
-        try:
-            return factory(**self.params) == self and self.c1 is True
-        except (TypeError, ValueError):
-            return False
+        return is_builtin_instance(self)
 
     @property
     def zero_at_zero(self) -> bool:
@@ -218,6 +215,63 @@ def _cvxpy():
 
 
 _FACTORIES = {"smooth_relu": smooth_relu, "softplus": softplus}
+
+
+_FUNCTION_FIELDS = ("g", "dg", "d2g", "torch_g", "dcp")
+
+
+def _same_function(a, b) -> bool:
+    """True when ``a`` and ``b`` are the same code with equal bound values: both plain
+    Python functions made by the same ``def``/``lambda`` of a factory (identical code
+    object, globals and defaults) whose closure cells hold equal values. Equality of the
+    dataclass is NOT this test: its function fields are ``compare=False``."""
+    if a is None or b is None:
+        return a is None and b is None
+    if type(a) is not types.FunctionType or type(b) is not types.FunctionType:
+        return False
+    if a.__code__ is not b.__code__ or a.__globals__ is not b.__globals__:
+        return False
+    if a.__defaults__ != b.__defaults__ or a.__kwdefaults__ != b.__kwdefaults__:
+        return False
+    ca, cb = a.__closure__ or (), b.__closure__ or ()
+    if len(ca) != len(cb):
+        return False
+    for x, y in zip(ca, cb):
+        try:
+            vx, vy = x.cell_contents, y.cell_contents
+        except ValueError:  # an empty cell
+            return False
+        if isinstance(vx, types.FunctionType) or isinstance(vy, types.FunctionType):
+            if not _same_function(vx, vy):
+                return False
+        elif type(vx) is not type(vy) or vx != vy:
+            return False
+    return True
+
+
+def is_builtin_instance(act) -> bool:
+    """True when ``act`` is exactly what its registered factory builds from its params:
+    the exact :class:`Activation` type, a registered name, every declared fact equal AND
+    every function (g, dg, d2g, torch_g, dcp) the factory's own code with the same bound
+    parameters. A look-alike (``dataclasses.replace(smooth_relu(0.01), g=...)``, which
+    compares equal because the functions are ``compare=False``) is not built-in."""
+    if type(act) is not Activation:
+        return False
+    factory = _FACTORIES.get(act.name)
+    if factory is None or not isinstance(act.params, dict):
+        return False
+    try:
+        ref = factory(**act.params)
+    except (TypeError, ValueError):
+        return False
+    if ref != act or act.c1 is not True:
+        return False
+    return all(_same_function(getattr(act, f), getattr(ref, f)) for f in _FUNCTION_FIELDS)
+
+
+def builtin_names() -> tuple[str, ...]:
+    """Names of the built-in activations (the factories :func:`activation_from_config` knows)."""
+    return tuple(sorted(_FACTORIES))
 
 
 def activation_from_config(config: dict) -> Activation:

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .activations import activation_from_config
+from .activations import activation_from_config, is_builtin_instance
 from .damping import DampingNetwork
 from ._files import array_sha256, temp_beside
 from .exceptions import ESImpedanceError, InvalidInputError, PolicyFileError
@@ -153,13 +153,10 @@ def _check_saveable(policy) -> None:
             f"{type(policy.potential_net).__name__} / {type(policy.damping_net).__name__}"
         )
     act = policy.potential_net.activation
-    try:
-        rebuilt = activation_from_config(act.to_config())
-    except InvalidInputError:
-        rebuilt = None
-    if rebuilt != act:
+    if not is_builtin_instance(act):
         raise InvalidInputError(
-            f"policy: activation {act.name!r} is not a built-in activation and cannot be stored in a file"
+            f"policy: activation {getattr(act, 'name', act)!r} is not a genuine built-in activation (a user "
+            "activation, or a built-in one with replaced functions) and cannot be stored in a file"
         )
 
 

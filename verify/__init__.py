@@ -28,7 +28,9 @@ SPEC.json] [--workspace M] [--max-speed M_PER_S] [--require-proof]``.
 
 from . import strategies, systems
 from .budget import BUDGETS, Budget, Domain, arm_reach
+from .artefact import PolicyArtefact, artefact_of, rebuild
 from .certificate import Certificate, certify, file_sha256, structural_facts
+from .reader import CertificateError, read_certificate
 from .registry import check_names, check_seed, register
 from .results import CheckResult
 from .properties import (
@@ -60,6 +62,11 @@ def __getattr__(name):
 
 __all__ = [
     "BUDGETS",
+    "CertificateError",
+    "PolicyArtefact",
+    "artefact_of",
+    "read_certificate",
+    "rebuild",
     "Domain",
     "arm_reach",
     "check_names",

@@ -173,7 +173,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, es.ESImpedanceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    cert.policy_sha256 = sha
+    try:
+        cert.bind_policy_file(args.checkpoint)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if spec is not None:
         from .controller import certify_controller
 

@@ -42,7 +42,8 @@ import es_impedance as es
 from es_impedance._files import file_sha256
 
 from . import policy_checks  # noqa: F401 - registers the built-in policy checks
-from .structure import structural_facts
+from .artefact import TrustedView
+from .structure import derive_structure, structural_facts
 from .budget import BUDGETS, Budget, Domain, arm_reach, resolve_budget
 from .properties import TOLERANCES, CheckResult
 from .registry import PolicyContext
@@ -52,7 +53,8 @@ from .results import plain as _plain
 __all__ = ["Budget", "BUDGETS", "Certificate", "certify", "structural_facts", "CERTIFICATE_VERSION", "PROTOCOL",
            "PROOF_NEEDS", "file_sha256"]
 
-CERTIFICATE_VERSION = 2
+#: format version of the certificate JSON (3: the artefact section, content bindings)
+CERTIFICATE_VERSION = 3
 
 #: the methods every policy object must have (the policy protocol)
 PROTOCOL = ("dim", "potential", "potential_grad", "damping", "action")
@@ -91,6 +93,11 @@ class Certificate:
         controller: the controller section (:class:`verify.controller.ControllerCertificate`)
             or None.
         policy_sha256: SHA-256 of the policy file certified (None when certified in memory).
+        artefact: what the certificate is about: {"subject": "canonical" | "object",
+            "architecture", "architecture_sha256", "params_sha256", "num_params",
+            "activation", "object": {"type", "canonical", "differences", ...},
+            "policy_file_sha256"}; for a black box only "subject" and "object".
+        library_version: es_impedance version that certified.
         version: certificate format version.
     """
 
@@ -105,7 +112,16 @@ class Certificate:
     domain: dict = field(default_factory=lambda: Domain().to_dict())
     controller: Any = None
     policy_sha256: str | None = None
+    artefact: dict | None = None
+    library_version: str = es.__version__
     version: int = CERTIFICATE_VERSION
+
+    @property
+    def subject(self) -> str:
+        """"canonical" (the certificate is about the artefact: architecture + parameters;
+        the object certified is exactly its canonical rebuild) or "object" (a black box or
+        an object that differs from its rebuild: search evidence only)."""
+        return (self.artefact or {}).get("subject", "object")
 
     # ------------------------------------------------------------------ summaries
     @property
@@ -177,6 +193,8 @@ class Certificate:
             "structural": self.structural,
             "policy": self.policy,
             "policy_sha256": self.policy_sha256,
+            "artefact": self.artefact,
+            "library_version": self.library_version,
             "seed": self.seed,
             "budget": self.budget,
             "settings": self.settings,
@@ -216,6 +234,8 @@ class Certificate:
             domain=data.get("domain") or Domain().to_dict(),
             controller=ctrl,
             policy_sha256=data.get("policy_sha256"),
+            artefact=data.get("artefact"),
+            library_version=str(data.get("library_version", "")),
             version=int(data.get("version", CERTIFICATE_VERSION)),
         )
         return cert
@@ -236,6 +256,7 @@ class Certificate:
         lines = [
             f"Certificate for {self.policy.get('repr', self.policy.get('type', '?'))}",
             f"  result: {self.status_line()}",
+            f"  about: {self.describe_subject()}",
             f"  seed {self.seed}, budget {self.budget.get('name', '?')}, domain {d.describe()} ({d.source}), "
             f"{self.seconds:.2f} s",
             "  policy checks (evidence: proof = follows from the structure below, search = no counterexample found):",
@@ -263,6 +284,44 @@ class Certificate:
 
     def __str__(self) -> str:
         return self.format()
+
+    def describe_subject(self) -> str:
+        """One line: what this certificate is about."""
+        a = self.artefact or {}
+        if a.get("subject") == "canonical":
+            where = f"file sha256 {a['policy_file_sha256'][:16]}..., " if a.get("policy_file_sha256") else ""
+            return (f"the canonical artefact ({where}architecture sha256 {a['architecture_sha256'][:12]}..., "
+                    f"parameters sha256 {a['params_sha256'][:12]}...; the object certified is exactly its rebuild)")
+        diffs = (a.get("object") or {}).get("differences") or []
+        return ("this object, as a black box (search evidence only)" + (
+            f": it differs from the canonical ESPolicy of its artefact ({diffs[0]}"
+            + (f"; +{len(diffs) - 1} more" if len(diffs) > 1 else "") + ")" if diffs else ""))
+
+    # ------------------------------------------------------------------ bindings
+    def bind_policy_file(self, path) -> None:
+        """Record that this certificate is about the policy file at ``path``: its SHA-256,
+        after checking that the file's canonical architecture and parameters are exactly the
+        certified artefact (ValueError otherwise: the file is not what was certified)."""
+        from .artefact import artefact_of
+
+        sha = file_sha256(path)
+        art = artefact_of(es.load_policy(path))
+        a = self.artefact or {}
+        if art is None or a.get("subject") != "canonical" or a.get("architecture_sha256") != art.architecture_sha256 \
+                or a.get("params_sha256") != art.params_sha256:
+            raise ValueError(f"{os.fspath(path)!r}: the file's policy is not the artefact this certificate is about")
+        self.policy_sha256 = sha
+        self.artefact = {**a, "policy_file_sha256": sha}
+
+    def verify_against(self, policy_path=None, spec=None, robot=None) -> list[str]:
+        """Re-check every binding of this certificate against artefacts on disk: the policy
+        file's bytes (SHA-256) and its canonical architecture and parameters, the
+        ControllerSpec's canonical JSON, and the robot model's content (its model file and
+        every file it includes). Returns the list of problems (empty: every binding holds).
+        ``robot`` defaults to the spec's robot."""
+        from .binding import binding_problems
+
+        return binding_problems(self, policy_path=policy_path, spec=spec, robot=robot)
 
 
 # ============================================================================ certify
@@ -358,30 +417,49 @@ def certify(
         raise es.InvalidInputError(f"checks: unknown names {unknown}; known: {list(registered)}")
     policy, sha = _resolve_policy(policy)
     seed = int(seed)
-    ctx = PolicyContext(policy, seed, b, float(length_scale), float(velocity_scale), domain)
+    derived = derive_structure(policy, seed=seed, activation_examples=b.activation, workspace=domain.workspace,
+                               max_speed=domain.max_speed)
+    view = TrustedView(policy, None if derived is None else derived.canonical)
+    ctx = PolicyContext(view, seed, b, float(length_scale), float(velocity_scale), domain)
     results: dict[str, CheckResult] = {}
     for spec in registered.values():
         if spec.name in selected:
             results[spec.name] = spec.function(ctx)
             ctx.results[spec.name] = results[spec.name]
-    structural = structural_facts(policy, seed=seed, activation_examples=b.activation)
+    structural = None if derived is None else derived.facts
     _apply_structure(results, structural)
     info = {"type": type(policy).__name__, "dim": _safe_dim(policy), "repr": _safe_repr(policy)}
-    if isinstance(policy, es.ESPolicy):
-        info["config"] = _plain(policy.config())
-        info["num_params"] = int(policy.num_params)
+    if derived is not None:
+        info["config"] = _plain(derived.artefact.architecture)
+        info["num_params"] = int(derived.artefact.params.size)
     budget_dict = {"name": name, **b.to_dict()}
     settings = {"length_scale": float(length_scale), "velocity_scale": float(velocity_scale),
                 "tolerances": dict(TOLERANCES)}
     cert = Certificate(
         ok=False, checks=results, structural=structural, policy=_plain(info), seed=seed, budget=_plain(budget_dict),
         settings=_plain(settings), seconds=0.0, domain=domain.to_dict(), policy_sha256=sha,
+        artefact=_artefact_section(policy, derived, sha),
     )
     cert.ok = cert.policy_ok and (structural is None or all(
         f["ok"] for f in structural["facts"] if f["required"] and f["check"] in results))
     cert.seconds = time.perf_counter() - t0
     return cert
 
+
+def _artefact_section(policy: Any, derived, sha: str | None) -> dict:
+    """The certificate's "artefact" section (see :class:`Certificate`)."""
+    if derived is None:
+        return _plain({"subject": "object", "policy_file_sha256": sha,
+                       "object": {"type": type(policy).__name__, "canonical": False,
+                                  "differences": [f"{type(policy).__name__} is not an ESPolicy (a black box)"]}})
+    canonical = derived.canonical is not None and derived.comparison.canonical
+    out = {"subject": "canonical" if canonical else "object", **derived.artefact.to_dict(),
+           "object": {"type": type(policy).__name__, **derived.comparison.to_dict()},
+           "policy_file_sha256": sha}
+    if derived.canonical is not None and derived.canonical.needs_centering:
+        c = derived.canonical.centering
+        out["centering"] = {"offset": np.asarray(c.offset).tolist(), "value": float(c.value)}
+    return _plain(out)
 
 
 def _apply_structure(results: dict[str, CheckResult], structural: dict | None) -> None:

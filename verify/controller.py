@@ -127,6 +127,7 @@ class ControllerCertificate:
     controller: dict
     seconds: float
     spec: dict | None = None
+    binding: dict | None = None
 
     @property
     def proved(self) -> bool:
@@ -138,7 +139,7 @@ class ControllerCertificate:
             "ok": self.ok, "proved": self.proved, "robot": self.robot, "rate_hz": self.rate, "seed": self.seed,
             "checks": {k: v.to_dict() for k, v in self.checks.items()},
             "bounds": self.bounds, "facts": self.facts, "controller": self.controller, "spec": self.spec,
-            "seconds": self.seconds,
+            "binding": self.binding, "seconds": self.seconds,
         })
 
     @classmethod
@@ -146,7 +147,7 @@ class ControllerCertificate:
         return cls(ok=bool(data["ok"]), robot=str(data["robot"]), rate=float(data["rate_hz"]), seed=int(data["seed"]),
                    checks={k: CheckResult.from_dict(v) for k, v in data["checks"].items()},
                    bounds=data.get("bounds"), facts=data.get("facts", {}), controller=data.get("controller", {}),
-                   seconds=float(data.get("seconds", 0.0)), spec=data.get("spec"))
+                   seconds=float(data.get("seconds", 0.0)), spec=data.get("spec"), binding=data.get("binding"))
 
     def to_json(self, **kwargs) -> str:
         kwargs.setdefault("indent", 2)
@@ -437,9 +438,15 @@ def certify_controller(
         "goal_position": controller.goal_position, "goal_rotation": controller.goal_rotation,
     }
     ok = all(c.passed for c in out.values() if c.kind == "condition")
+    from .binding import controller_binding
+
+    try:
+        binding = controller_binding(spec, controller.robot)
+    except Exception as exc:  # noqa: BLE001 - a model whose files cannot be read cannot be bound
+        binding = {"spec_sha256": None, "robot": None, "error": f"{type(exc).__name__}: {exc}"}
     return ControllerCertificate(ok, controller.robot.name, rate, int(seed), out, bounds,
                                  _plain(controller.passivity_facts()), _plain(info), time.perf_counter() - t0,
-                                 None if spec is None else spec.to_dict())
+                                 None if spec is None else spec.to_dict(), _plain(binding))
 
 
 def add_controller_section(report, policy, robot=None, rate: float | None = None, seed: int = 0,

@@ -31,8 +31,8 @@ are scaled by 1e-3 .. 1e3 give no false alarms. The energy-noise scale of V_d at
 
     E(x) = |V_d(x)| + |grad V_d(x)| (|x| + |x*|) + |Psi(x*)|
 
-(x*, Psi(x*): a re-centred policy's offset and value, read from ``policy.centering`` when
-it has one, else 0), which bounds the magnitude of the terms that cancel in V_d(x).
+(x*, Psi(x*): the offset and value of the canonical rebuild of a re-centred ESPolicy's
+artefact, see verify.artefact; 0 for a black box: nothing it declares widens a tolerance), which bounds the magnitude of the terms that cancel in V_d(x).
 """
 
 from __future__ import annotations
@@ -136,7 +136,26 @@ class _Probe:
         self.policy = policy
         self.has_hessian = callable(getattr(policy, "potential_hessian", None))
         self.evaluations = 0
-        self.offset_norm, self.energy_offset = _centering_scales(policy)
+        self._scales: tuple[float, float] | None = None
+
+    @property
+    def offset_norm(self) -> float:
+        """|x*| (m) of the rounding scale (see :func:`_centering_scales`; computed on first use)."""
+        return self._rounding_scales()[0]
+
+    @property
+    def energy_offset(self) -> float:
+        """|Psi(x*)| (J) of the rounding scale (see :func:`_centering_scales`)."""
+        return self._rounding_scales()[1]
+
+    def _rounding_scales(self) -> tuple[float, float]:
+        if self._scales is None:
+            self._scales = (0.0, 0.0)  # while measuring, and when the measurement fails
+            try:
+                self._scales = _centering_scales(self.policy, self)
+            except PolicyEvaluationError:
+                pass  # the checks that evaluate the failing method report it themselves
+        return self._scales
 
     def _call(self, method: str, args: tuple, shape: tuple) -> np.ndarray:
         fn = getattr(self.policy, method)
@@ -219,17 +238,44 @@ def _args_state(method: str, args: tuple, i: int | None) -> dict:
     return {n: np.asarray(a)[i].tolist() for n, a in zip(names, args)}
 
 
-def _centering_scales(policy: Any) -> tuple[float, float]:
-    """(|x*|, |Psi(x*)|) of a re-centred policy (duck-typed ``policy.centering``), else 0."""
-    try:
-        c = getattr(policy, "centering", None)
-        off = float(np.linalg.norm(np.asarray(c.offset, dtype=np.float64))) if c is not None else 0.0
-        val = abs(float(c.value)) if c is not None else 0.0
-    except Exception:  # noqa: BLE001 - centring info is optional
+def _centering_scales(policy: Any, probe: "_Probe") -> tuple[float, float]:
+    """(|x*|, |Psi(x*)|): the rounding scale of a re-centred potential V = Psi(x + x*) - Psi(x*).
+
+    From the policy's canonical artefact when it has one (verify.artefact.trusted_centering),
+    never from what the object declares about itself. For a black box it is *measured*
+    (:func:`measured_rounding_offset`): a black box only widens the tolerances by being
+    imprecise for real, and never beyond 100 times its own energy at unit distance."""
+    from .artefact import TrustedView, artefact_of, trusted_centering
+
+    if isinstance(policy, TrustedView):
+        if policy.centering is not None or policy.canonical:
+            return trusted_centering(policy)
+    elif artefact_of(policy) is not None:
+        return trusted_centering(policy)
+    return measured_rounding_offset(probe)
+
+
+def measured_rounding_offset(probe: "_Probe", samples: int = 48, length_scale: float = 1.0) -> tuple[float, float]:
+    """(length_scale, E0) for a black box: E0 = n / eps with n the largest rounding residual
+    |V(x (1 + d)) - V(x) - d grad V(x).x| (d = 2^-26) at states 1e-9 .. 1e-5 length_scale from
+    the goal, where the true residual is ~1e-30 of V: what is left is the rounding of the terms
+    that cancel in V (|Psi(x*)| eps for a re-centred potential, ~0 otherwise). Capped at
+    100 max |V| at unit distance."""
+    rng = np.random.default_rng(0)
+    e = vst._unit_rows(rng, samples, probe.dim, 0.0)
+    r = length_scale * 10.0 ** rng.uniform(-9.0, -5.0, samples)
+    x = e * r[:, None]
+    d = 2.0 ** -26
+    Vx = probe.V(x)
+    Vy = probe.V(x * (1.0 + d))
+    Gx = probe.G(x)
+    resid = np.abs(Vy - Vx - d * np.sum(Gx * x, axis=-1))
+    n = float(np.max(resid)) if resid.size else 0.0
+    ref = float(np.max(np.abs(probe.V(e[:8] * length_scale))))
+    e0 = min(n / EPS, 100.0 * ref)
+    if not (math.isfinite(e0) and e0 > 0.0):
         return 0.0, 0.0
-    if not (math.isfinite(off) and math.isfinite(val)):
-        return 0.0, 0.0
-    return off, val
+    return float(length_scale), e0
 
 
 # ============================================================================ search

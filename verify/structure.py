@@ -1,18 +1,31 @@
-"""Structural facts of an ESPolicy, read from its construction (not from behaviour): the
-facts from which a certificate's conditions follow (evidence "proof"), see
-verify.certificate for the table of facts and the checks they belong to."""
+"""Structural facts of an ESPolicy, read from its construction (not from its behaviour):
+the facts from which a certificate's conditions follow (evidence "proof"); see
+verify.certificate for the table of facts and the checks they belong to.
+
+A required fact that fails is a finding about the object (it fails its check). A fact can
+prove a condition only for the canonical artefact: ``stock_structure`` holds only when the
+object is exactly the canonical ESPolicy rebuilt from its own architecture and parameters
+(verify.artefact.compare_to_canonical: classes, no instance or class patches, a genuine
+built-in activation, the kernel tables, identical behaviour at sampled states), and every
+proof needs it. Otherwise the certificate is about the object, with search evidence.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 import es_impedance as es
 
+from .artefact import Comparison, PolicyArtefact, artefact_of, compare_to_canonical, rebuild
 from .properties import check_activation
 from .results import plain as _plain
+
+__all__ = ["structural_facts", "derive_structure", "DerivedStructure", "is_stock_policy"]
+
 
 # ============================================================================ structural
 def _fact(name: str, check: str, ok: bool, detail: str, required: bool = True, **values: Any) -> dict:
@@ -22,50 +35,101 @@ def _fact(name: str, check: str, ok: bool, detail: str, required: bool = True, *
                    "values": values})
 
 
+@dataclass
+class DerivedStructure:
+    """The artefact of a policy object, its canonical rebuild (None when it cannot be
+    built), the object-vs-canonical comparison and the structural facts dict."""
+
+    artefact: PolicyArtefact
+    canonical: Any
+    comparison: Comparison
+    facts: dict
+
+
 def is_stock_policy(policy: Any) -> bool:
-    """True when ``policy`` is exactly the library's ESPolicy with its own ICNN and
-    damping networks (no subclass overrides the documented construction)."""
-    return (type(policy) is es.ESPolicy and type(policy.potential_net) is es.ICNNPotential
-            and type(policy.damping_net) is es.DampingNetwork)
+    """True when ``policy`` is exactly the canonical ESPolicy of its own artefact: the
+    library's classes with no override, a genuine built-in activation, the canonical
+    kernel tables and identical behaviour at sampled states (verify.artefact)."""
+    art = artefact_of(policy)
+    if art is None or not art.activation_registered:
+        return False
+    try:
+        can = rebuild(art)
+    except Exception:  # noqa: BLE001
+        return False
+    return compare_to_canonical(policy, can).canonical
 
 
 def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) -> dict | None:
-    """Structural facts of an :class:`es_impedance.ESPolicy` (None for other objects):
-    {"ok": bool, "facts": [{"name", "check", "ok", "detail", "values"}], "activation_check":
-    CheckResult dict}."""
-    if not isinstance(policy, es.ESPolicy):
+    """Structural facts of an :class:`es_impedance.ESPolicy`'s canonical rebuild (None for
+    other objects): {"ok": bool, "facts": [{"name", "check", "ok", "detail", "required",
+    "values"}], "info", "activation_check": CheckResult dict, "comparison"}."""
+    derived = derive_structure(policy, seed=seed, activation_examples=activation_examples)
+    return None if derived is None else derived.facts
+
+
+def derive_structure(policy: Any, seed: int = 0, activation_examples: int = 20, *, workspace: float = 1.5,
+                     max_speed: float = 1e4) -> DerivedStructure | None:
+    """Artefact, canonical rebuild, comparison and structural facts of ``policy`` (None
+    when it is not an ESPolicy: a black box has no structure to prove from)."""
+    art = artefact_of(policy)
+    if art is None:
         return None
     facts: list[dict] = []
-    net = policy.potential_net
-    # --- convexity: z-weights and activation
+    canonical, why = None, ""
+    try:
+        canonical = rebuild(art, activation=policy.potential_net.activation)
+    except Exception as exc:  # noqa: BLE001 - a parameter vector the library refuses
+        why = f"{type(exc).__name__}: {exc}"
+    finite = bool(np.isfinite(art.params).all())
+    facts.append(_fact(
+        "artefact_rebuilds", "action_structure", canonical is not None,
+        "the canonical ESPolicy rebuilds from the architecture and the parameter vector" if canonical is not None
+        else f"the canonical ESPolicy cannot be rebuilt from the artefact ({why})",
+        parameters_finite=finite,
+    ))
+    if canonical is None:
+        comparison = Comparison(False, [f"no canonical rebuild ({why})"], 0, float("inf"))
+    else:
+        comparison = compare_to_canonical(policy, canonical, workspace=workspace, max_speed=max_speed, seed=seed)
+    # The facts describe the object's own construction: a required fact that fails is a real
+    # finding about what runs. They prove a condition only when the object IS its canonical
+    # rebuild (stock_structure), i.e. when they are facts of the canonical artefact too.
+    src = policy
+    net = src.potential_net
+    # --- convexity: z-weights (NaN-aware: a NaN is neither >= 0 nor counted as "not negative")
     try:
         zs = [np.asarray(w, dtype=np.float64) for w in net.effective_z_weights()]
-        zmin = min(float(w.min()) for w in zs) if zs else 0.0
+        total = sum(w.size for w in zs)
+        nonfinite = sum(int((~np.isfinite(w)).sum()) for w in zs)
         nneg = sum(int((w < 0).sum()) for w in zs)
+        zmin = min((float(np.min(w)) for w in zs if w.size), default=0.0)
+        ok_z = nonfinite == 0 and nneg == 0
         facts.append(_fact(
-            "z_weights_nonnegative", "convexity", zmin >= 0.0,
-            f"min effective z-weight {zmin:.3e} ({nneg} negative of {sum(w.size for w in zs)})",
-            min_effective_z_weight=zmin, negative_count=nneg,
+            "z_weights_nonnegative", "convexity", ok_z,
+            f"min effective z-weight {zmin:.3e} ({nneg} negative, {nonfinite} not finite, of {total})",
+            min_effective_z_weight=zmin, negative_count=nneg, nonfinite_count=nonfinite,
         ))
     except Exception as exc:  # noqa: BLE001
         facts.append(_fact("z_weights_nonnegative", "convexity", False, f"could not read the z-weights: {exc}"))
-    stock = is_stock_policy(policy)
+    stock = comparison.canonical
     facts.append(_fact(
         "stock_structure", "action_structure", stock,
-        "ESPolicy, ICNNPotential and DampingNetwork are the library's own classes (u = -S x - grad Psi - D(v) v "
-        "by construction)" if stock else
-        f"{type(policy).__name__} / {type(net).__name__} / {type(policy.damping_net).__name__}: a subclass may "
-        "change the construction, so no condition is proved from structure", required=False,
-        policy_type=type(policy).__name__, potential_type=type(net).__name__,
-        damping_type=type(policy.damping_net).__name__,
+        "the object is exactly the canonical ESPolicy of its artefact (library classes, no override, genuine "
+        f"built-in activation, canonical kernel tables, identical at {comparison.states} sampled states): "
+        "u = -S x - grad Psi - D(v) v by construction" if stock else
+        "the object differs from the canonical ESPolicy of its artefact, so the certificate is about the object "
+        "and no condition is proved from structure: " + "; ".join(comparison.differences[:6]),
+        required=False, policy_type=type(policy).__name__, differences=comparison.differences,
     ))
     act = net.activation
-    builtin = bool(getattr(act, "builtin", False))
+    builtin = art.activation_registered
     facts.append(_fact(
         "activation_builtin", "convexity", builtin,
-        f"{act.name!r} is a built-in activation (its declared facts are the stated mathematics)" if builtin else
-        f"{act.name!r} is not a built-in activation: its declarations are only checked behaviourally",
-        required=False, activation=act.name,
+        f"{act.name!r} is a genuine built-in activation (registered factory, same code and parameters: its "
+        "declared facts are the stated mathematics)" if builtin else
+        f"{getattr(act, 'name', act)!r} is not a genuine built-in activation: its declarations are only checked "
+        "behaviourally", required=False, activation=getattr(act, "name", None),
     ))
     c1 = getattr(act, "c1", None)
     facts.append(_fact(
@@ -86,9 +150,9 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
         f"declared facts of {act.name!r} vs behaviour: {act_check.message}", margin=act_check.margin,
     ))
     # --- stiffness clamp
-    lo, hi = policy.eta_bounds
-    S = np.asarray(policy.stiffness, dtype=np.float64)
-    eta = np.asarray(policy.eta, dtype=np.float64)
+    lo, hi = src.eta_bounds
+    S = np.asarray(src.stiffness, dtype=np.float64)
+    eta = np.asarray(src.eta, dtype=np.float64)
     ok_s = bool(lo > 0 and np.all(S >= lo) and np.all(S <= hi))
     facts.append(_fact(
         "stiffness_within_clamps", "radial_unboundedness", ok_s,
@@ -97,7 +161,7 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
     ))
     # --- centring
     try:
-        c = policy.centering
+        c = src.centering
         status = c.status
     except Exception as exc:  # noqa: BLE001
         c, status = None, f"unavailable ({exc})"
@@ -113,7 +177,7 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
         f"centring status {status!r}; {why}",
         status=status, needs_centering=needs, max_abs_bias=bias_max,
         solver=getattr(c, "solver", None), solver_status=getattr(c, "solver_status", None),
-        offset=np.asarray(getattr(c, "offset", np.zeros(policy.dim))).tolist(),
+        offset=np.asarray(getattr(c, "offset", np.zeros(src.dim))).tolist(),
     ))
     if c is not None and status == "centred":
         x_star = np.asarray(c.offset, dtype=np.float64)
@@ -128,19 +192,21 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
             psi_at_offset=psi_star, recorded_value=float(c.value), grad_norm_at_offset=float(np.linalg.norm(g_star)),
         ))
     # --- damping floor
-    dn = policy.damping_net
+    dn = src.damping_net
     eps, d_min = float(dn.eps), float(dn.d_min)
     facts.append(_fact("damping_eps_positive", "damping_positive_definite", eps > 0 and math.isfinite(eps),
                        f"eps = {eps:.3e}", eps=eps))
     facts.append(_fact("damping_d_min_positive", "damping_positive_definite", d_min > 0 and math.isfinite(d_min),
                        f"d_min = {d_min:.3e} (lambda_min(D) >= d_min by construction)", d_min=d_min))
     info = {
-        "uses_kernel": bool(policy.uses_kernel),
-        "potential_type": type(net).__name__,
-        "damping_type": type(dn).__name__,
-        "num_params": int(policy.num_params),
+        "uses_kernel": bool(src.uses_kernel),
+        "policy_type": type(policy).__name__,
+        "potential_type": type(policy.potential_net).__name__,
+        "damping_type": type(policy.damping_net).__name__,
+        "num_params": int(src.num_params),
     }
-    return _plain({"ok": all(f["ok"] for f in facts if f["required"]), "facts": facts, "info": info,
-                   "activation_check": act_check.to_dict()})
+    out = _plain({"ok": all(f["ok"] for f in facts if f["required"]), "facts": facts, "info": info,
+                  "activation_check": act_check.to_dict(), "comparison": comparison.to_dict()})
+    return DerivedStructure(art, canonical, comparison, out)
 
 

@@ -7,10 +7,13 @@ YuMi arm over EGM (admittance mode), or against the loopback robot.
 It builds its controller from a :class:`es_impedance.ControllerSpec` (arm, goal, rate) and
 certifies exactly that spec first (``python -m verify CHECKPOINT --spec SPEC.json``: the
 policy's checks and the Cartesian controller's on our arm model, at the virtual model's
-integration rate); ``--certificate CERT.json`` reuses an existing certificate only when it
-passed and records this policy file's SHA-256 and this spec. It refuses to start when the
-certificate fails, unless ``--force``, and warns when the pass is only searched. Exit codes: 0 clean stop (duration or Ctrl-C),
-2 bad input, 3 certificate failed, 4 start refused, 5 safety stop.
+integration rate); ``--certificate CERT.json`` reuses an existing certificate only when
+``verify.read_certificate`` accepts it for this policy file and this spec (schema, every
+check passed, the budget asked, every content digest, the structure re-derived from the
+policy file); anything else is "certificate not used: <why>" and a fresh certification. It
+refuses to start when the certificate fails, unless ``--force``, and warns when the pass is
+only searched. Exit codes: 0 clean stop (duration or Ctrl-C), 2 bad input, 3 certificate
+failed, 4 start refused, 5 safety stop.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ import subprocess
 import sys
 import time
 
-from .._files import file_sha256
 
 DEFAULT_PORTS = {"left": 6511, "right": 6512}
 
@@ -89,30 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
 
 
-def certificate_matches(data, policy_sha256: str, spec) -> str | None:
-    """None when certificate ``data`` (Certificate.to_dict() JSON) passed for the policy file
-    with this SHA-256 and this ControllerSpec; else the reason it does not apply."""
-    if not isinstance(data, dict) or "ok" not in data:
-        return "not a certificate (no 'ok')"
-    if data.get("policy_sha256") != policy_sha256:
-        return (f"it certifies another policy file (sha256 {str(data.get('policy_sha256'))[:16]}..., this one "
-                f"{policy_sha256[:16]}...)")
-    ctrl = data.get("controller")
-    if not isinstance(ctrl, dict) or ctrl.get("spec") is None:
-        return "it has no controller section for a spec"
-    if ctrl["spec"] != spec.to_dict():
-        diff = sorted(k for k in set(ctrl["spec"]) | set(spec.to_dict()) if ctrl["spec"].get(k) != spec.to_dict().get(k))
-        return f"it certifies another controller spec (differs in {', '.join(diff)})"
-    if data.get("ok") is not True:
-        return "it FAILED"
-    return None
-
-
-def _warn_if_searched(data) -> None:
-    if data.get("proved"):
+def _warn_if_searched(cert) -> None:
+    if cert.proved:
         return
-    checks = data.get("checks", {})
-    searched = [k for k, c in checks.items() if c.get("kind", "condition") == "condition" and c.get("evidence") != "proof"]
+    searched = [k for k, c in cert.checks.items() if c.kind == "condition" and c.evidence != "proof"]
     if searched:
         print(f"warning: the certificate PASSED only by search for the policy conditions {', '.join(searched)} "
               f"(no counterexample found, not proved from the policy's structure)", file=sys.stderr)
@@ -121,30 +103,40 @@ def _warn_if_searched(data) -> None:
               "controller's closed-loop checks (ledgers, sample rate) are simulation evidence", file=sys.stderr)
 
 
+def read_gate_certificate(path: str, checkpoint: str, spec, budget: str):
+    """The certificate at ``path`` through verify's one reader (schema, every check
+    passed, budget >= ``budget``, policy file / spec / robot digests, structural facts
+    re-derived from ``checkpoint``): the Certificate, or raises verify.CertificateError
+    with a one-line reason."""
+    import verify
+
+    return verify.read_certificate(path, policy_path=checkpoint, spec=spec, budget=budget)
+
+
 def _certify(checkpoint: str, spec, budget: str, force: bool, certificate: str | None = None) -> bool:
     """The certificate gate for the controller that will run (``spec``).
 
-    With ``certificate``: accepted when it passed for this policy file's SHA-256 and this
-    spec (:func:`certificate_matches`). Otherwise ``python -m verify CHECKPOINT --spec
-    SPEC.json --json OUT`` certifies the spec, run as its own process so that es_impedance
-    never imports the verification layer (DESIGN: data flows one way). A pass is required
+    With ``certificate``: it is used only when verify's reader accepts it for this policy
+    file and this spec (:func:`read_gate_certificate`: a cache, re-derived, never trusted).
+    Otherwise ``python -m verify CHECKPOINT --spec SPEC.json --json OUT`` certifies the spec
+    in its own process, and its output goes through the same reader. A pass is required
     (unless ``force``); a pass that is only searched prints a warning."""
     import os
     import tempfile
 
-    sha = file_sha256(checkpoint)
+    import verify
+
     if certificate is not None and os.path.exists(certificate):
+        t0 = time.perf_counter()
         try:
-            with open(certificate, encoding="utf-8") as fh:
-                data = json.load(fh)
-            why = certificate_matches(data, sha, spec)
-        except (OSError, ValueError) as exc:
-            why = f"unreadable ({exc})"
-        if why is None:
-            print(f"certificate: {certificate} passed for this policy (sha256 {sha[:16]}...) and this controller spec")
-            _warn_if_searched(data)
+            cert = read_gate_certificate(certificate, checkpoint, spec, budget)
+        except verify.CertificateError as exc:
+            print(f"certificate not used: {exc}; certifying the controller that will run", file=sys.stderr)
+        else:
+            print(f"certificate: {certificate} passed for this policy (sha256 {cert.policy_sha256[:16]}...) and this "
+                  f"controller spec; bindings and structure re-derived in {time.perf_counter() - t0:.2f} s")
+            _warn_if_searched(cert)
             return True
-        print(f"certificate {certificate} not used: {why}; certifying the controller that will run", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="es_cert_") as tmp:
         spec_path = os.path.join(tmp, "spec.json")
         out = certificate if certificate is not None and not os.path.exists(certificate) else os.path.join(tmp, "c.json")
@@ -158,18 +150,19 @@ def _certify(checkpoint: str, spec, budget: str, force: bool, certificate: str |
         except (OSError, subprocess.TimeoutExpired) as exc:
             code, report = 2, f"could not run the verifier: {exc}"
         took = time.perf_counter() - t0
-        data = {}
-        if code in (0, 1):
+        cert, why = None, None
+        if code == 0:
             try:
-                with open(out, encoding="utf-8") as fh:
-                    data = json.load(fh)
-            except (OSError, ValueError):
-                data = {}
-    if code == 0 and certificate_matches(data, sha, spec) is None:
+                cert = read_gate_certificate(out, checkpoint, spec, budget)
+            except verify.CertificateError as exc:
+                why = str(exc)
+    if cert is not None:
         print(f"certificate: ok ({budget} budget, policy and the controller that will run at {spec.rate:g} Hz, "
               f"{took:.1f} s)" + (f"; written to {certificate}" if out == certificate else ""))
-        _warn_if_searched(data)
+        _warn_if_searched(cert)
         return True
+    if why is not None:
+        report += f"\nthe verifier's certificate was not accepted by the reader: {why}"
     print(report, file=sys.stderr)
     print(f"certificate: FAILED (python -m verify exit status {code}, {budget} budget, {took:.1f} s)", file=sys.stderr)
     if force:
