@@ -189,6 +189,31 @@ def test_reference_limiter_bounds_speed_and_acceleration_of_any_input(arm):
         lim.limit(np.full(7, np.nan))
 
 
+def test_reference_limiter_caps_the_speed_in_both_directions_for_a_distant_target(arm):
+    """A constant target 10 rad below the start for 60 cycles, then 10 rad above it for 120:
+    the reference accelerates until the speed bound and stays on it, so every step obeys
+    |d| <= v T in both directions, every joint, and the bound is actually reached both ways
+    (the random targets of the test above never push the speed to the bound downwards).
+    Fails when either side of the speed bound (-v T or +v T) is dropped from the limiter."""
+    s = SafetyConfig(max_acceleration=100.0).resolved(arm)  # v reached in <= 9 cycles
+    T = s.period
+    lim = ReferenceLimiter(s)
+    q0 = arm.q_home.copy()
+    lim.reset(q0)
+    sent = [q0]
+    for target, cycles in ((q0 - 10.0, 60), (q0 + 10.0, 120)):
+        for _ in range(cycles):
+            q, _ = lim.limit(target)
+            sent.append(q)
+    d = np.diff(np.array(sent), axis=0)
+    bound = s.max_speed * T
+    assert np.all(np.abs(d) <= bound * (1 + 1e-12)), np.abs(d).max(axis=0) / bound
+    down, up = d[:60], d[60:]
+    assert np.allclose(down[-10:], -bound, rtol=1e-12, atol=0)  # at the bound downwards, every joint
+    assert np.allclose(up[-10:], bound, rtol=1e-12, atol=0)  # and upwards after the reversal
+    assert np.all(down <= 0) and np.all(np.diff(up, axis=0) >= -1e-15)  # monotone: no overshoot
+
+
 # ------------------------------------------------------------------ watchdog, defaults
 def test_watchdog_holds_after_hold_after_stops_after_stop_after_and_resumes_on_feed():
     """Deterministic (no clock): fails when the hold threshold is 10x late, or stop/hold
@@ -319,6 +344,34 @@ def test_feedback_without_robot_state_is_refused_at_start(arm, policy, missing):
     assert info.value.reason == "robot_state_unknown"
     assert {"motors_on": "motorState", "rapid_running": "rapidExecState", "mci_state": "mciState"}[missing] in str(
         info.value)
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("motors_on", False, "motors_off"),
+    ("rapid_running", False, "rapid_stopped"),
+    ("mci_state", "stopped", "egm_not_running"),
+    ("mci_state", "error", "egm_not_running"),
+])
+def test_a_robot_that_is_not_running_is_refused_at_start(arm, policy, field, value, reason):
+    """Feedback that states the motors are off, RAPID is stopped or EGM (MCI) is stopped or
+    in error, from the first packet on: start refuses with that reason and streams
+    nothing (the loopback test sets MCI "stopped" only mid-run). Each case fails when its
+    start check is removed, or (MCI) when "stopped" is accepted at start."""
+
+    def edit(n, fb):
+        setattr(fb, field, value)
+        return fb
+
+    sim = SimulatedArm(arm)
+    transport = Tamper(MuJoCoEGMTransport(sim), edit)
+    sent = []
+    transport.send_reference = lambda q, qd: sent.append(q)
+    loop = ImpedanceLoop(controller(arm, policy), transport)
+    with pytest.raises(StartRefused) as info:
+        loop.start(q_expected=arm.q_home)
+    assert info.value.reason == reason
+    assert loop.log.of_kind("start_refused")[-1].data["reason"] == reason
+    assert not loop.started and loop.last_command is None and sent == []
 
 
 def test_torque_mode_stops_at_the_joint_limit(arm, policy):

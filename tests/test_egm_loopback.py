@@ -251,6 +251,8 @@ def test_a_flood_of_bad_packets_is_counted_not_logged_one_by_one(arm, policy):
         (dict(period=0.05), "stale_feedback"),
         (dict(paused=True), "no_feedback"),
         (dict(motors_off=True), "motors_off"),
+        (dict(state=dict(rapid_running=False)), "rapid_stopped"),
+        (dict(state=dict(mci_state="stopped")), "egm_not_running"),
         (dict(q0="limit"), "near_joint_limit"),
         (dict(moving=True), "robot_moving"),
     ],
@@ -273,6 +275,8 @@ def test_start_is_refused(arm, policy, options, reason):
     with rig(arm, policy, safety=safety, **robot_opts) as (loop, robot, _):
         if options.get("motors_off"):
             robot.set_state(motors_on=False)
+        if "state" in options:  # the robot is not running from the first packet on
+            robot.set_state(**options["state"])
         if options.get("moving"):
             target = arm.q_home.copy()
             target[0] += 1.0

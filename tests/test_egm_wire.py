@@ -168,6 +168,26 @@ def test_malformed_robot_messages_raise_wire_error(make, match):
         decode_robot_message(make())
 
 
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("field, index", [("joints", 2), ("externalJoints", 0)])
+def test_robot_decoder_rejects_non_finite_joints(field, index, value):
+    """The decoder's own defence (the loop checks the joints again, which hid its removal
+    from every test but the randomised fuzz test): a well-formed EgmRobot with one NaN or
+    +-inf measured joint (6 arm joints or the external one) is a WireError naming the
+    field, as bytes and as a message; a non-finite *planned* joint only drops the planned
+    joints. Fails when the finiteness check of the decoded joints is removed."""
+    m = egm_pb2.EgmRobot()
+    m.ParseFromString(encode_robot_message(seqno=3, q=np.full(7, 0.25), planned_q=np.full(7, 0.5)))
+    getattr(m.feedBack, field).joints[index] = value
+    for msg in (m.SerializeToString(), m):
+        with pytest.raises(WireError, match=r"feedBack\.joints: expected finite joint values"):
+            decode_robot_message(msg)
+    m.ParseFromString(encode_robot_message(seqno=4, q=np.full(7, 0.25), planned_q=np.full(7, 0.5)))
+    getattr(m.planned, field).joints[index] = value
+    fb = decode_robot_message(m.SerializeToString())
+    assert fb.planned_q is None and np.allclose(fb.q, 0.25, atol=1e-12)
+
+
 def _robot_without_feedback():
     m = egm_pb2.EgmRobot()
     m.header.seqno = 3
