@@ -231,3 +231,37 @@ def test_set_goal_fast_path_equals_the_checked_path(arm):
             fast.set_goal(*args)
     after = fast._motion_state()
     assert np.array_equal(after["ms"], before["ms"]) and np.array_equal(after["target"][0], before["target"][0])
+
+
+def test_the_compiled_tank_never_goes_negative(arm):
+    """T >= 0 always: a payment that overdraws the tank by less than the rounding allowance
+    (ROUNDING = 1e-12 J) is made and empties the tank to exactly 0, never to -0.5e-12 J;
+    through the kernel's own withdrawal, its numpy twin, and a whole compiled update whose
+    full goal step costs exactly 0.5e-12 J more than the tank holds. Fails when the
+    kernel's (or the twin's) never-negative clamp is removed."""
+    level, over = 0.3, 0.5e-12
+    assert over < _goal_step.ROUNDING
+    compiled, twin = es.EnergyTank(1.0, level), es.EnergyTank(1.0, level)
+    assert _goal_step._tank_withdraw(compiled._s, level + over) and twin.withdraw(level + over)
+    assert compiled.energy == twin.energy == 0.0
+    assert compiled.withdrawn == twin.withdrawn == level + over and compiled.refused == twin.refused == 0
+    assert not _goal_step._tank_withdraw(compiled._s, 2.0 * _goal_step.ROUNDING)  # beyond: refused, T kept
+    assert compiled.energy == 0.0 and compiled.refused == 1
+
+    # a goal step that lands exactly on the tank's level (0.5e-12 J short of its cost)
+    pi = policy()
+    q, qd = arm.q_home, np.zeros(arm.nq)  # at rest: no dissipation credit in the step
+
+    def one_step(tank):
+        c = CartesianESController(arm, pi, tank=tank, max_goal_speed=0.2)
+        assert c._uses_kernel()
+        c.set_goal(c.goal_position + [0.05, 0.0, 0.0])
+        c.update(q, qd, DT)
+        return c
+
+    cost = one_step(es.EnergyTank(1.0, 1.0)).last_update.goal_cost  # the full step's exact price
+    assert 1e-6 < cost < 1.0
+    c = one_step(es.EnergyTank(1.0, cost - over))
+    info = c.last_update
+    assert info.goal_fraction == 1.0 and info.goal_cost == cost  # paid in full (within the allowance)
+    assert info.credited == 0.0 and c.tank.energy == info.tank_energy == 0.0
