@@ -2,7 +2,8 @@
 
 Each broken fixture names the checks of verify.controller that must flag it (FLAGGED_BY).
 Correct fixtures (plain, with an unprojected posture term, with a joint-limit term) must
-pass every check.
+pass every check. ``light_gravity_model`` (a small energy gain, about 0.1 J) is kept out of
+BROKEN: it pins the closed-loop ledger's tolerance on its own.
 """
 
 from __future__ import annotations
@@ -124,6 +125,25 @@ def moving_goal_without_tank(robot, policy=None) -> CartesianESController:
     the potential it shifts: pumping the goal at the loop's natural frequency feeds energy in
     without bound."""
     return CartesianESController(robot, policy or reasonable_policy(), max_goal_speed=0.5)
+
+
+class LightGravityModelController(CartesianESController):
+    """Gravity compensation from a model 25 % too light (as if every link mass were
+    underestimated): tau = law - error g(q). The uncompensated error g(q) is the gradient
+    of a potential the storage function does not count, so the arm sags and the ledger
+    gains that potential's release: a fraction of a joule in a short run, far less than
+    the other broken fixtures gain (missing_gravity: several J)."""
+
+    error = 0.25
+
+    def torque(self, q, qdot) -> np.ndarray:
+        return super().torque(q, qdot) - self.error * self.robot.gravity(np.asarray(q, dtype=np.float64))
+
+    torque_reference = torque
+
+
+def light_gravity_model(robot, policy=None) -> CartesianESController:
+    return LightGravityModelController(robot, policy or reasonable_policy())
 
 
 BROKEN = {

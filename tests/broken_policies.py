@@ -8,6 +8,8 @@ numpy reference path, which uses the broken networks, serves ``action``).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 import es_impedance as es
@@ -32,6 +34,7 @@ __all__ = [
     "relu_activation",
     "plain_relu_icnn",
     "LOCAL_BROKEN",
+    "user_activation_policy",
 ]
 
 
@@ -336,6 +339,18 @@ def plain_relu_icnn(dim: int = 3, seed: int = 0) -> es.ESPolicy:
     jumps across the kinks; the stability proof needs a C^1 V_d. Violates
     "gradient_continuity"."""
     return es.ESPolicy(dim, (24, 24), (12, 12), seed=seed, activation=relu_activation())
+
+
+# ----------------------------------------------------------------------------- proof withheld
+def user_activation_policy(dim: int = 3, seed: int = 0) -> es.ESPolicy:
+    """A stock ESPolicy whose activation is the smooth ReLU under a user's name
+    ("user_smooth_relu", no compiled kernel): the same function and declarations, so every
+    check passes and most are proved from structure, but it is not a built-in activation
+    (structural fact activation_builtin fails, not required), so "convexity" and
+    "gradient_continuity" keep search evidence and the certificate as a whole is NOT
+    proved. Violates nothing; withholds one proof."""
+    act = dataclasses.replace(es.smooth_relu(), name="user_smooth_relu", kernel_code=KERNEL_NONE)
+    return es.ESPolicy(dim, (16, 16), (8, 8), seed=seed, activation=act)
 
 
 #: local violations only the domain falsifier finds (fixture -> the check that must fail)

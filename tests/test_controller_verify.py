@@ -133,6 +133,20 @@ def test_correct_controllers_pass(robot, name):
         cert.checks["closed_loop_ledger"].details["largest_error_estimate_J"] + 1e-12)
 
 
+def test_a_small_energy_gain_fails_the_closed_loop_ledger(robot):
+    """A gravity model 25 % light gains about 0.1 J beyond the integrator's error estimate
+    (well inside 0.01 .. 0.5 J, far below what the other broken fixtures gain): the ledger
+    must fail it, and the same runs (seed, budget) pass with the correct gravity model.
+    Fails when the ledger tolerates a gain of up to 1 J (or any fixed slack above 0.1 J)."""
+    kw = dict(seed=3, checks=["closed_loop_ledger"], runs=2, duration=0.6)
+    res = certify_controller(bc.light_gravity_model(robot), **kw).checks["closed_loop_ledger"]
+    assert not res.passed and res.message.startswith("FAILED"), res.message
+    assert -0.5 < res.margin < -0.01, res.margin  # a small gain beyond the error estimate
+    assert res.details["largest_energy_gain_J"] < 0.5 + res.details["largest_error_estimate_J"]
+    ok = certify_controller(bc.correct_plain(robot), **kw).checks["closed_loop_ledger"]
+    assert ok.passed and ok.margin >= 0, ok.message
+
+
 def test_torque_saturation_is_counted_and_can_break_passivity(robot):
     c = CartesianESController(robot, bc.reasonable_policy(), torque_limits=(-np.full(7, 0.5), np.full(7, 0.5)))
     cert = certify_controller(c, checks=["torque_saturation", "optional_terms"], examples=8, runs=1, duration=0.3)

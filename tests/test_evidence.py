@@ -151,6 +151,21 @@ def test_a_subclass_that_changes_the_law_is_not_proved_even_where_it_passes():
     assert all(c.evidence == "search" for c in cert.checks.values())
 
 
+def test_proved_needs_every_condition_proved_not_some():
+    """A stock ESPolicy with a user activation (the smooth ReLU under another name): every
+    check passes, most are proved from structure, but convexity and gradient continuity are
+    only searched (not a built-in activation), so the certificate passes and is NOT proved,
+    also after a JSON round trip. Fails when ``proved`` means "any condition proved"."""
+    cert = verify.certify(bp.user_activation_policy(), budget="quick")
+    evidence = {name: c.evidence for name, c in cert.checks.items()}
+    assert cert.ok and all(c.passed for c in cert.checks.values()), cert.format()
+    assert evidence["convexity"] == evidence["gradient_continuity"] == "search", evidence
+    proved = {name for name, e in evidence.items() if e == "proof"}
+    assert {"damping_positive_definite", "minimum_at_goal"} <= proved, evidence  # some are proved
+    assert not cert.proved
+    assert not verify.Certificate.from_dict(cert.to_dict()).proved
+
+
 def test_a_structural_failure_withdraws_the_proof():
     cert = verify.certify(bp.negative_z_weight(), budget="quick")
     assert cert.checks["convexity"].evidence == "search" and not cert.checks["convexity"].passed
