@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import json
 import struct
@@ -236,6 +237,13 @@ MALFORMED = {
                         "unexpected ['centering_offset']"),
     "float32 theta": ("centred", _tensor("theta", lambda a: a.astype(np.float32)), True, "dtype float64, got float32"),
     "short theta": ("centred", _tensor("theta", lambda a: a[:-1]), True, "expected shape (592,), got (591,)"),
+    # the same bytes in another shape: every stored digest (tensors and header) stays valid
+    "theta column": ("centred", _tensor("theta", lambda a: a.reshape(-1, 1)), False,
+                     "tensor 'theta': expected shape (592,), got (592, 1)"),
+    "theta row": ("centred", _tensor("theta", lambda a: a.reshape(1, -1)), False,
+                  "tensor 'theta': expected shape (592,), got (1, 592)"),
+    "offset row": ("centred", _tensor("centering_offset", lambda a: a.reshape(1, -1)), False,
+                   "tensor 'centering_offset': expected shape (2,), got (1, 2)"),
     "nan theta": ("centred", _nan_theta, True, "non-finite value nan at index 5"),
     "corrupted theta": ("centred", _tensor("theta", lambda a: a + 1e-9), False, "sha256"),
     "missing checksums": ("centred", _set(["sha256"], {}), False, "sha256"),
@@ -266,6 +274,43 @@ def test_malformed_policy_file(case, good_files, tmp_path):
     msg = str(info.value)
     assert str(path) in msg and words in msg, msg
     assert isinstance(info.value, ValueError)
+
+
+def _header_digest(header):
+    """The header digest as the file format defines it: SHA-256 of the sorted-key JSON of
+    every header field but "sha256"."""
+    rest = {k: v for k, v in header.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(rest, sort_keys=True, allow_nan=False).encode()).hexdigest()
+
+
+#: header edits that pass every other check of load_policy: (base file, path, new value)
+HEADER_EDITS = {
+    "library_version": ("centred", ["library_version"], "0.0.1"),
+    "centering solver": ("centred", ["centering", "solver"], "FORGED"),
+    "activation smoothing": ("plain", ["config", "activation", "params", "smoothing"], 4.01),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HEADER_EDITS))
+def test_the_header_digest_refuses_an_edit_that_otherwise_validates(case, good_files, tmp_path):
+    """A header field edited to a value that validates, the stored digests (tensors and
+    header) kept: the header digest refuses the file; with the digest recomputed the same
+    edit loads (so only the digest stood in its way). Fails when the header SHA-256 check
+    is skipped (the rehashing helper above writes no header digest, so the malformed-file
+    table never reaches it)."""
+    base, path, value = HEADER_EDITS[case]
+    header, tensors = _read(good_files[base])
+    assert header["sha256"]["header"] == _header_digest(header)
+    _set(path, value)(header, tensors)
+    forged = tmp_path / "forged.safetensors"
+    _write(forged, header, tensors, rehash=False)
+    with pytest.raises(PolicyFileError, match="header does not match its sha256 checksum") as info:
+        es.load_policy(forged)
+    assert str(forged) in str(info.value)
+    header["sha256"]["header"] = _header_digest(header)
+    _write(forged, header, tensors, rehash=False)
+    back = es.load_policy(forged)
+    assert back.num_params == header["num_params"]
 
 
 def test_unmodified_rewrite_still_loads(good_files, tmp_path):
