@@ -18,8 +18,8 @@ File layout (``.safetensors`` recommended as suffix)::
 
 The "header" digest covers every other header field (sorted-key JSON without "sha256"),
 so a flipped bit in the config (an activation's smoothing 0.01 -> 4.01 still parses) is
-caught like one in the tensors. Files written before it existed (no "header" entry) load
-as before.
+caught like one in the tensors. A file without it (written before it existed, or with the
+entry stripped to dodge it) is refused unless ``load_policy(path, allow_legacy=True)``.
 
 Only safetensors (a JSON header and raw little-endian arrays) and :mod:`json` are
 parsed; nothing is ever unpickled or executed.
@@ -161,9 +161,11 @@ def _check_saveable(policy) -> None:
 
 
 # ---------------------------------------------------------------------- load
-def load_policy(path) -> ESPolicy:
+def load_policy(path, *, allow_legacy: bool = False) -> ESPolicy:
     """Read a policy written by :func:`save_policy` (see the module docstring for the
-    checks). ``path``: str or pathlib.Path.
+    checks). ``path``: str or pathlib.Path. ``allow_legacy``: also accept a file whose header
+    has no checksum (written before header checksums existed); never do this for a file
+    you did not write yourself.
 
     Raises:
         PolicyFileError: missing or unreadable file, not safetensors / truncated, bad or
@@ -211,7 +213,12 @@ def load_policy(path) -> ESPolicy:
     digests = header["sha256"]
     if not isinstance(digests, dict) or set(digests) - {"header"} != set(raw):
         raise err(f"sha256: expected checksums for {sorted(raw)} (and the header), got {digests!r}")
-    if "header" in digests and digests["header"] != _header_digest(header):
+    if "header" not in digests:
+        if not allow_legacy:
+            raise err("the header carries no sha256 checksum (a file written before header checksums existed, or "
+                      "one whose checksum was stripped): refused, since any header field could have been edited; if "
+                      "you trust this file, load it with load_policy(path, allow_legacy=True) and save it again")
+    elif digests["header"] != _header_digest(header):
         raise err("the header does not match its sha256 checksum (corrupted file)")
     for k, arr in (("theta", theta), ("centering_offset", offset)):
         if arr is not None and digests[k] != array_sha256(arr):

@@ -11,7 +11,8 @@ import pytest
 
 import es_impedance as es
 import verify
-from es_impedance.egm.app import _certify, certificate_matches, file_sha256
+from es_impedance._files import file_sha256
+from es_impedance.egm.app import _certify, read_gate_certificate
 from verify.__main__ import main
 
 
@@ -80,12 +81,14 @@ def test_yumi_reuses_a_certificate_only_for_this_policy_file_and_this_spec(tmp_p
     data = json.loads(out.read_text())
     assert data["policy_sha256"] == file_sha256(ckpt) and data["controller"]["spec"] == spec.to_dict()
     assert verify.Certificate.from_dict(data).to_dict() == data
-    assert certificate_matches(data, file_sha256(ckpt), spec) is None
+    assert read_gate_certificate(str(out), str(ckpt), spec, "quick").ok
     moved = es.ControllerSpec(robot="yumi_right", goal_position=p + [0.0, 0.0, -0.05], goal_rotation=R, rate=500.0)
-    assert "goal_position" in certificate_matches(data, file_sha256(ckpt), moved)
-    assert "another policy file" in certificate_matches(data, file_sha256(other), spec)
-    failed = dict(data, ok=False)
-    assert "FAILED" in certificate_matches(failed, file_sha256(ckpt), spec)
+    with pytest.raises(verify.CertificateError, match="another controller spec .*goal_position"):
+        read_gate_certificate(str(out), str(ckpt), moved, "quick")
+    with pytest.raises(verify.CertificateError, match="another policy file"):
+        read_gate_certificate(str(out), str(other), spec, "quick")
+    with pytest.raises(verify.CertificateError, match="FAILED"):
+        read_gate_certificate(dict(data, ok=False), str(ckpt), spec, "quick")
     capsys.readouterr()
     assert _certify(str(ckpt), spec, "quick", False, certificate=str(out))  # matched: no re-certification
     text = capsys.readouterr()

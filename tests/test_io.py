@@ -145,6 +145,10 @@ def _read(path):
 def _write(path, header, tensors, rehash=True):
     if rehash and isinstance(header, dict) and isinstance(header.get("sha256"), dict):
         header["sha256"] = {k: array_sha256(v) for k, v in tensors.items() if v.dtype == np.float64}
+        try:  # the header digest as the file format defines it (the edit under test then reaches its own check)
+            header["sha256"]["header"] = _header_digest(header)
+        except (TypeError, ValueError):
+            pass
     text = header if isinstance(header, str) else json.dumps(header)
     save_file(tensors, str(path), metadata={esio.METADATA_KEY: text})
 
@@ -311,6 +315,20 @@ def test_the_header_digest_refuses_an_edit_that_otherwise_validates(case, good_f
     _write(forged, header, tensors, rehash=False)
     back = es.load_policy(forged)
     assert back.num_params == header["num_params"]
+
+
+def test_a_stripped_header_digest_is_refused(good_files, tmp_path):
+    """Deleting the header's own checksum (to dodge it) makes the file look like one written
+    before header checksums existed: it is refused unless the caller opts in for a file it
+    trusts (allow_legacy=True)."""
+    header, tensors = _read(good_files["plain"])
+    _set(["config", "activation", "params", "smoothing"], 4.01)(header, tensors)
+    del header["sha256"]["header"]
+    stripped = tmp_path / "stripped.safetensors"
+    _write(stripped, header, tensors, rehash=False)
+    with pytest.raises(PolicyFileError, match="carries no sha256 checksum"):
+        es.load_policy(stripped)
+    assert es.load_policy(stripped, allow_legacy=True).potential_net.activation.params["smoothing"] == 4.01
 
 
 def test_unmodified_rewrite_still_loads(good_files, tmp_path):
