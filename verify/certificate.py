@@ -300,14 +300,14 @@ class Certificate:
     # ------------------------------------------------------------------ bindings
     def bind_policy_file(self, path) -> None:
         """Record that this certificate is about the policy file at ``path``: its SHA-256,
-        after checking that the file's canonical architecture and parameters are exactly the
-        certified artefact (ValueError otherwise: the file is not what was certified)."""
+        after checking that the file's architecture and parameters are exactly the certified
+        ones (ValueError otherwise: the file is not what was certified)."""
         from .artefact import artefact_of
 
         sha = file_sha256(path)
         art = artefact_of(es.load_policy(path))
         a = self.artefact or {}
-        if art is None or a.get("subject") != "canonical" or a.get("architecture_sha256") != art.architecture_sha256 \
+        if art is None or a.get("architecture_sha256") != art.architecture_sha256 \
                 or a.get("params_sha256") != art.params_sha256:
             raise ValueError(f"{os.fspath(path)!r}: the file's policy is not the artefact this certificate is about")
         self.policy_sha256 = sha
