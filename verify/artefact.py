@@ -249,11 +249,13 @@ def _sample_states(dim: int, n: int, workspace: float, max_speed: float, seed: i
 def compare_to_canonical(obj: Any, canonical: es.ESPolicy, *, workspace: float = 1.5, max_speed: float = 1e4,
                          states: int = AGREEMENT_STATES, seed: int = 0) -> Comparison:
     """Structural and behavioural comparison of ``obj`` with its canonical rebuild (see the
-    module docstring). Never raises: an object method that raises where the canonical
-    one returns is a difference."""
+    module docstring; ``states`` 0: structure only). Never raises: an object method that
+    raises where the canonical one returns is a difference."""
     diffs = _structural_differences(obj, canonical) if isinstance(obj, es.ESPolicy) else [
         f"{type(obj).__name__} is not an ESPolicy"]
     dim = canonical.dim
+    if states <= 0:
+        return Comparison(not diffs, diffs, 0, 0.0)
     x, v = _sample_states(dim, max(int(states), 2), workspace, max_speed, seed)
     worst = 0.0
     for method, args in (("potential", (x,)), ("potential_grad", (x,)), ("potential_hessian", (x[:256],)),

@@ -266,7 +266,7 @@ def _rederive(cert: Certificate, policy_path) -> None:
         _fail(f"the policy file cannot be loaded ({exc})")
     d = derive_structure(policy, seed=cert.seed, activation_examples=min(int(cert.budget.get("activation", 20)), 40),
                          workspace=float(cert.domain.get("workspace_m", 1.5)),
-                         max_speed=float(cert.domain.get("max_speed_m_per_s", 1e4)))
+                         max_speed=float(cert.domain.get("max_speed_m_per_s", 1e4)), agreement_states=0)
     now = {f["name"]: f for f in d.facts["facts"]}
     was = {f.get("name"): f for f in (cert.structural or {}).get("facts", []) if isinstance(f, dict)}
     if not was:

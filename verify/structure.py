@@ -69,9 +69,12 @@ def structural_facts(policy: Any, seed: int = 0, activation_examples: int = 20) 
 
 
 def derive_structure(policy: Any, seed: int = 0, activation_examples: int = 20, *, workspace: float = 1.5,
-                     max_speed: float = 1e4) -> DerivedStructure | None:
+                     max_speed: float = 1e4, agreement_states: int | None = None) -> DerivedStructure | None:
     """Artefact, canonical rebuild, comparison and structural facts of ``policy`` (None
-    when it is not an ESPolicy: a black box has no structure to prove from)."""
+    when it is not an ESPolicy: a black box has no structure to prove from).
+    ``agreement_states``: states of the behavioural comparison (default
+    verify.artefact.AGREEMENT_STATES; 0 for an object that ``load_policy`` just built, which
+    is its canonical rebuild by construction, so only the structure is compared)."""
     art = artefact_of(policy)
     if art is None:
         return None
@@ -91,7 +94,8 @@ def derive_structure(policy: Any, seed: int = 0, activation_examples: int = 20, 
     if canonical is None:
         comparison = Comparison(False, [f"no canonical rebuild ({why})"], 0, float("inf"))
     else:
-        comparison = compare_to_canonical(policy, canonical, workspace=workspace, max_speed=max_speed, seed=seed)
+        kw = {} if agreement_states is None else {"states": agreement_states}
+        comparison = compare_to_canonical(policy, canonical, workspace=workspace, max_speed=max_speed, seed=seed, **kw)
     # The facts describe the object's own construction: a required fact that fails is a real
     # finding about what runs. They prove a condition only when the object IS its canonical
     # rebuild (stock_structure), i.e. when they are facts of the canonical artefact too.
