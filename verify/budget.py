@@ -13,14 +13,20 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
-__all__ = ["Budget", "BUDGETS", "Domain", "DEFAULT_WORKSPACE", "DEFAULT_MAX_SPEED", "arm_reach", "resolve_budget"]
+__all__ = ["Budget", "BUDGETS", "Domain", "DEFAULT_WORKSPACE", "DEFAULT_MAX_SPEED", "DOMAIN_LIMITS", "arm_reach",
+           "resolve_budget"]
 
 #: m: about a 7-DOF arm's reach (largest error between two reachable tool positions)
 DEFAULT_WORKSPACE = 1.5
 #: m/s: the speed range the action-structure and passivity searches probe
 DEFAULT_MAX_SPEED = 1.0e4
+#: accepted range of the stated domain (m and m/s): below 1e-9 the searches' relative
+#: stencils and tolerances underflow into rounding, above 1e12 squares of the states
+#: overflow the energies; a domain outside is refused, never searched
+DOMAIN_LIMITS = (1e-9, 1e12)
 
-_COUNTS_FIXED = ("batch", "trajectories", "steps", "refine_steps", "bisections", "duration", "convergence_duration")
+_COUNTS_FIXED = ("batch", "trajectories", "steps", "refine_steps", "bisections", "duration", "convergence_duration",
+                 "rate_starts")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -28,12 +34,15 @@ class Budget:
     """Evaluations per check (each hypothesis example evaluates a batch of states).
 
     Policy checks: hypothesis examples per check (convexity .. activation), ledger runs,
-    batch size, trajectories and steps of the passivity ledger. Falsifier: ``cover``
-    states covering the domain per covered check, ``refine`` local searches from the worst
-    covering samples with ``refine_steps`` iterations each, ``continuity`` segments of the
-    C^1 check bisected ``bisections`` times. Controller: ``controller_examples``
+    batch size, trajectories and steps of the passivity ledger. Domain falsifier
+    (verify.falsifier): ``cover`` samples covering the domain for convexity and the
+    ``cover_*`` counts for the other searched conditions, ``refine`` local searches from the
+    worst covering samples plus ``restarts`` from random samples, ``refine_steps``
+    iterations each, ``continuity`` segments of the C^1 check, the ``suspects`` most
+    suspicious of them bisected ``bisections`` times. Controller: ``controller_examples``
     hypothesis examples of the pointwise check, ``runs`` closed-loop ledger runs of
-    ``duration`` s, free motion for ``convergence_duration`` s.
+    ``duration`` s, free motion for ``convergence_duration`` s, ``rate_starts`` perturbed
+    starts per sample rate of the discrete-time scan.
     """
 
     convexity: int = 100
@@ -47,15 +56,22 @@ class Budget:
     batch: int = 64
     trajectories: int = 6
     steps: int = 100
-    cover: int = 24000
+    cover: int = 24000  # convexity: covering samples (position, direction, stencil length)
+    cover_minimum: int = 24000  # minimum_at_goal: covering positions (V_d > 0 off the goal)
+    cover_damping: int = 65536  # damping_positive_definite: covering velocities (a 1 deg cone: 99 %)
+    cover_action: int = 24000  # action_structure: covering (x, v) pairs (u = -grad V_d - D v)
+    cover_passivity: int = 24000  # passivity: covering (x, v) pairs of the pointwise power inequality
     refine: int = 8
+    restarts: int = 4  # every domain search (falsifier): local searches from random starts
     refine_steps: int = 40
-    continuity: int = 4096
+    continuity: int = 16384  # gradient_continuity: covering segments
+    suspects: int = 128  # gradient_continuity: segments bisected (the largest gradient change per length)
     bisections: int = 36
     controller_examples: int = 40
     runs: int = 4
     duration: float = 1.0
     convergence_duration: float = 3.0
+    rate_starts: int = 4  # discrete_time: perturbed starts per sample rate of the rate scan
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -79,10 +95,12 @@ class Budget:
 BUDGETS: dict[str, Budget] = {
     "quick": Budget(convexity=8, minimum_at_goal=6, damping_positive_definite=6, action_structure=6,
                     radial_unboundedness=5, passivity=6, ledger=1, activation=5, batch=32, trajectories=4,
-                    steps=60, cover=4000, refine=4, refine_steps=20, continuity=1024, bisections=30,
-                    controller_examples=12, runs=2, duration=0.6, convergence_duration=2.5),
+                    steps=60, cover=4000, cover_minimum=4000, cover_damping=8192, cover_action=4000,
+                    cover_passivity=4000, refine=4, restarts=2, refine_steps=20, continuity=2048, suspects=64,
+                    bisections=30, controller_examples=12, runs=2, duration=0.6, convergence_duration=2.5,
+                    rate_starts=2),
     "default": Budget(),
-    "thorough": Budget().scaled(10.0),
+    "thorough": replace(Budget().scaled(10.0), rate_starts=8),
 }
 
 
@@ -99,17 +117,23 @@ def resolve_budget(budget) -> tuple[str, Budget]:
 
 @dataclass(frozen=True)
 class Domain:
-    """The stated search domain: |x| <= workspace (m), |v| <= max_speed (m/s)."""
+    """The stated search domain: |x| <= workspace (m), |v| <= max_speed (m/s), each in
+    :data:`DOMAIN_LIMITS` (ValueError naming the argument otherwise)."""
 
     workspace: float = DEFAULT_WORKSPACE
     max_speed: float = DEFAULT_MAX_SPEED
     source: str = "default"
 
     def __post_init__(self) -> None:
+        lo, hi = DOMAIN_LIMITS
         for label, v in (("workspace", self.workspace), ("max_speed", self.max_speed)):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) or v <= 0:
-                unit = "m" if label == "workspace" else "m/s"
+            unit = "m" if label == "workspace" else "m/s"
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) \
+                    or v <= 0:
                 raise ValueError(f"{label}: expected a finite number > 0 ({unit}), got {v!r}")
+            if not lo <= float(v) <= hi:
+                raise ValueError(f"{label}: expected a number in [{lo:g}, {hi:g}] {unit} (a degenerate domain cannot "
+                                 f"be searched), got {float(v)!r}")
         object.__setattr__(self, "workspace", float(self.workspace))
         object.__setattr__(self, "max_speed", float(self.max_speed))
 
