@@ -138,10 +138,20 @@ class CheckResult:
             return f"worst violation {max(self.tolerance - self.margin, 0.0):.1e} of {self.tolerance:.0e} allowed"
         return f"slack {self.margin:.2e}"
 
+    def coverage_statement(self) -> str | None:
+        """What the search covered (``details["coverage"]["statement"]``), or None."""
+        c = self.details.get("coverage") if isinstance(self.details, dict) else None
+        s = c.get("statement") if isinstance(c, dict) else None
+        return s if isinstance(s, str) and s else None
+
     def summary(self) -> str:
+        """One line (status, name, evidence, slack, worst criterion, evaluations, time) and,
+        for a searched check, a second line "coverage: ..." (what the search could miss)."""
         status = ("PASS" if self.passed else "FAIL") if self.kind == "condition" else ("diag" if self.passed else "DIAG")
         how = self.evidence if self.kind == "condition" else "diagnostic"
         crit = self.details.get("worst_criterion") if isinstance(self.details, dict) else None
         crit = f" [{crit}]" if crit else ""
-        return (f"{status}  {self.name:<26} {how:<7} {self.slack_text()}{crit}, "
+        line = (f"{status}  {self.name:<26} {how:<7} {self.slack_text()}{crit}, "
                 f"{self.evaluations} evals, {self.seconds:.2f} s")
+        cover = self.coverage_statement()
+        return line if cover is None else f"{line}\n        coverage: {cover}"
