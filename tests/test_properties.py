@@ -258,7 +258,7 @@ def energy_injecting(gain=1.5):
 def test_passivity_ledger_alone_catches_energy_injection():
     r = verify.check_passivity(energy_injecting(), examples=0, ledger_examples=2)
     assert not r.passed
-    assert set(r.details["sub_margins"]) == {"ledger"}
+    assert set(r.details["sub_margins"]) == {"ledger", "ledger_inequality"}  # trajectories only
     assert r.details["sub_margins"]["ledger"] < -1e-3
     ce = r.counterexample
     assert ce["ledger_residual"] > ce["integration_error_bound"] and ce["t"] > 0

@@ -13,17 +13,35 @@ from . import strategies as vst
 from .results import CheckResult
 from .search import TOLERANCES, _CheckRun, _norm, _Probe, _ratio, _row, _search, _seed
 
-__all__ = ['check_passivity']
+__all__ = ['check_passivity', 'power_margins']
 
 
 # ============================================================================ passivity
 _PASSIVITY_MEANING = (
     "min of: tol - |dV/dt - (v.f - v.D v)| / (sum of |terms|) at sampled states of random "
     "Lagrangian systems (pointwise power identity, dV/dt = grad V_d.v + v.M a + v.Mdot v/2 "
-    "with M a = u + f - C v); and (bound - R)/scale along RK4 trajectories (energy ledger "
-    "R = H(t) - H(0) + dissipated, bound = safety * accumulated step-doubling error + tol scale); "
-    "dimensionless"
+    "with M a = u + f - C v); tol - (dV/dt - v.f) / (sum of |terms|) (power inequality: "
+    "passivity itself) and v.D(v).v / (|v| |D(v) v|) + tol (the damping dissipates); "
+    "(bound - R)/scale along RK4 trajectories (energy ledger R = H(t) - H(0) + dissipated, "
+    "bound = safety * accumulated step-doubling error + tol scale) and the same with R - W_D "
+    "(ledger inequality: stored energy plus the environment's dissipation never above H(0), "
+    "W_D the policy's dissipation); dimensionless"
 )
+
+
+def power_margins(v: np.ndarray, power_excess: np.ndarray, scale: np.ndarray, vDv: np.ndarray,
+                  Dv: np.ndarray) -> dict:
+    """The pointwise passivity inequalities per row (dimensionless, >= 0 holds):
+
+    * "power_inequality": tol - (dV/dt - v.f) / scale with ``power_excess`` = dV/dt - v.f
+      (W; for any gravity-compensated Lagrangian system it equals v.(grad V_d + u), so a
+      negative damping direction or a non-passive action term makes it positive) and
+      ``scale`` the sum of the magnitudes of the power terms (W);
+    * "dissipation_nonnegative": v.D(v).v / (|v| |D(v) v|) + tol (v = 0: tol).
+    """
+    tol = TOLERANCES["power_inequality"]
+    return {"power_inequality": tol - _ratio(power_excess, scale),
+            "dissipation_nonnegative": _ratio(vDv, _norm(v) * _norm(Dv)) + tol}
 
 
 def check_passivity(
@@ -42,13 +60,18 @@ def check_passivity(
     random SPD configuration-dependent inertia (exact Christoffel Coriolis terms) and
     random passive contacts (springs, dampers, one-sided walls).
 
-    (1) pointwise: the identity dV/dt = v^T f - v^T D(v) v at sampled states (the
-    inequality slack dV/dt <= v^T f is reported in details); (2) ledger: along RK4
-    trajectories with step doubling (h from the local stiffness, damping and Coriolis
-    rates, refined when the visited states need it), R(t) = H(t) - H(0) + W(t) <=
-    safety * (accumulated per-step error bound) + tol scale, with H = V_d + KE + E_env and
-    W the energy dissipated by D and the contacts' dampers (see
-    :class:`verify.systems.LedgerRun`).
+    (1) pointwise, at sampled states: the identity dV/dt = v^T f - v^T D(v) v
+    ("power_identity") and, separately, the inequality itself: dV/dt - v^T f <= tol scale
+    ("power_inequality") and v^T D(v) v >= -tol |v| |D(v) v| ("dissipation_nonnegative") --
+    a policy whose damping is negative somewhere keeps the identity but fails these;
+    (2) ledger: along RK4 trajectories with step doubling (h from the local stiffness,
+    damping and Coriolis rates, refined when the visited states need it), R(t) = H(t) -
+    H(0) + W(t) <= safety * (accumulated per-step error bound) + tol scale ("ledger"), with
+    H = V_d + KE + E_env and W the energy dissipated by D and the contacts' dampers, and
+    R(t) - W_D(t) <= the same bound ("ledger_inequality", W_D the policy's own
+    dissipation: the stored energy plus what the environment dissipated never rises; see
+    :class:`verify.systems.LedgerRun`). The domain search of the pointwise inequality is
+    added by the registered check (verify.policy_checks).
     """
     tol, tol_l, safety = TOLERANCES["power_identity"], TOLERANCES["ledger"], TOLERANCES["ledger_safety"]
     run = _CheckRun(policy, "passivity", _PASSIVITY_MEANING, tol)
@@ -87,9 +110,10 @@ def check_passivity(
                     "v.D.v": float(vDv[i]), "residual": float(res[i]), "system": system.description}
 
         worst = tr.offer("power_identity", tol - _ratio(np.abs(res), scale), describe)
-        ineq = _ratio(vf - dVdt, scale) + tol
-        tr.sub["power_inequality"] = min(tr.sub.get("power_inequality", math.inf), float(np.min(ineq)))
-        return worst
+        Dv = np.einsum("bij,bj->bi", D, v)
+        pm = power_margins(v, dVdt - vf, scale, vDv, Dv)
+        worst = min(worst, tr.offer("power_inequality", pm["power_inequality"], describe))
+        return min(worst, tr.offer("dissipation_nonnegative", pm["dissipation_nonnegative"], describe))
 
     def ledger(sample) -> float:
         system, x0, v0 = sample
@@ -105,13 +129,24 @@ def check_passivity(
                 "x0": x0.tolist(), "v0": v0.tolist(), "h0": h,
                 "reason": f"simulation diverged: {run.error}", "system": system.description})
         R, Eb, S = run.residual, run.error_bound, run.scale
+        WD, EbD = run.policy_dissipation, run.policy_dissipation_error
         marg = _ratio(safety * Eb + tol_l * S - R, S)
         ledger_info["worst_residual"] = max(ledger_info["worst_residual"], float(np.max(_ratio(R, S))))
         ledger_info["worst_error_bound"] = max(ledger_info["worst_error_bound"], float(np.max(_ratio(Eb, S))))
-        return tr.offer("ledger", marg, lambda i: {
-            "x0": _row(x0, int(run.traj[i])), "v0": _row(v0, int(run.traj[i])), "t": float(run.times[i]),
-            "h0": h, "ledger_residual": float(R[i]), "integration_error_bound": float(Eb[i]),
-            "energy_scale": float(S[i]), "system": system.description})
+        Ri = R - WD  # H(t) - H(0) + W_env(t): <= 0 for a passive policy
+        marg_i = _ratio(safety * (Eb + EbD) + tol_l * (S + np.abs(WD)) - Ri, S + np.abs(WD))
+        ledger_info["worst_inequality_residual"] = max(ledger_info.get("worst_inequality_residual", -math.inf),
+                                                       float(np.max(_ratio(Ri, S + np.abs(WD)))))
+
+        def describe(i):
+            return {"x0": _row(x0, int(run.traj[i])), "v0": _row(v0, int(run.traj[i])), "t": float(run.times[i]),
+                    "h0": h, "ledger_residual": float(R[i]), "policy_dissipation": float(WD[i]),
+                    "stored_plus_environment_dissipation_gain": float(Ri[i]),
+                    "integration_error_bound": float(Eb[i]), "energy_scale": float(S[i]),
+                    "system": system.description}
+
+        worst = tr.offer("ledger", marg, describe)
+        return min(worst, tr.offer("ledger_inequality", marg_i, describe))
 
     sys_strat = vst.systems(dim, length_scale=ell)
     pw = st.tuples(sys_strat, vst.states(dim, batch, 1e-4 * ell, 1e3 * ell), vst.states(dim, batch, 1e-4 * vs, 1e3 * vs))

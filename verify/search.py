@@ -79,8 +79,10 @@ TOLERANCES: dict[str, float] = {
     "goal_force": 1e-7,
     # minimum_at_goal / radial: V_d >= -tol * E
     "positivity": 1e-9,
-    # damping: lambda_min(D) / lambda_max(D) >= this (numerically definite)
-    "damping_ratio": 1e3 * EPS,
+    # damping: lambda_min(D) / lambda_max(D) >= this times dim: definite beyond the rounding
+    # of D's own scale (forming D and the symmetric eigensolver err by a few dim eps
+    # lambda_max(D)); a D = L L^T + d_min I with d_min = 1e-12 is no false alarm
+    "damping_ratio": 8.0 * EPS,
     # damping: ||D - D^T||_F <= tol ||D||_F
     "damping_symmetry": 1e-12,
     # action: |u + grad V_d + D v| <= tol (|u| + |grad V_d| + |D v| + F + 1e-3 F_ref),
@@ -94,6 +96,9 @@ TOLERANCES: dict[str, float] = {
     "radial_growth": 0.5,
     # passivity pointwise identity: |dV/dt - (v.f - v.D v)| <= tol * sum of |terms|
     "power_identity": 1e-8,
+    # passivity pointwise inequality: dV/dt - v.f <= tol * sum of |terms| and
+    # v.D(v).v >= -tol |v| |D(v) v| (the dissipation is not negative beyond rounding)
+    "power_inequality": 1e-8,
     # passivity ledger: R <= safety * (accumulated step-doubling error estimate)
     #                        + tol * (sum of |energy terms|)
     # (tol covers a step whose error estimate was coincidentally small: ~1e3 local steps'

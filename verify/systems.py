@@ -224,6 +224,13 @@ class LedgerRun:
     times the energy scale, so the actual error stays small even where one estimate is
     coincidentally small.
     ``scale[k]``: the sum of the magnitudes of the ledger's terms, J.
+
+    ``policy_dissipation[k]``: W_D(t) = int v^T D(v) v dt, the part of W dissipated by the
+    policy's damping (J, same quadrature), and ``policy_dissipation_error[k]`` its
+    accumulated step-doubling error estimate (J). The passivity inequality along the
+    trajectory is ``residual - policy_dissipation <= 0``: the stored energy plus what the
+    environment dissipated never exceeds its initial value (it fails when D has negative
+    directions, which the identity ``residual = 0`` alone cannot see).
     """
 
     h0: float
@@ -240,6 +247,8 @@ class LedgerRun:
     v_final: np.ndarray
     finite: bool
     error: str | None = None
+    policy_dissipation: np.ndarray | None = None
+    policy_dissipation_error: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -302,10 +311,11 @@ class LagrangianSystem:
             f = env.force(x, v)
             a = np.linalg.solve(M, (u + f - np.einsum("bij,bj->bi", C, v))[..., None])[..., 0]
             D = np.asarray(policy.damping(v), dtype=np.float64)
-            w = np.einsum("bi,bij,bj->b", v, D, v) + env.dissipation(x, v)
-            return v, a, w
+            w_pol = np.einsum("bi,bij,bj->b", v, D, v)
+            return v, a, np.stack([w_pol + env.dissipation(x, v), w_pol])
 
         def rk4(x, v, dt):
+            """One RK4 step; the third output stacks (W, W_D) increments, shape (2, B)."""
             d = dt[:, None]
             k1x, k1v, k1w = rhs(x, v)
             k2x, k2v, k2w = rhs(x + 0.5 * d * k1x, v + 0.5 * d * k1v)
@@ -327,12 +337,15 @@ class LagrangianSystem:
         H0, S0, _ = stored(x, v)
         H = H0.copy()
         W = np.zeros(B)
+        WD = np.zeros(B)
         err = np.zeros(B)
+        err_D = np.zeros(B)
         t = np.zeros(B)
         hs = np.full(B, float(h))
         accepted = np.zeros(B, dtype=np.int64)
         rejected = 0
-        rec: list[tuple[np.ndarray, ...]] = [(np.arange(B), t.copy(), np.zeros(B), np.zeros(B), S0.copy())]
+        rec: list[tuple[np.ndarray, ...]] = [(np.arange(B), t.copy(), np.zeros(B), np.zeros(B), S0.copy(),
+                                              np.zeros(B), np.zeros(B))]
         finite, error = True, None
         with np.errstate(over="ignore", invalid="ignore"):
             for _ in range(max_iterations):
@@ -341,9 +354,11 @@ class LagrangianSystem:
                     break
                 dt = np.minimum(hs[idx], duration - t[idx])
                 try:
-                    xa, va, wa = rk4(x[idx], v[idx], dt)
-                    xm, vm, w1 = rk4(x[idx], v[idx], 0.5 * dt)
-                    xb, vb, w2 = rk4(xm, vm, 0.5 * dt)
+                    xa, va, wa2 = rk4(x[idx], v[idx], dt)
+                    xm, vm, w12 = rk4(x[idx], v[idx], 0.5 * dt)
+                    xb, vb, w22 = rk4(xm, vm, 0.5 * dt)
+                    wa, w1, w2 = wa2[0], w12[0], w22[0]
+                    wDa, wDb = wa2[1], w12[1] + w22[1]
                     ok_rows = np.isfinite(np.concatenate([xa, va, xb, vb], axis=-1)).all(axis=-1)
                     ok_rows &= np.isfinite(wa) & np.isfinite(w1) & np.isfinite(w2)
                     if not ok_rows.all():
@@ -380,16 +395,20 @@ class LagrangianSystem:
                     x[acc], v[acc] = xb[k], vb[k]
                     H[acc] = Hb[k]
                     W[acc] += wb[k]
+                    WD[acc] += wDb[k]
                     err[acc] += e_ledger[k]
+                    err_D[acc] += np.abs(wDa - wDb)[k]
                     t[acc] += dt[k]
                     accepted[acc] += 1
                     R = H[acc] - H0[acc] + W[acc]
-                    rec.append((acc, t[acc].copy(), R, err[acc].copy(), Sb[k] + S0[acc] + np.abs(W[acc])))
-        cols = [np.concatenate([r[i] for r in rec]) for i in range(5)]
+                    rec.append((acc, t[acc].copy(), R, err[acc].copy(), Sb[k] + S0[acc] + np.abs(W[acc]),
+                                WD[acc].copy(), err_D[acc].copy()))
+        cols = [np.concatenate([r[i] for r in rec]) for i in range(7)]
         return LedgerRun(
             h0=float(h), duration=float(duration), traj=cols[0], times=cols[1], residual=cols[2],
             error_bound=cols[3], scale=cols[4], accepted=accepted, rejected=int(rejected),
             reached=t >= duration * (1.0 - 1e-12), x_final=x, v_final=v, finite=finite, error=error,
+            policy_dissipation=cols[5], policy_dissipation_error=cols[6],
         )
 
 
