@@ -48,9 +48,12 @@ def _spectral(B: np.ndarray) -> float:
     return float(np.linalg.norm(B, 2)) if B.size else 0.0
 
 
-def potential_bounds(potential_net, stiffness: np.ndarray) -> tuple[float, float, float]:
-    """(stiffness_max, stiffness_min, potential_force_max) for an ICNNPotential."""
-    act = potential_net.activation
+def potential_bounds(potential_net, stiffness: np.ndarray, activation=None) -> tuple[float, float, float]:
+    """(stiffness_max, stiffness_min, potential_force_max) for an ICNNPotential, with the
+    slope and curvature bounds of ``activation`` (default: the network's own; pass the
+    activation rebuilt from its registered factory so that nothing the object declares
+    about itself enters the bound)."""
+    act = potential_net.activation if activation is None else activation
     s = act.slope_bound
     c = act.curvature_bound
     if s is None or c is None:

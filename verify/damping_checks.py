@@ -13,15 +13,27 @@ from . import strategies as vst
 from .results import CheckResult
 from .search import EPS, TOLERANCES, _CheckRun, _guarded, _norm, _ratio, _row, _search, _seed
 
-__all__ = ['check_damping_positive_definite', 'check_action_structure']
+__all__ = ['check_damping_positive_definite', 'check_action_structure', 'damping_margins', 'action_margin']
 
 
 # ============================================================================ damping
 _DAMPING_MEANING = (
-    "min over velocities of lambda_min(D(v))/lambda_max(D(v)) - tau (tau = "
-    f"{TOLERANCES['damping_ratio']:.1e}: definite beyond rounding) and of "
+    "min over velocities of lambda_min(D(v))/lambda_max(D(v)) - tau dim (tau = "
+    f"{TOLERANCES['damping_ratio']:.1e}: definite beyond the rounding of D's own scale) and of "
     "tol - ||D - D^T||_F/||D||_F (dimensionless)"
 )
+
+
+def damping_margins(D: np.ndarray) -> dict:
+    """Margins of D(v) (batch (..., n, n)): "positive_definite" lambda_min / lambda_max -
+    tau n (D = 0 gives -tau n: not definite) and "symmetric" tol - ||D - D^T||_F / ||D||_F,
+    with the eigenvalues ("lambda") and the asymmetry."""
+    tau, tol_s = TOLERANCES["damping_ratio"] * D.shape[-1], TOLERANCES["damping_symmetry"]
+    Dt = np.swapaxes(D, -1, -2)
+    asym = _ratio(np.linalg.norm(D - Dt, axis=(-2, -1)), np.linalg.norm(D, axis=(-2, -1)))
+    lam = np.linalg.eigvalsh(0.5 * (D + Dt))
+    ratio = _ratio(lam[..., 0], np.max(np.abs(lam), axis=-1))
+    return {"positive_definite": ratio - tau, "symmetric": tol_s - asym, "lambda": lam, "asymmetry": asym}
 
 
 def check_damping_positive_definite(
@@ -36,26 +48,22 @@ def check_damping_positive_definite(
     """D(v) symmetric and positive definite at v = 0, at axis-aligned velocities of every
     decade from 1e-8 to ``max_speed`` (x velocity_scale) and at hypothesis-drawn velocities
     with log-uniform magnitudes over that range."""
-    tau, tol_s = TOLERANCES["damping_ratio"], TOLERANCES["damping_symmetry"]
-    run = _CheckRun(policy, "damping_positive_definite", _DAMPING_MEANING, tau)
+    run = _CheckRun(policy, "damping_positive_definite", _DAMPING_MEANING, TOLERANCES["damping_ratio"])
     if run.probe is None:
         return run.result()
     probe, tr, dim = run.probe, run.tracker, run.probe.dim
     vs = float(velocity_scale)
 
     def evaluate(v) -> float:
-        D = probe.D(v)
-        Dt = np.swapaxes(D, -1, -2)
-        asym = _ratio(np.linalg.norm(D - Dt, axis=(-2, -1)), np.linalg.norm(D, axis=(-2, -1)))
-        lam = np.linalg.eigvalsh(0.5 * (D + Dt))
-        ratio = _ratio(lam[:, 0], np.max(np.abs(lam), axis=-1))
+        dm = damping_margins(probe.D(v))
+        lam, asym = dm["lambda"], dm["asymmetry"]
 
         def describe(i):
             return {"v": _row(v, i), "|v|": float(np.linalg.norm(v[i])), "lambda_min": float(lam[i, 0]),
                     "lambda_max": float(lam[i, -1]), "asymmetry": float(asym[i])}
 
-        w = tr.offer("positive_definite", ratio - tau, describe)
-        return min(w, tr.offer("symmetric", tol_s - asym, describe))
+        w = tr.offer("positive_definite", dm["positive_definite"], describe)
+        return min(w, tr.offer("symmetric", dm["symmetric"], describe))
 
     def fixed():
         decades = 10.0 ** np.arange(-8.0, math.log10(max_speed) + 1e-9)
@@ -78,6 +86,14 @@ _ACTION_MEANING = (
     "+ rounding at some step, or + twice the truncation bound (variation of grad V_d.e "
     "over the stencil) + rounding at the step where that is smallest); dimensionless"
 )
+
+
+def action_margin(u: np.ndarray, g: np.ndarray, Dv: np.ndarray, force_scale: np.ndarray, F_ref: float) -> np.ndarray:
+    """tol - |u + grad V_d + D v| / (|u| + |grad V_d| + |D v| + F + 1e-3 F_ref) per row
+    (N/N; >= 0: the action has the energy-shaping form to rounding)."""
+    r = u + g + Dv
+    scale = _norm(u) + _norm(g) + _norm(Dv) + force_scale + 1e-3 * F_ref
+    return TOLERANCES["action"] - _ratio(_norm(r), scale)
 
 
 def check_action_structure(
@@ -117,7 +133,8 @@ def check_action_structure(
             return {"x": _row(x, i), "v": _row(v, i), "action": _row(u, i),
                     "-grad V - D v": (-g[i] - Dv[i]).tolist(), "residual": float(np.linalg.norm(r[i]))}
 
-        worst = tr.offer("action_equals_minus_grad_minus_Dv", tol - _ratio(_norm(r), scale), describe)
+        worst = tr.offer("action_equals_minus_grad_minus_Dv", action_margin(u, g, Dv, probe.force_scale(x), F_ref[0]),
+                         describe)
         # single-state calls (a compiled fast path may serve them)
         k = min(2, x.shape[0])
         single = np.stack([probe.U(x[i], v[i]) for i in range(k)])

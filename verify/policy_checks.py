@@ -1,14 +1,31 @@
 """The built-in policy checks, registered with their budget field, tolerance and margin
-meaning (verify.registry): the hypothesis checks of verify.properties, with the domain
-falsifier (verify.falsifier) folded into convexity, and gradient_continuity (C^1)."""
+meaning (verify.registry): the hypothesis checks of verify.properties, each searched
+condition followed by the domain falsifier (verify.falsifier: a covering of the stated
+domain and a local search climbing the condition's residual), and gradient_continuity (C^1).
+
+Every searched check states its coverage in ``details["coverage"]`` (plain JSON: the
+samples, their distribution over the domain |x| <= workspace, |v| <= max_speed, and under
+"statement" the sentence of verify.search_coverage: which violation regions would have
+been hit with probability >= 95 %).
+"""
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
+import es_impedance as es
+from es_impedance.activations import activation_from_config
+from es_impedance.potential import ICNNPotential
+
 from . import falsifier
+from . import search_coverage as cov
+from .bounds import potential_bounds
+from .damping_checks import action_margin, damping_margins
+from .passivity import power_margins
+from .potential_checks import positivity_margin
 from .properties import (
     TOLERANCES,
     CheckResult,
@@ -24,7 +41,13 @@ from .registry import PolicyContext, register
 from .search import _Probe
 from .results import plain as _plain
 
-# ============================================================================ checks
+__all__ = ["certified_gradient_lipschitz"]
+
+#: decades of the log-radial half of the velocity covering (|v| from max_speed 1e-6 up)
+_VELOCITY_DECADES = 6.0
+
+
+# ============================================================================ helpers
 def _merge_falsifier(res: CheckResult, fz: dict, criterion: str, what: str) -> CheckResult:
     """Fold a falsifier run into a hypothesis check's result (worst margin wins)."""
     res.evaluations += int(fz["evaluations"])
@@ -57,6 +80,110 @@ def _falsifier_error(res: CheckResult, exc: PolicyEvaluationError) -> CheckResul
     return res
 
 
+def _dim(ctx: PolicyContext) -> int | None:
+    """The policy's dimension, None when it has none (its checks already failed)."""
+    try:
+        d = int(ctx.policy.dim)
+    except Exception:  # noqa: BLE001 - no protocol: the hypothesis check reported it
+        return None
+    return d if d >= 1 else None
+
+
+def _positions(ctx: PolicyContext) -> cov.BallMixture:
+    return cov.BallMixture(_dim(ctx), ctx.domain.workspace)
+
+
+def _velocities(ctx: PolicyContext) -> cov.BallMixture:
+    return cov.BallMixture(_dim(ctx), ctx.domain.max_speed, _VELOCITY_DECADES)
+
+
+def _hypothesis_note(res: CheckResult, batch: int | None) -> str:
+    if res.examples <= 0:
+        return ""
+    size = f" of {batch} states" if batch else ""
+    return (f"plus {res.examples} hypothesis examples{size} with log-uniform magnitudes (concentrated near 0 and "
+            f"along the axes: no volume statement)")
+
+
+def _coverage(res: CheckResult, parts: list[dict], batch: int | None, extra: str = "") -> None:
+    """Store the coverage dict (plain JSON) with its one-sentence statement."""
+    statement = cov.join_statements(*(p["statement"] for p in parts), extra, _hypothesis_note(res, batch))
+    res.details["coverage"] = _plain({"confidence": cov.CONFIDENCE, "parts": parts, "statement": statement})
+
+
+def _state_pairs(pos: cov.BallMixture, vel: cov.BallMixture):
+    """sample / project / step of the (x, v) searches (rows [x, v])."""
+    dim = pos.dim
+
+    def sample(g, n):
+        return np.concatenate([pos.sample(g, n), vel.sample(g, n)], axis=1)
+
+    def project(P):
+        return np.concatenate([falsifier.clip_ball(P[:, :dim], pos.radius), falsifier.clip_ball(P[:, dim:], vel.radius)],
+                              axis=1)
+
+    def step(P):
+        sx = 0.1 * np.linalg.norm(P[:, :dim], axis=-1, keepdims=True) + 1e-3 * pos.radius
+        sv = 0.1 * np.linalg.norm(P[:, dim:], axis=-1, keepdims=True) + 1e-6 * vel.radius
+        return np.concatenate([np.repeat(sx, dim, 1), np.repeat(sv, dim, 1)], axis=1)
+
+    return sample, project, step
+
+
+def _ball_search(mix: cov.BallMixture):
+    """sample / project / step of a search over one ball (positions or velocities)."""
+
+    def project(P):
+        return falsifier.clip_ball(P, mix.radius)
+
+    def step(P):
+        s = 0.1 * np.linalg.norm(P, axis=-1, keepdims=True) + 1e-3 * mix.radius * 10.0 ** -(mix.decades - 3.0)
+        return np.repeat(s, mix.dim, 1)
+
+    return mix.sample, project, step
+
+
+def _domain_search(res: CheckResult, ctx: PolicyContext, name: str, build, cover: int, criterion: str,
+                   what: str, meaning: str) -> CheckResult:
+    """Run the falsifier of one condition and fold it into ``res``.
+
+    ``build(probe)`` returns (objective, sample, project, step, describe): the margin per
+    parameter row, the covering distribution, the projection into the domain, the step
+    scales and the counterexample of a row (a dict)."""
+    b = ctx.budget
+    probe, exc = _probe_or_none(ctx.policy)
+    if probe is None:
+        return _falsifier_error(res, exc)
+    try:
+        objective, sample, project, step, describe = build(probe)
+        fz = falsifier.falsify(objective, sample, project, step, ctx.rng(f"{name}:domain"), cover=cover,
+                               refine=b.refine, restarts=b.restarts, iterations=b.refine_steps)
+        ce = describe(fz["params"][None])
+    except PolicyEvaluationError as exc:
+        return _falsifier_error(res, exc)
+    ce["phase"] = fz["phase"]
+    res.margin_meaning += meaning
+    return _merge_falsifier(res, {"margin": fz["margin"], "counterexample": ce, "evaluations": probe.evaluations,
+                                  "covered": fz["covered"], "refined": fz["refined"], "restarts": fz["restarts"]},
+                            criterion, what)
+
+
+def certified_gradient_lipschitz(policy) -> float | None:
+    """A certified Lipschitz constant of grad V_d (N/m, the stiffness bound of
+    verify.bounds) for a library ESPolicy whose classes are the library's own, with the
+    activation's slope and curvature bounds taken from its registered factory (rebuilt
+    from its name and parameters, never from the object's declarations); None otherwise."""
+    if type(policy) is not es.ESPolicy or type(getattr(policy, "potential_net", None)) is not ICNNPotential:
+        return None
+    try:
+        act = activation_from_config(policy.potential_net.activation.to_config())
+        kmax, _, _ = potential_bounds(policy.potential_net, policy.stiffness, activation=act)
+    except Exception:  # noqa: BLE001 - no registered factory, no bound: judged as a black box
+        return None
+    return float(kmax) if math.isfinite(kmax) and kmax > 0 else None
+
+
+# ============================================================================ checks
 _CURVATURE_MEANING = (
     "; domain search: (kappa + rounding) / median |kappa| with kappa = (V(x+he) + V(x-he) - 2V(x)) / h^2 over a "
     "covering of |x| <= workspace refined by local search (curvature along e, N/m over N/m)"
@@ -75,59 +202,207 @@ def _run_convexity(ctx: PolicyContext) -> CheckResult:
             return res
         try:
             fz = falsifier.falsify_curvature(probe.V, probe.dim, ctx.domain.workspace, b.cover, b.refine,
-                                             b.refine_steps, ctx.rng("convexity:domain"), TOLERANCES["convexity"])
+                                             b.refine_steps, ctx.rng("convexity:domain"), TOLERANCES["convexity"],
+                                             restarts=b.restarts)
         except PolicyEvaluationError as exc:
             return _falsifier_error(res, exc)
         res.margin_meaning += _CURVATURE_MEANING
         _merge_falsifier(res, fz, "domain_curvature", "negative curvature of V_d found by the domain search")
+        lo, hi = fz["stencil_range_m"]
+        _coverage(res, [cov.position_coverage(_positions(ctx), b.cover, "m", what="positions")], b.batch,
+                  f"each position tests one random direction at a stencil length log-uniform in [{lo:.3g}, {hi:.3g}] m, "
+                  f"then {fz['refined']} local searches from the worst and {fz['restarts']} from random starts")
     return res
+
+
+_MINIMUM_DOMAIN_MEANING = "; domain search: the same positivity margin over a covering of |x| <= workspace"
 
 
 @register("policy", "minimum_at_goal", budget_key="minimum_at_goal", tolerance=TOLERANCES["goal_value"],
           margin_meaning="value / gradient at the goal and positivity elsewhere", order=20)
 def _run_minimum(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
-    return check_minimum_at_goal(ctx.policy, seed=ctx.seed, examples=b.minimum_at_goal, batch=b.batch,
-                                 length_scale=ctx.length_scale)
+    ell = ctx.length_scale
+    res = check_minimum_at_goal(ctx.policy, seed=ctx.seed, examples=b.minimum_at_goal, batch=b.batch,
+                                length_scale=ell)
+    if b.cover_minimum <= 0 or _dim(ctx) is None:
+        return res
+    g0n = float(res.details.get("goal", {}).get("|grad V(0)|", 0.0)) if isinstance(res.details.get("goal"), dict) else 0.0
+    pos = _positions(ctx)
+
+    def build(probe):
+        sample, project, step = _ball_search(pos)
+
+        def parts(X):
+            V, G = probe.V(X), probe.G(X)
+            return V, probe.energy_scale(X, V, G)
+
+        def objective(X):
+            V, E = parts(X)
+            return positivity_margin(X, V, E, g0n, ell)
+
+        def describe(X):
+            V, E = parts(X)
+            return {"x": X[0], "V(x)": float(V[0]), "E(x)": float(E[0]), "|x|_m": float(np.linalg.norm(X[0]))}
+
+        return objective, sample, project, step, describe
+
+    res = _domain_search(res, ctx, "minimum_at_goal", build, b.cover_minimum, "domain_positivity",
+                         "V_d <= 0 away from the goal, found by the domain search", _MINIMUM_DOMAIN_MEANING)
+    _coverage(res, [cov.position_coverage(pos, b.cover_minimum, "m", what="positions")], b.batch)
+    return res
+
+
+_DAMPING_DOMAIN_MEANING = "; domain search: the same margins over a covering of |v| <= max_speed"
 
 
 @register("policy", "damping_positive_definite", budget_key="damping_positive_definite",
-          tolerance=TOLERANCES["damping_ratio"], margin_meaning="lambda_min(D)/lambda_max(D) - tau; symmetry", order=30)
+          tolerance=TOLERANCES["damping_ratio"], margin_meaning="lambda_min(D)/lambda_max(D) - tau dim; symmetry",
+          order=30)
 def _run_damping(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
-    return check_damping_positive_definite(ctx.policy, seed=ctx.seed, examples=b.damping_positive_definite,
-                                           batch=b.batch, velocity_scale=ctx.velocity_scale,
-                                           max_speed=max(1e5, ctx.domain.max_speed / ctx.velocity_scale))
+    res = check_damping_positive_definite(ctx.policy, seed=ctx.seed, examples=b.damping_positive_definite,
+                                          batch=b.batch, velocity_scale=ctx.velocity_scale,
+                                          max_speed=max(1e5, ctx.domain.max_speed / ctx.velocity_scale))
+    if b.cover_damping <= 0 or _dim(ctx) is None:
+        return res
+    vel = _velocities(ctx)
+
+    def build(probe):
+        sample, project, step = _ball_search(vel)
+
+        def objective(Vv):
+            dm = damping_margins(probe.D(Vv))
+            return np.minimum(dm["positive_definite"], dm["symmetric"])
+
+        def describe(Vv):
+            dm = damping_margins(probe.D(Vv))
+            return {"v": Vv[0], "|v|": float(np.linalg.norm(Vv[0])), "lambda_min": float(dm["lambda"][0, 0]),
+                    "lambda_max": float(dm["lambda"][0, -1]), "asymmetry": float(dm["asymmetry"][0])}
+
+        return objective, sample, project, step, describe
+
+    res = _domain_search(res, ctx, "damping_positive_definite", build, b.cover_damping, "domain_definite",
+                         "D(v) not symmetric positive definite, found by the domain search", _DAMPING_DOMAIN_MEANING)
+    _coverage(res, [cov.position_coverage(vel, b.cover_damping, "m/s", what="velocities"),
+                    cov.direction_coverage(vel.dim, b.cover_damping)], b.batch)
+    return res
+
+
+_ACTION_DOMAIN_MEANING = ("; domain search: tol - |u + grad V_d + D v| / (|u| + |grad V_d| + |D v| + F + 1e-3 F_ref) "
+                          "over a covering of |x| <= workspace x |v| <= max_speed")
 
 
 @register("policy", "action_structure", budget_key="action_structure", tolerance=TOLERANCES["action"],
           margin_meaning="|u + grad V_d + D v| relative; gradient vs finite differences", order=40)
 def _run_action(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
-    return check_action_structure(ctx.policy, seed=ctx.seed, examples=b.action_structure, batch=b.batch,
-                                  length_scale=ctx.length_scale, velocity_scale=ctx.velocity_scale)
+    res = check_action_structure(ctx.policy, seed=ctx.seed, examples=b.action_structure, batch=b.batch,
+                                 length_scale=ctx.length_scale, velocity_scale=ctx.velocity_scale)
+    if b.cover_action <= 0 or _dim(ctx) is None:
+        return res
+    pos, vel = _positions(ctx), _velocities(ctx)
+    dim = pos.dim
+
+    def build(probe):
+        sample, project, step = _state_pairs(pos, vel)
+        F_ref = probe.reference_force(ctx.length_scale, ctx.velocity_scale, ctx.seed_for("action_structure:domain"))
+
+        def terms(P):
+            x, v = P[:, :dim], P[:, dim:]
+            u, g = probe.U(x, v), probe.G(x)
+            Dv = np.einsum("bij,bj->bi", probe.D(v), v)
+            return x, v, u, g, Dv
+
+        def objective(P):
+            x, v, u, g, Dv = terms(P)
+            return action_margin(u, g, Dv, probe.force_scale(x), F_ref)
+
+        def describe(P):
+            x, v, u, g, Dv = terms(P)
+            return {"x": x[0], "v": v[0], "action": u[0], "-grad V - D v": -g[0] - Dv[0],
+                    "residual": float(np.linalg.norm(u[0] + g[0] + Dv[0]))}
+
+        return objective, sample, project, step, describe
+
+    res = _domain_search(res, ctx, "action_structure", build, b.cover_action, "domain_action",
+                         "the action is not -grad V_d - D(v) v, found by the domain search", _ACTION_DOMAIN_MEANING)
+    _coverage(res, [cov.position_coverage(pos, b.cover_action, "m", what="positions"),
+                    cov.position_coverage(vel, b.cover_action, "m/s", what="velocities (drawn independently)"),
+                    cov.direction_coverage(dim, b.cover_action)], b.batch)
+    return res
 
 
 @register("policy", "radial_unboundedness", budget_key="radial_unboundedness", tolerance=TOLERANCES["positivity"],
           margin_meaning="V_d increasing along rays, positive slope, growth", order=50)
 def _run_radial(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
-    return check_radial_unboundedness(ctx.policy, seed=ctx.seed, examples=b.radial_unboundedness,
-                                      length_scale=ctx.length_scale)
+    res = check_radial_unboundedness(ctx.policy, seed=ctx.seed, examples=b.radial_unboundedness,
+                                     length_scale=ctx.length_scale)
+    if _dim(ctx) is None:
+        return res
+    rays = 16 * res.examples  # 16 rays per example, about 80 % uniform directions (the rest axes)
+    dirs = cov.direction_coverage(int(ctx.policy.dim), int(0.8 * rays))
+    text = (f"rays: {rays} directions (about 80 % uniform, the rest along the axes), radii log-spaced from "
+            f"{1e-3 * ctx.length_scale:.3g} to {res.details.get('max_radius', 1e4):.3g} m"
+            + (f"; {dirs['statement']}" if dirs["statement"] else ""))
+    res.details["coverage"] = _plain({"confidence": cov.CONFIDENCE, "rays": rays, "parts": [dirs], "statement": text})
+    return res
+
+
+_PASSIVITY_DOMAIN_MEANING = ("; domain search: min(tol - v.(grad V_d + u) / (|v.grad V_d| + |v.u| + |v.D v|), "
+                             "v.D.v / (|v| |D v|) + tol) over a covering of |x| <= workspace x |v| <= max_speed "
+                             "(v.(grad V_d + u) = dV/dt - v.f for every gravity-compensated Lagrangian system)")
 
 
 @register("policy", "passivity", budget_key="passivity", tolerance=TOLERANCES["power_identity"],
-          margin_meaning="pointwise power identity and RK4 energy ledger", order=60)
+          margin_meaning="pointwise power identity and inequality, RK4 energy ledger and ledger inequality", order=60)
 def _run_passivity(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
-    return check_passivity(ctx.policy, seed=ctx.seed, examples=b.passivity, batch=b.batch, ledger_examples=b.ledger,
-                           trajectories=b.trajectories, steps=b.steps, length_scale=ctx.length_scale,
-                           velocity_scale=ctx.velocity_scale)
+    res = check_passivity(ctx.policy, seed=ctx.seed, examples=b.passivity, batch=b.batch, ledger_examples=b.ledger,
+                          trajectories=b.trajectories, steps=b.steps, length_scale=ctx.length_scale,
+                          velocity_scale=ctx.velocity_scale)
+    if b.cover_passivity <= 0 or _dim(ctx) is None:
+        return res
+    pos, vel = _positions(ctx), _velocities(ctx)
+    dim = pos.dim
+
+    def build(probe):
+        sample, project, step = _state_pairs(pos, vel)
+
+        def terms(P):
+            x, v = P[:, :dim], P[:, dim:]
+            u, g, D = probe.U(x, v), probe.G(x), probe.D(v)
+            Dv = np.einsum("bij,bj->bi", D, v)
+            gv, uv, vDv = np.sum(g * v, axis=-1), np.sum(u * v, axis=-1), np.sum(v * Dv, axis=-1)
+            pm = power_margins(v, gv + uv, np.abs(gv) + np.abs(uv) + np.abs(vDv), vDv, Dv)
+            return x, v, gv + uv, vDv, pm
+
+        def objective(P):
+            pm = terms(P)[-1]
+            return np.minimum(pm["power_inequality"], pm["dissipation_nonnegative"])
+
+        def describe(P):
+            x, v, excess, vDv, pm = terms(P)
+            return {"x": x[0], "v": v[0], "dV/dt - v.f": float(excess[0]), "v.D.v": float(vDv[0]),
+                    "power_inequality_margin": float(pm["power_inequality"][0]),
+                    "dissipation_margin": float(pm["dissipation_nonnegative"][0])}
+
+        return objective, sample, project, step, describe
+
+    res = _domain_search(res, ctx, "passivity", build, b.cover_passivity, "domain_power_inequality",
+                         "energy injected (dV/dt > v.f) at a state found by the domain search", _PASSIVITY_DOMAIN_MEANING)
+    _coverage(res, [cov.position_coverage(pos, b.cover_passivity, "m", what="positions"),
+                    cov.position_coverage(vel, b.cover_passivity, "m/s", what="velocities (drawn independently)"),
+                    cov.direction_coverage(dim, b.cover_passivity)], b.batch,
+              f"plus {b.ledger} x {b.trajectories} RK4 ledger trajectories of {b.steps} steps")
+    return res
 
 
-_C1_MEANING = ("1 - rho / 0.1, rho = |grad V_d(hi) - grad V_d(lo)| (less rounding) on a segment bisected "
-               "`bisections` times over the change on the original segment (the segments with the largest "
-               "change per length against the median: the Lipschitz estimate); dimensionless")
+_C1_MEANING = ("1 - rho / 0.1, rho = |grad V_d(hi) - grad V_d(lo)| (less rounding and, for a policy with a certified "
+               "Lipschitz bound L of grad V_d, less L |hi - lo|) on a segment bisected `bisections` times over the "
+               "change on the original segment (the `suspects` segments with the largest change per length against "
+               "the median, after a local search climbing it); dimensionless")
 
 
 @register("policy", "gradient_continuity", budget_key="continuity", tolerance=falsifier.RHO_MAX,
@@ -141,25 +416,33 @@ def _run_c1(ctx: PolicyContext) -> CheckResult:
         return CheckResult("gradient_continuity", False, -np.finfo(np.float64).max, falsifier.RHO_MAX, _C1_MEANING,
                            exc.state, 0, time.perf_counter() - t0, f"FAILED: the policy could not be evaluated: {exc}",
                            {"error": str(exc)})
+    lipschitz = certified_gradient_lipschitz(ctx.policy)
     try:
         fz = falsifier.falsify_gradient_continuity(probe.G, probe.dim, ctx.domain.workspace, b.continuity,
-                                                   b.bisections, ctx.rng("gradient_continuity"))
+                                                   b.bisections, ctx.rng("gradient_continuity"), b.suspects,
+                                                   lipschitz=lipschitz, refine=b.refine, restarts=b.restarts,
+                                                   steps=b.refine_steps)
     except PolicyEvaluationError as exc:
         return CheckResult("gradient_continuity", False, -np.finfo(np.float64).max, falsifier.RHO_MAX, _C1_MEANING,
                            exc.state, probe.evaluations, time.perf_counter() - t0,
                            f"FAILED: the policy could not be evaluated: {exc}", {"error": str(exc)})
     m = fz["margin"]
     ce = fz["counterexample"]
+    judged = "" if lipschitz is None else f", judged against the certified Lipschitz bound {lipschitz:.3g} N/m"
     if m >= 0:
-        msg = "OK: no gradient jump in {} segments (bisected {} times)".format(fz["segments"], b.bisections)
+        msg = "OK: no gradient jump in {} segments ({} bisected {} times{})".format(
+            fz["segments"], fz["bisected"], b.bisections, judged)
     else:
         msg = ("FAILED: grad V_d jumps by {:.3g} N across a {:.2g} m segment at |x| = {:.3g} m (it changed by "
-               "{:.3g} N over {:.2g} m): V_d is not C^1, the action is discontinuous".format(
+               "{:.3g} N over {:.2g} m{}): V_d is not C^1, the action is discontinuous".format(
                    ce["gradient_change_N"], ce["segment_m"], float(np.linalg.norm(ce["x"])),
-                   ce["initial_gradient_change_N"], ce["initial_segment_m"]))
+                   ce["initial_gradient_change_N"], ce["initial_segment_m"], judged))
     details = {"sub_margins": {"gradient_jump": m}, "worst_criterion": "gradient_jump",
                "falsifier": {k: v for k, v in fz.items() if k != "counterexample"}}
-    return CheckResult("gradient_continuity", m >= 0, m, falsifier.RHO_MAX, _C1_MEANING, ce, fz["evaluations"],
-                       time.perf_counter() - t0, msg, details)
-
-
+    res = CheckResult("gradient_continuity", m >= 0, m, falsifier.RHO_MAX, _C1_MEANING, ce, fz["evaluations"],
+                      time.perf_counter() - t0, msg, details)
+    seg = cov.segment_coverage(_positions(ctx), b.continuity, fz["mean_segment_m"], tuple(fz["segment_range_m"]))
+    _coverage(res, [seg], None, f"the {fz['bisected']} segments with the largest gradient change per length "
+                                f"(after {fz['refined']} + {fz['restarts']} local searches) bisected {b.bisections} "
+                                f"times: a crossed jump is found when it stands out from the smooth change")
+    return res

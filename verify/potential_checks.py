@@ -13,7 +13,7 @@ from . import strategies as vst
 from .results import CheckResult
 from .search import TOLERANCES, _CheckRun, _guarded, _norm, _ratio, _row, _search, _seed
 
-__all__ = ['check_convexity', 'check_minimum_at_goal', 'check_radial_unboundedness']
+__all__ = ['check_convexity', 'check_minimum_at_goal', 'check_radial_unboundedness', 'positivity_margin']
 
 
 # ============================================================================ convexity
@@ -99,6 +99,17 @@ _MINIMUM_MEANING = (
 )
 
 
+def positivity_margin(X: np.ndarray, V: np.ndarray, E: np.ndarray, grad0_norm: float, length_scale: float) -> np.ndarray:
+    """V_d > 0 off the goal, per row (J/J): for |x| >= 1e-3 length_scale strictly (V/E when
+    V > 0, else min(V/E, 0) - tol), closer in (V + |grad V_d(0)| |x|)/E + tol (the goal's
+    own rounding); E the energy-noise scale."""
+    tol_p = TOLERANCES["positivity"]
+    r = _norm(X)
+    loose = _ratio(V + grad0_norm * r, E) + tol_p
+    strict = np.where(V > 0.0, _ratio(V, E), np.minimum(_ratio(V, E), 0.0) - tol_p)
+    return np.where(r >= 1e-3 * length_scale, strict, loose)
+
+
 def check_minimum_at_goal(
     policy: Any,
     *,
@@ -157,10 +168,7 @@ def check_minimum_at_goal(
                             "force_ratio": float(_ratio(g0n[0], F_ref))})
 
     def _positivity(X, V, E):
-        r = _norm(X)
-        loose = _ratio(V + g0n[0] * r, E) + tol_p
-        strict = np.where(V > 0.0, _ratio(V, E), np.minimum(_ratio(V, E), 0.0) - tol_p)
-        return np.where(r >= 1e-3 * ell, strict, loose)
+        return positivity_margin(X, V, E, g0n[0], ell)
 
     def body(X) -> float:
         V, G = probe.V(X), probe.G(X)
