@@ -37,11 +37,15 @@ Checks (name: what is checked; margin >= 0 passes, unit in ``margin_meaning``):
   the storage never rises and has decreased by the end (what the proof implies for every
   correct controller, however soft). The final errors, the settling time and the slowest
   time constant predicted from the certified bounds are diagnostics (printed, in details).
-* ``discrete_time``: the ledger at ``rate`` in a sampling-stress run (start at the goal with
-  0.2 m/s tool speed), and a downward scan of sample rates (factor sqrt(2), then bisection)
-  for the highest rate at which the ledger breaks, compared with estimates from the
-  certified stiffness bound: Nyquist sqrt(k_max / m_min) / pi and Colgate-Schenkel
-  k_max / (2 b_min).
+* ``discrete_time``: the ledger at ``rate`` from ``Budget.rate_starts`` perturbed starts
+  (the sampling-stress start at the goal with 0.2 m/s tool speed, then tool speeds 0.5,
+  0.3, 0.1 m/s in seeded directions from the goal and from offset poses; the rate holds
+  when every start holds), and a scan of sample rates from ``rate`` downwards (factor
+  sqrt(2) down to min(min_rate, rate), then bisection) with the same starts at each rate:
+  the lowest rate that holds and the highest that breaks (when ``rate`` itself breaks, the
+  rates above it, x2, for one that holds). Any rate > 0 is accepted. Reported next to the
+  analytic estimates from the certified stiffness bound: Nyquist sqrt(k_max / m_min) / pi
+  and Colgate-Schenkel k_max / (2 b_min).
 * ``torque_saturation``: saturation events (controller's torque limits) and actuator-range
   exceedances in the closed-loop runs; fails only when a run with saturation broke the ledger
   or a pointwise violation occurred at a saturated state.
@@ -72,6 +76,8 @@ from .controller_closed_loop import (
     check_discrete_time,
     check_free_motion,
     critical_rate_estimates,
+    ledger_over_starts,
+    perturbed_starts,
     predicted_time_constant,
     scan_sample_rates,
 )
@@ -103,6 +109,8 @@ __all__ = [
     "predicted_time_constant",
     "check_discrete_time",
     "scan_sample_rates",
+    "perturbed_starts",
+    "ledger_over_starts",
     "critical_rate_estimates",
     "certify_controller",
     "add_controller_section",
@@ -195,11 +203,16 @@ class ControllerCertificate:
             s = dt.details["scan"]
             br = s.get("breaking_rate_hz")
             e = s["estimates"]
+            low = s.get("lowest_holding_rate_hz")
+            if low is None and s.get("holding_above_hz") is not None:
+                low = s["holding_above_hz"]
             lines.append(
-                "  rate scan: ledger breaks at {} (lowest rate holding {}); estimates: Nyquist {:.4g} Hz, "
-                "Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz (sampled k = {:.4g} N/m)".format(
+                "  rate scan ({} perturbed starts per rate, simulated): ledger breaks at {} (lowest rate holding {}); "
+                "analytic estimates: Nyquist {:.4g} Hz, Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz "
+                "(sampled k = {:.4g} N/m)".format(
+                    len(s.get("starts", [])) or 1,
                     "no rate >= {:g} Hz".format(s.get("min_rate_hz", 0.0)) if br is None else f"{br:.4g} Hz",
-                    "-" if s.get("lowest_holding_rate_hz") is None else f"{s['lowest_holding_rate_hz']:.4g} Hz",
+                    "-" if low is None else f"{low:.4g} Hz",
                     _num(e["nyquist_rate_certified_hz"]), _num(e["colgate_rate_certified_hz"]),
                     _num(e["stiffness_certified_N_per_m"]), _num(e["nyquist_rate_sampled_hz"]),
                     _num(e["colgate_rate_sampled_hz"]), _num(e["stiffness_sampled_N_per_m"])))
@@ -295,7 +308,7 @@ def _run_free_motion(ctx: ControllerContext) -> CheckResult:
 def _run_discrete(ctx: ControllerContext) -> CheckResult:
     o = ctx.options
     return check_discrete_time(ctx.controller, ctx.rate, ctx.seed_for("discrete_time"), ctx.budget.duration,
-                               o.get("scan", True), o.get("min_rate", 20.0))
+                               o.get("scan", True), o.get("min_rate", 20.0), max(int(ctx.budget.rate_starts), 1))
 
 
 @register("controller", "torque_saturation", margin_meaning="0 when saturation never broke passivity, -1 otherwise",

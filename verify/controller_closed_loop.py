@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -189,7 +189,13 @@ def check_free_motion(controller, rate: float = 1000.0, seed: int = 0, duration:
 # ---------------------------------------------------------------------------- discrete time
 @dataclass
 class RateScan:
-    """Sample rates tried (Hz), their ledger margins (J), the highest rate found breaking."""
+    """Sample rates tried (Hz), their ledger margins (J, the worst over the perturbed
+    starts), whether each held, the highest rate found breaking and the lowest holding
+    rate, the starts used and the analytic estimates from the certified bounds.
+
+    ``stated_rate`` / ``stated_margin``: the rate asked for and its margin (the first
+    entry); ``holding_above``: when the stated rate breaks, the lowest rate above it found
+    holding (the scan goes up by factors of 2, at most ``up_steps`` times), else None."""
 
     rates: list
     margins: list
@@ -199,12 +205,17 @@ class RateScan:
     lowest_holding_rate: float | None
     estimates: dict
     min_rate: float = 0.0
+    stated_rate: float = 0.0
+    stated_margin: float = 0.0
+    starts: list = field(default_factory=list)
+    holding_above: float | None = None
 
     def to_dict(self) -> dict:
         return _plain({"rates_hz": self.rates, "margins_J": self.margins, "holds": self.holds, "notes": self.notes,
-                       "min_rate_hz": self.min_rate,
+                       "min_rate_hz": self.min_rate, "stated_rate_hz": self.stated_rate,
+                       "stated_margin_J": self.stated_margin, "starts": self.starts,
                        "breaking_rate_hz": self.breaking_rate, "lowest_holding_rate_hz": self.lowest_holding_rate,
-                       "estimates": self.estimates})
+                       "holding_above_hz": self.holding_above, "estimates": self.estimates})
 
 
 def critical_rate_estimates(controller, q=None) -> dict:
@@ -246,6 +257,8 @@ def critical_rate_estimates(controller, q=None) -> dict:
 
 
 _RUNAWAY_J = 1.0  # J: a stress run whose energy grows by this much has clearly broken the ledger
+#: tool speeds (m/s) of the perturbed starts after the first, cycled
+_START_SPEEDS = (0.5, 0.3, 0.1)
 
 
 def _stress_rng(seed: int) -> np.random.Generator:
@@ -261,6 +274,32 @@ def _stress_state(controller, rng, q_goal, speed=0.2):
     return q_goal, np.linalg.pinv(J) @ v6
 
 
+def perturbed_starts(controller, seed: int = 0, count: int = 4, q_goal=None) -> list[tuple[np.ndarray, np.ndarray, dict]]:
+    """The starts of the discrete-time check, the same at every rate: (q0, qdot0, what).
+
+    Start 0 is the sampling-stress start (the goal configuration, tool speed 0.2 m/s in a
+    seeded direction); start i >= 1 moves the tool at 0.5, 0.3, 0.1, ... m/s (cycled) in a
+    seeded random direction, from the goal configuration (i odd) or from an offset pose of
+    <= 0.1 m / 0.3 rad (i even): a sampled spring injects energy along some directions and
+    phases and not others, so one start can hold where another breaks."""
+    count = max(int(count), 1)
+    q_goal = _goal_configuration(controller) if q_goal is None else q_goal
+    rng = _stress_rng(seed)
+    q0, qd0 = _stress_state(controller, rng, q_goal)
+    out = [(q0, qd0, {"start": 0, "pose": "goal", "tool_speed_m_per_s": 0.2})]
+    more = np.random.default_rng(check_seed(seed, "discrete_time:starts"))
+    for i in range(1, count):
+        speed = _START_SPEEDS[(i - 1) % len(_START_SPEEDS)]
+        if i % 2 == 1:
+            q, pose = q_goal, {"pose": "goal"}
+        else:
+            q, off = _start_state(controller, more, q_goal)
+            pose = {"pose": "offset", "offset_m": np.asarray(off["offset_m"]).tolist(), "angle_rad": off["angle_rad"]}
+        _, qd = _stress_state(controller, more, q, speed=speed)
+        out.append((q, qd, {"start": i, **pose, "tool_speed_m_per_s": speed}))
+    return out
+
+
 def _ledger_at_rate(controller, q0, qdot0, rate, duration):
     try:
         tr = simulate(controller, q0, qdot0, duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J)
@@ -270,30 +309,54 @@ def _ledger_at_rate(controller, q0, qdot0, rate, duration):
     return tr.worst_margin, note, tr
 
 
+def ledger_over_starts(controller, starts, rate: float, duration: float) -> tuple[float, str]:
+    """The worst ledger margin (J) at ``rate`` over ``starts`` (stops at the first start
+    that breaks) and a note naming it."""
+    worst, note = math.inf, ""
+    for q0, qd0, what in starts:
+        m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, duration)
+        if m < worst:
+            worst = m
+            if m < 0:
+                note = f"start {what['start']} breaks" + (f" ({n})" if n else "")
+        if m < 0:
+            break
+    return float(worst), note
+
+
 def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate: float = 20.0, duration: float = 1.0,
-                      factor: float = math.sqrt(2.0), bisections: int = 3) -> RateScan:
-    """Scan sample rates rate, rate / factor, ... >= min_rate; bisect (log scale) between the
-    lowest holding and the highest breaking rate. Ledger margin as in simulate()."""
+                      factor: float = math.sqrt(2.0), bisections: int = 3, starts: int = 4,
+                      up_steps: int = 4) -> RateScan:
+    """Scan sample rates from ``rate`` downwards (rate, rate / factor, ... >= min(min_rate,
+    rate)) with the same ``starts`` perturbed starts at each rate (:func:`perturbed_starts`;
+    a rate holds when the ledger holds from every start); bisect (log scale) between the
+    lowest holding and the highest breaking rate. Any rate > 0 is accepted: below
+    ``min_rate`` only the stated rate is run. When the stated rate breaks, rates above it
+    (x2, at most ``up_steps``) are tried for the lowest one that holds. Ledger margin as in
+    simulate()."""
     rate = positive_float(rate, "rate", unit="Hz")
     min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     duration = positive_float(duration, "duration", unit="s")
     if not (isinstance(factor, (int, float)) and math.isfinite(factor) and factor > 1.0):
         raise InvalidInputError(f"factor: expected a finite number > 1, got {factor!r}")
-    if isinstance(bisections, bool) or not isinstance(bisections, (int, np.integer)) or bisections < 0:
-        raise InvalidInputError(f"bisections: expected an integer >= 0, got {bisections!r}")
-    rng = _stress_rng(seed)
+    for label, v in (("bisections", bisections), ("up_steps", up_steps)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise InvalidInputError(f"{label}: expected an integer >= 0, got {v!r}")
+    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+        raise InvalidInputError(f"starts: expected an integer >= 1, got {starts!r}")
     q_goal = _goal_configuration(controller)
-    q0, qdot0 = _stress_state(controller, rng, q_goal)
+    begin = perturbed_starts(controller, seed, starts, q_goal)
     rates, margins, holds, notes = [], [], [], []
 
     def run(r):
-        m, note, tr = _ledger_at_rate(controller, q0, qdot0, r, duration)
+        m, note = ledger_over_starts(controller, begin, r, duration)
         rates.append(float(r)); margins.append(float(m)); holds.append(bool(m >= 0)); notes.append(note)
         return m >= 0
 
+    floor = min(min_rate, rate)
     r = float(rate)
     hold_r, break_r = None, None
-    while r >= min_rate * (1 - 1e-9):
+    while r >= floor * (1 - 1e-9):
         if run(r):
             hold_r = r
             r /= factor
@@ -307,39 +370,66 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
                 hold_r = mid
             else:
                 break_r = mid
-    return RateScan(rates, margins, holds, notes, break_r, hold_r, critical_rate_estimates(controller, q_goal), min_rate)
+    above = None
+    if hold_r is None:  # the stated rate breaks: how fast would it have to run?
+        r = float(rate)
+        for _ in range(up_steps):
+            r *= 2.0
+            if run(r):
+                above = r
+                break
+    return RateScan(rates, margins, holds, notes, break_r, hold_r, critical_rate_estimates(controller, q_goal), floor,
+                    float(rate), margins[0], [w for _, _, w in begin], above)
 
 
 def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duration: float = 1.0, scan: bool = True,
-                        min_rate: float = 20.0) -> ControllerCheckResult:
-    """Ledger at ``rate`` in a sampling-stress run, plus the breaking-rate scan."""
+                        min_rate: float = 20.0, starts: int = 4) -> ControllerCheckResult:
+    """Ledger at ``rate`` from ``starts`` perturbed starts (:func:`perturbed_starts`), plus
+    the rate scan (:func:`scan_sample_rates`); the analytic estimates from the certified
+    bounds (Nyquist, Colgate-Schenkel) are reported next to the simulated rates."""
     t0 = time.perf_counter()
     name = "discrete_time"
-    meaning = "ledger margin min_t H(0) + err(t) - H(t) (J) at the given rate, stress run"
+    meaning = "worst ledger margin min_t H(0) + err(t) - H(t) (J) at the given rate over the perturbed starts"
     try:
+        rate = positive_float(rate, "rate", unit="Hz")
         if scan:
-            sc = scan_sample_rates(controller, rate, seed, min_rate=min_rate, duration=duration)
-            margin = sc.margins[0]
+            sc = scan_sample_rates(controller, rate, seed, min_rate=min_rate, duration=duration, starts=starts)
+            margin = sc.stated_margin
             scan_d = sc.to_dict()
+            est = sc.estimates
         else:
-            rng = _stress_rng(seed)
-            q0, qdot0 = _stress_state(controller, rng, _goal_configuration(controller))
-            margin, _, _ = _ledger_at_rate(controller, q0, qdot0, rate, duration)
+            begin = perturbed_starts(controller, seed, starts)
+            margin, _ = ledger_over_starts(controller, begin, rate, duration)
             scan_d = None
+            est = None
     except ESImpedanceError as exc:
         return _error_result(name, exc, t0, meaning)
     passed = margin >= 0
+    n = max(int(starts), 1)
     if passed:
-        msg = "OK: the ledger holds at {:g} Hz".format(rate)
-        if scan_d is not None:
-            br = scan_d["breaking_rate_hz"]
-            msg += "; it breaks at {}".format("no rate >= {:g} Hz".format(min_rate) if br is None else f"{br:.4g} Hz")
+        msg = "OK: the ledger holds at {:g} Hz from {} perturbed starts".format(rate, n)
     else:
-        msg = "FAILED: the energy ledger breaks at the sample rate {:g} Hz (margin {:.3g} J)".format(rate, margin)
-    det = {"rate_hz": rate, "timestep_s": default_timestep(rate), "duration_s": duration}
+        msg = "FAILED: the energy ledger breaks at the sample rate {:g} Hz (margin {:.3g} J, worst of {} perturbed " \
+              "starts)".format(rate, margin, n)
+    if scan_d is not None:
+        low, br, up = scan_d["lowest_holding_rate_hz"], scan_d["breaking_rate_hz"], scan_d["holding_above_hz"]
+        if low is not None:
+            msg += "; simulated: lowest rate holding {:.4g} Hz, {}".format(
+                low, "no rate >= {:g} Hz breaks".format(scan_d["min_rate_hz"]) if br is None else f"breaks at {br:.4g} Hz")
+        else:
+            msg += "; simulated: {}".format("holds again at {:.4g} Hz".format(up) if up is not None else
+                                            "no rate up to {:.4g} Hz holds".format(max(scan_d["rates_hz"])))
+        msg += "; certified-bound estimates: passive above {} Hz (Colgate), stable above {} Hz (Nyquist)".format(
+            _rate_text(est["colgate_rate_certified_hz"]), _rate_text(est["nyquist_rate_certified_hz"]))
+    det = {"rate_hz": rate, "timestep_s": default_timestep(rate), "duration_s": duration, "starts": n}
     if scan_d is not None:
         det["scan"] = scan_d
     return _result(name, passed, margin, meaning, msg, t0, None if passed else {"rate_hz": rate}, **det)
+
+
+def _rate_text(x) -> str:
+    x = float(x)
+    return "?" if not math.isfinite(x) or x >= _BIG else f"{x:.4g}"
 
 
 def _check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
