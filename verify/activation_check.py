@@ -12,7 +12,12 @@ from . import strategies as vst
 from .results import CheckResult
 from .search import EPS, PolicyEvaluationError, _guarded, _ratio, _result, _search, _seed, _Tracker
 
-__all__ = ['check_activation']
+__all__ = ['check_activation', 'Y_MAX']
+
+#: largest |pre-activation| the check probes: every probe, its finite-difference stencils
+#: and their squares stay finite (a g(y) = y^2 / (2 d) piece overflows beyond ~1.3e154),
+#: so a huge smoothing parameter is checked, not overflowed
+Y_MAX = 1e150
 
 
 # ============================================================================ activation facts
@@ -39,7 +44,8 @@ def check_activation(activation: Any, *, seed: int = 0, examples: int = 20, batc
     def call(fn, y):
         evals[0] += y.size
         try:
-            out = np.asarray(fn(y), dtype=np.float64)
+            with np.errstate(over="ignore", under="ignore"):  # a branch np.where discards may overflow
+                out = np.asarray(fn(y), dtype=np.float64)
         except Exception as exc:  # noqa: BLE001
             raise PolicyEvaluationError(f"activation {act.name!r} raised {type(exc).__name__}: {exc}") from exc
         if out.shape != y.shape or not np.isfinite(out).all():
@@ -116,7 +122,9 @@ def check_activation(activation: Any, *, seed: int = 0, examples: int = 20, batc
         tr.offer("slope_at_zero", np.array([tol - abs(d0 - act.slope_at_zero) / (1.0 + abs(act.slope_at_zero))]),
                  lambda i: {"y": 0.0, "g'(0)": d0, "declared": act.slope_at_zero})
         d = float(act.params.get("smoothing", 1.0))
-        grid = np.concatenate([[0.0], d * np.array([0.25, 0.5, 1.0, 2.0]), 10.0 ** np.arange(-10.0, 5.0)])
+        near = d * np.array([0.25, 0.5, 1.0, 2.0])
+        near = near[np.isfinite(near) & (near <= Y_MAX)]  # a smoothing of 1e200 is probed up to Y_MAX only
+        grid = np.concatenate([[0.0], near, 10.0 ** np.arange(-10.0, 5.0)])
         evaluate(np.concatenate([grid, -grid[1:]]))
 
     _guarded(tr, zero)
