@@ -8,6 +8,8 @@ numpy reference path, which uses the broken networks, serves ``action``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 import es_impedance as es
@@ -32,6 +34,18 @@ __all__ = [
     "relu_activation",
     "plain_relu_icnn",
     "LOCAL_BROKEN",
+    "StockBlackBox",
+    "NegativeDampingCone",
+    "damping_cone",
+    "damping_cone_1deg",
+    "CurlBall",
+    "curl_ball",
+    "StockDimple",
+    "small_dimple",
+    "GradientJumpSphere",
+    "gradient_jump_sphere",
+    "generic_direction",
+    "SMALL_REGION",
 ]
 
 
@@ -376,3 +390,205 @@ class SlightlyWeakDampingPolicy(es.ESPolicy):
 
 def slightly_weak_damping(dim: int = 2, seed: int = 0) -> es.ESPolicy:
     return SlightlyWeakDampingPolicy(dim, (8, 8), (6, 6), seed=seed)
+
+
+# ----------------------------------------------------------------------------- black boxes around a stock policy
+def generic_direction(dim: int = 3, seed: int = 7) -> np.ndarray:
+    """A unit vector in no special direction (no component near 0 or near +-1)."""
+    rng = np.random.default_rng(seed)
+    while True:
+        e = rng.standard_normal(dim)
+        e /= np.linalg.norm(e)
+        if dim == 1 or (np.abs(e).min() > 0.15 and np.abs(e).max() < 0.85):
+            return e
+
+
+class StockBlackBox:
+    """The duck-typed protocol around the paper-size stock policy ESPolicy(3, (24, 24),
+    (12, 12), seed=0) (no potential_hessian, no centering: search evidence only).
+    Subclasses change one method in a small region; everything else is the stock policy."""
+
+    def __init__(self, inner: es.ESPolicy | None = None):
+        self.inner = inner if inner is not None else es.ESPolicy(3, (24, 24), (12, 12), seed=0)
+        self.dim = self.inner.dim
+
+    def potential(self, x):
+        return self.inner.potential(x)
+
+    def potential_grad(self, x):
+        return self.inner.potential_grad(x)
+
+    def damping(self, v):
+        return self.inner.damping(v)
+
+    def action(self, x, v):
+        v = np.asarray(v, dtype=np.float64)
+        return -self.potential_grad(x) - np.einsum("...ij,...j->...i", self.damping(v), v)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class NegativeDampingCone(StockBlackBox):
+    """D(v) = D0(v) - c(v) q(v) n n^T, n = v / |v|, q = n^T D0(v) n, c = 3 t with
+    t = max((cos(v, axis) - cos b) / (1 - cos b), 0) and 1 - cos b = 1.5 (1 - cos a): the
+    dissipation v^T D(v) v = (1 - c) q |v|^2 is negative exactly in the cone of half-angle
+    ``half_angle_deg`` = a about ``axis`` (down to -2 q |v|^2 on the axis) and D is the
+    stock damping outside the wider cone b; continuous everywhere. The action is -grad V_d
+    - D(v) v, so the power identity holds and only the inequality fails. Violates
+    "passivity" (and "damping_positive_definite")."""
+
+    def __init__(self, half_angle_deg: float, axis=None):
+        super().__init__()
+        self.axis = generic_direction(self.dim, 11) if axis is None else np.asarray(axis, dtype=np.float64)
+        self.half_angle_deg = float(half_angle_deg)
+        self.cos_wide = 1.0 - 1.5 * (1.0 - math.cos(math.radians(self.half_angle_deg)))
+
+    def damping(self, v):
+        v = np.asarray(v, dtype=np.float64)
+        D = self.inner.damping(v)
+        s = np.linalg.norm(v, axis=-1)
+        safe = np.where(s > 0, s, 1.0)
+        n = v / safe[..., None]
+        cos = np.where(s > 0, n @ self.axis, -1.0)
+        t = np.clip((cos - self.cos_wide) / (1.0 - self.cos_wide), 0.0, 1.0)
+        q = np.einsum("...i,...ij,...j->...", n, D, n)
+        return D - (3.0 * t * q)[..., None, None] * np.einsum("...i,...j->...ij", n, n)
+
+    def __repr__(self) -> str:
+        return f"NegativeDampingCone(half_angle_deg={self.half_angle_deg})"
+
+
+def damping_cone(half_angle_deg: float = 30.0) -> NegativeDampingCone:
+    """Damping negative in a 30 deg cone of velocities (generic axis). Violates "passivity"."""
+    return NegativeDampingCone(half_angle_deg)
+
+
+def damping_cone_1deg() -> NegativeDampingCone:
+    """Damping negative in a 1 deg cone of velocities (solid-angle fraction 7.6e-5).
+    Violates "damping_positive_definite" and "passivity"."""
+    return NegativeDampingCone(1.0)
+
+
+def _bump(s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(1 - s^2)^3 and its derivative in s^2 on s < 1, 0 outside (C^2)."""
+    inside = s2 < 1.0
+    w = np.where(inside, 1.0 - s2, 0.0)
+    return w ** 3, -3.0 * w ** 2
+
+
+class CurlBall(StockBlackBox):
+    """The stock policy whose action gains a non-gradient rotational force
+    omega phi(|x - c| / r) J (x - c) inside the ball |x - c| < r (J skew in the plane of
+    two generic orthonormal directions, phi the C^2 bump (1 - s^2)^3): potential and
+    gradient unchanged, so u != -grad V_d - D v only inside the ball. Violates
+    "action_structure" (and "passivity": the curl does work along closed loops)."""
+
+    def __init__(self, center, radius: float, omega: float = 50.0):
+        super().__init__()
+        self.c = np.asarray(center, dtype=np.float64)
+        self.r = float(radius)
+        self.omega = float(omega)
+        a = generic_direction(self.dim, 3)
+        b = generic_direction(self.dim, 5)
+        b = b - a * (a @ b)
+        b /= np.linalg.norm(b)
+        self.J = np.outer(b, a) - np.outer(a, b)
+
+    def action(self, x, v):
+        x = np.asarray(x, dtype=np.float64)
+        d = x - self.c
+        phi, _ = _bump(np.sum(d * d, axis=-1) / self.r ** 2)
+        return super().action(x, v) + self.omega * phi[..., None] * (d @ self.J.T)
+
+    def __repr__(self) -> str:
+        return f"CurlBall(center={self.c.tolist()}, radius={self.r})"
+
+
+def curl_ball() -> CurlBall:
+    """A 6 cm ball of curl 30 cm from the goal (generic direction). Violates "action_structure"."""
+    return CurlBall(0.30 * generic_direction(3, 7), 0.06)
+
+
+class StockDimple(StockBlackBox):
+    """The stock potential minus a C^2 dimple A phi(|x - c| / r) (phi = (1 - s^2)^3): along
+    a radius of the dimple the curvature drops by 4.8 A / r^2 at s^2 = 0.6; A is chosen so
+    that the drop is 3 times the stock's largest curvature near c (plus 1 N/m), so V_d is
+    non-convex in the rim, and small enough that V_d stays positive. Violates "convexity"."""
+
+    def __init__(self, center, radius: float, depth: float = 3.0):
+        super().__init__()
+        self.c = np.asarray(center, dtype=np.float64)
+        self.r = float(radius)
+        rng = np.random.default_rng(0)
+        near = self.c + self.r * rng.uniform(-1.0, 1.0, (256, self.dim))
+        k = float(np.linalg.eigvalsh(self.inner.potential_hessian(near))[:, -1].max()) + 1.0
+        self.A = depth * k * self.r ** 2 / 4.8
+        assert float(self.inner.potential(self.c)) > 2.0 * self.A, "the dimple would reach V_d <= 0"
+
+    def potential(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        d = x - self.c
+        phi, _ = _bump(np.sum(d * d, axis=-1) / self.r ** 2)
+        return self.inner.potential(x) - self.A * phi
+
+    def potential_grad(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        d = x - self.c
+        _, dphi = _bump(np.sum(d * d, axis=-1) / self.r ** 2)
+        return self.inner.potential_grad(x) - (self.A * 2.0 / self.r ** 2) * dphi[..., None] * d
+
+    def __repr__(self) -> str:
+        return f"StockDimple(center={self.c.tolist()}, radius={self.r})"
+
+
+def small_dimple() -> StockDimple:
+    """A 1 cm non-convex dimple 30 cm from the goal (generic direction). Violates "convexity"."""
+    return StockDimple(0.30 * generic_direction(3, 13), 0.01)
+
+
+class GradientJumpSphere(StockBlackBox):
+    """The stock potential plus psi(|x - c|) with psi(rho) = J (r - rho) for r/2 <= rho <= r,
+    J (3 r / 4 - rho^2 / r) inside r/2 (C^1 there) and 0 outside: grad V_d jumps by J (N)
+    across the sphere |x - c| = r and nowhere else (psi is concave inside, so V_d is not
+    convex there either). Violates "gradient_continuity"."""
+
+    def __init__(self, center, radius: float, jump: float = 1.0):
+        super().__init__()
+        self.c = np.asarray(center, dtype=np.float64)
+        self.r = float(radius)
+        self.J = float(jump)
+
+    def _psi(self, x):
+        d = np.asarray(x, dtype=np.float64) - self.c
+        rho = np.linalg.norm(d, axis=-1)
+        r, J = self.r, self.J
+        val = np.where(rho < 0.5 * r, J * (0.75 * r - rho ** 2 / r), np.where(rho <= r, J * (r - rho), 0.0))
+        slope = np.where(rho < 0.5 * r, -2.0 * J * rho / r, np.where(rho <= r, -J, 0.0))
+        unit = d / np.where(rho > 0, rho, 1.0)[..., None]
+        return val, slope[..., None] * unit
+
+    def potential(self, x):
+        return self.inner.potential(x) + self._psi(x)[0]
+
+    def potential_grad(self, x):
+        return self.inner.potential_grad(x) + self._psi(x)[1]
+
+    def __repr__(self) -> str:
+        return f"GradientJumpSphere(center={self.c.tolist()}, radius={self.r}, jump={self.J})"
+
+
+def gradient_jump_sphere() -> GradientJumpSphere:
+    """A 1 N gradient jump on a 1 cm sphere 30 cm from the goal (generic direction).
+    Violates "gradient_continuity"."""
+    return GradientJumpSphere(0.30 * generic_direction(3, 17), 0.01, 1.0)
+
+
+#: small-region black boxes of issue 21 (fixture -> the check that must fail where the
+#: default budget's search can find it; the rest must be described by the coverage statement)
+SMALL_REGION = {
+    curl_ball: "action_structure",
+    small_dimple: "convexity",
+    gradient_jump_sphere: "gradient_continuity",
+    damping_cone_1deg: "damping_positive_definite",
+}
