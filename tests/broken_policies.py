@@ -42,6 +42,7 @@ __all__ = [
     "curl_ball",
     "StockDimple",
     "small_dimple",
+    "negative_pocket",
     "GradientJumpSphere",
     "gradient_jump_sphere",
     "generic_direction",
@@ -516,10 +517,13 @@ class StockDimple(StockBlackBox):
     that the drop is 3 times the stock's largest curvature near c (plus 1 N/m), so V_d is
     non-convex in the rim, and small enough that V_d stays positive. Violates "convexity"."""
 
-    def __init__(self, center, radius: float, depth: float = 3.0):
+    def __init__(self, center, radius: float, depth: float = 3.0, amplitude: float | None = None):
         super().__init__()
         self.c = np.asarray(center, dtype=np.float64)
         self.r = float(radius)
+        if amplitude is not None:  # an explicit depth A (J): may reach below 0
+            self.A = float(amplitude)
+            return
         rng = np.random.default_rng(0)
         near = self.c + self.r * rng.uniform(-1.0, 1.0, (256, self.dim))
         k = float(np.linalg.eigvalsh(self.inner.potential_hessian(near))[:, -1].max()) + 1.0
@@ -545,6 +549,15 @@ class StockDimple(StockBlackBox):
 def small_dimple() -> StockDimple:
     """A 1 cm non-convex dimple 30 cm from the goal (generic direction). Violates "convexity"."""
     return StockDimple(0.30 * generic_direction(3, 13), 0.01)
+
+
+def negative_pocket() -> StockDimple:
+    """A 5 cm pocket 40 cm from the goal (generic direction) where V_d dips to minus its
+    stock value: V_d(c) = -V_stock(c) < 0 away from the goal. Violates "minimum_at_goal"
+    (and "convexity")."""
+    c = 0.40 * generic_direction(3, 19)
+    stock = es.ESPolicy(3, (24, 24), (12, 12), seed=0)
+    return StockDimple(c, 0.05, amplitude=2.0 * float(stock.potential(c)))
 
 
 class GradientJumpSphere(StockBlackBox):

@@ -198,6 +198,29 @@ def test_without_the_domain_search_the_small_regions_pass(fixture, budget_field)
     assert cert.ok, cert.format()
 
 
+def test_a_curl_ball_fails_passivity_through_the_domain_search_of_the_power_inequality():
+    cert = certified(bp.curl_ball, ("passivity",), FAST_LEDGER)
+    res = cert.checks["passivity"]
+    assert not res.passed and res.details["worst_criterion"] == "domain_power_inequality", cert.format()
+    ce = res.counterexample
+    pol = bp.curl_ball()
+    assert np.linalg.norm(np.asarray(ce["x"]) - pol.c) < pol.r and ce["dV/dt - v.f"] > 0  # energy injected there
+    blind = verify.certify(bp.curl_ball(), budget=dataclasses.replace(FAST_LEDGER, cover_passivity=0),
+                           checks=("passivity",))
+    assert blind.ok, blind.format()  # the hypothesis states and the ledgers miss the ball
+
+
+def test_a_negative_pocket_fails_minimum_at_goal_through_the_domain_search():
+    cert = certified(bp.negative_pocket, ("minimum_at_goal",))
+    res = cert.checks["minimum_at_goal"]
+    assert not res.passed and res.details["worst_criterion"] == "domain_positivity", cert.format()
+    pol = bp.negative_pocket()
+    assert res.counterexample["V(x)"] < 0 and np.linalg.norm(np.asarray(res.counterexample["x"]) - pol.c) < pol.r
+    blind = verify.certify(bp.negative_pocket(), budget=dataclasses.replace(DEFAULT, cover_minimum=0),
+                           checks=("minimum_at_goal",))
+    assert blind.ok, blind.format()
+
+
 def test_the_small_region_fixtures_are_what_they_claim():
     x = np.random.default_rng(0).standard_normal((64, 3)) * 0.5
     v = np.random.default_rng(1).standard_normal((64, 3))
