@@ -8,8 +8,11 @@ Target (issue 9, kept by issue 21): <= 30 s each on 2 cores. Figures are printed
 asserted. The same run times the new default budget against the reference path of before
 issue 21 (the ``OLD`` budget below: no domain searches for minimum_at_goal, damping, action
 and passivity, no random restarts, 4096 C^1 segments with 64 bisected) and prints both, the
-ratio, the 30 s budget over the new time (headroom), the domain falsifier's share and the
-machine's load average (the machine is shared: compare only figures of the same run).
+ratio, each check's time in both, the 30 s budget over the new time (headroom), the domain
+falsifier's share and the machine's load average (the machine is shared: compare only figures
+of the same run). With the controller: certify_controller at 1 kHz, and the discrete-time
+check alone with the new scan (perturbed starts, screened rates) against the scan of before
+(one start, every rate in full).
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ def main(argv=None) -> dict:
     pi = es.ESPolicy(3, (24, 24), (12, 12), seed=0)
     verify.certify(pi, seed=0, budget="quick")  # warm-up: compile kernels, import hypothesis
     load0 = os.getloadavg()
-    med_old, times_old, _ = _time(pi, OLD, args.repeats)
+    med_old, times_old, cert_old = _time(pi, OLD, args.repeats)
     med, times, cert = _time(pi, "default", args.repeats)
     load1 = os.getloadavg()
     evals = cert.evaluations
@@ -59,30 +62,44 @@ def main(argv=None) -> dict:
     print(f"certify(ESPolicy(3, (24, 24), (12, 12))), default budget: median {med:.2f} s over {args.repeats} seeds "
           f"(min {min(times):.2f}, max {max(times):.2f}); new / reference {med / med_old:.2f}x; {evals} evaluations, "
           f"{evals / med:,.0f} evaluations/s; budget 30 s -> {30 / med:.1f}x headroom; result {cert.status_line()}")
+    print(f"    {'check':<26} {'new':>8} {'evals':>9} {'evals/s':>12}   {'reference':>9} {'evals':>9}")
     for c in cert.checks.values():
-        print(f"    {c.name:<26} {c.seconds:6.2f} s  {c.evaluations:>8} evals  {c.evaluations / max(c.seconds, 1e-9):>12,.0f} /s")
+        o = cert_old.checks[c.name]
+        print(f"    {c.name:<26} {c.seconds:6.2f} s {c.evaluations:>9} {c.evaluations / max(c.seconds, 1e-9):>12,.0f}"
+              f"   {o.seconds:7.2f} s {o.evaluations:>9}")
     fz = sum(c.details.get("falsifier", {}).get("evaluations", 0) for c in cert.checks.values())
     print(f"    domain falsifier: {fz} of the {evals} evaluations")
     print("    coverage (positions, convexity): " + cert.checks["convexity"].details["coverage"]["statement"])
     res = {"certify_median_s": med, "certify_reference_median_s": med_old, "certify_evaluations": evals,
            "certify_evals_per_s": evals / med, "load_average": [load0, load1]}
     if not args.skip_controller:
+        from es_impedance.cartesian import CartesianESController
+        from verify.controller import check_discrete_time
+
         t0 = time.perf_counter()
         ccert = verify.certify_controller(pi, robot="yumi_right", rate=1000.0, seed=0)
         took = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        verify.certify_controller(pi, robot="yumi_right", rate=1000.0, seed=0,
-                                  budget=dataclasses.replace(verify.BUDGETS["default"], rate_starts=1))
-        took_one = time.perf_counter() - t0
         res["certify_controller_s"] = took
-        res["certify_controller_one_start_s"] = took_one
         n = sum(c.evaluations for c in ccert.checks.values())
         print(f"certify_controller(fresh paper-size policy, yumi_right, 1 kHz), default budget: {took:.2f} s "
-              f"({'ok' if ccert.ok else 'FAILED'}; budget 30 s -> {30 / took:.1f}x headroom); with one start per rate "
-              f"(the scan before issue 21): {took_one:.2f} s")
+              f"({'ok' if ccert.ok else 'FAILED'}; budget 30 s -> {30 / took:.1f}x headroom)")
         for c in ccert.checks.values():
             print(f"    {c.name:<26} {c.seconds:6.2f} s  {c.kind:<10} {c.evidence}")
         res["certify_controller_samples"] = n
+        # the discrete-time check alone: the new scan against the scan of before issue 21
+        # (one start, every rate in full), same controller, same run
+        ctrl = CartesianESController(es.load_robot("yumi_right"), pi)
+        seed_dt = verify.check_seed(0, "discrete_time")
+        t0 = time.perf_counter()
+        new = check_discrete_time(ctrl, 1000.0, seed_dt, starts=verify.BUDGETS["default"].rate_starts)
+        t_new = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        old = check_discrete_time(ctrl, 1000.0, seed_dt, starts=1, screen=False)
+        t_old = time.perf_counter() - t0
+        res.update({"discrete_time_s": t_new, "discrete_time_reference_s": t_old})
+        print(f"discrete_time at 1 kHz: {t_new:.2f} s with {verify.BUDGETS['default'].rate_starts} perturbed starts per "
+              f"rate (screened scan) vs {t_old:.2f} s for the reference (one start, every rate in full): "
+              f"{t_new / t_old:.2f}x; {'ok' if new.passed else 'FAILED'} / {'ok' if old.passed else 'FAILED'}")
     return res
 
 

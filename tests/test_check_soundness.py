@@ -273,7 +273,8 @@ def test_the_stiff_policy_fails_discrete_time_at_20_and_25_hz(stiff_controller, 
     cert = certify_controller(pi, rate=rate, checks=["discrete_time"], scan=False)
     res = cert.checks["discrete_time"]
     assert not cert.ok and not res.passed and res.margin < -1e-2, res.message
-    assert res.details["starts"] == 4 and "worst of 4 perturbed starts" in res.message
+    n = DEFAULT.rate_starts
+    assert n >= 3 and res.details["starts"] == n and f"worst of {n} perturbed starts" in res.message
     # the single sampling-stress start of before holds there: the perturbed starts find the break
     one = certify_controller(pi, rate=rate, checks=["discrete_time"], scan=False,
                              budget=dataclasses.replace(DEFAULT, rate_starts=1))
@@ -290,7 +291,7 @@ def test_rates_below_20_hz_are_scanned_and_reported_with_estimates():
     assert not res.passed and res.margin == scan["stated_margin_J"] == scan["margins_J"][0]
     assert "certified-bound estimates" in res.message and "Colgate" in res.message
     assert all(r > 10.0 for r in scan["rates_hz"][1:])  # it looked upwards for a rate that holds
-    assert "rate scan (4 perturbed starts per rate, simulated)" in cert.format()
+    assert f"rate scan ({DEFAULT.rate_starts} perturbed starts per rate, simulated)" in cert.format()
 
 
 def test_a_soft_policy_holds_below_20_hz_and_the_scan_starts_at_the_stated_rate():
@@ -306,6 +307,7 @@ def test_a_soft_policy_holds_below_20_hz_and_the_scan_starts_at_the_stated_rate(
 def test_the_perturbed_starts_are_seeded_and_differ():
     c = CartesianESController(es.load_robot("yumi_right"), es.ESPolicy(3, (8, 8), (4,), seed=0))
     a, b = perturbed_starts(c, seed=0, count=4), perturbed_starts(c, seed=0, count=4)
+    assert [w for _, _, w in perturbed_starts(c, seed=0, count=3)] == [w for _, _, w in a[:3]]
     assert all(np.array_equal(x[1], y[1]) and np.array_equal(x[0], y[0]) for x, y in zip(a, b))
     speeds = [w["tool_speed_m_per_s"] for _, _, w in a]
     assert speeds == [0.2, 0.5, 0.3, 0.1] and a[2][2]["pose"] == "offset"

@@ -71,7 +71,7 @@ class Budget:
     runs: int = 4
     duration: float = 1.0
     convergence_duration: float = 3.0
-    rate_starts: int = 4  # discrete_time: perturbed starts per sample rate of the rate scan
+    rate_starts: int = 3  # discrete_time: perturbed starts per sample rate of the rate scan
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -300,21 +300,31 @@ def perturbed_starts(controller, seed: int = 0, count: int = 4, q_goal=None) -> 
     return out
 
 
-def _ledger_at_rate(controller, q0, qdot0, rate, duration):
+def _ledger_at_rate(controller, q0, qdot0, rate, duration, error_estimate="halving"):
     try:
-        tr = simulate(controller, q0, qdot0, duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J)
+        tr = simulate(controller, q0, qdot0, duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J,
+                      error_estimate=error_estimate)
     except ESImpedanceError as exc:
         return -_BIG, f"diverged: {type(exc).__name__}", None
     note = "stopped early" if tr.stopped_early else ""
     return tr.worst_margin, note, tr
 
 
-def ledger_over_starts(controller, starts, rate: float, duration: float) -> tuple[float, str]:
+def ledger_over_starts(controller, starts, rate: float, duration: float, screen: bool = False) -> tuple[float, str]:
     """The worst ledger margin (J) at ``rate`` over ``starts`` (stops at the first start
-    that breaks) and a note naming it."""
+    that breaks) and a note naming it.
+
+    ``screen``: each start is first run for duration / 2 without the halving rerun (err =
+    0, a third of the cost): a screen that holds counts as holding; one that breaks is
+    confirmed by the full run (``duration``, halving error estimate), whose margin counts."""
     worst, note = math.inf, ""
     for q0, qd0, what in starts:
-        m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, duration)
+        if screen:
+            m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, 0.5 * duration, error_estimate=None)
+            if m < 0:
+                m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, duration)
+        else:
+            m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, duration)
         if m < worst:
             worst = m
             if m < 0:
@@ -325,15 +335,22 @@ def ledger_over_starts(controller, starts, rate: float, duration: float) -> tupl
 
 
 def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate: float = 20.0, duration: float = 1.0,
-                      factor: float = math.sqrt(2.0), bisections: int = 3, starts: int = 4,
-                      up_steps: int = 4) -> RateScan:
+                      factor: float = math.sqrt(2.0), bisections: int = 3, starts: int = 3,
+                      up_steps: int = 4, screen: bool = True) -> RateScan:
     """Scan sample rates from ``rate`` downwards (rate, rate / factor, ... >= min(min_rate,
     rate)) with the same ``starts`` perturbed starts at each rate (:func:`perturbed_starts`;
     a rate holds when the ledger holds from every start); bisect (log scale) between the
     lowest holding and the highest breaking rate. Any rate > 0 is accepted: below
     ``min_rate`` only the stated rate is run. When the stated rate breaks, rates above it
-    (x2, at most ``up_steps``) are tried for the lowest one that holds. Ledger margin as in
-    simulate()."""
+    (x2, at most ``up_steps``) are tried for the lowest one that holds.
+
+    The stated rate is run in full (``duration``, halving error estimate: it decides the
+    check); the other rates are screened (:func:`ledger_over_starts`; a break is always
+    confirmed in full). When a break is found below the stated rate, the lowest holding
+    rate is then confirmed in full (moving up the holding rates until one is), so a
+    reported boundary is a full-strength result; "holds down to min_rate" is screened
+    (the notes say which). ``screen=False`` runs every rate in full (with ``starts=1``:
+    the scan before issue 21). Ledger margin as in simulate()."""
     rate = positive_float(rate, "rate", unit="Hz")
     min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     duration = positive_float(duration, "duration", unit="s")
@@ -348,21 +365,25 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
     begin = perturbed_starts(controller, seed, starts, q_goal)
     rates, margins, holds, notes = [], [], [], []
 
-    def run(r):
-        m, note = ledger_over_starts(controller, begin, r, duration)
-        rates.append(float(r)); margins.append(float(m)); holds.append(bool(m >= 0)); notes.append(note)
+    def run(r, screened=True):
+        screened = screened and screen
+        m, note = ledger_over_starts(controller, begin, r, duration, screen=screened)
+        note = ("screened; " if screened and m >= 0 else "") + note
+        rates.append(float(r)); margins.append(float(m)); holds.append(bool(m >= 0)); notes.append(note.strip("; "))
         return m >= 0
 
     floor = min(min_rate, rate)
     r = float(rate)
     hold_r, break_r = None, None
+    first = True
     while r >= floor * (1 - 1e-9):
-        if run(r):
+        if run(r, screened=not first):
             hold_r = r
             r /= factor
         else:
             break_r = r
             break
+        first = False
     if break_r is not None and hold_r is not None:
         for _ in range(bisections):
             mid = math.sqrt(hold_r * break_r)
@@ -370,12 +391,20 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
                 hold_r = mid
             else:
                 break_r = mid
+    # where a break was found below the stated rate, confirm the lowest holding rate in
+    # full (the stated rate already is): the boundary the scan reports
+    while break_r is not None and hold_r is not None and hold_r != float(rate):
+        if run(hold_r, screened=False):
+            break
+        break_r = hold_r if break_r is None else max(break_r, hold_r)
+        higher = sorted({x for x, ok in zip(rates, holds) if ok and x > hold_r})
+        hold_r = higher[0] if higher else None
     above = None
     if hold_r is None:  # the stated rate breaks: how fast would it have to run?
         r = float(rate)
         for _ in range(up_steps):
             r *= 2.0
-            if run(r):
+            if run(r, screened=False):
                 above = r
                 break
     return RateScan(rates, margins, holds, notes, break_r, hold_r, critical_rate_estimates(controller, q_goal), floor,
@@ -383,7 +412,7 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
 
 
 def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duration: float = 1.0, scan: bool = True,
-                        min_rate: float = 20.0, starts: int = 4) -> ControllerCheckResult:
+                        min_rate: float = 20.0, starts: int = 3, screen: bool = True) -> ControllerCheckResult:
     """Ledger at ``rate`` from ``starts`` perturbed starts (:func:`perturbed_starts`), plus
     the rate scan (:func:`scan_sample_rates`); the analytic estimates from the certified
     bounds (Nyquist, Colgate-Schenkel) are reported next to the simulated rates."""
@@ -393,7 +422,8 @@ def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duratio
     try:
         rate = positive_float(rate, "rate", unit="Hz")
         if scan:
-            sc = scan_sample_rates(controller, rate, seed, min_rate=min_rate, duration=duration, starts=starts)
+            sc = scan_sample_rates(controller, rate, seed, min_rate=min_rate, duration=duration, starts=starts,
+                                   screen=screen)
             margin = sc.stated_margin
             scan_d = sc.to_dict()
             est = sc.estimates

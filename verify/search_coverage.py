@@ -273,10 +273,16 @@ def segment_coverage(mix: BallMixture, n: int, mean_length: float, length_range:
     area = surface_area_95(mix.dim, mix.radius, n_u, mean_length)
     r = _sphere_radius_of_area(mix.dim, area)
     shape = "" if r is None else f" (a sphere of radius >= {_length(r, unit)})"
-    statement = (f"segments: {int(n)} ({n_u} with uniform starts in |x| <= {_length(mix.radius, unit)}, {n - n_u} "
-                 f"log-radial), uniform directions, lengths log-uniform in [{_length(length_range[0], unit)}, "
-                 f"{_length(length_range[1], unit)}] (mean {_length(mean_length, unit)}); a gradient jump across a "
-                 f"surface of area >= {area:.3g} {unit}^{mix.dim - 1}{shape} is crossed with probability >= 95 %")
+    head = (f"segments: {int(n)} ({n_u} with uniform starts in |x| <= {_length(mix.radius, unit)}, {n - n_u} "
+            f"log-radial), uniform directions, lengths log-uniform in [{_length(length_range[0], unit)}, "
+            f"{_length(length_range[1], unit)}] (mean {_length(mean_length, unit)}); ")
+    if mix.dim == 1:  # the "surface" is a point: one uniform segment covers it with probability E[delta] / 2R
+        q = min(mean_length / (2.0 * mix.radius), 1.0)
+        hit = 1.0 - (1.0 - q) ** n_u
+        statement = head + f"a gradient jump at any one point is crossed with probability >= {100 * hit:.4g} %"
+    else:
+        statement = head + (f"a gradient jump across a surface of area >= {area:.3g} {unit}^{mix.dim - 1}{shape} is "
+                            f"crossed with probability >= 95 %")
     return {"segments": int(n), "mean_length": mean_length, "length_range": list(length_range),
             "surface_area_95": area, "sphere_radius_95": r, "starts": pos, "statement": statement}
 
