@@ -292,10 +292,13 @@ class TrustedView:
     declares about itself (its own ``centering`` or any other attribute) reaches the
     tolerances."""
 
-    def __init__(self, obj: Any, canonical: es.ESPolicy | None):
+    def __init__(self, obj: Any, canonical: es.ESPolicy | None, identical: bool = False):
         self._obj = obj
         #: True when the object has a canonical artefact (its rounding scale is then known)
         self.canonical = canonical is not None
+        #: the canonical policy when the object was found identical to it (its certified
+        #: bounds then hold for the object); None otherwise
+        self.identical_canonical = canonical if (identical and canonical is not None) else None
         self.centering = canonical.centering if canonical is not None and canonical.needs_centering else None
         for name in ("dim", "potential", "potential_grad", "potential_hessian", "damping", "action"):
             try:

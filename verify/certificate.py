@@ -419,7 +419,8 @@ def certify(
     seed = int(seed)
     derived = derive_structure(policy, seed=seed, activation_examples=b.activation, workspace=domain.workspace,
                                max_speed=domain.max_speed)
-    view = TrustedView(policy, None if derived is None else derived.canonical)
+    view = TrustedView(policy, None if derived is None else derived.canonical,
+                       identical=derived is not None and derived.comparison.canonical)
     ctx = PolicyContext(view, seed, b, float(length_scale), float(velocity_scale), domain)
     results: dict[str, CheckResult] = {}
     for spec in registered.values():

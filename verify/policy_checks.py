@@ -172,7 +172,13 @@ def certified_gradient_lipschitz(policy) -> float | None:
     """A certified Lipschitz constant of grad V_d (N/m, the stiffness bound of
     verify.bounds) for a library ESPolicy whose classes are the library's own, with the
     activation's slope and curvature bounds taken from its registered factory (rebuilt
-    from its name and parameters, never from the object's declarations); None otherwise."""
+    from its name and parameters, never from the object's declarations); None otherwise.
+    A :class:`verify.artefact.TrustedView` stands for its canonical policy only when the
+    object was found identical to it."""
+    from .artefact import TrustedView
+
+    if isinstance(policy, TrustedView):
+        policy = policy.identical_canonical
     if type(policy) is not es.ESPolicy or type(getattr(policy, "potential_net", None)) is not ICNNPotential:
         return None
     try:

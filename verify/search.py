@@ -261,7 +261,7 @@ def _centering_scales(policy: Any, probe: "_Probe") -> tuple[float, float]:
 
 
 def measured_rounding_offset(probe: "_Probe", samples: int = 48, length_scale: float = 1.0) -> tuple[float, float]:
-    """(length_scale, E0) for a black box: E0 = n / eps with n the largest rounding residual
+    """(0, E0) for a black box: E0 = n / eps with n the largest rounding residual
     |V(x (1 + d)) - V(x) - d grad V(x).x| (d = 2^-26) at states 1e-9 .. 1e-5 length_scale from
     the goal, where the true residual is ~1e-30 of V: what is left is the rounding of the terms
     that cancel in V (|Psi(x*)| eps for a re-centred potential, ~0 otherwise). Capped at
@@ -280,7 +280,7 @@ def measured_rounding_offset(probe: "_Probe", samples: int = 48, length_scale: f
     e0 = min(n / EPS, 100.0 * ref)
     if not (math.isfinite(e0) and e0 > 0.0):
         return 0.0, 0.0
-    return float(length_scale), e0
+    return 0.0, e0  # no offset is known: E(x) gains E0 only (and the force scale stays 0)
 
 
 # ============================================================================ search
