@@ -187,12 +187,13 @@ def test_small_region_black_boxes_are_caught_or_the_coverage_says_they_can_be_mi
         assert f">= {100 * stated:.3g} cm centred within 30 cm of the goal" in res.details["coverage"]["statement"]
 
 
-@pytest.mark.parametrize("fixture, budget_field", [(bp.curl_ball, "cover_action"),
-                                                   (bp.damping_cone_1deg, "cover_damping")],
-                         ids=["curl_ball", "damping_cone_1deg"])
+@pytest.mark.parametrize("fixture, budget_field", [(bp.curl_ball, "cover_action")], ids=["curl_ball"])
 def test_without_the_domain_search_the_small_regions_pass(fixture, budget_field):
-    """The guard: the hypothesis search alone misses both (so the failures above are the
-    domain search's findings)."""
+    """The guard: the hypothesis search alone misses the curl ball (so its failure above is
+    the domain search's finding). The 1 deg damping cone is left out: 3840 hypothesis
+    velocities hit a cone that narrow with probability ~25 %, and which ones are drawn
+    depends on the target phase's scores, whose last bits vary with numpy's SIMD paths
+    from one process state to another."""
     check = bp.SMALL_REGION[fixture]
     cert = verify.certify(fixture(), budget=dataclasses.replace(DEFAULT, **{budget_field: 0}), checks=(check,))
     assert cert.ok, cert.format()

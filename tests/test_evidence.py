@@ -153,15 +153,17 @@ def test_a_subclass_that_changes_the_law_is_not_proved_even_where_it_passes():
 
 def test_proved_needs_every_condition_proved_not_some():
     """A stock ESPolicy with a user activation (the smooth ReLU under another name): every
-    check passes, most are proved from structure, but convexity and gradient continuity are
-    only searched (not a built-in activation), so the certificate passes and is NOT proved,
+    check passes, the two that do not rest on the activation are proved from structure, the
+    rest only searched (not a built-in activation), so the certificate passes and is NOT proved,
     also after a JSON round trip. Fails when ``proved`` means "any condition proved"."""
     cert = verify.certify(bp.user_activation_policy(), budget="quick")
     evidence = {name: c.evidence for name, c in cert.checks.items()}
     assert cert.ok and all(c.passed for c in cert.checks.values()), cert.format()
     assert evidence["convexity"] == evidence["gradient_continuity"] == "search", evidence
     proved = {name for name, e in evidence.items() if e == "proof"}
-    assert {"damping_positive_definite", "minimum_at_goal"} <= proved, evidence  # some are proved
+    # some are proved: those that do not rest on the activation's declarations (a user
+    # activation's declarations are not the registered mathematics)
+    assert proved == {"damping_positive_definite", "action_structure"}, evidence
     assert not cert.proved
     assert not verify.Certificate.from_dict(cert.to_dict()).proved
 

@@ -18,8 +18,10 @@ canonical policy. It checks, structurally,
 * no instance attribute shadowing a method or property of those classes (``pi.action =
   lambda ...``), and the classes' functions are their own definitions (a function
   monkeypatched onto the class has another module or qualified name),
-* the activation is a genuine built-in (:func:`es_impedance.activations.is_builtin_instance`:
-  the factory's own code with the same parameters, never dataclass equality),
+* an activation carrying a built-in's name is the genuine built-in
+  (:func:`es_impedance.activations.is_builtin_instance`: the factory's own code with the
+  same parameters, never dataclass equality); a user activation under its own name is no
+  difference, but it proves nothing (the fact ``activation_builtin`` fails),
 * the compiled kernel's index and float tables equal the canonical's,
 
 and, behaviourally, that potential, gradient, Hessian, damping and action agree with the
@@ -45,7 +47,7 @@ import numpy as np
 import es_impedance as es
 from es_impedance import _kernels
 from es_impedance._files import array_sha256
-from es_impedance.activations import activation_from_config, is_builtin_instance
+from es_impedance.activations import activation_from_config, builtin_names, is_builtin_instance
 
 __all__ = ["PolicyArtefact", "Comparison", "artefact_of", "rebuild", "compare_to_canonical", "canonical_json",
            "json_sha256", "TrustedView", "AGREEMENT_STATES", "AGREEMENT_RTOL"]
@@ -218,9 +220,13 @@ def _structural_differences(obj: es.ESPolicy, canonical: es.ESPolicy) -> list[st
             diffs += _instance_overrides(o, cls, label)
     diffs += _class_integrity()
     act = getattr(net, "activation", None)
-    if not is_builtin_instance(act):
-        diffs.append(f"activation {getattr(act, 'name', act)!r} is not a genuine built-in activation (its functions "
-                     "are not the registered factory's)")
+    name = getattr(act, "name", None)
+    if name in builtin_names() and not is_builtin_instance(act):
+        # a registered name on functions that are not the factory's: a look-alike. (A user
+        # activation under its own name is no difference: the fact activation_builtin then
+        # withholds every proof that rests on the activation's declarations.)
+        diffs.append(f"activation {name!r} carries a built-in's name but its functions (or declarations) are not "
+                     "the registered factory's: a look-alike")
     try:
         ints, floats = getattr(obj, "_ints"), getattr(obj, "_floats")
         c_ints, c_floats = _kernels.build_tables(canonical)

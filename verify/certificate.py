@@ -65,11 +65,12 @@ PROTOCOL = ("dim", "potential", "potential_grad", "damping", "action")
 PROOF_NEEDS: dict[str, tuple[str, ...]] = {
     "convexity": ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin"),
     "gradient_continuity": ("activation_c1", "activation_builtin"),
-    "minimum_at_goal": ("potential_centred",),
+    "minimum_at_goal": ("potential_centred", "activation_builtin"),
     "damping_positive_definite": ("damping_eps_positive", "damping_d_min_positive"),
     "action_structure": (),
-    "radial_unboundedness": ("stiffness_within_clamps", "z_weights_nonnegative", "activation_declared_icnn"),
-    "passivity": ("z_weights_nonnegative", "activation_declared_icnn", "potential_centred",
+    "radial_unboundedness": ("stiffness_within_clamps", "z_weights_nonnegative", "activation_declared_icnn",
+                             "activation_builtin"),
+    "passivity": ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin", "potential_centred",
                   "damping_eps_positive", "damping_d_min_positive"),
 }
 
