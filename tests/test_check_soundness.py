@@ -5,7 +5,6 @@ condition's residual, the discrete-time rate scan uses several perturbed starts 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import warnings
@@ -23,7 +22,7 @@ from verify.controller import certify_controller, check_discrete_time, perturbed
 
 DEFAULT = verify.BUDGETS["default"]
 #: the default budget with short passivity simulations (the ledger is not what these test)
-FAST_LEDGER = dataclasses.replace(DEFAULT, passivity=10, ledger=1, trajectories=4)
+FAST_LEDGER = DEFAULT.replace(passivity=10, ledger=1, trajectories=4)
 _CACHE: dict = {}
 
 
@@ -195,7 +194,7 @@ def test_without_the_domain_search_the_small_regions_pass(fixture, budget_field)
     depends on the target phase's scores, whose last bits vary with numpy's SIMD paths
     from one process state to another."""
     check = bp.SMALL_REGION[fixture]
-    cert = verify.certify(fixture(), budget=dataclasses.replace(DEFAULT, **{budget_field: 0}), checks=(check,))
+    cert = verify.certify(fixture(), budget=DEFAULT.replace(**{budget_field: 0}), checks=(check,))
     assert cert.ok, cert.format()
 
 
@@ -206,7 +205,7 @@ def test_a_curl_ball_fails_passivity_through_the_domain_search_of_the_power_ineq
     ce = res.counterexample
     pol = bp.curl_ball()
     assert np.linalg.norm(np.asarray(ce["x"]) - pol.c) < pol.r and ce["dV/dt - v.f"] > 0  # energy injected there
-    blind = verify.certify(bp.curl_ball(), budget=dataclasses.replace(FAST_LEDGER, cover_passivity=0),
+    blind = verify.certify(bp.curl_ball(), budget=FAST_LEDGER.replace(cover_passivity=0),
                            checks=("passivity",))
     assert blind.ok, blind.format()  # the hypothesis states and the ledgers miss the ball
 
@@ -217,7 +216,7 @@ def test_a_negative_pocket_fails_minimum_at_goal_through_the_domain_search():
     assert not res.passed and res.details["worst_criterion"] == "domain_positivity", cert.format()
     pol = bp.negative_pocket()
     assert res.counterexample["V(x)"] < 0 and np.linalg.norm(np.asarray(res.counterexample["x"]) - pol.c) < pol.r
-    blind = verify.certify(bp.negative_pocket(), budget=dataclasses.replace(DEFAULT, cover_minimum=0),
+    blind = verify.certify(bp.negative_pocket(), budget=DEFAULT.replace(cover_minimum=0),
                            checks=("minimum_at_goal",))
     assert blind.ok, blind.format()
 
@@ -278,7 +277,7 @@ def test_the_stiff_policy_fails_discrete_time_at_20_and_25_hz(stiff_controller, 
     assert n >= 3 and res.details["starts"] == n and f"worst of {n} perturbed starts" in res.message
     # the single sampling-stress start of before holds there: the perturbed starts find the break
     one = certify_controller(pi, rate=rate, checks=["discrete_time"], scan=False,
-                             budget=dataclasses.replace(DEFAULT, rate_starts=1))
+                             budget=DEFAULT.replace(rate_starts=1))
     assert one.ok, one.checks["discrete_time"].message
     # the same through the function, with its own seed
     assert not check_discrete_time(stiff_controller, rate=rate, scan=False).passed
@@ -328,7 +327,7 @@ def test_a_sharp_c1_activation_is_judged_against_its_lipschitz_bound():
     cert = verify.certify(pi, checks=("gradient_continuity",))
     res = cert.checks["gradient_continuity"]
     assert cert.ok and cert.proved, cert.format()
-    L = verify.policy_checks.certified_gradient_lipschitz(pi)
+    L = verify.checks_policy.certified_gradient_lipschitz(pi)
     assert L == pytest.approx(verify.certified_bounds(pi).stiffness_max) and L > 1e13
     assert res.details["falsifier"]["lipschitz_certified"] == L and "certified Lipschitz bound" in res.message
     # plain ReLU (not C^1) still fails, with or without a certified bound

@@ -3,7 +3,6 @@ falsifier (local violations, C^1) and no false alarms on correct policies."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ FALSIFIED = ("convexity", "gradient_continuity")
 
 
 # the default budget for every check except the (slow, unrelated) passivity simulations
-FIXTURE_BUDGET = dataclasses.replace(DEFAULT, passivity=10, ledger=1, trajectories=4)
+FIXTURE_BUDGET = DEFAULT.replace(passivity=10, ledger=1, trajectories=4)
 
 
 def certified(fixture):
@@ -80,7 +79,7 @@ def test_the_dimple_counterexample_lies_in_the_dimple(fixture):
 def test_without_the_domain_search_the_dimples_pass(fixture):
     """The guard: the hypothesis searches alone miss both dimples, so the failure above is
     the new search's finding (set the covering to 0 and the test above fails)."""
-    cert = verify.certify(fixture(), budget=dataclasses.replace(DEFAULT, cover=0), checks=("convexity",))
+    cert = verify.certify(fixture(), budget=DEFAULT.replace(cover=0), checks=("convexity",))
     assert cert.ok, cert.format()
 
 
@@ -209,17 +208,3 @@ def test_seeds_come_from_check_names_and_budgets_from_named_fields():
         verify.Budget(cover=-1)
 
 
-def test_a_check_registers_from_one_module_and_joins_the_certificate():
-    from verify.registry import _REGISTRY
-
-    @verify.register("policy", "test_only_dim_is_positive", tolerance=0.0, margin_meaning="dim", order=999)
-    def _check(ctx):
-        return verify.CheckResult("test_only_dim_is_positive", ctx.policy.dim > 0, float(ctx.policy.dim),
-                                  message="OK" if ctx.policy.dim > 0 else "FAILED")
-
-    try:
-        cert = verify.certify(bp.spring_damper(2), checks=("test_only_dim_is_positive",))
-        assert list(cert.checks) == ["test_only_dim_is_positive"] and cert.ok
-        assert "test_only_dim_is_positive" in verify.check_names("policy")
-    finally:
-        del _REGISTRY["policy"]["test_only_dim_is_positive"]

@@ -34,7 +34,6 @@ from .reader import CertificateError, read_certificate
 from .registry import check_names, check_seed, register
 from .results import CheckResult
 from .properties import (
-    CHECK_NAMES,
     TOLERANCES,
     PolicyEvaluationError,
     check_action_structure,
@@ -49,6 +48,8 @@ from .properties import (
 
 
 def __getattr__(name):
+    if name == "CHECK_NAMES":  # derived from the check registry (plugins included)
+        return check_names("policy")
     if name in ("certify_controller", "ControllerCertificate", "CONTROLLER_CHECK_NAMES"):
         from . import controller
 
@@ -57,6 +58,11 @@ def __getattr__(name):
         from . import bounds
 
         return getattr(bounds, name)
+    import importlib
+    import importlib.util
+
+    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule: verify.controller, ...
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'verify' has no attribute {name!r}")
 
 

@@ -9,11 +9,14 @@ always probed; ``robot=`` replaces the workspace by that arm's reach (:func:`arm
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Budget", "BUDGETS", "Domain", "DEFAULT_WORKSPACE", "DEFAULT_MAX_SPEED", "DOMAIN_LIMITS", "arm_reach",
+from .registry import budget_field, budget_fields
+
+__all__ = ["Budget", "BUDGETS", "PRESETS", "Domain", "DEFAULT_WORKSPACE", "DEFAULT_MAX_SPEED", "DOMAIN_LIMITS", "arm_reach",
            "resolve_budget"]
 
 #: m: about a 7-DOF arm's reach (largest error between two reachable tool positions)
@@ -25,83 +28,112 @@ DEFAULT_MAX_SPEED = 1.0e4
 #: overflow the energies; a domain outside is refused, never searched
 DOMAIN_LIMITS = (1e-9, 1e12)
 
-_COUNTS_FIXED = ("batch", "trajectories", "steps", "refine_steps", "bisections", "duration", "convergence_duration",
-                 "rate_starts")
+# Fields shared by several checks (each check registers its own with its module).
+budget_field("batch", 64, 32, unit="size", doc="states evaluated per hypothesis example")
+budget_field("activation", 40, 5, doc="hypothesis examples of the activation's declarations (structural facts)")
+budget_field("refine", 8, 4, doc="domain searches: local searches from the worst covering samples")
+budget_field("restarts", 4, 2, doc="domain searches: local searches from random starts")
+budget_field("refine_steps", 40, 20, unit="size", doc="domain searches: iterations of each local search")
 
 
-@dataclass(frozen=True, kw_only=True)
 class Budget:
-    """Evaluations per check (each hypothesis example evaluates a batch of states).
+    """Evaluations per check, as named fields only: the fields are those registered by the
+    checks (verify.registry.budget_field; ``Budget.fields()`` lists them with their
+    meaning), each defaulting to its "default" value.
 
-    Policy checks: hypothesis examples per check (convexity .. activation), ledger runs,
-    batch size, trajectories and steps of the passivity ledger. Domain falsifier
-    (verify.falsifier): ``cover`` samples covering the domain for convexity and the
-    ``cover_*`` counts for the other searched conditions, ``refine`` local searches from the
-    worst covering samples plus ``restarts`` from random samples, ``refine_steps``
-    iterations each, ``continuity`` segments of the C^1 check, the ``suspects`` most
-    suspicious of them bisected ``bisections`` times. Controller: ``controller_examples``
-    hypothesis examples of the pointwise check, ``runs`` closed-loop ledger runs of
-    ``duration`` s, free motion for ``convergence_duration`` s, ``rate_starts`` perturbed
-    starts per sample rate of the discrete-time scan.
-    """
+        b = Budget(convexity=200)          # the default budget with one field changed
+        b.replace(cover=0)                 # a copy with other fields changed
+        b.scaled(10.0)                     # every count x 10 (sizes and durations kept)
+        BUDGETS["quick"], BUDGETS["default"], BUDGETS["thorough"]
 
-    convexity: int = 100
-    minimum_at_goal: int = 60
-    damping_positive_definite: int = 60
-    action_structure: int = 60
-    radial_unboundedness: int = 40
-    passivity: int = 60
-    ledger: int = 8
-    activation: int = 40
-    batch: int = 64
-    trajectories: int = 6
-    steps: int = 100
-    cover: int = 24000  # convexity: covering samples (position, direction, stencil length)
-    cover_minimum: int = 24000  # minimum_at_goal: covering positions (V_d > 0 off the goal)
-    cover_damping: int = 65536  # damping_positive_definite: covering velocities (a 1 deg cone: 99 %)
-    cover_action: int = 24000  # action_structure: covering (x, v) pairs (u = -grad V_d - D v)
-    cover_passivity: int = 24000  # passivity: covering (x, v) pairs of the pointwise power inequality
-    refine: int = 8
-    restarts: int = 4  # every domain search (falsifier): local searches from random starts
-    refine_steps: int = 40
-    continuity: int = 16384  # gradient_continuity: covering segments
-    suspects: int = 128  # gradient_continuity: segments bisected (the largest gradient change per length)
-    bisections: int = 36
-    controller_examples: int = 40
-    runs: int = 4
-    duration: float = 1.0
-    convergence_duration: float = 3.0
-    rate_starts: int = 3  # discrete_time: perturbed starts per sample rate of the rate scan
+    Immutable; ValueError naming the field for an unknown field or a bad value (counts and
+    sizes integers >= 0, durations finite > 0 s)."""
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("duration", "convergence_duration"):
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                    raise ValueError(f"Budget.{f.name}: expected a finite number > 0 (s), got {v!r}")
-            elif isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"Budget.{f.name}: expected an integer >= 0, got {v!r}")
+    __slots__ = ("_values",)
+
+    def __init__(self, **values) -> None:
+        known = budget_fields()
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(f"Budget: unknown field(s) {unknown}; known: {list(known)}")
+        out = {}
+        for name, spec in known.items():
+            v = values.get(name, spec.default)
+            if spec.unit == "seconds":
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                        or not math.isfinite(v) or v <= 0:
+                    raise ValueError(f"Budget.{name}: expected a finite number > 0 (s), got {v!r}")
+                v = float(v)
+            else:
+                if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                    raise ValueError(f"Budget.{name}: expected an integer >= 0, got {v!r}")
+                v = int(v)
+            out[name] = v
+        object.__setattr__(self, "_values", out)
+
+    @staticmethod
+    def fields() -> dict:
+        """Field name -> :class:`verify.registry.BudgetField` (values, unit, meaning)."""
+        return budget_fields()
+
+    @classmethod
+    def preset(cls, which: str) -> "Budget":
+        """The named budget "quick", "default" or "thorough" (from the registered values)."""
+        if which not in PRESETS:
+            raise ValueError(f"budget: expected one of {list(PRESETS)}, got {which!r}")
+        return cls(**{n: getattr(f, which) for n, f in budget_fields().items()})
+
+    def __getattr__(self, name: str):
+        try:
+            return object.__getattribute__(self, "_values")[name]
+        except KeyError:
+            raise AttributeError(f"Budget has no field {name!r}") from None
+
+    def __setattr__(self, name, value):
+        raise AttributeError("Budget is immutable: use budget.replace(...)")
+
+    def replace(self, **changes) -> "Budget":
+        """A copy with ``changes`` applied (validated)."""
+        return Budget(**{**self._values, **changes})
 
     def scaled(self, factor: float) -> "Budget":
-        """Every example count multiplied by ``factor`` (at least 1); sizes kept."""
-        counts = {f.name: max(1, int(round(getattr(self, f.name) * factor))) for f in fields(self)
-                  if f.name not in _COUNTS_FIXED}
-        return replace(self, **counts)
+        """Every count multiplied by ``factor`` (at least 1); sizes and durations kept."""
+        known = budget_fields()
+        return self.replace(**{n: max(1, int(round(v * factor))) for n, v in self._values.items()
+                               if known[n].unit == "count"})
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return dict(self._values)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Budget) and self._values == other._values
+
+    def __hash__(self) -> int:
+        return hash(tuple(sorted(self._values.items())))
+
+    def __repr__(self) -> str:
+        return "Budget(" + ", ".join(f"{k}={v!r}" for k, v in self._values.items()) + ")"
 
 
-BUDGETS: dict[str, Budget] = {
-    "quick": Budget(convexity=8, minimum_at_goal=6, damping_positive_definite=6, action_structure=6,
-                    radial_unboundedness=5, passivity=6, ledger=1, activation=5, batch=32, trajectories=4,
-                    steps=60, cover=4000, cover_minimum=4000, cover_damping=8192, cover_action=4000,
-                    cover_passivity=4000, refine=4, restarts=2, refine_steps=20, continuity=2048, suspects=64,
-                    bisections=30, controller_examples=12, runs=2, duration=0.6, convergence_duration=2.5,
-                    rate_starts=2),
-    "default": Budget(),
-    "thorough": replace(Budget().scaled(10.0), rate_starts=8),
-}
+PRESETS = ("quick", "default", "thorough")
+
+
+class _Presets(Mapping):
+    """The named budgets, derived from the registered fields when read."""
+
+    def __getitem__(self, key: str) -> Budget:
+        if key not in PRESETS:
+            raise KeyError(key)
+        return Budget.preset(key)
+
+    def __iter__(self):
+        return iter(PRESETS)
+
+    def __len__(self) -> int:
+        return len(PRESETS)
+
+
+BUDGETS: Mapping[str, Budget] = _Presets()
 
 
 def resolve_budget(budget) -> tuple[str, Budget]:

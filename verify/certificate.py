@@ -41,7 +41,7 @@ import numpy as np
 import es_impedance as es
 from es_impedance._files import file_sha256
 
-from . import policy_checks  # noqa: F401 - registers the built-in policy checks
+from . import registry
 from .artefact import TrustedView
 from .structure import derive_structure, structural_facts
 from .budget import BUDGETS, Budget, Domain, arm_reach, resolve_budget
@@ -51,7 +51,7 @@ from .registry import checks as registered_checks
 from .results import plain as _plain
 
 __all__ = ["Budget", "BUDGETS", "Certificate", "certify", "structural_facts", "CERTIFICATE_VERSION", "PROTOCOL",
-           "PROOF_NEEDS", "file_sha256"]
+           "PROOF_NEEDS", "proof_needs", "file_sha256"]
 
 #: format version of the certificate JSON (3: the artefact section, content bindings)
 CERTIFICATE_VERSION = 3
@@ -59,20 +59,10 @@ CERTIFICATE_VERSION = 3
 #: the methods every policy object must have (the policy protocol)
 PROTOCOL = ("dim", "potential", "potential_grad", "damping", "action")
 
-#: structural facts from which each condition follows for a stock ESPolicy (evidence "proof");
-#: "stock_structure" (the class, networks and activation are the library's own, so the
-#: behaviour is the documented construction) is needed by every one.
-PROOF_NEEDS: dict[str, tuple[str, ...]] = {
-    "convexity": ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin"),
-    "gradient_continuity": ("activation_c1", "activation_builtin"),
-    "minimum_at_goal": ("potential_centred", "activation_builtin"),
-    "damping_positive_definite": ("damping_eps_positive", "damping_d_min_positive"),
-    "action_structure": (),
-    "radial_unboundedness": ("stiffness_within_clamps", "z_weights_nonnegative", "activation_declared_icnn",
-                             "activation_builtin"),
-    "passivity": ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin", "potential_centred",
-                  "damping_eps_positive", "damping_d_min_positive"),
-}
+def proof_needs() -> dict[str, tuple[str, ...]]:
+    """Policy check name -> the structural facts it is proved from (besides
+    ``stock_structure``, which every proof needs): derived from the check registry."""
+    return registry.proof_needs("policy")
 
 
 @dataclass
@@ -476,8 +466,9 @@ def _apply_structure(results: dict[str, CheckResult], structural: dict | None) -
         if not f["ok"] and f["required"] and f["check"] in results:
             results[f["check"]].fail(f"structural: {f['name']}: {f['detail']}")
     stock = facts.get("stock_structure", {}).get("ok", False)
+    needs_by_check = proof_needs()
     for name, r in results.items():
-        needs = PROOF_NEEDS.get(name)
+        needs = needs_by_check.get(name)
         if needs is None or not stock or not r.passed:
             continue
         if all(facts.get(n, {}).get("ok", False) for n in needs) and structural["ok"]:
@@ -505,3 +496,9 @@ def _safe_repr(policy: Any) -> str:
         return repr(policy)[:300]
     except Exception:  # noqa: BLE001
         return type(policy).__name__
+
+
+def __getattr__(name):
+    if name == "PROOF_NEEDS":  # derived from the registry when read (plugins included)
+        return proof_needs()
+    raise AttributeError(f"module 'verify.certificate' has no attribute {name!r}")

@@ -38,13 +38,17 @@ from es_impedance.random_environments import random_environment, tool_geometry_c
 from es_impedance.exceptions import ESImpedanceError
 from es_impedance.tracking import natural_frequency, simulate_tracking
 
-from .registry import ControllerContext, register
+from .registry import ControllerContext, budget_field, register
 
 __all__ = ["TANK_CHECK_NAMES", "GOAL_TRAJECTORIES", "goal_trajectory", "stiffness_schedule", "run_tank_checks"]
 
 TANK_CHECK_NAMES = ("tank_ledger", "tank_nonnegative", "goal_speed_limit")
 GOAL_TRAJECTORIES = ("pumping", "steps", "circle")  # runs cycle through them in this order
 SPEED_TOLERANCE = 1e-9  # relative
+
+# the same fields as the closed-loop ledger's (verify.checks_controller): the tank checks run as many runs as long
+budget_field("runs", 4, 2, doc="closed-loop ledger runs (and the tank checks' runs)")
+budget_field("duration", 1.0, 0.6, unit="seconds", doc="closed-loop ledger and discrete_time run length (s)")
 
 
 def _unit(rng) -> np.ndarray:
@@ -212,18 +216,18 @@ def _shared(ctx: ControllerContext, name: str):
     return store[1][name]
 
 
-@register("controller", "tank_ledger", budget_key="runs", margin_meaning=_MEANINGS["tank_ledger"], order=95)
+@register("controller", "tank_ledger", budget=("runs", "duration"), margin_meaning=_MEANINGS["tank_ledger"], order=95)
 def _run_tank_ledger(ctx: ControllerContext):
     return _shared(ctx, "tank_ledger")
 
 
-@register("controller", "tank_nonnegative", budget_key="runs", margin_meaning=_MEANINGS["tank_nonnegative"],
+@register("controller", "tank_nonnegative", budget=("runs", "duration"), margin_meaning=_MEANINGS["tank_nonnegative"],
           order=96)
 def _run_tank_nonnegative(ctx: ControllerContext):
     return _shared(ctx, "tank_nonnegative")
 
 
-@register("controller", "goal_speed_limit", budget_key="runs", margin_meaning=_MEANINGS["goal_speed_limit"],
+@register("controller", "goal_speed_limit", budget=("runs", "duration"), margin_meaning=_MEANINGS["goal_speed_limit"],
           tolerance=SPEED_TOLERANCE, order=97)
 def _run_goal_speed_limit(ctx: ControllerContext):
     return _shared(ctx, "goal_speed_limit")

@@ -71,7 +71,6 @@ from .budget import resolve_budget
 from .controller_base import TOLERANCES, ControllerCheckResult, _count, _error_result, positive_float, power_balance
 from .controller_closed_loop import (
     RateScan,
-    _check_torque_saturation,
     check_closed_loop_ledger,
     check_discrete_time,
     check_free_motion,
@@ -89,7 +88,8 @@ from .controller_structure import (
     check_rotation_continuity,
     check_skew_symmetry,
 )
-from .registry import ControllerContext, register
+from . import registry
+from .registry import ControllerContext
 from .registry import checks as registered_checks
 
 __all__ = [
@@ -231,100 +231,9 @@ def _num(x) -> float:
 
 
 
-# ============================================================================ registry
-def _stock(controller) -> bool:
-    """The library's own law (not a subclass that may change the torque)."""
-    return type(controller) is CartesianESController
-
-
-def _evidence(res: CheckResult, proof: bool) -> CheckResult:
-    res.evidence = "proof" if (proof and res.passed) else "search"
-    return res
-
-
-@register("controller", "pointwise_passivity", budget_key="controller_examples", tolerance=TOLERANCES["power"],
-          margin_meaning="min over samples of (qdot^T tau_ext - dV/dt) / scale + tol (dimensionless)", order=10)
-def _run_pointwise(ctx: ControllerContext) -> CheckResult:
-    c = ctx.controller
-    res = check_pointwise_passivity(c, ctx.seed_for("pointwise_passivity"), ctx.budget.controller_examples)
-    f = c.passivity_facts()
-    from .structure import is_stock_policy
-
-    proof = (_stock(c) and is_stock_policy(c.policy) and bool(f.get("gravity_compensation"))
-             and f.get("posture") is not False and f.get("joint_limits") is not False and c.torque_limits is None)
-    return _evidence(res, proof)
-
-
-@register("controller", "skew_symmetry", tolerance=TOLERANCES["skew"],
-          margin_meaning="1 - max(|N + N^T|, |Mdot_fd - C - C^T|) / (tol |M| |qdot|), N = Mdot - 2C", order=20)
-def _run_skew(ctx: ControllerContext) -> CheckResult:
-    return check_skew_symmetry(ctx.controller.robot, ctx.seed_for("skew_symmetry"))
-
-
-@register("controller", "rotation_continuity", tolerance=TOLERANCES["rotation_lipschitz"],
-          margin_meaning="1 - |tau(pi - delta) - tau(pi + delta)| / (L k_rot ||J_w|| 2 delta)", order=30)
-def _run_rotation(ctx: ControllerContext) -> CheckResult:
-    return _evidence(check_rotation_continuity(ctx.controller, ctx.seed_for("rotation_continuity")),
-                     _stock(ctx.controller))
-
-
-@register("controller", "gravity_compensation", tolerance=TOLERANCES["gravity"],
-          margin_meaning="1 - |tau(q, 0) - g(q)| / (tol (|g(q)| + 1 N m))", order=40)
-def _run_gravity(ctx: ControllerContext) -> CheckResult:
-    c = ctx.controller
-    return _evidence(check_gravity_compensation(c, ctx.seed_for("gravity_compensation")),
-                     _stock(c) and bool(c.passivity_facts().get("gravity_compensation")))
-
-
-@register("controller", "joint_damping", tolerance=TOLERANCES["null_damping"],
-          margin_meaning="min null-space -qdot^T (tau(q, qdot) - tau(q, 0)) / |qdot|^2 - 1e-9 (N m s/rad)", order=50)
-def _run_joint_damping(ctx: ControllerContext) -> CheckResult:
-    c = ctx.controller
-    return _evidence(check_joint_damping(c, ctx.seed_for("joint_damping")),
-                     _stock(c) and bool(np.all(np.asarray(c.joint_damping) > 0)))
-
-
-@register("controller", "optional_terms", margin_meaning="0 when every configured term keeps passivity, -1 otherwise",
-          order=60)
-def _run_optional(ctx: ControllerContext) -> CheckResult:
-    return _evidence(check_optional_terms(ctx.controller), _stock(ctx.controller))
-
-
-@register("controller", "closed_loop_ledger", budget_key="runs",
-          margin_meaning="min over runs and t of H(0) + err(t) - H(t) (J)", order=70)
-def _run_ledger(ctx: ControllerContext) -> CheckResult:
-    b = ctx.budget
-    return check_closed_loop_ledger(ctx.controller, ctx.rate, ctx.seed_for("closed_loop_ledger"), b.runs, b.duration)
-
-
-@register("controller", "free_motion_convergence", budget_key="convergence_duration", kind="diagnostic",
-          margin_meaning="storage never rises and has decreased (dimensionless)", order=80)
-def _run_free_motion(ctx: ControllerContext) -> CheckResult:
-    return check_free_motion(ctx.controller, ctx.rate, ctx.seed_for("free_motion_convergence"),
-                             ctx.budget.convergence_duration)
-
-
-@register("controller", "discrete_time", budget_key="duration",
-          margin_meaning="ledger margin at the given rate, stress run (J)", order=90)
-def _run_discrete(ctx: ControllerContext) -> CheckResult:
-    o = ctx.options
-    return check_discrete_time(ctx.controller, ctx.rate, ctx.seed_for("discrete_time"), ctx.budget.duration,
-                               o.get("scan", True), o.get("min_rate", 20.0), max(int(ctx.budget.rate_starts), 1))
-
-
-@register("controller", "torque_saturation", margin_meaning="0 when saturation never broke passivity, -1 otherwise",
-          order=100)
-def _run_saturation(ctx: ControllerContext) -> CheckResult:
-    return _check_torque_saturation(ctx.controller, ctx.results.get("pointwise_passivity"),
-                                    ctx.results.get("closed_loop_ledger"))
-
-
-#: checks whose results another check reads (run when that one is wanted)
-DEPENDS = {"torque_saturation": ("pointwise_passivity", "closed_loop_ledger")}
-
-
+#: checks whose results another check reads (derived from the registry)
 def controller_check_names() -> tuple[str, ...]:
-    return tuple(c.name for c in registered_checks("controller"))
+    return registry.check_names("controller")
 
 
 # ============================================================================ entry point
@@ -400,9 +309,7 @@ def certify_controller(
     for k in ("duration", "convergence_duration"):
         if k in over:
             over[k] = positive_float(over[k], k, unit="s")
-    from dataclasses import replace as _replace
-
-    b = _replace(b, **over)
+    b = b.replace(**over)
     seed = _count(seed, "seed", 0)
     min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     names = controller_check_names()
@@ -424,8 +331,9 @@ def certify_controller(
         rate = spec.rate if spec is not None else 1000.0
     rate = positive_float(rate, "rate", unit="Hz")
     run_set = set(wanted)
+    deps = registry.depends("controller")
     for w in wanted:
-        run_set.update(DEPENDS.get(w, ()))
+        run_set.update(deps.get(w, ()))
     ctx = ControllerContext(controller, rate, int(seed), b)
     ctx.options = {"scan": bool(scan), "min_rate": min_rate}
     for cs in registered_checks("controller"):
@@ -479,5 +387,7 @@ def add_controller_section(report, policy, robot=None, rate: float | None = None
 def __getattr__(name):
     if name == "CONTROLLER_CHECK_NAMES":
         return controller_check_names()
+    if name == "DEPENDS":
+        return registry.depends("controller")
     raise AttributeError(f"module 'verify.controller' has no attribute {name!r}")
 

@@ -462,7 +462,7 @@ def _rate_text(x) -> str:
     return "?" if not math.isfinite(x) or x >= _BIG else f"{x:.4g}"
 
 
-def _check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
+def check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
                              ledger: ControllerCheckResult | None) -> ControllerCheckResult:
     t0 = time.perf_counter()
     limits = getattr(controller, "torque_limits", None)

@@ -71,7 +71,7 @@ def check_passivity(
     R(t) - W_D(t) <= the same bound ("ledger_inequality", W_D the policy's own
     dissipation: the stored energy plus what the environment dissipated never rises; see
     :class:`verify.systems.LedgerRun`). The domain search of the pointwise inequality is
-    added by the registered check (verify.policy_checks).
+    added by the registered check (verify.checks_policy).
     """
     tol, tol_l, safety = TOLERANCES["power_identity"], TOLERANCES["ledger"], TOLERANCES["ledger_safety"]
     run = _CheckRun(policy, "passivity", _PASSIVITY_MEANING, tol)

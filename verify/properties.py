@@ -9,13 +9,12 @@ from .damping_checks import check_action_structure, check_damping_positive_defin
 from .passivity import check_passivity
 from .potential_checks import check_convexity, check_minimum_at_goal, check_radial_unboundedness
 from .results import CheckResult
-from .search import CHECK_NAMES, TOLERANCES, PolicyEvaluationError
+from .search import TOLERANCES, PolicyEvaluationError
 
 __all__ = [
     "CheckResult",
     "PolicyEvaluationError",
     "TOLERANCES",
-    "CHECK_NAMES",
     "check_convexity",
     "check_minimum_at_goal",
     "check_damping_positive_definite",

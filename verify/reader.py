@@ -41,7 +41,7 @@ import re
 from typing import Any
 
 from .budget import Budget, resolve_budget
-from .certificate import CERTIFICATE_VERSION, PROOF_NEEDS, Certificate
+from .certificate import CERTIFICATE_VERSION, Certificate, proof_needs
 from .registry import checks as registered_checks
 
 __all__ = ["CertificateError", "read_certificate", "validate_certificate_dict", "MAX_BYTES", "MAX_DEPTH"]
@@ -280,10 +280,11 @@ def _rederive(cert: Certificate, policy_path) -> None:
                   f"{'ok' if f['ok'] else 'failed'} from the file")
         if f["required"] and not f["ok"]:
             _fail(f"the required structural fact {n!r} fails for the file: {f['detail']}")
+    needs_by_check = proof_needs()
     for name, c in cert.checks.items():
         if c.evidence != "proof":
             continue
-        needs = PROOF_NEEDS.get(name)
+        needs = needs_by_check.get(name)
         if needs is None or not now.get("stock_structure", {}).get("ok") or not all(
                 now.get(k, {}).get("ok", False) for k in needs):
             _fail(f"checks.{name} claims a proof the file's structure does not support")

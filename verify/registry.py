@@ -1,23 +1,42 @@
-"""Registry of verify checks: each check is registered once with its name, the budget
-field it scales with, its tolerance, what its margin means, whether it is a condition or a
-diagnostic, and the function that runs it on a context.
+"""The registry of verify checks: the single source of what a certificate contains.
 
-    from verify.registry import register
+A check is registered once, with everything the certificate needs::
 
-    @register("controller", "tank_passivity", budget_key="runs", tolerance=1e-9,
-              margin_meaning="... (J)", kind="condition", order=95)
-    def check_tank_passivity(ctx) -> CheckResult: ...
+    from verify.registry import budget_field, register
+
+    budget_field("my_examples", default=50, quick=5, doc="hypothesis examples of my_check")
+
+    @register("policy", "my_check", kind="condition",
+              proof_needs=("damping_d_min_positive",),   # structural facts it is proved from
+              depends=(),                                # checks whose results it reads
+              budget=("my_examples", "batch"),           # the Budget fields it uses
+              tolerance=1e-9, margin_meaning="... (dimensionless)", order=65)
+    def check_my_check(ctx) -> CheckResult: ...
+
+Everything else is derived from it: the check names (``verify.CHECK_NAMES``,
+``verify.controller.CONTROLLER_CHECK_NAMES``), which structural facts prove which check
+(:func:`proof_needs`, ``verify.certificate.PROOF_NEEDS``), which checks another reads
+(:func:`depends`), and the fields of :class:`verify.Budget` with their quick / default /
+thorough values (:func:`budget_fields`).
 
 Families: ``"policy"`` (ctx: :class:`PolicyContext`) and ``"controller"`` (ctx:
-:class:`ControllerContext`). Extension by one file: a module ``verify/checks_<topic>.py``
-is imported by :func:`checks` before the registry is read, so its ``@register`` calls take
-effect without editing any other file. Seeds come from the check's name
-(:func:`check_seed`), never from hand-numbered salts.
+:class:`ControllerContext`). ``proof_needs`` None: never proved from the policy's
+structural facts (a controller check sets its own evidence, a diagnostic none).
+
+Where checks come from: every module ``verify/checks_<topic>.py`` (the built-in ones:
+checks_policy, checks_controller, checks_tank) and every module named in the environment
+variable ``VERIFY_PLUGINS`` (comma-separated import paths) is imported by
+:func:`load_checks` before the registry is read; :func:`load_plugin` imports one more. So a
+new check is ONE new module. This module imports none of its users.
+
+Seeds come from the check's name (:func:`check_seed`), never from hand-numbered salts.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
+import os
 import pkgutil
 import zlib
 from dataclasses import dataclass, field
@@ -25,70 +44,166 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["CheckSpec", "register", "checks", "check_names", "check_seed", "PolicyContext", "ControllerContext"]
+__all__ = ["CheckSpec", "BudgetField", "register", "unregister", "budget_field", "checks", "check_names",
+           "check_seed", "proof_needs", "depends", "budget_fields", "load_checks", "load_plugin", "PolicyContext",
+           "ControllerContext", "FAMILIES", "KINDS", "UNITS"]
 
 FAMILIES = ("policy", "controller")
+KINDS = ("condition", "diagnostic")
+#: budget field units: "count" (evaluations, scaled by Budget.scaled), "size" (an integer
+#: that is not scaled: batch sizes, steps, bisections), "seconds" (a duration, not scaled)
+UNITS = ("count", "size", "seconds")
+PLUGINS_VARIABLE = "VERIFY_PLUGINS"
+
+
+@dataclass(frozen=True)
+class BudgetField:
+    """One field of :class:`verify.Budget`: its values in the three named budgets."""
+
+    name: str
+    default: float
+    quick: float
+    thorough: float
+    unit: str
+    doc: str
 
 
 @dataclass(frozen=True)
 class CheckSpec:
-    """One registered check."""
+    """One registered check (see the module docstring)."""
 
     family: str
     name: str
-    function: Callable[[Any], Any]
-    budget_key: str | None
-    tolerance: float
-    margin_meaning: str
+    function: Callable[[Any], Any] = field(compare=False)
     kind: str = "condition"
+    proof_needs: tuple[str, ...] | None = None
+    depends: tuple[str, ...] = ()
+    budget: tuple[str, ...] = ()
+    tolerance: float = 0.0
+    margin_meaning: str = ""
     order: int = 100
+    module: str = ""
 
 
-_REGISTRY: dict[str, dict[str, CheckSpec]] = {f: {} for f in FAMILIES}
-_PLUGINS_LOADED = [False]
+_CHECKS: dict[str, dict[str, CheckSpec]] = {f: {} for f in FAMILIES}
+_BUDGET: dict[str, BudgetField] = {}
+_LOADED = [False]
 
 
-def register(family: str, name: str, *, budget_key: str | None = None, tolerance: float = 0.0,
-             margin_meaning: str = "", kind: str = "condition", order: int = 100):
-    """Decorator registering ``fn(ctx) -> CheckResult`` as check ``name`` of ``family``."""
+def _names(value, what: str) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    if isinstance(value, str) or not all(isinstance(v, str) and v for v in value):
+        raise ValueError(f"{what}: expected a sequence of names, got {value!r}")
+    return tuple(value)
+
+
+def budget_field(name: str, default, quick, thorough=None, *, unit: str = "count", doc: str = "") -> BudgetField:
+    """Register a :class:`verify.Budget` field (``thorough`` default: 10 x ``default`` for a
+    count, ``default`` otherwise). Registering the same name again is allowed only with the
+    same values (two checks may share a field)."""
+    if not isinstance(name, str) or not name.isidentifier() or name.startswith("_") or name in ("name",):
+        raise ValueError(f"budget field: expected an identifier, got {name!r}")
+    if unit not in UNITS:
+        raise ValueError(f"budget field {name!r}: unit expected one of {UNITS}, got {unit!r}")
+    if thorough is None:
+        thorough = default * 10 if unit == "count" else default
+    for label, v in (("default", default), ("quick", quick), ("thorough", thorough)):
+        ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+              and (v > 0 if unit == "seconds" else (v >= 0 and float(v).is_integer())))
+        if not ok:
+            raise ValueError(f"budget field {name!r}: {label} expected {'a duration > 0' if unit == 'seconds' else 'an integer >= 0'}, got {v!r}")
+    conv = float if unit == "seconds" else int
+    spec = BudgetField(name, conv(default), conv(quick), conv(thorough), unit, doc)
+    old = _BUDGET.get(name)
+    if old is not None and old != spec:
+        if (old.default, old.quick, old.thorough, old.unit) != (spec.default, spec.quick, spec.thorough, spec.unit):
+            raise ValueError(f"budget field {name!r} is already registered with other values ({old})")
+        return old
+    _BUDGET[name] = spec
+    return spec
+
+
+def register(family: str, name: str, *, kind: str = "condition", proof_needs=None, depends=(), budget=(),
+             tolerance: float = 0.0, margin_meaning: str = "", order: int = 100):
+    """Decorator registering ``fn(ctx) -> CheckResult`` as check ``name`` of ``family``
+    (see the module docstring for every argument)."""
     if family not in FAMILIES:
         raise ValueError(f"family: expected one of {FAMILIES}, got {family!r}")
-    if kind not in ("condition", "diagnostic"):
-        raise ValueError(f"kind: expected 'condition' or 'diagnostic', got {kind!r}")
+    if kind not in KINDS:
+        raise ValueError(f"kind: expected one of {KINDS}, got {kind!r}")
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"name: expected an identifier, got {name!r}")
+    needs = None if proof_needs is None else _names(proof_needs, "proof_needs")
+    deps = _names(depends, "depends")
+    fields_ = _names(budget, "budget")
+    unknown = [f for f in fields_ if f not in _BUDGET]
+    if unknown:
+        raise ValueError(f"check {name!r}: budget fields {unknown} are not registered (call budget_field first)")
 
     def deco(fn):
-        old = _REGISTRY[family].get(name)
-        if old is not None and old.function.__qualname__ != fn.__qualname__:
-            raise ValueError(f"check {name!r} is already registered in family {family!r} by {old.function.__module__}")
-        _REGISTRY[family][name] = CheckSpec(family, name, fn, budget_key, float(tolerance), margin_meaning, kind, int(order))
+        old = _CHECKS[family].get(name)
+        if old is not None and (old.module, old.function.__qualname__) != (fn.__module__, fn.__qualname__):
+            raise ValueError(f"check {name!r} is already registered in family {family!r} by {old.module}")
+        _CHECKS[family][name] = CheckSpec(family, name, fn, kind, needs, deps, fields_, float(tolerance),
+                                          margin_meaning, int(order), fn.__module__)
         return fn
 
     return deco
 
 
-def _load_plugins() -> None:
-    if _PLUGINS_LOADED[0]:
-        return
-    _PLUGINS_LOADED[0] = True
-    import verify
+def unregister(family: str, name: str) -> None:
+    """Remove check ``name`` (for plugins under test); its budget fields stay registered."""
+    _CHECKS[family].pop(name, None)
 
-    for mod in pkgutil.iter_modules(verify.__path__):
+
+def load_plugin(module: str):
+    """Import ``module`` (an import path) so that its ``register`` calls take effect."""
+    return importlib.import_module(module)
+
+
+def load_checks() -> None:
+    """Import the built-in check modules (``verify/checks_*.py``) and the plugins named in
+    ``$VERIFY_PLUGINS`` (once)."""
+    if _LOADED[0]:
+        return
+    _LOADED[0] = True
+    package = __name__.rsplit(".", 1)[0]
+    path = importlib.import_module(package).__path__
+    for mod in sorted(pkgutil.iter_modules(path), key=lambda m: m.name):
         if mod.name.startswith("checks_"):
-            importlib.import_module(f"verify.{mod.name}")
+            importlib.import_module(f"{package}.{mod.name}")
+    for name in filter(None, (p.strip() for p in os.environ.get(PLUGINS_VARIABLE, "").split(","))):
+        load_plugin(name)
 
 
 def checks(family: str) -> list[CheckSpec]:
-    """Registered checks of ``family`` in report order (plugins imported first)."""
-    if family == "controller":
-        from . import controller  # noqa: F401 - registers the built-in controller checks
-    else:
-        from . import certificate  # noqa: F401 - registers the built-in policy checks
-    _load_plugins()
-    return sorted(_REGISTRY[family].values(), key=lambda c: (c.order, c.name))
+    """Registered checks of ``family`` in report order."""
+    if family not in FAMILIES:
+        raise ValueError(f"family: expected one of {FAMILIES}, got {family!r}")
+    load_checks()
+    return sorted(_CHECKS[family].values(), key=lambda c: (c.order, c.name))
 
 
-def check_names(family: str) -> tuple[str, ...]:
-    return tuple(c.name for c in checks(family))
+def check_names(family: str, kind: str | None = None) -> tuple[str, ...]:
+    """Names of the registered checks of ``family`` (of one ``kind`` if given)."""
+    return tuple(c.name for c in checks(family) if kind is None or c.kind == kind)
+
+
+def proof_needs(family: str = "policy") -> dict[str, tuple[str, ...]]:
+    """Check name -> the structural facts it is proved from (checks that can be proved)."""
+    return {c.name: c.proof_needs for c in checks(family) if c.proof_needs is not None}
+
+
+def depends(family: str) -> dict[str, tuple[str, ...]]:
+    """Check name -> the checks whose results it reads (run when it is wanted)."""
+    return {c.name: c.depends for c in checks(family) if c.depends}
+
+
+def budget_fields() -> dict[str, BudgetField]:
+    """Every registered Budget field, in registration order."""
+    load_checks()
+    return dict(_BUDGET)
 
 
 def check_seed(seed: int, name: str) -> int:

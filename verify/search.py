@@ -50,17 +50,8 @@ from . import strategies as vst
 from .registry import check_seed
 from .results import CheckResult, finite_float, plain
 
-__all__ = ["CHECK_NAMES", "EPS", "TOLERANCES", "PolicyEvaluationError", "CheckResult"]
+__all__ = ["EPS", "TOLERANCES", "PolicyEvaluationError", "CheckResult"]
 
-CHECK_NAMES = (
-    "convexity",
-    "minimum_at_goal",
-    "damping_positive_definite",
-    "action_structure",
-    "radial_unboundedness",
-    "passivity",
-    "gradient_continuity",
-)
 
 EPS = float(np.finfo(np.float64).eps)
 

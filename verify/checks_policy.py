@@ -1,5 +1,5 @@
-"""The built-in policy checks, registered with their budget field, tolerance and margin
-meaning (verify.registry): the hypothesis checks of verify.properties, each searched
+"""The built-in policy checks, registered (verify.registry) with what each is proved from,
+its budget fields, tolerance and margin meaning: the hypothesis checks of verify.properties, each searched
 condition followed by the domain falsifier (verify.falsifier: a covering of the stated
 domain and a local search climbing the condition's residual), and gradient_continuity (C^1).
 
@@ -37,7 +37,7 @@ from .properties import (
     check_passivity,
     check_radial_unboundedness,
 )
-from .registry import PolicyContext, register
+from .registry import PolicyContext, budget_field, register
 from .search import _Probe
 from .results import plain as _plain
 
@@ -189,6 +189,31 @@ def certified_gradient_lipschitz(policy) -> float | None:
     return float(kmax) if math.isfinite(kmax) and kmax > 0 else None
 
 
+# ============================================================================ budget fields
+budget_field("convexity", 100, 8, doc="convexity: hypothesis examples")
+budget_field("cover", 24000, 4000, doc="convexity: covering samples (position, direction, stencil length)")
+budget_field("minimum_at_goal", 60, 6, doc="minimum_at_goal: hypothesis examples")
+budget_field("cover_minimum", 24000, 4000, doc="minimum_at_goal: covering positions (V_d > 0 off the goal)")
+budget_field("damping_positive_definite", 60, 6, doc="damping_positive_definite: hypothesis examples")
+budget_field("cover_damping", 65536, 8192, doc="damping_positive_definite: covering velocities (a 1 deg cone: 99 %)")
+budget_field("action_structure", 60, 6, doc="action_structure: hypothesis examples")
+budget_field("cover_action", 24000, 4000, doc="action_structure: covering (x, v) pairs (u = -grad V_d - D v)")
+budget_field("radial_unboundedness", 40, 5, doc="radial_unboundedness: hypothesis examples")
+budget_field("passivity", 60, 6, doc="passivity: hypothesis examples of the pointwise power balance")
+budget_field("ledger", 8, 1, doc="passivity: hypothesis examples of the RK4 energy ledger")
+budget_field("trajectories", 6, 4, unit="size", doc="passivity: trajectories per ledger example")
+budget_field("steps", 100, 60, unit="size", doc="passivity: RK4 steps per ledger trajectory")
+budget_field("cover_passivity", 24000, 4000, doc="passivity: covering (x, v) pairs of the pointwise power inequality")
+budget_field("continuity", 16384, 2048, doc="gradient_continuity: covering segments")
+budget_field("suspects", 128, 64, doc="gradient_continuity: segments bisected (largest gradient change per length)")
+budget_field("bisections", 36, 30, unit="size", doc="gradient_continuity: bisections of each suspect segment")
+
+#: the structural facts each condition is proved from (besides stock_structure, which every
+#: proof needs; see verify.certificate)
+_CONVEX = ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin")
+_DAMPING = ("damping_eps_positive", "damping_d_min_positive")
+
+
 # ============================================================================ checks
 _CURVATURE_MEANING = (
     "; domain search: (kappa + rounding) / median |kappa| with kappa = (V(x+he) + V(x-he) - 2V(x)) / h^2 over a "
@@ -196,7 +221,8 @@ _CURVATURE_MEANING = (
 )
 
 
-@register("policy", "convexity", budget_key="convexity", tolerance=TOLERANCES["convexity"],
+@register("policy", "convexity", proof_needs=_CONVEX,
+          budget=("convexity", "batch", "cover", "refine", "restarts", "refine_steps"), tolerance=TOLERANCES["convexity"],
           margin_meaning="midpoint / first-order / Hessian slack over E + tol" + _CURVATURE_MEANING, order=10)
 def _run_convexity(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
@@ -224,7 +250,9 @@ def _run_convexity(ctx: PolicyContext) -> CheckResult:
 _MINIMUM_DOMAIN_MEANING = "; domain search: the same positivity margin over a covering of |x| <= workspace"
 
 
-@register("policy", "minimum_at_goal", budget_key="minimum_at_goal", tolerance=TOLERANCES["goal_value"],
+@register("policy", "minimum_at_goal", proof_needs=("potential_centred", "activation_builtin"),
+          budget=("minimum_at_goal", "batch", "cover_minimum", "refine", "restarts", "refine_steps"),
+          tolerance=TOLERANCES["goal_value"],
           margin_meaning="value / gradient at the goal and positivity elsewhere", order=20)
 def _run_minimum(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
@@ -262,7 +290,8 @@ def _run_minimum(ctx: PolicyContext) -> CheckResult:
 _DAMPING_DOMAIN_MEANING = "; domain search: the same margins over a covering of |v| <= max_speed"
 
 
-@register("policy", "damping_positive_definite", budget_key="damping_positive_definite",
+@register("policy", "damping_positive_definite", proof_needs=_DAMPING,
+          budget=("damping_positive_definite", "batch", "cover_damping", "refine", "restarts", "refine_steps"),
           tolerance=TOLERANCES["damping_ratio"], margin_meaning="lambda_min(D)/lambda_max(D) - tau dim; symmetry",
           order=30)
 def _run_damping(ctx: PolicyContext) -> CheckResult:
@@ -299,7 +328,9 @@ _ACTION_DOMAIN_MEANING = ("; domain search: tol - |u + grad V_d + D v| / (|u| + 
                           "over a covering of |x| <= workspace x |v| <= max_speed")
 
 
-@register("policy", "action_structure", budget_key="action_structure", tolerance=TOLERANCES["action"],
+@register("policy", "action_structure", proof_needs=(),
+          budget=("action_structure", "batch", "cover_action", "refine", "restarts", "refine_steps"),
+          tolerance=TOLERANCES["action"],
           margin_meaning="|u + grad V_d + D v| relative; gradient vs finite differences", order=40)
 def _run_action(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
@@ -339,7 +370,8 @@ def _run_action(ctx: PolicyContext) -> CheckResult:
     return res
 
 
-@register("policy", "radial_unboundedness", budget_key="radial_unboundedness", tolerance=TOLERANCES["positivity"],
+@register("policy", "radial_unboundedness", proof_needs=("stiffness_within_clamps", *_CONVEX),
+          budget=("radial_unboundedness",), tolerance=TOLERANCES["positivity"],
           margin_meaning="V_d increasing along rays, positive slope, growth", order=50)
 def _run_radial(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
@@ -361,7 +393,9 @@ _PASSIVITY_DOMAIN_MEANING = ("; domain search: min(tol - v.(grad V_d + u) / (|v.
                              "(v.(grad V_d + u) = dV/dt - v.f for every gravity-compensated Lagrangian system)")
 
 
-@register("policy", "passivity", budget_key="passivity", tolerance=TOLERANCES["power_identity"],
+@register("policy", "passivity", proof_needs=(*_CONVEX, "potential_centred", *_DAMPING),
+          budget=("passivity", "batch", "ledger", "trajectories", "steps", "cover_passivity", "refine", "restarts",
+                  "refine_steps"), tolerance=TOLERANCES["power_identity"],
           margin_meaning="pointwise power identity and inequality, RK4 energy ledger and ledger inequality", order=60)
 def _run_passivity(ctx: PolicyContext) -> CheckResult:
     b = ctx.budget
@@ -411,7 +445,9 @@ _C1_MEANING = ("1 - rho / 0.1, rho = |grad V_d(hi) - grad V_d(lo)| (less roundin
                "the median, after a local search climbing it); dimensionless")
 
 
-@register("policy", "gradient_continuity", budget_key="continuity", tolerance=falsifier.RHO_MAX,
+@register("policy", "gradient_continuity", proof_needs=("activation_c1", "activation_builtin"),
+          budget=("continuity", "suspects", "bisections", "refine", "restarts", "refine_steps"),
+          tolerance=falsifier.RHO_MAX,
           margin_meaning=_C1_MEANING, order=70)
 def _run_c1(ctx: PolicyContext) -> CheckResult:
     """C^1: grad V_d continuous (the proof needs a C^1 Lyapunov function)."""

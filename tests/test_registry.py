@@ -1,0 +1,93 @@
+"""The check registry is the single source: a check added by ONE module (tests/plugins/
+checks_dummy.py) appears in the check names, the budget, the certificate, ``proved``, the
+JSON round trip, the certificate reader and the command line."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import es_impedance as es
+import verify
+from verify import registry
+
+import broken_policies as bp
+
+ROOT = Path(__file__).resolve().parents[1]
+PLUGIN = "plugins.checks_dummy"
+
+
+@pytest.fixture
+def dummy():
+    mod = importlib.reload(registry.load_plugin(PLUGIN))  # (re-)registers its check
+    try:
+        yield mod.NAME
+    finally:
+        registry.unregister("policy", mod.NAME)
+
+
+def test_names_budget_and_proof_needs_are_derived_from_the_registry(dummy):
+    assert dummy in verify.CHECK_NAMES and dummy in registry.check_names("policy")
+    assert verify.certificate.PROOF_NEEDS[dummy] == ("damping_d_min_positive",)
+    assert verify.BUDGETS["quick"].dummy_examples == 1 and verify.Budget().dummy_examples == 3
+    assert verify.BUDGETS["thorough"].dummy_examples == 30
+    spec = {c.name: c for c in registry.checks("policy")}[dummy]
+    assert spec.budget == ("dummy_examples",) and spec.kind == "condition" and spec.module == PLUGIN
+
+
+def test_a_check_from_one_module_joins_the_certificate_and_its_proof(dummy):
+    cert = verify.certify(es.ESPolicy(3, (8, 8), (4,), seed=0), budget="quick")
+    assert dummy in cert.checks and cert.checks[dummy].evidence == "proof" and cert.proved
+    assert cert.checks[dummy].details["proof"] == ["stock_structure", "damping_d_min_positive"]
+    back = verify.Certificate.from_dict(json.loads(cert.to_json()))
+    assert back.to_dict() == cert.to_dict() and back.proved
+    # a black box passes it by search only; a semi-definite damping fails it (the check can fail)
+    assert verify.certify(bp.spring_damper(3), budget="quick", checks=(dummy,)).checks[dummy].evidence == "search"
+    bad = verify.certify(bp.semidefinite_damping(), budget="quick")
+    assert not bad.checks[dummy].passed and f"{dummy}" in bad.failed
+
+
+def test_the_reader_requires_every_registered_condition(dummy, tmp_path):
+    ckpt = tmp_path / "p.safetensors"
+    es.save_policy(es.ESPolicy(3, (8, 8), (4,), seed=0), ckpt)
+    cert = verify.certify(str(ckpt), budget="quick")
+    assert dummy in cert.checks
+    registry.unregister("policy", dummy)
+    with pytest.raises(verify.CertificateError, match=f"unknown check.*{dummy}"):
+        verify.read_certificate(cert.to_dict(), policy_path=ckpt)
+    importlib.reload(registry.load_plugin(PLUGIN))
+    assert verify.read_certificate(cert.to_dict(), policy_path=ckpt).ok
+    data = cert.to_dict()
+    del data["checks"][dummy]
+    with pytest.raises(verify.CertificateError, match=f"'{dummy}' was not checked"):
+        verify.read_certificate(data, policy_path=ckpt)
+
+
+def test_the_command_line_loads_plugins_from_the_environment(tmp_path):
+    ckpt = tmp_path / "p.safetensors"
+    es.save_policy(es.ESPolicy(3, (8, 8), (4,), seed=0), ckpt)
+    env = dict(os.environ, VERIFY_PLUGINS=PLUGIN,
+               PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    out = tmp_path / "c.json"
+    proc = subprocess.run([sys.executable, "-m", "verify", str(ckpt), "--budget", "quick", "--json", str(out)],
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "dummy_damping_at_rest" in proc.stdout and "result: PROVED" in proc.stdout
+    assert "dummy_damping_at_rest" in json.loads(out.read_text())["checks"]
+
+
+def test_registration_refuses_what_it_cannot_derive():
+    with pytest.raises(ValueError, match="not registered"):
+        registry.register("policy", "needs_a_field", budget=("no_such_field",))
+    with pytest.raises(ValueError, match="already registered with other values"):
+        registry.budget_field("batch", 65, 32, unit="size")
+    with pytest.raises(ValueError, match="kind"):
+        registry.register("policy", "odd", kind="maybe")
+    with pytest.raises(ValueError, match="unknown field"):
+        verify.Budget(no_such_field=1)
