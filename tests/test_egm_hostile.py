@@ -215,7 +215,9 @@ def test_safety_defaults_are_pinned(arm):
         "max_acceleration": 10.0, "joint_margin": 0.05, "tracking_limit": 0.1, "start_tolerance": 0.05,
         "start_max_speed": 0.02, "start_samples": 5, "start_timeout": 2.0, "start_max_gap": None,
         "feedback_limit_tolerance": 0.02, "stop_hold_time": 0.1, "plausibility_margin": 0.01,
-        "implausible_window": 0.05, "max_conflicts": 3,
+        "implausible_window": 0.05, "max_conflicts": 3, "feedback_burst": 4, "feedback_rate_margin": 1.5,
+        "max_implausible": 10, "implausible_memory": 1.0, "resume_packets": 5, "force_range": 500.0,
+        "torque_range": 50.0, "force_rate": 25_000.0, "torque_rate": 2_500.0,
     }
     r = cfg.resolved(arm)
     assert r.hold_after == 0.008  # two periods
@@ -356,3 +358,165 @@ def test_a_non_loopback_bind_requires_robot_ip(host):
         EGMSession(0, host=host)
     with pytest.raises(InvalidInputError, match="robot_ip: expected an IP"):
         EGMSession(0, host="127.0.0.1", robot_ip="not-an-ip")
+
+
+# ------------------------------------------------------------------ issue 22: the loop and implausible feedback
+def _recording(inner):
+    sent = []
+    real_send = inner.send_reference
+
+    def send(q, qd):
+        sent.append(np.array(q))
+        return real_send(q, qd)
+
+    inner.send_reference = send
+    return sent
+
+
+def _holds(loop, reason):
+    return [e for e in loop.log.of_kind("hold") if e.data.get("reason") == reason]
+
+
+def test_a_run_of_implausible_packets_holds_then_stops(arm, policy):
+    """A run of corrupted packets (joint 1 + 0.5 rad) shorter than hold_after used to
+    leave no trace: the good ones after it fed the watchdog and the loop ran on. Now the
+    first rejection holds and the tenth within implausible_memory stops the loop with
+    "implausible_feedback". Fails without the count."""
+
+    def edit(n, fb):
+        if 30 < n <= 45:
+            fb.q = fb.q.copy()
+            fb.q[0] += 0.5
+        return fb
+
+    inner = MuJoCoEGMTransport(SimulatedArm(arm))
+    sent = _recording(inner)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(inner, edit), safety=SafetyConfig(hold_after=0.05))
+    q_start = loop.start(q_expected=arm.q_home).q
+    res = loop.run(max_cycles=400, handle_sigint=False)
+    assert res.reason == "implausible_feedback" and not res.clean
+    assert loop.gate.implausible == loop.safety.max_implausible
+    hold = _holds(loop, "implausible_feedback")
+    first_reject = loop.log.of_kind("packet_rejected")[0]
+    assert hold and hold[0].t == first_reject.t  # held at the first one
+    assert np.abs(np.array(sent) - q_start).max() < 0.05  # the corruption never moved the reference
+
+
+def test_two_interleaved_streams_in_the_loop_stop_it_as_a_conflict(arm, policy):
+    """Every other packet 0.5 rad away: two alternating streams, one rejected while the
+    other passes; a session_conflict stop (fails when alternations are not counted)."""
+
+    def edit(n, fb):
+        if n > 30 and n % 2:
+            fb.q = fb.q.copy()
+            fb.q[0] += 0.5
+        return fb
+
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(SimulatedArm(arm)), edit),
+                         safety=SafetyConfig(hold_after=0.05))
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(max_cycles=400, handle_sigint=False)
+    assert res.reason == "session_conflict" and not res.clean
+    assert loop.gate.conflicts == loop.safety.max_conflicts and loop.gate.implausible < loop.safety.max_implausible
+
+
+def test_one_implausible_packet_holds_and_resumes_after_good_packets(arm, policy):
+    def edit(n, fb):
+        if n == 40:
+            fb.q = fb.q.copy()
+            fb.q[2] -= 0.4
+        return fb
+
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(SimulatedArm(arm)), edit),
+                         safety=SafetyConfig(hold_after=0.05))
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(max_cycles=150, handle_sigint=False)
+    assert res.reason == "cycles" and res.clean
+    kinds = loop.log.kinds()
+    i_hold = kinds.index("hold")
+    assert _holds(loop, "implausible_feedback") and "resume" in kinds[i_hold:]
+    # resumed only after resume_packets plausible packets: that many cycles streamed a hold
+    assert loop.log.of_kind("resume")[0].t - loop.log.of_kind("hold")[0].t >= \
+        (loop.safety.resume_packets - 1) * loop.period - 1e-9
+
+
+@pytest.mark.parametrize("value", [1e300, 1e30, np.nan, np.inf, 600.0])
+def test_an_implausible_force_reading_never_reaches_the_admittance(arm, policy, value):
+    """Issue 22: one packet with the exact joints and force z = 1e300 N swung the joints by
+    up to 171 deg through the 30 Hz low-pass (1e30 N: 39 deg). The reading is rejected
+    (implausible_force), the filtered wrench never sees it, the loop holds and resumes; ten
+    of them stop it. Fails when the force check is removed."""
+
+    def edit(n, fb):
+        if n == 40 or (n >= 100 and n % 3 == 0):
+            fb.force = np.array([0.0, 0.0, value, 0.0, 0.0, 0.0])
+        return fb
+
+    sim = SimulatedArm(arm, force_sensor=True)
+    inner = MuJoCoEGMTransport(sim)
+    sent = _recording(inner)
+    loop = ImpedanceLoop(controller(arm, policy, offset=(0.0, 0.0, 0.0)), Tamper(inner, edit),
+                         safety=SafetyConfig(hold_after=0.05))
+    q_start = loop.start(q_expected=arm.q_home).q
+    wrench = []
+    res = loop.run(max_cycles=2000, handle_sigint=False, on_cycle=lambda lp: wrench.append(lp.virtual.wrench.copy()))
+    assert res.reason == "implausible_feedback" and not res.clean
+    rejected = [e.data["reason"] for e in loop.log.of_kind("packet_rejected")]
+    assert set(rejected) == {"implausible_force"} and len(rejected) == loop.safety.max_implausible
+    assert _holds(loop, "implausible_feedback") and "resume" in loop.log.kinds()  # the first one alone: held, resumed
+    assert np.isfinite(wrench).all() and np.abs(wrench).max() < 1.0  # no contact: the real wrench is ~0
+    assert np.degrees(np.abs(np.array(sent) - q_start).max()) < 2.0
+
+
+def test_feedback_that_disagrees_with_the_reference_does_not_feed_the_watchdog(arm, policy):
+    """A measurement dragged away at a physically possible speed is accepted for
+    implausible_window s before the gate rejects it; it fed the watchdog meanwhile (here
+    the window is 10 s, so the gate never rejects it). Now only packets that agree with the
+    streamed reference feed it: the loop holds and stops stop_after s later. Fails when
+    every accepted packet feeds the watchdog (the loop then holds for ever)."""
+    offset = np.zeros(7)
+
+    def edit(n, fb):
+        if n > 25:
+            offset[0] -= 0.4 * arm.velocity_limit[0] * 0.004
+        fb.q = fb.q + offset
+        return fb
+
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(SimulatedArm(arm)), edit),
+                         safety=SafetyConfig(hold_after=0.012, stop_after=0.15, tracking_limit=0.05,
+                                             implausible_window=10.0))
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(duration=3.0, handle_sigint=False)
+    assert res.reason == "implausible_feedback" and not res.clean
+    assert loop.log.of_kind("packet_rejected") == []  # the gate never rejected a packet
+    stop = [e for e in loop.log.of_kind("stop") if "disagreed with the streamed reference" in e.message]
+    assert stop and 0.15 < stop[0].data["late"] <= 0.15 + 2 * loop.period
+
+
+def test_every_reply_obeys_the_acceleration_bound_the_tracking_clamp_included(arm, policy):
+    """Issue 22: the tracking clamp could change the streamed speed at once (0 to the speed
+    limit in one reply, 46x the acceleration bound) to follow feedback. Every streamed step
+    now obeys min(d_prev, 0) - a T^2 <= d <= max(d_prev, 0) + a T^2, and where the clamp
+    wanted more the loop held. Fails with the clamp exception back in the limiter."""
+    offset = np.zeros(7)
+
+    def edit(n, fb):
+        if 25 < n < 60:
+            offset[0] -= 0.9 * arm.velocity_limit[0] * 0.004  # the arm pushed back fast
+        fb.q = fb.q + offset
+        return fb
+
+    inner = MuJoCoEGMTransport(SimulatedArm(arm))
+    sent = _recording(inner)
+    safety = SafetyConfig(hold_after=0.05, tracking_limit=0.05, implausible_window=0.2)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(inner, edit), safety=safety)
+    q_start = loop.start(q_expected=arm.q_home).q
+    loop.run(max_cycles=300, handle_sigint=False)
+    assert "tracking_limit" in loop.log.kinds()  # the clamp acted
+    assert _holds(loop, "tracking_deficit")  # and wanted more than the bound gives
+    d = np.diff(np.array([q_start, q_start] + sent), axis=0)  # starts from rest
+    growth = loop.safety.max_acceleration * loop.period ** 2
+    prev, cur = d[:-1], d[1:]
+    assert np.all(cur <= np.maximum(prev, 0.0) + growth + 1e-12)
+    assert np.all(cur >= np.minimum(prev, 0.0) - growth - 1e-12)
+    assert np.all(np.abs(cur) <= loop.safety.max_speed * loop.period + 1e-12)

@@ -108,8 +108,11 @@ def test_reaches_goal_through_the_loopback_robot_with_lag_and_loss(arm, policy):
 @pytest.mark.parametrize("clamp", [0.05, None])
 def test_unsensed_rigid_contact_the_clamp_bounds_the_reference(arm, policy, clamp):
     """Goal 6 cm below a rigid table top, no force sensor: the robot stops on the table.
-    With the tracking clamp the reference stays within 0.05 rad of the measured joints;
-    without it the virtual model goes on to the goal and the reference leaves the robot."""
+    With the tracking clamp the reference stays within 0.05 rad of the measured joints,
+    except while the clamp is short of it within the acceleration bound (issue 22: no
+    reply exceeds it, the clamp included): then the loop holds until they agree, and the
+    shortfall stays below the plausibility margin. Without the clamp the virtual model
+    goes on to the goal and the reference leaves the robot."""
     safety = SafetyConfig(tracking_limit=clamp, **TOLERANT)
     with rig(arm, policy, offset=(0.0, 0.0, -0.08), safety=safety, lag=0.008, obstacles=(table(0.14),)) as (
         loop, robot, _
@@ -120,7 +123,9 @@ def test_unsensed_rigid_contact_the_clamp_bounds_the_reference(arm, policy, clam
         p_robot = robot.snapshot()["tool_position"]
         assert p_robot[2] > 0.22  # the table holds the arm: gripper bottom near z = 0.14
         if clamp is not None:
-            assert rec[:, 1].max() <= clamp + 1e-9
+            assert rec[:, 1].max() <= clamp + loop.safety.plausibility_margin
+            short = [e for e in loop.log.of_kind("hold") if e.data.get("reason") == "tracking_deficit"]
+            assert rec[:, 1].max() <= clamp + 1e-9 or short  # beyond the clamp only while holding for it
             assert "tracking_limit" in loop.log.kinds()
         else:
             assert rec[:, 1].max() > 0.1

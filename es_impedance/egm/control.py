@@ -13,10 +13,18 @@ Each cycle (driven by the robot's feedback):
     reference) -> send
 
 Nothing from the wire is trusted before it is checked: feedback passes a
-:class:`~es_impedance.egm.plausibility.FeedbackGate` (joints cannot move faster than the
-arm can; a position-controlled arm follows its reference) and every streamed reference
-passes a :class:`~es_impedance.egm.plausibility.ReferenceLimiter` (speed and acceleration
-limits against the previously streamed reference), so no packet can steer the arm.
+:class:`~es_impedance.egm.plausibility.FeedbackGate` (no more packets than the robot's
+EGM rate; joints cannot move faster than the arm can over the real time elapsed since
+every accepted packet; a position-controlled arm follows its reference; a force reading
+within the sensor's range and rate) and every streamed reference passes a
+:class:`~es_impedance.egm.plausibility.ReferenceLimiter` (speed and acceleration limits
+against the previously streamed reference, for every reply), so no packet can steer the
+arm. An implausible packet holds the loop (resumed after ``resume_packets`` good ones);
+``max_implausible`` of them within ``implausible_memory`` s stop it
+("implausible_feedback"); two streams on the robot's address stop it
+("session_conflict"). The watchdog is fed only by accepted packets that agree with the
+reference the controller sent, so feedback that drags away from the reference holds the
+loop however plausible its motion.
 
 Both modes evaluate the same :class:`~es_impedance.cartesian.CartesianESController`; the
 mode only decides at which state (virtual or measured) and what is sent (references or
@@ -112,7 +120,13 @@ class ImpedanceLoop:
         self.virtual = VirtualArm(controller, self.safety, virtual) if mode == "admittance" else None
         self.hold_damping = float(hold_damping)
         self.watchdog = Watchdog(self.safety.hold_after, self.safety.stop_after)
-        self.gate = FeedbackGate(self.safety, self.robot.velocity_limit)
+        # a lock-step simulator transport declares its own feedback period (a 1 kHz torque interface)
+        packet_period = getattr(transport, "period", None)
+        if not isinstance(packet_period, float) or not 0.0 < packet_period < self.period:
+            packet_period = None
+        self.gate = FeedbackGate(self.safety, self.robot.velocity_limit, packet_period)
+        # the measured wrench reaches the admittance only through the gate's force checks
+        self.gate.check_force = self.virtual is not None and self.virtual.config.use_wrench
         self.limiter = ReferenceLimiter(self.safety)
         # a transport that takes a gate (EGMSession) checks each packet before its sequence
         # filter (a rejected forgery cannot advance it); for others the loop checks here
@@ -126,6 +140,8 @@ class ImpedanceLoop:
         self.last_command: tuple | None = None  # (q_ref, qd_ref) or (tau,)
         self._limits = LimitEvents()
         self._conflicts0 = 0
+        self._gate_conflicts0 = 0
+        self._implausible_seen = 0  # gate.implausible at the last cycle (a new one holds the loop)
         self._stop_request: str | None = None
         self._sigint_prev = None
         self._grace = False
@@ -209,6 +225,8 @@ class ImpedanceLoop:
         self.gate.reset(fb)
         self.gate.reference = q.copy() if self.virtual is not None else None
         self._conflicts0 = getattr(self.transport, "conflicts", 0)
+        self._gate_conflicts0 = self.gate.conflicts
+        self._implausible_seen = self.gate.implausible
         self.watchdog = Watchdog(s.hold_after, s.stop_after)
         self.watchdog.feed(fb.received)
         self.last_feedback = fb
@@ -245,10 +263,19 @@ class ImpedanceLoop:
         if self.mode == "admittance":
             va = self.virtual
             flags = va.step(self._wrench(fb))
-            q_free = va.q.copy()
-            flags.tracking = va.clamp_to(fb.q)
+            flags.tracking = va.clamp_to(fb.q)  # fb passed the gate; the limiter bounds what the clamp asks
             self._limits.virtual(self.log, t, flags, va.q, va.v)
-            ok = self._send_reference(t, va.q != q_free if flags.tracking else None)
+            ok = self._send_reference(t)
+            lim = self.safety.tracking_limit
+            if flags.tracking and lim is not None:
+                deficit = np.abs(self.last_command[0] - fb.q) - lim
+                if deficit.max() > 1e-9:
+                    # the clamp wanted more than the acceleration bound gives: hold (the virtual
+                    # model stops pushing; the clamp brings the reference back at the bound)
+                    self.watchdog.hold()
+                    self.log.record(t, "hold", f"the tracking clamp is {deficit.max():.4f} rad short of the tracking "
+                                    "limit within the acceleration bound: holding position until the reference "
+                                    "agrees with the arm", reason="tracking_deficit", deficit=float(deficit.max()))
         else:
             if fb.qdot is None:
                 raise InvalidInputError("feedback: torque mode needs joint speeds (qdot); EGM reports none")
@@ -269,12 +296,12 @@ class ImpedanceLoop:
         if flags.speed or flags.joint:
             self._stop_request = self._stop_request or "feedback_limit"
 
-    def _send_reference(self, t: float, clamped=None) -> bool:
+    def _send_reference(self, t: float) -> bool:
         """Stream the virtual model's state through the rate limiter; where the limiter
         cut a joint, the virtual model takes the streamed value (it never runs ahead of
         what the robot was told)."""
         va = self.virtual
-        q_ref, cut = self.limiter.limit(va.q, clamped)
+        q_ref, cut = self.limiter.limit(va.q)
         if cut.any():
             va.q = q_ref.copy()
             va.v = np.where(cut, self.limiter.d / self.period, va.v)
@@ -288,9 +315,9 @@ class ImpedanceLoop:
         if self.mode == "admittance":
             self.virtual.brake()
             measured = fb or self.last_feedback
-            q_free = self.virtual.q.copy()
-            clamped = measured is not None and self.virtual.clamp_to(measured.q)
-            self._send_reference(self.clock(), self.virtual.q != q_free if clamped else None)
+            if measured is not None:
+                self.virtual.clamp_to(measured.q)
+            self._send_reference(self.clock())
         else:
             fb = fb or self.last_feedback
             qd = np.zeros(self.robot.nq) if fb.qdot is None else fb.qdot
@@ -305,11 +332,25 @@ class ImpedanceLoop:
             return bool(np.all(np.abs(self.virtual.q - fb.q) <= self.safety.tracking_limit))
         return True
 
+    def _conflicts(self) -> int:
+        """Conflicts since start(): sequence numbers reused with other joints (transport)
+        and alternations of two streams (gate)."""
+        return (getattr(self.transport, "conflicts", 0) - self._conflicts0) + (self.gate.conflicts -
+                                                                               self._gate_conflicts0)
+
+    def _stop_implausible(self, now: float, why: str) -> str:
+        self.log.record(now, "stop", f"{why}: stop streaming", rejected=self.gate.since_accept,
+                        recent=self.gate.recent(now), implausible=self.gate.implausible,
+                        late=self.watchdog.lateness(now))
+        return "implausible_feedback"
+
     def step(self) -> str | None:
         """Run one cycle. Returns None to continue or the reason the loop must stop."""
         if not self.started:
             raise InvalidInputError("step: call start() first (it checks the robot and sets the virtual model)")
         wd = self.watchdog
+        s = self.safety
+        gate = self.gate
         if self._grace:
             # nothing streamed since start(), so nothing to hold: the watchdog starts now
             wd.feed(self.clock())
@@ -320,49 +361,73 @@ class ImpedanceLoop:
         fb = self.transport.receive(timeout=timeout)
         t_received = time.perf_counter()
         now = self.clock()
-        conflicts = getattr(self.transport, "conflicts", 0) - self._conflicts0
-        if conflicts >= self.safety.max_conflicts:
-            self.log.record(now, "stop", f"{conflicts} packets reused the robot's sequence numbers with other "
-                            "joints: a second sender on the robot's address; stop streaming", conflicts=conflicts)
+        conflicts = self._conflicts()
+        if conflicts >= s.max_conflicts:
+            self.log.record(now, "stop", f"{conflicts} conflicts (packets reusing the robot's sequence numbers with "
+                            "other joints, or two alternating streams): a second sender on the robot's address; "
+                            "stop streaming", conflicts=conflicts)
             return "session_conflict"
         if fb is not None and not self._gate_in_transport:
             reason = self._check_feedback(fb)  # NaN / beyond a hard limit stops before any other check
             if reason:
                 self.last_feedback = fb
                 return reason
-            why = self.gate.check(fb)
+            why = gate.check(fb)
             if why is not None:
-                self.gate.reject()
+                gate.reject(why[0], fb.received)
                 self._on_reject(*why)
                 fb = None
             else:
-                self.gate.commit(fb)
+                gate.commit(fb)
+        if gate.implausible != self._implausible_seen:  # implausible packets since the last cycle
+            self._implausible_seen = gate.implausible
+            recent = gate.recent(now)
+            if recent >= s.max_implausible:
+                return self._stop_implausible(now, f"{recent} implausible feedback packets within "
+                                                   f"{s.implausible_memory:g} s")
+            if wd.state == "running":
+                wd.hold()
+                self.log.record(now, "hold", f"implausible feedback ({recent} packets within {s.implausible_memory:g} "
+                                f"s): holding position until {s.resume_packets} plausible packets agree with the "
+                                "reference", reason="implausible_feedback", recent=recent)
         if fb is None:
             prev = wd.state
             state = wd.check(now)
             if state == "stopped":
-                if self.gate.since_accept:
-                    self.log.record(now, "stop", f"only implausible feedback for {1e3 * wd.lateness(now):.0f} ms "
-                                    f"({self.gate.since_accept} packets rejected): stop streaming",
-                                    late=wd.lateness(now), rejected=self.gate.since_accept)
-                    return "implausible_feedback"
+                if gate.since_accept:
+                    return self._stop_implausible(now, f"only implausible feedback for {1e3 * wd.lateness(now):.0f} "
+                                                       f"ms ({gate.since_accept} packets rejected)")
                 self.log.record(now, "stop", f"feedback lost for {1e3 * wd.lateness(now):.0f} ms: stop streaming",
                                 late=wd.lateness(now))
                 return "feedback_lost"
             if state == "hold":
                 if prev != "hold":
                     self.log.record(now, "hold", f"feedback {1e3 * wd.lateness(now):.1f} ms late: holding position",
-                                    late=wd.lateness(now))
+                                    late=wd.lateness(now), reason="feedback_late")
                 self._hold_command(None)
             return None
-        wd.feed(fb.received)
+        # only accepted feedback that agrees with the reference sent feeds the watchdog
+        agrees = gate.agrees(fb.q)
+        if agrees:
+            wd.feed(fb.received)
         self.last_feedback = fb
         self.stats.skipped += max(0, getattr(self.transport, "last_drained", 1) - 1)
         reason = self._check_feedback(fb)
         if reason:
             return reason
+        if not agrees:
+            prev = wd.state
+            state = wd.check(now)
+            if state == "stopped":
+                return self._stop_implausible(now, f"the measured joints disagreed with the streamed reference for "
+                                                   f"{1e3 * wd.lateness(now):.0f} ms")
+            if state == "hold" and prev != "hold":
+                err = float(np.max(np.abs(fb.q - gate.reference))) if gate.reference is not None else 0.0
+                self.log.record(now, "hold", f"the measured joints disagree with the streamed reference ({err:.4f} "
+                                f"rad) for {1e3 * wd.lateness(now):.1f} ms: holding position",
+                                late=wd.lateness(now), reason="feedback_disagrees", error=err)
         if wd.state == "hold":
-            if not self._resume_ok(fb):
+            if not (agrees and gate.streak >= s.resume_packets and self._resume_ok(fb)):
                 self._hold_command(fb)
                 return None
             wd.resume(fb.received)

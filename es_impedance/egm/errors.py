@@ -14,7 +14,13 @@ class EGMError(ESImpedanceError):
 class WireError(EGMError, ValueError):
     """A message on the wire is malformed: undecodable bytes, a missing field, a joint
     count that does not match the layout, a non-finite value or an out-of-order
-    sequence number. The message names the field, the expected and the received value."""
+    sequence number. The message names the field, the expected and the received value;
+    ``field`` names the message field when it is one a reader treats apart (e.g.
+    "measuredForce": a non-finite force reading is an implausible one)."""
+
+    def __init__(self, message: str = "", field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class StartRefused(EGMError, RuntimeError):

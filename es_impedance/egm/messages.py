@@ -123,7 +123,10 @@ def decode_robot_message(msg, layout: JointLayout = YUMI_LAYOUT, received: float
         mf = msg.measuredForce
         active = mf.fcActive if mf.HasField("fcActive") else True
         if active and len(mf.force):
-            force = _vector(list(mf.force), "measuredForce.force", 6, WireError)
+            try:
+                force = _vector(list(mf.force), "measuredForce.force", 6, WireError)
+            except WireError as exc:
+                raise WireError(str(exc), field="measuredForce") from None
     motors = rapid = mci = conv = None
     if msg.HasField("motorState"):
         motors = msg.motorState.state == pb.EgmMotorState.MOTORS_ON

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import positive_float
+from .._validation import integer_at_least, positive_float
 from ..exceptions import InvalidInputError
 
 __all__ = ["SafetyConfig", "SafetyEvent", "SafetyLog", "Watchdog", "LOGGER"]
@@ -82,9 +82,24 @@ class SafetyConfig:
         streamed reference (see :mod:`es_impedance.egm.plausibility`).
     implausible_window: how long (s) the measured joints may disagree with the streamed
         reference by more than the tracking limit before such feedback is rejected.
-    max_conflicts: packets that reuse an accepted sequence number with different joints
-        (two senders on the robot's address: a forger) tolerated before a safety stop
-        ("session_conflict").
+    max_conflicts: packets that reuse a sequence number with different joints, or
+        alternations of a rejected and an accepted stream (two senders on the robot's
+        address: a forger), tolerated before a safety stop ("session_conflict").
+    feedback_burst: packets that may arrive at once (the rate budget's depth); more
+        packets than the robot's EGM rate are implausible ("implausible_rate").
+    feedback_rate_margin: packets per period the rate budget refills (the robot sends 1;
+        the margin absorbs a late tick and clock drift), >= 1.
+    max_implausible: implausible packets within ``implausible_memory`` s that stop the
+        loop ("implausible_feedback"); the first one holds it.
+    implausible_memory: the window (s) of ``max_implausible``.
+    resume_packets: after an implausible packet the loop resumes only after this many
+        consecutive accepted packets that agree with the reference.
+    force_range, torque_range: the force/torque sensor's rated range (N per force
+        component, N m per moment component): a measuredForce beyond it (or NaN, inf) is
+        implausible and never reaches the admittance (defaults 500 N, 50 N m: set them to
+        the sensor's datasheet).
+    force_rate, torque_rate: the fastest a reading may change (N/s, N m/s) since the last
+        accepted one (plus one period); a faster jump is implausible.
     """
 
     period: float = 0.004
@@ -105,6 +120,15 @@ class SafetyConfig:
     plausibility_margin: float = 0.01
     implausible_window: float = 0.05
     max_conflicts: int = 3
+    feedback_burst: int = 4
+    feedback_rate_margin: float = 1.5
+    max_implausible: int = 10
+    implausible_memory: float = 1.0
+    resume_packets: int = 5
+    force_range: float = 500.0
+    torque_range: float = 50.0
+    force_rate: float = 25_000.0
+    torque_rate: float = 2_500.0
 
     def resolved(self, robot) -> "ResolvedSafety":
         """Validated numbers for ``robot`` (per-joint arrays of shape (nq,))."""
@@ -130,9 +154,12 @@ class SafetyConfig:
         if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 2:
             raise InvalidInputError(f"start_samples: expected an integer >= 2, got {samples!r}")
         gap = 5.0 * period if self.start_max_gap is None else _pos(self.start_max_gap, "start_max_gap")
-        conflicts = self.max_conflicts
-        if isinstance(conflicts, bool) or not isinstance(conflicts, (int, np.integer)) or conflicts < 1:
-            raise InvalidInputError(f"max_conflicts: expected an integer >= 1, got {conflicts!r}")
+        conflicts = integer_at_least(self.max_conflicts, "max_conflicts", 1)
+        burst = integer_at_least(self.feedback_burst, "feedback_burst", 1, "packets at once")
+        rate_margin = _pos(self.feedback_rate_margin, "feedback_rate_margin")
+        if rate_margin < 1.0:
+            raise InvalidInputError(f"feedback_rate_margin: expected >= 1 (the robot sends one packet per period), "
+                                    f"got {self.feedback_rate_margin!r}")
         return ResolvedSafety(
             period=period,
             hold_after=hold,
@@ -155,7 +182,16 @@ class SafetyConfig:
             stop_hold_time=_pos(self.stop_hold_time, "stop_hold_time"),
             plausibility_margin=_pos(self.plausibility_margin, "plausibility_margin"),
             implausible_window=_pos(self.implausible_window, "implausible_window"),
-            max_conflicts=int(conflicts),
+            max_conflicts=conflicts,
+            feedback_burst=burst,
+            feedback_rate_margin=rate_margin,
+            max_implausible=integer_at_least(self.max_implausible, "max_implausible", 1, "implausible packets"),
+            implausible_memory=_pos(self.implausible_memory, "implausible_memory"),
+            resume_packets=integer_at_least(self.resume_packets, "resume_packets", 1, "packets"),
+            force_range=_pos(self.force_range, "force_range"),
+            torque_range=_pos(self.torque_range, "torque_range"),
+            force_rate=_pos(self.force_rate, "force_rate"),
+            torque_rate=_pos(self.torque_rate, "torque_rate"),
         )
 
 
@@ -183,6 +219,15 @@ class ResolvedSafety:
     plausibility_margin: float
     implausible_window: float
     max_conflicts: int
+    feedback_burst: int
+    feedback_rate_margin: float
+    max_implausible: int
+    implausible_memory: float
+    resume_packets: int
+    force_range: float
+    torque_range: float
+    force_rate: float
+    torque_rate: float
 
 
 @dataclass(frozen=True)
@@ -279,6 +324,11 @@ class Watchdog:
         if self.state == "hold" and self.lateness(t) <= self.hold_after:
             self.state = "running"
         return self.state == "running"
+
+    def hold(self) -> None:
+        """Go from "running" to "hold" now (implausible feedback); a stop stays a stop."""
+        if self.state == "running":
+            self.state = "hold"
 
     def check(self, t: float) -> str:
         """Advance the state for the current time; returns the state."""

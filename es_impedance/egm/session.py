@@ -16,12 +16,17 @@ increasing sequence numbers); the robot's packets are parsed with the library's 
   locked on, and out-of-order or repeated sequence numbers (each rejection counted and
   reported to ``on_reject``); a jump of the sequence number is accepted only when
   several consecutive packets agree
-  (:class:`~es_impedance.egm.sequence.SequenceFilter`), and a packet reusing an accepted
-  sequence number with other joints (and every 25th out-of-order packet) is counted in
-  :attr:`conflicts` (a second sender on the robot's address);
+  (:class:`~es_impedance.egm.sequence.SequenceFilter`), and a packet reusing the sequence
+  number of any recent packet (accepted or rejected) with other joints, and every 25th
+  out-of-order packet, is counted in :attr:`conflicts` (a second sender on the robot's
+  address, seen even when the gate rejects one of the two streams);
 * an optional plausibility ``gate`` (the control loop installs its
   :class:`~es_impedance.egm.plausibility.FeedbackGate`) that sees each packet before the
-  sequence filter, so an implausible forgery cannot advance the sequence;
+  sequence filter, so an implausible forgery cannot advance the sequence; a non-finite
+  measuredForce counts as an implausible reading ("implausible_force");
+* arrival times: :attr:`Feedback.received` is the kernel's arrival stamp moved onto the
+  session clock where Linux stamps packets, so packets drained at once keep the times
+  they arrived at (the gate's rate budget and motion band are judged on them);
 * draining: when several packets wait (the controller was late), the newest valid one
   is used and the superseded ones are counted as ``skipped``.
 
@@ -225,12 +230,23 @@ class EGMSession:
         self._recent.clear()
 
     # ------------------------------------------------------------------ receive
-    def _reject(self, reason: str, message: str) -> None:
+    def _reject(self, reason: str, message: str, t: float | None = None) -> None:
         self.rejected[reason] += 1
         if self.gate is not None and reason.startswith("implausible"):
-            self.gate.reject()
+            self.gate.reject(reason, t)
         if self.on_reject is not None:
             self.on_reject(reason, message)
+
+    def _receive_time(self, arrival: float | None) -> float:
+        """The packet's arrival on the session clock: the kernel's stamp (``time.time()``
+        clock) moved onto the monotonic clock when both are available (a packet read late,
+        or several drained at once, keep their own arrival times), else the clock now."""
+        now = self.clock()
+        if arrival is not None and self.clock is time.monotonic:
+            delay = time.time() - arrival
+            if 0.0 <= delay <= 10.0:  # outside: a wall-clock step in between; keep the read time
+                return now - delay
+        return now
 
     def _read_one(self) -> tuple[bool, Feedback | None]:
         """Read one packet if any (the socket is non-blocking): (got_packet, valid
@@ -263,36 +279,42 @@ class EGMSession:
         except Exception as exc:  # google.protobuf.message.DecodeError and upb variants
             self._reject("undecodable", f"packet from {addr} ({len(buf)} B): {type(exc).__name__}: {exc}")
             return True, None
+        received = self._receive_time(arrival)
         try:
-            fb = decode_robot_message(msg, self.layout, received=self.clock(), planned=self.decode_planned)
+            fb = decode_robot_message(msg, self.layout, received=received, planned=self.decode_planned)
         except WireError as exc:
-            self._reject("malformed", str(exc))
+            # a non-finite force reading is an implausible one (counted toward hold and stop)
+            self._reject("implausible_force" if exc.field == "measuredForce" else "malformed", str(exc), received)
             return True, None
+        # every decoded packet's joints are remembered under its sequence number, accepted
+        # or not: a second sender reusing the robot's numbers is seen even when the gate
+        # rejects one of the two streams
+        recent = self._recent
+        seen = recent.get(fb.seqno)
+        if seen is not None and not np.array_equal(seen, fb.q):
+            self.conflicts += 1
+            self._reject("sequence_conflict", f"seqno {fb.seqno} arrived again with other joints (max "
+                         f"difference {np.abs(seen - fb.q).max():.4g} rad): a second sender on {addr}")
+            return True, None
+        if seen is None:
+            recent[fb.seqno] = fb.q
+            if len(recent) > 64:
+                del recent[next(iter(recent))]
         gate = self.gate
         if gate is not None:
             why = gate.check(fb)
             if why is not None:
-                self._reject(*why)
+                self._reject(*why, received)
                 return True, None
         if not self._seq.accept(fb.seqno):
-            seen = self._recent.get(fb.seqno)
-            if seen is not None and not np.array_equal(seen, fb.q):
+            self._reject("out_of_order", f"seqno {fb.seqno} not newer than {self._seq.last}")
+            # a robot's own packets (almost) never arrive out of order on an EGM network; a
+            # steady stream of them means a second sender ahead of it: every 25 count as a conflict
+            if self.rejected["out_of_order"] % 25 == 0:
                 self.conflicts += 1
-                self._reject("sequence_conflict", f"seqno {fb.seqno} arrived again with other joints (max "
-                             f"difference {np.abs(seen - fb.q).max():.4g} rad): a second sender on {addr}")
-            else:
-                self._reject("out_of_order", f"seqno {fb.seqno} not newer than {self._seq.last}")
-                # a robot's own packets (almost) never arrive out of order on an EGM network; a
-                # steady stream of them means a second sender ahead of it: every 25 count as a conflict
-                if self.rejected["out_of_order"] % 25 == 0:
-                    self.conflicts += 1
             return True, None
         if gate is not None:
             gate.commit(fb)
-        recent = self._recent
-        recent[fb.seqno] = fb.q
-        if len(recent) > 64:
-            del recent[next(iter(recent))]
         if self._robot_addr is None:
             self._robot_addr = addr
             self._egm.egm_addr = addr
