@@ -128,6 +128,156 @@ def test_one_packet_with_seqno_plus_2_31_does_not_end_the_session(arm):
     assert session.accepted > 100 and session.rejected["out_of_order"] >= 1
 
 
+# ------------------------------------------------------------------ issue 22: volleys, two streams, forces
+def test_a_volley_and_a_1e300_newton_reading_from_the_robots_address_end_in_a_safe_stop(arm):
+    """Issue 22, against our own EGM robot on 127.0.0.1: one packet with the exact joints
+    and force z = 1e300 N, then a volley of 40 back-to-back packets from the robot's own
+    address each moving joint 1 another 0.0225 rad (the old gate accepted them one by one:
+    31 deg). The reading is rejected (hold, resume), the volley is implausible (rate and
+    motion) and ends the run in a safety stop with a named reason; the streamed reference
+    stays within 2 deg of its settled posture. A clean stop (exit 0) here is a failure."""
+    p0, R0 = arm.forward_kinematics(arm.q_home)
+    c = CartesianESController(arm, stiff_policy(), goal=(p0 + np.array([0.0, 0.02, -0.02]), R0))
+    with EGMSession(0, host="127.0.0.1") as session:
+        with LoopbackRobot(session.port, robot=arm, max_duration=30.0, force_sensor=True) as robot:
+            loop = ImpedanceLoop(c, session, safety=SafetyConfig(hold_after=0.05, start_timeout=3.0))
+            sent = []
+            real = session.send_reference
+
+            def record(q, qd):
+                sent.append(np.array(q))
+                return real(q, qd)
+
+            session.send_reference = record
+            loop.start(q_expected=arm.q_home)
+            state = {"n": 0}
+
+            def attack(lp):
+                state["n"] += 1
+                snap = robot.snapshot()
+                if state["n"] == 250:  # settled (1 s)
+                    state["settled"], state["k"] = sent[-1].copy(), len(sent)
+                    robot.inject(encode_robot_message(seqno=robot.seqno + 3, q=snap["q"], tm=int(snap["t"] * 1000),
+                                                      force=[0.0, 0.0, 1e300, 0.0, 0.0, 0.0]))
+                elif state["n"] == 300:
+                    q, seq = snap["q"].copy(), robot.seqno
+                    for k in range(40):
+                        q[0] += 0.0225
+                        robot.inject(encode_robot_message(seqno=seq + 3 + k, q=q, tm=int(snap["t"] * 1000) + 4 * k))
+
+            res = loop.run(duration=4.0, handle_sigint=False, on_cycle=attack)
+    assert state["n"] >= 300, "the attack never ran"
+    assert not res.clean and res.reason in ("implausible_feedback", "session_conflict"), res.reason
+    rejected = {e["data"]["reason"] for e in res.events if e["kind"] == "packet_rejected"}
+    assert "implausible_force" in rejected and rejected & {"implausible_rate", "implausible_motion"}
+    assert [e for e in res.events if e["kind"] == "hold" and e["data"].get("reason") == "implausible_feedback"]
+    after = np.array(sent[state["k"]:])
+    assert np.degrees(np.abs(after - state["settled"]).max()) < 2.0
+    assert np.abs(loop.virtual.wrench).max() < 1.0  # the reading never reached the admittance
+
+
+def _session_with_gate(arm, **safety):
+    from es_impedance.egm.plausibility import FeedbackGate
+
+    gate = FeedbackGate(SafetyConfig(**safety).resolved(arm), arm.velocity_limit)
+    return EGMSession(0, host="127.0.0.1", gate=gate), gate
+
+
+def _drain(session, seconds=0.2):
+    got = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        fb = session.receive(timeout=0.02)
+        if fb is not None:
+            got.append(fb)
+    return got
+
+
+def test_a_second_stream_is_a_conflict_even_when_the_gate_rejects_it(arm):
+    """Issue 22: the genuine packets failed the gate before the sequence check, so the
+    conflict detector never saw two streams. Each decoded packet's joints are kept under
+    its seqno, accepted or not: a forged packet 0.5 rad away with the robot's next seqno is
+    rejected by the gate (implausible_motion) and the genuine one with the same seqno, arriving
+    after it, is a conflict; the other way round as well. Fails when only accepted packets
+    are remembered."""
+    session, gate = _session_with_gate(arm)
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(("127.0.0.1", 0))
+    target = ("127.0.0.1", session.port)
+    q = arm.q_home.copy()
+    forged = q + np.r_[0.5, np.zeros(6)]
+    try:
+        with session:
+            for seq in range(1, 6):
+                robot.sendto(encode_robot_message(seqno=seq, q=q, tm=4 * seq), target)
+                time.sleep(0.004)
+            assert len(_drain(session, 0.05)) >= 1
+            robot.sendto(encode_robot_message(seqno=6, q=forged, tm=24), target)  # forged first: the gate rejects it
+            time.sleep(0.004)
+            robot.sendto(encode_robot_message(seqno=6, q=q, tm=24), target)  # the genuine one: a conflict
+            time.sleep(0.004)
+            robot.sendto(encode_robot_message(seqno=7, q=q, tm=28), target)  # genuine first
+            time.sleep(0.004)
+            robot.sendto(encode_robot_message(seqno=7, q=forged, tm=28), target)  # then the forgery: a conflict
+            _drain(session, 0.1)
+    finally:
+        robot.close()
+    assert session.rejected["implausible_motion"] == 1
+    assert session.rejected["sequence_conflict"] == 2 and session.conflicts == 2
+
+
+def test_packets_read_together_keep_their_kernel_arrival_times(arm):
+    """Issue 22: plausibility is judged on the receive clock. Five packets sent 4 ms apart
+    and read in one drain were all stamped with the time of the read (a backlog looked like a
+    volley); now each keeps its kernel arrival time on the session clock."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("kernel arrival stamps (SO_TIMESTAMPNS) are Linux")
+    stamps = []
+    with EGMSession(0, host="127.0.0.1") as session:
+        real = session._read_one
+
+        def spy():
+            got, fb = real()
+            if fb is not None:
+                stamps.append(fb.received)
+            return got, fb
+
+        session._read_one = spy
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for seq in range(1, 6):
+                tx.sendto(encode_robot_message(seqno=seq, q=arm.q_home, tm=4 * seq), ("127.0.0.1", session.port))
+                time.sleep(0.004)
+            t_read = time.monotonic()
+            assert session.receive(timeout=0.5) is not None
+        finally:
+            tx.close()
+    assert len(stamps) == 5 and session.last_drained == 5
+    gaps = np.diff(stamps)
+    assert np.all(gaps > 0.003) and stamps[-1] <= t_read + 1e-3
+
+
+def test_a_non_finite_force_reading_counts_as_implausible(arm):
+    """A NaN in measuredForce is refused by the decoder; the session reports it as an
+    implausible reading (counted toward hold and stop), not merely malformed."""
+    pb_force = [0.0, 0.0, float("nan"), 0.0, 0.0, 0.0]
+    from es_impedance.egm.wire import protobuf_module
+
+    m = protobuf_module().EgmRobot()
+    m.ParseFromString(encode_robot_message(seqno=1, q=arm.q_home, tm=4, force=[0.0] * 6))
+    m.measuredForce.ClearField("force")
+    m.measuredForce.force.extend(pb_force)
+    session, gate = _session_with_gate(arm)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        with session:
+            tx.sendto(m.SerializeToString(), ("127.0.0.1", session.port))
+            _drain(session, 0.05)
+    finally:
+        tx.close()
+    assert session.rejected["implausible_force"] == 1 and gate.implausible == 1
+
+
 # ------------------------------------------------------------------ process hygiene
 def _loopback_children(pid):
     """pids of live `es_impedance.egm.loopback` processes whose parent is ``pid``."""

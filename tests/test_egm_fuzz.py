@@ -1,6 +1,9 @@
 """Seeded, bounded fuzzing in CI (seconds): the EGM decoder, the session's filters (over
 UDP on 127.0.0.1) and the policy-file loader. Each input either decodes / loads to
-something valid or raises the module's own error, never anything else."""
+something valid or raises the module's own error, never anything else. The feedback gate
+(issue 22) under seeded volleys, interleaved second streams and force-field mutations, on
+its own and behind a session over UDP: nothing it accepts is more than the real arm or
+sensor could have done."""
 
 import socket
 import time
@@ -180,3 +183,165 @@ def test_policy_loader_rejects_every_bit_flip(tmp_path):
         with pytest.raises(es.PolicyFileError):
             es.load_policy(bad)
     assert accepted == []
+
+
+# ------------------------------------------------------------------ issue 22: volleys, two streams, force fields
+def _flip_force(rng, force):
+    """A force vector with one IEEE double mutated: a bit flip, a byte replaced, or a
+    value replaced by NaN / inf / a subnormal / a huge number."""
+    f = np.array(force, dtype=np.float64)
+    i = int(rng.integers(0, 6))
+    kind = int(rng.integers(0, 3))
+    if kind == 0:
+        b = bytearray(f[i:i + 1].tobytes())
+        b[int(rng.integers(0, 8))] ^= 1 << int(rng.integers(0, 8))
+        f[i] = np.frombuffer(bytes(b), dtype=np.float64)[0]
+    elif kind == 1:
+        b = bytearray(f[i:i + 1].tobytes())
+        b[int(rng.integers(0, 8))] = int(rng.integers(0, 256))
+        f[i] = np.frombuffer(bytes(b), dtype=np.float64)[0]
+    else:
+        f[i] = float(rng.choice([np.nan, np.inf, -np.inf, 5e-324, 3e231, -2.7e303, 1e30]))
+    return f
+
+
+def test_gate_holds_under_seeded_volleys_interleaved_streams_and_force_mutations():
+    """A genuine trajectory (joints within 0.6 of the speed limits, a smooth contact force)
+    with seeded attacks mixed in: volleys of 5..40 packets within 0.5 ms each moving a joint
+    just inside the old per-packet allowance; stretches of a second stream 0.05..0.5 rad away
+    alternating with the robot's; force fields mutated (bit flips, bytes, NaN, inf,
+    subnormals, huge values). Every accepted packet stays within what the real arm can do
+    since the last genuine one, every accepted force within the rated range and rate, every
+    second stream makes conflicts, and the genuine stream is never lost for long."""
+    from es_impedance.egm.plausibility import FeedbackGate
+
+    arm = es.load_robot("yumi_right")
+    s = SafetyConfig().resolved(arm)
+    v, T, m = arm.velocity_limit, s.period, s.plausibility_margin
+    rng = np.random.default_rng(2022)
+    gate = FeedbackGate(s, v)
+    gate.check_force = True
+    freq, phase, amp = rng.uniform(0.2, 1.0, 7), rng.uniform(0, 6.3, 7), rng.uniform(0.05, 0.3, 7)
+    amp = np.minimum(amp, 0.6 * v / (2 * np.pi * freq))
+
+    def truth(t):
+        return arm.q_home + amp * np.sin(2 * np.pi * freq * t + phase), \
+            np.array([0.0, 0.0, 20.0 + 15.0 * np.sin(3.0 * t), 0.0, 0.5 * np.sin(2.0 * t), 0.0])
+
+    def offer(q, t, f):
+        packet = Feedback(q=q, received=t, force=f)
+        why = gate.check(packet)
+        if why is None:
+            gate.commit(packet)
+        else:
+            gate.reject(why[0], t)
+        return why is None
+
+    t = 0.0
+    q0, f0 = truth(t)
+    offer(q0, t, f0)
+    t_genuine, lost, streams, f_prev, t_f_prev = t, 0, 0, f0, t
+    stretch_end, t_attack = -1.0, -1.0
+    forged_offset = None
+    for k in range(1, 12000):
+        t = k * T + rng.uniform(0, 2e-4)
+        q, f = truth(t)
+        mutated = rng.random() < 0.05
+        if mutated:
+            f = _flip_force(rng, f)
+        ok = offer(q, t, f)
+        if ok:
+            # the accepted force: the true one, or a mutation within the rated range and rate
+            assert np.all(np.abs(f) <= gate.force_limit)
+            assert np.all(np.abs(f - f_prev) <= gate.force_rate * (t - t_f_prev + T) + 1e-9)
+            f_prev, t_f_prev = f, t
+            if not mutated or np.allclose(f, truth(t)[1]):
+                t_genuine, lost = t, 0
+        elif not mutated and t - t_attack > 10 * T:  # during an attack the budget is shared with it
+            lost += 1
+            assert lost <= 2, f"genuine stream lost at packet {k}"
+        r = rng.random()
+        if forged_offset is not None:
+            t_attack = t
+        if r < 0.01:  # a volley
+            t_attack = t
+            i, qv = int(rng.integers(0, 7)), q.copy()
+            for j in range(int(rng.integers(5, 41))):
+                qv = qv.copy()
+                qv[i] += rng.choice([-1, 1]) * 0.95 * (v[i] * T + m)
+                tv = t + 1e-5 * (j + 1)
+                if offer(qv, tv, f):
+                    assert np.all(np.abs(qv - truth(tv)[0]) <= v * (tv - t_genuine + T) + m + 1e-9)
+        elif r < 0.015 and t > stretch_end:  # a second stream for 30 periods
+            forged_offset = np.zeros(7)
+            forged_offset[int(rng.integers(0, 7))] = rng.choice([-1, 1]) * rng.uniform(0.05, 0.5)
+            stretch_end, c0 = t + 30 * T, gate.conflicts
+            streams += 1
+        if forged_offset is not None:
+            tf = t + T / 2
+            qf = truth(tf)[0] + forged_offset
+            if offer(qf, tf, truth(tf)[1]):
+                assert np.all(np.abs(qf - truth(tf)[0]) <= v * (tf - t_genuine + T) + m + 1e-9)
+            if t > stretch_end:
+                assert gate.conflicts > c0, "a second stream went unnoticed"
+                forged_offset = None
+    assert streams >= 20 and gate.implausible > 200
+
+
+def test_session_with_gate_survives_seeded_volleys_streams_and_force_mutations():
+    """Over UDP on 127.0.0.1, from the robot's own address: a genuine stream every 4 ms
+    (joints moving slowly, a small force), mutated force fields of genuine packets, volleys,
+    and a second stream with its own increasing sequence numbers 0.3 rad away. Until the
+    conflicts reach max_conflicts (where the control loop stops), the session only ever
+    returns packets near the genuine joints with a force within the rated range; the
+    volleys and the second stream are counted (rejections, conflicts)."""
+    from es_impedance.egm.plausibility import FeedbackGate
+
+    arm = es.load_robot("yumi_right")
+    rng = np.random.default_rng(222)
+    gate = FeedbackGate(SafetyConfig().resolved(arm), arm.velocity_limit)
+    gate.check_force = True
+    got, truth = [], {}
+    with EGMSession(0, host="127.0.0.1", gate=gate) as session:
+        robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        robot.bind(("127.0.0.1", 0))
+        target = ("127.0.0.1", session.port)
+        try:
+            seq, forged_seq = 0, 10_000
+            for k in range(300):
+                seq += 1
+                q = arm.q_home + 1e-4 * k
+                force = np.array([0.0, 0.0, 5.0 + 0.01 * k, 0.0, 0.0, 0.0])
+                truth[seq] = q
+                msg = encode_robot_message(seqno=seq, q=q, tm=4 * seq, force=force)
+                if k % 7 == 3:  # the same packet, its force field mutated (NaN and inf included)
+                    m = protobuf_module().EgmRobot()
+                    m.ParseFromString(msg)
+                    m.measuredForce.ClearField("force")
+                    m.measuredForce.force.extend(_flip_force(rng, force).tolist())
+                    msg = m.SerializeToString()
+                robot.sendto(msg, target)
+                if k % 50 == 20:  # a volley (numbered apart: a volley in the robot's numbering is a conflict at once)
+                    qv = q.copy()
+                    for j in range(int(rng.integers(10, 41))):
+                        qv = qv.copy()
+                        qv[int(rng.integers(0, 7))] += 0.0225
+                        robot.sendto(encode_robot_message(seqno=seq + 5000 + j, q=qv, tm=4 * seq, force=force), target)
+                if k >= 240:  # a second stream, its own numbering
+                    forged_seq += 1
+                    robot.sendto(encode_robot_message(seqno=forged_seq, q=q + np.r_[0.3, np.zeros(6)],
+                                                      tm=4 * seq, force=force), target)
+                time.sleep(0.004)
+                fb = session.receive(timeout=0.0)
+                if fb is not None and session.conflicts + gate.conflicts < SafetyConfig().max_conflicts:
+                    got.append(fb)  # what a loop would still use
+        finally:
+            robot.close()
+    assert len(got) > 150
+    reach = arm.velocity_limit * 2 * SafetyConfig().period + SafetyConfig().plausibility_margin
+    for fb in got:  # near the genuine joints (drifting by 0.03): what the arm can do within two periods
+        assert np.all(np.abs(fb.q - arm.q_home) <= 0.03 + reach)
+        assert fb.force is not None and np.all(np.abs(fb.force) <= gate.force_limit)
+    rej = session.rejected
+    assert rej["implausible_force"] >= 10 and rej["implausible_rate"] + rej["implausible_motion"] >= 50
+    assert session.conflicts + gate.conflicts >= 3
