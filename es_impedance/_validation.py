@@ -4,6 +4,7 @@ expected and what was received."""
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Sequence
 
 import numpy as np
@@ -101,14 +102,48 @@ def hidden_sizes(value, name: str) -> tuple[int, ...]:
     return tuple(positive_int(v, f"{name}[{i}]") for i, v in enumerate(value))
 
 
+def is_real_number(value) -> bool:
+    """True for a real number: an int, a float, a numpy integer or floating scalar, a
+    fractions.Fraction, or a 0-d real numpy array; False for a bool (True is not 1.0
+    here), a string ("2" is not a number), bytes, a complex number and anything else."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    if isinstance(value, numbers.Real):
+        return True
+    return isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in _REAL_KINDS
+
+
+def real_number(value, name: str, unit: str | None = None) -> float:
+    """``value`` as a float when it is a real number (:func:`is_real_number`; may be
+    infinite or NaN: the caller bounds it), else InvalidInputError naming ``name``."""
+    if not is_real_number(value):
+        what = "a real number" + (f" ({unit})" if unit else "")
+        raise InvalidInputError(f"{name}: expected {what}, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
+def finite_real(value, name: str, unit: str | None = None, minimum: float | None = None,
+                maximum: float | None = None) -> float:
+    """A finite real number (:func:`real_number`) in [minimum, maximum] (either bound
+    optional), as a float."""
+    out = real_number(value, name, unit)
+    if not math.isfinite(out) or (minimum is not None and out < minimum) or (maximum is not None and out > maximum):
+        lo = "" if minimum is None else f" >= {minimum:g}"
+        hi = "" if maximum is None else (" and" if lo else "") + f" <= {maximum:g}"
+        raise InvalidInputError(f"{name}: expected a finite number{lo}{hi}" + (f" ({unit})" if unit else "")
+                                + f", got {value!r}")
+    return out
+
+
 def positive_float(value, name: str, allow_zero: bool = False, unit: str | None = None) -> float:
-    """A finite float > 0 (>= 0 with ``allow_zero``); ``unit`` is named in the message."""
+    """A finite real number > 0 (>= 0 with ``allow_zero``) as a float; ``unit`` is named in
+    the message. Real numbers only (:func:`is_real_number`): a bool, a string such as "5"
+    or a complex number is refused, never converted."""
     bound = ">= 0" if allow_zero else "> 0"
     what = f"a finite number {bound}" + (f" ({unit})" if unit else "")
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected {what}, got {value!r}") from None
+    if not is_real_number(value):
+        raise InvalidInputError(f"{name}: expected {what}, got {type(value).__name__} {value!r}")
+    out = float(value)
     if not math.isfinite(out) or out < 0.0 or (out == 0.0 and not allow_zero):
         raise InvalidInputError(f"{name}: expected {what}, got {value!r}")
     return out
@@ -138,18 +173,22 @@ def param_vector(theta, name: str, size: int, batched: bool = False) -> np.ndarr
 
 
 def is_numeric(value) -> bool:
-    """True when ``value`` converts to a float64 array."""
+    """True when ``value`` is an array (or nested sequence, or scalar) of real numbers
+    that converts to float64; complex, boolean and string values are not numeric here
+    (see :func:`real_array`)."""
     try:
-        np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        real_array(value, "value")
+    except (InvalidInputError, TypeError, ValueError):
         return False
     return True
 
 
 def vector(value, name: str, n: int) -> np.ndarray:
-    """Scalar or (n,) -> finite float64 (n,)."""
+    """Scalar or (n,) -> finite float64 (n,) (real numbers only, see :func:`real_array`)."""
     try:
-        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+        arr = np.broadcast_to(real_array(value, name), (n,)).copy()
+    except InvalidInputError:
+        raise
     except (TypeError, ValueError):
         raise InvalidInputError(f"{name}: expected a scalar or an array of shape ({n},), got {value!r}") from None
     if not np.isfinite(arr).all():
@@ -174,7 +213,9 @@ def nonneg_vector(value, name: str, n: int) -> np.ndarray:
 def spd_matrix(value, name: str, n: int = 3) -> np.ndarray:
     """Scalar > 0 (times identity) or a symmetric positive-definite (n, n) matrix."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        arr = real_array(value, name)
+    except InvalidInputError:
+        raise
     except (TypeError, ValueError):
         raise InvalidInputError(f"{name}: expected a scalar > 0 or an SPD ({n}, {n}) matrix, got {value!r}") from None
     if arr.ndim == 0:

@@ -38,6 +38,7 @@ from ._validation import (
     is_numeric as _numeric,
     positive_float as _positive_scalar,
     positive_vector as _positive_vector,
+    real_array as _real_array,
     spd_matrix as _spd_matrix,
 )
 from .cartesian_law import Kinematics, default_rot_damping, law_torque, rotation_error, tool_kinematics
@@ -253,9 +254,9 @@ class CartesianESController(GoalMotion):
     def kinematics(self, q, qdot) -> Kinematics:
         """:class:`Kinematics` of the tool frame at q, qdot (nq,) or (..., nq) (rad, rad/s);
         g is zero when gravity compensation is off."""
-        q = np.asarray(q, dtype=np.float64) if _numeric(q) else None
-        qdot = np.asarray(qdot, dtype=np.float64) if _numeric(qdot) else None
-        if q is None or qdot is None or q.ndim == 1:
+        q = _real_array(q, "q") if _numeric(q) else q
+        qdot = _real_array(qdot, "qdot") if _numeric(qdot) else qdot
+        if not isinstance(q, np.ndarray) or not isinstance(qdot, np.ndarray) or q.ndim == 1:
             q, qdot = self._check_state(q, qdot)
         elif (q.shape[-1] != self.nq or q.shape != qdot.shape or not (np.isfinite(q).all() and np.isfinite(qdot).all())):
             raise InvalidInputError(
@@ -264,8 +265,11 @@ class CartesianESController(GoalMotion):
         return tool_kinematics(self._model, self._data, self._fid, q, qdot, self.gravity_compensation)
 
     def _check_state(self, q, qdot):
-        qa = np.asarray(q, dtype=np.float64)
-        va = np.asarray(qdot, dtype=np.float64)
+        """(q, qdot) as finite float64 arrays (nq,), q within pi rad of the joint limits.
+        Real numbers only: complex, boolean, string and object arrays are refused naming
+        the argument (numpy would drop an imaginary part or parse "1.5" silently)."""
+        qa = q if type(q) is np.ndarray and q.dtype is _F64 else _real_array(q, "q")
+        va = qdot if type(qdot) is np.ndarray and qdot.dtype is _F64 else _real_array(qdot, "qdot")
         if qa.shape != (self.nq,) or va.shape != (self.nq,) or not (np.isfinite(qa).all() and np.isfinite(va).all()):
             qa = self.robot.check_q(q, "q")
             va = self.robot.check_q(qdot, "qdot")
@@ -420,13 +424,23 @@ class CartesianESController(GoalMotion):
         the current goal (``goal_position``, ``goal_rotation``) and stiffness scale."""
         q, qdot = self._check_state(q, qdot)
         M = self.robot.mass_matrix(q)
-        return self.potential_energy(q) + 0.5 * float(qdot @ M @ qdot)
+        with np.errstate(over="ignore", invalid="ignore"):
+            V = self.potential_energy(q) + 0.5 * float(qdot @ M @ qdot)
+        if not math.isfinite(V):
+            raise NonFiniteOutputError(f"storage: the storage at this state is not finite ({V}): qdot "
+                                       f"{qdot.tolist()} rad/s overflows its kinetic energy; refusing to return it")
+        return V
 
     @exclusive
     def dissipation(self, q, qdot) -> float:
         """Power dissipated by the law: xdot^T D xdot + w^T D_rot w + qdot^T D_q qdot (W)."""
         q, qdot = self._check_state(q, qdot)
-        return float(self.dissipation_at(qdot, self.robot.jacobian(q) @ qdot))
+        with np.errstate(over="ignore", invalid="ignore"):
+            P = float(self.dissipation_at(qdot, self.robot.jacobian(q) @ qdot))
+        if not math.isfinite(P):
+            raise NonFiniteOutputError(f"dissipation: the dissipated power at this state is not finite ({P}); "
+                                       "refusing to return it")
+        return P
 
     def dissipation_at(self, qdot, v6):
         """The same power from joint velocities qdot (..., nq) and the tool twist

@@ -25,20 +25,54 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import is_real_number, real_array
 from .exceptions import InvalidInputError
 
-__all__ = ["ControllerSpec", "SPEC_VERSION"]
+__all__ = ["ControllerSpec", "SPEC_VERSION", "OPTION_KEYS"]
 
 SPEC_VERSION = 1
+_MAX_DEPTH = 64
+
+
+def _nesting_depth(text: str) -> int:
+    """The deepest bracket nesting of JSON ``text`` outside strings (linear scan; json.loads
+    would exhaust the recursion limit on 100 000 brackets)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > _MAX_DEPTH:
+                    return deepest
+        elif ch in "]}":
+            depth -= 1
+    return deepest
 
 
 def _tuple(value, name: str, shape: tuple[int, ...] | None = None):
+    """Finite real numbers (a scalar, a vector or a matrix) as a float / tuple; a bool, a
+    string ("1.5") or a complex number is refused, never converted."""
     if value is None:
         return None
     try:
-        a = np.asarray(value, dtype=np.float64)
+        a = real_array(value, name)
+    except InvalidInputError:
+        raise InvalidInputError(f"{name}: expected real numbers (not booleans or strings), got {value!r}") from None
     except (TypeError, ValueError):
         raise InvalidInputError(f"{name}: expected numbers, got {value!r}") from None
+    if a.dtype != np.float64 or a.ndim > 2:
+        raise InvalidInputError(f"{name}: expected numbers (a scalar, a vector or a matrix), got {value!r}")
     if shape is not None and a.shape != shape:
         raise InvalidInputError(f"{name}: expected shape {shape}, got {a.shape}")
     if not np.isfinite(a).all():
@@ -47,10 +81,63 @@ def _tuple(value, name: str, shape: tuple[int, ...] | None = None):
 
 
 def _positive(value, name: str, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(float(value)) or float(value) <= 0:
+    if not is_real_number(value) or not math.isfinite(float(value)) or float(value) <= 0:
         raise InvalidInputError(f"{name}: expected a finite number > 0 ({unit}), got {value!r}")
     return float(value)
+
+
+def _bool(value, name: str) -> bool:
+    """True or False only (a JSON "false" string is not False, and 0 / 1 are not booleans)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidInputError(f"{name}: expected true or false (a boolean), got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
+#: the CartesianESController arguments ``options`` may carry (what the spec has no field for)
+OPTION_KEYS = ("tank", "max_goal_speed", "max_goal_angular_speed", "feedforward")
+#: the arguments ``build`` sets from the spec's own fields: ``options`` cannot override them
+_BUILT_FROM_FIELDS = ("rot_stiffness", "rot_damping", "joint_damping", "posture", "joint_limits", "torque_limits",
+                      "goal", "gravity_compensation")
+_TANK_KEYS = ("capacity", "initial", "fill_fraction")
+
+
+def _check_options(options: dict) -> dict:
+    """``options`` validated key by key (see :data:`OPTION_KEYS`): known keys only, none
+    that the spec's own fields set, real numbers for numbers and booleans for booleans."""
+    own = {f.name for f in fields(ControllerSpec)} | set(_BUILT_FROM_FIELDS)
+    for key in options:
+        if key in own:
+            raise InvalidInputError(f"options.{key}: the spec sets {key} from its own field; options cannot "
+                                    f"override it (options take only {', '.join(OPTION_KEYS)})")
+        if key not in OPTION_KEYS:
+            raise InvalidInputError(f"options: unknown key {key!r} (known: {', '.join(OPTION_KEYS)})")
+    out = {}
+    for key, value in options.items():
+        if key == "tank":
+            if value is not None:
+                if not isinstance(value, dict) or "capacity" not in value or set(value) - set(_TANK_KEYS):
+                    raise InvalidInputError(f"options.tank: expected null or an object with 'capacity' (and "
+                                            f"optionally 'initial', 'fill_fraction'), got {value!r}")
+                for k, v in value.items():
+                    if not is_real_number(v) or not math.isfinite(float(v)):
+                        raise InvalidInputError(f"options.tank.{k}: expected a finite number (J or a fraction), "
+                                                f"got {type(v).__name__} {v!r}")
+            out[key] = value
+        elif key == "feedforward":
+            out[key] = _bool(value, "options.feedforward")
+        else:
+            out[key] = None if value is None else _positive(value, f"options.{key}",
+                                                            "m/s" if key == "max_goal_speed" else "rad/s")
+    return out
+
+
+def _no_duplicates(pairs):
+    """json object_pairs_hook: a key given twice is refused (the second would win silently)."""
+    keys = [k for k, _ in pairs]
+    dup = sorted({k for k in keys if keys.count(k) > 1})
+    if dup:
+        raise InvalidInputError(f"spec: duplicated keys {dup}")
+    return dict(pairs)
 
 
 @dataclass(frozen=True)
@@ -105,17 +192,20 @@ class ControllerSpec:
         object.__setattr__(self, "rot_stiffness", _positive(self.rot_stiffness, "rot_stiffness", "N m/rad"))
         object.__setattr__(self, "rot_damping", _tuple(self.rot_damping, "rot_damping"))
         object.__setattr__(self, "joint_damping", _tuple(self.joint_damping, "joint_damping"))
-        if not isinstance(self.gravity_compensation, (bool, np.bool_)):
-            raise InvalidInputError(f"gravity_compensation: expected a bool, got {self.gravity_compensation!r}")
+        object.__setattr__(self, "gravity_compensation", _bool(self.gravity_compensation, "gravity_compensation"))
         if self.posture is not None:
+            if not isinstance(self.posture, dict):
+                raise InvalidInputError(f"posture: expected null or an object, got {self.posture!r}")
             p = dict(self.posture)
             unknown = set(p) - {"stiffness", "q_ref", "projected"}
             if unknown:
                 raise InvalidInputError(f"posture: unknown keys {sorted(unknown)} (known: stiffness, q_ref, projected)")
             object.__setattr__(self, "posture", {"stiffness": _tuple(p.get("stiffness", 1.0), "posture.stiffness"),
                                                  "q_ref": _tuple(p.get("q_ref"), "posture.q_ref"),
-                                                 "projected": bool(p.get("projected", False))})
+                                                 "projected": _bool(p.get("projected", False), "posture.projected")})
         if self.joint_limits is not None:
+            if not isinstance(self.joint_limits, dict):
+                raise InvalidInputError(f"joint_limits: expected null or an object, got {self.joint_limits!r}")
             j = dict(self.joint_limits)
             unknown = set(j) - {"margin", "stiffness"}
             if unknown:
@@ -124,6 +214,8 @@ class ControllerSpec:
                                                       "stiffness": _positive(j.get("stiffness", 10.0),
                                                                              "joint_limits.stiffness", "N m/rad")})
         tl = self.torque_limits
+        if isinstance(tl, str) and tl != "robot":
+            raise InvalidInputError(f"torque_limits: expected None, 'robot' or (lower, upper), got {tl!r}")
         if tl is not None and tl != "robot":
             try:
                 lo, hi = tl
@@ -136,7 +228,7 @@ class ControllerSpec:
             opts = json.loads(json.dumps(self.options, sort_keys=True, allow_nan=False))
         except (TypeError, ValueError) as exc:
             raise InvalidInputError(f"options: expected JSON types only ({exc})") from None
-        object.__setattr__(self, "options", opts)
+        object.__setattr__(self, "options", _check_options(opts))
 
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict:
@@ -150,20 +242,45 @@ class ControllerSpec:
 
     @classmethod
     def from_dict(cls, data: dict) -> "ControllerSpec":
+        """The spec of a :meth:`to_dict` dict, read with a strict schema: every key known
+        (``version`` required and equal to :data:`SPEC_VERSION`), numbers real numbers
+        (no strings), booleans booleans, ``options`` only what the fields do not set."""
         if not isinstance(data, dict):
             raise InvalidInputError(f"spec: expected a dict from ControllerSpec.to_dict(), got {type(data).__name__}")
         names = {f.name for f in fields(cls)}
         unknown = set(data) - names - {"version"}
         if unknown:
             raise InvalidInputError(f"spec: unknown keys {sorted(unknown)}")
+        version = data.get("version", "<absent>")
+        if isinstance(version, bool) or version != SPEC_VERSION:
+            raise InvalidInputError(f"spec.version: expected {SPEC_VERSION} (this library reads spec version "
+                                    f"{SPEC_VERSION}; ControllerSpec.to_dict() writes it), got {version!r}")
         return cls(**{k: v for k, v in data.items() if k in names})
 
     @classmethod
-    def from_json(cls, text: str) -> "ControllerSpec":
+    def from_json(cls, text) -> "ControllerSpec":
+        """:meth:`from_dict` of JSON text (str, or bytes in UTF-8). Text that is not UTF-8,
+        not JSON, nested deeper than 64 levels, or that repeats a key is refused with an
+        InvalidInputError (one line), never another exception."""
+        if isinstance(text, (bytes, bytearray, memoryview)):
+            try:
+                text = bytes(text).decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise InvalidInputError(f"spec: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        if not isinstance(text, str):
+            raise InvalidInputError(f"spec: expected JSON text (str or UTF-8 bytes), got {type(text).__name__}")
+        depth = _nesting_depth(text)
+        if depth > _MAX_DEPTH:
+            raise InvalidInputError(f"spec: JSON nested {depth} levels deep (a spec has at most {_MAX_DEPTH})")
         try:
-            return cls.from_dict(json.loads(text))
+            data = json.loads(text, object_pairs_hook=_no_duplicates)
+        except InvalidInputError:
+            raise
         except json.JSONDecodeError as exc:
             raise InvalidInputError(f"spec: not JSON ({exc})") from None
+        except (RecursionError, ValueError) as exc:
+            raise InvalidInputError(f"spec: unreadable JSON ({type(exc).__name__})") from None
+        return cls.from_dict(data)
 
     # ------------------------------------------------------------------ building
     def robot_model(self):

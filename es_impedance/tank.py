@@ -44,10 +44,15 @@ import numpy as np
 from ._goal_step import (
     ROUNDING, T_CAPACITY, T_DEPOSITED, T_ENERGY, T_FILL, T_REFUSED, T_RETURNED, T_SIZE, T_SPILLED, T_WITHDRAWN,
 )
-from ._validation import positive_float
+from ._validation import finite_real, is_real_number, positive_float
 from .exceptions import InvalidInputError
 
 __all__ = ["EnergyTank", "TankState", "UpdateInfo"]
+
+
+def _energy_arg(value, name: str, unit: str = "J") -> float:
+    """A finite real number >= 0 (an amount the tank receives), else InvalidInputError."""
+    return finite_real(value, name, unit=unit, minimum=0.0)
 
 
 class _Slot:
@@ -110,13 +115,10 @@ class EnergyTank:
     refused = _Slot("_s", T_REFUSED, int, doc="payments the tank could not make in full")
 
     def __init__(self, capacity: float, initial: float | None = None, fill_fraction: float = 0.5) -> None:
-        cap = positive_float(capacity, "capacity")
-        if not math.isfinite(cap):
-            raise InvalidInputError(f"capacity: expected a finite energy in J, got {capacity!r}")
+        cap = positive_float(capacity, "capacity", unit="J")
         if initial is None:
             initial = 0.5 * cap
-        if isinstance(initial, bool) or not isinstance(initial, (int, float)) or not math.isfinite(initial) \
-                or not 0.0 <= initial <= cap:
+        if not is_real_number(initial) or not math.isfinite(initial) or not 0.0 <= initial <= cap:
             raise InvalidInputError(f"initial: expected an energy in [0, capacity = {cap}] J, got {initial!r}")
         f = positive_float(fill_fraction, "fill_fraction")
         if f > 1.0:
@@ -131,7 +133,7 @@ class EnergyTank:
 
     def reset(self, energy: float | None = None) -> None:
         """Set the level (J; default: the initial level) and zero the counters."""
-        e = self._initial if energy is None else float(energy)
+        e = self._initial if energy is None else (float(energy) if is_real_number(energy) else math.nan)
         if not (math.isfinite(e) and 0.0 <= e <= self.capacity):
             raise InvalidInputError(f"energy: expected an energy in [0, capacity = {self.capacity}] J, got {energy!r}")
         self._s[[T_ENERGY, T_DEPOSITED, T_WITHDRAWN, T_RETURNED, T_SPILLED, T_REFUSED]] = (e, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -145,8 +147,11 @@ class EnergyTank:
         return self.energy / self.capacity
 
     def deposit(self, joules: float) -> float:
-        """Add ``joules`` (>= 0, already multiplied by the fill fraction where that applies);
-        what exceeds the capacity is discarded. Returns the amount discarded (J)."""
+        """Add ``joules`` (a finite number >= 0, already multiplied by the fill fraction
+        where that applies); what exceeds the capacity is discarded. Returns the amount
+        discarded (J). A negative, NaN or infinite amount is refused (InvalidInputError):
+        the level stays in [0, capacity] whatever is passed."""
+        joules = _energy_arg(joules, "joules")
         e = self._energy + joules
         if e > self.capacity:
             spill = e - self.capacity
@@ -157,17 +162,27 @@ class EnergyTank:
         return 0.0
 
     def credit_dissipation(self, power: float, dt: float) -> float:
-        """Deposit fill_fraction * power * dt (power in W >= 0, dt in s). Returns the spill."""
+        """Deposit fill_fraction * power * dt (power in W, finite and >= 0; dt in s, finite
+        and > 0). Returns the spill. Refuses (InvalidInputError) a negative or non-finite
+        power, a dt <= 0 or a product that overflows."""
+        power = _energy_arg(power, "power", unit="W")
+        dt = positive_float(dt, "dt", unit="s")
         j = self.fill_fraction * power * dt
+        if not math.isfinite(j):
+            raise InvalidInputError(f"power, dt: the credit fill_fraction * power * dt = {j} J is not finite "
+                                    f"(power {power!r} W, dt {dt!r} s)")
         self.deposited += j
         return self.deposit(j)
 
     def can_pay(self, joules: float) -> bool:
-        return joules <= self._energy + ROUNDING
+        """Whether the tank holds ``joules`` (a finite real number, J; to rounding)."""
+        return finite_real(joules, "joules", unit="J") <= self._energy + ROUNDING
 
     def withdraw(self, joules: float) -> bool:
-        """Pay ``joules`` (J): a negative amount is returned to the tank (clamped at
-        capacity). False (and nothing paid) when the tank holds less."""
+        """Pay ``joules`` (a finite real number, J): a negative amount is returned to the
+        tank (clamped at capacity). False (and nothing paid) when the tank holds less. The
+        level stays in [0, capacity]; NaN and infinite amounts are refused."""
+        joules = finite_real(joules, "joules", unit="J")
         if joules <= 0.0:
             self.returned -= joules
             self.deposit(-joules)

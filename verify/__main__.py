@@ -114,7 +114,7 @@ def _prepare(args):
     spec = None
     if args.spec:
         try:
-            with open(args.spec, encoding="utf-8") as fh:
+            with open(args.spec, "rb") as fh:  # bytes: from_json refuses non-UTF-8 text with one line
                 spec = es.ControllerSpec.from_json(fh.read())
         except OSError as exc:
             raise _BadInput(f"--spec: cannot read {args.spec!r}: {exc}") from None

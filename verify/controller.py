@@ -403,6 +403,12 @@ def certify_controller(
             raise InvalidInputError(f"spec: expected a ControllerSpec, got {type(spec).__name__}")
         if isinstance(policy, CartesianESController):
             raise InvalidInputError("spec: give the policy (the spec builds the controller), not a controller")
+        if robot is not None and not (isinstance(robot, str) and robot == spec.robot):
+            named = robot if isinstance(robot, str) else getattr(robot, "name", type(robot).__name__)
+            raise InvalidInputError(f"robot, spec: conflicting arms: robot={named!r} but the spec describes "
+                                    f"{spec.robot_name!r}; give the spec alone (it names its robot)")
+        if controller_kwargs:
+            raise InvalidInputError("controller_kwargs, spec: give the spec alone (it holds the controller's settings)")
         controller = spec.build(policy)
     else:
         controller, spec = _as_controller(policy, robot, controller_kwargs)

@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from .._validation import is_numeric, positive_float, positive_int
+from .._validation import is_numeric, positive_float, positive_int, real_array
 from ..exceptions import InvalidInputError
 from .spec import RobotSpec
 
@@ -85,14 +85,18 @@ class RobotModel:
 
     # ------------------------------------------------------------------ validation
     def check_q(self, q, name: str = "q") -> np.ndarray:
-        """q as a float64 array of shape (nq,) with finite entries, or InvalidInputError."""
+        """q as a float64 array of shape (nq,) with finite entries, or InvalidInputError.
+        Real numbers only: complex (the imaginary part would be dropped), boolean and
+        string arrays are refused (:func:`es_impedance._validation.real_array`)."""
         n = self.nq
         try:
-            arr = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError):
+            arr = real_array(q, name)
+        except (TypeError, ValueError) as exc:  # InvalidInputError included: complex, bool, str
+            got = (str(exc).split("got ", 1)[-1] if isinstance(exc, InvalidInputError) and "got " in str(exc)
+                   else type(q).__name__)
             raise InvalidInputError(
-                f"{name}: expected an array of {n} joint values (shape ({n},)) for {self.name}, "
-                f"got {type(q).__name__}"
+                f"{name}: expected an array of {n} joint values (shape ({n},), real numbers) for {self.name}, "
+                f"got {got}"
             ) from None
         if arr.shape != (n,):
             raise InvalidInputError(
