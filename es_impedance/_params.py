@@ -11,6 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: the most parameters one network (ICNN or damping MLP) may have: 10 million float64
+#: (80 MB); a larger network is refused before anything is allocated (a MemoryError, or
+#: the kernel's OOM killer, otherwise)
+MAX_PARAMETERS = 10_000_000
+
 
 @dataclass(frozen=True)
 class Block:
@@ -66,6 +71,14 @@ class ParameterOwner:
     num_params: int
 
     def _allocate(self, seed) -> None:
+        if self.layout.size > MAX_PARAMETERS:
+            from .exceptions import InvalidInputError
+
+            hidden = getattr(self, "hidden", None)
+            raise InvalidInputError(
+                f"{getattr(self, 'HIDDEN_ARGUMENT', 'hidden')}: layer widths {list(hidden) if hidden is not None else '?'} make "
+                f"{self.layout.size:,} parameters ({8 * self.layout.size / 1e9:.1f} GB as float64), more than "
+                f"the {MAX_PARAMETERS:,} a policy may have; use narrower layers")
         self.num_params = self.layout.size
         self.params = np.zeros(self.num_params)
         self.init_params(seed)

@@ -30,10 +30,24 @@ import numpy as np
 from .exceptions import ESImpedanceError
 
 
+def _check_output_file(path: str, option: str) -> None:
+    """Refuse an output path whose folder does not exist or that names a folder, before
+    anything is computed or written (nothing creates missing parent folders)."""
+    from pathlib import Path
+
+    p = Path(path)
+    if str(path) == "" or p.is_dir():
+        raise ValueError(f"{option}: expected a file path, got {path!r} (a folder)" if str(path) else
+                         f"{option}: expected a file path, got ''")
+    if not p.parent.is_dir():
+        raise ValueError(f"{option}: the folder {str(p.parent)!r} does not exist (it is not created)")
+
+
 def _new(args) -> int:
     from .io import save_policy
     from .policy import ESPolicy
 
+    _check_output_file(args.out, "--out")
     pi = ESPolicy(
         args.dim, tuple(args.icnn), tuple(args.damping), icnn_bias=args.bias, seed=args.seed,
         smoothing=args.smoothing,
@@ -196,6 +210,8 @@ def _train(args) -> int:
     from .learn import CEMConfig, train
     from .learn.tasks import default_init_std, task_spec
 
+    if args.threads < 1:  # before anything is written into --out
+        raise ValueError(f"--threads: expected an integer >= 1 (rollout threads), got {args.threads}")
     task_kwargs, starts = _task_kwargs(args)
     if args.min_std is None:
         args.min_std = 0.0 if args.paper else task_spec(args.task).robust_min_std
@@ -290,7 +306,13 @@ def _eval(args) -> int:
     from .learn.plots import PLOT_SUFFIXES
     from .video import check_video_path
 
-    # every output is checked before the episodes run
+    # every argument and output is checked before the episodes run
+    for name, v, low in (("--starts", args.starts, 1), ("--video-episodes", args.video_episodes, 1),
+                         ("--width", args.width, 1), ("--height", args.height, 1), ("--seed", args.seed, 0)):
+        if v < low:
+            raise ValueError(f"{name}: expected an integer >= {low}, got {v}")
+    if args.start_noise is not None and not (np.isfinite(args.start_noise) and args.start_noise >= 0):
+        raise ValueError(f"--start-noise: expected a finite number >= 0, got {args.start_noise}")
     if args.video is not None:
         check_video_path(args.video)
     for name, path, suffixes in (("--plot", args.plot, PLOT_SUFFIXES), ("--json", args.json, (".json",))):

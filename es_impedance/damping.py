@@ -41,6 +41,8 @@ class DampingNetwork(ParameterOwner):
         seed: seed or Generator for the xavier-uniform initialisation (biases zero).
     """
 
+    HIDDEN_ARGUMENT = "damping_hidden"  # named in the too-many-parameters error
+
     def __init__(
         self,
         dim: int,

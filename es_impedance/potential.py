@@ -48,6 +48,8 @@ class ICNNPotential(ParameterOwner):
         seed: seed or numpy Generator for the xavier-uniform initialisation.
     """
 
+    HIDDEN_ARGUMENT = "icnn_hidden"  # named in the too-many-parameters error
+
     def __init__(
         self,
         dim: int,

@@ -26,6 +26,7 @@ import time
 from .._files import file_sha256
 
 DEFAULT_PORTS = {"left": 6511, "right": 6512}
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -78,10 +79,15 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
                     help="inertia added to each joint of the virtual model (kg m^2): calmer contact")
     ap.add_argument("--wrench-frame", choices=("base", "tool"), default="base", help="frame of EGM measuredForce")
     ap.add_argument("--no-wrench", action="store_true", help="ignore measuredForce even when the robot sends it")
+    ap.add_argument("--force-range", type=float, default=500.0,
+                    help="the force sensor's rated range (N per force component): a measuredForce beyond it is "
+                         "implausible (held, stopped if repeated) and never reaches the admittance")
+    ap.add_argument("--torque-range", type=float, default=50.0,
+                    help="the force sensor's rated moment range (N m per component), likewise")
     ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
                     help="run the control loop with the SCHED_FIFO real-time policy at this priority (Linux)")
     ap.add_argument("--events-json", default=None, help="write the safety events and timing summary here")
-    ap.add_argument("--log-level", default="INFO")
+    ap.add_argument("--log-level", default="INFO", help="logging level: " + ", ".join(LOG_LEVELS))
     return ap
 
 
@@ -241,8 +247,66 @@ def _load_trajectory(args, robot, controller_cls, policy):
     return traj, None
 
 
-def run(args) -> int:
+def _check_output_path(path, option: str) -> str | None:
+    """None when ``path`` can be written (its folder exists and is writable, it is not a
+    folder, an existing file is writable), else the error text; nothing is created."""
+    import os
+
+    if path is None:
+        return None
+    if str(path) == "":
+        return f"{option}: expected a file path, got ''"
+    if os.path.isdir(path):
+        return f"{option}: {path!r} is a folder, expected a file path"
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        return f"{option}: the folder {folder!r} does not exist (it is not created)"
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        return f"{option}: {path!r} is not writable"
+    return None
+
+
+def check_arguments(args) -> str | None:
+    """Every check of the ``yumi`` arguments that needs no model, policy or socket, before
+    anything starts or is written: the run time, --realtime's priority range, --log-level,
+    --loopback-lag, --force-range and the output paths (--events-json; --certificate when it
+    will be written). None when they are usable, else the one-line error text."""
     why = _check_seconds(args.seconds)
+    if why:
+        return why
+    if args.realtime is not None:
+        import os
+
+        lo, hi = 1, 99  # SCHED_FIFO on Linux
+        if hasattr(os, "sched_get_priority_min") and hasattr(os, "SCHED_FIFO"):
+            lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if not lo <= args.realtime <= hi:
+            return f"--realtime: expected a SCHED_FIFO priority in {lo}..{hi}, got {args.realtime}"
+    if str(args.log_level).upper() not in LOG_LEVELS:
+        return f"--log-level: expected one of {', '.join(LOG_LEVELS)}, got {args.log_level!r}"
+    lag = args.loopback_lag
+    if not (math.isfinite(lag) and 0.0 <= lag <= 1.0):
+        return f"--loopback-lag: expected a simulated EGM lag in [0, 1] s, got {lag!r}"
+    for name in ("force_range", "torque_range"):
+        v = getattr(args, name, None)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            return f"--{name.replace('_', '-')}: expected a finite rated range > 0, got {v!r}"
+    why = _check_output_path(args.events_json, "--events-json")
+    if why:
+        return why
+    cert = getattr(args, "certificate", None)
+    if cert is not None:
+        import os
+
+        if not os.path.exists(cert):  # certified and written there
+            why = _check_output_path(cert, "--certificate")
+            if why:
+                return why
+    return None
+
+
+def run(args) -> int:
+    why = check_arguments(args)
     if why:
         print(f"error: {why}", file=sys.stderr)
         return 2
@@ -270,7 +334,7 @@ def run(args) -> int:
     from .session import EGMSession
     from .conversions import layout_from_name
 
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper()),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     policy = es.load_policy(args.policy)
     if getattr(policy, "dim", None) != 3:
@@ -287,6 +351,8 @@ def run(args) -> int:
         max_acceleration=args.max_acceleration,
         tracking_limit=np.radians(args.tracking_limit_deg),
         start_tolerance=np.radians(args.start_tolerance_deg),
+        force_range=args.force_range,
+        torque_range=args.torque_range,
     )
     safety.resolved(robot)  # bad safety arguments fail here, before certifying, any process or socket
     trajectory = None

@@ -39,6 +39,7 @@ REWARD_DISTANCES = ("euclidean", "geodesic")
 
 JOINT_LOW = np.array([0.0, -1.0])  # slide-joint ranges (block centre, m)
 JOINT_HIGH = np.array([1.0, 0.5])
+MAX_START_NOISE = 1.0  # m: start_noise beyond the scene's size only clips starts to its border
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,10 @@ class Block2DConfig:
         starts = _start_set(self.start)
         object.__setattr__(self, "start", starts[0] if len(starts) == 1 else starts)
         require_positive_number(self.start_noise, "start_noise", allow_zero=True)
+        if self.start_noise > MAX_START_NOISE:
+            raise InvalidInputError(f"start_noise: expected a sigma of at most {MAX_START_NOISE} m (the block's "
+                                    f"joint ranges span {np.ptp([JOINT_LOW, JOINT_HIGH], axis=0).tolist()} m: a wider "
+                                    f"distribution only piles starts up at the border), got {self.start_noise!r}")
         object.__setattr__(self, "goal", _pair(self.goal, "goal"))
         for name in ("horizon", "frame_skip", "solver_iterations"):
             v = getattr(self, name)

@@ -134,6 +134,10 @@ class PegConfig:
             require_positive_number(getattr(self, name), name)
         for name in ("goal_depth", "initial_joint_noise", "margin"):
             require_positive_number(getattr(self, name), name, allow_zero=True)
+        if self.initial_joint_noise > math.pi:
+            raise InvalidInputError(f"initial_joint_noise: expected a sigma of at most pi rad per joint (a wider "
+                                    f"distribution only piles starts up at the joint limits), got "
+                                    f"{self.initial_joint_noise!r}")
         if self.rot_damping is not None:
             require_positive_number(self.rot_damping, "rot_damping")
         if self.contact_friction is not None:

@@ -81,7 +81,17 @@ from .scores import StartScore
 from .tasks import default_init_std, make_policy, make_task, make_task_config, task_names
 from .validation import Validation, better, final_evaluation
 
-__all__ = ["TrainConfig", "TrainResult", "train", "LOG_FIELDS", "read_log", "read_state", "saved_iteration"]
+__all__ = ["TrainConfig", "TrainResult", "train", "LOG_FIELDS", "read_log", "read_state", "saved_iteration",
+           "MAX_SCORE_BONUS", "ScoreOverflowError"]
+
+#: the most success_bonus x starts may be: larger scores lose the returns to rounding (1e12 + a
+#: return keeps it to about 1e-4) and, near 1e308, overflow to inf
+MAX_SCORE_BONUS = 1e12
+
+
+class ScoreOverflowError(InvalidInputError):
+    """An iteration's sample scores are not finite (an overflow): the run stops before it
+    writes that iteration, so its directory still holds the last good one."""
 
 
 
@@ -118,6 +128,11 @@ class TrainConfig:
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
         object.__setattr__(self, "seed", integer_at_least(self.seed, "seed", 0))
         object.__setattr__(self, "success_bonus", self.score.success_bonus)
+        if self.success_bonus * self.starts > MAX_SCORE_BONUS:
+            raise InvalidInputError(
+                f"success_bonus: {self.success_bonus:g} x {self.starts} starts = {self.success_bonus * self.starts:g} "
+                f"exceeds {MAX_SCORE_BONUS:g}: scores that large overflow float64 or lose the returns to rounding "
+                f"(the ranking by return is gone); use a bonus of at most {MAX_SCORE_BONUS / self.starts:g}")
         if not isinstance(self.cem, CEMConfig):
             raise InvalidInputError(f"cem: expected a CEMConfig, got {type(self.cem).__name__}")
         for name in ("task_kwargs", "policy_kwargs"):
@@ -233,6 +248,7 @@ def train(
     config, init_policy, init_bytes = _run_config(task, seed, iterations, cem, task_kwargs, policy_kwargs, starts,
                                                   validation, validation_every, validation_scenes, init_from,
                                                   init_mean, start_score, success_bonus)
+    threads = integer_at_least(threads, "threads", 1, "rollout threads")  # before anything is written
     cem_cfg = config.cem
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
@@ -315,6 +331,15 @@ def train(
             returns = mean_over_starts(res, K)
             scores = returns if score_rule.is_mean_return else score_rule(res, K)
             n_s = thetas.shape[0]
+            if not (np.isfinite(scores).all() and np.isfinite(returns).all()):
+                bad = int(np.count_nonzero(~np.isfinite(scores)))
+                where = "" if out is None else (
+                    f"; {out} still holds its first {k} iterations and resumes from them, but these settings give "
+                    "the same scores there again: start over in a new (or emptied) directory with other settings")
+                raise ScoreOverflowError(
+                    f"iteration {k}: {bad} of {scores.size} sample scores are not finite (an overflow of the "
+                    f"returns or of success_bonus {config.success_bonus:g} x successes); nothing of iteration {k} "
+                    f"was written{where}")
             val = checker.score(prepared.population(algo.mean[None])) if validating and checker.due(k) else None
             val_improved = val is not None and better(val, validated)
             if val_improved:
@@ -439,11 +464,12 @@ def check_train_args(out, task: str = "block2d", seed: int = 0, iterations: int 
                      starts: int = 1, validation: int = 0, validation_every: int = 1,
                      validation_scenes: list | None = None, init_from=None, start_score: str = "mean",
                      success_bonus: float = 0.0, backend: str | EvaluationBackend = "local",
-                     num_workers: int | None = None, **_writes_nothing) -> None:
+                     num_workers: int | None = None, threads: int = 1, **_writes_nothing) -> None:
     """Check :func:`train`'s arguments for a run in ``out`` as train does before it writes
-    anything (the settings, the backend, the directory), without writing anything; raises
-    InvalidInputError. The other train arguments (progress, threads, ...) are accepted and
-    not looked at."""
+    anything (the settings, the backend, the rollout threads, the directory), without
+    writing anything; raises InvalidInputError. The other train arguments (progress, ...)
+    are accepted and not looked at."""
+    integer_at_least(threads, "threads", 1, "rollout threads")
     config, _, _ = _run_config(task, seed, iterations, cem, task_kwargs, policy_kwargs, starts, validation,
                                validation_every, validation_scenes, init_from, None, start_score, success_bonus)
     if out is not None:

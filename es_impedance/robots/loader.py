@@ -152,6 +152,7 @@ def _build(spec: RobotSpec) -> RobotModel:
             raise RobotModelError(f"{where}: the tool frame {tool_name!r} the loader adds already exists in the file")
         parent = pm.frames[fid]
         fid = pm.addFrame(pin.Frame(tool_name, parent.parentJoint, fid, parent.placement * offset, pin.FrameType.OP_FRAME))
+    _check_geometry(pm, where)
     _check_masses(pm, where)
 
     # ---- MuJoCo: the same reduction, base pose, tool site, torque motors.
@@ -183,6 +184,13 @@ def _build(spec: RobotSpec) -> RobotModel:
     if fmt == "urdf":  # MuJoCo's URDF import sets limits only with autolimits; Pinocchio has them
         lower = np.where(limited, lower, pm.lowerPositionLimit)
         upper = np.where(limited, upper, pm.upperPositionLimit)
+    reversed_ = [(n, lo, hi) for n, lo, hi in zip(arm, lower, upper)
+                 if np.isfinite(lo) and np.isfinite(hi) and lo > hi]
+    if reversed_:
+        n, lo, hi = reversed_[0]
+        raise RobotModelError(
+            f"{where}: joint {n!r} has reversed position limits: lower {lo:g} > upper {hi:g} (rad or m); "
+            "swap them in the file")
     bad = [n for n, lo, hi in zip(arm, lower, upper) if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
     if bad:
         raise RobotModelError(
@@ -349,6 +357,25 @@ def _select_joints(spec, full: pin.Model, mjs, tool_joint: int, where: str):
             raise RobotModelError(f"{where}: joint {name!r} is not a hinge or slide joint in MuJoCo")
     locked = [n for n in all_names if n not in arm]
     return tuple(arm), locked
+
+
+MAX_MODEL_EXTENT = 1e3  # m: no joint or frame of an arm lies farther than this from its parent
+
+
+def _check_geometry(pm: pin.Model, where: str) -> None:
+    """Every joint and frame placement finite and within :data:`MAX_MODEL_EXTENT` of its
+    parent (an origin of 1e300 m, or a base pose that far away, is refused by name instead
+    of overflowing the kinematics into NaN)."""
+    for j in range(1, pm.njoints):
+        t = np.asarray(pm.jointPlacements[j].translation)
+        if not (np.isfinite(t).all() and np.abs(t).max() <= MAX_MODEL_EXTENT):
+            raise RobotModelError(f"{where}: joint {pm.names[j]!r} has its origin at {t.tolist()} m from its "
+                                  f"parent; expected finite offsets of at most {MAX_MODEL_EXTENT:g} m")
+    for f in pm.frames:
+        t = np.asarray(f.placement.translation)
+        if not (np.isfinite(t).all() and np.abs(t).max() <= MAX_MODEL_EXTENT):
+            raise RobotModelError(f"{where}: frame {f.name!r} is placed at {t.tolist()} m from its parent; "
+                                  f"expected finite offsets of at most {MAX_MODEL_EXTENT:g} m")
 
 
 def _check_masses(pm: pin.Model, where: str) -> None:

@@ -64,6 +64,8 @@ def _floats(value, what: str, n: int | None = None, *, positive: bool = False, n
         value = (value,) * (n or 1)
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
         raise InvalidInputError(f"{what}: expected a sequence of numbers, got {value!r}")
+    if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) and type(v).__name__ != "bool_" for v in value):
+        raise InvalidInputError(f"{what}: expected a sequence of real numbers (not strings or booleans), got {value!r}")
     try:
         out = tuple(float(v) for v in value)
     except (TypeError, ValueError):
