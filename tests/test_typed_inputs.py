@@ -206,6 +206,8 @@ def test_verify_spec_on_a_broken_file_exits_2_with_one_line(tmp_path, capsys, po
     code = verify_main([str(ckpt), "--spec", str(spec), "--budget", "quick"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and err.startswith("error: --spec: spec")
+    if content.startswith(b"[["):
+        assert "nested 65 levels deep" in err  # found by a scan, before json.loads recurses
 
 
 def test_certify_controller_refuses_a_robot_that_conflicts_with_the_spec(policy):
@@ -297,6 +299,16 @@ def test_train_refuses_bad_arguments_before_writing(tmp_path, capsys, args, need
     code = cli_main(["train", "block2d", "--iterations", "2", "--out", str(out), "--quiet", *args])
     err = capsys.readouterr().err
     assert code == 2 and needle in err, err
+    assert not out.exists()
+
+
+def test_train_refuses_zero_threads_before_writing_also_from_python(tmp_path):
+    from es_impedance.learn import train
+    from es_impedance.learn.train import check_train_args
+
+    out = tmp_path / "run"
+    _raises(lambda: train(out, "block2d", iterations=1, threads=0), "threads")
+    _raises(lambda: check_train_args(out, "block2d", threads=True), "threads")
     assert not out.exists()
 
 
