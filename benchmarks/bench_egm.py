@@ -14,6 +14,14 @@ robot-side overruns; then an offline breakdown of one cycle's stages with the co
 path (numba policy and integrator) vs the numpy reference path, as ratios. Targets
 (issue 5): 0 misses at 4 ms, p99 compute <= 0.5 ms. Figures are printed, never asserted.
 
+The feedback gate (issue 22: every packet judged against the band of all accepted packets
+over elapsed time, a rate budget, the force range and rate) is timed next to the gate it
+replaced (the per-packet check, kept here as :class:`OldFeedbackGate` for the comparison
+only), in the same run: offline per packet, and in the warm whole-cycle loop, alternating
+blocks of cycles with either gate (target: p99 of the whole cycle unchanged within noise).
+The warm loop feeds packets back to back, faster than a robot's EGM rate, so its rate
+budget is opened (``feedback_rate_margin`` 1e3): the gate does the same work per packet.
+
 Before the loop, the machine's own floor is measured in the same run
 (:func:`es_impedance.egm.pauses.measure_pauses`): a bare clock-reading loop on every CPU
 at once. Its rate of pauses longer than 4 ms times the loop's mean compute is the miss
@@ -41,11 +49,67 @@ from es_impedance.egm.admittance import VirtualArm  # noqa: E402
 from es_impedance.egm.control import ImpedanceLoop, try_realtime  # noqa: E402
 from es_impedance.egm.loopback import spawn_loopback_process  # noqa: E402
 from es_impedance.egm.pauses import measure_pauses  # noqa: E402
+from es_impedance.egm.plausibility import FeedbackGate  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402
 from es_impedance.egm.session import EGMSession  # noqa: E402
 from es_impedance.egm.wire import decode_robot_message, encode_robot_message  # noqa: E402
 
 GOALS = np.array([[0.03, 0.04, -0.05], [-0.03, 0.06, 0.0], [0.04, -0.03, -0.04], [0.0, 0.0, 0.0]])
+
+
+class OldFeedbackGate(FeedbackGate):
+    """The plausibility check before issue 22, for timing only: each packet against the
+    last accepted one with one period of slack granted per packet (a volley passes it),
+    the tracking window; no rate budget, no force check."""
+
+    def check(self, fb):
+        q = fb.q
+        if self.last_q is not None:
+            dt = max(0.0, float(fb.received) - self.last_t)
+            allowed = self.speed * (dt + self.period) + self.margin
+            jump = np.abs(q - self.last_q)
+            if not (jump <= allowed).all():
+                i = int(np.argmax(np.where(np.isfinite(jump), jump - allowed, np.inf)))
+                return ("implausible_motion", f"joint {i} moved {jump[i]:.4f} rad in {1e3 * dt:.1f} ms")
+        if self.tracking is not None and self.reference is not None and self._disagree_since is not None:
+            err = np.abs(q - self.reference)
+            if not (err <= self.tracking + self.margin).all() and fb.received - self._disagree_since > self.window:
+                return ("implausible_tracking", "away from the reference")
+        return None
+
+    def commit(self, fb):
+        self.last_q = np.array(fb.q, dtype=np.float64)
+        self.last_t = float(fb.received)
+        self.since_accept = 0
+        self.streak += 1
+        if self.tracking is not None and self.reference is not None:
+            if (np.abs(fb.q - self.reference) <= self.tracking + self.margin).all():
+                self._disagree_since = None
+            elif self._disagree_since is None:
+                self._disagree_since = float(fb.received)
+
+
+def gate_cost(arm, repeats: int) -> dict:
+    """check + commit of one plausible packet (joints, pose, force), new gate and old."""
+    from es_impedance.egm.wire import Feedback
+
+    safety = SafetyConfig(feedback_rate_margin=1e3).resolved(arm)
+    out = {}
+    for label, cls in (("gate check + commit (issue 22)", FeedbackGate), ("gate check + commit (old)", OldFeedbackGate)):
+        g = cls(safety, arm.velocity_limit)
+        g.check_force = True
+        g.reference = arm.q_home.copy()
+        t = [0.0]
+        force = np.array([0.0, 0.0, 5.0, 0.0, 0.1, 0.0])
+
+        def one():
+            t[0] += 0.004
+            fb = Feedback(q=arm.q_home, received=t[0], force=force)
+            if g.check(fb) is None:
+                g.commit(fb)
+
+        out[label] = time_call(one, repeats)
+    return out
 
 
 def policy(path):
@@ -126,11 +190,13 @@ def breakdown(ctrl, repeats: int) -> dict:
     return out
 
 
-def warm_cycle(ctrl, n: int) -> dict:
+def warm_cycle(ctrl, n: int, gates=("new",), blocks: int = 1) -> dict:
     """The whole cycle (receive, parse, checks, virtual model, send) in a tight loop: a
     local socket feeds the next packet right after each answer, so nothing waits and the
     caches stay warm. The difference to the live median is the price of sleeping between
-    packets on this machine (caches, other processes), not code."""
+    packets on this machine (caches, other processes), not code. ``gates``: run the loop
+    with each of these gates ("new": FeedbackGate, "old": OldFeedbackGate), alternating in
+    ``blocks`` blocks of n / blocks cycles each; returns {gate: summary}."""
     import threading
 
     arm = ctrl.robot
@@ -149,20 +215,40 @@ def warm_cycle(ctrl, n: int) -> dict:
                 send()
                 time.sleep(0.004)
 
-        loop = ImpedanceLoop(ctrl, s)
+        loop = ImpedanceLoop(ctrl, s, safety=SafetyConfig(feedback_rate_margin=1e3))
+        made = {"new": loop.gate}
+        if "old" in gates:
+            old = OldFeedbackGate(loop.safety, arm.velocity_limit)
+            old.check_force = loop.gate.check_force
+            made["old"] = old
         th = threading.Thread(target=feeder)
         th.start()
         loop.start()
         th.join()
         while s.receive(0.01) is not None:
             pass
-        loop.stats.compute.clear()
-        loop.stats.receive.clear()
-        for _ in range(n):
-            send()
-            loop.step()
-            tx.recvfrom(65536)
-        out = loop.stats.summary(loop.period)
+        samples = {g: [] for g in gates}
+        for b in range(blocks * len(gates)):
+            name = gates[b % len(gates)]
+            gate = made[name]
+            gate.reset(loop.last_feedback)
+            gate.reference = loop.gate.reference
+            loop.gate = s.gate = gate
+            loop.stats.compute.clear()
+            loop.stats.receive.clear()
+            for _ in range(max(1, n // blocks)):
+                send()
+                reason = loop.step()
+                if reason is not None:
+                    raise RuntimeError(f"warm loop stopped: {reason}")
+                tx.recvfrom(65536)
+            samples[name].append((list(loop.stats.compute), list(loop.stats.receive)))
+        out = {}
+        for name, parts in samples.items():
+            loop.stats.compute[:] = [x for c, _ in parts for x in c]
+            loop.stats.receive[:] = [x for _, r in parts for x in r]
+            out[name] = loop.stats.summary(loop.period)
+        loop.gate = s.gate = made["new"]
     tx.close()
     return out
 
@@ -225,12 +311,25 @@ def main(argv=None) -> dict:
         print(f"  {name:<34} {us(t['median'])}  {us(t['p99'])}")
     c, r = stages["virtual step (compiled)"], stages["virtual step (numpy reference)"]
     print(f"  reference / compiled virtual step: {r['median'] / c['median']:.2f}x")
-    total = sum(t["median"] for k, t in stages.items() if "reference" not in k)
+    gates = gate_cost(arm, args.repeats)
+    for name, t in gates.items():
+        print(f"  {name:<34} {us(t['median'])}  {us(t['p99'])}")
+        stages[name] = t
+    g_new, g_old = gates["gate check + commit (issue 22)"], gates["gate check + commit (old)"]
+    print(f"  new / old gate: median {g_new['median'] / g_old['median']:.2f}x, p99 {g_new['p99'] / g_old['p99']:.2f}x; "
+          f"the new gate costs {us(g_new['median'] - g_old['median'])} more per cycle "
+          f"({(g_new['median'] - g_old['median']) / period * 100:.2f} % of the period)")
+    total = sum(t["median"] for k, t in stages.items() if "reference" not in k and "(old)" not in k)
     print(f"  stage sum {us(total)} = {total / period:.3f} of the 4 ms period")
-    warm = warm_cycle(ctrl, args.repeats)
-    print(f"whole cycle, warm tight loop: median {us(warm['median'])}   p99 {us(warm['p99'])}   "
+    both = warm_cycle(ctrl, 2 * args.repeats, gates=("new", "old"), blocks=6)
+    warm, warm_old = both["new"], both["old"]
+    print(f"whole cycle, warm tight loop, new gate: median {us(warm['median'])}   p99 {us(warm['p99'])}   "
           f"(live median / warm median = {live['median'] / warm['median']:.2f}x)")
-    result = {"live": live, "stages": stages, "warm_cycle": warm,
+    print(f"whole cycle, warm tight loop, old gate: median {us(warm_old['median'])}   p99 {us(warm_old['p99'])}   "
+          f"(same run, alternating blocks)")
+    print(f"  new / old whole cycle: median {warm['median'] / warm_old['median']:.3f}x, "
+          f"p99 {warm['p99'] / warm_old['p99']:.3f}x")
+    result = {"live": live, "stages": stages, "warm_cycle": warm, "warm_cycle_old_gate": warm_old,
               "pauses": [r.to_dict() for r in probes]}
     if args.json:
         with open(args.json, "w") as fh:

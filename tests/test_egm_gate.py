@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip("abb_robot_client")
 
 import es_impedance as es  # noqa: E402
+from es_impedance.egm._gate_kernel import band_commit, band_violation  # noqa: E402
 from es_impedance.egm.plausibility import ALTERNATION_PERIODS, FeedbackGate  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402
 from es_impedance.egm.wire import Feedback  # noqa: E402
@@ -242,3 +243,33 @@ def test_recent_counts_rejections_within_the_memory_and_reset_keeps_totals(arm):
     g.reset(fb(arm.q_home, 3.0))
     assert g.implausible == 4 and g.since_accept == 0 and g.streak == 1
     assert g.check(fb(arm.q_home + 0.5, 3.0 + T))[0] == "implausible_motion"  # the band restarted at the reset
+
+
+# ------------------------------------------------------------------ the compiled band steps
+def test_the_compiled_band_steps_equal_their_numpy_reference():
+    """band_violation / band_commit against the formulas of the module docstring, on seeded
+    random bands, joints (NaN and inf included) and references."""
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        n = 7
+        speed, slack = rng.uniform(1, 7, n), rng.uniform(0.01, 0.05, n)
+        hi, lo = rng.normal(0, 0.1, n), rng.normal(0, 0.1, n)
+        elapsed = float(rng.uniform(0, 0.5))
+        q = rng.normal(0, 0.5 * rng.choice([0.01, 0.1, 1.0]), n)
+        if rng.random() < 0.1:
+            q[int(rng.integers(0, n))] = rng.choice([np.nan, np.inf, -np.inf])
+        r = speed * elapsed
+        excess = np.maximum(q - (hi + slack + r), (lo - slack - r) - q)
+        inside = bool((excess <= 0).all())
+        got = band_violation(q, hi, lo, speed, slack, elapsed)
+        assert (got < 0) == inside
+        if not inside:
+            assert got == int(np.argmax(np.where(np.isnan(excess), np.inf, excess)))
+        ref, agree = rng.normal(0, 0.1, n), np.full(n, 0.06)
+        h2, l2 = hi.copy(), lo.copy()
+        ok = band_commit(q, h2, l2, speed, elapsed, ref, agree)
+        with np.errstate(invalid="ignore"):
+            assert np.array_equal(h2, np.where(q - r < hi, q - r, hi), equal_nan=True)
+            assert np.array_equal(l2, np.where(q + r > lo, q + r, lo), equal_nan=True)
+        assert ok == bool((np.abs(q - ref) <= agree).all())
+        assert band_commit(q, hi.copy(), lo.copy(), speed, elapsed, np.zeros(0), agree)  # no reference

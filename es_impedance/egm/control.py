@@ -157,6 +157,10 @@ class ImpedanceLoop:
         self.controller.torque(q0, np.zeros(self.robot.nq))
         self.limiter.reset(q0)
         self.limiter.limit(q0 + 1e-9)
+        scratch = FeedbackGate(self.safety, self.robot.velocity_limit)  # compiles the band kernels
+        scratch.check_force, scratch.reference = True, q0.copy()
+        scratch.reset(Feedback(q=q0, received=0.0, force=np.zeros(6)))
+        scratch.check(Feedback(q=q0 + 1e-9, received=self.period, force=np.zeros(6)))
         if self.virtual is not None:
             self.virtual.reset(q0, np.full(self.robot.nq, 1e-3))
             self.virtual.step(np.zeros(6))

@@ -27,7 +27,8 @@ control period (the robot's EGM cycle), v the robot's joint speed limits (rad/s)
                           ``torque_rate`` N m/s since the last accepted reading (NaN and inf
                           fail both; a bit flip that makes 5 N into 3e231 N is this case)
 
-The band is kept as two running extrema (O(nq) per packet). Rejected packets never move it
+The band is kept as two running extrema (O(nq) per packet; one compiled call each for the
+check and the update, :mod:`es_impedance.egm._gate_kernel`). Rejected packets never move it
 and are never fed to the watchdog; each is counted: the loop holds at the first one and
 resumes only after ``resume_packets`` accepted packets, and ``max_implausible`` of them
 within ``implausible_memory`` s stop it ("implausible_feedback"). Two interleaved streams
@@ -66,6 +67,7 @@ from collections import deque
 import numpy as np
 
 from ..exceptions import NonFiniteOutputError
+from ._gate_kernel import band_commit, band_violation
 from .safety import ResolvedSafety
 
 __all__ = ["FeedbackGate", "ReferenceLimiter", "ALTERNATION_PERIODS"]
@@ -107,6 +109,9 @@ class FeedbackGate:
         self.refill = safety.feedback_rate_margin / self.packet_period  # packets per second
         self.force_limit = np.array([safety.force_range] * 3 + [safety.torque_range] * 3)
         self.force_rate = np.array([safety.force_rate] * 3 + [safety.torque_rate] * 3)
+        self._limit_list, self._rate_list = self.force_limit.tolist(), self.force_rate.tolist()
+        self._agree = None if self.tracking is None else self.tracking + self.margin  # rad, per joint
+        self._no_reference = np.zeros(0)
         self.memory = safety.implausible_memory
         self.check_force = False
         self.reference: np.ndarray | None = None
@@ -122,6 +127,7 @@ class FeedbackGate:
         self.last_t: float | None = None
         self.last_force: np.ndarray | None = None
         self.last_force_t: float | None = None
+        self._last_force_list: list | None = None
         self._hi: np.ndarray | None = None  # min_h (q_h - v t_h): the band's upper edge is this + v t + slack
         self._lo: np.ndarray | None = None  # max_h (q_h + v t_h)   (times t - t0: rounding stays ~1e-15 rad)
         self._t0: float | None = None
@@ -166,17 +172,17 @@ class FeedbackGate:
                     f"{self.refill * self.packet_period:g} per {1e3 * self.packet_period:g} ms period allowed; this one "
                     "arrived with the budget spent")
         q = fb.q
-        band = self.band(max(t, self._t_seen))
-        if band is not None:
-            lo, hi = band
-            if not ((q >= lo) & (q <= hi)).all():  # also rejects NaN
-                dt = max(0.0, t - self.last_t)
-                jump = np.abs(q - self.last_q)
-                room = np.where(q >= self.last_q, hi - self.last_q, self.last_q - lo)
-                i = int(np.argmax(np.where(np.isfinite(jump), jump - room, np.inf)))
-                return ("implausible_motion",
-                        f"joint {i} moved {jump[i]:.4f} rad in {1e3 * dt:.1f} ms since the last accepted packet "
-                        f"(physically at most {room[i]:.4f} rad, judged against every accepted packet)")
+        t_band = max(t, self._t_seen)
+        if self._hi is not None and band_violation(q, self._hi, self._lo, self.speed, self.slack,
+                                                   t_band - self._t0) >= 0:  # NaN included
+            lo, hi = self.band(t_band)
+            dt = max(0.0, t - self.last_t)
+            jump = np.abs(q - self.last_q)
+            room = np.where(q >= self.last_q, hi - self.last_q, self.last_q - lo)
+            i = int(np.argmax(np.where(np.isfinite(jump), jump - room, np.inf)))
+            return ("implausible_motion",
+                    f"joint {i} moved {jump[i]:.4f} rad in {1e3 * dt:.1f} ms since the last accepted packet "
+                    f"(physically at most {room[i]:.4f} rad, judged against every accepted packet)")
         if self.tracking is not None and self.reference is not None and self._disagree_since is not None:
             err = np.abs(q - self.reference)
             if not (err <= self.tracking + self.margin).all() and t - self._disagree_since > self.window:
@@ -192,19 +198,26 @@ class FeedbackGate:
         return None
 
     def _force_verdict(self, w: np.ndarray, t: float) -> str | None:
+        """None when the six values are within the rated range and rate, else why not
+        (plain floats: six values cost less than the numpy calls would)."""
         names = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-        if not (np.abs(w) <= self.force_limit).all():  # also NaN and inf
-            i = int(np.argmax(np.where(np.isfinite(w), np.abs(w) - self.force_limit, np.inf)))
-            return (f"measuredForce {names[i]} = {w[i]:.6g} is outside the sensor's rated range "
-                    f"+-{self.force_limit[i]:g} {'N' if i < 3 else 'N m'}")
-        if self.last_force is not None:
-            allowed = self.force_rate * (max(0.0, t - self.last_force_t) + self.period)
-            step = np.abs(w - self.last_force)
-            if not (step <= allowed).all():
-                i = int(np.argmax(step - allowed))
-                return (f"measuredForce {names[i]} changed by {step[i]:.6g} {'N' if i < 3 else 'N m'} in "
-                        f"{1e3 * max(0.0, t - self.last_force_t):.1f} ms (a sensor's reading changes at most "
-                        f"{allowed[i]:.6g} in that time)")
+        values = w.tolist()
+        limits = self._limit_list
+        for i in range(6):
+            if not -limits[i] <= values[i] <= limits[i]:  # also NaN and inf
+                return (f"measuredForce {names[i]} = {values[i]:.6g} is outside the sensor's rated range "
+                        f"+-{limits[i]:g} {'N' if i < 3 else 'N m'}")
+        last = self._last_force_list
+        if last is not None:
+            dt = max(0.0, t - self.last_force_t)
+            span = dt + self.period
+            rates = self._rate_list
+            for i in range(6):
+                step = abs(values[i] - last[i])
+                if step > rates[i] * span:
+                    return (f"measuredForce {names[i]} changed by {step:.6g} {'N' if i < 3 else 'N m'} in "
+                            f"{1e3 * dt:.1f} ms (a sensor's reading changes at most {rates[i] * span:.6g} in that "
+                            "time)")
         return None
 
     def commit(self, fb) -> None:
@@ -212,22 +225,21 @@ class FeedbackGate:
         q = np.array(fb.q, dtype=np.float64)
         if self._hi is None:
             self._t0 = t
-        vt = self.speed * (t - self._t0)
-        if self._hi is None:
-            self._hi, self._lo = q - vt, q + vt
-        else:
-            np.minimum(self._hi, q - vt, out=self._hi)
-            np.maximum(self._lo, q + vt, out=self._lo)
+            self._hi, self._lo = q.copy(), q.copy()
+        ref = self._no_reference if self.reference is None or self._agree is None else self.reference
+        agrees = band_commit(q, self._hi, self._lo, self.speed, t - self._t0, ref,
+                             self._no_reference if self._agree is None else self._agree)
         self.last_q, self.last_t = q, t
         if self._t_seen is None or t > self._t_seen:
             self._t_seen = t
         if fb.force is not None and self.check_force:
             self.last_force, self.last_force_t = np.array(fb.force, dtype=np.float64), t
+            self._last_force_list = self.last_force.tolist()
         self.since_accept = 0
         self.streak += 1
         self._accepted_since_reject += 1
-        if self.tracking is not None and self.reference is not None:
-            if (np.abs(q - self.reference) <= self.tracking + self.margin).all():
+        if self._agree is not None and self.reference is not None:
+            if agrees:
                 self._disagree_since = None
             elif self._disagree_since is None:
                 self._disagree_since = t
@@ -261,9 +273,9 @@ class FeedbackGate:
         """Whether joints q (rad) are consistent with the reference the controller sent
         (within tracking_limit + plausibility_margin of it); True without a reference or a
         tracking limit (torque mode)."""
-        if self.tracking is None or self.reference is None:
+        if self._agree is None or self.reference is None:
             return True
-        return bool((np.abs(q - self.reference) <= self.tracking + self.margin).all())
+        return bool((np.abs(q - self.reference) <= self._agree).all())
 
 
 class ReferenceLimiter:
