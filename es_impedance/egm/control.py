@@ -66,9 +66,11 @@ _SAFETY_STOPS = frozenset({"feedback_lost", "robot_stopped", "feedback_limit", "
 class RunResult:
     """Why and how a run ended. reason: "duration", "cycles", "interrupt", "requested"
     (or the reason given to request_stop) for a clean stop; "feedback_lost",
-    "robot_stopped", "feedback_limit", "controller_error", "implausible_feedback" (only
-    implausible feedback for ``stop_after`` s), "session_conflict" (another sender reuses
-    the robot's sequence numbers) for a safety stop."""
+    "robot_stopped", "feedback_limit", "controller_error", "implausible_feedback"
+    (``max_implausible`` implausible packets within ``implausible_memory`` s, or only
+    implausible feedback, or feedback that disagrees with the streamed reference, for
+    ``stop_after`` s), "session_conflict" (another sender on the robot's address: reused
+    sequence numbers, two alternating streams) for a safety stop."""
 
     reason: str
     cycles: int

@@ -1,6 +1,8 @@
 """Safety settings, the feedback watchdog and the safety-event log.
 
-Watchdog (times from the last valid feedback, s):
+Watchdog (times from the last accepted feedback that agrees with the streamed reference,
+s; the loop also holds at once on implausible feedback, see
+:mod:`es_impedance.egm.plausibility`):
 
     RUNNING --(late > hold_after)--> HOLD --(late > stop_after)--> STOPPED
        ^                               |
