@@ -311,8 +311,6 @@ def _eval(args) -> int:
                          ("--width", args.width, 1), ("--height", args.height, 1), ("--seed", args.seed, 0)):
         if v < low:
             raise ValueError(f"{name}: expected an integer >= {low}, got {v}")
-    if args.start_noise is not None and not (np.isfinite(args.start_noise) and args.start_noise >= 0):
-        raise ValueError(f"--start-noise: expected a finite number >= 0, got {args.start_noise}")
     if args.video is not None:
         check_video_path(args.video)
     for name, path, suffixes in (("--plot", args.plot, PLOT_SUFFIXES), ("--json", args.json, (".json",))):

@@ -66,7 +66,7 @@ from collections import deque
 
 import numpy as np
 
-from ..exceptions import NonFiniteOutputError
+from ..exceptions import InvalidInputError, NonFiniteOutputError
 from ._gate_kernel import band_commit, band_violation
 from .safety import ResolvedSafety
 
@@ -105,7 +105,7 @@ class FeedbackGate:
         self.burst = float(safety.feedback_burst)
         self.packet_period = safety.period if packet_period is None else float(packet_period)
         if not (self.packet_period > 0.0 and np.isfinite(self.packet_period)):
-            raise ValueError(f"packet_period: expected a period > 0 (s), got {packet_period!r}")
+            raise InvalidInputError(f"packet_period: expected a period > 0 (s), got {packet_period!r}")
         self.refill = safety.feedback_rate_margin / self.packet_period  # packets per second
         self.force_limit = np.array([safety.force_range] * 3 + [safety.torque_range] * 3)
         self.force_rate = np.array([safety.force_rate] * 3 + [safety.torque_rate] * 3)
