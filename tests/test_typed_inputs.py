@@ -283,7 +283,8 @@ def test_start_noise_is_bounded_by_the_scene():
     from es_impedance.learn import make_task
 
     _raises(lambda: make_task("block2d", {"start_noise": 1e300}), "start_noise")
-    _raises(lambda: make_task("peg", {"initial_joint_noise": 4.0}), "initial_joint_noise")
+    _raises(lambda: make_task("peg", {"initial_joint_noise": 13.0}), "initial_joint_noise")
+    _raises(lambda: make_task("peg", {"initial_joint_noise": 1e300}), "initial_joint_noise")
     make_task("block2d", {"start_noise": 1.0})
 
 

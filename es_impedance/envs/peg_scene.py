@@ -54,6 +54,8 @@ from ..exceptions import ESImpedanceError, InvalidInputError
 from ..robots import load_robot
 from .rewards import ShapedReward
 
+MAX_JOINT_NOISE = 4.0 * math.pi  # rad: the widest initial_joint_noise (starts are clipped to the limits)
+
 __all__ = ["HOLES", "HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "build_peg_scene", "hole_scene", "hole_under_tool"]
 
 _DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
@@ -134,10 +136,10 @@ class PegConfig:
             require_positive_number(getattr(self, name), name)
         for name in ("goal_depth", "initial_joint_noise", "margin"):
             require_positive_number(getattr(self, name), name, allow_zero=True)
-        if self.initial_joint_noise > math.pi:
-            raise InvalidInputError(f"initial_joint_noise: expected a sigma of at most pi rad per joint (a wider "
-                                    f"distribution only piles starts up at the joint limits), got "
-                                    f"{self.initial_joint_noise!r}")
+        if self.initial_joint_noise > MAX_JOINT_NOISE:
+            raise InvalidInputError(f"initial_joint_noise: expected a sigma of at most 4 pi rad per joint (two "
+                                    f"turns: starts are clipped to the joint limits, a wider distribution only "
+                                    f"piles them up there), got {self.initial_joint_noise!r}")
         if self.rot_damping is not None:
             require_positive_number(self.rot_damping, "rot_damping")
         if self.contact_friction is not None:
