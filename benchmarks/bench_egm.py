@@ -316,9 +316,10 @@ def main(argv=None) -> dict:
         print(f"  {name:<34} {us(t['median'])}  {us(t['p99'])}")
         stages[name] = t
     g_new, g_old = gates["gate check + commit (issue 22)"], gates["gate check + commit (old)"]
+    extra = g_new["median"] - g_old["median"]
     print(f"  new / old gate: median {g_new['median'] / g_old['median']:.2f}x, p99 {g_new['p99'] / g_old['p99']:.2f}x; "
-          f"the new gate costs {us(g_new['median'] - g_old['median'])} more per cycle "
-          f"({(g_new['median'] - g_old['median']) / period * 100:.2f} % of the period)")
+          f"the new gate costs {us(abs(extra)).strip()} {'more' if extra > 0 else 'less'} per cycle "
+          f"({abs(extra) / period * 100:.2f} % of the period)")
     total = sum(t["median"] for k, t in stages.items() if "reference" not in k and "(old)" not in k)
     print(f"  stage sum {us(total)} = {total / period:.3f} of the 4 ms period")
     both = warm_cycle(ctrl, 2 * args.repeats, gates=("new", "old"), blocks=6)
