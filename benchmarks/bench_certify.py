@@ -18,7 +18,6 @@ check alone with the new scan (perturbed starts, screened rates) against the sca
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import time
 
@@ -28,8 +27,8 @@ import es_impedance as es
 import verify
 
 #: the reference path: the default budget with the searches issue 21 added switched off
-OLD = dataclasses.replace(verify.BUDGETS["default"], cover_minimum=0, cover_damping=0, cover_action=0,
-                          cover_passivity=0, restarts=0, continuity=4096, suspects=64)
+OLD = verify.BUDGETS["default"].replace(cover_minimum=0, cover_damping=0, cover_action=0, cover_passivity=0,
+                                       restarts=0, continuity=4096, suspects=64)
 
 
 def _time(pi, budget, repeats):

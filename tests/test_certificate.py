@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from verify import strategies as vst
 _CACHE: dict = {}
 # The default budget for every check except the (slow) passivity simulations, which get
 # fewer examples here to keep the suite fast; test_properties covers the ledger itself.
-FIXTURE_BUDGET = replace(verify.BUDGETS["default"], passivity=10, ledger=1, trajectories=4)
+FIXTURE_BUDGET = verify.BUDGETS["default"].replace(passivity=10, ledger=1, trajectories=4)
 
 
 def certified(fixture):
