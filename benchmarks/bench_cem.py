@@ -20,7 +20,7 @@
 ``--task peg`` (one CEM iteration of the peg: 16 members x 200 policy steps x 5 physics
 steps, RK4): closed-loop physics steps/s of the batched rollout with the law's
 kinematics from the compiled MuJoCo-model kernel and the physics steps in one compiled
-call per policy step (serial; ``es_impedance.envs.sims``), the same with the physics
+call per policy step (serial; ``es_impedance.envs.member_sims``), the same with the physics
 steps in a Python loop (``mujoco.mj_step`` per member), the same with the Pinocchio
 reference kinematics (the path before issue 13), the threaded rollout (``--threads``),
 and open-loop ``mujoco.rollout`` of the peg scene (same batch and steps, random torques
@@ -50,7 +50,7 @@ from mujoco import rollout  # noqa: E402
 from es_impedance.envs.block2d import Block2DInsertion  # noqa: E402
 from es_impedance.envs.peg import PegInHole  # noqa: E402
 from es_impedance.learn import CEM, CEMConfig, make_policy, train  # noqa: E402
-from es_impedance.torch_reference import TorchESPolicy  # noqa: E402
+from es_impedance.policy.torch_reference import TorchESPolicy  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -173,7 +173,7 @@ def peg_figures(args) -> dict:
     def open_run():
         rollout.rollout(m, d, init, ctrl, state=out_state, sensordata=out_sens)
 
-    from es_impedance.envs import sims
+    from es_impedance.envs import member_sims as sims
 
     compiled_default = sims.COMPILED
     sims.COMPILED = False

@@ -72,7 +72,7 @@ def main(argv=None) -> dict:
     res = {"certify_median_s": med, "certify_reference_median_s": med_old, "certify_evaluations": evals,
            "certify_evals_per_s": evals / med, "load_average": [load0, load1]}
     if not args.skip_controller:
-        from es_impedance.cartesian import CartesianESController
+        from es_impedance.control.controller import CartesianESController
         from verify.controller import check_discrete_time
 
         t0 = time.perf_counter()

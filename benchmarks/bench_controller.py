@@ -37,9 +37,9 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _timing import time_call, us  # noqa: E402
 
 import es_impedance as es  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.control.controller import CartesianESController  # noqa: E402
 from es_impedance.robots import load_robot  # noqa: E402
-from es_impedance.torch_reference import TorchESPolicy  # noqa: E402
+from es_impedance.policy.torch_reference import TorchESPolicy  # noqa: E402
 
 
 def torch_law(ctrl: CartesianESController, tp: TorchESPolicy):

@@ -44,7 +44,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _timing import time_call, us  # noqa: E402
 
 import es_impedance as es  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.control.controller import CartesianESController  # noqa: E402
 from es_impedance.egm.admittance import VirtualArm  # noqa: E402
 from es_impedance.egm.control import ImpedanceLoop, try_realtime  # noqa: E402
 from es_impedance.egm.loopback import spawn_loopback_process  # noqa: E402

@@ -13,9 +13,9 @@ Importing the package registers the gymnasium ids ``es_impedance/Block2DInsertio
 ``es_impedance/PegInHole-v0`` (strings only; the tasks load on ``gym.make``).
 """
 
-from .activations import Activation, smooth_relu, softplus
-from .controller_spec import ControllerSpec
-from .damping import DampingNetwork
+from .policy.activations import Activation, smooth_relu, softplus
+from .control.spec import ControllerSpec
+from .policy.damping import DampingNetwork
 from .exceptions import (
     ConcurrentUseError,
     ESImpedanceError,
@@ -28,8 +28,8 @@ from .exceptions import (
     RobotModelError,
     SimulationUnstableError,
 )
-from .policy import Centering, ESPolicy
-from .potential import ICNNPotential
+from .policy.es_policy import Centering, ESPolicy
+from .policy.potential import ICNNPotential
 
 __version__ = "0.1.0"
 
@@ -42,11 +42,11 @@ def __getattr__(name):
     # cvxpy and safetensors load lazily: importing them costs ~1 s and the 1 kHz
     # control path never needs them.
     if name in ("locate_minimum", "MinimumResult"):
-        from . import minimum
+        from .policy import centering as minimum
 
         return getattr(minimum, name)
     if name in ("save_policy", "load_policy"):
-        from . import io
+        from .policy import files as io
 
         return getattr(io, name)
     if name in ("load_robot", "RobotModel", "RobotSpec"):
@@ -54,14 +54,19 @@ def __getattr__(name):
 
         return getattr(robots, name)
     if name in ("EnergyTank", "TankState", "UpdateInfo"):
-        from . import tank
+        from .control import tank
 
         return getattr(tank, name)
+    if name == "CartesianESController":
+        from .control.controller import CartesianESController
+
+        return CartesianESController
     raise AttributeError(f"module 'es_impedance' has no attribute {name!r}")
 
 
 __all__ = [
     "Activation",
+    "CartesianESController",
     "Centering",
     "ConcurrentUseError",
     "ControllerSpec",

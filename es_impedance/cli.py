@@ -44,8 +44,8 @@ def _check_output_file(path: str, option: str) -> None:
 
 
 def _new(args) -> int:
-    from .io import save_policy
-    from .policy import ESPolicy
+    from .policy.files import save_policy
+    from .policy.es_policy import ESPolicy
 
     _check_output_file(args.out, "--out")
     pi = ESPolicy(
@@ -58,7 +58,7 @@ def _new(args) -> int:
 
 
 def _show(args) -> int:
-    from .io import load_policy
+    from .policy.files import load_policy
 
     pi = load_policy(args.checkpoint)
     print(pi)
@@ -304,7 +304,7 @@ def _eval(args) -> int:
     from pathlib import Path
 
     from .learn.plots import PLOT_SUFFIXES
-    from .video import check_video_path
+    from .learn.video import check_video_path
 
     # every argument and output is checked before the episodes run
     for name, v, low in (("--starts", args.starts, 1), ("--video-episodes", args.video_episodes, 1),
@@ -332,7 +332,7 @@ def _eval(args) -> int:
         Path(args.json).write_text(ev.to_json() + "\n")
         print(f"wrote {args.json}")
     if args.video:
-        from .video import write_video
+        from .learn.video import write_video
 
         written = write_video(args.video, frames, fps)
         shown = min(args.video_episodes, ev.n)

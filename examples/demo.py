@@ -39,7 +39,7 @@ import verify  # noqa: E402
 from es_impedance.learn import make_policy, make_task, train  # noqa: E402
 from es_impedance.learn.evaluate import play_episode  # noqa: E402
 from es_impedance.learn.plots import draw_learning_curve, draw_potential  # noqa: E402
-from es_impedance.video import label_frames  # noqa: E402
+from es_impedance.learn.video import label_frames  # noqa: E402
 
 STARTS = ("default", "upper_left", "right")
 VIDEO_STRIDE = 4  # policy steps per frame: 25 fps of the 100 Hz block task, real time (keeps make demo fast)
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     fig.savefig(png, dpi=100)
     plt.close(fig)
     if frames:
-        from es_impedance.video import write_video
+        from es_impedance.learn.video import write_video
 
         fps = 1.0 / (VIDEO_STRIDE * env.config.timestep * env.config.frame_skip)
         video = write_video(os.path.join(args.out, "demo.mp4"), frames, fps)

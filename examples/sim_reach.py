@@ -30,9 +30,9 @@ import numpy as np  # noqa: E402
 
 import es_impedance as es  # noqa: E402
 import verify  # noqa: E402
-from es_impedance.passive import Payload, Wall  # noqa: E402
+from es_impedance.closedloop.passive import Payload, Wall  # noqa: E402
 from es_impedance.robots import load_robot  # noqa: E402
-from es_impedance.simulation import simulate  # noqa: E402
+from es_impedance.closedloop.simulate import simulate  # noqa: E402
 from verify.controller import certify_controller  # noqa: E402
 
 

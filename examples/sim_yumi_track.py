@@ -33,10 +33,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import es_impedance as es  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
-from es_impedance.passive import Wall  # noqa: E402
+from es_impedance.control.controller import CartesianESController  # noqa: E402
+from es_impedance.closedloop.passive import Wall  # noqa: E402
 from es_impedance.robots import load_robot  # noqa: E402
-from es_impedance.tracking import simulate_tracking  # noqa: E402
+from es_impedance.closedloop.tracking import simulate_tracking  # noqa: E402
 
 RADIUS, FREQ, TURNS = 0.05, 0.2, 2
 JUMP = np.array([0.1, 0.2, -0.2])  # m, |JUMP| = 0.3 (forward, away from the wall, down)

@@ -20,7 +20,7 @@ import numpy as np
 
 from es_impedance.envs.block2d import BLOCK_STARTS, Block2DInsertion
 from es_impedance.envs.rollout import prepare_population, run_episodes
-from es_impedance.io import load_policy
+from es_impedance.policy.files import load_policy
 from es_impedance.learn import CEMConfig, train
 
 RUNS = Path(__file__).resolve().parent / "runs"

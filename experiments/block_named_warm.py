@@ -65,7 +65,7 @@ def distil(env, starts: np.ndarray, seed: int = 0, n: int = 20000, steps: int = 
     import torch
 
     from es_impedance.learn.tasks import make_policy
-    from es_impedance.torch_reference import TorchESPolicy
+    from es_impedance.policy.torch_reference import TorchESPolicy
 
     torch.manual_seed(seed)
     torch.set_num_threads(1)

@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController, JointLimitTerm, PostureTerm
+from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm
 
 
 def reasonable_policy(seed: int = 0, stiffness: float = 100.0, d_min: float = 5.0) -> es.ESPolicy:

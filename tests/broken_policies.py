@@ -14,10 +14,10 @@ import math
 import numpy as np
 
 import es_impedance as es
-from es_impedance.activations import KERNEL_NONE
-from es_impedance.damping import DampingNetwork
-from es_impedance.policy import Centering
-from es_impedance.potential import ICNNPotential
+from es_impedance.policy.activations import KERNEL_NONE
+from es_impedance.policy.damping import DampingNetwork
+from es_impedance.policy.es_policy import Centering
+from es_impedance.policy.potential import ICNNPotential
 
 __all__ = [
     "BROKEN",

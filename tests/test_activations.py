@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import es_impedance as es
-from es_impedance.activations import activation_from_config
+from es_impedance.policy.activations import activation_from_config
 
 import broken_policies as bp
 
@@ -102,7 +102,7 @@ def test_activations_own_their_facts_and_an_unknown_kernel_id_raises():
 def test_locate_minimum_uses_the_activations_own_dcp_form():
     import cvxpy as cp
 
-    from es_impedance.minimum import psi_expression
+    from es_impedance.policy.centering import psi_expression
 
     pi = es.ESPolicy(2, (6,), (4,), icnn_bias=True, seed=2)
     net = pi.potential_net

@@ -14,8 +14,8 @@ import pytest
 import broken_controllers as bc
 import es_impedance as es
 import robot_files as rf
-from es_impedance.cartesian import CartesianESController
-from es_impedance.simulation import simulate
+from es_impedance.control.controller import CartesianESController
+from es_impedance.closedloop.simulate import simulate
 from verify.__main__ import main as verify_main
 from verify.controller import certify_controller
 
@@ -148,7 +148,7 @@ def test_two_joints_are_refused(tmp_path):
 @pytest.mark.parametrize("which, mode", [("panda", "admittance"), ("arm6", "torque"), ("arm6", "admittance")])
 def test_egm_and_torque_loops_run_any_arm(which, mode, panda, arm6):
     from es_impedance.egm.control import ImpedanceLoop
-    from es_impedance.egm.sim import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm
+    from es_impedance.egm.simulated_arm import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm
 
     arm = panda if which == "panda" else arm6
     p0, R0 = arm.forward_kinematics(arm.q_home)

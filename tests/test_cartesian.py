@@ -6,7 +6,7 @@ import pinocchio as pin
 import pytest
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController, JointLimitTerm, PostureTerm, rotation_error
+from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm, rotation_error
 from es_impedance.robots import load_robot
 
 
@@ -232,7 +232,7 @@ def test_batched_kinematics_is_named_and_matches_the_robot(arm):
 
 def test_law_torque_batched_equals_rows_and_the_controller(arm):
     """law_torque over a batch equals the controller's torque row by row (one law)."""
-    from es_impedance.cartesian import law_torque
+    from es_impedance.control.controller import law_torque
 
     pi = policy()
     c = CartesianESController(arm, pi)

@@ -1,4 +1,4 @@
-"""The compiled hinge-tree kinematics (es_impedance/_chain.py) that serve the peg law:
+"""The compiled hinge-tree kinematics (es_impedance/envs/chain.py) that serve the peg law:
 equal to Pinocchio's frame kinematics and gravity, peg rollouts equal to the Pinocchio
 reference path, and a self-check that refuses a wrong kernel table."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from es_impedance._chain import HingeChain
+from es_impedance.envs.chain import HingeChain
 from es_impedance.envs.peg import PegInHole
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
 from es_impedance.learn import make_policy

@@ -15,7 +15,7 @@ import pytest
 import broken_policies as bp
 import es_impedance as es
 import verify
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from verify import falsifier, search_coverage as cov
 from verify.__main__ import main as verify_main
 from verify.controller import certify_controller, check_discrete_time, perturbed_starts

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 
 
 @pytest.fixture(scope="module")

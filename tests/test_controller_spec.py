@@ -35,9 +35,9 @@ def test_spec_round_trips_through_json_and_builds_the_same_controller(robot):
     assert json.loads(spec.to_json())["goal_position"] == pytest.approx((p + [0.0, 0.05, -0.05]).tolist())
     pol = _policy()
     c = spec.build(pol, robot=robot)
-    direct = es.cartesian.CartesianESController(
+    direct = es.control.controller.CartesianESController(
         robot, pol, goal=(p + [0.0, 0.05, -0.05], R), rot_stiffness=6.0, joint_damping=0.2,
-        posture=es.cartesian.PostureTerm(2.0), joint_limits=es.cartesian.JointLimitTerm(0.3, 20.0),
+        posture=es.control.controller.PostureTerm(2.0), joint_limits=es.control.controller.JointLimitTerm(0.3, 20.0),
         torque_limits="robot")
     rng = np.random.default_rng(0)
     for _ in range(5):

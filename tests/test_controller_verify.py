@@ -10,7 +10,7 @@ import pytest
 
 import broken_controllers as bc
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.exceptions import InvalidInputError
 from verify.controller import (
     CONTROLLER_CHECK_NAMES,

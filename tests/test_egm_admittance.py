@@ -7,11 +7,11 @@ import pytest
 
 import broken_policies
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.egm.admittance import VirtualArm, VirtualModelConfig
 from es_impedance.egm.control import ImpedanceLoop
 from es_impedance.egm.safety import SafetyConfig
-from es_impedance.egm.sim import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm
+from es_impedance.egm.simulated_arm import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm
 from es_impedance.exceptions import InvalidInputError
 
 OFFSET = np.array([0.03, 0.04, -0.05])

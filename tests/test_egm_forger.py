@@ -27,7 +27,7 @@ import pytest
 pytest.importorskip("abb_robot_client")
 
 import es_impedance as es  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.control.controller import CartesianESController  # noqa: E402
 from es_impedance.egm.control import ImpedanceLoop  # noqa: E402
 from es_impedance.egm.loopback import LoopbackRobot  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402

@@ -14,13 +14,13 @@ import pytest
 pytest.importorskip("abb_robot_client")
 
 import es_impedance as es  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.control.controller import CartesianESController  # noqa: E402
 from es_impedance.egm.control import ImpedanceLoop  # noqa: E402
 from es_impedance.egm.errors import StartRefused  # noqa: E402
 from es_impedance.egm.plausibility import FeedbackGate, ReferenceLimiter  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig, Watchdog  # noqa: E402
 from es_impedance.egm.session import EGMSession  # noqa: E402
-from es_impedance.egm.sim import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm  # noqa: E402
+from es_impedance.egm.simulated_arm import MuJoCoEGMTransport, MuJoCoTorqueTransport, SimulatedArm  # noqa: E402
 from es_impedance.egm.wire import Feedback, SequenceFilter  # noqa: E402
 from es_impedance.exceptions import InvalidInputError, NonFiniteOutputError  # noqa: E402
 

@@ -26,14 +26,14 @@ import pytest
 pytest.importorskip("abb_robot_client")
 
 import es_impedance as es  # noqa: E402
-from es_impedance.cartesian import CartesianESController  # noqa: E402
+from es_impedance.control.controller import CartesianESController  # noqa: E402
 from es_impedance.egm.admittance import VirtualModelConfig  # noqa: E402
 from es_impedance.egm.control import ImpedanceLoop  # noqa: E402
 from es_impedance.egm.errors import StartRefused  # noqa: E402
 from es_impedance.egm.loopback import LoopbackRobot  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402
 from es_impedance.egm.session import EGMSession  # noqa: E402
-from es_impedance.egm.sim import table  # noqa: E402
+from es_impedance.egm.simulated_arm import table  # noqa: E402
 from es_impedance.egm.wire import YUMI_JOINTS7_LAYOUT, encode_robot_message  # noqa: E402
 from egm_fixtures import arm, short_gil_slices, stiff_policy  # noqa: E402,F401 (pytest fixtures)
 

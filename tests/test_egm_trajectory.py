@@ -1,4 +1,4 @@
-"""Goal trajectories (es_impedance.trajectory) and `es-impedance yumi --trajectory`: the CSV
+"""Goal trajectories (es_impedance.egm.trajectory) and `es-impedance yumi --trajectory`: the CSV
 format and its errors, and a short trajectory followed through the energy tank by the
 admittance loop against the loopback EGM robot (UDP on 127.0.0.1)."""
 
@@ -10,9 +10,9 @@ import pytest
 
 import es_impedance as es
 from es_impedance import cli
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.exceptions import InvalidInputError
-from es_impedance.trajectory import GoalTrajectory
+from es_impedance.egm.trajectory import GoalTrajectory
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.envs.block2d import Block2DInsertion
 from es_impedance.envs.stability import check_warnings, warning_counts
 

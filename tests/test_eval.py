@@ -17,7 +17,7 @@ from es_impedance.cli import main
 from es_impedance.exceptions import InvalidInputError
 from es_impedance.learn import make_task, train
 from es_impedance.learn.evaluate import RunEvaluation, evaluate_run
-from es_impedance.video import write_video
+from es_impedance.learn.video import write_video
 
 
 @pytest.fixture(scope="module")

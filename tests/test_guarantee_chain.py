@@ -61,7 +61,7 @@ def test_a_class_level_patch_is_seen(monkeypatch):
 def test_a_lookalike_activation_is_not_builtin_and_never_proves_convexity():
     act = fa.lookalike_activation()
     assert act == es.smooth_relu(0.01)  # dataclass equality is fooled ...
-    assert not act.builtin and not es.activations.is_builtin_instance(act)  # ... the registry is not
+    assert not act.builtin and not es.policy.activations.is_builtin_instance(act)  # ... the registry is not
     assert es.smooth_relu(0.01).builtin and es.softplus().builtin
     # the look-alike really is not convex far out
     y = np.array([2e5, 3e5, 4e5])

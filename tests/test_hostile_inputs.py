@@ -14,7 +14,7 @@ from safetensors.numpy import save_file
 import broken_policies as bp
 from es_impedance._files import array_sha256
 import es_impedance as es
-import es_impedance.io as esio
+import es_impedance.policy.files as esio
 import verify
 
 

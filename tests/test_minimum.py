@@ -15,9 +15,9 @@ from scipy.optimize import minimize
 
 import es_impedance as es
 from networks import softplus_bowl
-from es_impedance.activations import Activation
+from es_impedance.policy.activations import Activation
 from es_impedance.exceptions import InvalidInputError, MinimumError, NotCenteredError
-from es_impedance.minimum import export_weights, lipschitz_bound, psi_expression
+from es_impedance.policy.centering import export_weights, lipschitz_bound, psi_expression
 
 
 # ---------------------------------------------------------------------- builders

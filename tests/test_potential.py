@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import es_impedance as es
-from es_impedance.torch_reference import TorchESPolicy
+from es_impedance.policy.torch_reference import TorchESPolicy
 
 
 def torch_psi(pot, x):

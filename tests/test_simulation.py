@@ -9,18 +9,15 @@ from hypothesis import given, settings
 
 import broken_controllers as bc
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
-from es_impedance.passive import (
-    Obstacle,
-    Payload,
-    ToolEnvironment,
-    ToolSpring,
-    Wall,
-    build_scene,
+from es_impedance.control.controller import CartesianESController
+from es_impedance.closedloop.passive import Obstacle, Payload, ToolEnvironment, ToolSpring, Wall, build_scene
+from es_impedance.closedloop.random_environments import (
+    random_environment,
+    tool_environments,
+    tool_geometry_center,
 )
-from es_impedance.random_environments import random_environment, tool_environments, tool_geometry_center
 from es_impedance.exceptions import InvalidInputError, NonFiniteOutputError
-from es_impedance.simulation import default_timestep, simulate
+from es_impedance.closedloop.simulate import default_timestep, simulate
 
 
 @pytest.fixture(scope="module")

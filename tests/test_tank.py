@@ -1,5 +1,5 @@
 """EnergyTank and the controller's moving goal / stiffness scale / feed-forward
-(es_impedance.tank): the update step equals the pure law for a constant goal, the exact
+(es_impedance.control.tank): the update step equals the pure law for a constant goal, the exact
 sample-instant energy balance, speed limits, an empty tank stops the goal, bad input."""
 
 import json
@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController, JointLimitTerm, PostureTerm
+from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm
 from es_impedance.robots import load_robot
 
 DT = 1e-3

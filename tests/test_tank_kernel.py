@@ -1,4 +1,4 @@
-"""The compiled goal step (es_impedance._goal_step.update_step: goal advance, exact tank
+"""The compiled goal step (es_impedance.control.goal_step_kernel.update_step: goal advance, exact tank
 payments with the partial step and its re-check, stiffness payment, law, feed-forward
 payment, credit; one compiled call per update) equals its numpy twin
 (GoalMotion._update_reference: Pinocchio log3/exp3, the policy's numpy potential and
@@ -15,8 +15,8 @@ import pinocchio as pin
 import pytest
 
 import es_impedance as es
-from es_impedance import _goal_step
-from es_impedance.cartesian import CartesianESController, JointLimitTerm, PostureTerm
+from es_impedance.control import goal_step_kernel as _goal_step
+from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm
 from es_impedance.robots import load_robot
 
 DT = 1e-3

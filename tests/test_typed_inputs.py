@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.cli import main as cli_main
 from es_impedance.exceptions import InvalidInputError, NonFiniteOutputError
 

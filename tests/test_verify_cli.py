@@ -18,13 +18,13 @@ from verify.__main__ import main
 REPO = Path(__file__).resolve().parents[1]
 
 try:
-    from es_impedance import io as _io  # noqa: F401
+    from es_impedance.policy import files as _io  # noqa: F401
 
     HAVE_IO = True
 except ImportError:  # pragma: no cover - io.py is written by another part of the project
     HAVE_IO = False
 
-needs_io = pytest.mark.skipif(not HAVE_IO, reason="es_impedance.io (save_policy/load_policy) is not available yet")
+needs_io = pytest.mark.skipif(not HAVE_IO, reason="es_impedance.policy.files (save_policy/load_policy) is not available yet")
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

@@ -7,8 +7,8 @@ import pytest
 
 import broken_controllers as bc
 import es_impedance as es
-from es_impedance.cartesian import CartesianESController
-from es_impedance.tracking import natural_frequency, simulate_tracking
+from es_impedance.control.controller import CartesianESController
+from es_impedance.closedloop.tracking import natural_frequency, simulate_tracking
 from verify.checks_tank import TANK_CHECK_NAMES, run_tank_checks
 from verify.controller import certify_controller
 from verify.controller_base import _result

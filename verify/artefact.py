@@ -19,7 +19,7 @@ canonical policy. It checks, structurally,
   lambda ...``), and the classes' functions are their own definitions (a function
   monkeypatched onto the class has another module or qualified name),
 * an activation carrying a built-in's name is the genuine built-in
-  (:func:`es_impedance.activations.is_builtin_instance`: the factory's own code with the
+  (:func:`es_impedance.policy.activations.is_builtin_instance`: the factory's own code with the
   same parameters, never dataclass equality); a user activation under its own name is no
   difference, but it proves nothing (the fact ``activation_builtin`` fails),
 * the compiled kernel's index and float tables equal the canonical's,
@@ -45,9 +45,9 @@ from typing import Any
 import numpy as np
 
 import es_impedance as es
-from es_impedance import _kernels
+from es_impedance.policy import kernel as _kernels
 from es_impedance._files import array_sha256
-from es_impedance.activations import activation_from_config, builtin_names, is_builtin_instance
+from es_impedance.policy.activations import activation_from_config, builtin_names, is_builtin_instance
 
 __all__ = ["PolicyArtefact", "Comparison", "artefact_of", "rebuild", "compare_to_canonical", "canonical_json",
            "json_sha256", "TrustedView", "AGREEMENT_STATES", "AGREEMENT_RTOL"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 
 from .controller_base import TOLERANCES
 from .controller_closed_loop import (

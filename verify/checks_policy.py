@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 import es_impedance as es
-from es_impedance.activations import activation_from_config
-from es_impedance.potential import ICNNPotential
+from es_impedance.policy.activations import activation_from_config
+from es_impedance.policy.potential import ICNNPotential
 
 from . import falsifier
 from . import search_coverage as cov

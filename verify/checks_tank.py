@@ -4,14 +4,14 @@ They apply to a controller whose goal moves in ``update`` (an
 :class:`~es_impedance.EnergyTank`, or goal speed limits without one); for a controller whose
 ``set_goal`` jumps (neither) moving goals are documented as outside the guarantee and the
 checks report "not applicable". From the same seeded runs
-(:func:`es_impedance.tracking.simulate_tracking`, MuJoCo, gravity on, at the certified
+(:func:`es_impedance.closedloop.tracking.simulate_tracking`, MuJoCo, gravity on, at the certified
 control rate), each with a random passive environment
-(:func:`es_impedance.random_environments.random_environment`) and a goal trajectory cycling through
+(:func:`es_impedance.closedloop.random_environments.random_environment`) and a goal trajectory cycling through
 
 * ``circle``: a slow circle (radius 5 cm, 0.2 Hz) in a random plane through the goal;
 * ``steps``: 2..4 target jumps of 5..15 cm at random times;
 * ``pumping``: back and forth along a random direction (amplitude 3 cm) at the closed
-  loop's undamped natural frequency (:func:`es_impedance.tracking.natural_frequency`), the
+  loop's undamped natural frequency (:func:`es_impedance.closedloop.tracking.natural_frequency`), the
   schedule that injects the most energy into an unpaid moving goal (started at rest at the
   goal, so that any energy fed in shows);
 
@@ -34,9 +34,9 @@ import time
 
 import numpy as np
 
-from es_impedance.random_environments import random_environment, tool_geometry_center
+from es_impedance.closedloop.random_environments import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError
-from es_impedance.tracking import natural_frequency, simulate_tracking
+from es_impedance.closedloop.tracking import natural_frequency, simulate_tracking
 
 from .registry import ControllerContext, budget_field, register
 

@@ -31,7 +31,7 @@ Checks (name: what is checked; margin >= 0 passes, unit in ``margin_meaning``):
 * ``closed_loop_ledger``: MuJoCo, gravity on, at ``rate``, random passive environments
   (springs, walls, rigid obstacles, payload <= 0.5 kg): ledger margin
   min_t [H(0) + err(t) - H(t)] (J; err(t) the halving error estimate accumulated up to t,
-  see es_impedance.simulation) per run, at the given and at half the physics timestep; the
+  see es_impedance.closedloop.simulate) per run, at the given and at half the physics timestep; the
   worst is reported, with the largest energy gain max_t H(t) - H(0) and error estimate.
 * ``free_motion_convergence``: from an offset start (<= 0.1 m, <= 0.3 rad), no environment:
   the storage never rises and has decreased by the end (what the proof implies for every
@@ -61,7 +61,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.exceptions import InvalidInputError
 
 from .bounds import certified_bounds
@@ -244,7 +244,7 @@ def _as_controller(policy_or_controller, robot, controller_kwargs):
             raise InvalidInputError(
                 f"robot: the controller runs on {c.robot.name!r}, got robot={robot!r}")
         return c, None
-    from es_impedance.controller_spec import ControllerSpec
+    from es_impedance.control.spec import ControllerSpec
 
     if isinstance(policy_or_controller, ControllerSpec):
         raise InvalidInputError("policy: a ControllerSpec needs the policy too: certify_controller(policy, spec=spec)")
@@ -290,7 +290,7 @@ def certify_controller(
         rate: controller sample rate (Hz) for the closed-loop checks (default: the spec's
             rate, else 1000; 250 for EGM).
         seed: every check's seed derives from it and the check's name.
-        spec: an :class:`es_impedance.controller_spec.ControllerSpec` (what will run): the
+        spec: an :class:`es_impedance.control.spec.ControllerSpec` (what will run): the
             certificate records its dict.
         checks: subset of the registered controller check names (default all).
         budget: "quick", "default", "thorough" or a Budget (controller_examples, runs,
@@ -318,7 +318,7 @@ def certify_controller(
     if unknown:
         raise InvalidInputError(f"checks: unknown check names {unknown}; known: {', '.join(names)}")
     if spec is not None:
-        from es_impedance.controller_spec import ControllerSpec
+        from es_impedance.control.spec import ControllerSpec
 
         if not isinstance(spec, ControllerSpec):
             raise InvalidInputError(f"spec: expected a ControllerSpec, got {type(spec).__name__}")

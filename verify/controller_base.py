@@ -11,9 +11,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from es_impedance.cartesian import CartesianESController
-from es_impedance.cartesian_law import rotation_error
-from es_impedance.control_terms import limit_excess
+from es_impedance.control.controller import CartesianESController
+from es_impedance.control.law import rotation_error
+from es_impedance.control.terms import limit_excess
 from es_impedance.exceptions import InvalidInputError
 
 from .results import CheckResult
@@ -133,7 +133,7 @@ def power_balance(controller, q, qdot, tau_ext) -> dict:
     analytic_ok = not (_overridden(controller, "potential_energy") or _overridden(controller, "rotational_potential"))
     fd = _potential_rate_fd(controller, q, qdot)
     if analytic_ok:
-        ks = getattr(controller, "stiffness_scale", 1.0)  # the tank's stiffness scale (es_impedance.goal_motion)
+        ks = getattr(controller, "stiffness_scale", 1.0)  # the tank's stiffness scale (es_impedance.control.goal_motion)
         g = controller.policy.potential_grad(p - controller.goal_position)
         pot_terms.append(ks * float(g @ xdot))
         pot_terms.append(ks * controller.rot_stiffness * float(w @ rotation_error(R, controller.goal_rotation)))

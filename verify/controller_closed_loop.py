@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from es_impedance.random_environments import random_environment, tool_geometry_center
+from es_impedance.closedloop.random_environments import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError, InvalidInputError
-from es_impedance.simulation import default_timestep, simulate
+from es_impedance.closedloop.simulate import default_timestep, simulate
 
 from .bounds import certified_bounds, sampled_extremes
 from .results import plain as _plain

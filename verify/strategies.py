@@ -272,7 +272,7 @@ def es_policies(
     ``biased``: False (no ICNN biases), True (biases, re-centred by the convex solve) or
     None (either). ``activation_names`` may include "softplus" (needs re-centring too).
     Biased and softplus policies are built with ``recenter="manual"`` and re-centred once
-    for their final parameters (this needs :mod:`es_impedance.minimum`).
+    for their final parameters (this needs :mod:`es_impedance.policy.centering`).
     """
     dim = draw(st.integers(*dims))
     hidden = tuple(draw(st.lists(st.integers(*icnn_widths), min_size=icnn_layers[0], max_size=icnn_layers[1])))

@@ -1,7 +1,7 @@
 """ABB Externally Guided Motion (EGM) for the Cartesian ES controller on a YuMi arm.
 
     from es_impedance.egm import EGMSession, ImpedanceLoop, SafetyConfig, interface_towards
-    from es_impedance.cartesian import CartesianESController
+    from es_impedance.control.controller import CartesianESController
 
     ctrl = CartesianESController(robot, policy, goal=(p_goal, R_goal))
     host = interface_towards("192.168.125.1")                # the PC's address on the robot network

@@ -89,7 +89,7 @@ class VirtualArm:
     ``compiled`` (default) integrates with the numba kernel
     :func:`es_impedance.egm._admittance_kernel.virtual_integrate` and the controller's compiled torque;
     ``compiled=False`` runs the numpy reference of the same step (the controller's
-    :meth:`~es_impedance.cartesian.CartesianESController.torque_reference`), which tests
+    :meth:`~es_impedance.control.controller.CartesianESController.torque_reference`), which tests
     compare it against."""
 
     def __init__(self, controller, safety: ResolvedSafety, config: VirtualModelConfig | None = None, *,

@@ -221,7 +221,7 @@ def _load_trajectory(args, robot, controller_cls, policy):
     import math
 
     from ..exceptions import InvalidInputError
-    from ..trajectory import GoalTrajectory
+    from .trajectory import GoalTrajectory
 
     for name in ("tank_capacity", "max_goal_speed"):
         v = getattr(args, name)
@@ -318,7 +318,7 @@ def run(args) -> int:
     import numpy as np
 
     import es_impedance as es
-    from es_impedance.cartesian import CartesianESController
+    from es_impedance.control.controller import CartesianESController
 
     from .admittance import VirtualModelConfig
     from .control import ImpedanceLoop, try_realtime

@@ -26,13 +26,13 @@ arm. An implausible packet holds the loop (resumed after ``resume_packets`` good
 reference the controller sent, so feedback that drags away from the reference holds the
 loop however plausible its motion.
 
-Both modes evaluate the same :class:`~es_impedance.cartesian.CartesianESController`; the
+Both modes evaluate the same :class:`~es_impedance.control.controller.CartesianESController`; the
 mode only decides at which state (virtual or measured) and what is sent (references or
 torque). A transport is any object with ``receive(timeout) -> Feedback | None``,
 ``send_reference(q, qd)`` and/or ``send_torque(tau)``, ``close()`` and optionally
 ``clock()`` (default :func:`time.monotonic`): :class:`~es_impedance.egm.session.EGMSession`,
-:class:`~es_impedance.egm.sim.MuJoCoTorqueTransport`,
-:class:`~es_impedance.egm.sim.MuJoCoEGMTransport`.
+:class:`~es_impedance.egm.simulated_arm.MuJoCoTorqueTransport`,
+:class:`~es_impedance.egm.simulated_arm.MuJoCoEGMTransport`.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class ImpedanceLoop:
     """The Cartesian ES controller on a robot, in admittance or torque mode.
 
     Args:
-        controller: :class:`~es_impedance.cartesian.CartesianESController`.
+        controller: :class:`~es_impedance.control.controller.CartesianESController`.
         transport: see module docstring.
         mode: "admittance" (references from the virtual model; EGM) or "torque".
         safety: :class:`SafetyConfig` (watchdog, limits, start checks).

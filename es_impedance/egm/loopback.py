@@ -1,7 +1,7 @@
 """A loopback EGM robot: a simulated YuMi arm that speaks EGM on 127.0.0.1 only.
 
 It plays the robot controller's side of an EGM joint-mode session: every ``period``
-(4 ms) it steps a :class:`~es_impedance.egm.sim.SimulatedArm` (MuJoCo physics with an
+(4 ms) it steps a :class:`~es_impedance.egm.simulated_arm.SimulatedArm` (MuJoCo physics with an
 ABB-like inner loop) and sends an EgmRobot message to the controller's port, as a real
 controller does (header seqno / tm / MSGTYPE_DATA, feedBack joints + externalJoints +
 cartesian + time, planned joints, motor / MCI / RAPID state, measuredForce when a force
@@ -43,7 +43,7 @@ from .conversions import YUMI_LAYOUT, JointLayout
 from .errors import WireError
 from .messages import decode_sensor_message, encode_robot_message
 from .sequence import SequenceFilter
-from .sim import SimulatedArm, table
+from .simulated_arm import SimulatedArm, table
 
 __all__ = ["LoopbackRobot", "spawn_loopback_process", "main"]
 
@@ -72,7 +72,7 @@ class LoopbackRobot:
             incoming correction (seeded by ``seed``).
         comm_timeout: corrections absent this long (s) after the first one -> MCI_STOPPED.
         force_sensor: send measuredForce (the gripper's contact wrench, base frame).
-        obstacles: Box obstacles in the scene (see :func:`es_impedance.egm.sim.table`).
+        obstacles: Box obstacles in the scene (see :func:`es_impedance.egm.simulated_arm.table`).
         q0: initial joints (rad; default q_home).
         max_duration: the serving loop ends by itself after this (s).
         paused: start with feedback paused (see :meth:`pause_feedback`).

@@ -3,7 +3,7 @@ gymnasium ids (:data:`ENV_IDS`) are registered by ``import es_impedance``.
 
 Importing this package loads no MuJoCo or Pinocchio: the names below load their modules
 on first use. The passive test environments of the verifier live in
-:mod:`es_impedance.passive`.
+:mod:`es_impedance.closedloop.passive`.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The scene (the peg, the hole, another arm, contacts, physics, the Pinocchio model) is
 described and built in :mod:`es_impedance.envs.peg_scene`.
 
-Control (the Cartesian ES law of :class:`~es_impedance.cartesian.CartesianESController`):
+Control (the Cartesian ES law of :class:`~es_impedance.control.controller.CartesianESController`):
 
     tau = g(q) + J_p^T u + J_w^T (-k_rot vee((R_e - R_e^T)/2) - D_rot w) - D_q qdot
 
@@ -55,7 +55,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from .._chain import HingeChain
+from .chain import HingeChain
 from .._validation import (
     finite_vector,
     is_numeric,
@@ -64,16 +64,16 @@ from .._validation import (
     require_positive_number,
     spd_matrix,
 )
-from ..cartesian import CartesianESController
-from ..cartesian_law import Kinematics, default_rot_damping, law_torque, tool_kinematics
+from ..control.controller import CartesianESController
+from ..control.law import Kinematics, default_rot_damping, law_torque, tool_kinematics
 from ..exceptions import ESImpedanceError, InvalidInputError, NonFiniteOutputError
-from ..policy import ESPolicy
+from ..policy.es_policy import ESPolicy
 from .render import RENDER_MODES, CameraView, RgbArrayRendering, SceneRenderer, check_render_mode
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .peg_scene import HOLE_BELOW_TOOL, PHYSICAL_HOLE, PegConfig, build_peg_scene, hole_under_tool
 from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
-from .sims import MemberSims
+from .member_sims import MemberSims
 from .stability import check_action_energy, check_start_clear, check_warnings
 
 __all__ = ["HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
@@ -222,7 +222,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
     # ------------------------------------------------------------------ the law, vectorised over members
     def set_kinematics(self, source: str) -> None:
         """Where the law's kinematics come from: "mujoco" (default: one compiled batched
-        call, :class:`~es_impedance._chain.HingeChain`, read from the MjModel and checked
+        call, :class:`~es_impedance.envs.chain.HingeChain`, read from the MjModel and checked
         against MuJoCo at construction) or "pinocchio" (the reference: one Pinocchio pass
         per member). Both agree to ~1e-14 per state."""
         if source not in ("mujoco", "pinocchio"):
@@ -232,7 +232,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
         self._source = source
 
     def _kinematics(self, Q, Qd, pd=None) -> "PegKinematics":
-        """Per member (P rows): the law's :class:`~es_impedance.cartesian_law.Kinematics` of the
+        """Per member (P rows): the law's :class:`~es_impedance.control.law.Kinematics` of the
         control frame, its position error x (P, 3) and the peg tip (P, 3). Source: the
         compiled MuJoCo-model kernel or Pinocchio (:meth:`set_kinematics`); ``pd`` is the
         caller's Pinocchio data (threads never share one)."""
@@ -256,7 +256,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
     def _advance(self, sims, kin, U, Q, Qd, pd=None):
         """One policy step for all members: u held, the rest of the law at the physics
         rate (inner_loop "physics") or the whole torque held ("hold"). sims: the members'
-        simulations (:mod:`~es_impedance.envs.sims`); Q, Qd (P, nq) hold the members'
+        simulations (:mod:`~es_impedance.envs.member_sims`); Q, Qd (P, nq) hold the members'
         current state and receive the new one. Returns (clipped (P,) bool, m_rot (P, 3) at
         the start of the step)."""
         fs = self.config.frame_skip

@@ -22,7 +22,7 @@ Task hooks (the only task-specific code): ``env.dim``, ``env.horizon`` and
 Threads: with ``threads = k > 1`` the episodes are split into k contiguous chunks, each
 run by its own thread with its own MjData (MuJoCo releases the GIL in ``mj_step``, the
 compiled kernels are ``nogil``; the peg's physics steps run inside one compiled ``nogil``
-call per policy step, :mod:`~es_impedance.envs.sims`). Every episode's numbers are computed member-wise (no
+call per policy step, :mod:`~es_impedance.envs.member_sims`). Every episode's numbers are computed member-wise (no
 reduction across the batch), so the result equals the serial one exactly (tested).
 Episode e also equals the episode a single environment runs through ``reset()`` /
 ``step()`` with the same parameters (same physics calls in the same order; tested to

@@ -173,7 +173,7 @@ CHECKPOINTS = ("deliverable", "final", "validated", "best")
 def load_run_policy(run_dir, checkpoint: str = "deliverable"):
     """(run config dict, ESPolicy, checkpoint label) for ``checkpoint`` "deliverable"
     (module docstring), "final", "validated", "best" or a policy file path."""
-    from ..io import load_policy
+    from ..policy.files import load_policy
 
     run_dir = Path(run_dir)
     config = _run_config(run_dir)
@@ -249,7 +249,7 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
         episodes.append(ep)
         paths.append(path)
         if film:
-            from ..video import label_frames
+            from .video import label_frames
 
             frames += label_frames(film, f"episode {k + 1}/{n} (seed {seed + k}): "
                                          f"{'inserted' if ep.success else 'not inserted'}")

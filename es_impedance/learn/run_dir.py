@@ -90,7 +90,7 @@ def _point(point: str, path) -> None:
 
 
 def _save_policy(policy, path: Path) -> None:
-    from ..io import save_policy
+    from ..policy.files import save_policy
 
     _point("begin", path)
     save_policy(policy, path)  # atomic (temporary file + rename)

@@ -41,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from ..exceptions import InvalidInputError
-from ..policy import ESPolicy
+from ..policy.es_policy import ESPolicy
 
 __all__ = ["TASKS", "TaskSpec", "default_init_std", "make_task", "make_task_config", "make_policy", "task_names",
            "task_spec"]

@@ -481,7 +481,7 @@ def check_train_args(out, task: str = "block2d", seed: int = 0, iterations: int 
 def _read_init(path, task: str, seed: int, policy_kwargs: dict | None):
     """(policy, file bytes) of a warm-start policy file; refused unless its architecture is
     the task's (with ``policy_kwargs``)."""
-    from ..io import load_policy
+    from ..policy.files import load_policy
 
     if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
         raise InvalidInputError(f"init_from: expected a policy file path, got {path!r}")

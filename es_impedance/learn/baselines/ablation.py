@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...exceptions import InvalidInputError
-from ...policy import ESPolicy
+from ...policy.es_policy import ESPolicy
 from ..tasks import make_policy
 
 __all__ = ["ABLATIONS", "ablation_setup"]

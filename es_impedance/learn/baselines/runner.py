@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ...exceptions import InvalidInputError
-from ...policy import ESPolicy
+from ...policy.es_policy import ESPolicy
 from ..cem import CEMConfig
 from ..train import train
 
@@ -98,7 +98,7 @@ def _save(policy, theta, path) -> None:
     policy.set_params(theta)
     try:
         if isinstance(policy, ESPolicy):
-            from ...io import save_policy
+            from ...policy.files import save_policy
 
             save_policy(policy, path)
         else:

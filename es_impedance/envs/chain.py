@@ -33,8 +33,8 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from ._law_kernels import law_rows
-from .exceptions import ESImpedanceError, NonFiniteOutputError
+from ..control.law_kernel import law_rows
+from ..exceptions import ESImpedanceError, NonFiniteOutputError
 
 __all__ = ["HingeChain"]
 
@@ -248,7 +248,7 @@ class HingeChain:
                 self._gvec, self.gravity)
 
     def torque(self, Q, Qd, U, goal_R, Drot, krot: float, Dq):
-        """(tau (E, nq), m_rot (E, 3)) of the Cartesian law (``es_impedance.cartesian_law.law_torque``)
+        """(tau (E, nq), m_rot (E, 3)) of the Cartesian law (``es_impedance.control.law.law_torque``)
         at Q, Qd (E, nq) with translational forces U (E, 3), kinematics from this chain, in one
         compiled call. goal_R, Drot (3, 3), Dq (nq,) float64 C-contiguous. The returned
         arrays are this thread's scratch: valid until its next call with the same E."""

@@ -2,7 +2,7 @@
 
 The kernel reads the flat parameter vector directly and applies the structural maps
 (ReLU on raw z-weights, clamp on eta, ReLU + eps on the damping diagonal) inline, so
-there is no cached copy of the parameters to go stale. ``es_impedance.policy`` keeps
+there is no cached copy of the parameters to go stale. ``es_impedance.policy.es_policy`` keeps
 the vectorised numpy implementation as the reference; tests compare the two.
 
 Index table ``I`` (int64):
@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from .activations import KERNEL_NONE, KERNEL_SMOOTH_RELU, KERNEL_SOFTPLUS
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 HEADER = 8
 OK, BAD_X, BAD_V, BAD_OUT = 0, 1, 2, 3

@@ -1,5 +1,5 @@
 """Passive environments for an arm's tool, for closed-loop passivity tests in MuJoCo (the
-verifier's test scenes and :mod:`es_impedance.simulation`; a module of its own, not a
+verifier's test scenes and :mod:`es_impedance.closedloop.simulate`; a module of its own, not a
 learning task under ``es_impedance.envs``).
 
 Every element is passive: it stores an energy E >= 0 (zero when untouched) and dissipates
@@ -28,7 +28,7 @@ body, added to the MuJoCo model only. A controller whose gravity compensation us
 nominal (Pinocchio) model does not know it, so its weight is an external conservative force
 with potential U = -m g . c (c the payload's centre of mass), which a ledger must include.
 
-Seeded random environments: :mod:`es_impedance.random_environments`.
+Seeded random environments: :mod:`es_impedance.closedloop.random_environments`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 __all__ = [
     "PAYLOAD_RATING",

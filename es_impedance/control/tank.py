@@ -1,6 +1,6 @@
 """Energy tank: moving goals, changing stiffness and velocity feed-forward that stay passive.
 
-The fixed-goal guarantee (:mod:`es_impedance.cartesian`) is for the storage
+The fixed-goal guarantee (:mod:`es_impedance.control.controller`) is for the storage
 
     V(q, qdot; g, k) = k V_d(p - p*) + k k_rot V_rot(R; R*) [+ V_joint(q)] + 1/2 qdot^T M qdot
 
@@ -13,7 +13,7 @@ k or damping towards a moving reference adds power that this argument does not a
     P_ff    = -(xdot*^T D e_v + w*^T D_rot e_w)                        (feed-forward)
 
 (pdot*, w* the goal's linear and angular velocity; e_v = xdot - xdot*, e_w = w - w*; a the
-rotation error vector of :func:`~es_impedance.cartesian_law.rotation_error`). The tank is an
+rotation error vector of :func:`~es_impedance.control.law.rotation_error`). The tank is an
 energy store T >= 0 (J) that pays every one of them and is filled by a fraction
 ``fill_fraction`` (0 < f <= 1) of the dissipated power:
 
@@ -31,7 +31,7 @@ stiffness schedule.
 
 How a controller spends the tank at its control period (the discrete-time steps: goal
 step, stiffness step, feed-forward, refill, and what they guarantee) is
-:mod:`es_impedance.goal_motion`.
+:mod:`es_impedance.control.goal_motion`.
 """
 
 from __future__ import annotations
@@ -41,11 +41,20 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ._goal_step import (
-    ROUNDING, T_CAPACITY, T_DEPOSITED, T_ENERGY, T_FILL, T_REFUSED, T_RETURNED, T_SIZE, T_SPILLED, T_WITHDRAWN,
+from .goal_step_kernel import (
+    ROUNDING,
+    T_CAPACITY,
+    T_DEPOSITED,
+    T_ENERGY,
+    T_FILL,
+    T_REFUSED,
+    T_RETURNED,
+    T_SIZE,
+    T_SPILLED,
+    T_WITHDRAWN,
 )
-from ._validation import finite_real, is_real_number, positive_float
-from .exceptions import InvalidInputError
+from .._validation import finite_real, is_real_number, positive_float
+from ..exceptions import InvalidInputError
 
 __all__ = ["EnergyTank", "TankState", "UpdateInfo"]
 
@@ -210,7 +219,7 @@ class EnergyTank:
 
 @dataclass(frozen=True)
 class UpdateInfo:
-    """What one :meth:`~es_impedance.cartesian.CartesianESController.update` did (J; fractions in [0, 1])."""
+    """What one :meth:`~es_impedance.control.controller.CartesianESController.update` did (J; fractions in [0, 1])."""
 
     goal_fraction: float  # fraction of the speed-limited goal step taken (1: all of it)
     goal_cost: float  # exact potential change the goal step caused (J), paid by the tank

@@ -20,8 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from ._validation import positive_float
-from .exceptions import InvalidInputError
+from .._validation import positive_float
+from ..exceptions import InvalidInputError
 
 __all__ = [
     "Activation",

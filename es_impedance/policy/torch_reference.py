@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .policy import ESPolicy
+from .es_policy import ESPolicy
 
 __all__ = ["TorchESPolicy"]
 

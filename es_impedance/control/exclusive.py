@@ -1,6 +1,6 @@
 """One thread at a time inside objects that own a shared workspace.
 
-A :class:`~es_impedance.cartesian.CartesianESController` computes kinematics in one
+A :class:`~es_impedance.control.controller.CartesianESController` computes kinematics in one
 Pinocchio ``Data``; two threads inside it at once overwrite each other's intermediate
 results (measured before this guard: 21 of 16,000 torques wrong by up to 6.1 N m, no
 error). Methods decorated with :func:`exclusive` take the object's re-entrant lock
@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import threading
 
-from .exceptions import ConcurrentUseError
+from ..exceptions import ConcurrentUseError
 
 __all__ = ["exclusive", "new_guard"]
 

@@ -72,7 +72,7 @@ class ParameterOwner:
 
     def _allocate(self, seed) -> None:
         if self.layout.size > MAX_PARAMETERS:
-            from .exceptions import InvalidInputError
+            from ..exceptions import InvalidInputError
 
             hidden = getattr(self, "hidden", None)
             raise InvalidInputError(
@@ -96,14 +96,14 @@ class ParameterOwner:
         return self.params.copy()
 
     def set_params(self, theta) -> None:
-        from ._validation import param_vector
+        from .._validation import param_vector
 
         self.params[:] = param_vector(theta, "theta", self.num_params)
 
     def bind(self, buffer: np.ndarray) -> None:
         """Use ``buffer`` (a view into a policy's parameter vector) as storage."""
         if buffer.shape != (self.num_params,):
-            from .exceptions import InvalidInputError
+            from ..exceptions import InvalidInputError
 
             raise InvalidInputError(f"buffer: expected shape ({self.num_params},), got {buffer.shape}")
         buffer[:] = self.params

@@ -15,7 +15,7 @@
 :func:`rotation_error` the rotation error vector a(R), :func:`law_torque` the torque (the
 one implementation, compiled), :func:`default_rot_damping` the default D_rot. The
 controller that holds the goal, the optional terms and the energy bookkeeping is
-:class:`~es_impedance.cartesian.CartesianESController`.
+:class:`~es_impedance.control.controller.CartesianESController`.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from . import _law_kernels
-from .exceptions import NonFiniteOutputError
+from . import law_kernel as _law_kernels
+from ..exceptions import NonFiniteOutputError
 
 __all__ = ["Kinematics", "tool_kinematics", "rotation_error", "law_torque", "default_rot_damping"]
 
@@ -96,9 +96,9 @@ def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_dampi
     kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
     u (..., 3), w_ref = w* (..., 3) the goal's angular velocity (rad/s; default zero, the
     fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of
-    the law (compiled, :func:`es_impedance._law_kernels.law_rows`): the controller's fast
+    the law (compiled, :func:`es_impedance.control.law_kernel.law_rows`): the controller's fast
     path, its numpy reference,
-    :meth:`~es_impedance.cartesian.CartesianESController.terms` and the batched
+    :meth:`~es_impedance.control.controller.CartesianESController.terms` and the batched
     rollouts that evaluate u for a whole population in one policy call all use it.
     """
     J = kin.J

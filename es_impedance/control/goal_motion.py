@@ -1,11 +1,11 @@
-"""Goals and stiffness that move online, paid from an :class:`~es_impedance.tank.EnergyTank`.
+"""Goals and stiffness that move online, paid from an :class:`~es_impedance.control.tank.EnergyTank`.
 
-:class:`GoalMotion` is the part of :class:`~es_impedance.cartesian.CartesianESController`
+:class:`GoalMotion` is the part of :class:`~es_impedance.control.controller.CartesianESController`
 that moves the goal towards its target, changes the stiffness scale and runs the velocity
 feed-forward, keeping the tank's books (the continuous-time argument, the storage
-H = V + T and the power flows P_goal, P_stiff, P_ff it pays: :mod:`es_impedance.tank`).
+H = V + T and the power flows P_goal, P_stiff, P_ff it pays: :mod:`es_impedance.control.tank`).
 
-Discrete time (what :meth:`~es_impedance.cartesian.CartesianESController.update`
+Discrete time (what :meth:`~es_impedance.control.controller.CartesianESController.update`
 guarantees at control period dt). At each sample t_k, with the measured state
 (q_k, qdot_k) held fixed:
 
@@ -36,7 +36,7 @@ outside the passivity argument; torque saturation, as for the fixed goal; and tr
 when the tank is empty the goal waits, so a trajectory can lag behind its schedule.
 
 Implementation. For the built-in policy networks, steps 1-4 and the law are ONE compiled
-call per update (:func:`es_impedance._goal_step.update_step`; the goal rotation's log/exp
+call per update (:func:`es_impedance.control.goal_step_kernel.update_step`; the goal rotation's log/exp
 are its own, compared with Pinocchio's in the tests), reading and writing the motion state
 (``GoalMotion._ms``) and the tank's state (``EnergyTank._s``) in place; other policies run
 the numpy twin ``GoalMotion._update_reference`` (Pinocchio log3/exp3, the policy's own
@@ -51,15 +51,34 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from . import _goal_step
-from ._exclusive import exclusive
-from ._goal_step import (
-    M_COST_F, M_COST_G, M_COST_S, M_CREDIT, M_DT, M_DT_PREV, M_FEEDFORWARD, M_FF_ON, M_FRAC, M_KS, M_KT,
-    M_MOVED, M_P_PREV, M_ROT_MOVING, M_SETTLED, M_SIZE, M_TANK, M_VMAX, M_WMAX, MIN_FRACTION, T_SIZE,
+from . import goal_step_kernel as _goal_step
+from .exclusive import exclusive
+from .goal_step_kernel import (
+    M_COST_F,
+    M_COST_G,
+    M_COST_S,
+    M_CREDIT,
+    M_DT,
+    M_DT_PREV,
+    M_FEEDFORWARD,
+    M_FF_ON,
+    M_FRAC,
+    M_KS,
+    M_KT,
+    M_MOVED,
+    M_P_PREV,
+    M_ROT_MOVING,
+    M_SETTLED,
+    M_SIZE,
+    M_TANK,
+    M_VMAX,
+    M_WMAX,
+    MIN_FRACTION,
+    T_SIZE,
 )
-from ._validation import positive_float
-from .exceptions import InvalidInputError, NonFiniteOutputError
-from .policy import ESPolicy
+from .._validation import positive_float
+from ..exceptions import InvalidInputError, NonFiniteOutputError
+from ..policy.es_policy import ESPolicy
 from .tank import EnergyTank, UpdateInfo, _Slot
 
 __all__ = ["GoalMotion"]
@@ -74,10 +93,10 @@ def _speed(value, name: str, default: float) -> float:
 
 class GoalMotion:
     """Moving goal, stiffness scale and feed-forward of
-    :class:`~es_impedance.cartesian.CartesianESController` (the discrete-time steps of the
+    :class:`~es_impedance.control.controller.CartesianESController` (the discrete-time steps of the
     module docstring). The controller provides the law, the kinematics and the potentials;
     this class moves the goal and the scale and keeps the tank's books: for built-in
-    policies in ONE compiled call per :meth:`update` (:func:`es_impedance._goal_step.update_step`:
+    policies in ONE compiled call per :meth:`update` (:func:`es_impedance.control.goal_step_kernel.update_step`:
     goal advance, exact payments, law, feed-forward payment, credit), otherwise in its numpy
     twin :meth:`_update_reference` (the reference the tests compare the compiled step with).
 
@@ -245,7 +264,7 @@ class GoalMotion:
 
     # ------------------------------------------------------------------ numpy twin
     def _update_reference(self, q, qdot, dt) -> np.ndarray:
-        """numpy twin of the compiled step (:func:`es_impedance._goal_step.update_step`), for
+        """numpy twin of the compiled step (:func:`es_impedance.control.goal_step_kernel.update_step`), for
         policies the kernel does not serve and as the tests' reference: the goal and
         stiffness steps of :meth:`_advance` (the policy's numpy potential, Pinocchio's
         log3/exp3), the law of ``_step_reference``, the feed-forward payment and the credit

@@ -27,10 +27,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ._params import Layout, ParameterOwner
-from ._validation import as_state, check_finite_output, hidden_sizes, positive_int
+from .params import Layout, ParameterOwner
+from .._validation import as_state, check_finite_output, hidden_sizes, positive_int
 from .activations import Activation, smooth_relu
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 __all__ = ["ICNNPotential"]
 

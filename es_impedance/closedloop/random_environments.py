@@ -1,6 +1,6 @@
-"""Seeded random passive environments for an arm's tool (:mod:`es_impedance.passive`).
+"""Seeded random passive environments for an arm's tool (:mod:`es_impedance.closedloop.passive`).
 
-:func:`random_environment` draws a seeded random :class:`~es_impedance.passive.ToolEnvironment`
+:func:`random_environment` draws a seeded random :class:`~es_impedance.closedloop.passive.ToolEnvironment`
 near a point; :func:`tool_environments` is the matching hypothesis strategy;
 :func:`tool_geometry_center` gives the point to aim obstacles at so the tool touches them.
 """
@@ -13,8 +13,18 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from .exceptions import InvalidInputError
-from .passive import PAYLOAD_RATING, Obstacle, Payload, ToolEnvironment, ToolSpring, Wall, _scalar, _vec3, build_scene
+from ..exceptions import InvalidInputError
+from .passive import (
+    PAYLOAD_RATING,
+    Obstacle,
+    Payload,
+    ToolEnvironment,
+    ToolSpring,
+    Wall,
+    _scalar,
+    _vec3,
+    build_scene,
+)
 
 __all__ = ["random_environment", "tool_environments", "tool_geometry_center"]
 

@@ -1,4 +1,4 @@
-"""The compiled physics stepping of the peg rollouts (es_impedance/envs/sims.py): one nogil
+"""The compiled physics stepping of the peg rollouts (es_impedance/envs/member_sims.py): one nogil
 call per policy step that runs the law and MuJoCo's C mj_step for every member gives the
 same bits as the Python reference loop (HingeChain.torque + mujoco.mj_step per member and
 physics step), in contact too; a non-finite law refuses to step; a compiled mj_step that
@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from es_impedance.envs import sims as sims_module
+from es_impedance.envs import member_sims as sims_module
 from es_impedance.envs.peg import PegInHole
 from es_impedance.envs.rollout import prepare_population, run_episodes
-from es_impedance.envs.sims import MemberSims
+from es_impedance.envs.member_sims import MemberSims
 from es_impedance.exceptions import NonFiniteOutputError
 from es_impedance.learn import make_policy
 

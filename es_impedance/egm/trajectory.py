@@ -8,7 +8,7 @@
 after the end (and the first before t_0 = first t). Stream it into a controller with a tank
 (``ctrl.set_goal(traj.position(t))`` at every control step, then ``ctrl.update``): the goal
 the law uses follows it no faster than the speed limit and only as far as the tank pays
-(:mod:`es_impedance.tank`). Used by ``es-impedance yumi --trajectory goals.csv``.
+(:mod:`es_impedance.control.tank`). Used by ``es-impedance yumi --trajectory goals.csv``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 __all__ = ["GoalTrajectory"]
 

@@ -4,14 +4,14 @@
     V_d(x)  = 1/2 x^T S x + Psi(x)                 (shaped potential, J)
 
 x is the error to the goal (goal at x = 0), v = dx/dt. S = diag(clamp(eta, lo, hi))
-(N/m for translation), Psi an ICNN (:mod:`es_impedance.potential`), D(v) positive
-definite (:mod:`es_impedance.damping`). For a gravity-compensated, fully actuated
+(N/m for translation), Psi an ICNN (:mod:`es_impedance.policy.potential`), D(v) positive
+definite (:mod:`es_impedance.policy.damping`). For a gravity-compensated, fully actuated
 Lagrangian system with storage V = V_d(x) + 1/2 v^T M(x) v this gives
 dV/dt = -v^T D(v) v + v^T f_ext <= v^T f_ext for every parameter value.
 
 When Psi has biases (or an activation with g(0) != 0) its minimum x* is not at 0. The
 policy then acts on the re-centred potential Psi_c(x) = Psi(x + x*) - Psi(x*), with x*
-found by the convex program of :mod:`es_impedance.minimum`; it refuses to act
+found by the convex program of :mod:`es_impedance.policy.centering`; it refuses to act
 (:class:`NotCenteredError`) while x* is not known for the current parameters.
 
 Flat parameter vector (``get_params``/``set_params``), in order:
@@ -32,12 +32,12 @@ from typing import Sequence
 
 import numpy as np
 
-from . import _kernels
-from ._params import Layout
-from ._validation import as_state, check_finite_output, param_vector, real_array
+from . import kernel as _kernels
+from .params import Layout
+from .._validation import as_state, check_finite_output, param_vector, real_array
 from .activations import KERNEL_NONE, Activation
 from .damping import DampingNetwork
-from .exceptions import InvalidInputError, NonFiniteOutputError, NotCenteredError
+from ..exceptions import InvalidInputError, NonFiniteOutputError, NotCenteredError
 from .potential import ICNNPotential
 
 __all__ = ["ESPolicy", "Centering"]
@@ -205,7 +205,7 @@ class ESPolicy:
 
     def recenter(self) -> Centering:
         """Locate x* = argmin Psi by a convex program and act on Psi(x + x*) - Psi(x*)."""
-        from .minimum import locate_minimum
+        from .centering import locate_minimum
 
         if not self.needs_centering:
             return self._centering
@@ -332,7 +332,7 @@ class ESPolicy:
         P = thetas.shape[0]
         if not self.needs_centering:
             return np.zeros((P, self.dim)), np.zeros(P)
-        from .minimum import locate_minimum
+        from .centering import locate_minimum
 
         offsets = np.zeros((P, self.dim))
         values = np.zeros(P)

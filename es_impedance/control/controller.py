@@ -5,7 +5,7 @@
 
 * u is any :class:`~es_impedance.ESPolicy` of dim 3 (translation, N), x = p - p* in m.
 * Rotation: the smooth trace potential V_rot = k_rot (1 - cos theta) and its moment m_rot
-  (almost globally convergent, globally passive; see :mod:`es_impedance.cartesian_law`,
+  (almost globally convergent, globally passive; see :mod:`es_impedance.control.law`,
   which holds the law's kinematics and torque functions).
 * D_q > 0 (N m s/rad) damps the null space of a redundant (7-DOF) arm.
 * Any arm with nq >= 3 joints: for nq < 6 some tool directions cannot be controlled (the
@@ -19,9 +19,9 @@ Storage function (J):
     dV/dt = -xdot^T D xdot - w^T D_rot w - qdot^T D_q qdot + qdot^T tau_ext <= qdot^T tau_ext
 
 The optional terms (:class:`PostureTerm`, :class:`JointLimitTerm`, torque limits) and
-which of them keep this inequality: :mod:`es_impedance.control_terms`. Moving goals and
-stiffness paid from an energy tank: :mod:`es_impedance.goal_motion`. The law's functions
-and the terms' types are re-exported here (``from es_impedance.cartesian import ...``).
+which of them keep this inequality: :mod:`es_impedance.control.terms`. Moving goals and
+stiffness paid from an energy tank: :mod:`es_impedance.control.goal_motion`. The law's functions
+and the terms' types are re-exported here (``from es_impedance.control.controller import ...``).
 """
 
 from __future__ import annotations
@@ -32,21 +32,30 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from . import _law_kernels
-from ._exclusive import exclusive, new_guard
-from ._validation import (
+from . import law_kernel as _law_kernels
+from .exclusive import exclusive, new_guard
+from .._validation import (
     is_numeric as _numeric,
     positive_float as _positive_scalar,
     positive_vector as _positive_vector,
     real_array as _real_array,
     spd_matrix as _spd_matrix,
 )
-from .cartesian_law import Kinematics, default_rot_damping, law_torque, rotation_error, tool_kinematics
-from .control_terms import (ControlTerms, JointLimitTerm, PostureTerm, check_joint_limits, check_posture,
-                            check_torque_limits, joint_term_potential, joint_term_torques, limit_excess)
-from .exceptions import InvalidInputError, NonFiniteOutputError
-from .policy import ESPolicy
-from ._goal_step import M_ROT_MOVING, M_SETTLED, check_goal
+from .law import Kinematics, default_rot_damping, law_torque, rotation_error, tool_kinematics
+from .terms import (
+    ControlTerms,
+    JointLimitTerm,
+    PostureTerm,
+    check_joint_limits,
+    check_posture,
+    check_torque_limits,
+    joint_term_potential,
+    joint_term_torques,
+    limit_excess,
+)
+from ..exceptions import InvalidInputError, NonFiniteOutputError
+from ..policy.es_policy import ESPolicy
+from .goal_step_kernel import M_ROT_MOVING, M_SETTLED, check_goal
 from .goal_motion import GoalMotion
 from .tank import EnergyTank
 
@@ -69,14 +78,14 @@ class CartesianESController(GoalMotion):
             sqrt(lambda_max(Lambda_rot) k_rot) with Lambda_rot the rotational block of the
             Cartesian inertia at home (the authors' max(sqrt(M_rot K_rot))).
         joint_damping: D_q (N m s/rad), scalar or (nq,), > 0.
-        posture, joint_limits: optional terms (see :mod:`es_impedance.control_terms`).
+        posture, joint_limits: optional terms (see :mod:`es_impedance.control.terms`).
         torque_limits: None, "robot" (the model's actuator range) or (lower, upper) arrays.
         goal: (position (3,), rotation (3, 3)); default the tool pose at home.
         gravity_compensation: add g(q) (keep True on a real arm).
         tank: an :class:`~es_impedance.EnergyTank` (or its JSON form {"capacity", "initial",
             "fill_fraction"}, e.g. in ControllerSpec options): :meth:`set_goal` and
             :meth:`set_stiffness_scale` then set targets that :meth:`update` approaches
-            as far as the tank pays (passive, see :mod:`es_impedance.tank`). None: goal and
+            as far as the tank pays (passive, see :mod:`es_impedance.control.tank`). None: goal and
             stiffness changes apply at once, outside the guarantee.
         max_goal_speed: m/s (> 0, may be inf): how fast the goal moves towards its target
             in :meth:`update` (default 0.25 m/s with a tank; without a tank and without
@@ -126,7 +135,7 @@ class CartesianESController(GoalMotion):
         self.gravity_compensation = bool(gravity_compensation)
         self._model = robot.pin_model
         self._data = robot.pin_model.createData()
-        self._use_lock = new_guard()  # one thread at a time in _data (see es_impedance._exclusive)
+        self._use_lock = new_guard()  # one thread at a time in _data (see es_impedance.control.exclusive)
         # a sane state: no joint more than pi rad beyond a limit (1e300 rad is not a pose)
         self._q_lo = np.asarray(robot.lower, dtype=np.float64) - math.pi
         self._q_hi = np.asarray(robot.upper, dtype=np.float64) + math.pi
@@ -337,7 +346,7 @@ class CartesianESController(GoalMotion):
         return tau
 
     def _step_reference(self, q, qdot, v_ref) -> np.ndarray:
-        """numpy twin of the compiled step (:func:`es_impedance._law_kernels.cartesian_step`):
+        """numpy twin of the compiled step (:func:`es_impedance.control.law_kernel.cartesian_step`):
         torque with stiffness scale and feed-forward, energy bookkeeping into self._aux."""
         kin = self.kinematics(q, qdot)
         pol = self.policy
@@ -452,7 +461,7 @@ class CartesianESController(GoalMotion):
 
     def passivity_facts(self) -> dict:
         """Which configured terms keep the passivity inequality (see
-        :mod:`es_impedance.control_terms`)."""
+        :mod:`es_impedance.control.terms`)."""
         return {
             "gravity_compensation": self.gravity_compensation,
             "joint_damping_positive": bool(np.all(self.joint_damping > 0)),

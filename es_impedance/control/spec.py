@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import is_real_number, real_array
-from .exceptions import InvalidInputError
+from .._validation import is_real_number, real_array
+from ..exceptions import InvalidInputError
 
 __all__ = ["ControllerSpec", "SPEC_VERSION", "OPTION_KEYS"]
 
@@ -285,11 +285,11 @@ class ControllerSpec:
     # ------------------------------------------------------------------ building
     def robot_model(self):
         """A fresh RobotModel (``es.load_robot``)."""
-        from .robots import load_robot
+        from ..robots import load_robot
 
         r = self.robot
         if isinstance(r, dict):
-            from . import robots
+            from .. import robots
 
             if not hasattr(robots, "RobotSpec"):
                 raise InvalidInputError("robot: a RobotSpec dict needs es_impedance.robots.RobotSpec")
@@ -305,8 +305,8 @@ class ControllerSpec:
     def build(self, policy, robot=None):
         """The CartesianESController this spec describes, with ``policy`` (dim 3).
         ``robot``: an already loaded RobotModel of this spec's robot (saves a load)."""
-        from .cartesian import CartesianESController
-        from .control_terms import JointLimitTerm, PostureTerm
+        from .controller import CartesianESController
+        from .terms import JointLimitTerm, PostureTerm
 
         rob = self.robot_model() if robot is None else robot
         if self.goal_position is None or self.goal_rotation is None:

@@ -81,8 +81,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validation import positive_float
-from .exceptions import InvalidInputError, MinimumError
+from .._validation import positive_float
+from ..exceptions import InvalidInputError, MinimumError
 from .potential import ICNNPotential
 
 __all__ = [
@@ -155,8 +155,8 @@ def locate_minimum(
     """Locate x* = argmin Psi(x) over the ball |x|_2 <= radius (see the module docstring).
 
     Args:
-        obj: an :class:`~es_impedance.policy.ESPolicy` (its ``potential_net`` is used) or
-            an :class:`~es_impedance.potential.ICNNPotential`.
+        obj: an :class:`~es_impedance.policy.es_policy.ESPolicy` (its ``potential_net`` is used) or
+            an :class:`~es_impedance.policy.potential.ICNNPotential`.
         solver: any installed cvxpy solver that handles the cones (second-order for the
             smooth ReLU, exponential for softplus); default Clarabel.
         radius: R > 0, radius of the search ball in the units of x (default 10, i.e. 10 m

@@ -2,8 +2,8 @@
 
 One implementation of the law's rotational term and J^T assembly, compiled; the
 controller's fast path (cartesian_torque), its numpy reference (law_torque in
-es_impedance.cartesian), terms() and the batched task rollouts all call these. The
-translational part is the ES action of :mod:`es_impedance._kernels` (same tables, same
+es_impedance.control.controller), terms() and the batched task rollouts all call these. The
+translational part is the ES action of :mod:`es_impedance.policy.kernel` (same tables, same
 return codes; 4 when the torque is not finite).
 """
 
@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._kernels import _action_one, _icnn_forward, _scratch
+from ..policy.kernel import _action_one, _icnn_forward, _scratch
 
 
 @njit(cache=True, inline="always")

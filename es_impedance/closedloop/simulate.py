@@ -62,9 +62,9 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ._validation import positive_float
+from .._validation import positive_float
 from .passive import ToolEnvironment, as_environment, build_scene
-from .exceptions import InvalidInputError, NonFiniteOutputError
+from ..exceptions import InvalidInputError, NonFiniteOutputError
 
 __all__ = ["Trajectory", "simulate", "default_timestep", "MAX_DEFAULT_TIMESTEP"]
 
@@ -208,7 +208,7 @@ def simulate(
         controller: object with ``robot`` (a RobotModel), ``torque(q, qdot)``,
             ``potential_energy(q)``, ``dissipation(q, qdot)`` (and optionally
             ``storage``, ``goal_position``, ``goal_rotation``, ``torque_limits``), e.g. a
-            :class:`~es_impedance.cartesian.CartesianESController`.
+            :class:`~es_impedance.control.controller.CartesianESController`.
         q0, qdot0: initial joint positions (rad) and velocities (rad/s; default 0).
         duration: simulated time (s). rate: controller sample rate (Hz).
         timestep: physics step (s), must divide 1 / rate; default :func:`default_timestep`.
@@ -285,7 +285,7 @@ def _controller_energy(controller, q, qdot, P, R, V6):
     (rotational_potential is still called per row when a subclass overrides it);
     otherwise the controller's own methods are called row by row.
     """
-    from .cartesian import CartesianESController
+    from ..control.controller import CartesianESController
 
     n = q.shape[0]
     cls = type(controller)

@@ -1,11 +1,11 @@
 """Closed-loop MuJoCo runs of a controller whose goal and stiffness move, with the tank ledger.
 
-:func:`simulate_tracking` runs a :class:`~es_impedance.cartesian.CartesianESController` on its
+:func:`simulate_tracking` runs a :class:`~es_impedance.control.controller.CartesianESController` on its
 robot in MuJoCo (gravity on). At every control sample t_k = k / rate it feeds the schedules
 (``goal(t) -> position`` or ``(position, rotation)`` passed to ``set_goal``; ``stiffness(t)
 -> k`` passed to ``set_stiffness_scale``), calls ``update(q, qdot, 1 / rate)`` and holds the
 torque over the physics substeps (zero-order hold). Environment forces (springs, walls of
-:mod:`es_impedance.passive`) act at every physics step; rigid obstacles through MuJoCo's
+:mod:`es_impedance.closedloop.passive`) act at every physics step; rigid obstacles through MuJoCo's
 contacts.
 
 Ledger (J), one row per physics step, the goal, scale and tank as they are after the
@@ -15,9 +15,9 @@ update of the current control period:
 
 (KE from MuJoCo's mass matrix, U_payload the payload's gravitational energy, U_env the
 environment's stored energy, T the tank; without a tank T = 0). The environment is passive
-and inside H, so the claim of :mod:`es_impedance.tank`, H(t) <= H(0) + integral qdot^T
+and inside H, so the claim of :mod:`es_impedance.control.tank`, H(t) <= H(0) + integral qdot^T
 tau_ext, becomes H(t) <= H(0) up to the integrator's error, which is estimated as in
-:func:`es_impedance.simulation.simulate`: the run is repeated at half the physics timestep
+:func:`es_impedance.closedloop.simulate.simulate`: the run is repeated at half the physics timestep
 (same control rate and schedules) and err(t) = 2 max_{s <= t} |H_dt(s) - H_dt/2(s)|;
 
     margin = min_t [H(0) + err(t) - H(t)]    (>= 0: the ledger holds; also on the fine run)
@@ -36,10 +36,10 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from ._validation import positive_float
+from .._validation import positive_float
 from .passive import as_environment, build_scene
-from .exceptions import InvalidInputError, NonFiniteOutputError
-from .simulation import _BADQACC, default_timestep
+from ..exceptions import InvalidInputError, NonFiniteOutputError
+from .simulate import _BADQACC, default_timestep
 
 __all__ = ["TrackingRun", "simulate_tracking", "natural_frequency"]
 
@@ -233,10 +233,10 @@ def simulate_tracking(
             ``set_goal`` at every control sample; None: no schedule.
         stiffness: t -> stiffness scale (or None: keep), fed to ``set_stiffness_scale``.
         duration (s), rate (Hz), timestep (s, divides 1 / rate; default as simulate()).
-        environment, payload: as :func:`es_impedance.simulation.simulate`.
+        environment, payload: as :func:`es_impedance.closedloop.simulate.simulate`.
         error_estimate: "halving" or None.
     """
-    from .cartesian import CartesianESController
+    from ..control.controller import CartesianESController
 
     if not isinstance(controller, CartesianESController):
         raise InvalidInputError(f"controller: expected a CartesianESController, got {type(controller).__name__}")

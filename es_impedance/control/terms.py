@@ -1,8 +1,8 @@
 """Terms of the Cartesian law beyond the core: the optional joint-space terms and the
 record of one evaluation (:class:`ControlTerms`).
 
-With the core law of :mod:`es_impedance.cartesian_law` the controller
-(:class:`~es_impedance.cartesian.CartesianESController`) computes
+With the core law of :mod:`es_impedance.control.law` the controller
+(:class:`~es_impedance.control.controller.CartesianESController`) computes
 
     tau = g(q) + J_p^T u + J_w^T m_rot - D_q qdot  [+ tau_posture(q)] [+ tau_limits(q)]   then [saturation]
 
@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import nonneg_vector as _nonneg_vector, positive_float as _positive_scalar
-from .exceptions import InvalidInputError
+from .._validation import nonneg_vector as _nonneg_vector, positive_float as _positive_scalar
+from ..exceptions import InvalidInputError
 
 __all__ = ["PostureTerm", "JointLimitTerm", "ControlTerms", "limit_excess", "check_posture", "check_joint_limits",
            "check_torque_limits", "joint_term_torques", "joint_term_potential"]

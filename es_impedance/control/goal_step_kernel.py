@@ -1,9 +1,9 @@
 """Compiled (numba) goal step of the Cartesian ES controller with an energy tank: ONE call
-per :meth:`~es_impedance.cartesian.CartesianESController.update` advances the goal at its
+per :meth:`~es_impedance.control.controller.CartesianESController.update` advances the goal at its
 speed limits (translation, geodesic rotation), pays the exact potential changes of the goal
 and stiffness moves from the tank (with the partial step s = T / dV re-checked), runs the
-law (:func:`es_impedance._law_kernels._law`, its one implementation), pays the feed-forward
-power and credits the tank (the math: :mod:`es_impedance.goal_motion`'s module docstring). Its
+law (:func:`es_impedance.control.law_kernel._law`, its one implementation), pays the feed-forward
+power and credits the tank (the math: :mod:`es_impedance.control.goal_motion`'s module docstring). Its
 numpy twin, the reference the tests compare it with, is ``GoalMotion._update_reference``.
 """
 
@@ -14,12 +14,12 @@ import math
 import numpy as np
 from numba import njit
 
-from ._kernels import BAD_V, BAD_X, _scratch
-from ._law_kernels import _frob2, _law, _shaped
+from ..policy.kernel import BAD_V, BAD_X, _scratch
+from .law_kernel import _frob2, _law, _shaped
 
 # ---------------------------------------------------------------------- the goal step
 # One compiled call per CartesianESController.update: the speed-limited goal advance, the
-# exact payments from the energy tank, the law and the tank credit (es_impedance.goal_motion's
+# exact payments from the energy tank, the law and the tank credit (es_impedance.control.goal_motion's
 # module docstring, steps 1-4). Its numpy twin is GoalMotion._update_reference.
 
 #: slots of the motion-state array ``ms`` (float64) that update_step reads and writes
@@ -140,7 +140,7 @@ def _matmul3(A, B, out, transpose_b):
 def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 goal_p, goal_R, target_p, target_R, new_p, new_R, v_ref, ms, tk, out, aux):
     """One control step with a moving goal, a stiffness scale and an energy tank (the
-    module docstring of es_impedance.goal_motion, steps 1-4), then the law (cartesian_step).
+    module docstring of es_impedance.control.goal_motion, steps 1-4), then the law (cartesian_step).
 
     The tool is at (p, R) with Jacobian J at the measured state; the goal (goal_p, goal_R)
     moves towards (target_p, target_R) by at most ms[M_VMAX] dt m and ms[M_WMAX] dt rad

@@ -1,7 +1,7 @@
 """Writing rendered frames as a video: MP4 (H.264) through the ffmpeg binary that the PyPI
 package ``imageio-ffmpeg`` ships, or an animated GIF (Pillow) where that package is missing.
 
-    from es_impedance.video import write_video
+    from es_impedance.learn.video import write_video
     path = write_video("out/episode.mp4", frames, fps=50)   # frames: (H, W, 3) uint8 each
 
 ``write_video`` returns the path it wrote: ``.mp4`` when ffmpeg is available, otherwise the
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 __all__ = ["VIDEO_SUFFIXES", "ffmpeg_available", "label_frames", "write_video"]
 

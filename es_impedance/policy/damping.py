@@ -24,8 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ._params import Layout, ParameterOwner
-from ._validation import as_state, check_finite_output, hidden_sizes, positive_float, positive_int
+from .params import Layout, ParameterOwner
+from .._validation import as_state, check_finite_output, hidden_sizes, positive_float, positive_int
 
 __all__ = ["DampingNetwork"]
 

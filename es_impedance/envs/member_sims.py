@@ -9,7 +9,7 @@ compiled call per policy step: the physics half of a batched closed-loop rollout
 
 ``step_law`` runs ``fs`` physics steps of every simulation with the law re-evaluated at
 each one from the simulation's own state (translational force U[e] held, kinematics from
-the compiled :class:`~es_impedance._chain.HingeChain`):
+the compiled :class:`~es_impedance.envs.chain.HingeChain`):
 
     for k in 0..fs-1:  tau_e = law(q_e, qdot_e, U_e);  ctrl_e = tau_e;  mj_step(m, d_e)
 
@@ -36,7 +36,7 @@ import numpy as np
 from numba import carray, njit, types
 from numba.extending import intrinsic
 
-from .._chain import chain_law
+from .chain import chain_law
 from ..exceptions import NonFiniteOutputError
 from .stability import check_warnings
 
