@@ -109,7 +109,7 @@ def test_file_is_plain_safetensors_without_pickle(tmp_path):
     data_end = max(v["data_offsets"][1] for k, v in header.items() if k != "__metadata__")
     assert len(blob) == 8 + n + data_end
     meta = json.loads(header["__metadata__"][esio.METADATA_KEY])
-    assert meta["format"] == "es_impedance.policy.es_policy" and meta["format_version"] == 1
+    assert meta["format"] == "es_impedance.policy" and meta["format_version"] == 1
     assert meta["class"] == "ESPolicy" and meta["library_version"] == es.__version__
     assert meta["config"] == pi.config() and meta["num_params"] == pi.num_params
     assert meta["centering"]["status"] == "centred"
