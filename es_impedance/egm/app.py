@@ -317,8 +317,11 @@ def run(args) -> int:
             return 2
     import numpy as np
 
-    import es_impedance as es
-    from es_impedance.control.controller import CartesianESController
+    from ..control.controller import CartesianESController
+    from ..control.spec import ControllerSpec
+    from ..exceptions import ESImpedanceError
+    from ..policy.files import load_policy
+    from ..robots import load_robot
 
     from .admittance import VirtualModelConfig
     from .control import ImpedanceLoop, try_realtime
@@ -329,14 +332,14 @@ def run(args) -> int:
 
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper()),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    policy = es.load_policy(args.policy)
+    policy = load_policy(args.policy)
     if getattr(policy, "dim", None) != 3:
         print(f"error: the policy must be translational (dim 3), got dim {policy.dim}", file=sys.stderr)
         return 2
     virtual = VirtualModelConfig(damping=args.virtual_damping, added_inertia=args.added_inertia,
                                  wrench_frame=args.wrench_frame, use_wrench=not args.no_wrench)
     rate = virtual.substeps / SafetyConfig().period  # the controller runs at every substep
-    robot = es.load_robot(f"yumi_{args.arm}")
+    robot = load_robot(f"yumi_{args.arm}")
     safety = SafetyConfig(
         hold_after=args.hold_after_ms / 1000.0,
         stop_after=args.stop_after_s,
@@ -367,11 +370,11 @@ def run(args) -> int:
         goal = p_home
         options = {"tank": {"capacity": args.tank_capacity, "initial": 0.5 * args.tank_capacity},
                    "max_goal_speed": args.max_goal_speed, "feedforward": True}
-    spec = es.ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate,
+    spec = ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate,
                              options=options)
     try:
         controller = spec.build(policy, robot=robot)
-    except es.ESImpedanceError as exc:
+    except ESImpedanceError as exc:
         print(f"error: the controller cannot be built: {exc}", file=sys.stderr)
         return 2
     if not _certify(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):

@@ -62,7 +62,6 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
         raise InvalidInputError(
             "train_ppo needs stable-baselines3: pip install 'es_impedance[baselines]'"
         ) from None
-    import es_impedance  # noqa: F401 - registers the gymnasium ids
 
     torch.set_num_threads(int(torch_threads))
     options = {}
