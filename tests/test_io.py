@@ -6,6 +6,7 @@ import hashlib
 import inspect
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,7 +110,7 @@ def test_file_is_plain_safetensors_without_pickle(tmp_path):
     data_end = max(v["data_offsets"][1] for k, v in header.items() if k != "__metadata__")
     assert len(blob) == 8 + n + data_end
     meta = json.loads(header["__metadata__"][esio.METADATA_KEY])
-    assert meta["format"] == "es_impedance.policy.es_policy" and meta["format_version"] == 1
+    assert meta["format"] == "es_impedance.policy" and meta["format_version"] == 1
     assert meta["class"] == "ESPolicy" and meta["library_version"] == es.__version__
     assert meta["config"] == pi.config() and meta["num_params"] == pi.num_params
     assert meta["centering"]["status"] == "centred"
@@ -117,6 +118,37 @@ def test_file_is_plain_safetensors_without_pickle(tmp_path):
     source = inspect.getsource(esio)
     for forbidden in ("import pickle", "torch.load", "allow_pickle", "np.load("):
         assert forbidden not in source
+
+
+#: files written by the library before the package layout changed (main at 0bfca9b), with the
+#: action and V_d it computed at X, V: they must load, act alike and save to the same bytes
+FORMAT1_FILES = {
+    "policy_format1_biased.safetensors": ([-0.8370714729068861, 0.5076483040819432], 0.12027541580078506),
+    "policy_format1_plain.safetensors": ([-0.01225361197611096, 0.01602902583748386], 0.0008449999999999999),
+}
+X, V = np.array([0.12, -0.05]), np.array([0.3, -0.2])
+
+
+@pytest.mark.parametrize("name", sorted(FORMAT1_FILES))
+def test_files_written_before_load_act_alike_and_save_to_the_same_bytes(name, tmp_path):
+    path = Path(__file__).parent / "data" / name
+    pi = es.load_policy(path)
+    u, vd = FORMAT1_FILES[name]
+    assert np.allclose(pi.action(X, V), u, rtol=1e-12, atol=1e-15)
+    assert float(pi.potential(X)) == pytest.approx(vd, rel=1e-12, abs=1e-15)
+    again = tmp_path / "again.safetensors"
+    es.save_policy(pi, again)
+    if not pi.needs_centering:
+        assert again.read_bytes() == path.read_bytes()
+    else:  # the same file but for the solve time of the re-centring that loading repeats
+        def header(p):
+            with safe_open(str(p), framework="numpy") as fh:
+                meta = json.loads(fh.metadata()[esio.METADATA_KEY])
+            meta["centering"].pop("solve_time")
+            meta["sha256"].pop("header")  # covers the solve time
+            return meta
+        assert header(again) == header(path)
+        assert all(np.array_equal(a, b) for a, b in zip(load_file(again).values(), load_file(path).values()))
 
 
 def test_refuses_to_save_what_it_cannot_rebuild(tmp_path):

@@ -5,7 +5,7 @@ File layout (``.safetensors`` recommended as suffix)::
     tensors    "theta"             float64 (num_params,)  the flat parameter vector
                "centering_offset"  float64 (dim,)         x*, only when the policy is centred
     metadata   "es_impedance"      JSON text:
-        {"format": "es_impedance.policy.es_policy", "format_version": 1, "class": "ESPolicy",
+        {"format": "es_impedance.policy", "format_version": 1, "class": "ESPolicy",
          "library_version": es_impedance.__version__,
          "config": ESPolicy.config(),            # sizes, activation + smoothing, bias, eps, ...
          "num_params": n,
@@ -57,7 +57,7 @@ from .potential import ICNNPotential
 
 __all__ = ["save_policy", "load_policy", "FORMAT_NAME", "FORMAT_VERSION", "METADATA_KEY"]
 
-FORMAT_NAME = "es_impedance.policy.es_policy"
+FORMAT_NAME = "es_impedance.policy"
 FORMAT_VERSION = 1
 METADATA_KEY = "es_impedance"
 OFFSET_TOL = 1e-5
