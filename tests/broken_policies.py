@@ -14,7 +14,6 @@ import math
 import numpy as np
 
 import es_impedance as es
-from es_impedance.policy.activations import KERNEL_NONE
 from es_impedance.policy.damping import DampingNetwork
 from es_impedance.policy.es_policy import Centering
 from es_impedance.policy.potential import ICNNPotential
@@ -107,7 +106,7 @@ def square_activation_object(nondecreasing: bool = False) -> es.Activation:
     return es.Activation(
         name="square", params={}, g=g, dg=dg, d2g=d2g, torch_g=lambda y: y * y,
         convex=True, nondecreasing=nondecreasing, value_at_zero=0.0, slope_at_zero=0.0,
-        slope_bound=None, curvature_bound=2.0, kernel_code=KERNEL_NONE,
+        slope_bound=None, curvature_bound=2.0, kernel=None,
     )
 
 
@@ -127,7 +126,7 @@ class UncentredPolicy(es.ESPolicy):
     def centering(self) -> Centering:
         return Centering("centred", np.zeros(self.dim), 0.0, solver="none (fixture)", solver_status="forged")
 
-    def _require_centred(self) -> Centering:  # act on the forged centring (the policy reads its own state)
+    def require_centred(self) -> Centering:  # act on the forged centring (the policy reads its own state)
         return self.centering
 
 
@@ -344,7 +343,7 @@ def relu_activation() -> es.Activation:
     return es.Activation(
         name="relu", params={}, g=g, dg=dg, d2g=d2g, torch_g=torch_g,
         convex=True, nondecreasing=True, value_at_zero=0.0, slope_at_zero=0.0,
-        slope_bound=1.0, curvature_bound=None, kernel_code=KERNEL_NONE, c1=False,
+        slope_bound=1.0, curvature_bound=None, kernel=None, c1=False,
     )
 
 
@@ -363,7 +362,7 @@ def user_activation_policy(dim: int = 3, seed: int = 0) -> es.ESPolicy:
     (structural fact activation_builtin fails, not required), so "convexity" and
     "gradient_continuity" keep search evidence and the certificate as a whole is NOT
     proved. Violates nothing; withholds one proof."""
-    act = dataclasses.replace(es.smooth_relu(), name="user_smooth_relu", kernel_code=KERNEL_NONE)
+    act = dataclasses.replace(es.smooth_relu(), name="user_smooth_relu", kernel=None)
     return es.ESPolicy(dim, (16, 16), (8, 8), seed=seed, activation=act)
 
 

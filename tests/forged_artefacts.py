@@ -11,6 +11,8 @@ the certificate reader).
   huge rounding scale), adds 5000 J to V and a curl force 3 x its stiffness inside 1 m.
 * :func:`edited_kernel_tables`: a stock ESPolicy whose compiled kernel's float table says
   d_min = 0 and eps = 0 (the numpy path is unchanged; the fast path acts differently).
+* :func:`swapped_compiled_action`: a stock ESPolicy (smooth ReLU) whose compiled action is
+  the one specialised for softplus (tables and numpy path unchanged).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 import es_impedance as es
 
 __all__ = ["patched_instance", "lookalike_activation", "lookalike_policy", "SpoofedCentering",
-           "edited_kernel_tables", "generic_direction"]
+           "edited_kernel_tables", "swapped_compiled_action", "generic_direction"]
 
 
 def generic_direction(dim: int = 3, seed: int = 7) -> np.ndarray:
@@ -108,4 +110,15 @@ def edited_kernel_tables(seed: int = 0) -> es.ESPolicy:
     floats = pi._floats.copy()
     floats[1:3] = 0.0  # eps, d_min as the compiled kernel reads them
     pi._floats = floats
+    return pi
+
+
+def swapped_compiled_action(seed: int = 0) -> es.ESPolicy:
+    from es_impedance.policy import kernel
+    from es_impedance.policy.activations import activation_kernel
+    from es_impedance.policy.specialise import specialise
+
+    pi = es.ESPolicy(3, (24, 24), (12, 12), seed=seed)
+    for root in (kernel.action_single, kernel.action_population):
+        pi._compiled[root] = specialise(root, activation_kernel("softplus"))  # the policy's own memo
     return pi

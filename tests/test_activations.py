@@ -91,10 +91,11 @@ def test_activations_own_their_facts_and_an_unknown_kernel_id_raises():
         assert act.c1 is True and act.builtin and act.dcp is not None
     relu = bp.relu_activation()
     assert relu.c1 is False and not relu.builtin and relu.dcp is None
-    with pytest.raises(es.InvalidInputError, match="kernel_code"):
-        dataclasses.replace(es.softplus(), kernel_code=7)  # was silently run as softplus
-    with pytest.raises(es.InvalidInputError, match="kernel_code"):
-        dataclasses.replace(es.softplus(), kernel_code=True)
+    with pytest.raises(es.InvalidInputError, match="kernel: 'no_such_kernel' is not a registered activation"):
+        dataclasses.replace(es.softplus(), kernel="no_such_kernel")  # an integer code 7 was silently run as softplus
+    for bad in (7, True, 0):
+        with pytest.raises(es.InvalidInputError, match="kernel"):
+            dataclasses.replace(es.softplus(), kernel=bad)
     # a modified declaration is no longer the built-in (its facts are only checked behaviourally)
     assert not dataclasses.replace(es.softplus(), curvature_bound=0.5).builtin
 

@@ -71,7 +71,7 @@ def test_a_lookalike_activation_is_not_builtin_and_never_proves_convexity():
     facts = {f["name"]: f for f in cert.structural["facts"]}
     assert not facts["activation_builtin"]["ok"] and not facts["stock_structure"]["ok"]
     assert not cert.proved and cert.checks["convexity"].evidence == "search"
-    with pytest.raises(es.InvalidInputError, match="not a genuine built-in"):
+    with pytest.raises(es.InvalidInputError, match="not a genuine registered activation"):
         es.save_policy(pi, "/tmp/never_written.safetensors")
 
 
@@ -79,6 +79,15 @@ def test_edited_kernel_tables_are_a_difference():
     pi = fa.edited_kernel_tables()
     cmp = compare_to_canonical(pi, rebuild(artefact_of(pi)))
     assert not cmp.canonical and any("kernel's tables" in d for d in cmp.differences)
+    assert not verify.certify(pi, budget="quick").proved
+
+
+def test_a_swapped_compiled_action_is_a_difference():
+    pi = fa.swapped_compiled_action()
+    x, v = np.array([0.1, -0.2, 0.05]), np.array([0.3, 0.1, -0.2])
+    assert not np.allclose(pi.action(x, v), pi.action_reference(x, v))  # the forgery acts
+    cmp = compare_to_canonical(pi, rebuild(artefact_of(pi)), states=0)  # structure alone sees it
+    assert not cmp.canonical and any("specialised for the policy's activation" in d for d in cmp.differences)
     assert not verify.certify(pi, budget="quick").proved
 
 

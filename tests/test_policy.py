@@ -8,7 +8,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import es_impedance as es
+from es_impedance.policy import kernel
+from es_impedance.policy.activations import activation_kernel, builtin_names, registered
+from es_impedance.policy.es_policy import shaped_potential
+from es_impedance.policy.specialise import specialise
 from es_impedance.policy.torch_reference import TorchESPolicy
+from networks import softplus_policy
 
 rng0 = np.random.default_rng(0)
 
@@ -46,6 +51,58 @@ def test_fast_path_matches_numpy_and_torch(dim, h, dh, seed, scale, act):
     assert np.allclose(pi.action(x[0], v[0]), fast[0], rtol=1e-13, atol=1e-13)
     ut = TorchESPolicy(pi).action(torch.tensor(x), torch.tensor(v)).detach().numpy()
     assert np.allclose(fast, ut, rtol=1e-10, atol=1e-12)
+
+
+def builtin_compiled_policies():
+    """One policy per built-in activation with a compiled twin (the smooth ReLU with biases
+    and a re-centring, softplus re-centred), perturbed."""
+    sr = perturbed(es.ESPolicy(3, (8, 8), (4,), icnn_bias=True, seed=4), 0.3, 4)
+    return {"smooth_relu": sr, "softplus": softplus_policy(3, seed=1, hidden=(6, 6))}
+
+
+def test_every_builtin_compiled_activation_matches_the_numpy_twins():
+    """The compiled action against its numpy twin ESPolicy.action_reference (never against
+    itself), and the compiled V_d (kernel.shaped_potential) against the numpy
+    shaped_potential of ESPolicy.potential, for every built-in activation the registry
+    gives a compiled twin."""
+    pols = builtin_compiled_policies()
+    assert set(pols) == {n for n in builtin_names() if registered(n).kernel is not None}
+    rng = np.random.default_rng(7)
+    for name, pi in pols.items():
+        assert pi.uses_kernel and pi.potential_net.activation.kernel == name
+        assert pi.compiled(kernel.action_single) is specialise(kernel.action_single, activation_kernel(name))
+        x, v = rng.normal(scale=0.3, size=(2, 40, 3))
+        assert np.allclose(pi.action(x, v), pi.action_reference(x, v), rtol=1e-12, atol=1e-13), name
+        assert np.allclose(pi.action(x[0], v[0]), pi.action_reference(x[0], v[0]), rtol=1e-12, atol=1e-13), name
+        thetas = np.stack([pi.get_params()] * 2)
+        off, val = pi.population_centering(thetas)
+        assert np.allclose(pi.population_action(thetas, x[:2], v[:2], off),
+                           pi.population_action_reference(thetas, x[:2], v[:2], off), rtol=1e-12, atol=1e-13)
+        theta, ints, floats = pi.kernel_tables
+        c = pi.centering
+        vd = pi.compiled(kernel.shaped_potential)
+        compiled_V = np.array([vd(theta, ints, floats, c.offset, c.value, xi) for xi in x])
+        assert np.allclose(compiled_V, pi.potential(x), rtol=1e-12, atol=1e-14), name
+        assert np.allclose(pi.population_potential(thetas, x[:2], off, val), pi.potential(x[:2]), rtol=1e-13, atol=1e-15)
+        assert np.isnan(vd(theta, ints, floats, c.offset, c.value, np.array([np.nan, 0.0, 0.0])))
+        # the registered compiled twin equals the activation's numpy functions
+        act, k = pi.potential_net.activation, activation_kernel(name)
+        cst = k.constant_for(act.params)
+        y = np.concatenate([np.linspace(-4, 4, 801), [-1e3, -30.0, 0.0, 1e-9, 30.0, 1e3]])
+        for compiled_fn, numpy_fn in ((k.value, act.g), (k.slope, act.dg), (k.curvature, act.d2g)):
+            assert np.allclose([compiled_fn(float(a), cst) for a in y], numpy_fn(y), rtol=1e-13, atol=1e-300), name
+
+
+def test_shaped_potential_is_the_one_formula_of_every_path():
+    """V_d = 1/2 x^T S x + (Psi(x + x*) - Psi(x*)): potential, population_potential and the
+    torch reference give it (the population and torch paths call the same function)."""
+    pi = builtin_compiled_policies()["softplus"]
+    x = np.random.default_rng(8).normal(scale=0.3, size=(5, 3))
+    c = pi.centering
+    psi = pi.potential_net.evaluate(pi.potential_net.params, x + c.offset, order=0)[0]
+    assert np.array_equal(pi.potential(x), shaped_potential(pi.stiffness, x, psi, c.value))
+    tp = TorchESPolicy(pi).potential(torch.tensor(x)).detach().numpy()
+    assert np.allclose(tp, pi.potential(x), rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -133,6 +133,12 @@ def _prepare(args):
         spec = dataclasses.replace(spec, rate=args.rate)
     from es_impedance._files import file_sha256
 
+    from . import registry
+
+    try:  # the built-in checks and $VERIFY_PLUGINS, which may also register an activation the file names
+        registry.load_checks()
+    except ImportError as exc:
+        raise _BadInput(f"{registry.PLUGINS_VARIABLE}: cannot import a plugin: {exc}") from None
     try:
         policy = es.load_policy(args.checkpoint)
         sha = file_sha256(args.checkpoint)

@@ -18,11 +18,13 @@ canonical policy. It checks, structurally,
 * no instance attribute shadowing a method or property of those classes (``pi.action =
   lambda ...``), and the classes' functions are their own definitions (a function
   monkeypatched onto the class has another module or qualified name),
-* an activation carrying a built-in's name is the genuine built-in
-  (:func:`es_impedance.policy.activations.is_builtin_instance`: the factory's own code with the
-  same parameters, never dataclass equality); a user activation under its own name is no
-  difference, but it proves nothing (the fact ``activation_builtin`` fails),
-* the compiled kernel's index and float tables equal the canonical's,
+* an activation carrying a registered name is the genuine registered one
+  (:func:`es_impedance.policy.activations.is_registered_instance`: the factory's own code with
+  the same parameters, never dataclass equality); a user activation under its own name is no
+  difference, but it proves nothing (the fact ``activation_builtin`` fails), and neither does
+  a registered plugin's (only a built-in's declarations are trusted),
+* the compiled kernel's index and float tables equal the canonical's, and the compiled
+  action it runs is the one specialised for its activation,
 
 and, behaviourally, that potential, gradient, Hessian, damping and action agree with the
 canonical policy (relative 1e-12) at ``states`` sampled over the stated domain. Any
@@ -45,9 +47,10 @@ from typing import Any
 import numpy as np
 
 import es_impedance as es
-from es_impedance.policy import kernel as _kernels
+from es_impedance.policy.kernel import action_population, action_single, build_tables
 from es_impedance._files import array_sha256
-from es_impedance.policy.activations import activation_from_config, builtin_names, is_builtin_instance
+from es_impedance.policy.activations import (activation_from_config, builtin_names, is_registered_instance,
+                                             registered_names)
 
 __all__ = ["PolicyArtefact", "Comparison", "artefact_of", "rebuild", "compare_to_canonical", "canonical_json",
            "json_sha256", "TrustedView", "AGREEMENT_STATES", "AGREEMENT_RTOL"]
@@ -78,12 +81,18 @@ class PolicyArtefact:
         architecture: ``ESPolicy.config()`` as plain JSON (dim, widths, bias, activation
             {name, params}, eps, d_min, eta_bounds, recenter).
         params: the flat parameter vector (float64, read-only copy).
-        activation_registered: the activation is a genuine built-in (registered factory).
+        activation_registered: the activation is a genuine instance of its registered factory
+            (built-in or plugin): the canonical rebuild makes it afresh from the registry.
     """
 
     architecture: dict
     params: np.ndarray = field(repr=False)
     activation_registered: bool
+
+    @property
+    def activation_builtin(self) -> bool:
+        """The activation is a genuine built-in: its declarations are trusted for proofs."""
+        return self.activation_registered and self.architecture.get("activation", {}).get("name") in builtin_names()
 
     @property
     def architecture_sha256(self) -> str:
@@ -121,7 +130,7 @@ def artefact_of(policy: Any) -> PolicyArtefact | None:
         return None
     theta.setflags(write=False)
     act = getattr(getattr(policy, "potential_net", None), "activation", None)
-    return PolicyArtefact(arch, theta, is_builtin_instance(act))
+    return PolicyArtefact(arch, theta, is_registered_instance(act))
 
 
 def _plain_config(config: dict) -> dict:
@@ -221,19 +230,28 @@ def _structural_differences(obj: es.ESPolicy, canonical: es.ESPolicy) -> list[st
     diffs += _class_integrity()
     act = getattr(net, "activation", None)
     name = getattr(act, "name", None)
-    if name in builtin_names() and not is_builtin_instance(act):
+    if name in registered_names() and not is_registered_instance(act):
         # a registered name on functions that are not the factory's: a look-alike. (A user
         # activation under its own name is no difference: the fact activation_builtin then
         # withholds every proof that rests on the activation's declarations.)
-        diffs.append(f"activation {name!r} carries a built-in's name but its functions (or declarations) are not "
+        kind = "a built-in's" if name in builtin_names() else "a registered"
+        diffs.append(f"activation {name!r} carries {kind} name but its functions (or declarations) are not "
                      "the registered factory's: a look-alike")
     try:
-        ints, floats = getattr(obj, "_ints"), getattr(obj, "_floats")
-        c_ints, c_floats = _kernels.build_tables(canonical)
+        _, ints, floats = es.ESPolicy.kernel_tables.fget(obj)
+        c_ints, c_floats = build_tables(canonical)
         if not (np.array_equal(ints, c_ints) and np.array_equal(floats, c_floats)):
             diffs.append("the compiled kernel's tables differ from the canonical policy's")
     except Exception as exc:  # noqa: BLE001
         diffs.append(f"the compiled kernel's tables cannot be compared ({type(exc).__name__})")
+    if getattr(canonical.potential_net.activation, "kernel", None) is not None:
+        try:  # the compiled action the object runs is the one specialised for its activation
+            same = all(es.ESPolicy.compiled(obj, root) is es.ESPolicy.compiled(canonical, root)
+                       for root in (action_single, action_population))
+        except Exception:  # noqa: BLE001
+            same = False
+        if not same:
+            diffs.append("the compiled action is not the one specialised for the policy's activation")
     return diffs
 
 

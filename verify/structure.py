@@ -51,7 +51,7 @@ def is_stock_policy(policy: Any) -> bool:
     library's classes with no override, a genuine built-in activation, the canonical
     kernel tables and identical behaviour at sampled states (verify.artefact)."""
     art = artefact_of(policy)
-    if art is None or not art.activation_registered:
+    if art is None or not art.activation_builtin:
         return False
     try:
         can = rebuild(art)
@@ -117,17 +117,19 @@ def derive_structure(policy: Any, seed: int = 0, activation_examples: int = 20, 
     except Exception as exc:  # noqa: BLE001
         facts.append(_fact("z_weights_nonnegative", "convexity", False, f"could not read the z-weights: {exc}"))
     stock = comparison.canonical
+    kind = ("genuine built-in" if art.activation_builtin else "genuine registered" if art.activation_registered
+            else "its own")
     facts.append(_fact(
         "stock_structure", "action_structure", stock,
-        "the object is exactly the canonical ESPolicy of its artefact (library classes, no override, genuine "
-        f"built-in activation, canonical kernel tables, identical at {comparison.states} sampled states): "
+        "the object is exactly the canonical ESPolicy of its artefact (library classes, no override, "
+        f"{kind} activation, canonical kernel tables, identical at {comparison.states} sampled states): "
         "u = -S x - grad Psi - D(v) v by construction" if stock else
         "the object differs from the canonical ESPolicy of its artefact, so the certificate is about the object "
         "and no condition is proved from structure: " + "; ".join(comparison.differences[:6]),
         required=False, policy_type=type(policy).__name__, differences=comparison.differences,
     ))
     act = net.activation
-    builtin = art.activation_registered
+    builtin = art.activation_builtin
     facts.append(_fact(
         "activation_builtin", "convexity", builtin,
         f"{act.name!r} is a genuine built-in activation (registered factory, same code and parameters: its "

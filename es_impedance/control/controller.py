@@ -322,9 +322,9 @@ class CartesianESController(GoalMotion):
         pol = self.policy
         g = pin.computeGeneralizedGravity(self._model, self._data, q) if self.gravity_compensation else self._zeros
         tau = np.empty(self.nq)
-        c = pol._require_centred()
-        code = _law_kernels.cartesian_step(
-            pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
+        c = pol.require_centred()
+        code = pol.compiled(_law_kernels.cartesian_step)(
+            *pol.kernel_tables, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
             self.goal_position, self.goal_rotation, self.rot_damping, self.rot_stiffness, self.joint_damping,
             self.stiffness_scale, v_ref, tau, self._aux,
         )

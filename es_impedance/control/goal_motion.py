@@ -244,15 +244,15 @@ class GoalMotion:
         J = pin.computeFrameJacobian(model, data, q, self._fid, self._lwa)
         oMf = pin.updateFramePlacement(model, data, self._fid)
         g = pin.computeGeneralizedGravity(model, data, q) if self.gravity_compensation else self._zeros
-        c = pol._require_centred()
+        c = pol.require_centred()
         gp, gR = self.goal_position, self.goal_rotation
         if ms[M_SETTLED]:
             new_p, new_R = gp, gR  # not written: the goal does not move
         else:
             new_p, new_R = np.empty(3), np.empty((3, 3))
         tau = np.empty(self.nq)
-        code = _goal_step.update_step(
-            pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
+        code = pol.compiled(_goal_step.update_step)(
+            *pol.kernel_tables, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
             self.rot_damping, self.rot_stiffness, self.joint_damping, gp, gR, self.target_position,
             self.target_rotation, new_p, new_R, self._v_ref, ms, self._tk, tau, self._aux,
         )

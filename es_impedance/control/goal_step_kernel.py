@@ -14,8 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..policy.kernel import BAD_V, BAD_X, _scratch
-from .law_kernel import _frob2, _law, _shaped
+from ..policy.kernel import BAD_V, BAD_X, scratch, shaped_potential_at
+from .law_kernel import _frob2, _law
 
 # ---------------------------------------------------------------------- the goal step
 # One compiled call per CartesianESController.update: the speed-limited goal advance, the
@@ -175,7 +175,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
     for j in range(nq):
         if not math.isfinite(qdot[j]):
             return BAD_V
-    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
+    pre, z, lam, lam2, xe, h1, h2, Lm = scratch(I)
     x = np.empty(3)
     xd = np.empty(3)
     u = np.empty(3)
@@ -248,10 +248,10 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 T = tk[T_ENERGY]
                 for i in range(3):
                     u[i] = p[i] - gp[i]
-                v0 = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                v0 = shaped_potential_at(theta, I, F, off, psi0, u, pre, z, xe)
                 for i in range(3):
                     u[i] = p[i] - new_p[i]
-                base = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                base = shaped_potential_at(theta, I, F, off, psi0, u, pre, z, xe)
                 if not (math.isfinite(v0) and math.isfinite(base)):
                     return BAD_POTENTIAL
                 if rot_moving:
@@ -266,7 +266,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                         for i in range(3):
                             new_p[i] = gp[i] + frac * step_p[i]
                             u[i] = p[i] - new_p[i]
-                        base = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                        base = shaped_potential_at(theta, I, F, off, psi0, u, pre, z, xe)
                         if not math.isfinite(base):
                             return BAD_POTENTIAL
                         if rot_moving:
@@ -305,7 +305,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 if not base_known:
                     for i in range(3):
                         u[i] = p[i] - gp[i]
-                    base = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                    base = shaped_potential_at(theta, I, F, off, psi0, u, pre, z, xe)
                     if not math.isfinite(base):
                         return BAD_POTENTIAL
                     base += 0.25 * krot * _frob2(R, gR)

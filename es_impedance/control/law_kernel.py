@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..policy.kernel import _action_one, _icnn_forward, _scratch
+from ..policy.kernel import action_one, potential_value, scratch
 
 
 @njit(cache=True, inline="always")
@@ -93,7 +93,7 @@ def _frob2(A, B):
 @njit(cache=True)
 def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
          x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm):
-    """cartesian_step with its work arrays given (x, xd, u, w, m (3,) and _scratch(I))."""
+    """cartesian_step with its work arrays given (x, xd, u, w, m (3,) and scratch(I))."""
     nq = qdot.shape[0]
     for i in range(3):
         x[i] = p[i] - goal_p[i]
@@ -101,15 +101,12 @@ def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, D
         for j in range(nq):
             s += J[i, j] * qdot[j]
         xd[i] = s - v_ref[i]
-    code = _action_one(theta, I, F, off, x, xd, u, pre, z, lam, lam2, xe, h1, h2, Lm)
+    code = action_one(theta, I, F, off, x, xd, u, pre, z, lam, lam2, xe, h1, h2, Lm)
     if code != 0:
         return code
-    # _action_one leaves L in Lm and L^T v in h2: D v = L (L^T v) + d_min v; u = -grad V_d - D v
+    # action_one leaves L in Lm and L^T v in h2: D v = L (L^T v) + d_min v; u = -grad V_d - D v
     dmin = F[2]
-    lo = F[3]
-    hi = F[4]
-    eoff = I[5]
-    vd = z[I[1] - 1, 0] - psi0
+    vd = potential_value(theta, I, F, x, z, psi0)
     pdiss = 0.0
     pff = 0.0
     for i in range(3):
@@ -118,9 +115,6 @@ def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, D
             dv += Lm[i, j] * h2[j]
         if ks != 1.0:
             u[i] = ks * (u[i] + dv) - dv
-        e = theta[eoff + i]
-        e = lo if e < lo else (hi if e > hi else e)
-        vd += 0.5 * e * x[i] * x[i]
         pdiss += xd[i] * dv
         pff -= v_ref[i] * dv
     w_ref = v_ref[3:]
@@ -155,33 +149,6 @@ def cartesian_step(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Dro
     [3] |R - R*|_F^2 / 4 = V_rot / krot (unscaled). psi0 = Psi(offset) of the centring.
     Return codes as for the action; 4 when tau is not finite.
     """
-    pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
+    pre, z, lam, lam2, xe, h1, h2, Lm = scratch(I)
     return _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
                 np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), pre, z, lam, lam2, xe, h1, h2, Lm)
-
-
-@njit(cache=True)
-def _shaped(theta, I, F, off, psi0, x, pre, z, xe):
-    """V_d(x) with the work arrays given; NaN when x or the result is not finite."""
-    dim = I[0]
-    nk = I[1]
-    for j in range(dim):
-        if not math.isfinite(x[j]):
-            return np.nan
-        xe[j] = x[j] + off[j]
-    _icnn_forward(theta, I, F, xe, pre, z)
-    vd = z[nk - 1, 0] - psi0
-    for i in range(dim):
-        e = theta[I[5] + i]
-        e = F[3] if e < F[3] else (F[4] if e > F[4] else e)
-        vd += 0.5 * e * x[i] * x[i]
-    return vd if math.isfinite(vd) else np.nan
-
-
-@njit(cache=True)
-def shaped_potential(theta, I, F, off, psi0, x):
-    """V_d(x) = 1/2 x^T S x + Psi(x + off) - psi0 (J), by the same compiled ICNN forward
-    pass as the action; NaN when x or the result is not finite."""
-    nk = I[1]
-    w = I[6]
-    return _shaped(theta, I, F, off, psi0, x, np.empty((nk, w)), np.empty((nk, w)), np.empty(I[0]))

@@ -1,46 +1,128 @@
-"""Scalar activations for input-convex networks, each declaring its curvature and
-monotonicity (in the spirit of cvxpy's atoms).
+"""Scalar activations for input-convex networks: each declares its mathematical facts
+(in the spirit of cvxpy's atoms) and its compiled twin, in ONE module, registered once.
 
 An ICNN layer ``z_{k+1} = g(W_z z_k + W_x x + b)`` is convex in ``x`` when ``g`` is
 convex and nondecreasing and ``W_z >= 0``. Those facts are *declared* here so that the
 construction can be checked from declarations, and ``verify`` checks the declarations
 against behaviour.
 
-Each activation provides the value ``g``, the first derivative ``dg`` and the second
-derivative ``d2g`` in numpy (float64, elementwise, any shape) and a torch version of
-``g`` for autograd references.
+An activation provides the value ``g``, the first derivative ``dg`` and the second
+derivative ``d2g`` in numpy (float64, elementwise, any shape), a torch version of ``g``
+for autograd references, optionally its exact cvxpy form, and optionally its compiled
+twin (:class:`ActivationKernel`: value, slope and curvature as numba functions), which
+the compiled action (:mod:`es_impedance.policy.kernel`) inlines.
+
+The registry (this module) is the single source of which activations exist::
+
+    register_activation(name, factory, kernel=None, *, builtin=False)
+
+``factory(**params) -> Activation`` rebuilds the activation from its stored params
+(:func:`activation_from_config`, the policy files); ``kernel`` is its compiled twin
+(:func:`activation_kernel` looks it up by name: the compiled action is specialised for
+it, an unknown name raises); ``builtin`` marks the library's own activations, whose
+declared facts are the mathematics stated in their factory's docstring (verify's proofs
+rest on them). The built-ins, one module each: :mod:`es_impedance.policy.activation_smooth_relu`
+and :mod:`es_impedance.policy.activation_softplus`. A plugin registers its own the same way
+in one module (it is then a *registered*, not a built-in, activation: its files load while
+its module is imported, and verify checks its declarations behaviourally).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import types
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
+from numba.core.registry import CPUDispatcher
 
-from .._validation import positive_float
 from ..exceptions import InvalidInputError
 
 __all__ = [
     "Activation",
+    "ActivationKernel",
+    "RegisteredActivation",
+    "register_activation",
+    "unregister_activation",
+    "registered",
+    "registered_names",
+    "builtin_names",
+    "activation_kernel",
+    "activation_from_config",
+    "is_registered_instance",
+    "is_builtin_instance",
     "smooth_relu",
     "softplus",
-    "activation_from_config",
-    "builtin_names",
-    "is_builtin_instance",
-    "KERNEL_SMOOTH_RELU",
-    "KERNEL_SOFTPLUS",
     "KERNEL_NONE",
-    "KERNEL_CODES",
 ]
 
+#: kernel number of an activation without a compiled twin (the numpy path serves it)
 KERNEL_NONE = -1
-KERNEL_SMOOTH_RELU = 0
-KERNEL_SOFTPLUS = 1
-#: every valid kernel id (the compiled kernels implement exactly these activations)
-KERNEL_CODES = frozenset({KERNEL_NONE, KERNEL_SMOOTH_RELU, KERNEL_SOFTPLUS})
+
+
+def no_constant(params: dict) -> float:
+    """The kernel constant of an activation whose compiled functions need none: 0.0."""
+    return 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class ActivationKernel:
+    """The compiled twin of an activation: three numba (nopython) functions of one float64
+    pre-activation ``a`` and one float64 constant ``c``,
+
+        value(a, c) = g(a),   slope(a, c) = g'(a),   curvature(a, c) = g''(a),
+
+    equal to the numpy ``g``, ``dg``, ``d2g`` of the activation (the tests compare them;
+    ``verify`` compares the compiled action with the numpy gradient). ``constant(params)``
+    gives ``c`` from the activation's params (e.g. the smoothing of the smooth ReLU;
+    :func:`no_constant`: 0.0). Declare the functions ``@njit(cache=True, inline="always")``:
+    the compiled action inlines them in its ICNN passes (no branch, no indirect call).
+    Compared by identity: one object per registered activation.
+    """
+
+    value: Any
+    slope: Any
+    curvature: Any
+    constant: Callable[[dict], float] = no_constant
+
+    def __post_init__(self) -> None:
+        for name in ("value", "slope", "curvature"):
+            fn = getattr(self, name)
+            if not isinstance(fn, CPUDispatcher):
+                raise InvalidInputError(
+                    f"ActivationKernel.{name}: expected a numba-compiled function (numba.njit) of (a, c), "
+                    f"got {type(fn).__name__}"
+                )
+        if not callable(self.constant):
+            raise InvalidInputError(
+                f"ActivationKernel.constant: expected a function params -> float, got {type(self.constant).__name__}"
+            )
+
+    def constant_for(self, params: dict) -> float:
+        """The float64 constant ``c`` the compiled functions receive for these params."""
+        c = self.constant(params)
+        if isinstance(c, bool) or not isinstance(c, (int, float, np.floating, np.integer)) or not math.isfinite(c):
+            raise InvalidInputError(f"ActivationKernel.constant({params!r}): expected a finite float, got {c!r}")
+        return float(c)
+
+
+@dataclass(frozen=True)
+class RegisteredActivation:
+    """One registry entry (see the module docstring). ``number``: its registration
+    number (stable for a process; the compiled kernel's tables record it)."""
+
+    name: str
+    factory: Callable[..., "Activation"] = field(compare=False)
+    kernel: ActivationKernel | None = field(compare=False)
+    builtin: bool
+    number: int
+    module: str
+
+
+_REGISTRY: dict[str, RegisteredActivation] = {}
+_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -48,7 +130,7 @@ class Activation:
     """A scalar activation with declared mathematical facts.
 
     Attributes:
-        name: identifier stored in policy files.
+        name: identifier stored in policy files (the registry name of its factory).
         params: the activation's settings (stored in policy files).
         g, dg, d2g: numpy value, first and second derivative (elementwise).
         torch_g: torch value (for autograd references).
@@ -58,8 +140,9 @@ class Activation:
         slope_at_zero: declared g'(0).
         slope_bound: declared sup |g'| (None if unbounded).
         curvature_bound: declared sup g'' (None if unbounded).
-        kernel_code: id of a compiled fast path (one of KERNEL_CODES), or KERNEL_NONE
-            (the numpy path is used). Any other value raises.
+        kernel: name of the registered activation whose compiled twin serves this one
+            (normally its own name), or None (the numpy path is used). A name that is
+            not registered with a compiled twin raises.
         c1: declared continuously differentiable (True), declared not C^1 (False, e.g.
             plain ReLU: the stability proof needs a C^1 potential), or undeclared (None).
         dcp: the exact disciplined-convex form ``dcp(y) -> cvxpy expression`` used by
@@ -78,16 +161,13 @@ class Activation:
     slope_at_zero: float
     slope_bound: float | None
     curvature_bound: float | None
-    kernel_code: int = KERNEL_NONE
+    kernel: str | None = None
     c1: bool | None = None
     dcp: Callable | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if isinstance(self.kernel_code, bool) or self.kernel_code not in KERNEL_CODES:
-            raise InvalidInputError(
-                f"kernel_code: expected one of {sorted(KERNEL_CODES)} (KERNEL_NONE = {KERNEL_NONE}: no compiled "
-                f"fast path), got {self.kernel_code!r}"
-            )
+        if self.kernel is not None:
+            activation_kernel(self.kernel)  # raises for a name with no registered compiled twin
         if self.c1 not in (True, False, None):
             raise InvalidInputError(f"c1: expected True, False or None, got {self.c1!r}")
 
@@ -112,111 +192,94 @@ class Activation:
         return {"name": self.name, "params": dict(self.params)}
 
 
-def smooth_relu(smoothing: float = 0.01) -> Activation:
-    """Smooth ReLU ("ReHU", Kolter & Manek 2019), the Moreau envelope of ReLU::
+# ============================================================================ registry
+def register_activation(name: str, factory: Callable[..., Activation], kernel: ActivationKernel | None = None, *,
+                        builtin: bool = False) -> RegisteredActivation:
+    """Register ``factory(**params) -> Activation`` as activation ``name`` with its compiled
+    twin ``kernel`` (None: numpy path only). An activation is registered once: registering
+    a taken name raises, except from the same factory (a reload of its module).
 
-        g(y) = 0              y <= 0
-               y^2 / (2 d)    0 < y < d
-               y - d / 2      y >= d
-
-    Convex, nondecreasing, C^1, g(0) = g'(0) = 0, 0 <= g' <= 1, 0 <= g'' <= 1/d.
-    Exact DCP form: g(y) = huber(pos(y), d) / (2 d).
-
-    Args:
-        smoothing: d > 0, the width of the quadratic piece (unit of the pre-activation).
+    ``builtin=True`` is for the library's own activations only (a factory defined in
+    ``es_impedance``): verify's proofs rest on a built-in's declarations, which the library
+    states and tests; a plugin's declarations are checked behaviourally instead.
     """
-    d = positive_float(smoothing, "smoothing")
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise InvalidInputError(f"activation name: expected a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise InvalidInputError(f"activation {name!r}: factory expected a function params -> Activation, got {factory!r}")
+    if kernel is not None and not isinstance(kernel, ActivationKernel):
+        raise InvalidInputError(
+            f"activation {name!r}: kernel expected an ActivationKernel or None, got {type(kernel).__name__}")
+    if not isinstance(builtin, bool):
+        raise InvalidInputError(f"activation {name!r}: builtin expected True or False, got {builtin!r}")
+    module = getattr(factory, "__module__", None) or ""
+    if builtin and not module.startswith("es_impedance."):
+        raise InvalidInputError(
+            f"activation {name!r}: builtin=True is reserved for the library's own activations (factory in "
+            f"es_impedance, got module {module!r}); register a plugin's activation with builtin=False: its "
+            "declarations are then checked behaviourally, never trusted for a proof")
+    with _LOCK:
+        old = _REGISTRY.get(name)
+        if old is not None and (old.module, old.factory.__qualname__) != (module, factory.__qualname__):
+            raise InvalidInputError(
+                f"activation {name!r} is already registered (by {old.module}); an activation is registered once")
+        number = old.number if old is not None else 1 + max((e.number for e in _REGISTRY.values()), default=-1)
+        entry = RegisteredActivation(name, factory, kernel, builtin, number, module)
+        _REGISTRY[name] = entry
+    return entry
 
-    def g(y):
-        y = np.asarray(y, dtype=np.float64)
-        return np.where(y <= 0.0, 0.0, np.where(y < d, y * y / (2.0 * d), y - 0.5 * d))
 
-    def dg(y):
-        y = np.asarray(y, dtype=np.float64)
-        return np.clip(y / d, 0.0, 1.0)
+def unregister_activation(name: str) -> None:
+    """Remove a registered plugin activation (for plugins under test). Built-ins stay."""
+    with _LOCK:
+        entry = _REGISTRY.get(name)
+        if entry is not None and entry.builtin:
+            raise InvalidInputError(f"activation {name!r} is built-in and cannot be unregistered")
+        _REGISTRY.pop(name, None)
 
-    def d2g(y):
-        y = np.asarray(y, dtype=np.float64)
-        return np.where((y > 0.0) & (y < d), 1.0 / d, 0.0)
 
-    def torch_g(y):
-        import torch
+def registered(name: str) -> RegisteredActivation:
+    """The registry entry of ``name``; InvalidInputError naming the known ones if none."""
+    entry = _REGISTRY.get(name) if isinstance(name, str) else None
+    if entry is None:
+        raise InvalidInputError(f"activation: unknown name {name!r}; known: {sorted(_REGISTRY)}")
+    return entry
 
-        return torch.where(
-            y <= 0.0,
-            torch.zeros_like(y),
-            torch.where(y < d, y * y / (2.0 * d), y - 0.5 * d),
+
+def registered_names() -> tuple[str, ...]:
+    """Names of every registered activation (built-in and plugins), sorted."""
+    return tuple(sorted(_REGISTRY))
+
+
+def builtin_names() -> tuple[str, ...]:
+    """Names of the built-in activations, sorted."""
+    return tuple(sorted(n for n, e in _REGISTRY.items() if e.builtin))
+
+
+def activation_kernel(name: str) -> ActivationKernel:
+    """The compiled twin registered with activation ``name``. InvalidInputError when
+    ``name`` is not registered or was registered without one (never a fall-through to
+    another activation's kernel)."""
+    entry = _REGISTRY.get(name) if isinstance(name, str) else None
+    if entry is None or entry.kernel is None:
+        compiled = sorted(n for n, e in _REGISTRY.items() if e.kernel is not None)
+        raise InvalidInputError(
+            f"kernel: {name!r} is not a registered activation with a compiled twin (registered with one: "
+            f"{compiled}); use kernel=None for the numpy path"
         )
-
-    return Activation(
-        name="smooth_relu",
-        params={"smoothing": d},
-        g=g,
-        dg=dg,
-        d2g=d2g,
-        torch_g=torch_g,
-        convex=True,
-        nondecreasing=True,
-        value_at_zero=0.0,
-        slope_at_zero=0.0,
-        slope_bound=1.0,
-        curvature_bound=1.0 / d,
-        kernel_code=KERNEL_SMOOTH_RELU,
-        c1=True,
-        dcp=lambda y: _cvxpy().huber(_cvxpy().pos(y), d) / (2.0 * d),
-    )
+    return entry.kernel
 
 
-def softplus() -> Activation:
-    """Softplus g(y) = log(1 + exp(y)).
-
-    Convex, nondecreasing, smooth, 0 < g' < 1, 0 < g'' <= 1/4, but g(0) = log 2 and
-    g'(0) = 1/2: an ICNN with softplus needs re-centring even without biases.
-    """
-
-    def g(y):
-        return np.logaddexp(0.0, np.asarray(y, dtype=np.float64))
-
-    def dg(y):  # logistic sigmoid, relatively accurate for very negative y
-        return np.exp(-np.logaddexp(0.0, -np.asarray(y, dtype=np.float64)))
-
-    def d2g(y):
-        y = np.asarray(y, dtype=np.float64)
-        return dg(y) * dg(-y)
-
-    def torch_g(y):
-        import torch
-
-        return torch.nn.functional.softplus(y)
-
-    return Activation(
-        name="softplus",
-        params={},
-        g=g,
-        dg=dg,
-        d2g=d2g,
-        torch_g=torch_g,
-        convex=True,
-        nondecreasing=True,
-        value_at_zero=math.log(2.0),
-        slope_at_zero=0.5,
-        slope_bound=1.0,
-        curvature_bound=0.25,
-        kernel_code=KERNEL_SOFTPLUS,
-        c1=True,
-        dcp=lambda y: _cvxpy().logistic(y),
-    )
+def activation_from_config(config: dict) -> Activation:
+    """Rebuild a registered activation from ``Activation.to_config()``."""
+    if not isinstance(config, dict) or "name" not in config:
+        raise InvalidInputError(
+            f"activation config: expected a dict with a 'name', got {config!r}"
+        )
+    return registered(config["name"]).factory(**config.get("params", {}))
 
 
-def _cvxpy():
-    import cvxpy
-
-    return cvxpy
-
-
-_FACTORIES = {"smooth_relu": smooth_relu, "softplus": softplus}
-
-
+# ============================================================================ genuine instances
 _FUNCTION_FIELDS = ("g", "dg", "d2g", "torch_g", "dcp")
 
 
@@ -249,40 +312,37 @@ def _same_function(a, b) -> bool:
     return True
 
 
-def is_builtin_instance(act) -> bool:
+def is_registered_instance(act) -> bool:
     """True when ``act`` is exactly what its registered factory builds from its params:
-    the exact :class:`Activation` type, a registered name, every declared fact equal AND
-    every function (g, dg, d2g, torch_g, dcp) the factory's own code with the same bound
-    parameters. A look-alike (``dataclasses.replace(smooth_relu(0.01), g=...)``, which
-    compares equal because the functions are ``compare=False``) is not built-in."""
+    the exact :class:`Activation` type, a registered name, every declared fact (and the
+    compiled twin's name) equal AND every function (g, dg, d2g, torch_g, dcp) the
+    factory's own code with the same bound parameters. A look-alike
+    (``dataclasses.replace(smooth_relu(0.01), g=...)``, which compares equal because the
+    functions are ``compare=False``) is not. Such an activation is rebuilt faithfully from
+    its config (policy files)."""
     if type(act) is not Activation:
         return False
-    factory = _FACTORIES.get(act.name)
-    if factory is None or not isinstance(act.params, dict):
+    entry = _REGISTRY.get(act.name) if isinstance(act.name, str) else None
+    if entry is None or not isinstance(act.params, dict):
         return False
     try:
-        ref = factory(**act.params)
+        ref = entry.factory(**act.params)
     except (TypeError, ValueError):
         return False
-    if ref != act or act.c1 is not True:
+    if type(ref) is not Activation or ref != act:
         return False
     return all(_same_function(getattr(act, f), getattr(ref, f)) for f in _FUNCTION_FIELDS)
 
 
-def builtin_names() -> tuple[str, ...]:
-    """Names of the built-in activations (the factories :func:`activation_from_config` knows)."""
-    return tuple(sorted(_FACTORIES))
+def is_builtin_instance(act) -> bool:
+    """True when ``act`` is a genuine instance (:func:`is_registered_instance`) of a
+    built-in activation, declared C^1: its declared facts are the mathematics stated in
+    its factory's docstring."""
+    if not is_registered_instance(act):
+        return False
+    return _REGISTRY[act.name].builtin and act.c1 is True
 
 
-def activation_from_config(config: dict) -> Activation:
-    """Rebuild a built-in activation from ``Activation.to_config()``."""
-    if not isinstance(config, dict) or "name" not in config:
-        raise InvalidInputError(
-            f"activation config: expected a dict with a 'name', got {config!r}"
-        )
-    name = config["name"]
-    if name not in _FACTORIES:
-        raise InvalidInputError(
-            f"activation: unknown name {name!r}; known: {sorted(_FACTORIES)}"
-        )
-    return _FACTORIES[name](**config.get("params", {}))
+# The built-ins register themselves (one module each); imported last, as they use the above.
+from .activation_smooth_relu import smooth_relu  # noqa: E402
+from .activation_softplus import softplus  # noqa: E402

@@ -35,12 +35,23 @@ import numpy as np
 from . import kernel as _kernels
 from .params import Layout
 from .._validation import as_state, check_finite_output, param_vector, real_array
-from .activations import KERNEL_NONE, Activation
+from .activations import Activation, activation_kernel
 from .damping import DampingNetwork
 from ..exceptions import InvalidInputError, NonFiniteOutputError, NotCenteredError
 from .potential import ICNNPotential
+from .specialise import specialise
 
-__all__ = ["ESPolicy", "Centering"]
+__all__ = ["ESPolicy", "Centering", "shaped_potential"]
+
+
+def shaped_potential(stiffness, x, psi, psi_at_offset):
+    """V_d(x) = 1/2 x^T S x + (Psi(x + x*) - Psi(x*)), J: the shaped potential, written once.
+
+    stiffness: S diagonal (..., dim), N/m; x (..., dim), m; psi = Psi(x + x*) (...) and
+    psi_at_offset = Psi(x*) (scalar or broadcasting to psi), J. numpy arrays or torch
+    tensors (the torch reference calls it too). Its compiled twin is
+    :func:`es_impedance.policy.kernel.potential_value`."""
+    return 0.5 * (stiffness * x * x).sum(axis=-1) + (psi - psi_at_offset)
 
 
 def _quiet(method):
@@ -150,6 +161,8 @@ class ESPolicy:
             raise InvalidInputError(f"eta_init: expected finite values > 0 (scalar or ({self.dim},)), got {eta_init!r}")
         self.layout.view(self._theta, "eta")[:] = eta0
         self._ints, self._floats = _kernels.build_tables(self)
+        self._kernel_name = self.potential_net.activation.kernel  # the compiled twin the tables are for
+        self._compiled: dict = {}
         self._zero_offset = np.zeros(self.dim)
         self._centering = Centering("not_needed", self._zero_offset, 0.0)
         self._centred_params: np.ndarray | None = None
@@ -225,7 +238,10 @@ class ESPolicy:
         ):
             self._centering = Centering("pending", self._zero_offset, 0.0)
 
-    def _require_centred(self) -> Centering:
+    def require_centred(self) -> Centering:
+        """The current :class:`Centering` (offset and Psi(x*) the compiled callers pass to the
+        kernels; read them, never write), or NotCenteredError while the minimum is not
+        located for the current parameters."""
         self._check_centering_current()
         c = self._centering
         if not c.ready:
@@ -241,16 +257,15 @@ class ESPolicy:
     def potential(self, x) -> np.ndarray:
         """V_d(x) = 1/2 x^T S x + Psi_c(x), x (..., dim) -> (...), J."""
         x = as_state(x, "x", self.dim)
-        c = self._require_centred()
+        c = self.require_centred()
         psi = self.potential_net.evaluate(self.potential_net.params, x + c.offset, order=0)[0]
-        out = 0.5 * np.sum(self.stiffness * x * x, axis=-1) + (psi - c.value)
-        return _finite(out, "potential")
+        return _finite(shaped_potential(self.stiffness, x, psi, c.value), "potential")
 
     @_quiet
     def potential_grad(self, x) -> np.ndarray:
         """grad V_d(x) = S x + grad Psi_c(x), (..., dim), N."""
         x = as_state(x, "x", self.dim)
-        c = self._require_centred()
+        c = self.require_centred()
         g = self.potential_net.evaluate(self.potential_net.params, x + c.offset, order=1)[1]
         return _finite(self.stiffness * x + g, "potential_grad")
 
@@ -258,7 +273,7 @@ class ESPolicy:
     def potential_hessian(self, x) -> np.ndarray:
         """Hessian of V_d, S + Hess Psi_c(x), (..., dim, dim), N/m."""
         x = as_state(x, "x", self.dim)
-        c = self._require_centred()
+        c = self.require_centred()
         H = self.potential_net.evaluate(self.potential_net.params, x + c.offset, order=2)[2]
         return _finite(H + np.diag(self.stiffness), "potential_hessian")
 
@@ -275,18 +290,19 @@ class ESPolicy:
             va = real_array(v, "v")
             dim = self.dim
             if xa.shape == (dim,) and va.shape == (dim,):
-                c = self._require_centred()
+                c = self.require_centred()
                 out = np.empty(dim)
-                code = _kernels.action_single(self._theta, self._ints, self._floats, c.offset, xa, va, out)
+                code = self.compiled(_kernels.action_single)(self._theta, self._ints, self._floats, c.offset, xa, va,
+                                                             out)
                 if code:
                     self._kernel_error(code, xa, va)
                 return out
             xa = as_state(xa, "x", dim)
             va = as_state(va, "v", dim)
             xb, vb = np.broadcast_arrays(xa, va)
-            c = self._require_centred()
+            c = self.require_centred()
             out = np.empty(xb.shape)
-            code = _kernels.action_population(
+            code = self.compiled(_kernels.action_population)(
                 self._theta[None], self._ints, self._floats, c.offset[None],
                 np.ascontiguousarray(xb).reshape(1, -1, dim), np.ascontiguousarray(vb).reshape(1, -1, dim),
                 out.reshape(1, -1, dim),
@@ -306,13 +322,33 @@ class ESPolicy:
 
     @property
     def uses_kernel(self) -> bool:
-        """True when the compiled fast path serves :meth:`action` (built-in networks and
-        activation); otherwise the numpy reference does."""
+        """True when the compiled fast path serves :meth:`action` (the library's networks and
+        an activation with a registered compiled twin); otherwise the numpy reference does."""
         return (
             type(self.potential_net) is ICNNPotential
             and type(self.damping_net) is DampingNetwork
-            and self.potential_net.activation.kernel_code != KERNEL_NONE
+            and self.potential_net.activation.kernel is not None
         )
+
+    @property
+    def kernel_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(theta, I, F): the live flat parameter vector and the index and float tables that
+        the compiled functions read (:mod:`es_impedance.policy.kernel`). Read only."""
+        return self._theta, self._ints, self._floats
+
+    def compiled(self, root):
+        """The compiled function ``root`` (one of :mod:`es_impedance.policy.kernel`, or a
+        compiled caller of them such as the Cartesian law) specialised for this policy's
+        activation (:func:`es_impedance.policy.specialise.specialise`); call it with
+        :attr:`kernel_tables`. InvalidInputError when the activation has no compiled twin."""
+        fn = self._compiled.get(root)
+        if fn is None:
+            if self._kernel_name is None:
+                raise InvalidInputError(
+                    f"activation {self.potential_net.activation.name!r} has no compiled twin: this policy runs "
+                    "its numpy reference (uses_kernel is False)")
+            fn = self._compiled[root] = specialise(root, activation_kernel(self._kernel_name))
+        return fn
 
     def _kernel_error(self, code, x, v):
         if code == _kernels.BAD_X:
@@ -384,7 +420,7 @@ class ESPolicy:
             return self.population_action_reference(thetas, x, v, offsets)
         P = thetas.shape[0]
         out = np.empty(x.shape)
-        code = _kernels.action_population(
+        code = self.compiled(_kernels.action_population)(
             np.ascontiguousarray(thetas), self._ints, self._floats, offsets,
             np.ascontiguousarray(x).reshape(P, -1, self.dim), np.ascontiguousarray(v).reshape(P, -1, self.dim),
             out.reshape(P, -1, self.dim),
@@ -402,7 +438,7 @@ class ESPolicy:
             return self.population_action_reference(thetas, x, v, offsets)
         out = np.empty(x.shape)
         P = x.shape[0]
-        code = _kernels.action_population(
+        code = self.compiled(_kernels.action_population)(
             thetas, self._ints, self._floats, offsets, np.ascontiguousarray(x).reshape(P, 1, self.dim),
             np.ascontiguousarray(v).reshape(P, 1, self.dim), out.reshape(P, 1, self.dim),
         )
@@ -437,7 +473,7 @@ class ESPolicy:
         xb = x.reshape(P, -1, self.dim)
         psi = self.potential_net.evaluate(self.layout.view(thetas, "potential"), xb + offsets[:, None], order=0)[0]
         S = np.clip(self.layout.view(thetas, "eta"), *self.eta_bounds)[:, None, :]
-        V = 0.5 * np.sum(S * xb * xb, axis=-1) + psi - np.asarray(values, dtype=np.float64)[:, None]
+        V = shaped_potential(S, xb, psi, np.asarray(values, dtype=np.float64)[:, None])
         return _finite(V.reshape(lead), "population_potential")
 
     # ------------------------------------------------------------------ config

@@ -36,6 +36,10 @@ ValueError) naming the file and the problem.
 :func:`save_policy` creates missing parent directories and writes atomically (a temporary
 file in the target directory, then a rename), so a crash never leaves a half-written
 policy under the final name.
+
+Why one module of this length: the file format is the writer and every check of the
+reader together, so that a field the writer adds cannot be left unchecked by a reader
+elsewhere.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .activations import activation_from_config, is_builtin_instance
+from .activations import activation_from_config, is_registered_instance
 from .damping import DampingNetwork
 from .._files import array_sha256, temp_beside
 from ..exceptions import ESImpedanceError, InvalidInputError, PolicyFileError
@@ -153,10 +157,10 @@ def _check_saveable(policy) -> None:
             f"{type(policy.potential_net).__name__} / {type(policy.damping_net).__name__}"
         )
     act = policy.potential_net.activation
-    if not is_builtin_instance(act):
+    if not is_registered_instance(act):
         raise InvalidInputError(
-            f"policy: activation {getattr(act, 'name', act)!r} is not a genuine built-in activation (a user "
-            "activation, or a built-in one with replaced functions) and cannot be stored in a file"
+            f"policy: activation {getattr(act, 'name', act)!r} is not a genuine registered activation (a user "
+            "activation, or a registered one with replaced functions) and cannot be stored in a file"
         )
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .es_policy import ESPolicy
+from .es_policy import ESPolicy, shaped_potential
 
 __all__ = ["TorchESPolicy"]
 
@@ -62,8 +62,8 @@ class TorchESPolicy(nn.Module):
         return z[..., 0]
 
     def potential(self, x: torch.Tensor) -> torch.Tensor:
-        S = torch.clamp(self.eta, *self.eta_bounds)
-        return 0.5 * (S * x * x).sum(-1) + self.psi(x + self.offset) - self.psi_offset
+        """V_d(x) (the same :func:`~es_impedance.policy.es_policy.shaped_potential` as the numpy path)."""
+        return shaped_potential(torch.clamp(self.eta, *self.eta_bounds), x, self.psi(x + self.offset), self.psi_offset)
 
     def damping(self, v: torch.Tensor) -> torch.Tensor:
         dim = self.dim
