@@ -124,7 +124,7 @@ def test_a_declared_centring_does_not_widen_any_tolerance():
 def test_a_recentred_black_box_measures_its_own_rounding_scale():
     """A genuinely re-centred potential hidden behind a black box is judged by a rounding
     scale measured from its own evaluations (never a declared one): no false alarm."""
-    from verify.search import _Probe
+    from verify.probe import Probe
 
     from networks import softplus_policy
 
@@ -135,10 +135,10 @@ def test_a_recentred_black_box_measures_its_own_rounding_scale():
         potential, potential_grad = sp.potential, sp.potential_grad
         damping, action = sp.damping, sp.action
 
-    p = _Probe(Box())
+    p = Probe(Box())
     psi_star = abs(float(sp.centering.value))
     assert 0.05 * psi_star <= p.energy_offset <= 20 * psi_star
-    assert _Probe(sp).energy_offset == pytest.approx(psi_star)
+    assert Probe(sp).energy_offset == pytest.approx(psi_star)
     cert = verify.certify(Box(), budget="quick")
     assert cert.ok and not cert.proved, cert.format()
 

@@ -17,16 +17,6 @@ from verify.__main__ import main
 
 REPO = Path(__file__).resolve().parents[1]
 
-try:
-    from es_impedance.policy import files as _io  # noqa: F401
-
-    HAVE_IO = True
-except ImportError:  # pragma: no cover - io.py is written by another part of the project
-    HAVE_IO = False
-
-needs_io = pytest.mark.skipif(not HAVE_IO, reason="es_impedance.policy.files (save_policy/load_policy) is not available yet")
-
-
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, "-m", "verify", *args], cwd=REPO, env=env,
@@ -52,7 +42,6 @@ def pending_file(tmp_path_factory) -> Path:
     return path
 
 
-@needs_io
 def test_cli_passes_a_good_policy_and_writes_json(good_file, tmp_path):
     out = tmp_path / "cert.json"
     proc = run_cli(str(good_file), "--json", str(out), "--budget", "quick")
@@ -65,7 +54,6 @@ def test_cli_passes_a_good_policy_and_writes_json(good_file, tmp_path):
     assert cert.policy_sha256 == verify.file_sha256(good_file)
 
 
-@needs_io
 def test_cli_exits_1_when_a_check_fails(pending_file, tmp_path, capsys):
     out = tmp_path / "cert.json"
     code = main([str(pending_file), "--json", str(out), "--budget", "quick"])
@@ -89,7 +77,6 @@ def test_cli_exits_2_for_a_garbage_file(tmp_path, capsys):
     assert "cannot load" in capsys.readouterr().err
 
 
-@needs_io
 def test_cli_exits_2_for_a_truncated_file(good_file, tmp_path, capsys):
     data = good_file.read_bytes()
     cut = tmp_path / "cut.safetensors"
@@ -98,7 +85,6 @@ def test_cli_exits_2_for_a_truncated_file(good_file, tmp_path, capsys):
     assert "cannot load" in capsys.readouterr().err
 
 
-@needs_io
 def test_cli_exits_2_when_the_json_cannot_be_written(good_file, tmp_path, capsys):
     target = tmp_path / "missing_dir" / "sub" / "cert.json"
     assert main([str(good_file), "--json", str(target), "--budget", "quick"]) == 2

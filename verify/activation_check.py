@@ -10,7 +10,8 @@ import numpy as np
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import EPS, PolicyEvaluationError, _guarded, _ratio, _result, _search, _seed, _Tracker
+from .registry import check_seed
+from .search import EPS, PolicyEvaluationError, Tracker, check_result, guarded, run_search, safe_ratio
 
 __all__ = ['check_activation', 'Y_MAX']
 
@@ -37,7 +38,7 @@ def check_activation(activation: Any, *, seed: int = 0, examples: int = 20, batc
     g'' <= curvature_bound where declared."""
     t0 = time.perf_counter()
     tol = 1e-9
-    tr = _Tracker()
+    tr = Tracker()
     evals = [0]
     act = activation
 
@@ -76,37 +77,37 @@ def check_activation(activation: Any, *, seed: int = 0, examples: int = 20, batc
         trunc1 = np.maximum(np.abs(dp - dg[:, None]), np.abs(dm - dg[:, None]))
         allow1 = (1e-6 * (np.abs(dg)[:, None] + np.abs(fd1)) + trunc1
                   + 1e3 * EPS * (np.abs(gp) + np.abs(gm)) / steps + 1e-12 * slope_scale)
-        s1 = np.max(1.0 - _ratio(np.abs(fd1 - dg[:, None]), allow1), axis=-1)
+        s1 = np.max(1.0 - safe_ratio(np.abs(fd1 - dg[:, None]), allow1), axis=-1)
         worst = min(worst, tr.offer("slope_matches_finite_differences", s1, lambda i: at(i)))
         cands = np.stack([(dp - dm) / (2 * steps), (dp - dg[:, None]) / steps, (dg[:, None] - dm) / steps])
         trunc2 = np.maximum(np.abs(cp - d2[:, None]), np.abs(cm - d2[:, None]))[None]
         allow2 = (1e-6 * (np.abs(d2)[None, :, None] + np.abs(cands)) + trunc2
                   + 1e3 * EPS * (np.abs(dp) + np.abs(dm) + np.abs(dg)[:, None])[None] / steps[None] + 1e-12 * curv_scale)
-        s2 = np.max(1.0 - _ratio(np.abs(cands - d2[None, :, None]), allow2), axis=(0, 2))
+        s2 = np.max(1.0 - safe_ratio(np.abs(cands - d2[None, :, None]), allow2), axis=(0, 2))
         worst = min(worst, tr.offer("curvature_matches_finite_differences", s2, lambda i: at(i)))
         # absolute floor relative to the activation's own magnitude at |y| = 1 (so that
         # e.g. a derivative of 0 where the true one is 1e-209 is not a violation)
         floor = 1e-12 * unit_scale
         if act.convex:
-            worst = min(worst, tr.offer("convex_curvature", _ratio(d2, np.abs(d2) + np.abs(dg) / (np.abs(y) + 1e-300)) + tol, lambda i: at(i)))
+            worst = min(worst, tr.offer("convex_curvature", safe_ratio(d2, np.abs(d2) + np.abs(dg) / (np.abs(y) + 1e-300)) + tol, lambda i: at(i)))
             a, b = y[:-1], y[1:][::-1]
             m = 0.5 * (a + b)
             ga, gb, gm_ = call(act.g, a), call(act.g, b), call(act.g, m)
             sc = np.abs(ga) + np.abs(gb) + 2 * np.abs(gm_) + floor / tol
-            worst = min(worst, tr.offer("convex_midpoint", _ratio(0.5 * (ga + gb) - gm_, sc) + tol, lambda i: at(i, pair=[float(a[i]), float(b[i])])))
+            worst = min(worst, tr.offer("convex_midpoint", safe_ratio(0.5 * (ga + gb) - gm_, sc) + tol, lambda i: at(i, pair=[float(a[i]), float(b[i])])))
             dga = call(act.dg, a)
             fo = gb - ga - dga * (b - a)
             sc = np.abs(ga) + np.abs(gb) + np.abs(dga * (b - a)) + floor / tol
-            worst = min(worst, tr.offer("convex_first_order", _ratio(fo, sc) + tol, lambda i: at(i, pair=[float(a[i]), float(b[i])])))
+            worst = min(worst, tr.offer("convex_first_order", safe_ratio(fo, sc) + tol, lambda i: at(i, pair=[float(a[i]), float(b[i])])))
         if act.nondecreasing:
-            worst = min(worst, tr.offer("nondecreasing_slope", _ratio(dg, np.abs(dg) + np.abs(g) / (np.abs(y) + 1e-300)) + tol, lambda i: at(i)))
+            worst = min(worst, tr.offer("nondecreasing_slope", safe_ratio(dg, np.abs(dg) + np.abs(g) / (np.abs(y) + 1e-300)) + tol, lambda i: at(i)))
             inc = np.diff(g)
             sc = np.abs(g[1:]) + np.abs(g[:-1]) + floor / tol
-            worst = min(worst, tr.offer("nondecreasing_values", _ratio(inc, sc) + tol, lambda i: at(i + 1, previous=float(y[i]))))
+            worst = min(worst, tr.offer("nondecreasing_values", safe_ratio(inc, sc) + tol, lambda i: at(i + 1, previous=float(y[i]))))
         if act.slope_bound is not None:
-            worst = min(worst, tr.offer("slope_bound", _ratio(act.slope_bound * (1 + tol) - np.abs(dg), abs(act.slope_bound) + np.abs(dg)), lambda i: at(i, bound=act.slope_bound)))
+            worst = min(worst, tr.offer("slope_bound", safe_ratio(act.slope_bound * (1 + tol) - np.abs(dg), abs(act.slope_bound) + np.abs(dg)), lambda i: at(i, bound=act.slope_bound)))
         if act.curvature_bound is not None:
-            worst = min(worst, tr.offer("curvature_bound", _ratio(act.curvature_bound * (1 + tol) - d2, abs(act.curvature_bound) + np.abs(d2)), lambda i: at(i, bound=act.curvature_bound)))
+            worst = min(worst, tr.offer("curvature_bound", safe_ratio(act.curvature_bound * (1 + tol) - d2, abs(act.curvature_bound) + np.abs(d2)), lambda i: at(i, bound=act.curvature_bound)))
         return worst
 
     unit = np.array([-1.0, 1.0])
@@ -127,11 +128,11 @@ def check_activation(activation: Any, *, seed: int = 0, examples: int = 20, batc
         grid = np.concatenate([[0.0], near, 10.0 ** np.arange(-10.0, 5.0)])
         evaluate(np.concatenate([grid, -grid[1:]]))
 
-    _guarded(tr, zero)
-    _search(vst.states(1, batch, 1e-10, 1e4, include_zero=True).map(lambda a: a[:, 0]), evaluate, examples, _seed(seed, "activation"), tr)
+    guarded(tr, zero)
+    run_search(vst.states(1, batch, 1e-10, 1e4, include_zero=True).map(lambda a: a[:, 0]), evaluate, examples, check_seed(seed, "activation"), tr)
 
     declared = {"convex": act.convex, "nondecreasing": act.nondecreasing, "value_at_zero": act.value_at_zero,
                 "slope_at_zero": act.slope_at_zero, "slope_bound": act.slope_bound, "curvature_bound": act.curvature_bound}
-    return _result("activation", tr, None, tol, _ACTIVATION_MEANING, t0, {"activation": act.name, "declared": declared},
+    return check_result("activation", tr, None, tol, _ACTIVATION_MEANING, t0, {"activation": act.name, "declared": declared},
                    evaluations=evals[0])
 

@@ -7,6 +7,10 @@ Every searched check states its coverage in ``details["coverage"]`` (plain JSON:
 samples, their distribution over the domain |x| <= workspace, |v| <= max_speed, and under
 "statement" the sentence of verify.search_coverage: which violation regions would have
 been hit with probability >= 95 %).
+
+Why one module of this length: the seven built-in policy checks and the domain-search
+helpers they share; they register together (their order fields, budget fields and proofs
+are read as one set).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from .properties import (
     check_radial_unboundedness,
 )
 from .registry import PolicyContext, budget_field, register
-from .search import _Probe
+from .search import Probe
 from .results import plain as _plain
 
 __all__ = ["certified_gradient_lipschitz"]
@@ -67,7 +71,7 @@ def _merge_falsifier(res: CheckResult, fz: dict, criterion: str, what: str) -> C
 
 def _probe_or_none(policy):
     try:
-        return _Probe(policy), None
+        return Probe(policy), None
     except PolicyEvaluationError as exc:
         return None, exc
 

@@ -17,7 +17,7 @@ from es_impedance.control.terms import limit_excess
 from es_impedance.exceptions import InvalidInputError
 
 from .results import CheckResult
-from .search import _settings  # noqa: F401 - the one hypothesis configuration of every verify search
+from .search import search_settings as _settings  # noqa: F401 - the one hypothesis configuration of every verify search
 
 #: Tolerances (relative unless a unit is given).
 TOLERANCES = {

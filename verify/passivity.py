@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import TOLERANCES, _CheckRun, _norm, _Probe, _ratio, _row, _search, _seed
+from .registry import check_seed
+from .search import TOLERANCES, CheckRun, Probe, row_list, row_norms, run_search, safe_ratio
 
 __all__ = ['check_passivity', 'power_margins']
 
@@ -40,8 +41,8 @@ def power_margins(v: np.ndarray, power_excess: np.ndarray, scale: np.ndarray, vD
     * "dissipation_nonnegative": v.D(v).v / (|v| |D(v) v|) + tol (v = 0: tol).
     """
     tol = TOLERANCES["power_inequality"]
-    return {"power_inequality": tol - _ratio(power_excess, scale),
-            "dissipation_nonnegative": _ratio(vDv, _norm(v) * _norm(Dv)) + tol}
+    return {"power_inequality": tol - safe_ratio(power_excess, scale),
+            "dissipation_nonnegative": safe_ratio(vDv, row_norms(v) * row_norms(Dv)) + tol}
 
 
 def check_passivity(
@@ -74,7 +75,7 @@ def check_passivity(
     added by the registered check (verify.checks_policy).
     """
     tol, tol_l, safety = TOLERANCES["power_identity"], TOLERANCES["ledger"], TOLERANCES["ledger_safety"]
-    run = _CheckRun(policy, "passivity", _PASSIVITY_MEANING, tol)
+    run = CheckRun(policy, "passivity", _PASSIVITY_MEANING, tol)
     if run.probe is None:
         return run.result()
     probe, tr, dim = run.probe, run.tracker, run.probe.dim
@@ -106,10 +107,10 @@ def check_passivity(
         scale = np.abs(gv) + np.abs(vMa) + np.abs(vMdv) + np.abs(vf) + np.abs(vDv) + np.abs(vu) + np.abs(vCv)
 
         def describe(i):
-            return {"x": _row(x, i), "v": _row(v, i), "dV/dt": float(dVdt[i]), "v.f": float(vf[i]),
+            return {"x": row_list(x, i), "v": row_list(v, i), "dV/dt": float(dVdt[i]), "v.f": float(vf[i]),
                     "v.D.v": float(vDv[i]), "residual": float(res[i]), "system": system.description}
 
-        worst = tr.offer("power_identity", tol - _ratio(np.abs(res), scale), describe)
+        worst = tr.offer("power_identity", tol - safe_ratio(np.abs(res), scale), describe)
         Dv = np.einsum("bij,bj->bi", D, v)
         pm = power_margins(v, dVdt - vf, scale, vDv, Dv)
         worst = min(worst, tr.offer("power_inequality", pm["power_inequality"], describe))
@@ -130,16 +131,16 @@ def check_passivity(
                 "reason": f"simulation diverged: {run.error}", "system": system.description})
         R, Eb, S = run.residual, run.error_bound, run.scale
         WD, EbD = run.policy_dissipation, run.policy_dissipation_error
-        marg = _ratio(safety * Eb + tol_l * S - R, S)
-        ledger_info["worst_residual"] = max(ledger_info["worst_residual"], float(np.max(_ratio(R, S))))
-        ledger_info["worst_error_bound"] = max(ledger_info["worst_error_bound"], float(np.max(_ratio(Eb, S))))
+        marg = safe_ratio(safety * Eb + tol_l * S - R, S)
+        ledger_info["worst_residual"] = max(ledger_info["worst_residual"], float(np.max(safe_ratio(R, S))))
+        ledger_info["worst_error_bound"] = max(ledger_info["worst_error_bound"], float(np.max(safe_ratio(Eb, S))))
         Ri = R - WD  # H(t) - H(0) + W_env(t): <= 0 for a passive policy
-        marg_i = _ratio(safety * (Eb + EbD) + tol_l * (S + np.abs(WD)) - Ri, S + np.abs(WD))
+        marg_i = safe_ratio(safety * (Eb + EbD) + tol_l * (S + np.abs(WD)) - Ri, S + np.abs(WD))
         ledger_info["worst_inequality_residual"] = max(ledger_info.get("worst_inequality_residual", -math.inf),
-                                                       float(np.max(_ratio(Ri, S + np.abs(WD)))))
+                                                       float(np.max(safe_ratio(Ri, S + np.abs(WD)))))
 
         def describe(i):
-            return {"x0": _row(x0, int(run.traj[i])), "v0": _row(v0, int(run.traj[i])), "t": float(run.times[i]),
+            return {"x0": row_list(x0, int(run.traj[i])), "v0": row_list(v0, int(run.traj[i])), "t": float(run.times[i]),
                     "h0": h, "ledger_residual": float(R[i]), "policy_dissipation": float(WD[i]),
                     "stored_plus_environment_dissipation_gain": float(Ri[i]),
                     "integration_error_bound": float(Eb[i]), "energy_scale": float(S[i]),
@@ -150,10 +151,10 @@ def check_passivity(
 
     sys_strat = vst.systems(dim, length_scale=ell)
     pw = st.tuples(sys_strat, vst.states(dim, batch, 1e-4 * ell, 1e3 * ell), vst.states(dim, batch, 1e-4 * vs, 1e3 * vs))
-    _search(pw, pointwise, examples, _seed(seed, "passivity:pointwise"), tr)
+    run_search(pw, pointwise, examples, check_seed(seed, "passivity:pointwise"), tr)
     lg = st.tuples(sys_strat, vst.states(dim, trajectories, 1e-2 * ell, 3.0 * ell, explicit=1),
                    vst.states(dim, trajectories, 1e-2 * vs, 3.0 * vs, explicit=1))
-    _search(lg, ledger, ledger_examples, _seed(seed, "passivity:ledger"), tr)
+    run_search(lg, ledger, ledger_examples, check_seed(seed, "passivity:ledger"), tr)
     details = {"ledger": ledger_info, "coriolis_skew_defect": skew[0]}
     return run.result(details)
 
@@ -162,7 +163,7 @@ class _Counted:
     """Adapter that routes the simulator's policy calls through a probe (validation and
     evaluation counts)."""
 
-    def __init__(self, probe: _Probe):
+    def __init__(self, probe: Probe):
         self.p = probe
 
     def action(self, x, v):
@@ -175,21 +176,21 @@ class _Counted:
         return self.p.V(x)
 
 
-def _curvature(probe: _Probe, X: np.ndarray, ell: float) -> float:
+def _curvature(probe: Probe, X: np.ndarray, ell: float) -> float:
     """Largest curvature of V_d at states X (N/m): the Hessian's top eigenvalue where a
     Hessian exists, else central differences of the gradient along random directions."""
     if probe.has_hessian:
         H = probe.H(X)
         return float(np.max(np.abs(np.linalg.eigvalsh(0.5 * (H + np.swapaxes(H, -1, -2))))))
     rng = np.random.default_rng(0)
-    e = vst._unit_rows(rng, X.shape[0], X.shape[1], 0.0)
-    d = (1e-4 * (_norm(X) + 1e-2 * ell))[:, None]
+    e = vst.unit_rows(rng, X.shape[0], X.shape[1], 0.0)
+    d = (1e-4 * (row_norms(X) + 1e-2 * ell))[:, None]
     G = probe.G(np.concatenate([X + d * e, X - d * e]))
     n = X.shape[0]
-    return float(np.max(_norm(G[:n] - G[n:]) / (2.0 * d[:, 0])))
+    return float(np.max(row_norms(G[:n] - G[n:]) / (2.0 * d[:, 0])))
 
 
-def _time_step(probe: _Probe, system, x0: np.ndarray, v0: np.ndarray, ell: float) -> float:
+def _time_step(probe: Probe, system, x0: np.ndarray, v0: np.ndarray, ell: float) -> float:
     """RK4 step (s) from the fastest rate at the initial states: sqrt(stiffness / mass),
     damping / mass and the Coriolis rate |v| |dM/dx| / mass."""
     M, dM = system.inertia.mass_and_derivative(x0)

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from . import strategies as vst
 from .results import CheckResult
-from .search import TOLERANCES, _CheckRun, _guarded, _norm, _ratio, _row, _search, _seed
+from .registry import check_seed
+from .search import TOLERANCES, CheckRun, guarded, row_list, row_norms, run_search, safe_ratio
 
 __all__ = ['check_convexity', 'check_minimum_at_goal', 'check_radial_unboundedness', 'positivity_margin']
 
@@ -37,7 +38,7 @@ def check_convexity(
     pairs at separations down to 1e-8, far pairs up to 1e4 length_scale) and, where
     ``potential_hessian`` exists, its smallest eigenvalue."""
     tol, tol_h = TOLERANCES["convexity"], TOLERANCES["hessian_psd"]
-    run = _CheckRun(policy, "convexity", _CONVEXITY_MEANING, tol)
+    run = CheckRun(policy, "convexity", _CONVEXITY_MEANING, tol)
     if run.probe is None:
         return run.result()
     probe, tr, dim = run.probe, run.tracker, run.probe.dim
@@ -54,11 +55,11 @@ def check_convexity(
         Ga, Gb = G[:n], G[n : 2 * n]
         Ea, Eb, Em = E[:n], E[n : 2 * n], E[2 * n :]
         d = b - a
-        nd = _norm(d)
+        nd = row_norms(d)
 
         def pair(kind, extra=None):
             def describe(i):
-                out = {"test": kind, "a": _row(a, i), "b": _row(b, i), "V(a)": float(Va[i]),
+                out = {"test": kind, "a": row_list(a, i), "b": row_list(b, i), "V(a)": float(Va[i]),
                        "V(b)": float(Vb[i]), "V(mid)": float(Vm[i])}
                 if extra is not None:
                     out.update({k: float(v[i]) for k, v in extra.items()})
@@ -66,25 +67,25 @@ def check_convexity(
             return describe
 
         mid = 0.5 * (Va + Vb) - Vm
-        worst = tr.offer("midpoint", _ratio(mid, 0.5 * (Ea + Eb) + Em) + tol, pair("midpoint", {"slack": mid}))
+        worst = tr.offer("midpoint", safe_ratio(mid, 0.5 * (Ea + Eb) + Em) + tol, pair("midpoint", {"slack": mid}))
         fo1 = Vb - Va - np.sum(Ga * d, axis=-1)
-        worst = min(worst, tr.offer("first_order", _ratio(fo1, Ea + Eb + _norm(Ga) * nd) + tol, pair("first_order(a)", {"slack": fo1})))
+        worst = min(worst, tr.offer("first_order", safe_ratio(fo1, Ea + Eb + row_norms(Ga) * nd) + tol, pair("first_order(a)", {"slack": fo1})))
         fo2 = Va - Vb + np.sum(Gb * d, axis=-1)
-        worst = min(worst, tr.offer("first_order", _ratio(fo2, Ea + Eb + _norm(Gb) * nd) + tol, pair("first_order(b)", {"slack": fo2})))
+        worst = min(worst, tr.offer("first_order", safe_ratio(fo2, Ea + Eb + row_norms(Gb) * nd) + tol, pair("first_order(b)", {"slack": fo2})))
         if probe.has_hessian:
             Xh = np.concatenate([a, m])
             H = probe.H(Xh)
             lam = np.linalg.eigvalsh(0.5 * (H + np.swapaxes(H, -1, -2)))
             size = np.max(np.abs(lam), axis=-1)
             worst = min(worst, tr.offer(
-                "hessian_psd", _ratio(lam[:, 0], size) + tol_h,
-                lambda i: {"test": "hessian_psd", "x": _row(Xh, i), "lambda_min": float(lam[i, 0]),
+                "hessian_psd", safe_ratio(lam[:, 0], size) + tol_h,
+                lambda i: {"test": "hessian_psd", "x": row_list(Xh, i), "lambda_min": float(lam[i, 0]),
                            "lambda_max": float(lam[i, -1])},
             ))
         return worst
 
     strat = vst.state_pairs(dim, batch, 1e-6 * length_scale, 1e4 * length_scale, 1e-8 * length_scale)
-    _search(strat, body, examples, _seed(seed, "convexity"), tr)
+    run_search(strat, body, examples, check_seed(seed, "convexity"), tr)
     return run.result({"has_hessian": probe.has_hessian})
 
 
@@ -104,9 +105,9 @@ def positivity_margin(X: np.ndarray, V: np.ndarray, E: np.ndarray, grad0_norm: f
     V > 0, else min(V/E, 0) - tol), closer in (V + |grad V_d(0)| |x|)/E + tol (the goal's
     own rounding); E the energy-noise scale."""
     tol_p = TOLERANCES["positivity"]
-    r = _norm(X)
-    loose = _ratio(V + grad0_norm * r, E) + tol_p
-    strict = np.where(V > 0.0, _ratio(V, E), np.minimum(_ratio(V, E), 0.0) - tol_p)
+    r = row_norms(X)
+    loose = safe_ratio(V + grad0_norm * r, E) + tol_p
+    strict = np.where(V > 0.0, safe_ratio(V, E), np.minimum(safe_ratio(V, E), 0.0) - tol_p)
     return np.where(r >= 1e-3 * length_scale, strict, loose)
 
 
@@ -121,7 +122,7 @@ def check_minimum_at_goal(
     """V_d(0) = 0, grad V_d(0) = 0 and V_d(x) > 0 for x != 0 (the goal is the strict
     global minimum), each to a relative tolerance."""
     tol_v, tol_x, tol_p = TOLERANCES["goal_value"], TOLERANCES["goal_offset"], TOLERANCES["positivity"]
-    run = _CheckRun(policy, "minimum_at_goal", _MINIMUM_MEANING, tol_v)
+    run = CheckRun(policy, "minimum_at_goal", _MINIMUM_MEANING, tol_v)
     if run.probe is None:
         return run.result()
     probe, tr, dim = run.probe, run.tracker, run.probe.dim
@@ -135,13 +136,13 @@ def check_minimum_at_goal(
         V0[0] = float(probe.V(zero)[0])
         g0 = probe.G(zero)[0]
         g0n[0] = float(np.linalg.norm(g0))
-        rng = np.random.default_rng(_seed(seed, "minimum_at_goal:ring"))
-        ring = np.concatenate([np.eye(dim), -np.eye(dim), vst._unit_rows(rng, 8, dim, 0.0)]) * ell
+        rng = np.random.default_rng(check_seed(seed, "minimum_at_goal:ring"))
+        ring = np.concatenate([np.eye(dim), -np.eye(dim), vst.unit_rows(rng, 8, dim, 0.0)]) * ell
         Vr, Gr = probe.V(ring), probe.G(ring)
         E_ref = float(np.max(probe.energy_scale(ring, Vr, Gr)))
-        F_ref = float(np.max(_norm(Gr)))
+        F_ref = float(np.max(row_norms(Gr)))
         facts.update({"V(0)": V0[0], "grad V(0)": g0.tolist(), "|grad V(0)|": g0n[0], "E_ref": E_ref})
-        tr.offer("value_at_goal", np.array([tol_v - float(_ratio(abs(V0[0]), E_ref))]),
+        tr.offer("value_at_goal", np.array([tol_v - float(safe_ratio(abs(V0[0]), E_ref))]),
                  lambda i: {"x": [0.0] * dim, "V(0)": V0[0], "E_ref": E_ref})
         if g0n[0] == 0.0:
             delta = 0.0
@@ -158,14 +159,14 @@ def check_minimum_at_goal(
             Vd, Gd = probe.V(Xd), probe.G(Xd)
             Ed = probe.energy_scale(Xd, Vd, Gd)
             pos = _positivity(Xd, Vd, Ed)
-            tr.offer("positivity", pos, lambda i: {"x": _row(Xd, i), "V(x)": float(Vd[i]), "probe": "descent along -grad V(0)"})
+            tr.offer("positivity", pos, lambda i: {"x": row_list(Xd, i), "V(x)": float(Vd[i]), "probe": "descent along -grad V(0)"})
         facts["implied_minimiser_offset"] = delta
         facts["F_ref"] = F_ref
         by_offset = 1.0 - delta / (tol_x * ell)
-        by_force = 1.0 - float(_ratio(g0n[0], TOLERANCES["goal_force"] * F_ref))
+        by_force = 1.0 - float(safe_ratio(g0n[0], TOLERANCES["goal_force"] * F_ref))
         tr.offer("gradient_at_goal", np.array([max(by_offset, by_force)]),
                  lambda i: {"x": [0.0] * dim, "grad V(0)": g0.tolist(), "implied_minimiser_offset": delta,
-                            "force_ratio": float(_ratio(g0n[0], F_ref))})
+                            "force_ratio": float(safe_ratio(g0n[0], F_ref))})
 
     def _positivity(X, V, E):
         return positivity_margin(X, V, E, g0n[0], ell)
@@ -173,10 +174,10 @@ def check_minimum_at_goal(
     def body(X) -> float:
         V, G = probe.V(X), probe.G(X)
         E = probe.energy_scale(X, V, G)
-        return tr.offer("positivity", _positivity(X, V, E), lambda i: {"x": _row(X, i), "V(x)": float(V[i]), "E(x)": float(E[i])})
+        return tr.offer("positivity", _positivity(X, V, E), lambda i: {"x": row_list(X, i), "V(x)": float(V[i]), "E(x)": float(E[i])})
 
-    _guarded(tr, goal)
-    _search(vst.states(dim, batch, 1e-9 * ell, 1e4 * ell), body, examples, _seed(seed, "minimum_at_goal"), tr)
+    guarded(tr, goal)
+    run_search(vst.states(dim, batch, 1e-9 * ell, 1e4 * ell), body, examples, check_seed(seed, "minimum_at_goal"), tr)
     return run.result({"goal": facts})
 
 
@@ -202,7 +203,7 @@ def check_radial_unboundedness(
     ``max_radius`` (x length_scale), with a positive radial slope and at least
     square-root growth at large radius."""
     tol, tol_s, rho_min = TOLERANCES["positivity"], TOLERANCES["radial_slope"], TOLERANCES["radial_growth"]
-    run = _CheckRun(policy, "radial_unboundedness", _RADIAL_MEANING, tol)
+    run = CheckRun(policy, "radial_unboundedness", _RADIAL_MEANING, tol)
     if run.probe is None:
         return run.result()
     probe, tr, dim = run.probe, run.tracker, run.probe.dim
@@ -225,25 +226,25 @@ def check_radial_unboundedness(
         G = probe.G(flat).reshape(R, J, dim)
         E = probe.energy_scale(flat, V.ravel(), G.reshape(-1, dim)).reshape(R, J)
         dV = V[:, 1:] - V[:, :-1]
-        mono = _ratio(dV, E[:, 1:] + E[:, :-1]) + tol
+        mono = safe_ratio(dV, E[:, 1:] + E[:, :-1]) + tol
         worst = tr.offer("increasing", mono, lambda i: {
-            "direction": _row(dirs, i // (J - 1)), "r_inner": float(radii[i % (J - 1)]),
+            "direction": row_list(dirs, i // (J - 1)), "r_inner": float(radii[i % (J - 1)]),
             "r_outer": float(radii[i % (J - 1) + 1]), "V_inner": float(V.ravel()[i // (J - 1) * J + i % (J - 1)]),
             "V_outer": float(V.ravel()[i // (J - 1) * J + i % (J - 1) + 1])})
         slope = np.sum(G * dirs[:, None, :], axis=-1)
-        cos = _ratio(slope, np.linalg.norm(G, axis=-1))[:, -3:]
+        cos = safe_ratio(slope, np.linalg.norm(G, axis=-1))[:, -3:]
         worst = min(worst, tr.offer("positive_slope", cos - tol_s, lambda i: {
-            "direction": _row(dirs, i // 3), "radius": float(radii[J - 3 + i % 3]),
+            "direction": row_list(dirs, i // 3), "radius": float(radii[J - 3 + i % 3]),
             "radial_slope": float(slope[i // 3, J - 3 + i % 3])}))
         rise = V[:, -1] - V0[0]
-        growth = np.where(rise > 0, _ratio(slope[:, -1] * radii[-1], rise), -np.inf)
+        growth = np.where(rise > 0, safe_ratio(slope[:, -1] * radii[-1], rise), -np.inf)
         worst = min(worst, tr.offer("growth", np.minimum(growth - rho_min, 1.0), lambda i: {
-            "direction": _row(dirs, i), "radius": float(radii[-1]), "V": float(V[i, -1]),
+            "direction": row_list(dirs, i), "radius": float(radii[-1]), "V": float(V[i, -1]),
             "log_slope": float(growth[i])}))
         return worst
 
     strat = st.tuples(vst.directions(dim, rays), st.floats(0.0, 1.0))
-    _search(strat, body, examples, _seed(seed, "radial_unboundedness"), tr)
+    run_search(strat, body, examples, check_seed(seed, "radial_unboundedness"), tr)
     return run.result({"max_radius": max_radius * ell})
 
 

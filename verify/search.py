@@ -1,5 +1,6 @@
-"""The search core of the policy checks: the probe (validated, counted policy calls), the
-tracker of worst margins, the seeded hypothesis search, tolerances and result assembly.
+"""The search core of the policy checks: the tracker of worst margins, the seeded
+hypothesis search, tolerances and result assembly (the probe of the policy, validated and
+counted calls, is :mod:`verify.probe`).
 
 The checks themselves live in one module per family (verify.potential_checks,
 verify.damping_checks, verify.passivity, verify.activation_check); verify.properties
@@ -46,14 +47,11 @@ import hypothesis
 from hypothesis import HealthCheck, Phase, Verbosity, given, settings
 from hypothesis import strategies as st
 
-from . import strategies as vst
-from .registry import check_seed
-from .results import CheckResult, finite_float, plain
+from .probe import EPS, PolicyEvaluationError, Probe
+from .results import CheckResult
 
-__all__ = ["EPS", "TOLERANCES", "PolicyEvaluationError", "CheckResult"]
-
-
-EPS = float(np.finfo(np.float64).eps)
+__all__ = ["EPS", "TOLERANCES", "PolicyEvaluationError", "CheckResult", "Probe", "Tracker", "CheckRun",
+           "search_settings", "run_search", "guarded", "check_result", "safe_ratio", "row_list", "row_norms"]
 
 #: Relative tolerances (dimensionless) of the checks' sub-criteria.
 TOLERANCES: dict[str, float] = {
@@ -101,182 +99,10 @@ TOLERANCES: dict[str, float] = {
 }
 
 
-# ============================================================================ results
-_plain = plain
-_finite_float = finite_float
-
-
-class PolicyEvaluationError(RuntimeError):
-    """A policy method raised or returned a malformed/non-finite result during a check."""
-
-    def __init__(self, message: str, state: dict | None = None):
-        super().__init__(message)
-        self.state = state
-
-
-# ============================================================================ probe
-class _Probe:
-    """Calls the policy protocol, validates the outputs (shape, finite, float64), counts
-    evaluations and pins down the offending state when a batch call fails."""
-
-    def __init__(self, policy: Any):
-        try:
-            self.dim = int(policy.dim)
-        except Exception as exc:  # noqa: BLE001 - any failure means no protocol
-            raise PolicyEvaluationError(f"policy.dim: not available ({type(exc).__name__}: {exc})") from None
-        if self.dim < 1:
-            raise PolicyEvaluationError(f"policy.dim: expected a positive integer, got {policy.dim!r}")
-        for name in ("potential", "potential_grad", "damping", "action"):
-            if not callable(getattr(policy, name, None)):
-                raise PolicyEvaluationError(f"policy.{name}: missing (the policy protocol needs it)")
-        self.policy = policy
-        self.has_hessian = callable(getattr(policy, "potential_hessian", None))
-        self.evaluations = 0
-        self._scales: tuple[float, float] | None = None
-
-    @property
-    def offset_norm(self) -> float:
-        """|x*| (m) of the rounding scale (see :func:`_centering_scales`; computed on first use)."""
-        return self._rounding_scales()[0]
-
-    @property
-    def energy_offset(self) -> float:
-        """|Psi(x*)| (J) of the rounding scale (see :func:`_centering_scales`)."""
-        return self._rounding_scales()[1]
-
-    def _rounding_scales(self) -> tuple[float, float]:
-        if self._scales is None:
-            self._scales = (0.0, 0.0)  # while measuring, and when the measurement fails
-            try:
-                self._scales = _centering_scales(self.policy, self)
-            except PolicyEvaluationError:
-                pass  # the checks that evaluate the failing method report it themselves
-        return self._scales
-
-    def _call(self, method: str, args: tuple, shape: tuple) -> np.ndarray:
-        fn = getattr(self.policy, method)
-        n = int(np.prod(args[0].shape[:-1])) if args[0].ndim > 1 else 1
-        self.evaluations += n
-        try:
-            out = np.asarray(fn(*args), dtype=np.float64)
-        except Exception as exc:  # noqa: BLE001 - a policy error is a finding, not a crash
-            raise PolicyEvaluationError(
-                f"policy.{method} raised {type(exc).__name__}: {exc}", self._locate(method, args)
-            ) from exc
-        if out.shape != shape:
-            raise PolicyEvaluationError(
-                f"policy.{method}: expected output shape {shape}, got {out.shape}", _args_state(method, args, 0)
-            )
-        if not np.isfinite(out).all():
-            idx = np.argwhere(~np.isfinite(out.reshape(n, -1)))[0][0] if n > 1 else 0
-            raise PolicyEvaluationError(
-                f"policy.{method}: returned a non-finite value", _args_state(method, args, int(idx))
-            )
-        return out
-
-    def _locate(self, method: str, args: tuple) -> dict | None:
-        if args[0].ndim < 2:
-            return _args_state(method, args, None)
-        fn = getattr(self.policy, method)
-        for i in range(args[0].shape[0]):
-            try:
-                fn(*(a[i] for a in args))
-            except Exception:  # noqa: BLE001
-                return _args_state(method, args, i)
-        return _args_state(method, args, 0)
-
-    def V(self, x: np.ndarray) -> np.ndarray:
-        return self._call("potential", (x,), x.shape[:-1])
-
-    def G(self, x: np.ndarray) -> np.ndarray:
-        return self._call("potential_grad", (x,), x.shape)
-
-    def H(self, x: np.ndarray) -> np.ndarray:
-        return self._call("potential_hessian", (x,), x.shape + (self.dim,))
-
-    def D(self, v: np.ndarray) -> np.ndarray:
-        return self._call("damping", (v,), v.shape + (self.dim,))
-
-    def U(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self._call("action", (x, v), x.shape)
-
-    def reference_force(self, length_scale: float, velocity_scale: float, seed: int = 0) -> float:
-        """F_ref: the largest |grad V_d| at radius length_scale and |D(v) v| at speed
-        velocity_scale over the coordinate axes and 8 random directions, N. Used as an
-        absolute rounding floor relative to the policy's own force magnitude."""
-        rng = np.random.default_rng(seed)
-        dirs = np.concatenate([np.eye(self.dim), -np.eye(self.dim), vst._unit_rows(rng, 8, self.dim, 0.0)])
-        g = self.G(dirs * length_scale)
-        v = dirs * velocity_scale
-        Dv = np.einsum("bij,bj->bi", self.D(v), v)
-        return float(max(np.max(_norm(g)), np.max(_norm(Dv))))
-
-    def force_scale(self, x: np.ndarray) -> np.ndarray:
-        """|Psi(x*)| / (|x| + |x*|) (0 without an offset), N: the magnitude of the gradient
-        terms that cancel in a re-centred potential's gradient."""
-        if self.offset_norm == 0.0:
-            return np.zeros(x.shape[:-1])
-        return self.energy_offset / (np.linalg.norm(x, axis=-1) + self.offset_norm)
-
-    def energy_scale(self, x: np.ndarray, V: np.ndarray, G: np.ndarray) -> np.ndarray:
-        """E(x) = |V| + |grad V| (|x| + |x*|) + |Psi(x*)| (see module docstring), J."""
-        return (
-            np.abs(V)
-            + np.linalg.norm(G, axis=-1) * (np.linalg.norm(x, axis=-1) + self.offset_norm)
-            + self.energy_offset
-        )
-
-
-def _args_state(method: str, args: tuple, i: int | None) -> dict:
-    names = ("v",) if method == "damping" else ("x", "v")
-    if i is None:
-        return {n: np.asarray(a).tolist() for n, a in zip(names, args)}
-    return {n: np.asarray(a)[i].tolist() for n, a in zip(names, args)}
-
-
-def _centering_scales(policy: Any, probe: "_Probe") -> tuple[float, float]:
-    """(|x*|, |Psi(x*)|): the rounding scale of a re-centred potential V = Psi(x + x*) - Psi(x*).
-
-    From the policy's canonical artefact when it has one (verify.artefact.trusted_centering),
-    never from what the object declares about itself. For a black box it is *measured*
-    (:func:`measured_rounding_offset`): a black box only widens the tolerances by being
-    imprecise for real, and never beyond 100 times its own energy at unit distance."""
-    from .artefact import TrustedView, artefact_of, trusted_centering
-
-    if isinstance(policy, TrustedView):
-        if policy.centering is not None or policy.canonical:
-            return trusted_centering(policy)
-    elif artefact_of(policy) is not None:
-        return trusted_centering(policy)
-    return measured_rounding_offset(probe)
-
-
-def measured_rounding_offset(probe: "_Probe", samples: int = 48, length_scale: float = 1.0) -> tuple[float, float]:
-    """(0, E0) for a black box: E0 = n / eps with n the largest rounding residual
-    |V(x (1 + d)) - V(x) - d grad V(x).x| (d = 2^-26) at states 1e-9 .. 1e-5 length_scale from
-    the goal, where the true residual is ~1e-30 of V: what is left is the rounding of the terms
-    that cancel in V (|Psi(x*)| eps for a re-centred potential, ~0 otherwise). Capped at
-    100 max |V| at unit distance."""
-    rng = np.random.default_rng(0)
-    e = vst._unit_rows(rng, samples, probe.dim, 0.0)
-    r = length_scale * 10.0 ** rng.uniform(-9.0, -5.0, samples)
-    x = e * r[:, None]
-    d = 2.0 ** -26
-    Vx = probe.V(x)
-    Vy = probe.V(x * (1.0 + d))
-    Gx = probe.G(x)
-    resid = np.abs(Vy - Vx - d * np.sum(Gx * x, axis=-1))
-    n = float(np.max(resid)) if resid.size else 0.0
-    ref = float(np.max(np.abs(probe.V(e[:8] * length_scale))))
-    e0 = min(n / EPS, 100.0 * ref)
-    if not (math.isfinite(e0) and e0 > 0.0):
-        return 0.0, 0.0
-    return 0.0, e0  # no offset is known: E(x) gains E0 only (and the force scale stays 0)
-
-
 # ============================================================================ search
-class _Tracker:
-    """Keeps the worst margin, its counterexample and per-criterion minima."""
+class Tracker:
+    """Keeps the worst margin, its counterexample and per-criterion minima of one check
+    (margins are dimensionless, >= 0 passes); ``error`` holds a policy error that stopped it."""
 
     def __init__(self) -> None:
         self.margin = math.inf
@@ -288,6 +114,9 @@ class _Tracker:
         self.extra: dict[str, Any] = {}
 
     def offer(self, criterion: str, margins: np.ndarray, describe: Callable[[int], dict]) -> float:
+        """Record the margins of ``criterion`` (NaN counts as -inf); ``describe(i)`` gives the
+        counterexample dict of the worst entry i when it is the worst so far. Returns the
+        smallest margin offered (inf for none)."""
         m = np.asarray(margins, dtype=np.float64).ravel()
         if m.size == 0:
             return math.inf
@@ -304,7 +133,9 @@ class _Tracker:
         return worst
 
 
-def _settings(examples: int) -> settings:
+def search_settings(examples: int) -> settings:
+    """The one hypothesis configuration of every verify search: ``examples`` examples, no
+    database, no deadline, generate and target phases, quiet (seeded by the caller)."""
     return settings(
         max_examples=max(int(examples), 1),
         database=None,
@@ -318,13 +149,13 @@ def _settings(examples: int) -> settings:
     )
 
 
-def _search(strategy: st.SearchStrategy, body: Callable[[Any], float], examples: int, seed: int, tracker: _Tracker) -> None:
+def run_search(strategy: st.SearchStrategy, body: Callable[[Any], float], examples: int, seed: int, tracker: Tracker) -> None:
     """Run ``body`` on ``examples`` hypothesis examples of ``strategy`` (seeded), steering
     towards low margins with ``hypothesis.target``. A policy error stops the search."""
     if examples <= 0:
         return
 
-    @_settings(examples)
+    @search_settings(examples)
     @hypothesis.seed(int(seed))
     @given(strategy)
     def run(sample):
@@ -341,7 +172,9 @@ def _search(strategy: st.SearchStrategy, body: Callable[[Any], float], examples:
     run()
 
 
-def _guarded(tracker: _Tracker, fn: Callable[[], Any]) -> None:
+def guarded(tracker: Tracker, fn: Callable[[], Any]) -> None:
+    """Run ``fn()`` unless the tracker already holds an error; a PolicyEvaluationError it
+    raises is kept in ``tracker.error`` (the check then fails with it)."""
     if tracker.error is not None:
         return
     try:
@@ -350,16 +183,19 @@ def _guarded(tracker: _Tracker, fn: Callable[[], Any]) -> None:
         tracker.error = exc
 
 
-def _result(
+def check_result(
     name: str,
-    tracker: _Tracker,
-    probe: _Probe | None,
+    tracker: Tracker,
+    probe: Probe | None,
     tolerance: float,
     meaning: str,
     t0: float,
     details: dict | None = None,
     evaluations: int | None = None,
 ) -> CheckResult:
+    """The :class:`CheckResult` of check ``name`` from its tracker: passed when the worst
+    margin is >= 0 and no policy error occurred (then margin -max float and the error's
+    state as counterexample); evaluations from the probe unless given; seconds since t0."""
     details = dict(details or {})
     details["sub_margins"] = {k: v for k, v in tracker.sub.items()}
     details["worst_criterion"] = tracker.criterion
@@ -395,7 +231,7 @@ def _result(
     )
 
 
-class _CheckRun:
+class CheckRun:
     """One run of a behavioural check: what its result reports (the check's name, the
     meaning of its margin, the tolerance, the start time) and, while it runs, the probe of
     the policy and the tracker of worst margins.
@@ -409,20 +245,20 @@ class _CheckRun:
         self.name = name
         self.meaning = meaning
         self.tolerance = tolerance
-        self.tracker = _Tracker()
-        self.probe: _Probe | None
+        self.tracker = Tracker()
+        self.probe: Probe | None
         try:
-            self.probe = _Probe(policy)
+            self.probe = Probe(policy)
         except PolicyEvaluationError as exc:
             self.probe = None
             self.tracker.error = exc
 
     def result(self, details: dict | None = None) -> CheckResult:
-        """The :class:`CheckResult` of this run so far (see :func:`_result`)."""
-        return _result(self.name, self.tracker, self.probe, self.tolerance, self.meaning, self.t0, details)
+        """The :class:`CheckResult` of this run so far (see :func:`check_result`)."""
+        return check_result(self.name, self.tracker, self.probe, self.tolerance, self.meaning, self.t0, details)
 
 
-def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+def safe_ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     """num / den with 0/0 = 0 and x/0 = sign(x) inf."""
     num = np.asarray(num, dtype=np.float64)
     den = np.asarray(den, dtype=np.float64)
@@ -432,16 +268,11 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return out
 
 
-def _row(a: np.ndarray, i: int) -> list:
+def row_list(a: np.ndarray, i: int) -> list:
+    """Row i of ``a`` as a plain list (for counterexamples)."""
     return np.asarray(a)[i].tolist()
 
 
-def _norm(a: np.ndarray) -> np.ndarray:
+def row_norms(a: np.ndarray) -> np.ndarray:
+    """Euclidean norms over the last axis."""
     return np.linalg.norm(a, axis=-1)
-
-
-def _seed(seed: int, name: str) -> int:
-    """Seed of the search ``name`` derived from the certificate seed (no hand-numbered salts)."""
-    return check_seed(seed, name)
-
-

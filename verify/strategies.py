@@ -31,6 +31,7 @@ from .systems import (
 )
 
 __all__ = [
+    "unit_rows",
     "log_uniform",
     "seeds",
     "states",
@@ -60,7 +61,9 @@ def log_uniform(lo: float, hi: float) -> st.SearchStrategy[float]:
     return st.floats(a, b, allow_nan=False, allow_infinity=False).map(lambda e: float(min(max(10.0**e, lo), hi)))
 
 
-def _unit_rows(rng: np.random.Generator, batch: int, dim: int, axis_fraction: float) -> np.ndarray:
+def unit_rows(rng: np.random.Generator, batch: int, dim: int, axis_fraction: float) -> np.ndarray:
+    """(batch, dim) unit vectors drawn from ``rng``: Gaussian directions, each row replaced
+    with probability ``axis_fraction`` by a signed coordinate axis (dimensionless)."""
     d = rng.standard_normal((batch, dim))
     axis = rng.random(batch) < axis_fraction
     if axis.any():
@@ -88,7 +91,7 @@ def _explicit_direction(draw, dim: int) -> np.ndarray:
 def directions(draw, dim: int, batch: int = 16, axis_fraction: float = 0.2, explicit: int = 1) -> np.ndarray:
     """Unit vectors, shape (batch, dim)."""
     rng = np.random.default_rng(draw(seeds()))
-    out = _unit_rows(rng, batch, dim, axis_fraction)
+    out = unit_rows(rng, batch, dim, axis_fraction)
     for i in range(min(explicit, batch)):
         out[i] = _explicit_direction(draw, dim)
     return out
@@ -120,7 +123,7 @@ def states(
         a, b = lo, hi  # often cover the whole range
     rng = np.random.default_rng(draw(seeds()))
     mags = 10.0 ** rng.uniform(a, b, batch)
-    X = _unit_rows(rng, batch, dim, axis_fraction) * mags[:, None]
+    X = unit_rows(rng, batch, dim, axis_fraction) * mags[:, None]
     for i in range(min(explicit, batch)):
         e = draw(st.floats(lo, hi, allow_nan=False))
         X[i] = 10.0**e * _explicit_direction(draw, dim)
@@ -148,7 +151,7 @@ def state_pairs(
     hi = np.log10(np.linalg.norm(a, axis=-1) + 1.0)
     lo = math.log10(min_separation)
     sep = 10.0 ** (lo + (hi - lo) * rng.random(batch))
-    near = a + _unit_rows(rng, batch, dim, 0.2) * sep[:, None]
+    near = a + unit_rows(rng, batch, dim, 0.2) * sep[:, None]
     use_near = rng.random(batch) < near_frac
     b = np.where(use_near[:, None], near, far)
     return a, b
