@@ -12,7 +12,7 @@ import pytest
 import es_impedance as es
 import verify
 from es_impedance._files import file_sha256
-from es_impedance.egm.app import _certify, read_gate_certificate
+from es_impedance.egm.certificate_gate import certificate_gate, read_gate_certificate
 from verify.__main__ import main
 
 
@@ -90,6 +90,6 @@ def test_yumi_reuses_a_certificate_only_for_this_policy_file_and_this_spec(tmp_p
     with pytest.raises(verify.CertificateError, match="FAILED"):
         read_gate_certificate(dict(data, ok=False), str(ckpt), spec, "quick")
     capsys.readouterr()
-    assert _certify(str(ckpt), spec, "quick", False, certificate=str(out))  # matched: no re-certification
+    assert certificate_gate(str(ckpt), spec, "quick", False, certificate=str(out))  # matched: no re-certification
     text = capsys.readouterr()
     assert "passed for this policy" in text.out and "warning" in text.err  # controller checks are simulations

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("abb_robot_client")
 
 import es_impedance as es  # noqa: E402
-from es_impedance.egm._gate_kernel import band_commit, band_violation  # noqa: E402
+from es_impedance.egm.gate_kernel import band_commit, band_violation  # noqa: E402
 from es_impedance.egm.plausibility import ALTERNATION_PERIODS, FeedbackGate  # noqa: E402
 from es_impedance.egm.safety import SafetyConfig  # noqa: E402
 from es_impedance.egm.wire import Feedback  # noqa: E402

@@ -275,7 +275,7 @@ def test_a_changed_robot_file_invalidates_its_certificate(certified_run, tmp_pat
 
 
 def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, capsys):
-    from es_impedance.egm.app import _certify
+    from es_impedance.egm.certificate_gate import certificate_gate
 
     run, data = certified_run, certified_run["data"]
     forged = tmp_path / "forged.json"
@@ -283,12 +283,12 @@ def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, caps
     bad["controller"]["spec"] = [1, 2, 3]
     forged.write_text(json.dumps(bad))
     capsys.readouterr()
-    ok = _certify(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(forged))
+    ok = certificate_gate(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(forged))
     err = capsys.readouterr().err
     assert "certificate not used: controller.spec: expected" in err and "Traceback" not in err
     assert ok  # the fresh certification of the genuine policy passed
     capsys.readouterr()
-    assert _certify(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(run["cert"]))
+    assert certificate_gate(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(run["cert"]))
     out = capsys.readouterr().out
     assert "re-derived in" in out
 

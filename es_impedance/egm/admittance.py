@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InvalidInputError, NonFiniteOutputError
-from ._admittance_kernel import ACCELERATION, JOINT, NEED_MINV, SPEED, virtual_integrate
+from .admittance_kernel import ACCELERATION, JOINT, NEED_MINV, SPEED, virtual_integrate
 from .safety import ResolvedSafety
 
 __all__ = ["VirtualModelConfig", "VirtualArm", "StepFlags"]
@@ -87,7 +87,7 @@ class VirtualArm:
     :meth:`step`. See the module docstring for the dynamics and the guarantee.
 
     ``compiled`` (default) integrates with the numba kernel
-    :func:`es_impedance.egm._admittance_kernel.virtual_integrate` and the controller's compiled torque;
+    :func:`es_impedance.egm.admittance_kernel.virtual_integrate` and the controller's compiled torque;
     ``compiled=False`` runs the numpy reference of the same step (the controller's
     :meth:`~es_impedance.control.controller.CartesianESController.torque_reference`), which tests
     compare it against."""
@@ -162,7 +162,7 @@ class VirtualArm:
         q = self.q if q is None else q
         M = pin.crba(self._model, self._data, q)
         M = np.triu(M) + np.triu(M, 1).T
-        if not getattr(self.robot, "_crba_has_armature", True):
+        if not getattr(self.robot, "crba_has_armature", True):
             M[np.diag_indices_from(M)] += self._model.armature
         return M
 
@@ -227,7 +227,7 @@ class VirtualArm:
         return q + h * v, v, bits
 
     def _integrate_compiled(self, q, v, a):
-        """The same substep in :func:`es_impedance.egm._admittance_kernel.virtual_integrate` (M^-1 only
+        """The same substep in :func:`es_impedance.egm.admittance_kernel.virtual_integrate` (M^-1 only
         when a joint stop needs it)."""
         s = self.safety
         qn, vn = np.empty(self.nq), np.empty(self.nq)

@@ -24,8 +24,8 @@ import logging
 import math
 import subprocess
 import sys
-import time
 
+from .certificate_gate import certificate_gate
 
 DEFAULT_PORTS = {"left": 6511, "right": 6512}
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
@@ -97,86 +97,6 @@ def build_parser() -> argparse.ArgumentParser:
     return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
 
 
-def _warn_if_searched(cert) -> None:
-    if cert.proved:
-        return
-    searched = [k for k, c in cert.checks.items() if c.kind == "condition" and c.evidence != "proof"]
-    if searched:
-        print(f"warning: the certificate PASSED only by search for the policy conditions {', '.join(searched)} "
-              f"(no counterexample found, not proved from the policy's structure)", file=sys.stderr)
-    else:
-        print("warning: the certificate PASSED but is not PROVED: the policy's conditions are proved; the "
-              "controller's closed-loop checks (ledgers, sample rate) are simulation evidence", file=sys.stderr)
-
-
-def read_gate_certificate(path: str, checkpoint: str, spec, budget: str):
-    """The certificate at ``path`` through verify's one reader (schema, every check
-    passed, budget >= ``budget``, policy file / spec / robot digests, structural facts
-    re-derived from ``checkpoint``): the Certificate, or raises verify.CertificateError
-    with a one-line reason."""
-    import verify
-
-    return verify.read_certificate(path, policy_path=checkpoint, spec=spec, budget=budget)
-
-
-def _certify(checkpoint: str, spec, budget: str, force: bool, certificate: str | None = None) -> bool:
-    """The certificate gate for the controller that will run (``spec``).
-
-    With ``certificate``: it is used only when verify's reader accepts it for this policy
-    file and this spec (:func:`read_gate_certificate`: a cache, re-derived, never trusted).
-    Otherwise ``python -m verify CHECKPOINT --spec SPEC.json --json OUT`` certifies the spec
-    in its own process, and its output goes through the same reader. A pass is required
-    (unless ``force``); a pass that is only searched prints a warning."""
-    import os
-    import tempfile
-
-    import verify
-
-    if certificate is not None and os.path.exists(certificate):
-        t0 = time.perf_counter()
-        try:
-            cert = read_gate_certificate(certificate, checkpoint, spec, budget)
-        except verify.CertificateError as exc:
-            print(f"certificate not used: {exc}; certifying the controller that will run", file=sys.stderr)
-        else:
-            print(f"certificate: {certificate} passed for this policy (sha256 {cert.policy_sha256[:16]}...) and this "
-                  f"controller spec; bindings and structure re-derived in {time.perf_counter() - t0:.2f} s")
-            _warn_if_searched(cert)
-            return True
-    with tempfile.TemporaryDirectory(prefix="es_cert_") as tmp:
-        spec_path = os.path.join(tmp, "spec.json")
-        out = certificate if certificate is not None and not os.path.exists(certificate) else os.path.join(tmp, "c.json")
-        with open(spec_path, "w", encoding="utf-8") as fh:
-            fh.write(spec.to_json())
-        cmd = [sys.executable, "-m", "verify", str(checkpoint), "--budget", budget, "--spec", spec_path, "--json", out]
-        t0 = time.perf_counter()
-        try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-            code, report = done.returncode, (done.stdout + done.stderr).strip()
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            code, report = 2, f"could not run the verifier: {exc}"
-        took = time.perf_counter() - t0
-        cert, why = None, None
-        if code == 0:
-            try:
-                cert = read_gate_certificate(out, checkpoint, spec, budget)
-            except verify.CertificateError as exc:
-                why = str(exc)
-    if cert is not None:
-        print(f"certificate: ok ({budget} budget, policy and the controller that will run at {spec.rate:g} Hz, "
-              f"{took:.1f} s)" + (f"; written to {certificate}" if out == certificate else ""))
-        _warn_if_searched(cert)
-        return True
-    if why is not None:
-        report += f"\nthe verifier's certificate was not accepted by the reader: {why}"
-    print(report, file=sys.stderr)
-    print(f"certificate: FAILED (python -m verify exit status {code}, {budget} budget, {took:.1f} s)", file=sys.stderr)
-    if force:
-        print("--force given: starting anyway; the stability guarantee does NOT hold for this policy", file=sys.stderr)
-        return True
-    return False
-
-
 RT_RUNTIME = "/proc/sys/kernel/sched_rt_runtime_us"
 
 
@@ -232,7 +152,7 @@ def _load_trajectory(args, robot, controller_cls, policy):
         probe = controller_cls(robot, policy)
         for i, p in enumerate(traj.positions):
             try:
-                probe._check_goal(p)
+                probe.set_goal(p)  # validates (reach, finite); the probe is thrown away
             except InvalidInputError as exc:
                 return None, f"--trajectory: point {i} (t = {traj.times[i]:g} s): {exc}"
     except InvalidInputError as exc:
@@ -374,7 +294,7 @@ def run(args) -> int:
     except es.ESImpedanceError as exc:
         print(f"error: the controller cannot be built: {exc}", file=sys.stderr)
         return 2
-    if not _certify(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):
+    if not certificate_gate(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):
         print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
         return 3
     if trajectory is not None:

@@ -33,6 +33,9 @@ torque). A transport is any object with ``receive(timeout) -> Feedback | None``,
 ``clock()`` (default :func:`time.monotonic`): :class:`~es_impedance.egm.session.EGMSession`,
 :class:`~es_impedance.egm.simulated_arm.MuJoCoTorqueTransport`,
 :class:`~es_impedance.egm.simulated_arm.MuJoCoEGMTransport`.
+
+Why one module of this length: it is one class, the loop; its methods are the steps of
+the cycle above and share the loop's state.
 """
 
 from __future__ import annotations

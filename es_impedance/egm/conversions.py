@@ -32,7 +32,7 @@ import numpy as np
 from ..exceptions import InvalidInputError
 from .errors import WireError
 
-__all__ = ["DEG_PER_RAD", "JointLayout", "YUMI_LAYOUT", "YUMI_JOINTS7_LAYOUT", "LAYOUTS", "layout_from_name",
+__all__ = ["checked_vector", "DEG_PER_RAD", "JointLayout", "YUMI_LAYOUT", "YUMI_JOINTS7_LAYOUT", "LAYOUTS", "layout_from_name",
            "angles_to_wire", "angles_from_wire", "position_to_wire", "position_from_wire",
            "quaternion_from_rotation", "rotation_from_quaternion", "wrench_from_wire", "wrench_to_wire"]
 
@@ -87,7 +87,9 @@ def layout_from_name(name) -> JointLayout:
     return LAYOUTS[name]
 
 
-def _vector(values, name: str, n: int, error=InvalidInputError) -> np.ndarray:
+def checked_vector(values, name: str, n: int, error=InvalidInputError) -> np.ndarray:
+    """``values`` as a float64 array of shape (n,) with finite entries; else ``error``
+    (InvalidInputError for arguments, WireError for packet fields) naming ``name``."""
     try:
         arr = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError):
@@ -103,7 +105,7 @@ def _vector(values, name: str, n: int, error=InvalidInputError) -> np.ndarray:
 def angles_to_wire(values, layout: JointLayout = YUMI_LAYOUT, name: str = "q") -> tuple[list[float], list[float]]:
     """SI chain vector (rad or rad/s, shape (nq,)) -> (joints, external) in deg or deg/s,
     each a list in wire order."""
-    arr = _vector(values, name, layout.nq) * DEG_PER_RAD
+    arr = checked_vector(values, name, layout.nq) * DEG_PER_RAD
     wire = arr[layout._wire_index].tolist()
     nj = len(layout.joints)
     return wire[:nj], wire[nj:]
@@ -138,12 +140,12 @@ def angles_from_wire(joints, external=(), layout: JointLayout = YUMI_LAYOUT, nam
 # ---------------------------------------------------------------------- Cartesian
 def position_to_wire(p) -> np.ndarray:
     """m -> mm."""
-    return _vector(p, "position", 3) * 1000.0
+    return checked_vector(p, "position", 3) * 1000.0
 
 
 def position_from_wire(p_mm) -> np.ndarray:
     """mm -> m."""
-    return _vector(p_mm, "position", 3, WireError) / 1000.0
+    return checked_vector(p_mm, "position", 3, WireError) / 1000.0
 
 
 def quaternion_from_rotation(R) -> np.ndarray:
@@ -192,7 +194,7 @@ def wrench_from_wire(force, frame: str = "base", R_tool=None) -> np.ndarray:
 
     frame: "base" (the wire values are already in base axes) or "tool" (in tool axes;
     rotated by R_tool, the tool orientation in the base frame)."""
-    w = _vector(force, "measuredForce.force", 6, WireError)
+    w = checked_vector(force, "measuredForce.force", 6, WireError)
     if frame == "base":
         return w
     if frame == "tool":
@@ -205,7 +207,7 @@ def wrench_from_wire(force, frame: str = "base", R_tool=None) -> np.ndarray:
 
 def wrench_to_wire(wrench, frame: str = "base", R_tool=None) -> list[float]:
     """Inverse of :func:`wrench_from_wire`."""
-    w = _vector(wrench, "wrench", 6)
+    w = checked_vector(wrench, "wrench", 6)
     if frame == "tool":
         if R_tool is None:
             raise InvalidInputError("R_tool: a tool-frame wrench needs the tool orientation (3, 3)")

@@ -17,6 +17,10 @@ the EGM motion (MCI_STOPPED, holding position) when corrections stop for
 
 Every loop is bounded (``max_duration``) and stops by itself; only loopback addresses
 are accepted.
+
+Why one module of this length: it is one class, the robot controller's side of the
+session, plus the entry point (``main``) that :func:`spawn_loopback_process` runs in a
+child process.
 """
 
 from __future__ import annotations

@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conversions import (YUMI_LAYOUT, JointLayout, _vector, angles_from_wire, angles_to_wire, position_from_wire,
+from .conversions import (YUMI_LAYOUT, JointLayout, checked_vector, angles_from_wire, angles_to_wire, position_from_wire,
                           position_to_wire, quaternion_from_rotation, rotation_from_quaternion)
 from .errors import WireError
-from .sequence import _UINT32
+from .sequence import UINT32
 
 __all__ = ["Feedback", "SensorCommand", "MCI_STATES", "decode_robot_message", "encode_robot_message",
            "decode_sensor_message", "encode_sensor_message", "protobuf_module"]
@@ -124,7 +124,7 @@ def decode_robot_message(msg, layout: JointLayout = YUMI_LAYOUT, received: float
         active = mf.fcActive if mf.HasField("fcActive") else True
         if active and len(mf.force):
             try:
-                force = _vector(list(mf.force), "measuredForce.force", 6, WireError)
+                force = checked_vector(list(mf.force), "measuredForce.force", 6, WireError)
             except WireError as exc:
                 raise WireError(str(exc), field="measuredForce") from None
     motors = rapid = mci = conv = None
@@ -172,9 +172,9 @@ def encode_robot_message(
     motor, MCI and RAPID state; measuredForce when ``force`` is given)."""
     pb = protobuf_module()
     m = pb.EgmRobot()
-    m.header.seqno = int(seqno) % _UINT32
+    m.header.seqno = int(seqno) % UINT32
     if tm is not None:
-        m.header.tm = int(tm) % _UINT32
+        m.header.tm = int(tm) % UINT32
     m.header.mtype = pb.EgmHeader.MSGTYPE_DATA
     j, e = angles_to_wire(q, layout)
     m.feedBack.joints.joints.extend(j)
@@ -204,7 +204,7 @@ def encode_robot_message(
     )
     if force is not None:
         m.measuredForce.fcActive = True
-        m.measuredForce.force.extend([float(v) for v in _vector(force, "force", 6)])
+        m.measuredForce.force.extend([float(v) for v in checked_vector(force, "force", 6)])
     if utilization is not None:
         m.utilizationRate = float(utilization)
     return m.SerializeToString()
@@ -239,7 +239,7 @@ def encode_sensor_message(seqno: int, q_ref, qd_ref=None, layout: JointLayout = 
     pb = protobuf_module()
     m = pb.EgmSensor()
     m.header.mtype = pb.EgmHeader.MSGTYPE_CORRECTION
-    m.header.seqno = int(seqno) % _UINT32
+    m.header.seqno = int(seqno) % UINT32
     j, e = angles_to_wire(q_ref, layout, "q_ref")
     m.planned.joints.joints.extend(j)
     if e:

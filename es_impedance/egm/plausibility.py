@@ -28,7 +28,7 @@ control period (the robot's EGM cycle), v the robot's joint speed limits (rad/s)
                           fail both; a bit flip that makes 5 N into 3e231 N is this case)
 
 The band is kept as two running extrema (O(nq) per packet; one compiled call each for the
-check and the update, :mod:`es_impedance.egm._gate_kernel`). Rejected packets never move it
+check and the update, :mod:`es_impedance.egm.gate_kernel`). Rejected packets never move it
 and are never fed to the watchdog; each is counted: the loop holds at the first one and
 resumes only after ``resume_packets`` accepted packets, and ``max_implausible`` of them
 within ``implausible_memory`` s stop it ("implausible_feedback"). Two interleaved streams
@@ -67,7 +67,7 @@ from collections import deque
 import numpy as np
 
 from ..exceptions import InvalidInputError, NonFiniteOutputError
-from ._gate_kernel import band_commit, band_violation
+from .gate_kernel import band_commit, band_violation
 from .safety import ResolvedSafety
 
 __all__ = ["FeedbackGate", "ReferenceLimiter", "ALTERNATION_PERIODS"]

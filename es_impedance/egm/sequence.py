@@ -12,9 +12,10 @@ import numpy as np
 
 from ..exceptions import InvalidInputError
 
-__all__ = ["SequenceFilter"]
+__all__ = ["SequenceFilter", "UINT32"]
 
-_UINT32 = 1 << 32
+#: EgmHeader.seqno and .tm are uint32: they wrap modulo this
+UINT32 = 1 << 32
 
 
 class SequenceFilter:
@@ -32,7 +33,7 @@ class SequenceFilter:
 
     def __init__(self, max_jump: int | None = 25, resync_after: int = 3) -> None:
         if max_jump is not None and (isinstance(max_jump, bool) or not isinstance(max_jump, (int, np.integer))
-                                     or not 1 <= max_jump < (_UINT32 >> 1)):
+                                     or not 1 <= max_jump < (UINT32 >> 1)):
             raise InvalidInputError(f"max_jump: expected an integer in 1..2**31-1 or None, got {max_jump!r}")
         if isinstance(resync_after, bool) or not isinstance(resync_after, (int, np.integer)) or resync_after < 1:
             raise InvalidInputError(f"resync_after: expected an integer >= 1, got {resync_after!r}")
@@ -49,21 +50,21 @@ class SequenceFilter:
         self._run = 0
 
     def _follows(self, seqno: int, last: int) -> bool:
-        d = (seqno - last) % _UINT32
-        limit = (_UINT32 >> 1) if self.max_jump is None else self.max_jump + 1
+        d = (seqno - last) % UINT32
+        limit = (UINT32 >> 1) if self.max_jump is None else self.max_jump + 1
         return 0 < d < limit
 
     def newer(self, seqno: int) -> bool:
         """Would ``seqno`` be accepted as the next packet of the current numbering?"""
-        return self.last is None or self._follows(int(seqno) % _UINT32, self.last)
+        return self.last is None or self._follows(int(seqno) % UINT32, self.last)
 
     def accept(self, seqno: int) -> bool:
-        s = int(seqno) % _UINT32
+        s = int(seqno) % UINT32
         if self.newer(s):
             self.last = s
             self._candidate, self._run = None, 0
             return True
-        if self.max_jump is None or (s - self.last) % _UINT32 == 0:
+        if self.max_jump is None or (s - self.last) % UINT32 == 0:
             return False  # an older number or a duplicate
         # a jump (forward beyond max_jump, or backward): a candidate numbering
         if self._candidate is not None and self._follows(s, self._candidate):

@@ -17,8 +17,12 @@ import numpy as np
 
 from ..exceptions import InvalidInputError, RobotModelError
 
+__all__ = ["per_joint", "torque_limits", "velocity_limits", "set_motors"]
 
-def _per_joint(values, nq: int, what: str, broadcast: bool = True) -> np.ndarray:
+
+def per_joint(values, nq: int, what: str, broadcast: bool = True) -> np.ndarray:
+    """``values`` as nq floats, one per arm joint (a single value broadcast unless
+    ``broadcast`` is False); InvalidInputError naming ``what`` otherwise."""
     arr = np.asarray(values, dtype=np.float64)
     if broadcast and arr.size == 1:
         arr = np.full(nq, float(arr.reshape(-1)[0]))
@@ -45,13 +49,13 @@ def _motor_of(raw: mujoco.MjModel, arm) -> dict[str, int]:
     return {n: out[n] for n in arm if n in out}
 
 
-def _torque_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
+def torque_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
     """(nq, 2) torque range (N m): the spec; else the file's torque motor ctrlrange, the
     joint's actuatorfrcrange, or the forcerange (times |gear|) of a joint actuator (e.g. a
     position servo, which the loader replaces by a torque motor); else URDF effort."""
     nq = len(arm)
     if spec.torque_limit is not None:
-        lim = _per_joint(spec.torque_limit, nq, "torque_limit")
+        lim = per_joint(spec.torque_limit, nq, "torque_limit")
         return np.c_[-lim, lim]
     out = np.full((nq, 2), np.nan)
     motors = _motor_of(raw, arm)
@@ -77,10 +81,12 @@ def _torque_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
     return out
 
 
-def _velocity_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
+def velocity_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
+    """(nq,) joint speed limits (rad/s): the spec; else the MJCF <numeric
+    name="max_joint_velocity">; else the URDF <limit velocity> (RobotModelError if none)."""
     nq = len(arm)
     if spec.velocity_limit is not None:
-        return _per_joint(spec.velocity_limit, nq, "velocity_limit")
+        return per_joint(spec.velocity_limit, nq, "velocity_limit")
     try:
         data = raw.numeric("max_joint_velocity").data.copy()
     except KeyError:
@@ -98,7 +104,7 @@ def _velocity_limits(spec, full, raw, arm, fmt, where) -> np.ndarray:
                           "URDF <limit velocity>): pass velocity_limit= (rad/s, per joint)")
 
 
-def _set_motors(mjs, raw: mujoco.MjModel, arm, torque: np.ndarray) -> None:
+def set_motors(mjs, raw: mujoco.MjModel, arm, torque: np.ndarray) -> None:
     """One direct torque motor per arm joint, in chain order, ctrlrange = the torque limits."""
     motors = _motor_of(raw, arm)
     keep = raw.nu == len(arm) and [motors.get(n) for n in arm] == list(range(len(arm)))

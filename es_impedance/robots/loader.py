@@ -28,6 +28,10 @@ limits; a file's own motors are kept when they are exactly that) and, for a URDF
 project's physics defaults (1 ms step, implicitfast; fixed links kept as bodies; inertia
 only from ``<inertial>``, as Pinocchio reads it; geoms contype 1, conaffinity 0: the arm
 does not collide with itself but with the default geoms of a scene).
+
+Why one module of this length: it is the loading steps above, in order, one function
+each (the actuator and limit rules are in :mod:`.actuators`, the MuJoCo/Pinocchio
+agreement in :mod:`.agreement`).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InvalidInputError, RobotModelError
-from .actuators import _per_joint, _set_motors, _torque_limits, _velocity_limits
+from .actuators import per_joint, set_motors, torque_limits, velocity_limits
 from .agreement import check_agreement, crba_adds_armature
 from .model import RobotModel
 from .spec import BUILTIN_SPECS, PACKAGE_PREFIX, RobotSpec, builtin_spec, robot_names
@@ -167,10 +171,10 @@ def _build(spec: RobotSpec) -> RobotModel:
             body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
             body.pos, body.quat = pose.translation, pin.Quaternion(pose.rotation).coeffs()[[3, 0, 1, 2]]
     site_name = _add_tool_site(mjs, raw, tool_frame, tool_name, offset)
-    torque = _torque_limits(spec, full, raw, arm, fmt, where)
-    _set_motors(mjs, raw, arm, torque)
+    torque = torque_limits(spec, full, raw, arm, fmt, where)
+    set_motors(mjs, raw, arm, torque)
     if spec.armature is not None:
-        for name, a in zip(arm, _per_joint(spec.armature, len(arm), "armature")):
+        for name, a in zip(arm, per_joint(spec.armature, len(arm), "armature")):
             mjs.joint(name).armature = float(a)
     mj_model = _compile(mjs, where)
 
@@ -197,7 +201,7 @@ def _build(spec: RobotSpec) -> RobotModel:
             f"{where}: joint(s) {bad} have no position limits; es_impedance needs them (home "
             "clipping, inverse kinematics, the certificate's joint domain): give each a range"
         )
-    velocity = _velocity_limits(spec, full, raw, arm, fmt, where)
+    velocity = velocity_limits(spec, full, raw, arm, fmt, where)
     damping = mj_model.dof_damping.copy()
     armature = mj_model.dof_armature.copy()
     pm.lowerPositionLimit, pm.upperPositionLimit = lower.copy(), upper.copy()
@@ -208,7 +212,7 @@ def _build(spec: RobotSpec) -> RobotModel:
     if spec.home is None:
         home = np.clip(np.zeros(nq), lower, upper)
     else:
-        home = _per_joint(spec.home, nq, "home", broadcast=False)
+        home = per_joint(spec.home, nq, "home", broadcast=False)
         outside = [(n, h, lo, hi) for n, h, lo, hi in zip(arm, home, lower, upper) if not lo <= h <= hi]
         if outside:
             raise InvalidInputError(f"home: expected joint values within the limits, got {outside[0][1]} for "
@@ -218,12 +222,12 @@ def _build(spec: RobotSpec) -> RobotModel:
         joint_names=arm, tool_frame=tool_name, tool_frame_id=int(fid), tool_site_id=int(mj_model.site(site_name).id),
         lower=lower, upper=upper, velocity_limit=velocity, torque_lower=torque[:, 0].copy(),
         torque_upper=torque[:, 1].copy(), damping=damping, armature=armature, q_home=home,
-        spec=spec, _mj_spec=mjs,
+        spec=spec, compiled_spec=mjs,
     )
     for arr in (robot.lower, robot.upper, robot.velocity_limit, robot.torque_lower,
                 robot.torque_upper, robot.damping, robot.armature, robot.q_home):
         arr.flags.writeable = False
-    robot._crba_has_armature = crba_adds_armature(robot)
+    robot.crba_has_armature = crba_adds_armature(robot)
     M = robot.mass_matrix(robot.q_home)
     eig = float(np.linalg.eigvalsh(M).min())
     if not eig > 0.0:

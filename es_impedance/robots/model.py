@@ -57,8 +57,13 @@ class RobotModel:
     armature: np.ndarray  # rotor inertia added to diag(M) (kg m^2)
     q_home: np.ndarray
     spec: RobotSpec | None = None
-    _mj_spec: mujoco.MjSpec | None = field(default=None, repr=False)
-    _crba_has_armature: bool = field(default=True, repr=False)
+    #: the MjSpec that ``mj_model`` was compiled from (``mj_spec()`` hands out copies); None:
+    #: re-read from ``mjcf_path``
+    compiled_spec: mujoco.MjSpec | None = field(default=None, repr=False)
+    #: whether this Pinocchio's crba already adds ``pin_model.armature`` to diag(M) (the loader
+    #: measures it, :func:`es_impedance.robots.agreement.crba_adds_armature`); if not,
+    #: :meth:`mass_matrix` adds it
+    crba_has_armature: bool = field(default=True, repr=False)
 
     @property
     def nq(self) -> int:
@@ -72,9 +77,9 @@ class RobotModel:
     def mj_spec(self) -> mujoco.MjSpec:
         """A fresh, editable ``mujoco.MjSpec`` that compiles to ``mj_model`` (add a scene
         around the arm, then ``spec.compile()``)."""
-        if self._mj_spec is None:
+        if self.compiled_spec is None:
             return mujoco.MjSpec.from_file(str(self.mjcf_path))
-        return self._mj_spec.copy()
+        return self.compiled_spec.copy()
 
     def make_mj_data(self, q=None) -> mujoco.MjData:
         """A fresh MjData at q (default q_home), zero velocity, kinematics computed."""
@@ -168,7 +173,7 @@ class RobotModel:
         arr = self.check_q(q)
         upper = pin.crba(self.pin_model, self.pin_data, arr)
         mass = np.triu(upper) + np.triu(upper, 1).T
-        if not self._crba_has_armature:
+        if not self.crba_has_armature:
             mass[np.diag_indices_from(mass)] += self.armature
         return mass
 
