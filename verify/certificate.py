@@ -25,6 +25,10 @@ check each belongs to. A *required* fact that fails fails its check; a non-requi
 Evidence: a check is "proof" when it passed, the policy is stock and every fact of
 :data:`PROOF_NEEDS` for it holds; otherwise "search" (no counterexample in the stated
 domain). ``Certificate.proved`` requires every condition proved.
+
+Why one module of this length: the Certificate (its summaries, JSON form and report) and
+:func:`certify`, which fills it, are one contract: every field certify writes is read
+back here.
 """
 
 from __future__ import annotations

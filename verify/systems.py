@@ -34,6 +34,10 @@ s = max(c - n.x, 0), energy k s^3 / 3, force k s^2 n and a Hunt-Crossley damper
 -b s (n.v) n (continuous force, dissipating b s (n.v)^2 >= 0).
 
 Everything is vectorised over a leading batch axis B: x, v of shape (B, n).
+
+Why one module of this length: the random systems and their ledger integration
+(:meth:`LagrangianSystem.simulate_ledger`) share the dynamics terms, which must be the
+same in both.
 """
 
 from __future__ import annotations

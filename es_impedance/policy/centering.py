@@ -71,6 +71,10 @@ bring below the tolerance ("inaccurate").
 
 When the goal itself is a minimiser (Psi(0) <= Psi(x*) to rounding, grad Psi(0) within
 the tolerance) the offset is exactly 0: a zero-bias smooth-ReLU network is not moved.
+
+Why one module of this length: it is one algorithm, the convex program, its checked
+export and the polish of its solution, stated above and implemented below; a quarter of
+it is that statement.
 """
 
 from __future__ import annotations

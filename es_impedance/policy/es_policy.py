@@ -20,6 +20,10 @@ Flat parameter vector (``get_params``/``set_params``), in order:
 
 Parameter counts with the paper's sizes: dim 2, ICNN (16, 16), damping (8, 8): 559;
 dim 3, ICNN (24, 24), damping (12, 12): 1236 (the authors' counts).
+
+Why one module of this length: ESPolicy is one class, and ``verify.artefact`` checks
+that every function in ``vars(ESPolicy)`` is the class's own definition; its methods
+stay in it (a mixin would hide them from that check).
 """
 
 from __future__ import annotations
