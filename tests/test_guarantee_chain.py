@@ -71,7 +71,7 @@ def test_a_lookalike_activation_is_not_builtin_and_never_proves_convexity():
     facts = {f["name"]: f for f in cert.structural["facts"]}
     assert not facts["activation_builtin"]["ok"] and not facts["stock_structure"]["ok"]
     assert not cert.proved and cert.checks["convexity"].evidence == "search"
-    with pytest.raises(es.InvalidInputError, match="not a genuine built-in"):
+    with pytest.raises(es.InvalidInputError, match="not a genuine registered activation"):
         es.save_policy(pi, "/tmp/never_written.safetensors")
 
 
@@ -79,6 +79,15 @@ def test_edited_kernel_tables_are_a_difference():
     pi = fa.edited_kernel_tables()
     cmp = compare_to_canonical(pi, rebuild(artefact_of(pi)))
     assert not cmp.canonical and any("kernel's tables" in d for d in cmp.differences)
+    assert not verify.certify(pi, budget="quick").proved
+
+
+def test_a_swapped_compiled_action_is_a_difference():
+    pi = fa.swapped_compiled_action()
+    x, v = np.array([0.1, -0.2, 0.05]), np.array([0.3, 0.1, -0.2])
+    assert not np.allclose(pi.action(x, v), pi.action_reference(x, v))  # the forgery acts
+    cmp = compare_to_canonical(pi, rebuild(artefact_of(pi)), states=0)  # structure alone sees it
+    assert not cmp.canonical and any("specialised for the policy's activation" in d for d in cmp.differences)
     assert not verify.certify(pi, budget="quick").proved
 
 
@@ -115,7 +124,7 @@ def test_a_declared_centring_does_not_widen_any_tolerance():
 def test_a_recentred_black_box_measures_its_own_rounding_scale():
     """A genuinely re-centred potential hidden behind a black box is judged by a rounding
     scale measured from its own evaluations (never a declared one): no false alarm."""
-    from verify.search import _Probe
+    from verify.probe import Probe
 
     from networks import softplus_policy
 
@@ -126,10 +135,10 @@ def test_a_recentred_black_box_measures_its_own_rounding_scale():
         potential, potential_grad = sp.potential, sp.potential_grad
         damping, action = sp.damping, sp.action
 
-    p = _Probe(Box())
+    p = Probe(Box())
     psi_star = abs(float(sp.centering.value))
     assert 0.05 * psi_star <= p.energy_offset <= 20 * psi_star
-    assert _Probe(sp).energy_offset == pytest.approx(psi_star)
+    assert Probe(sp).energy_offset == pytest.approx(psi_star)
     cert = verify.certify(Box(), budget="quick")
     assert cert.ok and not cert.proved, cert.format()
 
@@ -266,7 +275,7 @@ def test_a_changed_robot_file_invalidates_its_certificate(certified_run, tmp_pat
 
 
 def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, capsys):
-    from es_impedance.egm.app import _certify
+    from es_impedance.egm.certificate_gate import certificate_gate
 
     run, data = certified_run, certified_run["data"]
     forged = tmp_path / "forged.json"
@@ -274,12 +283,12 @@ def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, caps
     bad["controller"]["spec"] = [1, 2, 3]
     forged.write_text(json.dumps(bad))
     capsys.readouterr()
-    ok = _certify(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(forged))
+    ok = certificate_gate(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(forged))
     err = capsys.readouterr().err
     assert "certificate not used: controller.spec: expected" in err and "Traceback" not in err
     assert ok  # the fresh certification of the genuine policy passed
     capsys.readouterr()
-    assert _certify(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(run["cert"]))
+    assert certificate_gate(str(run["ckpt"]), run["spec"], "quick", False, certificate=str(run["cert"]))
     out = capsys.readouterr().out
     assert "re-derived in" in out
 
