@@ -57,6 +57,7 @@ from ..exceptions import InvalidInputError, NonFiniteOutputError
 from ..policy.es_policy import ESPolicy
 from .goal_step_kernel import M_ROT_MOVING, M_SETTLED, check_goal
 from .goal_motion import GoalMotion
+from .spec import DEFAULTS
 from .tank import EnergyTank
 
 _F64 = np.dtype(np.float64)
@@ -107,14 +108,14 @@ class CartesianESController(GoalMotion):
         robot,
         policy: ESPolicy,
         *,
-        rot_stiffness: float = 4.0,
+        rot_stiffness: float = DEFAULTS.rot_stiffness,
         rot_damping=None,
-        joint_damping=0.1,
+        joint_damping=DEFAULTS.joint_damping,
         posture: PostureTerm | None = None,
         joint_limits: JointLimitTerm | None = None,
         torque_limits=None,
         goal=None,
-        gravity_compensation: bool = True,
+        gravity_compensation: bool = DEFAULTS.gravity_compensation,
         tank: EnergyTank | None = None,
         max_goal_speed: float | None = None,
         max_goal_angular_speed: float | None = None,

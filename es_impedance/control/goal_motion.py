@@ -79,6 +79,7 @@ from .goal_step_kernel import (
 from .._validation import positive_float
 from ..exceptions import InvalidInputError, NonFiniteOutputError
 from ..policy.es_policy import ESPolicy
+from .spec import DEFAULTS
 from .tank import EnergyTank, UpdateInfo, _Slot
 
 __all__ = ["GoalMotion"]
@@ -129,9 +130,10 @@ class GoalMotion:
         self._no_tank = np.zeros(T_SIZE)  # what the compiled step gets without a tank (unused)
         self.tank = tank
         self._moves_gradually = tank is not None or max_goal_speed is not None or max_goal_angular_speed is not None
-        self.max_goal_speed = _speed(max_goal_speed, "max_goal_speed", 0.25 if tank is not None else math.inf)
+        self.max_goal_speed = _speed(max_goal_speed, "max_goal_speed",
+                                     DEFAULTS.tank_goal_speed if tank is not None else math.inf)
         self.max_goal_angular_speed = _speed(max_goal_angular_speed, "max_goal_angular_speed",
-                                             1.0 if tank is not None else math.inf)
+                                             DEFAULTS.tank_goal_angular_speed if tank is not None else math.inf)
         self.feedforward = feedforward
         self.stiffness_scale = 1.0
         self.target_stiffness_scale = 1.0

@@ -28,10 +28,42 @@ import numpy as np
 from .._validation import is_real_number, real_array
 from ..exceptions import InvalidInputError
 
-__all__ = ["ControllerSpec", "SPEC_VERSION", "OPTION_KEYS"]
+__all__ = ["ControllerSpec", "ControllerDefaults", "DEFAULTS", "SPEC_VERSION", "OPTION_KEYS"]
 
 SPEC_VERSION = 1
 _MAX_DEPTH = 64
+
+
+@dataclass(frozen=True)
+class ControllerDefaults:
+    """The controller's default settings, written once: the ControllerSpec fields, the
+    CartesianESController and ControllerModel.build arguments, the optional terms
+    (:class:`~es_impedance.control.terms.PostureTerm`,
+    :class:`~es_impedance.control.terms.JointLimitTerm`), the energy tank and the peg
+    task's controller settings all read :data:`DEFAULTS`.
+
+    rot_stiffness: k_rot (N m/rad; the authors held rotation with K_rot = 4 I).
+    joint_damping: D_q (N m s/rad), per joint. gravity_compensation: add g(q).
+    tank_goal_speed, tank_goal_angular_speed: the goal speed limits (m/s, rad/s) of a
+    controller with an energy tank when none are given (without a tank: no limit).
+    tank_fill_fraction: the fraction of the dissipated power credited to a tank.
+    posture_stiffness (N m/rad), joint_limit_margin (rad), joint_limit_stiffness (N m/rad):
+    the optional terms' settings.
+    """
+
+    rot_stiffness: float = 4.0
+    joint_damping: float = 0.1
+    gravity_compensation: bool = True
+    tank_goal_speed: float = 0.25
+    tank_goal_angular_speed: float = 1.0
+    tank_fill_fraction: float = 0.5
+    posture_stiffness: float = 1.0
+    joint_limit_margin: float = 0.1
+    joint_limit_stiffness: float = 10.0
+
+
+#: the one set of controller defaults (see :class:`ControllerDefaults`)
+DEFAULTS = ControllerDefaults()
 
 
 def _nesting_depth(text: str) -> int:
@@ -164,10 +196,10 @@ class ControllerSpec:
     goal_position: tuple | None = None
     goal_rotation: tuple | None = None
     rate: float = 1000.0
-    rot_stiffness: float = 4.0
+    rot_stiffness: float = DEFAULTS.rot_stiffness
     rot_damping: Any = None
-    joint_damping: Any = 0.1
-    gravity_compensation: bool = True
+    joint_damping: Any = DEFAULTS.joint_damping
+    gravity_compensation: bool = DEFAULTS.gravity_compensation
     posture: dict | None = None
     joint_limits: dict | None = None
     torque_limits: Any = None
@@ -200,7 +232,8 @@ class ControllerSpec:
             unknown = set(p) - {"stiffness", "q_ref", "projected"}
             if unknown:
                 raise InvalidInputError(f"posture: unknown keys {sorted(unknown)} (known: stiffness, q_ref, projected)")
-            object.__setattr__(self, "posture", {"stiffness": _tuple(p.get("stiffness", 1.0), "posture.stiffness"),
+            object.__setattr__(self, "posture", {"stiffness": _tuple(p.get("stiffness", DEFAULTS.posture_stiffness),
+                                                                           "posture.stiffness"),
                                                  "q_ref": _tuple(p.get("q_ref"), "posture.q_ref"),
                                                  "projected": _bool(p.get("projected", False), "posture.projected")})
         if self.joint_limits is not None:
@@ -210,8 +243,9 @@ class ControllerSpec:
             unknown = set(j) - {"margin", "stiffness"}
             if unknown:
                 raise InvalidInputError(f"joint_limits: unknown keys {sorted(unknown)} (known: margin, stiffness)")
-            object.__setattr__(self, "joint_limits", {"margin": _positive(j.get("margin", 0.1), "joint_limits.margin", "rad"),
-                                                      "stiffness": _positive(j.get("stiffness", 10.0),
+            object.__setattr__(self, "joint_limits", {"margin": _positive(j.get("margin", DEFAULTS.joint_limit_margin),
+                                                                          "joint_limits.margin", "rad"),
+                                                      "stiffness": _positive(j.get("stiffness", DEFAULTS.joint_limit_stiffness),
                                                                              "joint_limits.stiffness", "N m/rad")})
         tl = self.torque_limits
         if isinstance(tl, str) and tl != "robot":

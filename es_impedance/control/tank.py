@@ -55,6 +55,7 @@ from .goal_step_kernel import (
 )
 from .._validation import finite_real, is_real_number, positive_float
 from ..exceptions import InvalidInputError
+from .spec import DEFAULTS
 
 __all__ = ["EnergyTank", "TankState", "UpdateInfo"]
 
@@ -123,7 +124,8 @@ class EnergyTank:
     spilled = _Slot("_s", T_SPILLED, doc="total discarded at capacity (J)")
     refused = _Slot("_s", T_REFUSED, int, doc="payments the tank could not make in full")
 
-    def __init__(self, capacity: float, initial: float | None = None, fill_fraction: float = 0.5) -> None:
+    def __init__(self, capacity: float, initial: float | None = None,
+                 fill_fraction: float = DEFAULTS.tank_fill_fraction) -> None:
         cap = positive_float(capacity, "capacity", unit="J")
         if initial is None:
             initial = 0.5 * cap

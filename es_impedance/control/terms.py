@@ -31,6 +31,7 @@ import numpy as np
 
 from .._validation import nonneg_vector as _nonneg_vector, positive_float as _positive_scalar
 from ..exceptions import InvalidInputError
+from .spec import DEFAULTS
 
 __all__ = ["PostureTerm", "JointLimitTerm", "ControlTerms", "limit_excess", "check_posture", "check_joint_limits",
            "check_torque_limits", "joint_term_torques", "joint_term_potential"]
@@ -44,7 +45,7 @@ class PostureTerm:
     projected: project into the task null space (breaks passivity, see module doc).
     """
 
-    stiffness: float | np.ndarray = 1.0
+    stiffness: float | np.ndarray = DEFAULTS.posture_stiffness
     q_ref: np.ndarray | None = None
     projected: bool = False
 
@@ -56,8 +57,8 @@ class JointLimitTerm:
     margin: rad (> 0); stiffness: N m/rad (> 0).
     """
 
-    margin: float = 0.1
-    stiffness: float = 10.0
+    margin: float = DEFAULTS.joint_limit_margin
+    stiffness: float = DEFAULTS.joint_limit_stiffness
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validation import is_numeric, require_positive_number
+from ..control.spec import DEFAULTS as CONTROLLER_DEFAULTS
 from ..exceptions import ESImpedanceError, InvalidInputError
 from ..robots import load_robot
 from .rewards import ShapedReward
@@ -91,7 +92,7 @@ class PegConfig:
     opening (m). tool_rotation: goal orientation of the control frame (also the start's).
     timestep (s), integrator, frame_skip, horizon (policy steps), gravity (bool).
     rot_stiffness (N m/rad), rot_damping (None: the controller default), joint_damping
-    (N m s/rad, the controller's D_q). control_frame: "tip" | "flange". inner_loop:
+    (N m s/rad, the controller's D_q): defaults from ``es_impedance.control.spec.DEFAULTS``. control_frame: "tip" | "flange". inner_loop:
     "physics" | "hold". initial_joint_noise: sigma (rad). contact_friction: None
     (frictionless) or mu. margin (m). reward: :class:`ShapedReward`. success_depth (m),
     success_distance (m), success_criterion: "depth" | "distance".
@@ -116,9 +117,9 @@ class PegConfig:
     frame_skip: int = 5
     horizon: int = 200
     gravity: bool = True
-    rot_stiffness: float = 4.0
+    rot_stiffness: float = CONTROLLER_DEFAULTS.rot_stiffness
     rot_damping: float | None = None
-    joint_damping: float = 0.1
+    joint_damping: float = CONTROLLER_DEFAULTS.joint_damping
     control_frame: str = "tip"
     inner_loop: str = "physics"
     initial_joint_noise: float = 0.0
