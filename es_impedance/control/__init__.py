@@ -1,11 +1,15 @@
 """The Cartesian ES controller of an arm (Jacobian transpose, joint damping, gravity
 compensation) and what moves its goal and stiffness online.
 
-    spec            ControllerSpec: what runs, as data (the one place the defaults live)
-    controller      CartesianESController
-    law             the law's terms and its numpy reference; law_kernel its compiled form
+    spec            ControllerSpec: what runs, as data; DEFAULTS, the one place the defaults live
+    model           ControllerModel (immutable: robot, policy, gains, terms, limits)
+    state           ControllerState (copyable: goal, target, stiffness scale, tank, last update)
+    step            torque(model, state, q, qdot), terms_at(...): the law step, compiled or numpy
+    goal_motion     update(model, state, q, qdot, dt) -> (tau, state): the goal step
+    controller      CartesianESController, the object over one model and one state
+    law             the law's functions and their numpy twins; law_kernel their compiled form
     terms           optional terms (posture, joint limits, torque saturation)
-    tank            EnergyTank; goal_motion and goal_step_kernel move goals through it
+    tank            EnergyTank; goal_step_kernel the compiled goal step that moves goals through it
     exclusive       one thread at a time inside a controller
 
 Importing this package loads no Pinocchio or MuJoCo: the names below load on first use.
@@ -17,6 +21,12 @@ import importlib
 
 _LAZY = {
     "ControllerSpec": "spec",
+    "DEFAULTS": "spec",
+    "ControllerModel": "model",
+    "ControllerState": "state",
+    "torque": "step",
+    "terms_at": "step",
+    "update": "goal_motion",
     "CartesianESController": "controller",
     "EnergyTank": "tank",
     "TankState": "tank",

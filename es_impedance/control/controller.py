@@ -20,47 +20,40 @@ Storage function (J):
 
 The optional terms (:class:`PostureTerm`, :class:`JointLimitTerm`, torque limits) and
 which of them keep this inequality: :mod:`es_impedance.control.terms`. Moving goals and
-stiffness paid from an energy tank: :mod:`es_impedance.control.goal_motion`. The law's functions
-and the terms' types are re-exported here (``from es_impedance.control.controller import ...``).
+stiffness paid from an energy tank: :mod:`es_impedance.control.goal_motion`.
+
+:class:`CartesianESController` is the object over one
+:class:`~es_impedance.control.model.ControllerModel` (``controller.model``: what it is,
+immutable) and one :class:`~es_impedance.control.model.ControllerState`
+(``controller.state``: goal, target, stiffness scale, tank, last update), computing with the
+functions of :mod:`es_impedance.control.step` and :mod:`es_impedance.control.goal_motion`
+in its own Pinocchio workspace; its attributes read (and, assigned, replace) the model's
+settings and the state's values. The law's functions and the terms' types are re-exported
+here (``from es_impedance.control.controller import ...``).
+
+Over 400 lines on purpose: the object's whole public surface (every method and attribute
+callers and subclasses rely on, each a line or a few over the functions) and, at the end,
+the private names of the old layout that tests and older callers still use.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
-import pinocchio as pin
 
-from . import law_kernel as _law_kernels
 from .exclusive import exclusive, new_guard
-from .._validation import (
-    is_numeric as _numeric,
-    positive_float as _positive_scalar,
-    positive_vector as _positive_vector,
-    real_array as _real_array,
-    spd_matrix as _spd_matrix,
-)
-from .law import Kinematics, default_rot_damping, law_torque, rotation_error, tool_kinematics
-from .terms import (
-    ControlTerms,
-    JointLimitTerm,
-    PostureTerm,
-    check_joint_limits,
-    check_posture,
-    check_torque_limits,
-    joint_term_potential,
-    joint_term_torques,
-    limit_excess,
-)
+from .goal_motion import motion_step, motion_step_reference, set_goal, set_stiffness_scale
+from .law import Kinematics, default_rot_damping, law_torque, rotation_error, rotation_potential, tool_kinematics
+from .model import ControllerModel, Workspace, check_goal, check_state
+from .state import ControllerState
+from .spec import DEFAULTS
+from .step import law_step, law_step_reference, law_terms
+from .tank import EnergyTank, UpdateInfo
+from .terms import ControlTerms, JointLimitTerm, PostureTerm, joint_term_potential, joint_term_torques, limit_excess
+from .._validation import is_numeric, real_array
 from ..exceptions import InvalidInputError, NonFiniteOutputError
 from ..policy.es_policy import ESPolicy
-from .goal_step_kernel import M_ROT_MOVING, M_SETTLED, check_goal
-from .goal_motion import GoalMotion
-from .spec import DEFAULTS
-from .tank import EnergyTank
-
-_F64 = np.dtype(np.float64)
 
 __all__ = [
     "CartesianESController", "PostureTerm", "JointLimitTerm", "ControlTerms", "Kinematics", "tool_kinematics",
@@ -68,7 +61,31 @@ __all__ = [
 ]
 
 
-class CartesianESController(GoalMotion):
+def _model_setting(name: str, doc: str) -> property:
+    """An attribute that reads the model's setting; assigning it gives the controller a
+    new model with that setting (not validated, as any attribute assignment)."""
+    def get(self):
+        return getattr(self.model, name)
+
+    def put(self, value) -> None:
+        self.model = self.model.replace(**{name: value})
+    return property(get, put, doc=doc)
+
+
+def _model_fact(name: str, doc: str) -> property:
+    return property(lambda self: getattr(self.model, name), doc=doc)
+
+
+def _state_value(name: str, doc: str) -> property:
+    def get(self):
+        return getattr(self.state, name)
+
+    def put(self, value) -> None:
+        setattr(self.state, name, value)
+    return property(get, put, doc=doc)
+
+
+class CartesianESController:
     """Cartesian ES impedance controller for a fixed-base arm.
 
     Args:
@@ -93,14 +110,17 @@ class CartesianESController(GoalMotion):
             this argument set_goal jumps).
         max_goal_angular_speed: rad/s (> 0, may be inf), the same for the goal rotation
             (default 1.0 rad/s with a tank).
-        feedforward: damp the velocity error to the moving goal, xdot - xdot*, w - w*,
+        feedforward: damp the velocity error to the moving goal, xdot - xdot*, w - w* ,
             instead of xdot, w (trajectory tracking); with a tank its injected power is paid
             from the tank.
+
+    Defaults: :data:`es_impedance.control.spec.DEFAULTS`.
 
     Threads: the controller computes in one Pinocchio workspace, so one thread at a time
     may be inside it; a second thread entering while the first is inside raises
     :class:`~es_impedance.exceptions.ConcurrentUseError` (never a silently wrong torque).
-    Use one controller (and one robot model, ``es.load_robot``) per thread.
+    Use one controller (and one robot model, ``es.load_robot``) per thread; the pure
+    functions of :mod:`es_impedance.control.step` compute in a workspace per thread.
     """
 
     def __init__(
@@ -121,100 +141,82 @@ class CartesianESController(GoalMotion):
         max_goal_angular_speed: float | None = None,
         feedforward: bool = False,
     ) -> None:
-        self.robot = robot
-        self.nq = robot.nq
-        if self.nq < 3:
-            raise InvalidInputError(f"robot: expected an arm with at least 3 joints (a tool position has 3 "
-                                    f"coordinates), got {robot.name!r} with {self.nq}")
-        if getattr(policy, "dim", None) != 3:
-            raise InvalidInputError(
-                f"policy: expected a translational policy with dim 3, got dim {getattr(policy, 'dim', None)!r}"
-            )
-        self.policy = policy
-        self.rot_stiffness = _positive_scalar(rot_stiffness, "rot_stiffness")
-        self.joint_damping = _positive_vector(joint_damping, "joint_damping", self.nq)
-        self.gravity_compensation = bool(gravity_compensation)
-        self._model = robot.pin_model
-        self._data = robot.pin_model.createData()
-        self._use_lock = new_guard()  # one thread at a time in _data (see es_impedance.control.exclusive)
-        # a sane state: no joint more than pi rad beyond a limit (1e300 rad is not a pose)
-        self._q_lo = np.asarray(robot.lower, dtype=np.float64) - math.pi
-        self._q_hi = np.asarray(robot.upper, dtype=np.float64) + math.pi
-        self._fid = robot.tool_frame_id
-        self._lwa = pin.LOCAL_WORLD_ALIGNED
-        self._zeros = np.zeros(self.nq)
-        self._check_task_directions(posture)
-        if rot_damping is None:
-            rot_damping = default_rot_damping(robot, self.rot_stiffness)
-        self.rot_damping = _spd_matrix(rot_damping, "rot_damping")
-        self.posture = check_posture(posture, robot)
-        self.joint_limits = check_joint_limits(joint_limits, robot)
-        self.torque_limits = check_torque_limits(torque_limits, robot)
-        self._reach = self._reach_radius()
-        pin.forwardKinematics(self._model, self._data, robot.q_home)
-        self._shoulder = self._data.oMi[2].translation.copy()  # joint 2 origin (m), for the reach check
-        self._init_motion(tank, max_goal_speed, max_goal_angular_speed, feedforward)
-        if goal is None:
-            p, R = robot.forward_kinematics(robot.q_home)
-            goal = (p, R)
-        self._set_goal_now(*self._check_goal(*goal))
+        self.model = ControllerModel.build(
+            robot, policy, rot_stiffness=rot_stiffness, rot_damping=rot_damping, joint_damping=joint_damping,
+            posture=posture, joint_limits=joint_limits, torque_limits=torque_limits,
+            gravity_compensation=gravity_compensation, max_goal_speed=max_goal_speed,
+            max_goal_angular_speed=max_goal_angular_speed, feedforward=feedforward, with_tank=tank is not None,
+            stacklevel=2)
+        self.state = ControllerState.initial(self.model, goal, tank)
+        self.workspace = Workspace(self.model)
+        self._use_lock = new_guard()  # one thread at a time in the workspace (see es_impedance.control.exclusive)
 
-    # ------------------------------------------------------------------ configuration
-    def _check_task_directions(self, posture) -> None:
-        """Any nq >= 3: ``uncontrollable`` holds the (k, 6) tool twists [v; w] no joint
-        velocity produces at home (nq < 6: k >= 6 - nq; a UserWarning names them: along
-        them the translational policy and the rotational spring cannot both be satisfied,
-        the arm settles where J^T [f; m_rot] = 0); ``null_space_dim`` = nq - rank J(q_home)
-        (0 for nq = 6: a projected posture term has nothing to act on and is refused)."""
-        self.uncontrollable = self.robot.uncontrollable_directions()
-        self.null_space_dim = self.nq - (6 - len(self.uncontrollable))
-        if len(self.uncontrollable):
-            words = "; ".join(self.robot.describe_twist(d) for d in self.uncontrollable)
-            warnings.warn(
-                f"{self.robot.name} ({self.nq} joints): at q_home the tool cannot move in "
-                f"{len(self.uncontrollable)} Cartesian direction(s): {words}. The controller cannot control "
-                "them; the goal pose is reached only where it is consistent with them",
-                UserWarning, stacklevel=3)
-        if posture is not None and getattr(posture, "projected", False) and self.null_space_dim == 0:
-            raise InvalidInputError(
-                f"posture: projected=True acts in the Jacobian null space, but {self.robot.name} has "
-                f"{self.nq} joints and no null space at home (nq - rank J = 0); use projected=False")
+    @classmethod
+    def from_model(cls, model: ControllerModel, state: ControllerState | None = None) -> "CartesianESController":
+        """The object over ``model`` and ``state`` (default: the initial state, goal at
+        home, no tank); the state is used, not copied."""
+        c = object.__new__(cls)
+        c.model = model
+        c.state = ControllerState.initial(model) if state is None else state
+        c.workspace = Workspace(model)
+        c._use_lock = new_guard()
+        return c
 
-    def _reach_radius(self) -> float:
-        """Upper bound on the distance from the shoulder (joint 2 origin) to the tool:
-        the sum of the link offsets after joint 2 plus the stroke of prismatic joints (m)."""
-        m = self._model
-        total = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(3, m.njoints))
-        for j in range(2, m.njoints):
-            if m.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic")):
-                i = m.joints[j].idx_q
-                total += float(max(abs(m.lowerPositionLimit[i]), abs(m.upperPositionLimit[i])))
-        f = m.frames[self._fid]
-        total += float(np.linalg.norm(f.placement.translation))
-        return total
+    def __copy__(self):
+        """Shallow copy (as copy.copy) whose state is its own (the tank, the model and the
+        workspace stay shared, so the copy and the original are one thread's)."""
+        c = object.__new__(type(self))
+        c.__dict__.update(self.__dict__)
+        c.state = self.state.copy(share_tank=True)
+        return c
 
-    def _check_goal(self, position, rotation=None):
-        """Validated (p (3,), R (3, 3)) of a goal pose; rotation None: the current target's."""
-        p = np.asarray(position, dtype=np.float64) if _numeric(position) else None
-        if p is None or p.shape != (3,) or not np.isfinite(p).all():
-            raise InvalidInputError(f"position: expected a finite goal position of shape (3,) in m, got {position!r}")
-        if rotation is None:
-            if not hasattr(self, "target_rotation"):
-                raise InvalidInputError("rotation: expected a goal rotation matrix (3, 3) for the first goal")
-            R = self.target_rotation
-        else:
-            R = np.asarray(rotation, dtype=np.float64) if _numeric(rotation) else None
-            if (R is None or R.shape != (3, 3) or not np.isfinite(R).all()
-                    or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0):
-                raise InvalidInputError(f"rotation: expected a rotation matrix (3, 3), orthonormal with det +1, got {rotation!r}")
-        d = p - self._shoulder
-        dist = math.sqrt(float(d @ d))
-        if dist > self._reach:
-            raise InvalidInputError(
-                f"position: goal {p.tolist()} m is {dist:.3f} m from the shoulder, beyond the arm's "
-                f"reach of {self._reach:.3f} m"
-            )
-        return p.copy(), R.copy()
+    # ------------------------------------------------------------------ the model's settings and facts
+    robot = _model_fact("robot", "the RobotModel")
+    nq = _model_fact("nq", "number of joints")
+    uncontrollable = _model_fact("uncontrollable", "(k, 6) tool twists [v; w] no joint velocity produces at home")
+    null_space_dim = _model_fact("null_space_dim", "nq - rank J(q_home)")
+    moves_gradually = _model_fact("moves_gradually", "set_goal sets a target that update approaches (a tank or a "
+                                                     "goal speed limit was given) instead of jumping")
+    policy = _model_setting("policy", "the translational ES policy u(x, xdot)")
+    rot_stiffness = _model_setting("rot_stiffness", "k_rot (N m/rad)")
+    rot_damping = _model_setting("rot_damping", "D_rot (3, 3) (N m s/rad)")
+    joint_damping = _model_setting("joint_damping", "D_q (nq,) (N m s/rad)")
+    gravity_compensation = _model_setting("gravity_compensation", "whether g(q) is added")
+    posture = _model_setting("posture", "the validated PostureTerm or None")
+    joint_limits = _model_setting("joint_limits", "the validated JointLimitTerm or None")
+    torque_limits = _model_setting("torque_limits", "(lower, upper) torque limits (N m) or None")
+    max_goal_speed = _model_setting("max_goal_speed", "goal speed limit (m/s)")
+    max_goal_angular_speed = _model_setting("max_goal_angular_speed", "goal angular speed limit (rad/s)")
+    feedforward = _model_setting("feedforward", "damping on xdot - xdot*, w - w* (tracking)")
+
+    # ------------------------------------------------------------------ the state's values
+    goal_position = _state_value("goal_position", "the goal p* the law uses (m, world frame)")
+    goal_rotation = _state_value("goal_rotation", "the goal rotation R* the law uses")
+    target_position = _state_value("target_position", "where update moves the goal (m)")
+    target_rotation = _state_value("target_rotation", "where update turns the goal rotation")
+    stiffness_scale = _state_value("stiffness_scale", "stiffness scale k the law uses now (1: as learned)")
+    target_stiffness_scale = _state_value("target_stiffness_scale", "the scale set_stiffness_scale asked for")
+    tank = _state_value("tank", "the EnergyTank that pays goal motion and stiffness changes (None: none)")
+
+    @property
+    def last_update(self) -> UpdateInfo:
+        """:class:`UpdateInfo` of the latest :meth:`update`."""
+        return self.state.last_update
+
+    def snapshot(self) -> ControllerState:
+        """A copy of the state (goal, target, scale, tank level and counters, ...) for
+        reruns from the same start (:meth:`restore`)."""
+        return self.state.copy()
+
+    def restore(self, snapshot: ControllerState) -> None:
+        """Take the values of a :meth:`snapshot` (in place: the tank stays the same object)."""
+        self.state.assign(snapshot)
+
+    # ------------------------------------------------------------------ goal and stiffness
+    def check_goal(self, position, rotation=None):
+        """Validated copies (p (3,), R (3, 3)) of a goal pose (rotation None: the current
+        target's); InvalidInputError naming what is wrong, or out of reach."""
+        return check_goal(self.model, position, rotation, self.state.target_rotation)
 
     @exclusive
     def set_goal(self, position, rotation=None) -> None:
@@ -225,198 +227,99 @@ class CartesianESController(GoalMotion):
         goal the law uses (``goal_position``, ``goal_rotation``) towards it, no faster than
         the speed limits and, with a tank, only as far as the tank pays. Without either
         the goal jumps at once (not covered by the passivity guarantee)."""
-        if type(position) is np.ndarray and position.shape == (3,) and position.dtype is _F64 and (
-                rotation is None or (type(rotation) is np.ndarray and rotation.shape == (3, 3) and rotation.dtype is _F64)):
-            # fast path for goals streamed at the control rate (float64 arrays): one compiled check
-            R = self.target_rotation if rotation is None else rotation
-            same = check_goal(position, R, self.goal_rotation, self._shoulder, self._reach)
-            if same >= 0:
-                p = position.copy()
-                if rotation is not None:
-                    R = R.copy()
-                if self._moves_gradually:
-                    ms = self._ms
-                    if same == 1:
-                        ms[M_ROT_MOVING] = 1.0
-                    self.target_position, self.target_rotation = p, R
-                    ms[M_SETTLED] = 0.0
-                else:
-                    self._set_goal_now(p, R)
-                return
-        p, R = self._check_goal(position, rotation)  # converts, or names what is wrong
-        if self._moves_gradually:
-            self._rot_moving = self._rot_moving or not np.array_equal(R, self.goal_rotation)
-            self.target_position, self.target_rotation = p, R
-            self._goal_settled = False
-        else:
-            self._set_goal_now(p, R)
+        set_goal(self.model, self.state, position, rotation)
 
-    def _set_goal_now(self, p, R) -> None:
-        self.goal_position = p.copy()
-        self.goal_rotation = R.copy()
-        self.target_position = p.copy()
-        self.target_rotation = R.copy()
-        self._goal_settled = True
-        self._rot_moving = False
+    @exclusive
+    def set_stiffness_scale(self, k: float) -> None:
+        """Scale k > 0 of the shaped potential V_d and the rotational stiffness (1: as
+        learned). With a tank the change is applied by :meth:`update` and paid from (an
+        increase) or returned to (a decrease) the tank, an increase only as far as the tank
+        pays; without a tank it applies at once (not covered by the guarantee)."""
+        set_stiffness_scale(self.model, self.state, k)
 
     # ------------------------------------------------------------------ control law
     @exclusive
     def kinematics(self, q, qdot) -> Kinematics:
         """:class:`Kinematics` of the tool frame at q, qdot (nq,) or (..., nq) (rad, rad/s);
         g is zero when gravity compensation is off."""
-        q = _real_array(q, "q") if _numeric(q) else q
-        qdot = _real_array(qdot, "qdot") if _numeric(qdot) else qdot
+        q = real_array(q, "q") if is_numeric(q) else q
+        qdot = real_array(qdot, "qdot") if is_numeric(qdot) else qdot
         if not isinstance(q, np.ndarray) or not isinstance(qdot, np.ndarray) or q.ndim == 1:
             q, qdot = self._check_state(q, qdot)
         elif (q.shape[-1] != self.nq or q.shape != qdot.shape or not (np.isfinite(q).all() and np.isfinite(qdot).all())):
             raise InvalidInputError(
                 f"q, qdot: expected finite arrays of the same shape (..., {self.nq}), got {q.shape} and {qdot.shape}"
             )
-        return tool_kinematics(self._model, self._data, self._fid, q, qdot, self.gravity_compensation)
+        m, ws = self.model, self.workspace
+        return tool_kinematics(ws.pin_model, ws.data, m.tool_frame_id, q, qdot, m.gravity_compensation)
 
     def _check_state(self, q, qdot):
-        """(q, qdot) as finite float64 arrays (nq,), q within pi rad of the joint limits.
-        Real numbers only: complex, boolean, string and object arrays are refused naming
-        the argument (numpy would drop an imaginary part or parse "1.5" silently)."""
-        qa = q if type(q) is np.ndarray and q.dtype is _F64 else _real_array(q, "q")
-        va = qdot if type(qdot) is np.ndarray and qdot.dtype is _F64 else _real_array(qdot, "qdot")
-        if qa.shape != (self.nq,) or va.shape != (self.nq,) or not (np.isfinite(qa).all() and np.isfinite(va).all()):
-            qa = self.robot.check_q(q, "q")
-            va = self.robot.check_q(qdot, "qdot")
-        if not ((qa >= self._q_lo).all() and (qa <= self._q_hi).all()):
-            i = int(np.argmax(np.maximum(self._q_lo - qa, qa - self._q_hi)))
-            raise InvalidInputError(
-                f"q: joint {self.robot.joint_names[i]} at {qa[i]:.6g} rad is more than pi rad outside its limits "
-                f"[{self.robot.lower[i]:.4f}, {self.robot.upper[i]:.4f}] rad: not a state of this arm (units? deg?)"
-            )
-        return qa, va
+        """:func:`~es_impedance.control.model.check_state` for this controller's model."""
+        return check_state(self.model, q, qdot)
 
     @exclusive
     def torque(self, q, qdot) -> np.ndarray:
         """Joint torque tau (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s)."""
         q, qdot = self._check_state(q, qdot)
-        return self._torque(q, qdot)
-
-    def _uses_kernel(self) -> bool:
-        pol = self.policy
-        return type(pol) is ESPolicy and pol.uses_kernel
+        return self.torque_f64(q, qdot)
 
     @exclusive
-    def _torque(self, q, qdot, v_ref=None) -> np.ndarray:
+    def torque_f64(self, q, qdot, v_ref=None) -> np.ndarray:
         """:meth:`torque` for q, qdot already float64 arrays of shape (nq,) (callers that
         produce the state themselves, e.g. the admittance virtual arm), with velocity
         feed-forward v_ref = [xdot*; w*] (6,) (None: none). Leaves the energy bookkeeping
-        of the state in self._aux (see _law_kernels.cartesian_step). Non-finite input still
-        raises: the compiled kernel checks it (codes 1, 2)."""
-        if not self._uses_kernel():
-            return self._step_reference(q, qdot, self._no_ff if v_ref is None else v_ref)
-        return self._law_at(q, qdot, self._frame(q), self._no_ff if v_ref is None else v_ref)
+        of the state in ``state.aux``. Non-finite input still raises: the compiled kernel
+        checks it."""
+        st = self.state
+        return law_step(self.model, st, self.workspace, q, qdot, v_ref, st.aux)
 
-    def _frame(self, q):
-        """(J, oMf) of the tool frame at q (one Pinocchio pass), for _law_at."""
-        J = pin.computeFrameJacobian(self._model, self._data, q, self._fid, self._lwa)
-        return J, pin.updateFramePlacement(self._model, self._data, self._fid)
+    @exclusive
+    def update(self, q, qdot, dt) -> np.ndarray:
+        """The stateful control step: advance the goal, the stiffness scale and the tank by
+        dt (s, the control period the torque is held for) and return the joint torque
+        (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s).
 
-    def _law_at(self, q, qdot, frame, v_ref) -> np.ndarray:
-        """The compiled law at q, qdot with the tool frame (J, oMf) already computed."""
-        J, oMf = frame
-        pol = self.policy
-        g = pin.computeGeneralizedGravity(self._model, self._data, q) if self.gravity_compensation else self._zeros
-        tau = np.empty(self.nq)
-        c = pol._require_centred()
-        code = _law_kernels.cartesian_step(
-            pol._theta, pol._ints, pol._floats, c.offset, c.value, J, oMf.translation, oMf.rotation, qdot, g,
-            self.goal_position, self.goal_rotation, self.rot_damping, self.rot_stiffness, self.joint_damping,
-            self.stiffness_scale, v_ref, tau, self._aux,
-        )
-        return self._finish_torque(code, q, J, tau)
+        With a constant goal and scale (and no feed-forward motion) the torque equals
+        :meth:`torque`; the tank is credited with fill_fraction of the dissipated energy."""
+        q, qdot = self._check_state(q, qdot)
+        return motion_step(self.model, self.state, self.workspace, q, qdot, dt)
 
-    def _finish_torque(self, code: int, q, J, tau) -> np.ndarray:
-        """A compiled law's torque: refused when the kernel reported a non-finite result
-        (``code`` != 0), else plus the posture and joint-limit terms, within the torque limits."""
-        if code:
-            raise NonFiniteOutputError(
-                "torque: the controller produced a non-finite torque (overflow in the policy "
-                "or the state); refusing to return it"
-            )
-        if self.posture is not None or self.joint_limits is not None:
-            posture, limits = self._extra_terms(q, J)
-            tau += posture + limits
-        if self.torque_limits is not None:
-            tau = np.clip(tau, *self.torque_limits)
-        return tau
-
-    def _step_reference(self, q, qdot, v_ref) -> np.ndarray:
-        """numpy twin of the compiled step (:func:`es_impedance.control.law_kernel.cartesian_step`):
-        torque with stiffness scale and feed-forward, energy bookkeeping into self._aux."""
-        kin = self.kinematics(q, qdot)
-        pol = self.policy
-        x = kin.p - self.goal_position
-        ev, ew = kin.xdot - v_ref[:3], kin.w - v_ref[3:]
-        Dv = np.asarray(pol.damping(ev), dtype=np.float64) @ ev  # for the bookkeeping
-        u = np.asarray(pol.action(x, ev), dtype=np.float64)  # the policy's own action (any policy object)
-        ks = self.stiffness_scale
-        if ks != 1.0:
-            u = u - (ks - 1.0) * np.asarray(pol.potential_grad(x), dtype=np.float64)
-        law, _ = law_torque(kin, qdot, u, self.goal_rotation, ks * self.rot_stiffness, self.rot_damping,
-                            self.joint_damping, w_ref=v_ref[3:])
-        posture, limits = self._extra_terms(q, kin.J)
-        tau = law + posture + limits
-        if not np.isfinite(tau).all():
-            raise NonFiniteOutputError("torque: the controller produced a non-finite torque; refusing to return it")
-        if self.torque_limits is not None:
-            tau = np.clip(tau, *self.torque_limits)
-        Dw = self.rot_damping @ ew
-        E = kin.R - self.goal_rotation
-        self._aux[:] = (float(pol.potential(x)), float(ev @ Dv + ew @ Dw + np.sum(self.joint_damping * qdot * qdot)),
-                        -float(v_ref[:3] @ Dv + v_ref[3:] @ Dw), 0.25 * float(np.sum(E * E)))
-        return tau
+    @exclusive
+    def update_f64(self, q, qdot, dt) -> np.ndarray:
+        """:meth:`update` for q, qdot already float64 arrays (nq,) (callers that produce the
+        state themselves, as :meth:`torque_f64`); non-finite states still raise (in the kernel)."""
+        return motion_step(self.model, self.state, self.workspace, q, qdot, dt)
 
     def torque_reference(self, q, qdot) -> np.ndarray:
         """numpy implementation of :meth:`torque` (the reference for the compiled path):
-        the policy's action and :func:`law_torque` (as :meth:`terms`)."""
+        the policy's numpy action and :func:`~es_impedance.control.law.law_torque_reference`
+        (as :meth:`terms`)."""
         return self.terms(q, qdot).tau
-
-    def _extra_terms(self, q, J):
-        """(posture, joint-limit) torques (nq,) at q; J the tool Jacobian (projection)."""
-        return joint_term_torques(self.posture, self.joint_limits, self.robot, q, J)
 
     @exclusive
     def terms(self, q, qdot) -> ControlTerms:
-        """All terms of the law at (q, qdot), for analysis and verification."""
+        """All terms of the law at (q, qdot), for analysis and verification (numpy twin)."""
         q, qdot = self._check_state(q, qdot)
-        kin = self.kinematics(q, qdot)
-        x = kin.p - self.goal_position
-        u = np.asarray(self.policy.action(x, kin.xdot), dtype=np.float64)
-        ks = self.stiffness_scale
-        if ks != 1.0:
-            u = u - (ks - 1.0) * np.asarray(self.policy.potential_grad(x), dtype=np.float64)
-        law, m_rot = law_torque(kin, qdot, u, self.goal_rotation, ks * self.rot_stiffness, self.rot_damping,
-                                self.joint_damping)
-        J = kin.J
-        posture, limits = self._extra_terms(q, J)
-        trans, rot, damp = J[:3].T @ u, J[3:].T @ m_rot, -self.joint_damping * qdot
-        raw = law + posture + limits
-        if not np.isfinite(raw).all():
-            raise NonFiniteOutputError("torque: the controller produced a non-finite torque; refusing to return it")
-        tau = raw if self.torque_limits is None else np.clip(raw, *self.torque_limits)
-        sat = np.zeros(self.nq, dtype=bool) if self.torque_limits is None else (tau != raw)
-        return ControlTerms(tau, raw, np.array(kin.g), trans, rot, damp, posture, limits, x, kin.xdot, kin.w, u,
-                            m_rot, sat)
+        return law_terms(self.model, self.state, self.workspace, q, qdot)
+
+    def _extra_terms(self, q, J):
+        """(posture, joint-limit) torques (nq,) at q; J the tool Jacobian (projection)."""
+        m = self.model
+        return joint_term_torques(m.posture, m.joint_limits, m.robot, q, J)
 
     # ------------------------------------------------------------------ energy
     def rotational_potential(self, R):
         """V_rot = k k_rot (3 - tr(R R*^T)) / 2 = k k_rot ||R - R*||_F^2 / 4 (J), k the
-        stiffness scale; the second form is exactly >= 0 and accurate near the goal.
+        stiffness scale (:func:`~es_impedance.control.law.rotation_potential`).
         R (3, 3) -> float, (..., 3, 3) -> (...)."""
-        E = np.asarray(R, dtype=np.float64) - self.goal_rotation
-        V = 0.25 * self.stiffness_scale * self.rot_stiffness * np.sum(E * E, axis=(-2, -1))
+        V = rotation_potential(R, self.goal_rotation, self.stiffness_scale * self.rot_stiffness)
         return float(V) if V.ndim == 0 else V
 
     def joint_potential(self, q):
         """V_posture + V_limits (J) of the optional joint-space terms (0 when none are
         configured or the posture term is projected), q (..., nq) -> (...)."""
-        return joint_term_potential(self.posture, self.joint_limits, self.robot, q)
+        m = self.model
+        return joint_term_potential(m.posture, m.joint_limits, m.robot, q)
 
     @exclusive
     def potential_energy(self, q) -> float:
@@ -441,6 +344,12 @@ class CartesianESController(GoalMotion):
                                        f"{qdot.tolist()} rad/s overflows its kinetic energy; refusing to return it")
         return V
 
+    def total_energy(self, q, qdot) -> float:
+        """H = storage(q, qdot) + tank energy (J): the storage function of the closed loop
+        with the tank (without a tank: the storage)."""
+        T = 0.0 if self.tank is None else self.tank.energy
+        return self.storage(q, qdot) + T
+
     @exclusive
     def dissipation(self, q, qdot) -> float:
         """Power dissipated by the law: xdot^T D xdot + w^T D_rot w + qdot^T D_q qdot (W)."""
@@ -452,12 +361,15 @@ class CartesianESController(GoalMotion):
                                        "refusing to return it")
         return P
 
-    def dissipation_at(self, qdot, v6):
+    def dissipation_at(self, qdot, v6, v_ref=None):
         """The same power from joint velocities qdot (..., nq) and the tool twist
-        v6 = J qdot (..., 6) = [xdot; w], batched over leading axes (W)."""
+        v6 = J qdot (..., 6) = [xdot; w], batched over leading axes (W). With the goal's
+        velocity v_ref = [xdot*; w*] (..., 6) the power the dampers take from the arm,
+        xdot^T D(e_v) e_v + w^T D_rot e_w + qdot^T D_q qdot, e = v6 - v_ref."""
         xd, w = v6[..., :3], v6[..., 3:]
-        D = self.policy.damping(xd)
-        return (np.einsum("...i,...ij,...j->...", xd, D, xd) + np.einsum("...i,ij,...j->...", w, self.rot_damping, w)
+        ev, ew = (xd, w) if v_ref is None else (xd - v_ref[..., :3], w - v_ref[..., 3:])
+        D = self.policy.damping(ev)
+        return (np.einsum("...i,...ij,...j->...", xd, D, ev) + np.einsum("...i,ij,...j->...", w, self.rot_damping, ew)
                 + np.sum(self.joint_damping * qdot * qdot, axis=-1))
 
     def passivity_facts(self) -> dict:
@@ -470,3 +382,41 @@ class CartesianESController(GoalMotion):
             "joint_limits": None if self.joint_limits is None else True,
             "torque_limits": None if self.torque_limits is None else "only while no joint saturates",
         }
+
+    # ------------------------------------------------------------------ the names of the old layout
+    # (private attributes the tests and older callers use; new code uses the public names)
+    _torque = torque_f64
+    _update = update_f64
+    _check_goal = check_goal
+
+    def _uses_kernel(self) -> bool:
+        return self.model.uses_kernel
+
+    _moves_gradually = moves_gradually
+    _v_ref = property(lambda self: self.state.v_ref)
+    _aux = property(lambda self: self.state.aux)
+    _goal_settled = _state_value("goal_settled", "goal == target")
+    _rot_moving = _state_value("rot_moving", "the goal rotation still moves")
+
+    def _step_reference(self, q, qdot, v_ref) -> np.ndarray:
+        st = self.state
+        return law_step_reference(self.model, st, self.workspace, q, qdot, v_ref, st.aux)
+
+    def _update_reference(self, q, qdot, dt) -> np.ndarray:
+        return motion_step_reference(self.model, self.state, self.workspace, q, qdot, dt)
+
+    def _motion_state(self) -> dict:
+        st = self.state
+        return {"goal": (st.goal_position.copy(), st.goal_rotation.copy()),
+                "target": (st.target_position.copy(), st.target_rotation.copy()),
+                "ms": st.motion.copy(), "v_ref": st.v_ref.copy(),
+                "tank": None if st.tank is None else st.tank_array.copy()}
+
+    def _restore_motion_state(self, saved: dict) -> None:
+        st = self.state
+        st.goal_position, st.goal_rotation = (a.copy() for a in saved["goal"])
+        st.target_position, st.target_rotation = (a.copy() for a in saved["target"])
+        st.motion[:] = saved["ms"]
+        st.v_ref[:] = saved["v_ref"]
+        if st.tank is not None and saved["tank"] is not None:
+            st.tank_array[:] = saved["tank"]

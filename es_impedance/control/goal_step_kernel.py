@@ -2,9 +2,15 @@
 per :meth:`~es_impedance.control.controller.CartesianESController.update` advances the goal at its
 speed limits (translation, geodesic rotation), pays the exact potential changes of the goal
 and stiffness moves from the tank (with the partial step s = T / dV re-checked), runs the
-law (:func:`es_impedance.control.law_kernel._law`, its one implementation), pays the feed-forward
-power and credits the tank (the math: :mod:`es_impedance.control.goal_motion`'s module docstring). Its
-numpy twin, the reference the tests compare it with, is ``GoalMotion._update_reference``.
+law (:func:`es_impedance.control.law_kernel.cartesian_step_into`, its one compiled
+implementation), pays the feed-forward power and credits the tank (the math:
+:mod:`es_impedance.control.goal_motion`'s module docstring). Its numpy twin, the reference
+the tests compare it with, is :func:`es_impedance.control.goal_motion.motion_step_reference`
+(and the EnergyTank methods for :func:`tank_withdraw` / :func:`tank_deposit`).
+
+Over 400 lines on purpose: :func:`update_step` is one kernel (the whole control step in one
+compiled call, which is what keeps ``update`` within 1.3x of ``torque``), and the small
+kernels it calls (tank payments, rotation log/exp) belong next to it.
 """
 
 from __future__ import annotations
@@ -15,17 +21,23 @@ import numpy as np
 from numba import njit
 
 from ..policy.kernel import BAD_V, BAD_X, _scratch
-from .law_kernel import _frob2, _law, _shaped
+from .law_kernel import cartesian_step_into, rotation_potential, shaped_potential_into
+
+__all__ = ["update_step", "check_goal", "tank_deposit", "tank_withdraw", "exp3", "log3", "M_SIZE", "T_SIZE",
+           "ROUNDING", "MIN_FRACTION", "BAD_POTENTIAL"]
 
 # ---------------------------------------------------------------------- the goal step
 # One compiled call per CartesianESController.update: the speed-limited goal advance, the
 # exact payments from the energy tank, the law and the tank credit (es_impedance.control.goal_motion's
-# module docstring, steps 1-4). Its numpy twin is GoalMotion._update_reference.
+# module docstring, steps 1-4). Its numpy twin is goal_motion.motion_step_reference.
 
-#: slots of the motion-state array ``ms`` (float64) that update_step reads and writes
-(M_KS, M_KT, M_SETTLED, M_ROT_MOVING, M_FEEDFORWARD, M_TANK, M_VMAX, M_WMAX, M_DT, M_P_PREV, M_DT_PREV,
- M_FRAC, M_COST_G, M_COST_S, M_COST_F, M_FF_ON, M_CREDIT, M_MOVED) = range(18)
-M_SIZE = 18
+#: slots of the motion-state array ``ms`` (float64, ControllerState.motion) that update_step
+#: reads and writes: stiffness scale and its target, goal settled / rotation moving flags,
+#: the period of this step, the previous step's dissipated power and period, and what the
+#: step did (UpdateInfo: fraction, costs, feed-forward on, credit; whether the goal moved)
+(M_KS, M_KT, M_SETTLED, M_ROT_MOVING, M_DT, M_P_PREV, M_DT_PREV,
+ M_FRAC, M_COST_G, M_COST_S, M_COST_F, M_FF_ON, M_CREDIT, M_MOVED) = range(14)
+M_SIZE = 14
 #: slots of an EnergyTank's state array ``tk`` (float64; J, but the fill fraction and the count)
 T_ENERGY, T_CAPACITY, T_FILL, T_DEPOSITED, T_WITHDRAWN, T_RETURNED, T_SPILLED, T_REFUSED = range(8)
 T_SIZE = 8
@@ -37,7 +49,7 @@ BAD_POTENTIAL = 5  # update_step: the shaped potential at a goal is not finite
 
 
 @njit(cache=True)
-def _tank_deposit(tk, joules):
+def tank_deposit(tk, joules):
     """Add joules (>= 0) to the tank; what exceeds the capacity spills."""
     e = tk[T_ENERGY] + joules
     if e > tk[T_CAPACITY]:
@@ -48,12 +60,12 @@ def _tank_deposit(tk, joules):
 
 
 @njit(cache=True)
-def _tank_withdraw(tk, joules):
+def tank_withdraw(tk, joules):
     """EnergyTank.withdraw: pay joules (a negative amount is returned); False (nothing
     paid, one refusal counted) when the tank holds less than joules - ROUNDING."""
     if joules <= 0.0:
         tk[T_RETURNED] -= joules
-        _tank_deposit(tk, -joules)
+        tank_deposit(tk, -joules)
         return True
     if joules > tk[T_ENERGY] + ROUNDING:
         tk[T_REFUSED] += 1.0
@@ -65,7 +77,7 @@ def _tank_withdraw(tk, joules):
 
 
 @njit(cache=True)
-def _exp3(phi, out):
+def exp3(phi, out):
     """out (3, 3) = exp(hat(phi)) (Rodrigues), phi (3,) in rad."""
     t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
     if t2 < 1e-8:  # |phi| < 1e-4: Taylor series to t^4 (error < 1e-20)
@@ -91,7 +103,7 @@ def _exp3(phi, out):
 
 
 @njit(cache=True)
-def _log3(M, phi):
+def log3(M, phi):
     """phi (3,) = log(M) of a rotation matrix M (3, 3): the rotation vector, |phi| in [0, pi]."""
     v0 = 0.5 * (M[2, 1] - M[1, 2])
     v1 = 0.5 * (M[0, 2] - M[2, 0])
@@ -137,15 +149,16 @@ def _matmul3(A, B, out, transpose_b):
 
 
 @njit(cache=True)
-def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
+def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq, vmax, wmax, feedforward,
                 goal_p, goal_R, target_p, target_R, new_p, new_R, v_ref, ms, tk, out, aux):
     """One control step with a moving goal, a stiffness scale and an energy tank (the
     module docstring of es_impedance.control.goal_motion, steps 1-4), then the law (cartesian_step).
 
     The tool is at (p, R) with Jacobian J at the measured state; the goal (goal_p, goal_R)
-    moves towards (target_p, target_R) by at most ms[M_VMAX] dt m and ms[M_WMAX] dt rad
-    (geodesic). With a tank (ms[M_TANK] = 1) the step costs the EXACT change of the
-    scaled potential at (p, R),
+    moves towards (target_p, target_R) by at most vmax dt m and wmax dt rad (geodesic;
+    vmax in m/s, wmax in rad/s, dt = ms[M_DT] in s). With a tank (tk the EnergyTank's state
+    array; an empty array: no tank) the step costs the EXACT change of the scaled potential
+    at (p, R),
 
         dV = ks (V_d(p - p*') + [k_rot |R - R*'|^2 / 4] - V_d(p - p*) - [k_rot |R - R*|^2 / 4])
 
@@ -154,7 +167,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
     whose cost is evaluated again and the step dropped (s = 0) if it still exceeds T. Then
     the scale moves towards ms[M_KT], paying (kt - ks) (V_d + k_rot V_rot) at the new goal
     (as far as the tank pays). The law runs at the new goal and scale, with the goal's
-    velocity as feed-forward when ms[M_FEEDFORWARD] (v_ref, (6,), written here while the
+    velocity as feed-forward when ``feedforward`` (v_ref, (6,), written here while the
     goal moves); its sampled injected energy max(P_ff, 0) dt is withdrawn, and without it
     the law runs again with no feed-forward. Last the tank is credited
     fill min(P_diss(previous), P_diss(now)) dt(previous).
@@ -184,7 +197,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
     Me = np.empty((3, 3))
     zero6 = np.zeros(6)
     dt = ms[M_DT]
-    tank = ms[M_TANK] != 0.0
+    tank = tk.shape[0] != 0
     ks = ms[M_KS]
     kt = ms[M_KT]
     settled = ms[M_SETTLED] != 0.0
@@ -206,7 +219,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 x[i] = d  # the full translation dp
                 dist += d * d
             dist = math.sqrt(dist)
-            lim = ms[M_VMAX] * dt
+            lim = vmax * dt
             full_p = dist <= lim
             step_p = xd  # the speed-limited translation
             for i in range(3):
@@ -222,14 +235,14 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 rot_moving = not same
             if rot_moving:
                 _matmul3(target_R, gR, Me, True)
-                _log3(Me, step_phi)
+                log3(Me, step_phi)
                 ang = math.sqrt(step_phi[0] ** 2 + step_phi[1] ** 2 + step_phi[2] ** 2)
-                alim = ms[M_WMAX] * dt
+                alim = wmax * dt
                 full_r = ang <= alim
                 if not full_r:
                     for i in range(3):
                         step_phi[i] *= alim / ang
-                _exp3(step_phi, Me)
+                exp3(step_phi, Me)
                 _matmul3(Me, gR, new_R, False)
             else:
                 for i in range(3):
@@ -248,15 +261,15 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 T = tk[T_ENERGY]
                 for i in range(3):
                     u[i] = p[i] - gp[i]
-                v0 = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                v0 = shaped_potential_into(theta, I, F, off, psi0, u, pre, z, xe)
                 for i in range(3):
                     u[i] = p[i] - new_p[i]
-                base = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                base = shaped_potential_into(theta, I, F, off, psi0, u, pre, z, xe)
                 if not (math.isfinite(v0) and math.isfinite(base)):
                     return BAD_POTENTIAL
                 if rot_moving:
-                    v0 += 0.25 * krot * _frob2(R, gR)
-                    base += 0.25 * krot * _frob2(R, new_R)
+                    v0 += rotation_potential(R, gR, krot)
+                    base += rotation_potential(R, new_R, krot)
                 cost_g = ks * (base - v0)
                 if cost_g > T + ROUNDING:
                     frac = T / cost_g
@@ -266,15 +279,15 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                         for i in range(3):
                             new_p[i] = gp[i] + frac * step_p[i]
                             u[i] = p[i] - new_p[i]
-                        base = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                        base = shaped_potential_into(theta, I, F, off, psi0, u, pre, z, xe)
                         if not math.isfinite(base):
                             return BAD_POTENTIAL
                         if rot_moving:
                             for i in range(3):
                                 m[i] = frac * step_phi[i]
-                            _exp3(m, Me)
+                            exp3(m, Me)
                             _matmul3(Me, gR, new_R, False)
-                            base += 0.25 * krot * _frob2(R, new_R)
+                            base += rotation_potential(R, new_R, krot)
                         cost_g = ks * (base - v0)
                     if frac < MIN_FRACTION or cost_g > T + ROUNDING:  # empty, or not convex along the rotation
                         frac = 0.0
@@ -284,7 +297,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                             new_p[i] = gp[i]
                             for j in range(3):
                                 new_R[i, j] = gR[i, j]
-                _tank_withdraw(tk, cost_g)
+                tank_withdraw(tk, cost_g)
                 base_known = rot_moving
             for i in range(3):
                 v_ref[i] = (new_p[i] - gp[i]) / dt
@@ -305,10 +318,10 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                 if not base_known:
                     for i in range(3):
                         u[i] = p[i] - gp[i]
-                    base = _shaped(theta, I, F, off, psi0, u, pre, z, xe)
+                    base = shaped_potential_into(theta, I, F, off, psi0, u, pre, z, xe)
                     if not math.isfinite(base):
                         return BAD_POTENTIAL
-                    base += 0.25 * krot * _frob2(R, gR)
+                    base += rotation_potential(R, gR, krot)
                 cost_s = (kt - ks) * base
                 if cost_s <= tk[T_ENERGY] + ROUNDING:
                     ks = kt
@@ -316,15 +329,15 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
                     k_new = ks + tk[T_ENERGY] / base
                     cost_s = (k_new - ks) * base
                     ks = k_new
-                _tank_withdraw(tk, cost_s)
+                tank_withdraw(tk, cost_s)
             ms[M_KS] = ks
-        if ms[M_FEEDFORWARD] != 0.0 and frac > 0.0:
+        if feedforward and frac > 0.0:
             for i in range(6):
                 if v_ref[i] != 0.0:
                     use_ff = True
     vr = v_ref if use_ff else zero6
-    code = _law(theta, I, F, off, psi0, J, p, R, qdot, g, gp, gR, Drot, krot, Dq, ks, vr, out, aux,
-                x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm)
+    code = cartesian_step_into(theta, I, F, off, psi0, J, p, R, qdot, g, gp, gR, Drot, krot, Dq, ks, vr, out, aux,
+                               x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm)
     if code != 0:
         return code
     cost_f = 0.0
@@ -332,11 +345,11 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
     if tank:
         if use_ff and aux[2] > 0.0:
             cost_f = aux[2] * dt
-            if not _tank_withdraw(tk, cost_f):
+            if not tank_withdraw(tk, cost_f):
                 cost_f = 0.0
                 use_ff = False
-                code = _law(theta, I, F, off, psi0, J, p, R, qdot, g, gp, gR, Drot, krot, Dq, ks, zero6, out,
-                            aux, x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm)
+                code = cartesian_step_into(theta, I, F, off, psi0, J, p, R, qdot, g, gp, gR, Drot, krot, Dq, ks, zero6,
+                                           out, aux, x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm)
                 if code != 0:
                     return code
         P = aux[1]
@@ -344,7 +357,7 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq,
         if prev >= 0.0:
             credit = tk[T_FILL] * (P if P < prev else prev) * ms[M_DT_PREV]
             tk[T_DEPOSITED] += credit
-            _tank_deposit(tk, credit)
+            tank_deposit(tk, credit)
         ms[M_P_PREV] = P
         ms[M_DT_PREV] = dt
     ms[M_FRAC] = frac
@@ -388,3 +401,7 @@ def check_goal(p, R, goal_R, shoulder, reach):
             if R[i, j] != goal_R[i, j]:
                 return 1
     return 0
+
+
+# the names these kernels had before they were public (kept for old callers and tests)
+_exp3, _log3, _tank_deposit, _tank_withdraw = exp3, log3, tank_deposit, tank_withdraw

@@ -12,8 +12,11 @@
   (all initial orientations but a set of measure zero), and passivity is global.
 
 :func:`tool_kinematics` gives the :class:`Kinematics` the law reads (Pinocchio),
-:func:`rotation_error` the rotation error vector a(R), :func:`law_torque` the torque (the
-one implementation, compiled), :func:`default_rot_damping` the default D_rot. The
+:func:`rotation_error` the rotation error vector a(R), :func:`law_torque` the torque
+(compiled, :mod:`es_impedance.control.law_kernel`), :func:`rotation_potential` V_rot,
+:func:`default_rot_damping` the default D_rot. Each compiled function has its numpy twin
+here, written from the formulas above and used by the tests and by the paths the kernel
+does not serve: :func:`rotation_error_reference`, :func:`law_torque_reference`. The
 controller that holds the goal, the optional terms and the energy bookkeeping is
 :class:`~es_impedance.control.controller.CartesianESController`.
 """
@@ -29,7 +32,8 @@ import pinocchio as pin
 from . import law_kernel as _law_kernels
 from ..exceptions import NonFiniteOutputError
 
-__all__ = ["Kinematics", "tool_kinematics", "rotation_error", "law_torque", "default_rot_damping"]
+__all__ = ["Kinematics", "tool_kinematics", "rotation_error", "rotation_error_reference", "rotation_potential",
+           "law_torque", "law_torque_reference", "default_rot_damping"]
 
 
 class Kinematics(NamedTuple):
@@ -88,6 +92,25 @@ def rotation_error(R: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
     return out.reshape(R.shape[:-2] + (3,))
 
 
+def rotation_error_reference(R, R_goal) -> np.ndarray:
+    """numpy twin of :func:`rotation_error`: a = vee((R_e - R_e^T) / 2), R_e = R R_goal^T,
+    R (..., 3, 3) -> (..., 3)."""
+    Re = np.asarray(R, dtype=np.float64) @ np.asarray(R_goal, dtype=np.float64).T
+    return 0.5 * np.stack([Re[..., 2, 1] - Re[..., 1, 2], Re[..., 0, 2] - Re[..., 2, 0],
+                           Re[..., 1, 0] - Re[..., 0, 1]], axis=-1)
+
+
+def rotation_potential(R, R_goal, stiffness=1.0):
+    """V_rot = k |R - R*|_F^2 / 4 = k (3 - tr(R R*^T)) / 2 = k (1 - cos theta) (J), the
+    first form (exactly >= 0, accurate near the goal) evaluated. R (..., 3, 3), R_goal
+    (3, 3) or (..., 3, 3); k = ``stiffness`` (N m/rad; a scalar or an array broadcasting
+    against the leading axes, e.g. the stiffness scale times k_rot per row) -> (...).
+    The one numpy form; its compiled twin is
+    :func:`es_impedance.control.law_kernel.rotation_potential`."""
+    E = np.asarray(R, dtype=np.float64) - R_goal
+    return 0.25 * stiffness * np.sum(E * E, axis=(-2, -1))
+
+
 def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping, w_ref=None):
     """The core law for given kinematics and translational force, batched over leading axes:
 
@@ -95,11 +118,10 @@ def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_dampi
 
     kin a :class:`Kinematics` (J (..., 6, nq), R (..., 3, 3), g (..., nq)), qdot (..., nq),
     u (..., 3), w_ref = w* (..., 3) the goal's angular velocity (rad/s; default zero, the
-    fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). The one implementation of
-    the law (compiled, :func:`es_impedance.control.law_kernel.law_rows`): the controller's fast
-    path, its numpy reference,
-    :meth:`~es_impedance.control.controller.CartesianESController.terms` and the batched
-    rollouts that evaluate u for a whole population in one policy call all use it.
+    fixed-goal law). Returns (tau (..., nq), m_rot (..., 3)). Compiled
+    (:func:`es_impedance.control.law_kernel.law_rows`, the kernel the controller's fast
+    path also runs): the batched rollouts that evaluate u for a whole population in one
+    policy call use it. Its numpy twin is :func:`law_torque_reference`.
     """
     J = kin.J
     nq = J.shape[-1]
@@ -119,6 +141,33 @@ def law_torque(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_dampi
     if code:
         raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
     return tau.reshape(batch + (nq,)), m_rot.reshape(batch + (3,))
+
+
+def law_torque_reference(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness, rot_damping, joint_damping,
+                         w_ref=None):
+    """numpy twin of :func:`law_torque` (same arguments, same results to rounding), written
+    from the formula: w = J_w qdot, a = :func:`rotation_error_reference`,
+
+        m_rot = -k_rot a - D_rot (w - w*),   tau = g + J_p^T u + J_w^T m_rot - D_q qdot.
+
+    The reference the tests compare the kernel with, and the law of the controller's
+    paths the kernel does not serve (:meth:`~es_impedance.control.controller.CartesianESController.terms`,
+    ``torque_reference``, policies without a compiled action). Raises
+    NonFiniteOutputError when tau is not finite."""
+    f64 = np.float64
+    J = np.asarray(kin.J, dtype=f64)
+    qdot = np.asarray(qdot, dtype=f64)
+    Jp, Jw = J[..., :3, :], J[..., 3:, :]
+    w = np.einsum("...ij,...j->...i", Jw, qdot)
+    e = w if w_ref is None else w - np.asarray(w_ref, dtype=f64)
+    Drot = np.broadcast_to(np.asarray(rot_damping, dtype=f64), (3, 3))
+    m_rot = -float(rot_stiffness) * rotation_error_reference(kin.R, goal_rotation) - np.einsum("ij,...j->...i", Drot, e)
+    with np.errstate(over="ignore", invalid="ignore"):
+        tau = (np.asarray(kin.g, dtype=f64) + np.einsum("...ji,...j->...i", Jp, np.asarray(u, dtype=f64))
+               + np.einsum("...ji,...j->...i", Jw, m_rot) - np.asarray(joint_damping, dtype=f64) * qdot)
+    if not np.isfinite(tau).all():
+        raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
+    return tau, m_rot
 
 
 def default_rot_damping(robot, rot_stiffness: float) -> float:

@@ -1,10 +1,16 @@
 """Compiled (numba) kernels of the Cartesian law.
 
-One implementation of the law's rotational term and J^T assembly, compiled; the
-controller's fast path (cartesian_torque), its numpy reference (law_torque in
-es_impedance.control.controller), terms() and the batched task rollouts all call these. The
-translational part is the ES action of :mod:`es_impedance.policy.kernel` (same tables, same
-return codes; 4 when the torque is not finite).
+The compiled form of the law's rotational term, J^T assembly, rotation potential and
+shaped potential V_d: the controller's fast path (:func:`cartesian_step`), its goal step
+(:mod:`es_impedance.control.goal_step_kernel`) and the batched task rollouts
+(:func:`law_rows`) call these. The translational part is the ES action of
+:mod:`es_impedance.policy.kernel` (same tables, same return codes; 4 when the torque is
+not finite). The numpy twins, which the tests compare these with:
+:func:`es_impedance.control.law.rotation_error_reference` (:func:`rotation_errors`),
+:func:`es_impedance.control.law.law_torque_reference` (:func:`law_rows`),
+:func:`es_impedance.control.law.rotation_potential` (:func:`rotation_potential`), the
+policy's ``potential`` (:func:`shaped_potential`) and the controller's
+``law_step_reference`` (:func:`cartesian_step`, in :mod:`es_impedance.control.step`).
 """
 
 from __future__ import annotations
@@ -15,6 +21,9 @@ import numpy as np
 from numba import njit
 
 from ..policy.kernel import _action_one, _icnn_forward, _scratch
+
+__all__ = ["rotation_errors", "law_rows", "rotation_potential", "cartesian_step", "cartesian_step_into",
+           "shaped_potential", "shaped_potential_into"]
 
 
 @njit(cache=True, inline="always")
@@ -90,10 +99,30 @@ def _frob2(A, B):
     return s
 
 
+@njit(cache=True, inline="always")
+def rotation_potential(R, goal_R, k):
+    """V_rot = k |R - R*|_F^2 / 4 (J), R and goal_R (3, 3), k (N m/rad): the compiled form
+    of :func:`es_impedance.control.law.rotation_potential`."""
+    return 0.25 * k * _frob2(R, goal_R)
+
+
+@njit(cache=True, inline="always")
+def _quadratic_part(theta, I, F, x, psi, psi0):
+    """V_d(x) = 1/2 x^T S x + psi - psi0 with psi = Psi(x + off) already evaluated, S the
+    clipped diagonal stiffness of the tables (the one compiled assembly of V_d)."""
+    vd = psi - psi0
+    for i in range(I[0]):
+        e = theta[I[5] + i]
+        e = F[3] if e < F[3] else (F[4] if e > F[4] else e)
+        vd += 0.5 * e * x[i] * x[i]
+    return vd
+
+
 @njit(cache=True)
-def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
+def cartesian_step_into(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
          x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm):
-    """cartesian_step with its work arrays given (x, xd, u, w, m (3,) and _scratch(I))."""
+    """:func:`cartesian_step` with its work arrays given (x, xd, u, w, m (3,) and the
+    action's scratch arrays), for callers that evaluate it more than once per call."""
     nq = qdot.shape[0]
     for i in range(3):
         x[i] = p[i] - goal_p[i]
@@ -106,10 +135,7 @@ def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, D
         return code
     # _action_one leaves L in Lm and L^T v in h2: D v = L (L^T v) + d_min v; u = -grad V_d - D v
     dmin = F[2]
-    lo = F[3]
-    hi = F[4]
-    eoff = I[5]
-    vd = z[I[1] - 1, 0] - psi0
+    vd = _quadratic_part(theta, I, F, x, z[I[1] - 1, 0], psi0)
     pdiss = 0.0
     pff = 0.0
     for i in range(3):
@@ -118,9 +144,6 @@ def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, D
             dv += Lm[i, j] * h2[j]
         if ks != 1.0:
             u[i] = ks * (u[i] + dv) - dv
-        e = theta[eoff + i]
-        e = lo if e < lo else (hi if e > hi else e)
-        vd += 0.5 * e * x[i] * x[i]
         pdiss += xd[i] * dv
         pff -= v_ref[i] * dv
     w_ref = v_ref[3:]
@@ -136,7 +159,7 @@ def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, D
     aux[0] = vd
     aux[1] = pdiss
     aux[2] = pff
-    aux[3] = 0.25 * _frob2(R, goal_R)
+    aux[3] = rotation_potential(R, goal_R, 1.0)
     return 0
 
 
@@ -156,13 +179,14 @@ def cartesian_step(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Dro
     Return codes as for the action; 4 when tau is not finite.
     """
     pre, z, lam, lam2, xe, h1, h2, Lm = _scratch(I)
-    return _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
+    return cartesian_step_into(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
                 np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), pre, z, lam, lam2, xe, h1, h2, Lm)
 
 
 @njit(cache=True)
-def _shaped(theta, I, F, off, psi0, x, pre, z, xe):
-    """V_d(x) with the work arrays given; NaN when x or the result is not finite."""
+def shaped_potential_into(theta, I, F, off, psi0, x, pre, z, xe):
+    """:func:`shaped_potential` with the work arrays given; NaN when x or the result is
+    not finite."""
     dim = I[0]
     nk = I[1]
     for j in range(dim):
@@ -170,11 +194,7 @@ def _shaped(theta, I, F, off, psi0, x, pre, z, xe):
             return np.nan
         xe[j] = x[j] + off[j]
     _icnn_forward(theta, I, F, xe, pre, z)
-    vd = z[nk - 1, 0] - psi0
-    for i in range(dim):
-        e = theta[I[5] + i]
-        e = F[3] if e < F[3] else (F[4] if e > F[4] else e)
-        vd += 0.5 * e * x[i] * x[i]
+    vd = _quadratic_part(theta, I, F, x, z[nk - 1, 0], psi0)
     return vd if math.isfinite(vd) else np.nan
 
 
@@ -184,4 +204,4 @@ def shaped_potential(theta, I, F, off, psi0, x):
     pass as the action; NaN when x or the result is not finite."""
     nk = I[1]
     w = I[6]
-    return _shaped(theta, I, F, off, psi0, x, np.empty((nk, w)), np.empty((nk, w)), np.empty(I[0]))
+    return shaped_potential_into(theta, I, F, off, psi0, x, np.empty((nk, w)), np.empty((nk, w)), np.empty(I[0]))

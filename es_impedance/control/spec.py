@@ -336,10 +336,11 @@ class ControllerSpec:
                                         f"({self.tool_frame!r})") from None
         return load_robot(r)
 
-    def build(self, policy, robot=None):
-        """The CartesianESController this spec describes, with ``policy`` (dim 3).
-        ``robot``: an already loaded RobotModel of this spec's robot (saves a load)."""
-        from .controller import CartesianESController
+    def arguments(self, robot=None) -> tuple:
+        """(robot, keyword arguments) of the CartesianESController this spec describes:
+        ``robot`` (or a fresh :meth:`robot_model`) and the law's settings, the goal
+        (position, rotation) and the options. ``robot``: an already loaded RobotModel of
+        this spec's robot (saves a load)."""
         from .terms import JointLimitTerm, PostureTerm
 
         rob = self.robot_model() if robot is None else robot
@@ -362,7 +363,27 @@ class ControllerSpec:
         if self.rot_damping is not None:
             kwargs["rot_damping"] = np.asarray(self.rot_damping)
         kwargs.update(self.options)
+        return rob, kwargs
+
+    def build(self, policy, robot=None):
+        """The CartesianESController this spec describes, with ``policy`` (dim 3).
+        ``robot``: an already loaded RobotModel of this spec's robot (saves a load)."""
+        from .controller import CartesianESController
+
+        rob, kwargs = self.arguments(robot)
         return CartesianESController(rob, policy, **kwargs)
+
+    def build_model(self, policy, robot=None):
+        """The immutable :class:`~es_impedance.control.model.ControllerModel` and the
+        initial :class:`~es_impedance.control.model.ControllerState` (goal, tank) this spec
+        describes, with ``policy`` (dim 3): (model, state)."""
+        from .model import ControllerModel
+        from .state import ControllerState
+
+        rob, kwargs = self.arguments(robot)
+        goal, tank = kwargs.pop("goal"), kwargs.pop("tank", None)
+        model = ControllerModel.build(rob, policy, with_tank=tank is not None, **kwargs)
+        return model, ControllerState.initial(model, goal, tank)
 
     @property
     def robot_name(self) -> str:

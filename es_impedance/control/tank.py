@@ -134,8 +134,8 @@ class EnergyTank:
         f = positive_float(fill_fraction, "fill_fraction")
         if f > 1.0:
             raise InvalidInputError(f"fill_fraction: expected a fraction in (0, 1], got {fill_fraction!r}")
-        # the whole state in one float64 array (slots _goal_step.T_*), which the compiled
-        # update step (_goal_step.update_step) reads and writes in place
+        # the whole state in one float64 array (slots goal_step_kernel.T_*), which the
+        # compiled update step (goal_step_kernel.update_step) reads and writes in place
         self._s = np.zeros(T_SIZE)
         self._s[T_CAPACITY] = cap
         self._s[T_FILL] = f
@@ -151,6 +151,9 @@ class EnergyTank:
 
     energy = property(lambda self: float(self._s[T_ENERGY]), doc="stored energy T (J), 0 <= T <= capacity")
     _energy = _Slot("_s", T_ENERGY)
+    array = property(lambda self: self._s, doc="the tank's whole state as one float64 array (slots "
+                     "goal_step_kernel.T_*: energy, capacity, fill fraction, counters), which the compiled "
+                     "update step reads and writes in place")
 
     @property
     def level(self) -> float:
@@ -172,10 +175,12 @@ class EnergyTank:
         self._energy = e
         return 0.0
 
-    def credit_dissipation(self, power: float, dt: float) -> float:
-        """Deposit fill_fraction * power * dt (power in W, finite and >= 0; dt in s, finite
-        and > 0). Returns the spill. Refuses (InvalidInputError) a negative or non-finite
-        power, a dt <= 0 or a product that overflows."""
+    def credit(self, power: float, dt: float) -> tuple[float, float]:
+        """The dissipation credit: deposit j = fill_fraction * power * dt (power in W, finite
+        and >= 0; dt in s, finite and > 0) and count it in ``deposited``. Returns (j, the
+        part of j discarded at capacity) in J. Refuses (InvalidInputError) a negative or
+        non-finite power, a dt <= 0 or a product that overflows. (Its compiled twin is
+        the credit step of :func:`es_impedance.control.goal_step_kernel.update_step`.)"""
         power = _energy_arg(power, "power", unit="W")
         dt = positive_float(dt, "dt", unit="s")
         j = self.fill_fraction * power * dt
@@ -183,7 +188,11 @@ class EnergyTank:
             raise InvalidInputError(f"power, dt: the credit fill_fraction * power * dt = {j} J is not finite "
                                     f"(power {power!r} W, dt {dt!r} s)")
         self.deposited += j
-        return self.deposit(j)
+        return j, self.deposit(j)
+
+    def credit_dissipation(self, power: float, dt: float) -> float:
+        """:meth:`credit`, returning only the spill (J)."""
+        return self.credit(power, dt)[1]
 
     def can_pay(self, joules: float) -> bool:
         """Whether the tank holds ``joules`` (a finite real number, J; to rounding)."""

@@ -245,7 +245,7 @@ class VirtualArm:
         q, v = self.q, self.v
         w = None if wrench is None or not np.any(wrench) else np.asarray(wrench, dtype=np.float64)
         if self.compiled:
-            torque, integrate, update = self.controller._torque, self._integrate_compiled, self.controller._update
+            torque, integrate, update = self.controller.torque_f64, self._integrate_compiled, self.controller.update_f64
         else:
             torque, integrate, update = self.controller.torque_reference, self._integrate_reference, self.controller.update
         bits = 0

@@ -232,7 +232,7 @@ def _load_trajectory(args, robot, controller_cls, policy):
         probe = controller_cls(robot, policy)
         for i, p in enumerate(traj.positions):
             try:
-                probe._check_goal(p)
+                probe.check_goal(p)
             except InvalidInputError as exc:
                 return None, f"--trajectory: point {i} (t = {traj.times[i]:g} s): {exc}"
     except InvalidInputError as exc:
