@@ -190,3 +190,30 @@ def test_the_numpy_twin_refuses_a_non_finite_torque(arm):
     kin = law.tool_kinematics(arm.pin_model, arm.pin_model.createData(), arm.tool_frame_id, q[0], qd[0])
     with pytest.raises(es.NonFiniteOutputError, match="non-finite"):
         law.law_torque_reference(kin, qd[0], np.array([np.inf, 0.0, 0.0]), np.eye(3), 1.0, 1.0, np.ones(arm.nq))
+
+
+# ---------------------------------------------------------------------- one closed loop
+def test_simulate_with_update_is_simulate_tracking(arm):
+    """simulate_tracking is simulate(step="update") seen as a TrackingRun: the same
+    ledger, goals and tank levels; a schedule with step="torque" is refused."""
+    from es_impedance.closedloop.simulate import simulate
+    from es_impedance.closedloop.tracking import simulate_tracking
+
+    pi = policy()
+    p0 = arm.forward_kinematics(arm.q_home)[0]
+    goal = lambda t: p0 + [0.0, 0.05 * t, 0.0]  # noqa: E731
+    runs = []
+    for via in ("simulate", "tracking"):
+        c = CartesianESController(arm, pi, tank=es.EnergyTank(2.0, 1.0), max_goal_speed=0.2, feedforward=True)
+        if via == "simulate":
+            runs.append(simulate(c, arm.q_home, duration=0.2, goal=goal, error_estimate=None,
+                                 integrator="implicitfast"))
+        else:
+            runs.append(simulate_tracking(c, arm.q_home, goal, duration=0.2, error_estimate=None))
+    a, b = runs
+    assert a.step == "update"
+    for name in ("ledger", "goal_position", "target_position", "tank_energy", "tool_position", "dissipated"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.max_goal_speed == b.max_goal_speed > 0.0 and np.ptp(a.goal_position[:, 1]) > 0.005
+    with pytest.raises(es.InvalidInputError, match="step"):
+        simulate(c, arm.q_home, duration=0.1, goal=goal, step="torque")

@@ -52,13 +52,16 @@ __all__ = [
     "Scene",
     "build_scene",
     "as_environment",
+    "check_vector3",
+    "check_scalar",
 ]
 
 PAYLOAD_RATING = 0.5  # kg, YuMi datasheet payload per arm
 
 
 # ---------------------------------------------------------------------- validation
-def _vec3(value, name: str) -> np.ndarray:
+def check_vector3(value, name: str) -> np.ndarray:
+    """A finite (3,) float64 copy of ``value`` (m), else InvalidInputError naming ``name``."""
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -86,7 +89,8 @@ def _gain(value, name: str, allow_zero: bool, unit: str) -> np.ndarray:
     return arr
 
 
-def _scalar(value, name: str, allow_zero: bool, unit: str) -> float:
+def check_scalar(value, name: str, allow_zero: bool, unit: str) -> float:
+    """A finite number > 0 (>= 0 with ``allow_zero``) in ``unit``, else InvalidInputError."""
     try:
         out = float(value)
     except (TypeError, ValueError):
@@ -111,7 +115,7 @@ class ToolSpring:
     damping: float | np.ndarray = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "anchor", _vec3(self.anchor, "anchor"))
+        object.__setattr__(self, "anchor", check_vector3(self.anchor, "anchor"))
         object.__setattr__(self, "stiffness", _gain(self.stiffness, "stiffness", False, "N/m"))
         object.__setattr__(self, "damping", _gain(self.damping, "damping", True, "N s/m"))
 
@@ -144,14 +148,14 @@ class Wall:
     damping: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "point", _vec3(self.point, "point"))
-        n = _vec3(self.normal, "normal")
+        object.__setattr__(self, "point", check_vector3(self.point, "point"))
+        n = check_vector3(self.normal, "normal")
         norm = float(np.linalg.norm(n))
         if not norm > 1e-12:
             raise InvalidInputError(f"normal: expected a non-zero direction, got {self.normal!r}")
         object.__setattr__(self, "normal", n / norm)
-        object.__setattr__(self, "stiffness", _scalar(self.stiffness, "stiffness", False, "N/m"))
-        object.__setattr__(self, "damping", _scalar(self.damping, "damping", True, "N s/m"))
+        object.__setattr__(self, "stiffness", check_scalar(self.stiffness, "stiffness", False, "N/m"))
+        object.__setattr__(self, "damping", check_scalar(self.damping, "damping", True, "N s/m"))
 
     def penetration(self, p: np.ndarray) -> float:
         """s = max(0, n . (point - p)) (m)."""
@@ -204,7 +208,7 @@ class Obstacle:
     def __post_init__(self) -> None:
         if self.shape not in _GEOM_TYPES:
             raise InvalidInputError(f"shape: expected one of {sorted(_GEOM_TYPES)}, got {self.shape!r}")
-        object.__setattr__(self, "position", _vec3(self.position, "position"))
+        object.__setattr__(self, "position", check_vector3(self.position, "position"))
         need = {"sphere": 1, "box": 3, "capsule": 2}[self.shape]
         try:
             size = tuple(float(s) for s in np.atleast_1d(np.asarray(self.size, dtype=np.float64)))
@@ -232,12 +236,12 @@ class Payload:
     radius: float = 0.02
 
     def __post_init__(self) -> None:
-        m = _scalar(self.mass, "mass", False, "kg")
+        m = check_scalar(self.mass, "mass", False, "kg")
         if m > PAYLOAD_RATING:
             raise InvalidInputError(f"mass: expected a payload within the {PAYLOAD_RATING} kg rating, got {self.mass!r} kg")
         object.__setattr__(self, "mass", m)
-        object.__setattr__(self, "offset", _vec3(self.offset, "offset"))
-        object.__setattr__(self, "radius", _scalar(self.radius, "radius", False, "m"))
+        object.__setattr__(self, "offset", check_vector3(self.offset, "offset"))
+        object.__setattr__(self, "radius", check_scalar(self.radius, "radius", False, "m"))
 
 
 @dataclass(frozen=True)

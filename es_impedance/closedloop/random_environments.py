@@ -21,8 +21,8 @@ from .passive import (
     ToolEnvironment,
     ToolSpring,
     Wall,
-    _scalar,
-    _vec3,
+    check_scalar,
+    check_vector3,
     build_scene,
 )
 
@@ -80,15 +80,15 @@ def random_environment(
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if center is None:
         center = robot.forward_kinematics(robot.q_home)[0]
-    center = _vec3(center, "center")
-    ob_center = center if obstacle_center is None else _vec3(obstacle_center, "obstacle_center")
+    center = check_vector3(center, "center")
+    ob_center = center if obstacle_center is None else check_vector3(obstacle_center, "obstacle_center")
     kinds = tuple(kinds)
     allowed = ("spring", "wall", "obstacle")
     if not kinds or any(k not in allowed for k in kinds):
         raise InvalidInputError(f"kinds: expected a non-empty subset of {allowed}, got {kinds!r}")
     if isinstance(max_elements, bool) or not isinstance(max_elements, (int, np.integer)) or max_elements < 0:
         raise InvalidInputError(f"max_elements: expected an integer >= 0, got {max_elements!r}")
-    max_payload = _scalar(max_payload, "max_payload", False, "kg")
+    max_payload = check_scalar(max_payload, "max_payload", False, "kg")
     if max_payload > PAYLOAD_RATING:
         raise InvalidInputError(f"max_payload: expected <= the {PAYLOAD_RATING} kg rating, got {max_payload!r}")
     q0 = None if q0 is None else robot.check_q(q0, "q0")

@@ -1,8 +1,11 @@
-"""Closed-loop MuJoCo simulation of an arm controller with an energy ledger.
+"""Closed-loop MuJoCo simulation of an arm controller with an energy ledger: ONE loop for
+fixed goals (``controller.torque`` at the samples) and for goals and stiffness that move
+(``controller.update``, optional schedules ``goal(t)`` and ``stiffness(t)``; the tank's
+ledger, :func:`es_impedance.closedloop.tracking.simulate_tracking` is its wrapper).
 
 The physics runs with gravity ON at ``timestep``; the controller is sampled at ``rate`` Hz
 and its torque held constant (zero-order hold) over the physics substeps of one control
-period. Default timestep: the largest divisor of the control period that is <= 0.5 ms,
+period (the loop itself: :class:`es_impedance.closedloop.loop.LedgerLoop`). Default timestep: the largest divisor of the control period that is <= 0.5 ms,
 i.e. T / ceil(T / 0.5 ms) (0.5 ms at 1 kHz and at 250 Hz). The controller torque and the
 environment's tool forces (J_p^T f, evaluated at every substep) enter through
 ``qfrc_applied``; rigid obstacles and joint limits act through MuJoCo's constraints.
@@ -12,7 +15,10 @@ KE = 1/2 qdot^T M_true qdot from MuJoCo's mass matrix (payload included), U_payl
 payload's gravitational potential (the controller's gravity compensation does not know the
 payload) and U_env the energy stored in the environment's springs and walls:
 
-    H(t) = V_ctrl(q) + KE + U_payload + U_env
+    H(t) = V_ctrl(q) + KE + U_payload + U_env [+ T(t)]
+
+(moving goals: V_ctrl relative to the goal and stiffness scale of the current control
+period, k V_d(p - p*(t)) + V_rot(R; R*(t), k k_rot) [+ V_joint], plus the tank level T).
 
 Along an exact trajectory of the sampled-data loop (nominal gravity exactly cancelled),
 
@@ -26,7 +32,9 @@ physics steps; the constraint work as f_c . (q_{k+1} - q_k)):
 
     dissipated(t)       of P_ctrl + P_joint + P_env
     constraint_work(t)  <= 0 for passive contacts started out of contact
-    sampling_work(t)    energy injected (> 0) or removed by the zero-order hold
+    sampling_work(t)    energy injected (> 0) or removed by the zero-order hold (fixed
+                        goals: the law is evaluated at every physics step for it; with
+                        ``update`` it is not, and reported as 0)
 
 Reported:
 
@@ -55,29 +63,23 @@ A non-finite torque or state (or MuJoCo's bad-acceleration warning) stops the ru
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
-import mujoco
 import numpy as np
 
 from .._validation import positive_float
-from .passive import ToolEnvironment, as_environment, build_scene
-from ..exceptions import InvalidInputError, NonFiniteOutputError
+from .loop import INTEGRATORS, LedgerLoop
+from .passive import as_environment, build_scene
+from ..exceptions import InvalidInputError
 
-__all__ = ["Trajectory", "simulate", "default_timestep", "MAX_DEFAULT_TIMESTEP"]
+__all__ = ["Trajectory", "simulate", "default_timestep", "MAX_DEFAULT_TIMESTEP", "STEPS"]
 
 MAX_DEFAULT_TIMESTEP = 5e-4  # s
 
-_INTEGRATORS = {
-    "euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-}
-_INTEGRATOR_NAMES = {int(v): k for k, v in _INTEGRATORS.items()}
-_INTEGRATOR_NAMES[int(mujoco.mjtIntegrator.mjINT_RK4)] = "rk4"
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: how the controller is stepped at the control samples: "torque" (fixed goal) or "update"
+STEPS = ("torque", "update")
 
 
 @dataclass
@@ -126,6 +128,12 @@ class Trajectory:
     halving_difference: float | None = None  # max_t |H_dt - H_dt/2| (J)
     refined_margin: float | None = None  # margin of the half-timestep run (J)
     environment: list = field(default_factory=list)
+    step: str = "torque"  # "torque" (fixed goal) or "update" (moving goal, stiffness, tank)
+    goal_position: np.ndarray | None = None  # (N, 3) the goal the law used (m); None: no goal attribute
+    target_position: np.ndarray | None = None  # (N, 3) the target the goal moved to (m)
+    stiffness_scale: np.ndarray | None = None  # (N,)
+    tank_energy: np.ndarray | None = None  # (N,) J, "update" runs (0 without a tank); None for "torque" runs
+    max_goal_speed: float = 0.0  # largest goal displacement per control period / period (m/s)
 
     @property
     def identity_residual(self) -> np.ndarray:
@@ -201,6 +209,9 @@ def simulate(
     integrator: str | None = None,
     error_estimate: str | None = "halving",
     stop_on_energy_gain: float | None = None,
+    goal: Callable[[float], object] | None = None,
+    stiffness: Callable[[float], float | None] | None = None,
+    step: str | None = None,
 ) -> Trajectory:
     """Run ``controller`` on its robot in MuJoCo (gravity on) and keep the energy ledger.
 
@@ -208,7 +219,8 @@ def simulate(
         controller: object with ``robot`` (a RobotModel), ``torque(q, qdot)``,
             ``potential_energy(q)``, ``dissipation(q, qdot)`` (and optionally
             ``storage``, ``goal_position``, ``goal_rotation``, ``torque_limits``), e.g. a
-            :class:`~es_impedance.control.controller.CartesianESController`.
+            :class:`~es_impedance.control.controller.CartesianESController` (required for
+            ``step="update"``).
         q0, qdot0: initial joint positions (rad) and velocities (rad/s; default 0).
         duration: simulated time (s). rate: controller sample rate (Hz).
         timestep: physics step (s), must divide 1 / rate; default :func:`default_timestep`.
@@ -219,12 +231,29 @@ def simulate(
             the cost) or None (err = 0).
         stop_on_energy_gain: stop (without error) once H(t) - H(0) exceeds this (J);
             useful when scanning for unstable sample rates.
+        goal: t (s) -> target position (3,), (position, rotation) or None (keep), fed to
+            ``set_goal`` at every control sample; None: no schedule.
+        stiffness: t -> stiffness scale (or None: keep), fed to ``set_stiffness_scale``.
+        step: "torque" (``controller.torque``, the goal fixed) or "update"
+            (``controller.update(q, qdot, 1 / rate)``: goal, stiffness and tank move; the
+            tank is in the ledger); default "update" with a schedule, else "torque". An
+            "update" run restores the controller's state (goal, target, scale, tank) to its
+            start before the half-step rerun and to the end of the first run after it.
 
     Returns:
         :class:`Trajectory`. Raises InvalidInputError for bad arguments and
         NonFiniteOutputError when the torque or the state stops being finite.
     """
     robot = getattr(controller, "robot", None)
+    if step is None:
+        step = "update" if (goal is not None or stiffness is not None) else "torque"
+    if step not in STEPS:
+        raise InvalidInputError(f"step: expected one of {STEPS} or None, got {step!r}")
+    if step == "update":
+        from ..control.controller import CartesianESController
+
+        if not isinstance(controller, CartesianESController):
+            raise InvalidInputError(f"controller: expected a CartesianESController, got {type(controller).__name__}")
     for attr in ("torque", "potential_energy", "dissipation"):
         if not callable(getattr(controller, attr, None)):
             raise InvalidInputError(f"controller: expected an arm controller with a {attr}() method, got {type(controller).__name__}")
@@ -232,6 +261,12 @@ def simulate(
         raise InvalidInputError(f"controller: expected a controller with a .robot RobotModel, got {type(controller).__name__}")
     q0 = robot.check_q(q0, "q0")
     qdot0 = np.zeros(robot.nq) if qdot0 is None else robot.check_q(qdot0, "qdot0")
+    for f, name in ((goal, "goal"), (stiffness, "stiffness")):
+        if f is not None and not callable(f):
+            raise InvalidInputError(f"{name}: expected a function of t (s) or None, got {type(f).__name__}")
+    if step == "torque" and (goal is not None or stiffness is not None):
+        raise InvalidInputError("step: goal and stiffness schedules need step='update' (set_goal and "
+                                "set_stiffness_scale act through update), got step='torque'")
     duration = positive_float(duration, "duration", unit="s")
     rate = positive_float(rate, "rate", unit="Hz")
     period = 1.0 / rate
@@ -245,21 +280,35 @@ def simulate(
                 f"timestep: expected a divisor of the control period 1/rate = {period:.6g} s, got {timestep!r} s "
                 f"(period / timestep = {ratio:.6g})"
             )
-    if integrator is not None and integrator not in _INTEGRATORS:
-        raise InvalidInputError(f"integrator: expected None or one of {sorted(_INTEGRATORS)}, got {integrator!r}")
+    if integrator is not None and integrator not in INTEGRATORS:
+        raise InvalidInputError(f"integrator: expected None or one of {sorted(INTEGRATORS)}, got {integrator!r}")
     if error_estimate not in ("halving", None):
         raise InvalidInputError(f"error_estimate: expected 'halving' or None, got {error_estimate!r}")
     if stop_on_energy_gain is not None:
         stop_on_energy_gain = positive_float(stop_on_energy_gain, "stop_on_energy_gain", unit="J")
     env = as_environment(environment, payload)
-
-    run = _run(controller, robot, env, q0, qdot0, duration, period, timestep, integrator, stop_on_energy_gain)
+    scene = build_scene(robot, env)
+    loop = LedgerLoop(controller, robot, env, scene, q0, qdot0, duration, period, integrator, stop_on_energy_gain, goal,
+                 stiffness, step == "update")
+    start = controller.snapshot() if loop.moving else None
+    fine = None
+    try:
+        run = loop.run(timestep)
+        if error_estimate == "halving":
+            end = controller.snapshot() if loop.moving else None
+            if loop.moving:
+                controller.restore(start)
+            fine = loop.run(timestep / 2, record_every=2, with_storage=False)
+            if loop.moving:
+                controller.restore(end)
+    except BaseException:
+        if loop.moving:
+            controller.restore(start)
+        raise
     H = run["ledger"]
     err_t = np.zeros(len(H))
     diff = refined = None
-    if error_estimate == "halving":
-        fine = _run(controller, robot, env, q0, qdot0, duration, period, timestep / 2, integrator,
-                    stop_on_energy_gain, record_every=2, with_storage=False)
+    if fine is not None:
         Hf = fine["ledger"]
         n = min(len(H), len(Hf))
         err_t[:n] = 2.0 * np.maximum.accumulate(np.abs(H[:n] - Hf[:n]))
@@ -272,188 +321,6 @@ def simulate(
     return Trajectory(
         error_estimate=err, error_method=error_estimate or "none", margin=margin,
         global_margin=float(H[0] + err - H.max()), rate=rate, timestep=timestep,
-        duration=duration, halving_difference=diff, refined_margin=refined, environment=env.describe(), **run,
+        duration=duration, halving_difference=diff, refined_margin=refined, environment=env.describe(),
+        step=step, **run,
     )
-
-
-def _controller_energy(controller, q, qdot, P, R, V6):
-    """Controller potential V_ctrl (n,) and dissipated power P_ctrl (n,) at n states.
-
-    For a CartesianESController whose potential_energy / dissipation are not overridden,
-    its batched pieces (rotational_potential, joint_potential, dissipation_at) are used with
-    one policy call for all rows
-    (rotational_potential is still called per row when a subclass overrides it);
-    otherwise the controller's own methods are called row by row.
-    """
-    from ..control.controller import CartesianESController
-
-    n = q.shape[0]
-    cls = type(controller)
-    is_cart = isinstance(controller, CartesianESController)
-    if is_cart and cls.potential_energy is CartesianESController.potential_energy:
-        V = controller.stiffness_scale * np.asarray(controller.policy.potential(P - controller.goal_position),
-                                                    dtype=np.float64).reshape(n)
-        if cls.rotational_potential is CartesianESController.rotational_potential:
-            V = V + controller.rotational_potential(R)
-        else:
-            V = V + np.array([float(controller.rotational_potential(R[i])) for i in range(n)])
-        V = V + controller.joint_potential(q)
-    else:
-        V = np.array([float(controller.potential_energy(q[i])) for i in range(n)])
-    if is_cart and cls.dissipation is CartesianESController.dissipation:
-        Pc = np.asarray(controller.dissipation_at(qdot, V6), dtype=np.float64)
-    else:
-        Pc = np.array([float(controller.dissipation(q[i], qdot[i])) for i in range(n)])
-    if not (np.isfinite(V).all() and np.isfinite(Pc).all()):
-        raise NonFiniteOutputError("simulate: the controller's potential or dissipation became non-finite")
-    return V, Pc
-
-
-_CHUNK = 200  # physics steps per batched energy evaluation
-
-
-def _run(controller, robot, env: ToolEnvironment, q0, qdot0, duration, period, timestep, integrator,
-         stop_gain, record_every: int = 1, with_storage: bool = True) -> dict:
-    scene = build_scene(robot, env)
-    m = copy.copy(scene.mj_model)
-    m.opt.timestep = timestep
-    if integrator is not None:
-        m.opt.integrator = _INTEGRATORS[integrator]
-    if int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4):
-        raise InvalidInputError(
-            "integrator: the model uses RK4, which mj_step1/mj_step2 do not support; pass integrator='implicitfast'"
-        )
-    d = mujoco.MjData(m)
-    d.qpos[:] = q0
-    d.qvel[:] = qdot0
-    nq = robot.nq
-    substeps = int(round(period / timestep))
-    nsteps = int(round(duration / timestep))
-    site = scene.tool_site_id
-    forces = env.force_elements
-    damping = m.dof_damping.copy()
-    limits = getattr(controller, "torque_limits", None)
-    act_lo, act_hi = np.asarray(robot.torque_lower), np.asarray(robot.torque_upper)
-
-    N = nsteps + 1
-    Q = np.zeros((N, nq)); QD = np.zeros((N, nq)); TAU = np.zeros((N, nq))
-    P = np.zeros((N, 3)); R = np.zeros((N, 3, 3)); V6 = np.zeros((N, 6))
-    KE = np.zeros(N); UPL = np.zeros(N); UENV = np.zeros(N); PENV = np.zeros(N); PJ = np.zeros(N)
-    WC = np.zeros(N); VC = np.zeros(N); PC = np.zeros(N)
-    TC = np.zeros((N, nq))  # tau(q_k, qdot_k), the law evaluated at every physics step
-    jac = np.zeros((6, m.nv))
-    Mv = np.zeros(m.nv)
-    tau = np.zeros(nq)
-    work_c = 0.0
-    saturation = exceed = contact_steps = 0
-    stopped, reason = False, ""
-    warn0 = d.warning[_BADQACC].number
-    done = 0  # rows whose controller energy is evaluated
-    end = N
-    for k in range(N):
-        mujoco.mj_step1(m, d)
-        q, qdot = d.qpos.copy(), d.qvel.copy()
-        if k % substeps == 0 and k < nsteps:
-            tau = np.asarray(controller.torque(q, qdot), dtype=np.float64)
-            if tau.shape != (nq,) or not np.isfinite(tau).all():
-                raise NonFiniteOutputError(
-                    f"simulate: the controller returned a non-finite or malformed torque {tau!r} at "
-                    f"t = {k * timestep:.6g} s; stopping the run"
-                )
-            if limits is not None and np.any((tau <= limits[0]) | (tau >= limits[1])):
-                saturation += 1
-            if np.any((tau < act_lo) | (tau > act_hi)):
-                exceed += 1
-            TC[k] = tau
-        else:
-            TC[k] = np.asarray(controller.torque(q, qdot), dtype=np.float64)
-            if not np.isfinite(TC[k]).all():
-                raise NonFiniteOutputError(
-                    f"simulate: the controller returned a non-finite torque at t = {k * timestep:.6g} s; stopping the run")
-        p = d.site_xpos[site]
-        mujoco.mj_jacSite(m, d, jac[:3], jac[3:], site)
-        v6 = jac @ qdot
-        f_env = np.zeros(3)
-        for e in forces:
-            f_env += e.force(p, v6[:3])
-            UENV[k] += e.energy(p)
-            PENV[k] += e.dissipation(p, v6[:3])
-        mujoco.mj_mulM(m, d, Mv, qdot)
-        KE[k] = 0.5 * float(qdot @ Mv)
-        UPL[k] = scene.payload_energy(d)
-        PJ[k] = float(qdot @ (damping * qdot))
-        Q[k], QD[k], TAU[k], P[k], V6[k], WC[k] = q, qdot, tau, p, v6, work_c
-        R[k] = d.site_xmat[site].reshape(3, 3)
-        if scene.obstacle_geom_ids and scene.robot_contacts(d):
-            contact_steps += 1
-        if (k + 1 - done >= _CHUNK or k == nsteps) and (stop_gain is not None or k == nsteps):
-            VC[done:k + 1], PC[done:k + 1] = _controller_energy(
-                controller, Q[done:k + 1], QD[done:k + 1], P[done:k + 1], R[done:k + 1], V6[done:k + 1])
-            if stop_gain is not None:
-                H = VC[done:k + 1] + KE[done:k + 1] + UPL[done:k + 1] + UENV[done:k + 1]
-                H0 = VC[0] + KE[0] + UPL[0] + UENV[0]
-                over = np.flatnonzero(H - H0 > stop_gain)
-                if over.size:
-                    end = done + int(over[0]) + 1
-                    stopped, reason = True, f"H(t) - H(0) exceeded {stop_gain:g} J at t = {(end - 1) * timestep:.6g} s"
-                    break
-            done = k + 1
-        if k == nsteps:
-            break
-        d.qfrc_applied[:] = tau + jac[:3].T @ f_env
-        mujoco.mj_step2(m, d)
-        if (d.warning[_BADQACC].number != warn0 or not np.isfinite(d.qpos).all()
-                or not np.isfinite(d.qvel).all()):
-            raise NonFiniteOutputError(
-                f"simulate: the state became non-finite (or MuJoCo reported a bad acceleration) at "
-                f"t = {(k + 1) * timestep:.6g} s; the closed loop diverged. Stopping the run"
-            )
-        work_c += timestep * float(d.qfrc_constraint @ d.qvel)
-
-    sl = slice(0, end)
-    power = np.stack([PC[sl], PJ[sl], PENV[sl]])
-    cum = np.zeros((4, end))
-    cum[:3, 1:] = np.cumsum(0.5 * timestep * (power[:, 1:] + power[:, :-1]), axis=1)
-    # zero-order-hold work over step k (torque TAU[k] held): trapezoid of qdot . (TAU[k] - tau(q, qdot))
-    held = TAU[:end - 1]
-    left = np.einsum("ni,ni->n", QD[:end - 1], held - TC[:end - 1])
-    right = np.einsum("ni,ni->n", QD[1:end], held - TC[1:end])
-    cum[3, 1:] = np.cumsum(0.5 * timestep * (left + right))
-    H = VC[sl] + KE[sl] + UPL[sl] + UENV[sl]
-    rows = slice(0, end, record_every)
-    goal_p = getattr(controller, "goal_position", None)
-    goal_R = getattr(controller, "goal_rotation", None)
-    Pr, Rr = P[rows], R[rows]
-    pos_err = np.linalg.norm(Pr - goal_p, axis=1) if goal_p is not None else np.zeros(len(Pr))
-    if goal_R is not None:
-        c = np.clip(0.5 * (np.einsum("nij,ij->n", Rr, goal_R) - 1.0), -1.0, 1.0)
-        rot_err = np.arccos(c)
-    else:
-        rot_err = np.zeros(len(Pr))
-    if with_storage and scene.payload_body_id < 0:
-        # without payload MuJoCo's M is the nominal one (the loader checks them equal to 1e-9)
-        storage = VC[rows] + KE[rows]
-    elif with_storage and hasattr(robot, "mass_matrix"):
-        qr, qdr = Q[rows], QD[rows]
-        ke_nom = np.array([0.5 * float(v @ robot.mass_matrix(x) @ v) for x, v in zip(qr, qdr)])
-        storage = VC[rows] + ke_nom
-    else:
-        storage = VC[rows].copy()
-    dissipated = cum[:3].sum(axis=0)
-    residual = H - H[0] + dissipated
-    out = {
-        "times": np.arange(end)[rows] * timestep,
-        "q": Q[rows].copy(), "qdot": QD[rows].copy(), "tau": TAU[rows].copy(), "tool_position": Pr.copy(),
-        "position_error": pos_err, "orientation_error": rot_err, "storage": storage,
-        "controller_potential": VC[rows].copy(), "kinetic_energy": KE[rows].copy(),
-        "payload_energy": UPL[rows].copy(), "environment_energy": UENV[rows].copy(),
-        "dissipated": dissipated[rows], "dissipated_controller": cum[0][rows], "dissipated_joint": cum[1][rows],
-        "dissipated_environment": cum[2][rows], "constraint_work": WC[rows].copy(), "ledger": H[rows],
-        "residual": residual[rows], "sampling_work": cum[3][rows],
-        "unaccounted": (residual - WC[sl] - cum[3])[rows],
-        "substeps": substeps,
-        "integrator": _INTEGRATOR_NAMES.get(int(m.opt.integrator), str(m.opt.integrator)),
-        "saturation_events": saturation, "actuator_limit_exceedances": exceed, "contact_steps": contact_steps,
-        "stopped_early": stopped, "stop_reason": reason,
-    }
-    return out

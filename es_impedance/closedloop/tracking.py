@@ -1,7 +1,8 @@
 """Closed-loop MuJoCo runs of a controller whose goal and stiffness move, with the tank ledger.
 
 :func:`simulate_tracking` runs a :class:`~es_impedance.control.controller.CartesianESController` on its
-robot in MuJoCo (gravity on). At every control sample t_k = k / rate it feeds the schedules
+robot in MuJoCo (gravity on), through the one closed loop
+:func:`es_impedance.closedloop.simulate.simulate` with ``step="update"``. At every control sample t_k = k / rate it feeds the schedules
 (``goal(t) -> position`` or ``(position, rotation)`` passed to ``set_goal``; ``stiffness(t)
 -> k`` passed to ``set_stiffness_scale``), calls ``update(q, qdot, 1 / rate)`` and holds the
 torque over the physics substeps (zero-order hold). Environment forces (springs, walls of
@@ -22,13 +23,12 @@ tau_ext, becomes H(t) <= H(0) up to the integrator's error, which is estimated a
 
     margin = min_t [H(0) + err(t) - H(t)]    (>= 0: the ledger holds; also on the fine run)
 
-The controller's motion state (goal, target, scale, tank) is restored before each run, so
-the two runs and the caller see the same start.
+The controller's state (goal, target, scale, tank) is restored before each run, so the
+two runs and the caller see the same start.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import asdict, dataclass
 from typing import Callable
@@ -36,10 +36,8 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from .._validation import positive_float
-from .passive import as_environment, build_scene
-from ..exceptions import InvalidInputError, NonFiniteOutputError
-from .simulate import _BADQACC, default_timestep
+from ..exceptions import InvalidInputError
+from .simulate import simulate
 
 __all__ = ["TrackingRun", "simulate_tracking", "natural_frequency"]
 
@@ -112,104 +110,6 @@ class TrackingRun:
                       for k in cls.__dataclass_fields__})
 
 
-def _apply_goal(controller, value) -> None:
-    if value is None:
-        return
-    if isinstance(value, tuple) and len(value) == 2:
-        controller.set_goal(value[0], value[1])
-    else:
-        controller.set_goal(value)
-
-
-def _run(controller, env, scene, q0, qdot0, duration, period, timestep, goal, stiffness, every=1) -> dict:
-    robot = controller.robot
-    m = copy.copy(scene.mj_model)
-    m.opt.timestep = timestep
-    if int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4):
-        m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    d = mujoco.MjData(m)
-    d.qpos[:] = q0
-    d.qvel[:] = qdot0
-    substeps = int(round(period / timestep))
-    nsteps = int(round(duration / timestep))
-    site = scene.tool_site_id
-    forces = env.force_elements
-    N = nsteps + 1
-    nq = robot.nq
-    Q = np.zeros((N, nq)); P = np.zeros((N, 3)); R = np.zeros((N, 3, 3))
-    GP = np.zeros((N, 3)); GR = np.zeros((N, 3, 3)); TP = np.zeros((N, 3))
-    KS = np.zeros(N); T = np.zeros(N); KE = np.zeros(N); UPL = np.zeros(N); UENV = np.zeros(N)
-    QD = np.zeros((N, nq)); V6 = np.zeros((N, 6)); VREF = np.zeros((N, 6)); PJ = np.zeros(N); PENV = np.zeros(N)
-    joint_damping = m.dof_damping.copy()
-    v_ref = np.zeros(6)
-    jac = np.zeros((6, m.nv))
-    Mv = np.zeros(m.nv)
-    tau = np.zeros(nq)
-    tank = controller.tank
-    warn0 = d.warning[_BADQACC].number
-    max_step = 0.0
-    last_goal = controller.goal_position.copy()
-    for k in range(N):
-        mujoco.mj_step1(m, d)
-        q, qdot = d.qpos.copy(), d.qvel.copy()
-        if k % substeps == 0 and k < nsteps:
-            t = k * timestep
-            if goal is not None:
-                _apply_goal(controller, goal(t))
-            if stiffness is not None:
-                kk = stiffness(t)
-                if kk is not None:
-                    controller.set_stiffness_scale(kk)
-            tau = np.asarray(controller.update(q, qdot, period), dtype=np.float64)
-            v_ref = controller._v_ref.copy() if controller.last_update.feedforward else np.zeros(6)
-            if k:
-                max_step = max(max_step, float(np.linalg.norm(controller.goal_position - last_goal)))
-            last_goal = controller.goal_position.copy()
-        p = d.site_xpos[site]
-        mujoco.mj_jacSite(m, d, jac[:3], jac[3:], site)
-        f_env = np.zeros(3)
-        V6[k] = jac @ qdot
-        v = V6[k, :3]
-        for e in forces:
-            f_env += e.force(p, v)
-            UENV[k] += e.energy(p)
-            PENV[k] += e.dissipation(p, v)
-        QD[k], VREF[k] = qdot, v_ref
-        PJ[k] = float(qdot @ (joint_damping * qdot))
-        mujoco.mj_mulM(m, d, Mv, qdot)
-        KE[k] = 0.5 * float(qdot @ Mv)
-        UPL[k] = scene.payload_energy(d)
-        Q[k], P[k], R[k] = q, p, d.site_xmat[site].reshape(3, 3)
-        GP[k], GR[k], TP[k] = controller.goal_position, controller.goal_rotation, controller.target_position
-        KS[k] = controller.stiffness_scale
-        T[k] = 0.0 if tank is None else tank.energy
-        if k == nsteps:
-            break
-        d.qfrc_applied[:] = tau + jac[:3].T @ f_env
-        mujoco.mj_step2(m, d)
-        if d.warning[_BADQACC].number != warn0 or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            raise NonFiniteOutputError(
-                f"simulate_tracking: the state became non-finite at t = {(k + 1) * timestep:.6g} s; the loop diverged")
-    E = R - GR
-    V = (KS * (np.asarray(controller.policy.potential(P - GP), dtype=np.float64).reshape(N)
-               + 0.25 * controller.rot_stiffness * np.einsum("nij,nij->n", E, E)) + controller.joint_potential(Q))
-    H = V + KE + UPL + UENV + T
-    # the controller's dampers: xdot . D(e_v) e_v + w . D_rot e_w + qdot . D_q qdot (e = velocity - reference)
-    ev, ew = V6[:, :3] - VREF[:, :3], V6[:, 3:] - VREF[:, 3:]
-    D = np.asarray(controller.policy.damping(ev), dtype=np.float64)
-    PC = (np.einsum("ni,nij,nj->n", V6[:, :3], D, ev) + np.einsum("ni,ij,nj->n", V6[:, 3:], controller.rot_damping, ew)
-          + np.sum(controller.joint_damping * QD * QD, axis=1))
-    Pd = PC + PJ + PENV
-    dissipated = np.zeros(N)
-    dissipated[1:] = np.cumsum(0.5 * timestep * (Pd[1:] + Pd[:-1]))
-    if not np.isfinite(H).all():
-        raise NonFiniteOutputError("simulate_tracking: the energy ledger became non-finite")
-    rows = slice(0, N, every)
-    return {"times": (np.arange(N) * timestep)[rows], "tool_position": P[rows].copy(), "goal_position": GP[rows].copy(),
-            "target_position": TP[rows].copy(), "stiffness_scale": KS[rows].copy(), "tank_energy": T[rows].copy(),
-            "ledger": H[rows].copy(), "dissipated": dissipated[rows], "max_goal_speed": max_step / period}
-
-
 def simulate_tracking(
     controller,
     q0,
@@ -224,7 +124,9 @@ def simulate_tracking(
     payload=None,
     error_estimate: str | None = "halving",
 ) -> TrackingRun:
-    """Closed loop with ``controller.update`` at ``rate`` Hz (see the module docstring).
+    """Closed loop with ``controller.update`` at ``rate`` Hz (see the module docstring):
+    :func:`~es_impedance.closedloop.simulate.simulate` with ``step="update"`` (a model that
+    integrates with RK4 runs with "implicitfast": the loop needs mj_step1/mj_step2).
 
     Args:
         controller: a CartesianESController (with or without a tank).
@@ -240,49 +142,16 @@ def simulate_tracking(
 
     if not isinstance(controller, CartesianESController):
         raise InvalidInputError(f"controller: expected a CartesianESController, got {type(controller).__name__}")
-    robot = controller.robot
-    q0 = robot.check_q(q0, "q0")
-    qdot0 = np.zeros(robot.nq) if qdot0 is None else robot.check_q(qdot0, "qdot0")
-    for f, name in ((goal, "goal"), (stiffness, "stiffness")):
-        if f is not None and not callable(f):
-            raise InvalidInputError(f"{name}: expected a function of t (s) or None, got {type(f).__name__}")
-    duration = positive_float(duration, "duration", unit="s")
-    rate = positive_float(rate, "rate", unit="Hz")
-    period = 1.0 / rate
-    timestep = default_timestep(rate) if timestep is None else positive_float(timestep, "timestep", unit="s")
-    ratio = period / timestep
-    if abs(ratio - round(ratio)) > 1e-6 * ratio or round(ratio) < 1:
-        raise InvalidInputError(f"timestep: expected a divisor of 1/rate = {period:.6g} s, got {timestep!r} s")
-    if error_estimate not in ("halving", None):
-        raise InvalidInputError(f"error_estimate: expected 'halving' or None, got {error_estimate!r}")
-    env = as_environment(environment, payload)
-    scene = build_scene(robot, env)
-    start = controller._motion_state()
-    try:
-        run = _run(controller, env, scene, q0, qdot0, duration, period, timestep, goal, stiffness)
-        end = controller._motion_state()
-        err_t = np.zeros(len(run["ledger"]))
-        refined = None
-        if error_estimate == "halving":
-            controller._restore_motion_state(start)
-            fine = _run(controller, env, scene, q0, qdot0, duration, period, timestep / 2, goal, stiffness, every=2)
-            H, Hf = run["ledger"], fine["ledger"]
-            n = min(len(H), len(Hf))
-            err_t[:n] = 2.0 * np.maximum.accumulate(np.abs(H[:n] - Hf[:n]))
-            err_t[n:] = err_t[n - 1]
-            refined = float(np.min(Hf[0] + err_t[:len(Hf)] - Hf))
-            controller._restore_motion_state(end)
-    except BaseException:
-        controller._restore_motion_state(start)
-        raise
-    H = run["ledger"]
-    margin = float(np.min(H[0] + err_t - H))
+    rk4 = int(controller.robot.mj_model.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4)
+    tr = simulate(controller, q0, qdot0, duration, rate, timestep, environment, payload,
+                  integrator="implicitfast" if rk4 else None, error_estimate=error_estimate, goal=goal,
+                  stiffness=stiffness, step="update")
     return TrackingRun(
-        times=run["times"], tool_position=run["tool_position"], goal_position=run["goal_position"],
-        target_position=run["target_position"], stiffness_scale=run["stiffness_scale"],
-        tank_energy=run["tank_energy"], ledger=H, dissipated=run["dissipated"], error_estimate=float(err_t[-1]), margin=margin,
-        refined_margin=refined, max_goal_speed=run["max_goal_speed"],
-        min_tank_energy=float(run["tank_energy"].min()), rate=rate, timestep=timestep, duration=duration,
+        times=tr.times, tool_position=tr.tool_position, goal_position=tr.goal_position,
+        target_position=tr.target_position, stiffness_scale=tr.stiffness_scale, tank_energy=tr.tank_energy,
+        ledger=tr.ledger, dissipated=tr.dissipated, error_estimate=tr.error_estimate, margin=tr.margin,
+        refined_margin=tr.refined_margin, max_goal_speed=tr.max_goal_speed,
+        min_tank_energy=float(tr.tank_energy.min()), rate=tr.rate, timestep=tr.timestep, duration=tr.duration,
     )
 
 
