@@ -11,7 +11,7 @@ from es_impedance.control.controller import CartesianESController
 from es_impedance.closedloop.tracking import natural_frequency, simulate_tracking
 from verify.checks_tank import TANK_CHECK_NAMES, run_tank_checks
 from verify.controller import certify_controller
-from verify.controller_base import _result
+from verify.controller_base import check_result as _result
 
 
 @pytest.fixture(scope="module")

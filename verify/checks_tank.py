@@ -98,13 +98,7 @@ def stiffness_schedule(rng: np.random.Generator, duration: float):
 
 
 def _applicable(controller) -> bool:
-    return bool(getattr(controller, "_moves_gradually", False))
-
-
-def _result(name, passed, margin, meaning, message, t0, counterexample=None, **details):
-    from .controller_base import _result as controller_result
-
-    return controller_result(name, passed, margin, meaning, message, t0, counterexample, **details)
+    return bool(getattr(controller, "moves_gradually", False))
 
 
 def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int = 3, duration: float = 1.0,
@@ -112,7 +106,8 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
     """The tank checks of this module from one set of runs -> {name: CheckResult}
     (``result(name, passed, margin, meaning, message, t0, counterexample, **details)``
     builds another result type). The controller is restored to its state on entry."""
-    result = result or _result
+    if result is None:
+        from .controller_base import check_result as result
     t0 = time.perf_counter()
     meanings = {
         "tank_ledger": "min over runs and t of H(0) + err(t) - H(t), H incl. the tank (J)",
@@ -126,23 +121,23 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                 for n in wanted}
     robot = controller.robot
     rng = np.random.default_rng(int(seed))
-    state = controller._motion_state()
+    state = controller.snapshot()
     per_run, worst, worst_ce = [], math.inf, None
     min_tank, max_speed = math.inf, 0.0
     try:
-        from .controller_closed_loop import _goal_configuration, _start_state
+        from .controller_closed_loop import goal_configuration, start_state
 
-        q_goal = _goal_configuration(controller)
+        q_goal = goal_configuration(controller)
         centre = tool_geometry_center(robot, q_goal)
         for i in range(runs):
-            controller._restore_motion_state(state)
+            controller.restore(state)
             kind = GOAL_TRAJECTORIES[i % len(GOAL_TRAJECTORIES)]
             goal, gdesc = goal_trajectory(kind, controller, rng, duration)
             stiff, sdesc = stiffness_schedule(rng, duration) if i % 2 == 1 else (None, None)
             if kind == "pumping":  # from rest at the goal: any energy fed in shows at once
                 q0, start = q_goal.copy(), {"offset_m": [0.0, 0.0, 0.0], "angle_rad": 0.0}
             else:
-                q0, start = _start_state(controller, rng, q_goal, max_offset=0.05, max_angle=0.1)
+                q0, start = start_state(controller, rng, q_goal, max_offset=0.05, max_angle=0.1)
             env = random_environment(robot, rng, center=controller.goal_position, q0=q0, obstacle_center=centre,
                                      kinds=("spring", "wall", "obstacle"), max_elements=2)
             tr = simulate_tracking(controller, q0, goal, stiffness=stiff, duration=duration, rate=rate,
@@ -158,10 +153,10 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                             "margin_J": tr.worst_margin, "energy_gain_J": tr.energy_gain,
                             "error_estimate_J": tr.error_estimate}
     except ESImpedanceError as exc:
-        controller._restore_motion_state(state)
+        controller.restore(state)
         return {n: result(n, False, -1.0, meanings[n], f"FAILED: {type(exc).__name__}: {exc}", t0, None,
                           error=str(exc)) for n in wanted}
-    controller._restore_motion_state(state)
+    controller.restore(state)
     out = {}
     kinds = sorted({r["goal"]["kind"] for r in per_run})
     if "tank_ledger" in wanted:

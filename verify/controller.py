@@ -68,7 +68,7 @@ from .bounds import certified_bounds
 from .results import CheckResult
 from .results import plain as _plain
 from .budget import resolve_budget
-from .controller_base import TOLERANCES, ControllerCheckResult, _count, _error_result, positive_float, power_balance
+from .controller_base import TOLERANCES, ControllerCheckResult, count_arg, error_result, positive_float, power_balance
 from .controller_closed_loop import (
     RateScan,
     check_closed_loop_ledger,
@@ -303,14 +303,14 @@ def certify_controller(
     over = {k: v for k, v in (("controller_examples", examples), ("runs", runs), ("duration", duration),
                               ("convergence_duration", convergence_duration)) if v is not None}
     if "controller_examples" in over:
-        over["controller_examples"] = _count(over["controller_examples"], "examples")
+        over["controller_examples"] = count_arg(over["controller_examples"], "examples")
     if "runs" in over:
-        over["runs"] = _count(over["runs"], "runs")
+        over["runs"] = count_arg(over["runs"], "runs")
     for k in ("duration", "convergence_duration"):
         if k in over:
             over[k] = positive_float(over[k], k, unit="s")
     b = b.replace(**over)
-    seed = _count(seed, "seed", 0)
+    seed = count_arg(seed, "seed", 0)
     min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     names = controller_check_names()
     wanted = names if checks is None else tuple(checks)
@@ -349,7 +349,7 @@ def certify_controller(
         try:
             res = cs.function(ctx)
         except Exception as exc:  # noqa: BLE001 - a controller that raises is a finding, not a crash
-            res = _error_result(cs.name, exc, t1, cs.margin_meaning)
+            res = error_result(cs.name, exc, t1, cs.margin_meaning)
         res.kind = cs.kind
         if not res.margin_meaning:
             res.margin_meaning = cs.margin_meaning

@@ -17,7 +17,12 @@ from es_impedance.control.terms import limit_excess
 from es_impedance.exceptions import InvalidInputError
 
 from .results import CheckResult
-from .search import _settings  # noqa: F401 - the one hypothesis configuration of every verify search
+# the one hypothesis configuration of every verify search (verify.search; the name there is
+# private until that module's own renovation makes it public)
+from .search import _settings as search_settings
+
+__all__ = ["TOLERANCES", "BIG", "ControllerCheckResult", "positive_float", "check_result", "error_result", "robot_of",
+           "probe_copy", "count_arg", "random_q", "power_balance", "axis_angle", "search_settings"]
 
 #: Tolerances (relative unless a unit is given).
 TOLERANCES = {
@@ -31,7 +36,7 @@ TOLERANCES = {
 
 
 # ============================================================================ results
-_BIG = float(np.finfo(np.float64).max)
+BIG = float(np.finfo(np.float64).max)
 
 #: the one result type (kept under its old name for callers)
 ControllerCheckResult = CheckResult
@@ -48,7 +53,10 @@ def positive_float(value, name: str, unit: str = "") -> float:
     return f
 
 
-def _result(name, passed, margin, meaning, message, t0, counterexample=None, **details) -> CheckResult:
+def check_result(name, passed, margin, meaning, message, t0, counterexample=None, **details) -> CheckResult:
+    """The CheckResult of a controller check named ``name`` started at ``t0``
+    (time.perf_counter()); ``details`` keep the numbers (``tolerance``, ``samples``: the
+    result's tolerance and evaluation count)."""
     tol = details.get("tolerance", 0.0)
     return CheckResult(name=name, passed=passed, margin=margin, tolerance=tol if isinstance(tol, (int, float)) else 0.0,
                        margin_meaning=meaning, counterexample=counterexample,
@@ -56,12 +64,14 @@ def _result(name, passed, margin, meaning, message, t0, counterexample=None, **d
                        seconds=time.perf_counter() - t0, message=message, details=details)
 
 
-def _error_result(name: str, exc: Exception, t0: float, meaning: str = "") -> CheckResult:
-    return _result(name, False, -_BIG, meaning, f"FAILED: the controller raised {type(exc).__name__}: {exc}", t0,
+def error_result(name: str, exc: Exception, t0: float, meaning: str = "") -> CheckResult:
+    """A failed CheckResult for a check whose controller raised ``exc``."""
+    return check_result(name, False, -BIG, meaning, f"FAILED: the controller raised {type(exc).__name__}: {exc}", t0,
                    error=f"{type(exc).__name__}: {exc}")
 
 
-def _robot(controller):
+def robot_of(controller):
+    """The RobotModel a controller runs on."""
     return controller.robot
 
 
@@ -69,7 +79,7 @@ def _overridden(controller, name: str) -> bool:
     return getattr(type(controller), name) is not getattr(CartesianESController, name)
 
 
-def _probe_copy(controller, goal_p=None, goal_R=None, strip=False):
+def probe_copy(controller, goal_p=None, goal_R=None, strip=False):
     """Shallow copy of the controller (the original is never changed), optionally with
     another goal and without optional terms."""
     c = copy.copy(controller)
@@ -84,13 +94,15 @@ def _probe_copy(controller, goal_p=None, goal_R=None, strip=False):
     return c
 
 
-def _count(value, name: str, minimum: int = 1) -> int:
+def count_arg(value, name: str, minimum: int = 1) -> int:
+    """An integer >= ``minimum`` (not a bool), else InvalidInputError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise InvalidInputError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
 
 
-def _random_q(rng: np.random.Generator, robot, shrink: float = 0.02) -> np.ndarray:
+def random_q(rng: np.random.Generator, robot, shrink: float = 0.02) -> np.ndarray:
+    """Joint positions drawn uniformly inside the limits, ``shrink`` of each range off each end."""
     span = robot.upper - robot.lower
     return rng.uniform(robot.lower + shrink * span, robot.upper - shrink * span)
 
@@ -114,7 +126,7 @@ def power_balance(controller, q, qdot, tau_ext) -> dict:
     (d/dt of the controller potential), potential_fd (central differences of
     potential_energy), method ("analytic" | "finite_difference"), saturated (bool).
     """
-    robot = _robot(controller)
+    robot = robot_of(controller)
     q = robot.check_q(q, "q")
     qdot = robot.check_q(qdot, "qdot")
     tau_ext = robot.check_q(tau_ext, "tau_ext")
@@ -168,6 +180,7 @@ def power_balance(controller, q, qdot, tau_ext) -> dict:
 
 
 
-def _axis_angle(n: np.ndarray, theta: float) -> np.ndarray:
+def axis_angle(n: np.ndarray, theta: float) -> np.ndarray:
+    """Rotation matrix of angle theta (rad) about the unit axis n (Rodrigues)."""
     K = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
     return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * K @ K

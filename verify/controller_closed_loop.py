@@ -1,6 +1,9 @@
 """Closed-loop controller checks in MuJoCo: energy ledgers with random passive
 environments, free motion (a diagnostic), the discrete-time ledger and the sample-rate
-scan, torque saturation (see verify.controller)."""
+scan, torque saturation (see verify.controller).
+
+Over 400 lines on purpose: the four closed-loop checks share the start states, the
+sample-rate scan and its estimates; split, each file would import the others' helpers."""
 
 from __future__ import annotations
 
@@ -17,28 +20,33 @@ from es_impedance.closedloop.simulate import default_timestep, simulate
 from .bounds import certified_bounds, sampled_extremes
 from .results import plain as _plain
 from .registry import check_seed
-from .controller_base import ControllerCheckResult, _BIG, positive_float, _result, _error_result, _robot, _axis_angle
+from .controller_base import ControllerCheckResult, BIG, positive_float, check_result, error_result, robot_of, axis_angle
 
 
 # ---------------------------------------------------------------------------- closed loop
-def _goal_configuration(controller) -> np.ndarray:
-    robot = _robot(controller)
+def goal_configuration(controller) -> np.ndarray:
+    """Joint positions (rad) with the tool at the controller's goal (q_home when the goal
+    is the tool pose at home, else inverse kinematics from q_home)."""
+    robot = robot_of(controller)
     p, R = robot.forward_kinematics(robot.q_home)
     if np.linalg.norm(p - controller.goal_position) < 1e-9 and np.abs(R - controller.goal_rotation).max() < 1e-9:
         return robot.q_home.copy()
     return robot.ik(controller.goal_position, controller.goal_rotation, q0=robot.q_home)
 
 
-def _start_state(controller, rng: np.random.Generator, q_goal: np.ndarray, max_offset=0.1, max_angle=0.3,
+def start_state(controller, rng: np.random.Generator, q_goal: np.ndarray, max_offset=0.1, max_angle=0.3,
                  tries: int = 6) -> tuple[np.ndarray, dict]:
-    robot = _robot(controller)
+    """A seeded start (q0, description) off the goal: the tool displaced by up to
+    ``max_offset`` m and turned by up to ``max_angle`` rad (shrinking when the inverse
+    kinematics fails; after ``tries`` failures the goal configuration itself)."""
+    robot = robot_of(controller)
     for i in range(tries):
         scale = 0.7**i
         d = rng.standard_normal(3)
         off = d / np.linalg.norm(d) * rng.uniform(0.3, 1.0) * max_offset * scale
         n = rng.standard_normal(3)
         ang = rng.uniform(0.0, max_angle) * scale
-        R = _axis_angle(n / np.linalg.norm(n), ang) @ controller.goal_rotation
+        R = axis_angle(n / np.linalg.norm(n), ang) @ controller.goal_rotation
         try:
             q = robot.ik(controller.goal_position + off, R, q0=q_goal, restarts=2, seed=int(rng.integers(1 << 30)))
         except InvalidInputError:
@@ -53,16 +61,16 @@ def check_closed_loop_ledger(controller, rate: float = 1000.0, seed: int = 0, ru
     t0 = time.perf_counter()
     name = "closed_loop_ledger"
     meaning = "min over runs and t of H(0) + err(t) - H(t) (J; 0 when H never exceeds H(0))"
-    robot = _robot(controller)
+    robot = robot_of(controller)
     rng = np.random.default_rng(seed)
     per_run = []
     worst, ce = math.inf, None
     sat_break = 0
     try:
-        q_goal = _goal_configuration(controller)
+        q_goal = goal_configuration(controller)
         tool_center = tool_geometry_center(robot, q_goal)
         for i in range(runs):
-            q0, start = _start_state(controller, rng, q_goal)
+            q0, start = start_state(controller, rng, q_goal)
             if environments is not None:
                 env = environments[i % len(environments)]
             else:
@@ -80,7 +88,7 @@ def check_closed_loop_ledger(controller, rate: float = 1000.0, seed: int = 0, ru
                 worst, ce = tr.worst_margin, {"q0": q0, "environment": tr.environment, "margin_J": tr.worst_margin,
                                         "energy_gain_J": tr.energy_gain, "error_estimate_J": tr.error_estimate}
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     passed = worst >= 0
     gain = max((r["energy_gain_J"] for r in per_run), default=0.0)
     err = max((r["error_estimate_J"] for r in per_run), default=0.0)
@@ -88,8 +96,8 @@ def check_closed_loop_ledger(controller, rate: float = 1000.0, seed: int = 0, ru
            "largest error estimate {:.3g} J)".format(runs, gain, err)
            if passed else "FAILED: the stored energy grew above its initial value by {:.3g} J (beyond the integrator's "
            "error estimate) in a passive environment".format(-worst))
-    return _result(name, passed, worst, meaning, msg, t0, None if passed else ce, rate_hz=rate, runs=per_run,
-                   largest_energy_gain_J=gain, largest_error_estimate_J=err, saturated_runs_breaking=sat_break)
+    return check_result(name, passed, worst, meaning, msg, t0, None if passed else ce, rate_hz=rate, runs=per_run,
+                        largest_energy_gain_J=gain, largest_error_estimate_J=err, saturated_runs_breaking=sat_break)
 
 
 def predicted_time_constant(controller, q=None) -> dict:
@@ -102,7 +110,7 @@ def predicted_time_constant(controller, q=None) -> dict:
     (lambda_max of the translational Cartesian inertia (J_p M^-1 J_p^T)^-1 at q, kg).
     The slowest mode decays with tau = b / k when over-damped (b^2 >= 4 m k), else 2 m / b (s).
     """
-    robot = _robot(controller)
+    robot = robot_of(controller)
     q = robot.q_home if q is None else q
     J = robot.jacobian(q)[:3]
     M = robot.mass_matrix(q)
@@ -143,12 +151,12 @@ def check_free_motion(controller, rate: float = 1000.0, seed: int = 0, duration:
                "(dimensionless; >= 0: the storage never rose and has decreased)")
     rng = np.random.default_rng(check_seed(seed, "free_motion_convergence:start"))
     try:
-        q_goal = _goal_configuration(controller)
-        q0, start = _start_state(controller, rng, q_goal)
+        q_goal = goal_configuration(controller)
+        q0, start = start_state(controller, rng, q_goal)
         tr = simulate(controller, q0, duration=duration, rate=rate, error_estimate=None)
         pred = predicted_time_constant(controller, q_goal)
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     V = np.asarray(tr.storage, dtype=np.float64)
     V0 = float(V[0])
     if V0 > 0:
@@ -175,15 +183,15 @@ def check_free_motion(controller, rate: float = 1000.0, seed: int = 0, duration:
     else:
         msg = "FAILED: the storage rose from {:.3g} J to {:.3g} J (max {:.3g} J) in free motion; {}".format(
             V0, float(V[-1]), float(V.max()), diag)
-    return _result(name, passed, margin, meaning, msg, t0,
-                   None if passed else {"q0": q0, "storage_start_J": V0, "storage_max_J": float(V.max()),
-                                        "storage_end_J": float(V[-1])},
-                   diagnostic=True, start=start, initial_position_error_m=float(tr.position_error[0]),
-                   initial_orientation_error_rad=float(tr.orientation_error[0]), final_position_error_m=ep,
-                   final_orientation_error_rad=eR, settling_time_s=settle, position_tol_m=position_tol,
-                   orientation_tol_rad=orientation_tol, duration_s=duration, rate_hz=rate,
-                   storage_start_J=V0, storage_end_J=float(V[-1]), storage_max_J=float(V.max()),
-                   predicted=pred, energy_gain_J=tr.energy_gain)
+    return check_result(name, passed, margin, meaning, msg, t0,
+                        None if passed else {"q0": q0, "storage_start_J": V0, "storage_max_J": float(V.max()),
+                                             "storage_end_J": float(V[-1])},
+                        diagnostic=True, start=start, initial_position_error_m=float(tr.position_error[0]),
+                        initial_orientation_error_rad=float(tr.orientation_error[0]), final_position_error_m=ep,
+                        final_orientation_error_rad=eR, settling_time_s=settle, position_tol_m=position_tol,
+                        orientation_tol_rad=orientation_tol, duration_s=duration, rate_hz=rate,
+                        storage_start_J=V0, storage_end_J=float(V[-1]), storage_max_J=float(V.max()),
+                        predicted=pred, energy_gain_J=tr.energy_gain)
 
 
 # ---------------------------------------------------------------------------- discrete time
@@ -228,7 +236,7 @@ def critical_rate_estimates(controller, q=None) -> dict:
     Nyquist: f = sqrt(k / m_min) / pi (two samples per period of the fastest mode);
     Colgate-Schenkel: a ZOH spring k with damping b is passive if b > k T / 2, f = k / (2 b).
     """
-    robot = _robot(controller)
+    robot = robot_of(controller)
     q = robot.q_home if q is None else q
     J = robot.jacobian(q)[:3]
     M = robot.mass_matrix(q)
@@ -245,8 +253,8 @@ def critical_rate_estimates(controller, q=None) -> dict:
     b_min = d_min + b_joint
 
     def est(k):
-        return (math.sqrt(k / m_min) / math.pi if math.isfinite(k) else _BIG,
-                k / (2 * b_min) if b_min > 0 and math.isfinite(k) else _BIG)
+        return (math.sqrt(k / m_min) / math.pi if math.isfinite(k) else BIG,
+                k / (2 * b_min) if b_min > 0 and math.isfinite(k) else BIG)
 
     nc, cc = est(k_cert)
     ns, cs = est(k_samp)
@@ -267,7 +275,7 @@ def _stress_rng(seed: int) -> np.random.Generator:
 
 
 def _stress_state(controller, rng, q_goal, speed=0.2):
-    robot = _robot(controller)
+    robot = robot_of(controller)
     J = robot.jacobian(q_goal)
     d = rng.standard_normal(3)
     v6 = np.concatenate([speed * d / np.linalg.norm(d), np.zeros(3)])
@@ -283,7 +291,7 @@ def perturbed_starts(controller, seed: int = 0, count: int = 4, q_goal=None) -> 
     <= 0.1 m / 0.3 rad (i even): a sampled spring injects energy along some directions and
     phases and not others, so one start can hold where another breaks."""
     count = max(int(count), 1)
-    q_goal = _goal_configuration(controller) if q_goal is None else q_goal
+    q_goal = goal_configuration(controller) if q_goal is None else q_goal
     rng = _stress_rng(seed)
     q0, qd0 = _stress_state(controller, rng, q_goal)
     out = [(q0, qd0, {"start": 0, "pose": "goal", "tool_speed_m_per_s": 0.2})]
@@ -293,7 +301,7 @@ def perturbed_starts(controller, seed: int = 0, count: int = 4, q_goal=None) -> 
         if i % 2 == 1:
             q, pose = q_goal, {"pose": "goal"}
         else:
-            q, off = _start_state(controller, more, q_goal)
+            q, off = start_state(controller, more, q_goal)
             pose = {"pose": "offset", "offset_m": np.asarray(off["offset_m"]).tolist(), "angle_rad": off["angle_rad"]}
         _, qd = _stress_state(controller, more, q, speed=speed)
         out.append((q, qd, {"start": i, **pose, "tool_speed_m_per_s": speed}))
@@ -305,7 +313,7 @@ def _ledger_at_rate(controller, q0, qdot0, rate, duration, error_estimate="halvi
         tr = simulate(controller, q0, qdot0, duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J,
                       error_estimate=error_estimate)
     except ESImpedanceError as exc:
-        return -_BIG, f"diverged: {type(exc).__name__}", None
+        return -BIG, f"diverged: {type(exc).__name__}", None
     note = "stopped early" if tr.stopped_early else ""
     return tr.worst_margin, note, tr
 
@@ -361,7 +369,7 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
             raise InvalidInputError(f"{label}: expected an integer >= 0, got {v!r}")
     if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
         raise InvalidInputError(f"starts: expected an integer >= 1, got {starts!r}")
-    q_goal = _goal_configuration(controller)
+    q_goal = goal_configuration(controller)
     begin = perturbed_starts(controller, seed, starts, q_goal)
     rates, margins, holds, notes = [], [], [], []
 
@@ -433,7 +441,7 @@ def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duratio
             scan_d = None
             est = None
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     passed = margin >= 0
     n = max(int(starts), 1)
     if passed:
@@ -454,12 +462,12 @@ def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duratio
     det = {"rate_hz": rate, "timestep_s": default_timestep(rate), "duration_s": duration, "starts": n}
     if scan_d is not None:
         det["scan"] = scan_d
-    return _result(name, passed, margin, meaning, msg, t0, None if passed else {"rate_hz": rate}, **det)
+    return check_result(name, passed, margin, meaning, msg, t0, None if passed else {"rate_hz": rate}, **det)
 
 
 def _rate_text(x) -> str:
     x = float(x)
-    return "?" if not math.isfinite(x) or x >= _BIG else f"{x:.4g}"
+    return "?" if not math.isfinite(x) or x >= BIG else f"{x:.4g}"
 
 
 def check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
@@ -479,10 +487,10 @@ def check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
            "{} closed-loop runs)".format(sat_viol, broke))
     if exceed:
         msg += f"; {exceed} control samples exceeded the robot's actuator range (would clip on the arm)"
-    return _result("torque_saturation", passed, 0.0 if passed else -1.0,
-                   "0 when saturation never broke passivity, -1 otherwise", msg, t0, None,
-                   torque_limits_configured=limits is not None, closed_loop_saturation_events=events,
-                   actuator_range_exceedances=exceed, pointwise_saturated_samples=sat_samples,
-                   pointwise_saturated_violations=sat_viol, saturated_runs_breaking=broke)
+    return check_result("torque_saturation", passed, 0.0 if passed else -1.0,
+                        "0 when saturation never broke passivity, -1 otherwise", msg, t0, None,
+                        torque_limits_configured=limits is not None, closed_loop_saturation_events=events,
+                        actuator_range_exceedances=exceed, pointwise_saturated_samples=sat_samples,
+                        pointwise_saturated_violations=sat_viol, saturated_runs_breaking=broke)
 
 

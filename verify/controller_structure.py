@@ -17,14 +17,14 @@ from es_impedance.exceptions import ESImpedanceError
 from .controller_base import (
     TOLERANCES,
     ControllerCheckResult,
-    _result,
-    _error_result,
-    _settings,
-    _robot,
-    _probe_copy,
-    _random_q,
+    check_result,
+    error_result,
+    search_settings,
+    robot_of,
+    probe_copy,
+    random_q,
     power_balance,
-    _axis_angle,
+    axis_angle,
 )
 
 
@@ -34,7 +34,7 @@ def check_pointwise_passivity(controller, seed: int = 0, examples: int = 40, bat
     t0 = time.perf_counter()
     name = "pointwise_passivity"
     meaning = "min over samples of (qdot^T tau_ext - dV/dt) / scale + tol (dimensionless)"
-    robot = _robot(controller)
+    robot = robot_of(controller)
     worst = {"margin": math.inf, "ce": None}
     worst_identity = [0.0]
     worst_fd = [0.0]
@@ -62,14 +62,14 @@ def check_pointwise_passivity(controller, seed: int = 0, examples: int = 40, bat
                            "predicted_W": b["predicted"], "dissipation_W": b["dissipation"]}
         return margin
 
-    @_settings(examples)
+    @search_settings(examples)
     @hypothesis.seed(int(seed))
     @given(st.integers(0, 2**32 - 1), st.floats(-4.0, 0.5), st.floats(-3.0, 1.0), st.booleans())
     def search(s, log_v, log_t, zero_ext):
         rng = np.random.default_rng(s)
         m = math.inf
         for _ in range(batch):
-            q = _random_q(rng, robot)
+            q = random_q(rng, robot)
             dirv = rng.standard_normal(robot.nq)
             qdot = 10.0**log_v * dirv / np.linalg.norm(dirv)
             tau_ext = np.zeros(robot.nq) if zero_ext else 10.0**log_t * rng.standard_normal(robot.nq)
@@ -80,7 +80,7 @@ def check_pointwise_passivity(controller, seed: int = 0, examples: int = 40, bat
         # deterministic probes: rest, and pure self-motion / gravity directions
         rng = np.random.default_rng(seed)
         for _ in range(4):
-            q = _random_q(rng, robot)
+            q = random_q(rng, robot)
             evaluate(q, np.zeros(robot.nq), np.zeros(robot.nq))
             g = robot.gravity(q)
             if np.linalg.norm(g) > 0:
@@ -88,15 +88,15 @@ def check_pointwise_passivity(controller, seed: int = 0, examples: int = 40, bat
                     evaluate(q, sign * 1e-3 * g / np.linalg.norm(g), np.zeros(robot.nq))
         search()
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     margin = worst["margin"] if math.isfinite(worst["margin"]) else 0.0
     passed = margin >= 0
     msg = ("OK: dV/dt <= qdot^T tau_ext at {} samples".format(stats["samples"]) if passed else
            "FAILED: dV/dt exceeds the supplied power qdot^T tau_ext ({} of {} samples): the closed loop is "
            "not passive with storage V".format(stats["violations"], stats["samples"]))
-    return _result(name, passed, margin, meaning, msg, t0, None if passed else worst["ce"],
-                   worst_identity_deviation=worst_identity[0], potential_rate_fd_deviation=worst_fd[0],
-                   tolerance=TOLERANCES["power"], **stats, worst_counterexample=worst["ce"])
+    return check_result(name, passed, margin, meaning, msg, t0, None if passed else worst["ce"],
+                        worst_identity_deviation=worst_identity[0], potential_rate_fd_deviation=worst_fd[0],
+                        tolerance=TOLERANCES["power"], **stats, worst_counterexample=worst["ce"])
 
 
 def check_skew_symmetry(robot, seed: int = 0, samples: int = 30) -> ControllerCheckResult:
@@ -107,7 +107,7 @@ def check_skew_symmetry(robot, seed: int = 0, samples: int = 30) -> ControllerCh
     worst_fd = 0.0
     h = 1e-4
     for _ in range(samples):
-        q = _random_q(rng, robot)
+        q = random_q(rng, robot)
         v = rng.standard_normal(robot.nq) * 10.0 ** rng.uniform(-2, 0.5)
         n = float(np.linalg.norm(v))
         u = v / n
@@ -123,11 +123,11 @@ def check_skew_symmetry(robot, seed: int = 0, samples: int = 30) -> ControllerCh
         if m < worst:
             worst, ce = m, {"q": q, "qdot": v, "skew_defect": err_skew, "mdot_defect": err_fd}
     passed = worst >= 0
-    return _result("skew_symmetry", passed, worst / TOLERANCES["skew"],
-                   "1 - max(|N + N^T|, |Mdot_fd - C - C^T|) / (tol |M| |qdot|), N = Mdot - 2C",
-                   "OK: Mdot - 2C is skew-symmetric (Mdot by central differences of crba)" if passed else
-                   "FAILED: Mdot - 2C is not skew-symmetric: the Coriolis matrix does not match the mass matrix",
-                   t0, None if passed else ce, samples=samples, worst_mdot_deviation=worst_fd, tolerance=TOLERANCES["skew"])
+    return check_result("skew_symmetry", passed, worst / TOLERANCES["skew"],
+                        "1 - max(|N + N^T|, |Mdot_fd - C - C^T|) / (tol |M| |qdot|), N = Mdot - 2C",
+                        "OK: Mdot - 2C is skew-symmetric (Mdot by central differences of crba)" if passed else
+                        "FAILED: Mdot - 2C is not skew-symmetric: the Coriolis matrix does not match the mass matrix",
+                        t0, None if passed else ce, samples=samples, worst_mdot_deviation=worst_fd, tolerance=TOLERANCES["skew"])
 
 
 def check_rotation_continuity(controller, seed: int = 0, samples: int = 12, delta: float = 1e-4) -> ControllerCheckResult:
@@ -135,21 +135,21 @@ def check_rotation_continuity(controller, seed: int = 0, samples: int = 12, delt
     t0 = time.perf_counter()
     name = "rotation_continuity"
     meaning = "min over samples of 1 - |tau(pi - delta) - tau(pi + delta)| / (L k_rot ||J_w|| 2 delta)"
-    robot = _robot(controller)
+    robot = robot_of(controller)
     rng = np.random.default_rng(seed)
     k = float(controller.rot_stiffness)
     worst, ce = math.inf, None
     try:
         for i in range(samples):
-            q = _random_q(rng, robot, 0.1)
+            q = random_q(rng, robot, 0.1)
             p, R = robot.forward_kinematics(q)
             n = rng.standard_normal(3)
             n /= np.linalg.norm(n)
             Jw = robot.jacobian(q)[3:]
             taus = []
             for theta in (math.pi - delta, math.pi + delta):
-                E = _axis_angle(n, theta)  # desired R R*^T
-                c = _probe_copy(controller, p, E.T @ R, strip=True)
+                E = axis_angle(n, theta)  # desired R R*^T
+                c = probe_copy(controller, p, E.T @ R, strip=True)
                 taus.append(np.asarray(c.torque(q, np.zeros(robot.nq)), dtype=np.float64))
             jump = float(np.linalg.norm(taus[0] - taus[1]))
             allowed = TOLERANCES["rotation_lipschitz"] * k * float(np.linalg.norm(Jw, 2)) * 2 * delta
@@ -158,13 +158,13 @@ def check_rotation_continuity(controller, seed: int = 0, samples: int = 12, delt
                 worst, ce = m, {"q": q, "axis": n, "delta_rad": delta, "torque_jump_Nm": jump, "allowed_Nm": allowed,
                                 "jump_over_k_rot": jump / k}
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     passed = worst >= 0
-    return _result(name, passed, worst, meaning,
-                   "OK: the rotational torque is continuous across theta = pi" if passed else
-                   "FAILED: the rotational torque jumps by {:.3g} N m across theta = pi (a sign-flip / hemisphere "
-                   "discontinuity)".format(ce["torque_jump_Nm"]), t0, None if passed else ce,
-                   samples=samples, delta_rad=delta, worst=ce)
+    return check_result(name, passed, worst, meaning,
+                        "OK: the rotational torque is continuous across theta = pi" if passed else
+                        "FAILED: the rotational torque jumps by {:.3g} N m across theta = pi (a sign-flip / hemisphere "
+                        "discontinuity)".format(ce["torque_jump_Nm"]), t0, None if passed else ce,
+                        samples=samples, delta_rad=delta, worst=ce)
 
 
 def check_gravity_compensation(controller, seed: int = 0, samples: int = 10) -> ControllerCheckResult:
@@ -172,15 +172,15 @@ def check_gravity_compensation(controller, seed: int = 0, samples: int = 10) -> 
     t0 = time.perf_counter()
     name = "gravity_compensation"
     meaning = "min over samples of 1 - |tau(q, 0) - g(q)| / (tol (|g(q)| + 1 N m))"
-    robot = _robot(controller)
+    robot = robot_of(controller)
     rng = np.random.default_rng(seed)
     fact = bool(controller.passivity_facts().get("gravity_compensation", False))
     worst, ce = math.inf, None
     try:
         for _ in range(samples):
-            q = _random_q(rng, robot)
+            q = random_q(rng, robot)
             p, R = robot.forward_kinematics(q)
-            c = _probe_copy(controller, p, R, strip=True)
+            c = probe_copy(controller, p, R, strip=True)
             tau = np.asarray(c.torque(q, np.zeros(robot.nq)), dtype=np.float64)
             g = robot.gravity(q)
             err = float(np.linalg.norm(tau - g))
@@ -188,7 +188,7 @@ def check_gravity_compensation(controller, seed: int = 0, samples: int = 10) -> 
             if m < worst:
                 worst, ce = m, {"q": q, "tau_at_rest_Nm": tau, "gravity_Nm": g, "error_Nm": err}
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     passed = fact and worst >= 0
     if passed:
         msg = "OK: tau(q, 0) at the goal equals the Pinocchio gravity torque"
@@ -196,8 +196,8 @@ def check_gravity_compensation(controller, seed: int = 0, samples: int = 10) -> 
         msg = "FAILED: gravity compensation is off (the arm sags; passivity of V needs g(q) cancelled)"
     else:
         msg = "FAILED: the torque at rest differs from g(q) by {:.3g} N m".format(ce["error_Nm"])
-    return _result(name, passed, worst if fact else min(worst, -1.0), meaning, msg, t0, None if passed else ce,
-                   structural=fact, worst=ce)
+    return check_result(name, passed, worst if fact else min(worst, -1.0), meaning, msg, t0, None if passed else ce,
+                        structural=fact, worst=ce)
 
 
 def check_joint_damping(controller, seed: int = 0, samples: int = 10) -> ControllerCheckResult:
@@ -205,14 +205,14 @@ def check_joint_damping(controller, seed: int = 0, samples: int = 10) -> Control
     t0 = time.perf_counter()
     name = "joint_damping"
     meaning = "min over null-space samples of -qdot^T (tau(q, qdot) - tau(q, 0)) / |qdot|^2 - 1e-9 (N m s/rad)"
-    robot = _robot(controller)
+    robot = robot_of(controller)
     rng = np.random.default_rng(seed)
     Dq = np.asarray(controller.joint_damping, dtype=np.float64)
     fact = bool(np.all(Dq > 0))
     worst, ce = math.inf, None
     try:
         for _ in range(samples):
-            q = _random_q(rng, robot)
+            q = random_q(rng, robot)
             J = robot.jacobian(q)
             _, _, Vt = np.linalg.svd(J)
             null = Vt[-1]
@@ -225,7 +225,7 @@ def check_joint_damping(controller, seed: int = 0, samples: int = 10) -> Control
             if m < worst:
                 worst, ce = m, {"q": q, "qdot_null": qdot, "dissipated_power_W": power, "damping_Nms_per_rad": b}
     except ESImpedanceError as exc:
-        return _error_result(name, exc, t0, meaning)
+        return error_result(name, exc, t0, meaning)
     passed = fact and worst >= 0
     reasons = []
     if not fact:
@@ -234,9 +234,9 @@ def check_joint_damping(controller, seed: int = 0, samples: int = 10) -> Control
         reasons.append("null-space self-motion is not dissipated (effective damping {:.3g} N m s/rad)".format(
             ce["damping_Nms_per_rad"]))
     msg = "OK: D_q > 0 and self-motion is dissipated" if passed else "FAILED: " + "; ".join(reasons)
-    return _result(name, passed, worst if fact else min(worst, -TOLERANCES["null_damping"]), meaning, msg, t0,
-                   None if passed else ce, structural=fact, joint_damping=Dq,
-                   robot_joint_damping=np.asarray(robot.damping), worst=ce)
+    return check_result(name, passed, worst if fact else min(worst, -TOLERANCES["null_damping"]), meaning, msg, t0,
+                        None if passed else ce, structural=fact, joint_damping=Dq,
+                        robot_joint_damping=np.asarray(robot.damping), worst=ce)
 
 
 def check_optional_terms(controller) -> ControllerCheckResult:
@@ -260,9 +260,9 @@ def check_optional_terms(controller) -> ControllerCheckResult:
     tl = facts.get("torque_limits")
     terms["torque_limits"] = "not configured" if tl is None else f"keeps passivity {tl} (see torque_saturation)"
     passed = not broken
-    return _result("optional_terms", passed, 0.0 if passed else -1.0,
-                   "0 when every configured term keeps the passivity inequality, -1 otherwise",
-                   "OK: every configured term keeps passivity" if passed else
-                   "FAILED: " + ", ".join(broken) + " breaks the passivity inequality", t0, None, terms=terms, facts=facts)
+    return check_result("optional_terms", passed, 0.0 if passed else -1.0,
+                        "0 when every configured term keeps the passivity inequality, -1 otherwise",
+                        "OK: every configured term keeps passivity" if passed else
+                        "FAILED: " + ", ".join(broken) + " breaks the passivity inequality", t0, None, terms=terms, facts=facts)
 
 
