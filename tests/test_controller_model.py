@@ -55,6 +55,9 @@ def test_pure_torque_equals_the_object_and_leaves_the_state(arm):
         assert np.array_equal(torque(model, state, q, qd), c.torque(q, qd))
         assert np.array_equal(terms_at(model, state, q, qd).tau, c.terms(q, qd).tau)
     assert np.array_equal(state.aux, before.aux) and np.array_equal(state.motion, before.motion)
+    other = CartesianESController.from_model(model, state.copy())  # a second object over the same model
+    q, qd = states(arm, 1, seed=5)
+    assert np.array_equal(other.torque(q[0], qd[0]), c.torque(q[0], qd[0])) and other.model is c.model
 
 
 @pytest.mark.parametrize("reference", [False, True])

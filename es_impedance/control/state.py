@@ -68,8 +68,10 @@ class ControllerState:
                  v_ref=None, aux=None, tank: EnergyTank | None = None) -> None:
         self.goal_position = np.array(goal_position, dtype=np.float64)
         self.goal_rotation = np.array(goal_rotation, dtype=np.float64)
-        self.target_position = self.goal_position.copy() if target_position is None else np.array(target_position)
-        self.target_rotation = self.goal_rotation.copy() if target_rotation is None else np.array(target_rotation)
+        self.target_position = (self.goal_position.copy() if target_position is None
+                                else np.array(target_position, dtype=np.float64))
+        self.target_rotation = (self.goal_rotation.copy() if target_rotation is None
+                                else np.array(target_rotation, dtype=np.float64))
         if motion is None:
             motion = np.zeros(M_SIZE)
             motion[[M_KS, M_KT, M_SETTLED, M_P_PREV, M_FRAC]] = (1.0, 1.0, 1.0, -1.0, 1.0)
