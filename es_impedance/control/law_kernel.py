@@ -1,10 +1,16 @@
 """Compiled (numba) kernels of the Cartesian law.
 
-One implementation of the law's rotational term and J^T assembly, compiled; the
-controller's fast path (cartesian_torque), its numpy reference (law_torque in
-es_impedance.control.controller), terms() and the batched task rollouts all call these. The
-translational part is the ES action of :mod:`es_impedance.policy.kernel` (same tables, same
-return codes; 4 when the torque is not finite).
+The compiled form of the law's rotational term, J^T assembly, rotation potential and
+shaped potential V_d: the controller's fast path (:func:`cartesian_step`), its goal step
+(:mod:`es_impedance.control.goal_step_kernel`) and the batched task rollouts
+(:func:`law_rows`) call these. The translational part is the ES action of
+:mod:`es_impedance.policy.kernel` (same tables, same return codes; 4 when the torque is
+not finite). The numpy twins, which the tests compare these with:
+:func:`es_impedance.control.law.rotation_error_reference` (:func:`rotation_errors`),
+:func:`es_impedance.control.law.law_torque_reference` (:func:`law_rows`),
+:func:`es_impedance.control.law.rotation_potential` (:func:`rotation_potential`), the
+and the controller's
+``law_step_reference`` (:func:`cartesian_step`, in :mod:`es_impedance.control.step`).
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ import numpy as np
 from numba import njit
 
 from ..policy.kernel import action_one, potential_value, scratch
+
+__all__ = ["rotation_errors", "law_rows", "rotation_potential", "cartesian_step", "cartesian_step_into"]
 
 
 @njit(cache=True, inline="always")
@@ -90,10 +98,18 @@ def _frob2(A, B):
     return s
 
 
+@njit(cache=True, inline="always")
+def rotation_potential(R, goal_R, k):
+    """V_rot = k |R - R*|_F^2 / 4 (J), R and goal_R (3, 3), k (N m/rad): the compiled form
+    of :func:`es_impedance.control.law.rotation_potential`."""
+    return 0.25 * k * _frob2(R, goal_R)
+
+
 @njit(cache=True)
-def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
+def cartesian_step_into(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
          x, xd, u, w, m, pre, z, lam, lam2, xe, h1, h2, Lm):
-    """cartesian_step with its work arrays given (x, xd, u, w, m (3,) and scratch(I))."""
+    """:func:`cartesian_step` with its work arrays given (x, xd, u, w, m (3,) and the
+    action's scratch arrays), for callers that evaluate it more than once per call."""
     nq = qdot.shape[0]
     for i in range(3):
         x[i] = p[i] - goal_p[i]
@@ -130,7 +146,7 @@ def _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, D
     aux[0] = vd
     aux[1] = pdiss
     aux[2] = pff
-    aux[3] = 0.25 * _frob2(R, goal_R)
+    aux[3] = rotation_potential(R, goal_R, 1.0)
     return 0
 
 
@@ -150,5 +166,5 @@ def cartesian_step(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Dro
     Return codes as for the action; 4 when tau is not finite.
     """
     pre, z, lam, lam2, xe, h1, h2, Lm = scratch(I)
-    return _law(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
+    return cartesian_step_into(theta, I, F, off, psi0, J, p, R, qdot, g, goal_p, goal_R, Drot, krot, Dq, ks, v_ref, out, aux,
                 np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), pre, z, lam, lam2, xe, h1, h2, Lm)
