@@ -113,7 +113,7 @@ class PhysicsTimers:
         self._original = None
 
     def __enter__(self) -> "PhysicsTimers":
-        self._original = original = PegInHole._episode_batch
+        self._original = original = PegInHole.episode_batch
         step_i, narrow_i = int(mujoco.mjtTimer.mjTIMER_STEP), int(mujoco.mjtTimer.mjTIMER_COL_NARROW)
         lock = threading.Lock()
 
@@ -132,11 +132,11 @@ class PhysicsTimers:
             batch.finish = finish_timed
             return batch
 
-        PegInHole._episode_batch = timed_batch
+        PegInHole.episode_batch = timed_batch
         return self
 
     def __exit__(self, *exc) -> None:
-        PegInHole._episode_batch = self._original
+        PegInHole.episode_batch = self._original
 
 
 def interleaved(fns: dict, repeats: int) -> dict:

@@ -53,7 +53,7 @@ def law(e: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def law_rollout(env, starts: np.ndarray):
-    batch = env._episode_batch(np.asarray(starts, dtype=np.float64), 0, True)
+    batch = env.episode_batch(np.asarray(starts, dtype=np.float64), 0, True)
     for _ in range(env.horizon):
         x, v = batch.observe()
         batch.step(law(x, v))

@@ -34,7 +34,7 @@ HAND_TAU, HAND_DAMPING = 0.0107, 2.4814
 def smooth_max_rollout(env, G: np.ndarray, tau: float, d: float, starts: np.ndarray):
     """Episodes of u = -grad[tau logsumexp(G e / tau)] - d v from ``starts`` (E, 2) through
     the task's own rollout hooks (same physics and criteria as the ES policies)."""
-    batch = env._episode_batch(np.asarray(starts, dtype=np.float64), 0, True)
+    batch = env.episode_batch(np.asarray(starts, dtype=np.float64), 0, True)
     for _ in range(env.horizon):
         x, v = batch.observe()
         z = x @ G.T / tau

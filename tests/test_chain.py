@@ -23,9 +23,9 @@ def test_chain_equals_pinocchio_kinematics_and_gravity(env):
     Q = np.clip(env.q_start + 0.4 * rng.standard_normal((20, env.nq)), env.robot.lower, env.robot.upper)
     Qd = rng.standard_normal((20, env.nq))
     env.set_kinematics("pinocchio")
-    ref = env._kinematics(Q, Qd)
+    ref = env.kinematics(Q, Qd)
     env.set_kinematics("mujoco")
-    fast = env._kinematics(Q, Qd)
+    fast = env.kinematics(Q, Qd)
     pairs = [(ref.x, fast.x), (ref.tip, fast.tip)] + list(zip(ref.law, fast.law))  # p, R, J, g, xdot, w
     for a, b in pairs:
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)

@@ -32,13 +32,13 @@ def _run(sims, env, Q0, K, policy_steps, reference: bool):
     sims.reset(Q0)
     clipped, m_rots, ncon = [], [], 0
     for _ in range(policy_steps):
-        kin = env._kinematics(Q, Qd)
+        kin = env.kinematics(Q, Qd)
         U = -K * kin.x - 10.0 * kin.law.xdot
         args = (Q, Qd, env.config.frame_skip, env.torque_lower, env.torque_upper)
         if reference:
-            c, m = sims.step_law_reference(lambda Q, Qd: env._chain.torque(Q, Qd, U, *env._law_args), *args)
+            c, m = sims.step_law_reference(lambda Q, Qd: env.chain.torque(Q, Qd, U, *env.law_args), *args)
         else:
-            c, m = sims.step_law(env._chain, env._law_args, U, *args)
+            c, m = sims.step_law(env.chain, env.law_args, U, *args)
         clipped.append(c.copy())
         m_rots.append(m.copy())
         ncon = max(ncon, max(d.ncon for d in sims.datas))
@@ -108,7 +108,7 @@ def test_a_non_finite_law_raises_and_steps_nothing():
     Q, Qd = Q0.copy(), np.zeros_like(Q0)
     U = np.array([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]])
     with pytest.raises(NonFiniteOutputError, match="non-finite torque"):
-        sims.step_law(env._chain, env._law_args, U, Q, Qd, 5, env.torque_lower, env.torque_upper)
+        sims.step_law(env.chain, env.law_args, U, Q, Qd, 5, env.torque_lower, env.torque_upper)
     assert np.array_equal(Q, Q0) and all(d.time == 0.0 for d in sims.datas)
 
 

@@ -127,9 +127,9 @@ def test_law_equals_cartesian_controller(env, policy):
     for _ in range(5):
         q = env.q_start + 0.1 * rng.standard_normal(7)
         qd = 0.3 * rng.standard_normal(7)
-        kin = env._kinematics(q[None], qd[None])
+        kin = env.kinematics(q[None], qd[None])
         u = policy.action(kin.x[0], kin.law.xdot[0])
-        tau = env._torque(kin, qd[None], u[None])[0][0]
+        tau = env.torque(kin, qd[None], u[None])[0][0]
         assert np.abs(tau - ctrl.torque(q, qd)).max() < 1e-10
 
 

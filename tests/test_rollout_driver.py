@@ -74,8 +74,8 @@ class _BatchDependentBlock(Block2DInsertion):
     """Broken fixture: returns normalised by the batch mean (a reduction across episodes),
     so a chunk's numbers depend on which episodes share it."""
 
-    def _episode_batch(self, starts, slot=0, record=False):
-        batch = super()._episode_batch(starts, slot, record)
+    def episode_batch(self, starts, slot=0, record=False):
+        batch = super().episode_batch(starts, slot, record)
         finish = batch.finish
 
         def broken_finish(rec):

@@ -53,7 +53,6 @@ Choose with ``Block2DConfig(success_criterion="depth" | "distance")``.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import gymnasium as gym
 import mujoco
@@ -66,9 +65,11 @@ from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .block_scene import BLOCK_STARTS, BLOCK_WALLS, JOINT_HIGH, JOINT_LOW, Block2DConfig, block2d_xml, start_position
 from .block_scene import wall_boxes
+from .block2d_batch import BlockBatch, squared_norm2
 from .geodesic import GeodesicDistance
-from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
+from .rollout import RolloutResult, run_episodes
 from .stability import check_action_energy, check_start_clear, check_warnings
+from .task import Task, config_with_overrides
 
 __all__ = ["Block2DConfig", "Block2DInsertion", "BLOCK_STARTS", "BLOCK_WALLS", "block2d_xml"]
 
@@ -76,7 +77,7 @@ _LATERAL_TOLERANCE = 0.005  # m beyond the clearance that still counts as "in th
 _CONTACT_SLACK = 0.001  # m: the geodesic's walls are this much smaller, so a contact pressed in stays outside
 
 
-class Block2DInsertion(RgbArrayRendering, gym.Env):
+class Block2DInsertion(RgbArrayRendering, Task):
     """The 2-D block insertion task with the gymnasium API (see the module docstring).
 
     Args:
@@ -104,13 +105,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         super().__init__()
         self.render_mode = check_render_mode(render_mode)
         self.observation_dtype = observation_dtype_of(observation_dtype)
-        if config is None:
-            config = Block2DConfig(**overrides)
-        elif not isinstance(config, Block2DConfig):
-            raise InvalidInputError(f"config: expected a Block2DConfig or None, got {type(config).__name__}")
-        elif overrides:
-            config = replace(config, **overrides)
-        self.config = config
+        self.config = config = config_with_overrides(config, overrides, Block2DConfig)
         self.model = mujoco.MjModel.from_xml_string(block2d_xml(config))
         self.data = mujoco.MjData(self.model)
         self.goal = np.array(config.goal, dtype=np.float64)
@@ -123,7 +118,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         lim = self.force_limit
         self.action_space = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float64)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=self.observation_dtype)
-        self._renderer = SceneRenderer(self.model, self.default_camera if camera is None else camera, *_size(render_size))
+        self.scene_renderer = SceneRenderer(self.model, self.default_camera if camera is None else camera, *_size(render_size))
         # 1 / (policy step) frames per second: a video of the episode plays in real time
         self.metadata = {**self.metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
         (ux, uy), (sx, sy) = BLOCK_WALLS["upper"]
@@ -142,6 +137,11 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         self._started = False
 
     # ------------------------------------------------------------------ task facts
+    @property
+    def goal_point(self) -> np.ndarray:
+        """The goal of the block centre (m)."""
+        return self.goal
+
     def insertion_depth(self, pos) -> np.ndarray:
         """Depth (m) of the block's leading face past the slot mouth, for block-centre
         positions pos (..., 2); 0 when the block is not in the slot (laterally off it, or
@@ -159,7 +159,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         (``e2`` when the caller has it), or the squared geodesic distance
         (``config.reward_distance``)."""
         if self.geodesic is None:
-            return _sq(np.asarray(e)) if e2 is None else e2
+            return squared_norm2(np.asarray(e)) if e2 is None else e2
         d = self.geodesic(np.asarray(e) + self.goal)
         return d * d
 
@@ -194,7 +194,8 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
     def _overlaps_wall(self, pos) -> bool:
         return bool(((self._walls[:, 0] < pos) & (pos < self._walls[:, 1])).all(axis=1).any())
 
-    def _check_starts(self, starts) -> np.ndarray:
+    def check_starts(self, starts) -> np.ndarray:
+        """(E, 2) checked block-centre starts (m) within the joint ranges."""
         arr = np.asarray(starts, dtype=np.float64) if not isinstance(starts, str) else None
         if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or not np.isfinite(arr).all():
             raise InvalidInputError(f"starts: expected (E, 2) finite block-centre positions (m), got {np.shape(starts)}")
@@ -206,16 +207,15 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         """(P,) bool: |u_i(x0, 0)| <= force_limit on both axes for each member at every
         start of ``starts`` (K, 2) (default: the configured first start): the authors'
         rejection test for CEM samples. ``policy`` may be a prepared Population."""
-        pop = policy if isinstance(policy, Population) else (
-            prepare_population(policy, thetas, 2, "block2d") if offsets is None
-            else Population(policy, np.ascontiguousarray(thetas, dtype=np.float64), offsets))
-        starts = self.nominal_starts()[:1] if starts is None else self._check_starts(starts)
+        pop = self.population(policy, thetas, offsets, "block2d")
+        starts = self.nominal_starts()[:1] if starts is None else self.check_starts(starts)
         P, K = pop.size, starts.shape[0]
         u = pop.repeat(K).action(np.tile(starts - self.goal, (P, 1)), np.zeros((P * K, 2)))
         return np.all(np.abs(u) <= self.force_limit, axis=1).reshape(P, K).all(axis=1)
 
     # ------------------------------------------------------------------ gymnasium API
-    def _reset_data(self, data: mujoco.MjData, start, velocity) -> None:
+    def reset_data(self, data: mujoco.MjData, start, velocity) -> None:
+        """Reset ``data`` to the block at ``start`` (m) with ``velocity`` (m/s)."""
         mujoco.mj_resetData(self.model, data)
         data.qpos[:] = start
         data.qvel[:] = velocity
@@ -235,7 +235,7 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
         else:
             start = np.array(self.config.start_set[0])
         vel = np.zeros(2) if options.get("velocity") is None else finite_vector(options["velocity"], "options['velocity']", 2)
-        self._reset_data(self.data, start, vel)
+        self.reset_data(self.data, start, vel)
         check_start_clear(self.model, self.data, "options['start']" if "start" in options else "config.start")
         self._t = 0
         self._min_dist = float(np.linalg.norm(start - self.goal))
@@ -313,96 +313,13 @@ class Block2DInsertion(RgbArrayRendering, gym.Env):
             :class:`~es_impedance.envs.rollout.RolloutResult`; member p equals the episode of
             ``reset(); step(policy.action(...))`` x T with the parameters thetas[p].
         """
-        pop = policy if isinstance(policy, Population) else prepare_population(policy, thetas, 2, "block2d")
+        pop = self.population(policy, thetas, None, "block2d")
         p0 = np.array(self.config.start_set[0] if start is None else start_position(start))
         return run_episodes(self, pop, np.tile(p0, (pop.size, 1)), record=record, threads=threads)
 
-    def _episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> "_BlockBatch":
+    def episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> BlockBatch:
+        """E MjData of worker ``slot`` in lockstep from ``starts`` (E, 2) (the rollout driver's hook)."""
         pool = self._pools.setdefault(slot, [])
         while len(pool) < starts.shape[0]:
             pool.append(mujoco.MjData(self.model))
-        return _BlockBatch(self, pool[: starts.shape[0]], starts)
-
-
-class _BlockBatch:
-    """Rollout-driver hooks of the block task: E MjData in lockstep. The loop stores the
-    states and forces; rewards and criteria are computed from them at the end, so a step
-    holds only the physics."""
-
-    def __init__(self, env: Block2DInsertion, datas, starts: np.ndarray) -> None:
-        self.env, self.datas = env, datas
-        E, T = starts.shape[0], env.horizon
-        for d, p in zip(datas, starts):
-            env._reset_data(d, p, np.zeros(2))
-            check_start_clear(env.model, d, "start")
-        self.qpos = [d.qpos for d in datas]
-        self.qvel = [d.qvel for d in datas]
-        self.ctrl = [d.ctrl for d in datas]
-        # (T + 1, E, 2) states and (T, E, 2) forces
-        self.Xs = np.empty((T + 1, E, 2))
-        self.Vs = np.empty((T + 1, E, 2))
-        self.Us = np.empty((T, E, 2))
-        self.Xs[0] = starts - env.goal
-        self.Vs[0] = 0.0
-        self.t = 0
-
-    def observe(self):
-        return self.Xs[self.t], self.Vs[self.t]
-
-    def step(self, U) -> None:
-        env, t = self.env, self.t
-        m, fs, step = env.model, env.config.frame_skip, mujoco.mj_step
-        self.Us[t] = U
-        X, V = self.Xs[t + 1], self.Vs[t + 1]
-        qpos, qvel, ctrl, datas = self.qpos, self.qvel, self.ctrl, self.datas
-        for p in range(len(datas)):
-            ctrl[p][:] = U[p]
-            step(m, datas[p], fs)
-            X[p] = qpos[p]
-            V[p] = qvel[p]
-        X -= env.goal
-        self.t = t + 1
-
-    def finish(self, record: bool) -> RolloutResult:
-        for p, d in enumerate(self.datas):
-            check_warnings(d, f"rollout_population member {p}")
-        env, Xs, Vs, Us = self.env, self.Xs, self.Vs, self.Us
-        T, cfg = env.horizon, env.config
-        if not (np.isfinite(Xs).all() and np.isfinite(Vs).all()):
-            raise NonFiniteOutputError("rollout: the simulation produced a non-finite state")
-        # elementwise squares (not einsum): each member's numbers do not depend on the batch
-        e2 = _sq(Xs[1:])
-        final = np.zeros((T, 1), dtype=bool)
-        final[-1] = True
-        d2 = env.reward_distance2(Xs[1:], e2)
-        rewards = env.reward_fn.step_reward(d2, _sq(Vs[1:]), _sq(Us), final)
-        depth = env.insertion_depth(Xs + env.goal)
-        min_d = np.sqrt(np.minimum(e2.min(axis=0), _sq(Xs[0])))
-        max_depth = depth.max(axis=0)
-        s_depth = max_depth >= cfg.success_depth
-        s_dist = min_d < cfg.success_distance
-        X = Xs[-1]
-        tr = None
-        if record:
-            obs = np.concatenate([Xs, Vs], axis=-1).transpose(1, 0, 2).copy()
-            tr = Trajectories(obs, Us.transpose(1, 0, 2).copy(), rewards.T.copy())
-        return RolloutResult(
-            returns=np.cumsum(rewards, axis=0)[-1],  # sequential: the same sum for any batch
-            success=(s_depth if cfg.success_criterion == "depth" else s_dist).copy(),
-            success_depth=s_depth,
-            success_distance=s_dist,
-            final_error=X.copy(),
-            final_distance=np.sqrt(_sq(X)),
-            min_distance=min_d,
-            max_depth=max_depth,
-            final_depth=depth[-1].copy(),
-            clipped_steps=np.count_nonzero(np.any(np.abs(Us) > env.force_limit, axis=2), axis=0),
-            initial_action=Us[0].copy(),
-            trajectories=tr,
-        )
-
-
-# ---------------------------------------------------------------------- helpers
-def _sq(a: np.ndarray) -> np.ndarray:
-    """|a|^2 over the last axis of length 2."""
-    return a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1]
+        return BlockBatch(self, pool[: starts.shape[0]], starts)

@@ -238,11 +238,13 @@ class HingeChain:
         E = Q.shape[0]
         p, R = np.empty((E, 3)), np.empty((E, 3, 3))
         J, g, v6 = np.empty((E, 6, self.nq)), np.empty((E, self.nq)), np.empty((E, 6))
-        chain_kinematics(np.ascontiguousarray(Q), np.ascontiguousarray(Qd), *self._args, p, R, J, g, v6)
+        chain_kinematics(np.ascontiguousarray(Q), np.ascontiguousarray(Qd), *self.model_arrays, p, R, J, g, v6)
         return p, R, J, g, v6
 
     @property
-    def _args(self):
+    def model_arrays(self) -> tuple:
+        """The chain's model arrays in the order :func:`chain_kinematics` and :func:`chain_law`
+        take them (after the states), ending with the gravity flag."""
         return (self._parent, self._body_pos, self._body_rot, self._jnt_dof, self._jnt_pos, self._jnt_axis,
                 self._qpos0, self._mass, self._ipos, self._site_body, self._site_pos, self._site_rot, self._on_path,
                 self._gvec, self.gravity)
@@ -258,7 +260,7 @@ class HingeChain:
         if buf is None:
             buf = self._scratch[key] = (np.zeros((E, 3)), np.empty((E, 3)), np.empty((E, 3, 3)), np.empty((E, 6, nq)),
                                         np.empty((E, nq)), np.empty((E, 6)), np.empty((E, nq)), np.empty((E, 3)))
-        code = chain_law(np.ascontiguousarray(Q), np.ascontiguousarray(Qd), np.ascontiguousarray(U), *self._args,
+        code = chain_law(np.ascontiguousarray(Q), np.ascontiguousarray(Qd), np.ascontiguousarray(U), *self.model_arrays,
                          goal_R, Drot, float(krot), Dq, *buf)  # buf[0]: W_ref = 0 (a fixed goal)
         tau, m_rot = buf[6], buf[7]
         if code:

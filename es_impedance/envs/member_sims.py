@@ -188,7 +188,7 @@ class MemberSims:
         goal_R, Drot, krot, Dq = law_args
         datas, qpos, qvel, ctrl = self._addresses
         code = step_law_members(self.model._address, datas, qpos, qvel, ctrl, Qc, Qdc, np.ascontiguousarray(U), fs,
-                                lo, hi, clipped, m_rot0, *chain._args, goal_R, Drot, float(krot), Dq, *self._scratch)
+                                lo, hi, clipped, m_rot0, *chain.model_arrays, goal_R, Drot, float(krot), Dq, *self._scratch)
         if code:
             raise NonFiniteOutputError("torque: the law produced a non-finite torque; refusing to return it")
         if Qc is not Q:

@@ -1,7 +1,10 @@
 """Peg-in-hole on the 7-DOF YuMi arm (MuJoCo), translation learned, rotation held.
 
 The scene (the peg, the hole, another arm, contacts, physics, the Pinocchio model) is
-described and built in :mod:`es_impedance.envs.peg_scene`.
+described and built in :mod:`es_impedance.envs.peg_scene`, the batched episodes are
+:mod:`es_impedance.envs.peg_batch`. (Over 400 lines: the gymnasium environment and the law
+vectorised over members share one scene state, the kinematics source and the law's
+constants; the module keeps them together, and this docstring is the task's description.)
 
 Control (the Cartesian ES law of :class:`~es_impedance.control.controller.CartesianESController`):
 
@@ -48,7 +51,6 @@ centre (``goal_depth`` = 0.04 m below the opening).
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import NamedTuple
 
 import gymnasium as gym
@@ -72,14 +74,16 @@ from .render import RENDER_MODES, CameraView, RgbArrayRendering, SceneRenderer, 
 from .render import observation_dtype as observation_dtype_of
 from .render import render_size as _size
 from .peg_scene import HOLE_BELOW_TOOL, PHYSICAL_HOLE, PegConfig, build_peg_scene, hole_under_tool
-from .rollout import Population, RolloutResult, Trajectories, prepare_population, run_episodes
+from .peg_batch import PegBatch
+from .rollout import RolloutResult, run_episodes
 from .member_sims import MemberSims
 from .stability import check_action_energy, check_start_clear, check_warnings
+from .task import Task, config_with_overrides
 
 __all__ = ["HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "PegInHole", "build_peg_scene", "hole_under_tool"]
 
 
-class PegInHole(RgbArrayRendering, gym.Env):
+class PegInHole(RgbArrayRendering, Task):
     """Peg-in-hole with the YuMi arm, gymnasium API (see the module docstring).
 
     Args:
@@ -115,13 +119,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
             require_positive_number(action_bound, "action_bound")
             action_bound = float(action_bound)
         self.action_bound = action_bound
-        if config is None:
-            config = PegConfig(**overrides)
-        elif not isinstance(config, PegConfig):
-            raise InvalidInputError(f"config: expected a PegConfig or None, got {type(config).__name__}")
-        elif overrides:
-            config = replace(config, **overrides)
-        self.config = config
+        self.config = config = config_with_overrides(config, overrides, PegConfig)
         self.model, self.robot = build_peg_scene(config)
         self.data = mujoco.MjData(self.model)
         self.nq = self.robot.nq
@@ -152,21 +150,27 @@ class PegInHole(RgbArrayRendering, gym.Env):
         if camera is None:
             mid = 0.5 * (self.tip_goal + self.tip_start)
             camera = CameraView(lookat=(mid[0], mid[1], mid[2] + 0.05), distance=0.85, azimuth=150.0, elevation=-20.0)
-        self._renderer = SceneRenderer(self.model, camera, *_size(render_size))
+        self.scene_renderer = SceneRenderer(self.model, camera, *_size(render_size))
         self.metadata = {**self.metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
         self._sims = MemberSims(self.model, 1, [self.data])  # the single environment's simulation
         self._pools: dict[int, MemberSims] = {}  # rollout-driver slot -> its simulations (threads never share)
         self._pin_datas: dict = {}  # rollout-driver slot -> Pinocchio data (threads never share one)
         try:
-            self._chain = HingeChain(self.model, self.robot.tool_site_id, gravity=config.gravity)
+            self.chain = HingeChain(self.model, self.robot.tool_site_id, gravity=config.gravity)
         except ESImpedanceError:
-            self._chain = None  # not a hinge tree: Pinocchio kinematics
-        self._source = "pinocchio" if self._chain is None else "mujoco"
-        self._law_args = (np.ascontiguousarray(self.goal_rotation), np.ascontiguousarray(np.broadcast_to(self.rot_damping, (3, 3))),
+            self.chain = None  # not a hinge tree: Pinocchio kinematics
+        self._source = "pinocchio" if self.chain is None else "mujoco"
+        #: (goal_R, D_rot, k_rot, D_q): the law's constants as HingeChain.torque and MemberSims.step_law take them
+        self.law_args = (np.ascontiguousarray(self.goal_rotation), np.ascontiguousarray(np.broadcast_to(self.rot_damping, (3, 3))),
                           self.rot_stiffness, np.ascontiguousarray(self.joint_damping))
         self._started = False
 
     # ------------------------------------------------------------------ task facts
+    @property
+    def goal_point(self) -> np.ndarray:
+        """The goal of the control frame's position (m)."""
+        return self.goal_position
+
     def controller(self, policy: ESPolicy) -> CartesianESController:
         """A :class:`CartesianESController` running ``policy`` with this task's robot
         (arm + peg), goal, rotational impedance and joint damping (for deployment or
@@ -203,19 +207,17 @@ class PegInHole(RgbArrayRendering, gym.Env):
         within the actuator limits (the rejection test for CEM samples). Initial states:
         every posture of ``starts`` (K, nq) for every member, or (default) member p's own
         draw ``initial_qpos(seed, p)``. ``policy`` may be a prepared Population."""
-        pop = policy if isinstance(policy, Population) else (
-            prepare_population(policy, thetas, 3, "peg") if offsets is None
-            else Population(policy, np.ascontiguousarray(thetas, dtype=np.float64), offsets))
+        pop = self.population(policy, thetas, offsets, "peg")
         P = pop.size
         if starts is None:
             K, Q = 1, np.stack([self.initial_qpos(seed, p) for p in range(P)])
         else:
-            starts = self._check_starts(starts)
+            starts = self.check_starts(starts)
             K = starts.shape[0]
             Q, pop = np.tile(starts, (P, 1)), pop.repeat(K)
-        kin = self._kinematics(Q, np.zeros_like(Q))
+        kin = self.kinematics(Q, np.zeros_like(Q))
         U = pop.action(kin.x, kin.law.xdot)
-        tau = self._torque(kin, np.zeros_like(Q), U)[0]
+        tau = self.torque(kin, np.zeros_like(Q), U)[0]
         ok = np.all((tau >= self.torque_lower) & (tau <= self.torque_upper), axis=1)
         return ok.reshape(P, K).all(axis=1)
 
@@ -227,23 +229,23 @@ class PegInHole(RgbArrayRendering, gym.Env):
         per member). Both agree to ~1e-14 per state."""
         if source not in ("mujoco", "pinocchio"):
             raise InvalidInputError(f"source: expected 'mujoco' or 'pinocchio', got {source!r}")
-        if source == "mujoco" and self._chain is None:
+        if source == "mujoco" and self.chain is None:
             raise InvalidInputError(f"source: the model of {self.config.robot!r} is not a hinge tree; only 'pinocchio'")
         self._source = source
 
-    def _kinematics(self, Q, Qd, pd=None) -> "PegKinematics":
+    def kinematics(self, Q, Qd, pd=None) -> "PegKinematics":
         """Per member (P rows): the law's :class:`~es_impedance.control.law.Kinematics` of the
         control frame, its position error x (P, 3) and the peg tip (P, 3). Source: the
         compiled MuJoCo-model kernel or Pinocchio (:meth:`set_kinematics`); ``pd`` is the
         caller's Pinocchio data (threads never share one)."""
         if self._source == "mujoco":
-            p, R, J, g, v6 = self._chain(Q, Qd)
+            p, R, J, g, v6 = self.chain(Q, Qd)
             law = Kinematics(p, R, J, g, v6[:, :3], v6[:, 3:])
         else:
             law = tool_kinematics(self._pm, self._pd if pd is None else pd, self._fid, Q, Qd, self.config.gravity)
         return PegKinematics(law, law.p - self.goal_position, law.p + law.R @ self._r_tip)
 
-    def _torque(self, kin: "PegKinematics", Qd, U):
+    def torque(self, kin: "PegKinematics", Qd, U):
         """tau (P, nq) of the law with translational force U (P, 3), and m_rot (P, 3)."""
         return law_torque(kin.law, Qd, U, self.goal_rotation, self.rot_stiffness, self.rot_damping, self.joint_damping)
 
@@ -253,7 +255,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
         s = np.sqrt(np.clip(np.einsum("pij,pij->p", E, E) / 8.0, 0.0, 1.0))
         return (2.0 * np.arcsin(s)) ** 2
 
-    def _advance(self, sims, kin, U, Q, Qd, pd=None):
+    def advance(self, sims, kin, U, Q, Qd, pd=None):
         """One policy step for all members: u held, the rest of the law at the physics
         rate (inner_loop "physics") or the whole torque held ("hold"). sims: the members'
         simulations (:mod:`~es_impedance.envs.member_sims`); Q, Qd (P, nq) hold the members'
@@ -262,12 +264,12 @@ class PegInHole(RgbArrayRendering, gym.Env):
         fs = self.config.frame_skip
         lo, hi = self.torque_lower, self.torque_upper
         if self.config.inner_loop == "physics" and self._source == "mujoco":
-            return sims.step_law(self._chain, self._law_args, U, Q, Qd, fs, lo, hi)
-        tau, m_rot0 = self._torque(kin, Qd, U)
+            return sims.step_law(self.chain, self.law_args, U, Q, Qd, fs, lo, hi)
+        tau, m_rot0 = self.torque(kin, Qd, U)
         if self.config.inner_loop == "hold":
             sims.step(tau, Q, Qd, fs)
             return np.any((tau < lo) | (tau > hi), axis=1), m_rot0
-        law = lambda Q, Qd: self._torque(self._kinematics(Q, Qd, pd), Qd, U)  # noqa: E731 - Pinocchio kinematics
+        law = lambda Q, Qd: self.torque(self.kinematics(Q, Qd, pd), Qd, U)  # noqa: E731 - Pinocchio kinematics
         return sims.step_law_reference(law, Q, Qd, fs, lo, hi, first=(tau, m_rot0))
 
     # ------------------------------------------------------------------ gymnasium API
@@ -290,7 +292,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
                 q = np.clip(q + sigma * self.np_random.standard_normal(self.nq), self.robot.lower, self.robot.upper)
         self._sims.reset(q[None])
         check_start_clear(self.model, self.data, "options['qpos']" if "qpos" in options else "start")
-        self._kin = self._kinematics(q[None], np.zeros((1, self.nq)))
+        self._kin = self.kinematics(q[None], np.zeros((1, self.nq)))
         self._t = 0
         self._clipped = 0
         tip = self._kin.tip[0]
@@ -313,15 +315,15 @@ class PegInHole(RgbArrayRendering, gym.Env):
         applied = u if self.action_bound is None else np.clip(u, -self.action_bound, self.action_bound)
         action_clipped = bool(np.any(applied != u))
         Q, Qd = self.data.qpos[None].copy(), self.data.qvel[None].copy()
-        clipped, m_rot = self._advance(self._sims, self._kin, applied[None], Q, Qd)
+        clipped, m_rot = self.advance(self._sims, self._kin, applied[None], Q, Qd)
         q, qd = Q[0], Qd[0]
         check_warnings(self.data, "step")
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):
             raise NonFiniteOutputError("step: the simulation produced a non-finite state")
-        self._kin = self._kinematics(q[None], qd[None])
+        self._kin = self.kinematics(q[None], qd[None])
         self._t += 1
         final = self._t >= self.horizon
-        r = self._reward(self._kin, u[None], m_rot, final)[0]
+        r = self.step_reward(self._kin, u[None], m_rot, final)[0]
         tip = self._kin.tip[0]
         self._min_xy = min(self._min_xy, float(np.linalg.norm(tip[:2] - self.tip_goal[:2])))
         self._max_depth = max(self._max_depth, float(self.insertion_depth(tip)))
@@ -331,7 +333,9 @@ class PegInHole(RgbArrayRendering, gym.Env):
         info["applied_action"] = applied.copy()
         return self._obs(), float(r), False, final, info
 
-    def _reward(self, kin, U, m_rot, final):
+    def step_reward(self, kin, U, m_rot, final):
+        """(P,) rewards of a step (module docstring) from the state after it (kin), the forces U
+        (P, 3), the rotational moments m_rot (P, 3); ``final``: the episode's last step."""
         tip, R, xdot = kin.tip, kin.law.R, kin.law.xdot
         e = tip - self.tip_goal
         act2 = np.einsum("pi,pi->p", U, U) + np.einsum("pi,pi->p", m_rot, m_rot)
@@ -378,7 +382,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
             :class:`~es_impedance.envs.rollout.RolloutResult` (error and distances of the
             peg tip; final_error is the tip error).
         """
-        pop = policy if isinstance(policy, Population) else prepare_population(policy, thetas, 3, "peg")
+        pop = self.population(policy, thetas, None, "peg")
         Q = np.stack([self.initial_qpos(seed, member_offset + p) for p in range(pop.size)])
         return run_episodes(self, pop, Q, record=record, threads=threads)
 
@@ -396,7 +400,8 @@ class PegInHole(RgbArrayRendering, gym.Env):
             return base
         return np.clip(base + sigma * rng.standard_normal((k, self.nq)), self.robot.lower, self.robot.upper)
 
-    def _check_starts(self, starts) -> np.ndarray:
+    def check_starts(self, starts) -> np.ndarray:
+        """(E, nq) checked start postures (rad) within the joint limits."""
         arr = np.asarray(starts, dtype=np.float64) if is_numeric(starts) else None
         if arr is None or arr.ndim != 2 or arr.shape[1] != self.nq or not np.isfinite(arr).all():
             raise InvalidInputError(f"starts: expected (E, {self.nq}) finite joint postures (rad), got {np.shape(starts)}")
@@ -404,7 +409,8 @@ class PegInHole(RgbArrayRendering, gym.Env):
             raise InvalidInputError("starts: expected joint postures within the robot's joint limits")
         return np.ascontiguousarray(arr)
 
-    def _episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> "_PegBatch":
+    def episode_batch(self, starts: np.ndarray, slot: int = 0, record: bool = False) -> PegBatch:
+        """E simulations of worker ``slot`` in lockstep from ``starts`` (E, nq) (the rollout driver's hook)."""
         E = starts.shape[0]
         sims = self._pools.get(slot)
         if sims is None or sims.size < E:
@@ -413,75 +419,7 @@ class PegInHole(RgbArrayRendering, gym.Env):
             sims = sims.head(E)
         if slot not in self._pin_datas:
             self._pin_datas[slot] = self._pm.createData()
-        return _PegBatch(self, sims, starts, self._pin_datas[slot], record)
-
-
-class _PegBatch:
-    """Rollout-driver hooks of the peg task: E simulations in lockstep (one threaded
-    MuJoCo call per physics step), the law vectorised over the episodes, per-worker
-    Pinocchio data."""
-
-    def __init__(self, env: PegInHole, sims, Q: np.ndarray, pd, record: bool) -> None:
-        self.env, self.sims, self.pd = env, sims, pd
-        E, T = Q.shape[0], env.horizon
-        sims.reset(Q)
-        self.Q, self.Qd = np.array(Q, dtype=np.float64), np.zeros((E, env.nq))
-        self.kin = env._kinematics(self.Q, self.Qd, pd)
-        tip = self.kin.tip
-        self.returns = np.zeros(E)
-        self.min_xy = np.linalg.norm(tip[:, :2] - env.tip_goal[:2], axis=1)
-        self.max_depth = env.insertion_depth(tip)
-        self.clipped_steps = np.zeros(E, dtype=np.int64)
-        self.u0 = None
-        self.t = 0
-        self.obs = self.act = self.rew = None
-        if record:
-            self.obs, self.act, self.rew = np.empty((E, T + 1, 6)), np.empty((E, T, 3)), np.empty((E, T))
-            self.obs[:, 0, :3], self.obs[:, 0, 3:] = self.kin.x, self.kin.law.xdot
-
-    def observe(self):
-        return self.kin.x, self.kin.law.xdot
-
-    def step(self, U) -> None:
-        env, t = self.env, self.t
-        if self.u0 is None:
-            self.u0 = U.copy()
-        Q, Qd = self.Q, self.Qd
-        clipped, m_rot = env._advance(self.sims, self.kin, U, Q, Qd, self.pd)
-        if not (np.isfinite(Q).all() and np.isfinite(Qd).all()):
-            raise NonFiniteOutputError("rollout: the simulation produced a non-finite state")
-        kin = self.kin = env._kinematics(Q, Qd, self.pd)
-        r = env._reward(kin, U, m_rot, t == env.horizon - 1)
-        self.returns += r
-        tip = kin.tip
-        np.minimum(self.min_xy, np.linalg.norm(tip[:, :2] - env.tip_goal[:2], axis=1), out=self.min_xy)
-        np.maximum(self.max_depth, env.insertion_depth(tip), out=self.max_depth)
-        self.clipped_steps += clipped
-        if self.obs is not None:
-            self.obs[:, t + 1, :3], self.obs[:, t + 1, 3:] = kin.x, kin.law.xdot
-            self.act[:, t], self.rew[:, t] = U, r
-        self.t = t + 1
-
-    def finish(self, record: bool) -> RolloutResult:
-        self.sims.check_warnings("rollout_population")
-        env, cfg = self.env, self.env.config
-        e = self.kin.tip - env.tip_goal
-        s_depth = self.max_depth >= cfg.success_depth
-        s_dist = self.min_xy < cfg.success_distance
-        return RolloutResult(
-            returns=self.returns,
-            success=(s_depth if cfg.success_criterion == "depth" else s_dist).copy(),
-            success_depth=s_depth,
-            success_distance=s_dist,
-            final_error=e,
-            final_distance=np.linalg.norm(e, axis=1),
-            min_distance=self.min_xy,
-            max_depth=self.max_depth,
-            final_depth=env.insertion_depth(self.kin.tip),
-            clipped_steps=self.clipped_steps,
-            initial_action=self.u0,
-            trajectories=Trajectories(self.obs, self.act, self.rew) if record else None,
-        )
+        return PegBatch(self, sims, starts, self._pin_datas[slot], record)
 
 
 # ---------------------------------------------------------------------- helpers

@@ -147,16 +147,16 @@ class SceneRenderer:
 
 class RgbArrayRendering:
     """``render()`` and ``close()`` of a task environment that keeps its
-    :class:`SceneRenderer` in ``self._renderer`` and its MjData in ``self.data``; mixed in
-    before ``gymnasium.Env``."""
+    :class:`SceneRenderer` in ``self.scene_renderer`` and its MjData in ``self.data``; mixed
+    in before ``gymnasium.Env``."""
 
     def render(self):
         """The current scene as an RGB array (H, W, 3) uint8 (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             raise InvalidInputError("render: this environment was made with render_mode=None; make it with "
                                     "render_mode='rgb_array' to get frames")
-        return self._renderer.render(self.data)
+        return self.scene_renderer.render(self.data)
 
     def close(self) -> None:
-        self._renderer.close()
+        self.scene_renderer.close()
         super().close()

@@ -10,8 +10,9 @@ policy call per policy step for the whole batch (:meth:`Population.action`: no
 re-validation per step). :func:`rollout_starts` scores P members on the same K starts
 (common random numbers), one batch of P x K episodes.
 
-Task hooks (the only task-specific code): ``env.dim``, ``env.horizon`` and
-``env._episode_batch(starts, slot, record)`` returning an object with
+Task hooks (the only task-specific code; :class:`~es_impedance.envs.task.Task`):
+``env.dim``, ``env.horizon``, ``env.check_starts(starts)`` and
+``env.episode_batch(starts, slot, record)`` returning an object with
 
     observe() -> (x (E, dim), v (E, dim))    the policy's inputs now
     step(U (E, dim))                         one policy step of physics with forces U
@@ -214,7 +215,7 @@ def run_episodes(env, population: Population, starts, *, record: bool = False, t
     """Episode e of member e of ``population`` from ``starts[e]``, all in lockstep.
 
     Args:
-        env: a task (Block2DInsertion, PegInHole) providing the hooks above.
+        env: a :class:`~es_impedance.envs.task.Task` (the hooks above).
         population: :class:`Population` of E members (from :func:`prepare_population`).
         starts: (E, ...) task starts (see the task's ``draw_starts``).
         record: also return the trajectories.
@@ -223,7 +224,7 @@ def run_episodes(env, population: Population, starts, *, record: bool = False, t
     if not isinstance(population, Population):
         raise InvalidInputError(f"population: expected a Population (prepare_population), got {type(population).__name__}")
     threads = _check_threads(threads)
-    starts = env._check_starts(starts)
+    starts = env.check_starts(starts)
     E = population.size
     if starts.shape[0] != E:
         raise InvalidInputError(f"starts: expected {E} starts (one per episode), got {starts.shape[0]}")
@@ -238,7 +239,7 @@ def run_episodes(env, population: Population, starts, *, record: bool = False, t
 
 
 def _run_chunk(env, population: Population, starts: np.ndarray, record: bool, slot: int) -> RolloutResult:
-    batch = env._episode_batch(starts, slot, record)
+    batch = env.episode_batch(starts, slot, record)
     x, v = batch.observe()
     for _ in range(env.horizon):
         batch.step(population.action(x, v))
@@ -250,7 +251,7 @@ def rollout_starts(env, population: Population, starts, *, record: bool = False,
     """Every member on every start of ``starts`` (K, ...): P x K episodes in one batch,
     ordered member-major (episode p K + k = member p, start k). The same K starts for all
     members (common random numbers)."""
-    starts = env._check_starts(starts)
+    starts = env.check_starts(starts)
     K = starts.shape[0]
     tiled = np.tile(starts, (population.size,) + (1,) * (starts.ndim - 1))
     return run_episodes(env, population.repeat(K), tiled, record=record, threads=threads)
