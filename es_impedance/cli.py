@@ -2,7 +2,7 @@
 
     es-impedance new --dim 3 --icnn 24 24 --damping 12 12 [--bias] [--seed 0] --out P.safetensors
     es-impedance show P.safetensors
-    es-impedance train {block2d,peg} --seed S --iterations N --out DIR [--backend local|ray]
+    es-impedance train {block2d,peg,...} --seed S --iterations N --out DIR [--optimizer cem] [--backend local|ray]
         [--starts K --start-noise SIGMA | --paper] [--start default,upper_left,right] [--threads 2]
         [--reward-distance euclidean|geodesic] [--start-score mean|worst|successes --success-bonus B]
         [--restarts R --screen-iterations N]
@@ -11,8 +11,11 @@
 
 ``new`` writes a freshly initialised policy; ``show`` prints a checkpoint's
 architecture, parameter layout and centring; ``train`` runs (or resumes, when DIR holds
-a run) CEM on a task with a progress bar, per-iteration CSV/JSON logs and the best and
-final policies saved in DIR (see :mod:`es_impedance.learn.train`). To certify a checkpoint use
+a run) a registered optimiser (CEM by default) on a registered task with a progress bar,
+per-iteration CSV/JSON logs and the best and final policies saved in DIR (see
+:mod:`es_impedance.learn.train`); the tasks' and optimisers' own options come from their
+registries (:mod:`es_impedance.envs.registration`, :mod:`es_impedance.learn.optimizers`), and
+the modules named in ``$ES_IMPEDANCE_PLUGINS`` add more. To certify a checkpoint use
 ``python -m verify P.safetensors`` (the verification layer is a separate package).
 ``yumi`` runs a policy on a YuMi arm over ABB EGM in admittance mode, or against the
 loopback robot (see :mod:`es_impedance.egm.app` and examples/yumi/README.md).
@@ -72,53 +75,57 @@ def _show(args) -> int:
     return 0
 
 
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+def _task_options() -> list:
+    """Every task's own options (:class:`~es_impedance.envs.registration.TaskOption`), one per
+    flag, in registration order."""
+    from .envs.registration import task_specs
+
+    seen = {}
+    for spec in task_specs():
+        for option in spec.options:
+            seen.setdefault(option.flag, option)
+    return list(seen.values())
+
+
+def _scene_options() -> list:
+    """The scene-variant options of the tasks ("hole"), one per option name."""
+    from .envs.registration import task_specs
+
+    return list(dict.fromkeys(s.scenes.option for s in task_specs() if s.scenes is not None))
 
 
 def _task_kwargs(args) -> tuple[dict, int]:
     """(task_kwargs, K): the start distribution of a training run (robust by default,
-    the paper's single nominal start with --paper; see es_impedance.learn.tasks)."""
-    from .learn.tasks import task_spec
+    the paper's single nominal start with --paper; the task's TaskSpec)."""
+    from .envs.registration import option_refusal, scene_refusal
+    from .learn.tasks import make_task_config, task_spec
 
     spec = task_spec(args.task)
+    own = {o.flag: o for o in spec.options}
     kw = {}
-    n_named = 1
-    if args.start is not None:
-        if args.task != "block2d":
-            raise ValueError("--start: only the block2d task has named starts; use --start-noise for peg")
-        parts = [p.strip() for p in args.start.split(",")]
-        if len(parts) == 2 and all(_is_number(p) for p in parts):
-            kw["start"] = [float(p) for p in parts]
-        else:
-            kw["start"] = args.start
-            n_named = len(parts)
-    if args.joint_noise is not None:
-        if args.task != "peg":
-            raise ValueError("--joint-noise: only the peg task has initial joint noise (use --start-noise)")
-        if args.start_noise is not None:
-            raise ValueError("--joint-noise: give either --joint-noise or --start-noise, not both")
-        args.start_noise = args.joint_noise
-    if getattr(args, "robot", None) is not None:
-        if args.task != "peg":
-            raise ValueError("--robot: only the peg task runs on an arm")
-        kw["robot"] = args.robot
-    if args.hole is not None:
-        if args.task != "peg":
-            raise ValueError("--hole: only the peg task has a hole")
-        from .envs.peg_scene import hole_scene
-
-        kw = hole_scene(kw, args.hole)
-    if getattr(args, "reward_distance", None) is not None:
-        if args.task != "block2d":
-            raise ValueError("--reward-distance: only the block2d task has walls to go around")
-        if args.paper and args.reward_distance != "euclidean":
-            raise ValueError("--paper: the paper's reward uses the euclidean distance; drop --reward-distance")
-        kw["reward_distance"] = args.reward_distance
+    for option in _task_options():
+        value = getattr(args, option.dest)
+        if value is None:
+            continue
+        if option.flag not in own:
+            raise ValueError(option_refusal(option.flag))
+        option = own[option.flag]
+        if option.alias is not None:  # the task's own name of a common option
+            alias = option.alias[2:].replace("-", "_")
+            if getattr(args, alias) is not None:
+                raise ValueError(f"{option.flag}: give either {option.flag} or {option.alias}, not both")
+            setattr(args, alias, value)
+            continue
+        if args.paper and option.paper is not None and value not in option.paper:
+            raise ValueError(f"--paper: {option.paper_reason}; drop {option.flag}")
+        kw = option.apply(kw, value)
+    for name in _scene_options():
+        value = getattr(args, name)
+        if value is not None:
+            if spec.scenes is None or spec.scenes.option != name:
+                raise ValueError(f"--{scene_refusal(name)}")
+            kw = spec.scenes.kwargs(kw, value)
+    n_named = 1 if spec.count_starts is None else spec.nominal_start_count(make_task_config(args.task, kw))
     if args.starts is not None and args.starts < 1:
         raise ValueError(f"--starts: expected an integer >= 1, got {args.starts}")
     if args.start_noise is not None and not args.start_noise >= 0:
@@ -142,8 +149,9 @@ def _task_kwargs(args) -> tuple[dict, int]:
 
 
 def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
-    """(V, every, scenes) of --validation, --validation-every, --validation-hole (task
+    """(V, every, scenes) of --validation, --validation-every, --validation-<scene> (task
     defaults; none with --paper)."""
+    from .envs.registration import scene_refusal
     from .learn.tasks import task_spec
 
     spec = task_spec(args.task)
@@ -151,16 +159,57 @@ def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
         raise ValueError(f"--validation: expected an integer >= 0, got {args.validation}")
     if args.validation_every is not None and args.validation_every < 1:
         raise ValueError(f"--validation-every: expected an integer >= 1, got {args.validation_every}")
-    if args.validation_hole is not None and args.task != "peg":
-        raise ValueError("--validation-hole: only the peg task has a hole")
+    names = None
+    for name in _scene_options():
+        value = getattr(args, f"validation_{name}")
+        if value is not None:
+            if spec.scenes is None or spec.scenes.option != name:
+                raise ValueError(f"--validation-{scene_refusal(name)}")
+            names = tuple(value)
     V = (0 if args.paper else spec.robust_validation) if args.validation is None else args.validation
     every = spec.robust_validation_every if args.validation_every is None else args.validation_every
-    holes = spec.robust_validation_holes if args.validation_hole is None else tuple(args.validation_hole)
+    names = spec.robust_validation_scenes if names is None else names
     if not V:
         return 0, 1, []
-    from .envs.peg_scene import hole_scene
+    return V, every, [spec.scenes.kwargs(task_kwargs, n) for n in names]
 
-    return V, every, [hole_scene(task_kwargs, h) for h in holes]
+
+def _optimizer_settings(args):
+    """The optimiser's settings: its defaults for the task (robust, or the paper's with
+    --paper) with the options given on the command line."""
+    from .learn.optimizers import optimizer_spec
+    from .learn.tasks import task_spec
+
+    spec = optimizer_spec(args.optimizer)
+    own = {o.flag: o for o in spec.options}
+    given = {}
+    for option in _optimizer_options():
+        value = getattr(args, option.dest)
+        if value is None:
+            continue
+        if option.flag not in own:
+            owners = ", ".join(s.name for s in _optimizers_with(option.flag))
+            raise ValueError(f"{option.flag}: a setting of the {owners} optimizer, not of {spec.name} "
+                             f"(--optimizer {spec.name})")
+        given[own[option.flag].field] = own[option.flag].setting(value)
+    settings = spec.default_settings(task_spec(args.task), not args.paper)
+    return spec.settings.from_dict({**settings.to_dict(), **given, "iterations": args.iterations})
+
+
+def _optimizer_options() -> list:
+    from .learn.optimizers import optimizer_specs
+
+    seen = {}
+    for spec in optimizer_specs():
+        for option in spec.options:
+            seen.setdefault(option.flag, option)
+    return list(seen.values())
+
+
+def _optimizers_with(flag: str) -> list:
+    from .learn.optimizers import optimizer_specs
+
+    return [s for s in optimizer_specs() if any(o.flag == flag for o in s.options)]
 
 
 def _duration(seconds: float) -> str:
@@ -207,14 +256,11 @@ class _ProgressBar:
 
 
 def _train(args) -> int:
-    from .learn import CEMConfig, train
-    from .learn.tasks import default_init_std, task_spec
+    from .learn import train
 
     if args.threads < 1:  # before anything is written into --out
         raise ValueError(f"--threads: expected an integer >= 1 (rollout threads), got {args.threads}")
     task_kwargs, starts = _task_kwargs(args)
-    if args.min_std is None:
-        args.min_std = 0.0 if args.paper else task_spec(args.task).robust_min_std
     validation, every, scenes = _validation_args(args, task_kwargs)
     if args.paper and (args.start_score != "mean" or args.success_bonus != 0.0):
         raise ValueError("--paper: the paper scores a sample by its return; drop --start-score/--success-bonus")
@@ -225,19 +271,14 @@ def _train(args) -> int:
     if args.restarts > 1 and not 1 <= args.screen_iterations < args.iterations:
         raise ValueError(f"--screen-iterations: expected 1 <= N < --iterations ({args.iterations}), "
                          f"got {args.screen_iterations}")
-    cem = CEMConfig(
-        num_samples=args.num_samples, num_elites=args.num_elites,
-        init_std=default_init_std(args.task) if args.init_std is None else args.init_std,
-        iterations=args.iterations, reject_initial_action=not args.no_reject, std_ddof=args.std_ddof,
-        min_std=args.min_std,
-    )
+    settings = _optimizer_settings(args)
     bar = None if args.quiet else _ProgressBar(f"{args.task} seed {args.seed}")
     # Ctrl-C must stop the run even when this process inherited SIGINT ignored (a background
     # job of a non-interactive shell does): Python then installs no KeyboardInterrupt handler.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         kwargs = dict(
-            cem=cem, task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers, progress=bar,
+            optimizer=settings, task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers, progress=bar,
             starts=starts, threads=args.threads, validation=validation, validation_every=every,
             validation_scenes=scenes, init_from=args.init_from, start_score=args.start_score,
             success_bonus=args.success_bonus,
@@ -319,12 +360,14 @@ def _eval(args) -> int:
                 raise ValueError(f"{name}: expected a file name ending in {' or '.join(suffixes)}, got {path!r}")
             if not Path(path).parent.is_dir():
                 raise ValueError(f"{name}: the folder {str(Path(path).parent)!r} does not exist")
-    from .learn.evaluate import evaluate_run, load_run_policy
-    from .learn.tasks import make_task
+    from .learn.evaluate import evaluate_run, load_run_policy, read_run_config
+    from .learn.tasks import make_task, task_spec
 
+    if args.plot is not None and task_spec(task := read_run_config(Path(args.run_dir))["task"]).plot_plane is None:
+        raise ValueError(f"--plot: the {task} task has no figure (its TaskSpec has no plot_plane)")
     ev, paths, (frames, fps) = evaluate_run(
         args.run_dir, checkpoint=args.checkpoint, starts=args.starts, start_noise=args.start_noise, seed=args.seed,
-        hole=args.hole,
+        **{name: getattr(args, name) for name in _scene_options()},
         video_episodes=args.video_episodes if args.video else 0, render_size=(args.width, args.height),
     )
     print(ev.line())
@@ -363,6 +406,31 @@ def _yumi(args) -> int:
     return run(args)
 
 
+def _per_task(specs, value) -> str:
+    """A default per task: "5" when every task has it, else "block2d 5, peg 4"."""
+    values = [value(t) for t in specs]
+    if len(set(map(repr, values))) == 1:
+        return f"{values[0]:g}" if isinstance(values[0], float) else str(values[0])
+    return ", ".join(f"{t.name} {v:g}" if isinstance(v, float) else f"{t.name} {v}" for t, v in zip(specs, values))
+
+
+def _setting_defaults(option, specs) -> str:
+    """" (default: ...)" of an optimiser setting: per optimiser that has it, per task when the
+    tasks' defaults differ, and the --paper default when it differs from the robust one."""
+    if option.switch:
+        return ""
+    parts = []
+    owners = _optimizers_with(option.flag)
+    for spec in owners:
+        field = next(o.field for o in spec.options if o.flag == option.flag)
+        text = _per_task(specs, lambda t: getattr(spec.default_settings(t, True), field))
+        paper = _per_task(specs, lambda t: getattr(spec.default_settings(t, False), field))
+        if paper != text:
+            text += f"; with --paper {paper}"
+        parts.append(f"{spec.name} {text}" if len(owners) > 1 else text)
+    return f" (default: {'; '.join(parts)})"
+
+
 class _DefaultsFormatter(argparse.HelpFormatter):
     """Help that states every option's default (also options without a help text)."""
 
@@ -375,6 +443,9 @@ class _DefaultsFormatter(argparse.HelpFormatter):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .envs.registration import PLUGINS_VARIABLE, task_specs
+    from .learn.optimizers import optimizer_specs
+
     ap = argparse.ArgumentParser(prog="es-impedance", description="Energy-shaping impedance policies")
     sub = ap.add_subparsers(dest="command", required=True)
     new = sub.add_parser("new", help="write a freshly initialised ESPolicy")
@@ -389,40 +460,48 @@ def build_parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="describe a policy checkpoint")
     show.add_argument("checkpoint")
     show.set_defaults(func=_show)
+    specs = task_specs()
     tr = sub.add_parser(
-        "train", help="train an ES policy with CEM (resumes when --out holds a run)",
+        "train", help="train an ES policy (CEM by default; resumes when --out holds a run)",
         formatter_class=_DefaultsFormatter,
-        description="Train (or resume) an energy-shaping policy with CEM. Every argument is checked before anything "
-                    "is written into --out; a directory that is neither empty nor a run is refused, and so is a run "
-                    "of other settings. Ctrl-C stops the run (exit 130) with every completed iteration saved: run "
-                    "the same command to resume.",
+        description="Train (or resume) an energy-shaping policy with a registered optimiser (--optimizer; CEM by "
+                    "default). Every argument is checked before anything is written into --out; a directory that is "
+                    "neither empty nor a run is refused, and so is a run of other settings. Ctrl-C stops the run "
+                    "(exit 130) with every completed iteration saved: run the same command to resume. Tasks and "
+                    f"optimisers of plugins: the modules named in ${PLUGINS_VARIABLE}.",
     )
-    tr.add_argument("task", choices=["block2d", "peg"], help="the learning task")
-    tr.add_argument("--seed", type=int, default=0, help="seeds the policy initialisation, CEM and evaluations")
-    tr.add_argument("--iterations", type=int, default=100, help="total CEM iterations (a larger value extends a run)")
+    tr.add_argument("task", choices=[s.name for s in specs], help="the learning task")
+    tr.add_argument("--seed", type=int, default=0, help="seeds the policy initialisation, the search and evaluations")
+    tr.add_argument("--iterations", type=int, default=100, help="total iterations (a larger value extends a run)")
     tr.add_argument("--out", required=True, help="run directory (logs, state, policies); required")
     tr.add_argument("--backend", choices=["local", "ray"], default="local", help="where rollouts run")
     tr.add_argument("--workers", type=int, default=None, help="Ray actors (backend ray; default: the CPU count, at most 8)")
-    tr.add_argument("--num-samples", type=int, default=15, help="CEM samples per iteration (paper)")
-    tr.add_argument("--num-elites", type=int, default=3, help="CEM elites (paper)")
-    tr.add_argument("--init-std", type=float, default=None,
-                    help="initial CEM std (default: block2d 0.25 as the authors' final code, peg 0.2 as the paper)")
-    tr.add_argument("--std-ddof", type=int, choices=[0, 1], default=1,
-                    help="elite std: 1 = unbiased (authors' code, default), 0 = maximum likelihood")
-    tr.add_argument("--min-std", type=float, default=None,
-                    help="floor on the CEM std (default: block2d 0.02, peg 0.05; with --paper 0 = none, as the paper)")
-    tr.add_argument("--no-reject", action="store_true", help="keep samples whose initial action exceeds the limits")
-    tr.add_argument("--start", default=None,
-                    help="block2d start(s): a name (default, upper_left, right), a comma list of names, or X,Y in m")
+    optimizers = optimizer_specs()
+    tr.add_argument("--optimizer", choices=[o.name for o in optimizers], default="cem",
+                    help="the search: " + "; ".join(f"{o.name}: {o.summary}" for o in optimizers))
+    for option in _optimizer_options():
+        kwargs = option.argparse_kwargs(optimizers)
+        kwargs["help"] = (kwargs["help"] + _setting_defaults(option, specs)).strip()
+        tr.add_argument(option.flag, **kwargs)
     tr.add_argument("--starts", type=int, default=None,
-                    help="K starts per sample and iteration, common to all samples (default: block2d 5, peg 4; "
-                         "a list of n named starts: a multiple of n with noise, n without)")
+                    help="K starts per sample and iteration, common to all samples (default: "
+                         + _per_task(specs, lambda t: t.robust_starts)
+                         + "; a list of n named starts: a multiple of n with noise, n without)")
     tr.add_argument("--start-noise", type=float, default=None,
-                    help="sigma of the start distribution: block2d m per axis (default 0.05), peg rad per joint "
-                         "(default 0.1)")
-    tr.add_argument("--reward-distance", choices=["euclidean", "geodesic"], default=None,
-                    help="block2d: the distance in the reward's position term; geodesic = the shortest path "
-                         "around the walls (default: euclidean, the paper's)")
+                    help="sigma of the start distribution: " + ", ".join(
+                        f"{t.name} {t.noise_description} (default {t.robust_noise:g})" for t in specs))
+    for option in _task_options():
+        kwargs = option.argparse_kwargs(specs)
+        owners = [t.name for t in specs if any(o.flag == option.flag for o in t.options)]
+        kwargs["help"] = f"{', '.join(owners)}: {kwargs['help']}"
+        tr.add_argument(option.flag, **kwargs)
+    for name in _scene_options():
+        owners = [t for t in specs if t.scenes is not None and t.scenes.option == name]
+        names = owners[0].scenes.names
+        tr.add_argument(f"--{name}", choices=list(names), default=None,
+                        help=f"{', '.join(t.name for t in owners)}: {owners[0].scenes.help}")
+        tr.add_argument(f"--validation-{name}", nargs="+", choices=list(names), default=None,
+                        help=f"{', '.join(t.name for t in owners)}: {owners[0].scenes.validation_help}")
     tr.add_argument("--start-score", choices=["mean", "worst", "successes"], default="mean",
                     help="a sample's score over its K starts: the mean or the worst start's (return + bonus), "
                          "or successes: the bonus per successful start plus the worst return")
@@ -434,27 +513,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--screen-iterations", type=int, default=40, metavar="N",
                     help="with --restarts: iterations each candidate runs before the choice")
     tr.add_argument("--init-from", default=None, metavar="POLICY",
-                    help="warm start: the initial CEM mean is this policy file's parameters (the task's "
+                    help="warm start: the initial mean is this policy file's parameters (the task's "
                          "architecture; the run keeps a copy, init.safetensors, and resumes only with the same file)")
     tr.add_argument("--validation", type=int, default=None, metavar="V",
-                    help="score the CEM means on V validation starts per scene (apart from the training and the "
+                    help="score the means on V validation starts per scene (apart from the training and the "
                          "fresh evaluation starts) and deliver the best as validated.safetensors "
-                         "(default: block2d 20, peg 20; 0 = off, the default with --paper)")
+                         f"(default: {_per_task(specs, lambda t: t.robust_validation)}; 0 = off, the default with "
+                         "--paper)")
     tr.add_argument("--validation-every", type=int, default=None, metavar="N",
-                    help="validate the mean of every N-th iteration and the final one (default: block2d 1, peg 5)")
-    tr.add_argument("--validation-hole", nargs="+", choices=["sim", "physical"], default=None,
-                    help="peg: the holes to validate in (default: sim physical, our square hole and the paper's "
-                         "physical one)")
+                    help="validate the mean of every N-th iteration and the final one (default: "
+                         f"{_per_task(specs, lambda t: t.robust_validation_every)})")
     tr.add_argument("--paper", action="store_true",
                     help="the paper's setting: one nominal start per sample (K = 1, no noise)")
     tr.add_argument("--threads", type=int, default=2, help="rollout threads (identical numbers for any value)")
-    tr.add_argument("--joint-noise", type=float, default=None,
-                    help="peg: the same as --start-noise (rad per joint)")
-    tr.add_argument("--robot", default=None,
-                    help="peg: the arm (default yumi_right; yumi_left, panda, panda_hand); the hole goes under its tool at home")
-    tr.add_argument("--hole", choices=["sim", "physical"], default=None,
-                    help="peg: sim = the authors' scene (square, 2 mm clearance, frictionless; default), physical = "
-                         "the paper's physical hole (round, 1 mm clearance, friction 0.3)")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
     ev = sub.add_parser(
@@ -471,11 +542,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "CEM mean), validated (the mean best on the validation starts), best (best sample) or a file")
     ev.add_argument("--starts", type=int, default=20, help="episodes (starts) when the start distribution has noise")
     ev.add_argument("--start-noise", type=float, default=None,
-                    help="start noise sigma: block2d m per axis, peg rad per joint (default: the run's own)")
+                    help="start noise sigma: " + ", ".join(f"{t.name} {t.noise_description}" for t in specs)
+                         + " (default: the run's own)")
     ev.add_argument("--seed", type=int, default=1_000_000, help="episode k resets with seed SEED + k")
-    ev.add_argument("--hole", choices=["sim", "physical"], default=None,
-                    help="peg: evaluate in this scene instead of the run's own (sim: the authors' square hole, "
-                         "physical: the paper's round 1 mm-clearance hole with friction)")
+    for name in _scene_options():
+        owners = [t for t in specs if t.scenes is not None and t.scenes.option == name]
+        ev.add_argument(f"--{name}", choices=list(owners[0].scenes.names), default=None,
+                        help=f"{', '.join(t.name for t in owners)}: evaluate in this scene instead of the run's own "
+                             f"({owners[0].scenes.help})")
     ev.add_argument("--video", default=None, help="write a video of the first episodes (.mp4 or .gif)")
     ev.add_argument("--video-episodes", type=int, default=3, help="episodes in the video")
     ev.add_argument("--width", type=int, default=320, help="video width (pixels)")
@@ -494,7 +568,12 @@ def main(argv=None) -> int:
     from .envs.render import ensure_headless_gl
 
     ensure_headless_gl()  # MUJOCO_GL=egl without a display, before anything imports mujoco
-    args = build_parser().parse_args(argv)
+    try:
+        parser = build_parser()  # reads the task and optimiser registries (and imports the plugins)
+    except ESImpedanceError as exc:
+        print(f"es-impedance: error: {exc}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(argv)
     try:
         return args.func(args)
     except (ESImpedanceError, ValueError, OSError) as exc:

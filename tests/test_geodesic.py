@@ -161,7 +161,7 @@ def test_cli_trains_with_the_geodesic_reward_and_refuses_it_elsewhere(tmp_path, 
     import json
 
     from es_impedance.cli import main
-    from es_impedance.learn.run_dir import read_log
+    from es_impedance.learn import read_log
 
     out = tmp_path / "geo"
     assert main(["train", "block2d", "--start", "right", "--start-noise", "0", "--reward-distance", "geodesic",

@@ -25,8 +25,8 @@ from es_impedance.cli import main
 from es_impedance.exceptions import InvalidInputError
 from es_impedance.learn import read_log, read_state, saved_iteration, train
 
-train_module = importlib.import_module("es_impedance.learn.train")  # the module (the package exports the function)
-run_dir = importlib.import_module("es_impedance.learn.run_dir")  # files, state, log and lock of a run
+run_loop = importlib.import_module("es_impedance.learn.run_loop")  # the loop of a run (it saves the state)
+run_dir = importlib.import_module("es_impedance.learn.run_dir")  # files, state and lock of a run
 
 TIMING = ("wall_s", "elapsed_s")
 FAST = {"horizon": 10}  # a short block episode: the file layer is what is tested
@@ -132,11 +132,11 @@ class _Interrupt:
 
 def _count_points(tmp_path, validation: int = 0) -> int:
     counter = _Interrupt(-1, False)
-    run_dir._on_write = counter
+    run_dir.on_write = counter
     try:
         train(tmp_path / f"count{validation}", "block2d", seed=2, iterations=2, task_kwargs=FAST, validation=validation)
     finally:
-        run_dir._on_write = None
+        run_dir.on_write = None
     return counter.count
 
 
@@ -150,12 +150,12 @@ def _interrupt_everywhere(tmp_path, kill: bool, stop_at_first: bool = False, val
     for n in range(_count_points(tmp_path, validation)):
         out = tmp_path / f"{'kill' if kill else 'int'}{n}"
         hook = _Interrupt(n, kill)
-        run_dir._on_write = hook
+        run_dir.on_write = hook
         try:
             with pytest.raises(KeyboardInterrupt):
                 train(out, "block2d", seed=2, iterations=2, task_kwargs=FAST, **V)
         finally:
-            run_dir._on_write = None
+            run_dir.on_write = None
         try:
             with pytest.warns(RuntimeWarning, match="log.jsonl") if kill and hook.hit == ("appended", "log.jsonl") \
                     else _no_warning():
@@ -207,25 +207,27 @@ def test_a_kill_at_every_write_point_resumes_to_the_uninterrupted_run(tmp_path):
     assert _interrupt_everywhere(tmp_path, kill=True) == []
 
 
-def _legacy_save_state(out, algo, best, best_theta, elapsed, validated=None, validated_theta=None):
+def _legacy_save_state(out, name, state, validating):
     """The broken fixture: the former layout, tensors and their JSON in two files written
-    one after the other (format 1)."""
+    one after the other (format 1, before the optimiser registry: the CEM's state under "cem")."""
     import math
 
     from safetensors.numpy import save
 
+    assert name == "cem" and not validating
+    algo, best = state.optimizer, state.best
     arrays, meta = algo.state()
-    arrays["best_theta"] = np.asarray(best_theta, dtype=np.float64)
+    arrays["best_theta"] = np.asarray(state.best_theta, dtype=np.float64)
     arrays = {k: np.ascontiguousarray(v, dtype="<f8") for k, v in arrays.items()}
-    run_dir._atomic_write(out / "state.safetensors", save(arrays))
+    run_dir.atomic_write(out / "state.safetensors", save(arrays))
     doc = {"format": "es_impedance.train.state", "format_version": 1, "iteration": algo.iteration, "cem": meta,
            "best": {**best, "return": best["return"] if math.isfinite(best["return"]) else None},
-           "elapsed_s": elapsed, "sha256": {k: array_sha256(v) for k, v in arrays.items()}}
-    run_dir._write_json(out / "state.json", doc)
+           "elapsed_s": state.elapsed, "sha256": {k: array_sha256(v) for k, v in arrays.items()}}
+    run_dir.write_json(out / "state.json", doc)
 
 
 def test_the_two_file_state_layout_fails_the_interrupt_test(tmp_path, monkeypatch):
-    monkeypatch.setattr(train_module, "_save_state", _legacy_save_state)
+    monkeypatch.setattr(run_loop, "save_state", _legacy_save_state)
     problems = _interrupt_everywhere(tmp_path, kill=False, stop_at_first=True)
     assert problems and all("refused" in p and "damaged" in p for p in problems), problems
 
@@ -233,7 +235,7 @@ def test_the_two_file_state_layout_fails_the_interrupt_test(tmp_path, monkeypatc
 def test_a_run_of_the_two_file_layout_still_resumes(tmp_path, monkeypatch):
     ref = train(tmp_path / "ref", "block2d", seed=2, iterations=3, task_kwargs=FAST)
     with monkeypatch.context() as m:
-        m.setattr(train_module, "_save_state", _legacy_save_state)
+        m.setattr(run_loop, "save_state", _legacy_save_state)
         train(tmp_path / "old", "block2d", seed=2, iterations=3, stop_after=2, task_kwargs=FAST)
     assert (tmp_path / "old" / "state.json").exists() and read_state(tmp_path / "old")["iteration"] == 2
     res = train(tmp_path / "old", "block2d", seed=2, iterations=3, task_kwargs=FAST)
@@ -263,7 +265,7 @@ def test_help_shows_the_defaults(capsys):
         main(["train", "--help"])
     assert exc.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
-    for shown in ("--seed SEED seeds the policy initialisation, CEM and evaluations (default: 0)",
+    for shown in ("--seed SEED seeds the policy initialisation, the search and evaluations (default: 0)",
                   "(default: 100)", "(default: 15)", "(default: 3)", "(default: local)", "(default: block2d 0.02, peg 0.05; with --paper 0"):
         assert shown in text, shown
 

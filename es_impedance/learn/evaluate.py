@@ -11,9 +11,9 @@ through the gymnasium API, one episode per start:
 ``u = policy.action(x, xdot)`` at every policy step, exactly the law the batched training
 rollouts evaluate.
 
-Starts. ``start_noise`` = sigma overrides the run's start distribution (block2d: m per axis
-around its start(s), the config field ``start_noise``; peg: rad of joint noise around its
-start posture, ``initial_joint_noise``); None keeps the run's own. Episode k resets with
+Starts. ``start_noise`` = sigma overrides the run's start distribution (the task's
+``noise_field``: block2d m per axis around its start(s), ``start_noise``; peg rad of joint
+noise around its start posture, ``initial_joint_noise``); None keeps the run's own. Episode k resets with
 ``reset(seed=seed + k)`` (``seed`` default 1000000: draws that no training iteration uses), so
 an evaluation is reproducible. Without noise and with one start every episode would be the
 same: the nominal start is evaluated once.
@@ -32,13 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..envs.registration import scene_refusal, task_specs
 from ..exceptions import InvalidInputError
 
-__all__ = ["EpisodeResult", "RunEvaluation", "NOISE_FIELDS", "evaluate_run", "load_run_policy", "play_episode"]
+__all__ = ["EpisodeResult", "RunEvaluation", "evaluate_run", "load_run_policy", "play_episode", "read_run_config"]
 
-#: The config field that holds each task's start noise (block2d: m per axis; peg: rad per joint).
-NOISE_FIELDS = {"block2d": "start_noise", "peg": "initial_joint_noise"}
-NOISE_UNITS = {"block2d": "m", "peg": "rad"}
 DEFAULT_SEED = 1_000_000
 
 
@@ -118,7 +116,8 @@ class RunEvaluation:
                 f"{1000 * self.mean_final_distance:.1f} mm, return mean {self.mean_return:.1f}; {noise}")
 
 
-def _run_config(run_dir: Path) -> dict:
+def read_run_config(run_dir: Path) -> dict:
+    """The ``config`` of a run's run.json, with the defaults of fields it predates."""
     path = run_dir / "run.json"
     if not run_dir.is_dir():
         raise InvalidInputError(f"run_dir: {run_dir} is not a directory")
@@ -129,7 +128,9 @@ def _run_config(run_dir: Path) -> dict:
             raise ValueError("not a training run")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InvalidInputError(f"run_dir: {run_dir} is not a training run (run.json: {exc})") from None
-    return config
+    from .run_config import TrainConfig
+
+    return {**TrainConfig.defaults(), **config}  # a run.json written before some of the fields existed
 
 
 def default_frame_stride(env) -> int:
@@ -144,8 +145,7 @@ def play_episode(env, policy, *, seed=None, options=None, film: bool = False, fr
     and every ``frame_stride``-th step (and the last), when ``film``; the env must then have
     ``render_mode="rgb_array"``)."""
     d = env.dim
-    # the controlled point's goal: the peg's control frame, the block's centre
-    goal = np.asarray(env.goal_position if hasattr(env, "goal_position") else env.goal, dtype=float)
+    goal = np.asarray(env.goal_point, dtype=float)  # the controlled point's goal (the peg's control frame, the block's centre)
     obs, info = env.reset(seed=seed, options=options)
     path = [np.asarray(obs[:d], dtype=float) + goal]
     frames = [env.render()] if film else []
@@ -176,11 +176,11 @@ def load_run_policy(run_dir, checkpoint: str = "deliverable"):
     from ..policy.files import load_policy
 
     run_dir = Path(run_dir)
-    config = _run_config(run_dir)
+    config = read_run_config(run_dir)
     if checkpoint == "deliverable":
-        checkpoint = "validated" if config.get("validation", 0) else "final"
+        checkpoint = "validated" if config["validation"] else "final"
     if checkpoint in CHECKPOINTS:
-        if checkpoint == "validated" and not config.get("validation", 0):
+        if checkpoint == "validated" and not config["validation"]:
             raise InvalidInputError(f"checkpoint: the run {run_dir} was trained without validation (--validation 0): "
                                     "it has no validated.safetensors; use final or best")
         path = run_dir / f"{checkpoint}.safetensors"
@@ -198,17 +198,19 @@ def load_run_policy(run_dir, checkpoint: str = "deliverable"):
 
 def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, start_noise: float | None = None,
                  seed: int = DEFAULT_SEED, video_episodes: int = 0, render_size=(320, 320),
-                 frame_stride: int | None = None, hole: str | None = None):
+                 frame_stride: int | None = None, **scene):
     """Evaluate a run's checkpoint (module docstring).
 
     Returns (RunEvaluation, paths, (frames, fps)): paths, one (T + 1, dim) array of world
     positions (m) of the controlled point per episode; frames, RGB (H, W, 3) uint8 of the
     first ``video_episodes`` episodes, one per ``frame_stride`` policy steps (default: about
     50 frames per simulated second, at most one per step); fps, the frame rate that plays
-    them in real time. hole (peg only): None = the run's own scene, "sim" = the authors'
-    square hole, "physical" = :data:`~es_impedance.envs.peg_scene.PHYSICAL_HOLE`.
+    them in real time. ``scene``: at most one keyword, the task's scene variants
+    (:class:`~es_impedance.envs.registration.SceneVariants`; the peg: ``hole`` None = the run's
+    own scene, "sim" = the authors' square hole, "physical" =
+    :data:`~es_impedance.envs.peg_scene.PHYSICAL_HOLE`).
     """
-    from .tasks import make_task
+    from .tasks import make_task, task_spec
 
     for name, v, low in (("starts", starts, 1), ("video_episodes", video_episodes, 0), ("seed", seed, 0)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
@@ -219,27 +221,26 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
     if start_noise is not None and (isinstance(start_noise, bool) or not isinstance(start_noise, (int, float))
                                     or not math.isfinite(start_noise) or start_noise < 0):
         raise InvalidInputError(f"start_noise: expected a finite number >= 0, got {start_noise!r}")
-    if hole not in (None, "sim", "physical"):
-        raise InvalidInputError(f"hole: expected None, 'sim' or 'physical', got {hole!r}")
+    variant = _scene_variant(scene)
     config, policy, label = load_run_policy(run_dir, checkpoint)
     task = config["task"]
+    spec = task_spec(task)
     kwargs = dict(config.get("task_kwargs") or {})
-    if hole is not None:
-        if task != "peg":
-            raise InvalidInputError(f"hole: only the peg task has a hole, this run is {task!r}")
-        from ..envs.peg_scene import hole_scene
-
-        kwargs = hole_scene(kwargs, hole)
+    if variant is not None:
+        option, name = variant
+        if spec.scenes is None or spec.scenes.option != option:
+            raise InvalidInputError(f"{scene_refusal(option)}, this run is {task!r}")
+        kwargs = spec.scenes.kwargs(kwargs, name)
     if start_noise is not None:
-        kwargs[NOISE_FIELDS[task]] = float(start_noise)
-    noise = float(kwargs.get(NOISE_FIELDS[task], 0.0))
+        kwargs[spec.noise_field] = float(start_noise)
+    noise = float(kwargs.get(spec.noise_field, 0.0))
     env_options = {}
     if video_episodes:
         env_options = {"render_mode": "rgb_array", "render_size": tuple(render_size)}
     env = make_task(task, kwargs, **env_options)
     if policy.dim != env.dim:
         raise InvalidInputError(f"checkpoint: a policy of dim {policy.dim} cannot drive the {task} task (dim {env.dim})")
-    single = task == "peg" or np.asarray(env.config.start, dtype=object).ndim <= 1
+    single = env.nominal_starts().shape[0] == 1
     n = starts if (noise or not single) else 1
     dt = env.config.timestep * env.config.frame_skip
     stride = frame_stride or default_frame_stride(env)
@@ -254,6 +255,22 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
             frames += label_frames(film, f"episode {k + 1}/{n} (seed {seed + k}): "
                                          f"{'inserted' if ep.success else 'not inserted'}")
     env.close()
-    ev = RunEvaluation(run=str(run_dir), checkpoint=label, task=task, start_noise=noise, noise_units=NOISE_UNITS[task],
+    ev = RunEvaluation(run=str(run_dir), checkpoint=label, task=task, start_noise=noise, noise_units=spec.noise_unit,
                        seed=int(seed), episodes=tuple(episodes))
     return ev, paths, (frames, 1.0 / (stride * dt))
+
+
+def _scene_variant(scene: dict):
+    """(option, name) of evaluate_run's scene keyword, or None (the run's own scene)."""
+    options = {s.scenes.option: s.scenes for s in task_specs() if s.scenes is not None}
+    unknown = sorted(set(scene) - set(options))
+    if unknown:
+        raise TypeError(f"evaluate_run() got an unexpected keyword argument {unknown[0]!r} (scene variants: "
+                        f"{sorted(options)})")
+    given = [(k, v) for k, v in scene.items() if v is not None]
+    if len(given) > 1:
+        raise InvalidInputError(f"scene: expected at most one scene variant, got {dict(given)}")
+    if given and given[0][1] not in options[given[0][0]].names:
+        option, name = given[0]
+        raise InvalidInputError(f"{option}: expected None or one of {options[option].names}, got {name!r}")
+    return given[0] if given else None

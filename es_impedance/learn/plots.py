@@ -1,6 +1,9 @@
 """Figures of a learned policy on its task: the shaped potential V_d on the task's plane with
 the obstacles and closed-loop paths (the demo's figure, for any task), and a learning curve.
 
+Each task's :class:`~es_impedance.envs.registration.TaskSpec` says what to draw
+(``plot_plane``):
+
 * block2d: the x-y plane of the block centre; the slot walls.
 * peg: the vertical x-z plane through the goal (y = goal y) of the control point (the peg
   tip by default); the cross-section of the hole's walls and floor.
@@ -25,26 +28,16 @@ PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 def task_plane(env, task: str) -> dict:
-    """What to draw for a task: plotted axes, their labels, world extent (m), the goal (world)
-    and obstacle rectangles ((x0, y0), width, height) in the plane (m)."""
-    if task == "block2d":
-        from ..envs.block2d import BLOCK_WALLS
+    """What to draw for a task (its spec's ``plot_plane``): plotted axes, their labels, world
+    extent (m), the goal (world) and obstacle rectangles ((x0, y0), width, height) in the
+    plane (m)."""
+    from ..envs.registration import load, task_specs
 
-        rects = [((cx - sx, cy - sy), 2 * sx, 2 * sy) for (cx, cy), (sx, sy) in BLOCK_WALLS.values()]
-        return {"axes": (0, 1), "labels": ("x [m]", "y [m]"), "extent": ((-0.05, 1.05), (-0.95, 0.45)),
-                "goal": np.asarray(env.goal, dtype=float), "rects": rects}
-    if task == "peg":
-        c = env.config
-        hx, _, hz = env.hole_position
-        a, t, depth = c.hole_half_width, c.wall_thickness, c.hole_depth
-        rects = [((hx - a - t, hz - depth), t, depth), ((hx + a, hz - depth), t, depth),
-                 ((hx - 0.15, hz - depth - 0.02), 0.3, 0.02)]
-        goal = np.asarray(env.goal_position, dtype=float)
-        start = env.tip_start
-        xs = (min(goal[0], start[0]) - 0.1, max(goal[0], start[0]) + 0.1)
-        zs = (min(goal[2], start[2]) - 0.04, max(goal[2], start[2]) + 0.06)
-        return {"axes": (0, 2), "labels": ("x [m]", "z [m]"), "extent": (xs, zs), "goal": goal, "rects": rects}
-    raise InvalidInputError(f"task: expected 'block2d' or 'peg', got {task!r}")
+    planes = {s.name: s.plot_plane for s in task_specs() if s.plot_plane is not None}
+    if task not in planes:
+        raise InvalidInputError(f"task: expected one of {', '.join(map(repr, planes))} (the tasks with a plot "
+                                f"plane), got {task!r}")
+    return load(planes[task])(env)
 
 
 def draw_potential(ax, policy, env, task: str, paths=(), ok=(), title: str = "", starts=None) -> None:

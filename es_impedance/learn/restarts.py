@@ -39,7 +39,8 @@ from pathlib import Path
 
 from .._validation import integer_at_least
 from ..exceptions import InvalidInputError
-from .run_dir import RESTARTS_FILE, RUN_FILES, _atomic_write
+from .run_config import settings_for
+from .run_dir import RESTARTS_FILE, RUN_FILES, atomic_write
 from .train import TrainResult, check_train_args, train
 
 __all__ = ["RESTART_SEED_STRIDE", "RESTARTS_FILE", "CandidateScore", "RestartsRecord", "RestartsResult",
@@ -103,9 +104,9 @@ def train_with_restarts(out, task: str = "block2d", seed: int = 0, *, restarts: 
     restarts = integer_at_least(restarts, "restarts", 2)
     screen_iterations = integer_at_least(screen_iterations, "screen_iterations", 1)
     seed = integer_at_least(seed, "seed", 0)
-    cem = train_kwargs.get("cem")
-    total = iterations if iterations is not None else (cem.iterations if cem is not None else 100)
-    total = integer_at_least(total, "iterations", 2)
+    if iterations is None:  # the optimiser settings' (their default when none are given)
+        iterations = settings_for(task, train_kwargs.get("optimizer"), train_kwargs.get("cem")).iterations
+    total = integer_at_least(iterations, "iterations", 2)
     if screen_iterations >= total:
         raise InvalidInputError(f"screen_iterations: expected fewer than iterations ({total}), got {screen_iterations}")
     banned = sorted(set(train_kwargs) & {"seed", "iterations", "stop_after", "policy", "init_mean", "frozen"})
@@ -144,7 +145,7 @@ def _run(out: Path, task, seed, restarts, screen_iterations, total, train_kwargs
     source = out / candidates[chosen].run
     for name in RUN_FILES:
         if name not in _STATE_FILES and (source / name).exists():
-            _atomic_write(out / name, (source / name).read_bytes())
+            atomic_write(out / name, (source / name).read_bytes())
     return RestartsResult(result, record)
 
 
@@ -176,4 +177,4 @@ def _check_out(out: Path, seed, restarts, screen_iterations) -> None:
 
 
 def _write_record(out: Path, record: RestartsRecord) -> None:
-    _atomic_write(out / RESTARTS_FILE, (json.dumps(record.to_dict(), indent=2) + "\n").encode())
+    atomic_write(out / RESTARTS_FILE, (json.dumps(record.to_dict(), indent=2) + "\n").encode())

@@ -21,7 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["EVAL_STARTS", "Validation", "evaluation_starts", "final_evaluation", "validation_starts"]
+from ..envs.registration import task_spec_for
+
+__all__ = ["EVAL_STARTS", "Validation", "config_has_start_noise", "evaluation_starts", "final_evaluation",
+           "has_start_noise", "validation_starts"]
 
 EVAL_STARTS = 20  # fresh starts of the final evaluation (when the start distribution has noise)
 
@@ -29,13 +32,14 @@ _NONE = {"iteration": None, "success_rate": None, "return": None}
 
 
 def has_start_noise(env) -> bool:
-    """Whether the env's start distribution has noise (block start_noise, peg joint noise)."""
+    """Whether the env's start distribution has noise (its task's ``noise_field``)."""
     return config_has_start_noise(env.config)
 
 
 def config_has_start_noise(c) -> bool:
-    """Whether a task config's start distribution has noise (block start_noise, peg joint noise)."""
-    return bool(getattr(c, "start_noise", 0.0) or getattr(c, "initial_joint_noise", 0.0))
+    """Whether a task config's start distribution has noise (its task's ``noise_field``:
+    block start_noise, peg initial_joint_noise)."""
+    return task_spec_for(c).start_noise(c) != 0.0
 
 
 def _starts_apart(env, seed: int, salt: int, n: int) -> np.ndarray:

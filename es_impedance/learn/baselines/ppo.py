@@ -1,14 +1,15 @@
 """ANN-PPO baseline with stable-baselines3 (optional extra ``pip install es_impedance[baselines]``).
 
 The paper's settings: an MLP Gaussian policy (and value function) with hidden sizes
-(16, 16) on the block and (32, 32) on the peg, tanh activations, initial action std 2.0
+(16, 16) on the block and (32, 32) on the peg (the tasks' ``ppo_hidden``: a task without it
+has no PPO baseline), tanh activations, initial action std 2.0
 (``log_std_init = ln 2``), 15 episodes per iteration (``n_steps = 15 T`` with one
 environment), every other setting the stable-baselines3 default (learning rate 3e-4,
 batch 64, 10 epochs, gamma 0.99, GAE lambda 0.95, clip 0.2). It runs on the same
-gymnasium environments as the CEM (``es_impedance/Block2DInsertion-v0``,
+gymnasium environments as the CEM (the tasks' ``gym_id``: ``es_impedance/Block2DInsertion-v0``,
 ``es_impedance/PegInHole-v0``); stable-baselines3 clips the sampled action to the
-action space (block: +-5 N; the peg is made with its option ``action_bound =
-force_bound`` = 10 N per axis, a finite box, since its default action space is unbounded).
+action space (block: +-5 N; a task with an unbounded action space is made with its
+``action_bound_option``, the peg's ``action_bound = force_bound`` = 10 N per axis, a finite box).
 
 One "iteration" = one rollout of n_steps followed by the PPO update; :func:`train_ppo`
 records per iteration the mean return and the success rate of the 15 episodes it
@@ -27,10 +28,14 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 
-__all__ = ["PPO_SIZES", "ENV_IDS_BY_TASK", "sb3_available", "train_ppo"]
+__all__ = ["ppo_tasks", "sb3_available", "train_ppo"]
 
-PPO_SIZES = {"block2d": (16, 16), "peg": (32, 32)}
-ENV_IDS_BY_TASK = {"block2d": "es_impedance/Block2DInsertion-v0", "peg": "es_impedance/PegInHole-v0"}
+
+def ppo_tasks() -> dict:
+    """name -> TaskSpec of the tasks with a PPO baseline (``ppo_hidden``)."""
+    from ...envs.registration import task_specs
+
+    return {s.name: s for s in task_specs() if s.ppo_hidden is not None}
 
 
 def sb3_available() -> bool:
@@ -48,11 +53,14 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
     episodes; returns one row per iteration (and writes ``out/log.jsonl``,
     ``out/summary.json`` and ``out/ppo_model.zip`` when ``out`` is given).
 
-    force_bound: stable-baselines3 needs a bounded action space; the peg (a Cartesian force
-    in N, unbounded by default) is made with ``action_bound=force_bound``: the box
-    [-force_bound, force_bound]^3 (N), to which the sampled forces are clipped."""
-    if task not in PPO_SIZES:
-        raise InvalidInputError(f"task: expected one of {tuple(PPO_SIZES)}, got {task!r}")
+    force_bound: stable-baselines3 needs a bounded action space; a task whose action space is
+    unbounded (the peg: a Cartesian force in N) is made with its ``action_bound_option`` =
+    force_bound: the box [-force_bound, force_bound]^dim (N), to which the sampled forces are
+    clipped."""
+    tasks = ppo_tasks()
+    if task not in tasks:
+        raise InvalidInputError(f"task: expected one of {tuple(tasks)} (the tasks with a PPO baseline), got {task!r}")
+    spec = tasks[task]
     try:
         import gymnasium as gym
         import torch
@@ -62,16 +70,15 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
         raise InvalidInputError(
             "train_ppo needs stable-baselines3: pip install 'es_impedance[baselines]'"
         ) from None
-    import es_impedance  # noqa: F401 - registers the gymnasium ids
 
     torch.set_num_threads(int(torch_threads))
     options = {}
-    if task == "peg":  # its action space is unbounded unless given the env's own action_bound
+    if spec.action_bound_option is not None:  # its action space is unbounded unless given the env's own bound
         if isinstance(force_bound, bool) or not isinstance(force_bound, (int, float)) or not (
                 math.isfinite(force_bound) and force_bound > 0):
             raise InvalidInputError(f"force_bound: expected a finite number > 0 (N), got {force_bound!r}")
-        options["action_bound"] = float(force_bound)
-    env = gym.make(ENV_IDS_BY_TASK[task], **(task_kwargs or {}), **options)
+        options[spec.action_bound_option] = float(force_bound)
+    env = gym.make(spec.gym_id, **(task_kwargs or {}), **options)
     horizon = env.unwrapped.horizon
     n_steps = int(episodes_per_iteration) * horizon
     rows: list[dict] = []
@@ -112,7 +119,7 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
 
     model = PPO(
         "MlpPolicy", env, n_steps=n_steps, seed=int(seed), verbose=verbose, device="cpu",
-        policy_kwargs={"net_arch": {"pi": list(PPO_SIZES[task]), "vf": list(PPO_SIZES[task])},
+        policy_kwargs={"net_arch": {"pi": list(spec.ppo_hidden), "vf": list(spec.ppo_hidden)},
                        "activation_fn": torch.nn.Tanh, "log_std_init": math.log(2.0)},
     )
     t0 = time.perf_counter()

@@ -1,16 +1,16 @@
-"""Train's CEM loop for any population policy family, with frozen parameters.
+"""Train's loop for any population policy family, with frozen parameters.
 
 :func:`run_cem` trains a policy family that :func:`~es_impedance.learn.train` cannot
 build from a task name (the normalizing-flow baseline, the "quadratic only" ablation with
 frozen parameters) by calling ``train`` itself in memory (``out=None``): the same
 iteration (rejection of samples whose initial action exceeds the actuator limit, the
 samples AND the current mean rolled out in one batched call on the iteration's starts,
-CEM update from the scores, best sample tracked, CEM draws from SeedSequence([seed,
-0xCE])). ``run_cem`` only adds its own output files.
+the optimiser's update from the scores, best sample tracked, draws from SeedSequence([seed,
+0xCE])), with CEM by default or any registered optimiser (``optimizer``: its settings).
+``run_cem`` only adds its own output files.
 
-Frozen parameters: ``frozen`` (bool mask (n,)) sets the CEM std of those entries to 0,
-so they keep their initial value in every sample (the elite std of identical values is
-0 again).
+Frozen parameters: ``frozen`` (bool mask (n,)) keeps those entries at their initial value
+in every sample (the CEM: their std is 0, and stays 0 under a std floor).
 
 Any object with ``dim``, ``num_params``, ``population_action`` and
 ``population_centering`` can be rolled out (:func:`~es_impedance.envs.rollout.prepare_population`).
@@ -26,7 +26,8 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 from ...policy.es_policy import ESPolicy
-from ..cem import CEMConfig
+from ..optimizers import spec_for_settings
+from ..optimizers.cem import CEMConfig
 from ..train import train
 
 __all__ = ["CEMRun", "run_cem", "evaluate_population"]
@@ -53,7 +54,8 @@ def evaluate_population(env, policy, thetas, seed=None, record=False):
 
 def run_cem(task: str, policy, *, seed: int = 0, iterations: int = 100, init_std: float = 0.15,
             init_mean=None, frozen=None, task_kwargs: dict | None = None, cem: CEMConfig | None = None,
-            out=None, record_iterations: tuple[int, ...] = (), starts: int = 1, threads: int = 1) -> CEMRun:
+            out=None, record_iterations: tuple[int, ...] = (), starts: int = 1, threads: int = 1,
+            optimizer=None) -> CEMRun:
     """Train ``policy``'s family on ``task`` with the CEM (see the module docstring).
 
     Args:
@@ -62,6 +64,8 @@ def run_cem(task: str, policy, *, seed: int = 0, iterations: int = 100, init_std
         seed: seeds the CEM draws and the evaluation seeds. iterations, init_std: CEM.
         frozen: optional bool mask (n,) of parameters kept at their initial value.
         cem: a full CEMConfig (overrides iterations and init_std).
+        optimizer: the settings of any registered optimiser (overrides cem, iterations and
+            init_std; :mod:`es_impedance.learn.optimizers`).
         out: optional directory: log.jsonl, summary.json, final/best parameters
             (save_policy for an ESPolicy, NFPolicy.save otherwise).
         record_iterations: iterations whose mean-policy trajectory is stored in
@@ -70,8 +74,10 @@ def run_cem(task: str, policy, *, seed: int = 0, iterations: int = 100, init_std
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InvalidInputError(f"seed: expected an integer >= 0, got {seed!r}")
-    cfg = cem if cem is not None else CEMConfig(iterations=iterations, init_std=init_std)
-    res = train(None, task, int(seed), cem=cfg, task_kwargs=task_kwargs, policy=policy, init_mean=init_mean,
+    cfg = optimizer if optimizer is not None else cem if cem is not None else CEMConfig(iterations=iterations,
+                                                                                         init_std=init_std)
+    name = spec_for_settings(cfg).name
+    res = train(None, task, int(seed), optimizer=cfg, task_kwargs=task_kwargs, policy=policy, init_mean=init_mean,
                 frozen=frozen, record_iterations=tuple(record_iterations), starts=starts, threads=threads)
     elapsed = res.rows[-1]["elapsed_s"] if res.rows else 0.0
     run = CEMRun(res.rows, res.final_params, res.best_params, res.best_return, res.final_evaluation,
@@ -86,7 +92,7 @@ def run_cem(task: str, policy, *, seed: int = 0, iterations: int = 100, init_std
         _save(policy, res.best_params, out / "best.safetensors")
         n_frozen = int(np.asarray(frozen, dtype=bool).sum()) if frozen is not None else 0
         summary = {"task": task, "seed": int(seed), "iterations": cfg.iterations, "elapsed_s": elapsed,
-                   "cem": cfg.to_dict(), "frozen": n_frozen, "policy": repr(policy), "starts": starts,
+                   "optimizer": name, name: cfg.to_dict(), "frozen": n_frozen, "policy": repr(policy), "starts": starts,
                    "final_mean": run.final_evaluation, "best_sample": run.best_evaluation,
                    "first_mean_success_iteration": next((r["iteration"] for r in res.rows if r["mean_policy_success"]), None)}
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

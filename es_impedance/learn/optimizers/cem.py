@@ -36,9 +36,10 @@ from typing import Callable
 
 import numpy as np
 
-from ..exceptions import InvalidInputError
+from ...exceptions import InvalidInputError
+from . import OptimizerSpec, SettingOption, register_optimizer
 
-__all__ = ["CEM", "CEMConfig"]
+__all__ = ["CEM", "CEMConfig", "SPEC"]
 
 
 @dataclass(frozen=True)
@@ -96,15 +97,19 @@ class CEMConfig:
 
 
 class CEM:
-    """Diagonal-Gaussian cross-entropy method (see the module docstring).
+    """Diagonal-Gaussian cross-entropy method (see the module docstring), an
+    :class:`~es_impedance.learn.optimizers.Optimizer`.
 
     Args:
         mean: initial mean (n,), e.g. ``policy.get_params()`` of a fresh policy.
         config: :class:`CEMConfig`.
         seed: int seed or numpy Generator of all draws.
+        frozen: optional bool mask (n,) of entries kept at their initial value (std 0, also
+            under a std floor); not part of :meth:`state`.
     """
 
-    def __init__(self, mean, config: CEMConfig | None = None, seed: int | np.random.Generator = 0) -> None:
+    def __init__(self, mean, config: CEMConfig | None = None, seed: int | np.random.Generator = 0, *,
+                 frozen=None) -> None:
         self.config = CEMConfig() if config is None else config
         if not isinstance(self.config, CEMConfig):
             raise InvalidInputError(f"config: expected a CEMConfig, got {type(config).__name__}")
@@ -117,6 +122,12 @@ class CEM:
         else:
             raise InvalidInputError(f"seed: expected an integer >= 0 or a numpy Generator, got {seed!r}")
         self.iteration = 0
+        self.frozen = None
+        if frozen is not None:
+            self.frozen = np.asarray(frozen, dtype=bool)
+            if self.frozen.shape != self.mean.shape:
+                raise InvalidInputError(f"frozen: expected a bool mask of shape {self.mean.shape}, got {self.frozen.shape}")
+            self.std[self.frozen] = 0.0
 
     @property
     def dim(self) -> int:
@@ -158,8 +169,14 @@ class CEM:
         elite = order[: self.config.num_elites]
         self.mean = thetas[elite].mean(axis=0)
         self.std = np.maximum(thetas[elite].std(axis=0, ddof=self.config.std_ddof), self.config.min_std)
+        if self.frozen is not None:
+            self.std[self.frozen] = 0.0  # frozen stays frozen under a std floor too
         self.iteration += 1
         return elite
+
+    def spread(self) -> float:
+        """The mean of the per-parameter std (the log's ``cem_std_mean``)."""
+        return float(self.std.mean())
 
     # ------------------------------------------------------------------ state
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
@@ -227,3 +244,24 @@ def _jsonable(state):
     if isinstance(state, (np.integer,)):
         return int(state)
     return state
+
+
+def _default_settings(task, robust: bool = False) -> CEMConfig:
+    """The paper's settings with the task's initial std; robust training adds its std floor."""
+    return CEMConfig(init_std=task.default_init_std, min_std=task.robust_min_std if robust else 0.0)
+
+
+SPEC = register_optimizer(OptimizerSpec(
+    name="cem", optimizer=CEM, settings=CEMConfig, default_settings=_default_settings,
+    summary="diagonal-Gaussian cross-entropy method (the paper's)",
+    options=(
+        SettingOption("--num-samples", "samples per iteration", type=int, field="num_samples"),
+        SettingOption("--num-elites", "CEM elites", type=int, field="num_elites"),
+        SettingOption("--init-std", "initial std of the search", type=float, field="init_std"),
+        SettingOption("--std-ddof", "elite std: 1 = unbiased (the authors' code), 0 = maximum likelihood", type=int,
+                      choices=(0, 1), field="std_ddof"),
+        SettingOption("--min-std", "floor on the CEM std (0 = none, as the paper)", type=float, field="min_std"),
+        SettingOption("--no-reject", "keep samples whose initial action exceeds the limits", switch=True,
+                      field="reject_initial_action", value=lambda given: not given),
+    ),
+))
