@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 
 import numpy as np
@@ -75,360 +74,10 @@ def _show(args) -> int:
     return 0
 
 
-def _task_options() -> list:
-    """Every task's own options (:class:`~es_impedance.envs.registration.TaskOption`), one per
-    flag, in registration order."""
-    from .envs.registration import task_specs
-
-    seen = {}
-    for spec in task_specs():
-        for option in spec.options:
-            seen.setdefault(option.flag, option)
-    return list(seen.values())
-
-
-def _scene_options() -> list:
-    """The scene-variant options of the tasks ("hole"), one per option name."""
-    from .envs.registration import task_specs
-
-    return list(dict.fromkeys(s.scenes.option for s in task_specs() if s.scenes is not None))
-
-
-def _task_kwargs(args) -> tuple[dict, int]:
-    """(task_kwargs, K): the start distribution of a training run (robust by default,
-    the paper's single nominal start with --paper; the task's TaskSpec)."""
-    from .envs.registration import option_refusal, scene_refusal
-    from .learn.tasks import make_task_config, task_spec
-
-    spec = task_spec(args.task)
-    own = {o.flag: o for o in spec.options}
-    kw = {}
-    for option in _task_options():
-        value = getattr(args, option.dest)
-        if value is None:
-            continue
-        if option.flag not in own:
-            raise ValueError(option_refusal(option.flag))
-        option = own[option.flag]
-        if option.alias is not None:  # the task's own name of a common option
-            alias = option.alias[2:].replace("-", "_")
-            if getattr(args, alias) is not None:
-                raise ValueError(f"{option.flag}: give either {option.flag} or {option.alias}, not both")
-            setattr(args, alias, value)
-            continue
-        if args.paper and option.paper is not None and value not in option.paper:
-            raise ValueError(f"--paper: {option.paper_reason}; drop {option.flag}")
-        kw = option.apply(kw, value)
-    for name in _scene_options():
-        value = getattr(args, name)
-        if value is not None:
-            if spec.scenes is None or spec.scenes.option != name:
-                raise ValueError(f"--{scene_refusal(name)}")
-            kw = spec.scenes.kwargs(kw, value)
-    n_named = 1 if spec.count_starts is None else spec.nominal_start_count(make_task_config(args.task, kw))
-    if args.starts is not None and args.starts < 1:
-        raise ValueError(f"--starts: expected an integer >= 1, got {args.starts}")
-    if args.start_noise is not None and not args.start_noise >= 0:
-        raise ValueError(f"--start-noise: expected a number >= 0, got {args.start_noise}")
-    if args.paper:
-        if args.starts not in (None, 1) or args.start_noise not in (None, 0.0):
-            raise ValueError("--paper: the paper's single-start setting takes no --starts/--start-noise")
-        if n_named > 1:
-            raise ValueError("--paper: the paper trains from one start; give --start a single start")
-        return kw, 1
-    noise = spec.robust_noise if args.start_noise is None else args.start_noise
-    if noise:
-        kw[spec.noise_field] = noise
-    if args.starts is not None:
-        K = args.starts
-    elif noise:
-        K = n_named * -(-spec.robust_starts // n_named)  # K >= robust_starts, a multiple of the named starts
-    else:
-        K = n_named  # exact starts: a repeated start scores the same episode again (identical CEM, K/n times the cost)
-    return kw, K
-
-
-def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
-    """(V, every, scenes) of --validation, --validation-every, --validation-<scene> (task
-    defaults; none with --paper)."""
-    from .envs.registration import scene_refusal
-    from .learn.tasks import task_spec
-
-    spec = task_spec(args.task)
-    if args.validation is not None and args.validation < 0:
-        raise ValueError(f"--validation: expected an integer >= 0, got {args.validation}")
-    if args.validation_every is not None and args.validation_every < 1:
-        raise ValueError(f"--validation-every: expected an integer >= 1, got {args.validation_every}")
-    names = None
-    for name in _scene_options():
-        value = getattr(args, f"validation_{name}")
-        if value is not None:
-            if spec.scenes is None or spec.scenes.option != name:
-                raise ValueError(f"--validation-{scene_refusal(name)}")
-            names = tuple(value)
-    V = (0 if args.paper else spec.robust_validation) if args.validation is None else args.validation
-    every = spec.robust_validation_every if args.validation_every is None else args.validation_every
-    names = spec.robust_validation_scenes if names is None else names
-    if not V:
-        return 0, 1, []
-    return V, every, [spec.scenes.kwargs(task_kwargs, n) for n in names]
-
-
-def _optimizer_settings(args):
-    """The optimiser's settings: its defaults for the task (robust, or the paper's with
-    --paper) with the options given on the command line."""
-    from .learn.optimizers import optimizer_spec
-    from .learn.tasks import task_spec
-
-    spec = optimizer_spec(args.optimizer)
-    own = {o.flag: o for o in spec.options}
-    given = {}
-    for option in _optimizer_options():
-        value = getattr(args, option.dest)
-        if value is None:
-            continue
-        if option.flag not in own:
-            owners = ", ".join(s.name for s in _optimizers_with(option.flag))
-            raise ValueError(f"{option.flag}: a setting of the {owners} optimizer, not of {spec.name} "
-                             f"(--optimizer {spec.name})")
-        given[own[option.flag].field] = own[option.flag].setting(value)
-    settings = spec.default_settings(task_spec(args.task), not args.paper)
-    return spec.settings.from_dict({**settings.to_dict(), **given, "iterations": args.iterations})
-
-
-def _optimizer_options() -> list:
-    from .learn.optimizers import optimizer_specs
-
-    seen = {}
-    for spec in optimizer_specs():
-        for option in spec.options:
-            seen.setdefault(option.flag, option)
-    return list(seen.values())
-
-
-def _optimizers_with(flag: str) -> list:
-    from .learn.optimizers import optimizer_specs
-
-    return [s for s in optimizer_specs() if any(o.flag == flag for o in s.options)]
-
-
-def _duration(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
-
-
-class _ProgressBar:
-    """One status line per iteration: a bar, the mean sample return, the best return, the
-    success rates, seconds per iteration and the ETA (remaining iterations times the mean
-    iteration time of this session); rewritten in place on a terminal, one line each
-    otherwise. ``done`` is the number of completed iterations."""
-
-    def __init__(self, label: str, stream=None, width: int = 24) -> None:
-        self.label = label
-        self.stream = stream if stream is not None else sys.stderr
-        self.width = width
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.done = 0
-        self._wall = 0.0
-        self._n = 0
-        self.open_line = False
-
-    def __call__(self, row: dict, total: int) -> None:
-        done = self.done = row["iteration"] + 1
-        self._wall += row["wall_s"]
-        self._n += 1
-        eta = self._wall / self._n * max(total - done, 0)
-        fill = int(round(self.width * done / total))
-        bar = "#" * fill + "." * (self.width - fill)
-        label = self.label + (f" candidate r{row['candidate']}" if "candidate" in row else "")
-        line = (
-            f"{label} [{bar}] {done:>4}/{total}  R {row['mean_return']:9.1f}  best {row['best_return']:9.1f}  "
-            f"success {row['success_rate']:.2f} (dist {row['success_distance_rate']:.2f})  "
-            f"mean policy {'ok' if row['mean_policy_success'] else '--'}  {row['wall_s']:.2f} s/it  "
-            f"ETA {_duration(eta)}"
-        )
-        if self.tty:
-            self.stream.write("\r" + line + ("\n" if done == total else ""))
-            self.open_line = done != total
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-
-def _train(args) -> int:
-    from .learn import train
-
-    if args.threads < 1:  # before anything is written into --out
-        raise ValueError(f"--threads: expected an integer >= 1 (rollout threads), got {args.threads}")
-    task_kwargs, starts = _task_kwargs(args)
-    validation, every, scenes = _validation_args(args, task_kwargs)
-    if args.paper and (args.start_score != "mean" or args.success_bonus != 0.0):
-        raise ValueError("--paper: the paper scores a sample by its return; drop --start-score/--success-bonus")
-    if args.paper and args.restarts != 1:
-        raise ValueError("--paper: the paper runs one CEM per seed; drop --restarts")
-    if args.restarts < 1:
-        raise ValueError(f"--restarts: expected an integer >= 1, got {args.restarts}")
-    if args.restarts > 1 and not 1 <= args.screen_iterations < args.iterations:
-        raise ValueError(f"--screen-iterations: expected 1 <= N < --iterations ({args.iterations}), "
-                         f"got {args.screen_iterations}")
-    settings = _optimizer_settings(args)
-    bar = None if args.quiet else _ProgressBar(f"{args.task} seed {args.seed}")
-    # Ctrl-C must stop the run even when this process inherited SIGINT ignored (a background
-    # job of a non-interactive shell does): Python then installs no KeyboardInterrupt handler.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        kwargs = dict(
-            optimizer=settings, task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers, progress=bar,
-            starts=starts, threads=args.threads, validation=validation, validation_every=every,
-            validation_scenes=scenes, init_from=args.init_from, start_score=args.start_score,
-            success_bonus=args.success_bonus,
-        )
-        if args.restarts > 1:
-            from .learn.restarts import train_with_restarts
-
-            run = train_with_restarts(args.out, args.task, args.seed, restarts=args.restarts,
-                                      screen_iterations=args.screen_iterations, iterations=args.iterations,
-                                      **kwargs)
-            res, record = run.result, run.record
-        else:
-            res, record = train(args.out, task=args.task, seed=args.seed, **kwargs), None
-    except KeyboardInterrupt:
-        from .learn import saved_iteration
-
-        # every file is replaced atomically: the directory holds the last completed iteration
-        lead = "\n" if bar is not None and bar.open_line else ""
-        where = "" if args.restarts > 1 else f" at iteration {saved_iteration(args.out)}"
-        print(f"{lead}interrupted{where}; run the same command to resume", file=sys.stderr)
-        return 130
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if res.resumed_from:
-        print(f"resumed {res.out} at iteration {res.resumed_from}")
-    if record is not None:
-        c = record.candidates[record.chosen]
-        scores = ", ".join(f"r{x.index} {x.screen_score:.1f}" for x in record.candidates)
-        print(f"restarts: screening scores after {record.screen_iterations} iterations {scores}; ran on r{c.index} "
-              f"(seed {c.seed}) and copied it into {args.out} (restarts.json)")
-    f, b = res.final_evaluation, res.best_evaluation
-    print(
-        f"{args.task} seed {args.seed}: final mean return {f['return']:.1f} success {f['success']} "
-        f"(distance criterion {f['success_distance']}, final distance {f['final_distance']:.4f} m); "
-        f"best sample return {b['return']:.1f} success {b['success']}"
-    )
-    fresh, v = f.get("fresh_starts"), res.validated_evaluation
-    if fresh and fresh["n"] > 1 and not v and not _has_start_noise(args.task, task_kwargs):
-        print(f"final mean on the {fresh['n']} training starts (no start noise): success {fresh['success_rate']:.2f}, "
-              f"mean return {fresh['mean_return']:.1f}; best sample on the same starts (they scored it): success "
-              f"{b['fresh_starts']['success_rate']:.2f} (best.safetensors; --checkpoint best in es-impedance eval)")
-    elif fresh and fresh["n"] > 1:
-        print(f"final mean on {fresh['n']} fresh starts: success {fresh['success_rate']:.2f}, "
-              f"mean return {fresh['mean_return']:.1f} (best sample: {b['fresh_starts']['success_rate']:.2f})"
-              + ("" if v else "; the deliverable is final.safetensors"))
-    if v:
-        it = v["validation"]["iteration"]
-        print(f"validated mean (the mean of iteration {it}, best on {v['validation']['n']} validation starts): "
-              f"success {v['fresh_starts']['success_rate']:.2f} on the fresh starts, mean return "
-              f"{v['fresh_starts']['mean_return']:.1f}; the deliverable is validated.safetensors")
-    print(f"wrote {args.out}/final.safetensors, best.safetensors{', validated.safetensors' if v else ''}, "
-          "log.csv, log.jsonl, summary.json")
-    return 0
-
-
-def _has_start_noise(task: str, task_kwargs: dict) -> bool:
-    from .learn.tasks import make_task_config
-    from .learn.validation import config_has_start_noise
-
-    return config_has_start_noise(make_task_config(task, task_kwargs))
-
-
-def _eval(args) -> int:
-    from pathlib import Path
-
-    from .learn.plots import PLOT_SUFFIXES
-    from .learn.video import check_video_path
-
-    # every argument and output is checked before the episodes run
-    for name, v, low in (("--starts", args.starts, 1), ("--video-episodes", args.video_episodes, 1),
-                         ("--width", args.width, 1), ("--height", args.height, 1), ("--seed", args.seed, 0)):
-        if v < low:
-            raise ValueError(f"{name}: expected an integer >= {low}, got {v}")
-    if args.video is not None:
-        check_video_path(args.video)
-    for name, path, suffixes in (("--plot", args.plot, PLOT_SUFFIXES), ("--json", args.json, (".json",))):
-        if path is not None:
-            if Path(path).suffix.lower() not in suffixes:
-                raise ValueError(f"{name}: expected a file name ending in {' or '.join(suffixes)}, got {path!r}")
-            if not Path(path).parent.is_dir():
-                raise ValueError(f"{name}: the folder {str(Path(path).parent)!r} does not exist")
-    from .learn.evaluate import evaluate_run, load_run_policy, read_run_config
-    from .learn.tasks import make_task, task_spec
-
-    if args.plot is not None and task_spec(task := read_run_config(Path(args.run_dir))["task"]).plot_plane is None:
-        raise ValueError(f"--plot: the {task} task has no figure (its TaskSpec has no plot_plane)")
-    ev, paths, (frames, fps) = evaluate_run(
-        args.run_dir, checkpoint=args.checkpoint, starts=args.starts, start_noise=args.start_noise, seed=args.seed,
-        **{name: getattr(args, name) for name in _scene_options()},
-        video_episodes=args.video_episodes if args.video else 0, render_size=(args.width, args.height),
-    )
-    print(ev.line())
-    if args.json:
-        Path(args.json).write_text(ev.to_json() + "\n")
-        print(f"wrote {args.json}")
-    if args.video:
-        from .learn.video import write_video
-
-        written = write_video(args.video, frames, fps)
-        shown = min(args.video_episodes, ev.n)
-        print(f"wrote {written}: {len(frames)} frames at {fps:g} fps ({shown} episode{'s' * (shown != 1)}, real time)")
-    if args.plot:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        from .learn import read_log
-        from .learn.plots import plot_evaluation
-
-        config, policy, label = load_run_policy(args.run_dir, args.checkpoint)
-        env = make_task(config["task"], config.get("task_kwargs") or {})
-        fig = plot_evaluation(policy, env, config["task"], paths, [e.success for e in ev.episodes],
-                              rows=read_log(args.run_dir), title=f"{config['task']} {label}: "
-                              f"{sum(e.success for e in ev.episodes)}/{ev.n} inserted (white)")
-        fig.savefig(args.plot, dpi=100)
-        plt.close(fig)
-        print(f"wrote {args.plot}")
-    return 0
-
-
 def _yumi(args) -> int:
     from .egm.app import run
 
     return run(args)
-
-
-def _per_task(specs, value) -> str:
-    """A default per task: "5" when every task has it, else "block2d 5, peg 4"."""
-    values = [value(t) for t in specs]
-    if len(set(map(repr, values))) == 1:
-        return f"{values[0]:g}" if isinstance(values[0], float) else str(values[0])
-    return ", ".join(f"{t.name} {v:g}" if isinstance(v, float) else f"{t.name} {v}" for t, v in zip(specs, values))
-
-
-def _setting_defaults(option, specs) -> str:
-    """" (default: ...)" of an optimiser setting: per optimiser that has it, per task when the
-    tasks' defaults differ, and the --paper default when it differs from the robust one."""
-    if option.switch:
-        return ""
-    parts = []
-    owners = _optimizers_with(option.flag)
-    for spec in owners:
-        field = next(o.field for o in spec.options if o.flag == option.flag)
-        text = _per_task(specs, lambda t: getattr(spec.default_settings(t, True), field))
-        paper = _per_task(specs, lambda t: getattr(spec.default_settings(t, False), field))
-        if paper != text:
-            text += f"; with --paper {paper}"
-        parts.append(f"{spec.name} {text}" if len(owners) > 1 else text)
-    return f" (default: {'; '.join(parts)})"
 
 
 class _DefaultsFormatter(argparse.HelpFormatter):
@@ -443,8 +92,9 @@ class _DefaultsFormatter(argparse.HelpFormatter):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .envs.registration import PLUGINS_VARIABLE, task_specs
-    from .learn.optimizers import optimizer_specs
+    from .envs.registration import PLUGINS_VARIABLE
+    from .learn.cli_eval import add_eval_arguments, eval_command
+    from .learn.cli_train import add_train_arguments, train_command
 
     ap = argparse.ArgumentParser(prog="es-impedance", description="Energy-shaping impedance policies")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -460,7 +110,6 @@ def build_parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="describe a policy checkpoint")
     show.add_argument("checkpoint")
     show.set_defaults(func=_show)
-    specs = task_specs()
     tr = sub.add_parser(
         "train", help="train an ES policy (CEM by default; resumes when --out holds a run)",
         formatter_class=_DefaultsFormatter,
@@ -470,64 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(exit 130) with every completed iteration saved: run the same command to resume. Tasks and "
                     f"optimisers of plugins: the modules named in ${PLUGINS_VARIABLE}.",
     )
-    tr.add_argument("task", choices=[s.name for s in specs], help="the learning task")
-    tr.add_argument("--seed", type=int, default=0, help="seeds the policy initialisation, the search and evaluations")
-    tr.add_argument("--iterations", type=int, default=100, help="total iterations (a larger value extends a run)")
-    tr.add_argument("--out", required=True, help="run directory (logs, state, policies); required")
-    tr.add_argument("--backend", choices=["local", "ray"], default="local", help="where rollouts run")
-    tr.add_argument("--workers", type=int, default=None, help="Ray actors (backend ray; default: the CPU count, at most 8)")
-    optimizers = optimizer_specs()
-    tr.add_argument("--optimizer", choices=[o.name for o in optimizers], default="cem",
-                    help="the search: " + "; ".join(f"{o.name}: {o.summary}" for o in optimizers))
-    for option in _optimizer_options():
-        kwargs = option.argparse_kwargs(optimizers)
-        kwargs["help"] = (kwargs["help"] + _setting_defaults(option, specs)).strip()
-        tr.add_argument(option.flag, **kwargs)
-    tr.add_argument("--starts", type=int, default=None,
-                    help="K starts per sample and iteration, common to all samples (default: "
-                         + _per_task(specs, lambda t: t.robust_starts)
-                         + "; a list of n named starts: a multiple of n with noise, n without)")
-    tr.add_argument("--start-noise", type=float, default=None,
-                    help="sigma of the start distribution: " + ", ".join(
-                        f"{t.name} {t.noise_description} (default {t.robust_noise:g})" for t in specs))
-    for option in _task_options():
-        kwargs = option.argparse_kwargs(specs)
-        owners = [t.name for t in specs if any(o.flag == option.flag for o in t.options)]
-        kwargs["help"] = f"{', '.join(owners)}: {kwargs['help']}"
-        tr.add_argument(option.flag, **kwargs)
-    for name in _scene_options():
-        owners = [t for t in specs if t.scenes is not None and t.scenes.option == name]
-        names = owners[0].scenes.names
-        tr.add_argument(f"--{name}", choices=list(names), default=None,
-                        help=f"{', '.join(t.name for t in owners)}: {owners[0].scenes.help}")
-        tr.add_argument(f"--validation-{name}", nargs="+", choices=list(names), default=None,
-                        help=f"{', '.join(t.name for t in owners)}: {owners[0].scenes.validation_help}")
-    tr.add_argument("--start-score", choices=["mean", "worst", "successes"], default="mean",
-                    help="a sample's score over its K starts: the mean or the worst start's (return + bonus), "
-                         "or successes: the bonus per successful start plus the worst return")
-    tr.add_argument("--success-bonus", type=float, default=0.0, metavar="B",
-                    help="added to an episode's return when it succeeds, before --start-score")
-    tr.add_argument("--restarts", type=int, default=1, metavar="R",
-                    help="screen R candidate runs (seeds S, S+1000, ...) for --screen-iterations and run the best "
-                         "on (es_impedance.learn.restarts; default 1: one run)")
-    tr.add_argument("--screen-iterations", type=int, default=40, metavar="N",
-                    help="with --restarts: iterations each candidate runs before the choice")
-    tr.add_argument("--init-from", default=None, metavar="POLICY",
-                    help="warm start: the initial mean is this policy file's parameters (the task's "
-                         "architecture; the run keeps a copy, init.safetensors, and resumes only with the same file)")
-    tr.add_argument("--validation", type=int, default=None, metavar="V",
-                    help="score the means on V validation starts per scene (apart from the training and the "
-                         "fresh evaluation starts) and deliver the best as validated.safetensors "
-                         f"(default: {_per_task(specs, lambda t: t.robust_validation)}; 0 = off, the default with "
-                         "--paper)")
-    tr.add_argument("--validation-every", type=int, default=None, metavar="N",
-                    help="validate the mean of every N-th iteration and the final one (default: "
-                         f"{_per_task(specs, lambda t: t.robust_validation_every)})")
-    tr.add_argument("--paper", action="store_true",
-                    help="the paper's setting: one nominal start per sample (K = 1, no noise)")
-    tr.add_argument("--threads", type=int, default=2, help="rollout threads (identical numbers for any value)")
-    tr.add_argument("--quiet", action="store_true", help="no progress bar")
-    tr.set_defaults(func=_train)
+    add_train_arguments(tr)
+    tr.set_defaults(func=train_command)
     ev = sub.add_parser(
         "eval", help="evaluate a training run on fresh starts; optional video and plot",
         formatter_class=_DefaultsFormatter,
@@ -536,27 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "imageio-ffmpeg, else GIF; offscreen MuJoCo, MUJOCO_GL=egl is chosen when there is no "
                     "display) and the potential/trajectory plot with the learning curve.",
     )
-    ev.add_argument("run_dir", help="a run directory written by `es-impedance train`")
-    ev.add_argument("--checkpoint", default="deliverable",
-                    help="deliverable (validated for a run trained with validation, else final), final (the final "
-                         "CEM mean), validated (the mean best on the validation starts), best (best sample) or a file")
-    ev.add_argument("--starts", type=int, default=20, help="episodes (starts) when the start distribution has noise")
-    ev.add_argument("--start-noise", type=float, default=None,
-                    help="start noise sigma: " + ", ".join(f"{t.name} {t.noise_description}" for t in specs)
-                         + " (default: the run's own)")
-    ev.add_argument("--seed", type=int, default=1_000_000, help="episode k resets with seed SEED + k")
-    for name in _scene_options():
-        owners = [t for t in specs if t.scenes is not None and t.scenes.option == name]
-        ev.add_argument(f"--{name}", choices=list(owners[0].scenes.names), default=None,
-                        help=f"{', '.join(t.name for t in owners)}: evaluate in this scene instead of the run's own "
-                             f"({owners[0].scenes.help})")
-    ev.add_argument("--video", default=None, help="write a video of the first episodes (.mp4 or .gif)")
-    ev.add_argument("--video-episodes", type=int, default=3, help="episodes in the video")
-    ev.add_argument("--width", type=int, default=320, help="video width (pixels)")
-    ev.add_argument("--height", type=int, default=320, help="video height (pixels)")
-    ev.add_argument("--plot", default=None, help="write the potential/trajectory plot (.png, .pdf or .svg)")
-    ev.add_argument("--json", default=None, help="write the evaluation as JSON")
-    ev.set_defaults(func=_eval)
+    add_eval_arguments(ev)
+    ev.set_defaults(func=eval_command)
     from .egm.app import add_arguments as _yumi_arguments  # argparse only; imports nothing heavy
 
     yumi = sub.add_parser("yumi", help="run a policy on a YuMi arm over ABB EGM (or --loopback)")

@@ -136,10 +136,10 @@ def test_cli_restarts(tmp_path, capsys):
 def test_the_progress_line_names_the_candidate():
     import io
 
-    from es_impedance.cli import _ProgressBar
+    from es_impedance.learn.cli_train import ProgressBar
 
     stream = io.StringIO()
-    bar = _ProgressBar("block2d seed 0", stream)
+    bar = ProgressBar("block2d seed 0", stream)
     row = {"iteration": 0, "wall_s": 0.5, "mean_return": -1.0, "best_return": -0.5, "success_rate": 0.0,
            "success_distance_rate": 0.0, "mean_policy_success": False}
     bar({**row, "candidate": 2}, 40)

@@ -44,8 +44,8 @@ import gymnasium as gym
 from ..exceptions import InvalidInputError
 
 __all__ = ["CommandOption", "ENV_IDS", "PLUGINS_VARIABLE", "SceneVariants", "TaskOption", "TaskSpec", "load",
-           "load_plugins", "option_refusal", "register_envs", "register_task", "scene_refusal", "task_names",
-           "task_spec", "task_spec_for", "task_specs", "unregister_task"]
+           "load_plugins", "option_refusal", "register_envs", "register_task", "scene_options", "scene_refusal",
+           "task_names", "task_options", "task_spec", "task_spec_for", "task_specs", "unregister_task"]
 
 #: the environment variable naming the plugin modules (comma-separated import paths)
 PLUGINS_VARIABLE = "ES_IMPEDANCE_PLUGINS"
@@ -298,6 +298,20 @@ def task_spec_for(obj) -> TaskSpec:
         if spec.config is cls or spec.config == path:
             return spec
     raise InvalidInputError(f"config: a {cls.__name__} is the config of no registered task ({task_names()})")
+
+
+def task_options() -> list[TaskOption]:
+    """Every task's own options, one per flag (the first declaration), in registration order."""
+    seen: dict[str, TaskOption] = {}
+    for spec in task_specs():
+        for option in spec.options:
+            seen.setdefault(option.flag, option)
+    return list(seen.values())
+
+
+def scene_options() -> list[str]:
+    """The option names of the tasks' scene variants ("hole"), once each."""
+    return list(dict.fromkeys(s.scenes.option for s in task_specs() if s.scenes is not None))
 
 
 def option_refusal(flag: str) -> str:

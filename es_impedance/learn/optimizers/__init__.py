@@ -55,7 +55,7 @@ from ...envs.registration import CommandOption, load_plugins
 from ...exceptions import InvalidInputError
 
 __all__ = ["Optimizer", "OptimizerSpec", "SettingOption", "optimizer_names", "optimizer_spec", "optimizer_specs",
-           "register_optimizer", "spec_for_settings", "unregister_optimizer"]
+           "optimizers_with", "register_optimizer", "setting_options", "spec_for_settings", "unregister_optimizer"]
 
 
 @runtime_checkable
@@ -177,6 +177,20 @@ def optimizer_spec(name: str) -> OptimizerSpec:
     if not isinstance(name, str) or name not in specs:
         raise InvalidInputError(f"optimizer: expected one of {', '.join(map(repr, specs))}, got {name!r}")
     return specs[name]
+
+
+def setting_options() -> list[SettingOption]:
+    """Every optimiser's command-line options, one per flag (the first declaration)."""
+    seen: dict[str, SettingOption] = {}
+    for spec in optimizer_specs():
+        for option in spec.options:
+            seen.setdefault(option.flag, option)
+    return list(seen.values())
+
+
+def optimizers_with(flag: str) -> list[OptimizerSpec]:
+    """The optimisers that declare the option ``flag``."""
+    return [s for s in optimizer_specs() if any(o.flag == flag for o in s.options)]
 
 
 def spec_for_settings(settings) -> OptimizerSpec:
