@@ -6,7 +6,7 @@
    our batched closed loop (Block2DInsertion.rollout_population: 15 MjData in lockstep,
    ONE population_action call per step) vs a serial loop that, like the authors' garage
    setup, builds a torch policy per sample and calls TorchESPolicy.action (autograd) once
-   per env step of a gymnasium env. Target (issue 4): >= 30x.
+   per env step of a gymnasium env. Target: >= 30x.
 2. Closed-loop throughput (env steps/s, policy included) vs open-loop mujoco.rollout of
    the same model, batch and horizon with random forces, both single-threaded.
    Target: >= 0.5.
@@ -22,7 +22,7 @@ steps, RK4): closed-loop physics steps/s of the batched rollout with the law's
 kinematics from the compiled MuJoCo-model kernel and the physics steps in one compiled
 call per policy step (serial; ``es_impedance.envs.member_sims``), the same with the physics
 steps in a Python loop (``mujoco.mj_step`` per member), the same with the Pinocchio
-reference kinematics (the path before issue 13), the threaded rollout (``--threads``),
+reference kinematics (the former path), the threaded rollout (``--threads``),
 and open-loop ``mujoco.rollout`` of the peg scene (same batch and steps, random torques
 within the limits, one thread). Prints closed/open (target >= 0.5), the threaded/serial
 speed-up and the kinematics speed-up. The timings are interleaved (A B C A B C ...) and

@@ -4,9 +4,9 @@ initialised) on the YuMi arm, and the evaluations per second of each check.
 
     python benchmarks/bench_certify.py [--repeats 3] [--skip-controller]
 
-Target (issue 9, kept by issue 21): <= 30 s each on 2 cores. Figures are printed, never
-asserted. The same run times the new default budget against the reference path of before
-issue 21 (the ``OLD`` budget below: no domain searches for minimum_at_goal, damping, action
+Target: <= 30 s each on 2 cores. Figures are printed, never
+asserted. The same run times the new default budget against the reference path without
+the domain searches (the ``OLD`` budget below: no domain searches for minimum_at_goal, damping, action
 and passivity, no random restarts, 4096 C^1 segments with 64 bisected) and prints both, the
 ratio, each check's time in both, the 30 s budget over the new time (headroom), the domain
 falsifier's share and the machine's load average (the machine is shared: compare only figures
@@ -26,7 +26,7 @@ import numpy as np
 import es_impedance as es
 import verify
 
-#: the reference path: the default budget with the searches issue 21 added switched off
+#: the reference path: the default budget with the domain searches switched off
 OLD = verify.BUDGETS["default"].replace(cover_minimum=0, cover_damping=0, cover_action=0, cover_passivity=0,
                                        restarts=0, continuity=4096, suspects=64)
 
@@ -56,7 +56,7 @@ def main(argv=None) -> dict:
     evals = cert.evaluations
     print(f"load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} before, "
           f"{load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after (1 / 5 / 15 min, {os.cpu_count()} cores)")
-    print(f"certify(ESPolicy(3, (24, 24), (12, 12))), reference path (before issue 21): median {med_old:.2f} s over "
+    print(f"certify(ESPolicy(3, (24, 24), (12, 12))), reference path (no domain searches): median {med_old:.2f} s over "
           f"{args.repeats} seeds (min {min(times_old):.2f}, max {max(times_old):.2f})")
     print(f"certify(ESPolicy(3, (24, 24), (12, 12))), default budget: median {med:.2f} s over {args.repeats} seeds "
           f"(min {min(times):.2f}, max {max(times):.2f}); new / reference {med / med_old:.2f}x; {evals} evaluations, "
@@ -85,7 +85,7 @@ def main(argv=None) -> dict:
         for c in ccert.checks.values():
             print(f"    {c.name:<26} {c.seconds:6.2f} s  {c.kind:<10} {c.evidence}")
         res["certify_controller_samples"] = n
-        # the discrete-time check alone: the new scan against the scan of before issue 21
+        # the discrete-time check alone: the scan with perturbed starts against the scan
         # (one start, every rate in full), same controller, same run
         ctrl = CartesianESController(es.load_robot("yumi_right"), pi)
         seed_dt = verify.check_seed(0, "discrete_time")

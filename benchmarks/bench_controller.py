@@ -10,14 +10,14 @@ yumi_right and panda.) Per robot:
 * numpy reference: CartesianESController.torque_reference;
 * torch autograd: the same law with u = -dV_d/dx from torch autograd and torch algebra
   (Pinocchio for kinematics, as the fast path).
-* update with an energy tank (issue 12; one compiled call per step, _goal_step.update_step):
+* update with an energy tank (one compiled call per step, _goal_step.update_step):
   with a constant goal; with a MOVING goal (update alone, the target far away so the goal
   advances every call: translating, then translating and rotating); and streaming (set_goal
   on a 5 cm circle + update per call, as a 1 kHz teleoperation/trajectory stream). Target
-  (issue 12): each <= 1.3x torque and <= 30 us median; torque and these four are timed
+ : each <= 1.3x torque and <= 30 us median; torque and these four are timed
   interleaved (one call of each per round) so that their ratios hold on a shared machine.
 Then a 10 s closed-loop MuJoCo simulation at 1 kHz (gravity on, controller every physics
-step) and its real-time factor. Targets (issue 3): median <= 30 us, p99 <= 100 us, >= 15x
+step) and its real-time factor. Targets: median <= 30 us, p99 <= 100 us, >= 15x
 torch, 30x headroom at 1 kHz. Figures are printed, never asserted.
 """
 

@@ -12,9 +12,9 @@ compute exceeded the 4 ms period, and, separately, feedback packets superseded u
 (the controller read two at once: scheduling of either process on a shared machine);
 robot-side overruns; then an offline breakdown of one cycle's stages with the compiled
 path (numba policy and integrator) vs the numpy reference path, as ratios. Targets
-(issue 5): 0 misses at 4 ms, p99 compute <= 0.5 ms. Figures are printed, never asserted.
+: 0 misses at 4 ms, p99 compute <= 0.5 ms. Figures are printed, never asserted.
 
-The feedback gate (issue 22: every packet judged against the band of all accepted packets
+The feedback gate (every packet judged against the band of all accepted packets
 over elapsed time, a rate budget, the force range and rate) is timed next to the gate it
 replaced (the per-packet check, kept here as :class:`OldFeedbackGate` for the comparison
 only), in the same run: offline per packet, and in the warm whole-cycle loop, alternating
@@ -58,7 +58,7 @@ GOALS = np.array([[0.03, 0.04, -0.05], [-0.03, 0.06, 0.0], [0.04, -0.03, -0.04],
 
 
 class OldFeedbackGate(FeedbackGate):
-    """The plausibility check before issue 22, for timing only: each packet against the
+    """The former per-packet plausibility check, for timing only: each packet against the
     last accepted one with one period of slack granted per packet (a volley passes it),
     the tracking window; no rate budget, no force check."""
 
@@ -95,7 +95,7 @@ def gate_cost(arm, repeats: int) -> dict:
 
     safety = SafetyConfig(feedback_rate_margin=1e3).resolved(arm)
     out = {}
-    for label, cls in (("gate check + commit (issue 22)", FeedbackGate), ("gate check + commit (old)", OldFeedbackGate)):
+    for label, cls in (("gate check + commit", FeedbackGate), ("gate check + commit (old)", OldFeedbackGate)):
         g = cls(safety, arm.velocity_limit)
         g.check_force = True
         g.reference = arm.q_home.copy()
@@ -315,7 +315,7 @@ def main(argv=None) -> dict:
     for name, t in gates.items():
         print(f"  {name:<34} {us(t['median'])}  {us(t['p99'])}")
         stages[name] = t
-    g_new, g_old = gates["gate check + commit (issue 22)"], gates["gate check + commit (old)"]
+    g_new, g_old = gates["gate check + commit"], gates["gate check + commit (old)"]
     extra = g_new["median"] - g_old["median"]
     print(f"  new / old gate: median {g_new['median'] / g_old['median']:.2f}x, p99 {g_new['p99'] / g_old['p99']:.2f}x; "
           f"the new gate costs {us(abs(extra)).strip()} {'more' if extra > 0 else 'less'} per cycle "

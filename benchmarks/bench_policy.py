@@ -6,7 +6,7 @@
    numpy reference vs torch autograd (TorchESPolicy.action).
 2. Population: 15 policies x 1 state each in one population_action call vs a Python
    loop over 15 torch policies.
-Targets (issue 2): single <= 20 us and >= 20x torch; population <= 60 us and >= 50x
+Targets: single <= 20 us and >= 20x torch; population <= 60 us and >= 50x
 the torch loop. Figures are printed, never asserted.
 """
 

@@ -1,5 +1,5 @@
-"""The block's named starts with the geodesic reward and the worst-start score (issue 13;
-RESULTS.md "Robust training").
+"""The block's named starts with the geodesic reward and the worst-start score
+(RESULTS.md "Robust training").
 
     python experiments/block_geodesic.py right          # 10 runs, ~3 min on two cores
     python experiments/block_geodesic.py named          # 10 runs, ~8 min

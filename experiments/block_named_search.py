@@ -1,5 +1,5 @@
 """Two more searches for a block policy that inserts from all three named starts, from a
-random initialisation (issue 13; RESULTS.md, "Right start"):
+random initialisation (RESULTS.md, "Right start"):
 
     python experiments/block_named_search.py population    # CEM, 150 samples, 15 elites, init std 0.5 (~5 min)
     python experiments/block_named_search.py bias          # CEM, paper settings, ICNN with biases (~4 min)

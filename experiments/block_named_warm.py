@@ -1,4 +1,4 @@
-"""Named starts through a warm start (issue 13): an ES policy distilled from a convex law
+"""Named starts through a warm start: an ES policy distilled from a convex law
 that inserts from all three named starts, then fine-tuned by CEM on those starts.
 
     python experiments/block_named_warm.py            # ~5 min on one core

@@ -1,5 +1,5 @@
 """Why CEM does not find the block's "right" start (0.9, -0.3), and that the energy-shaping
-law class can insert from it (issue 13; RESULTS.md "Robust training").
+law class can insert from it (RESULTS.md "Robust training").
 
     python experiments/block_right_start.py            # ~1 min on one core
 

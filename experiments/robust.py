@@ -1,4 +1,4 @@
-"""Robust CEM experiments (issue 13): training over start distributions, next to the paper's
+"""Robust CEM experiments: training over start distributions, next to the paper's
 single-start setting, and the generalisation of both.
 
     python experiments/robust.py --stages train eval report     # everything (hours on 2 cores)
@@ -266,7 +266,7 @@ def _runs(res_part: dict, kind: str) -> list[str]:
 def section(results: dict) -> list[str]:
     """RESULTS.md lines of the robust experiments (rendered by run_all.py's report)."""
     rob = results.get("robust")
-    L = ["", "## Robust training (issue 13) next to the paper's setting", ""]
+    L = ["", "## Robust training next to the paper's setting", ""]
     if not rob:
         return L + ["not run (`python experiments/robust.py --stages train eval`)"]
     st = rob["settings"]
@@ -363,7 +363,7 @@ def section(results: dict) -> list[str]:
                              + " | ".join(f"{100 * r['success']:.0f} %" for r in ev[scene])
                              + f" | {summ.get('elapsed_s', float('nan')):.0f} |")
         L.append("| paper's table (physical robot) | | - | " + " | ".join(PAPER_PEG[s] for s in SIGMAS[1:]) + " | |")
-        L.append("| issue 13 target | | - | " + " | ".join(TARGET_PEG[s] for s in SIGMAS[1:]) + " | |")
+        L.append("| target | | - | " + " | ".join(TARGET_PEG[s] for s in SIGMAS[1:]) + " | |")
     return L
 
 

@@ -4,6 +4,9 @@ check it violates (``BROKEN``), and a correct hand-written policy that must pass
 Each fixture is a function returning a fresh policy object. ESPolicy-based fixtures
 install subclassed networks on an ESPolicy (``pi.uses_kernel`` is then False, so the
 numpy reference path, which uses the broken networks, serves ``action``).
+
+Why one module of this length: it is the one catalogue of deliberately broken policies that
+the verify tests import; each fixture is a few lines.
 """
 
 from __future__ import annotations
@@ -610,7 +613,7 @@ def gradient_jump_sphere() -> GradientJumpSphere:
     return GradientJumpSphere(0.30 * generic_direction(3, 17), 0.01, 1.0)
 
 
-#: small-region black boxes of issue 21 (fixture -> the check that must fail where the
+#: small-region black boxes (fixture -> the check that must fail where the
 #: default budget's search can find it; the rest must be described by the coverage statement)
 SMALL_REGION = {
     curl_ball: "action_structure",

@@ -84,7 +84,7 @@ def test_verify_cli_with_robot_panda(tmp_path, capsys):
     report = json.loads(out.read_text())
     assert report["ok"] is True and report["controller"]["robot"] == "panda"
     # The untrained default policy (S = 0.1 N/m) is slow to converge on the Panda, but
-    # convergence speed is a diagnostic, not a condition of the proof (issue 9): exit 0.
+    # convergence speed is a diagnostic, not a condition of the proof: exit 0.
     soft = tmp_path / "soft.safetensors"
     es.save_policy(es.ESPolicy(3, (8, 8), (4,)), soft)
     assert verify_main([str(soft), "--robot", "panda", "--budget", "quick"]) == 0

@@ -1,4 +1,4 @@
-"""Issue 21, the soundness of the checks themselves: passivity is the inequality (not only
+"""The soundness of the checks themselves: passivity is the inequality (not only
 the power identity), every search states its coverage and a local falsifier climbs each
 condition's residual, the discrete-time rate scan uses several perturbed starts per rate
 (any rate accepted), and the four false alarms are gone."""

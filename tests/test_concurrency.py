@@ -1,4 +1,4 @@
-"""The controller owns one Pinocchio workspace: one thread at a time (issue 6: two
+"""The controller owns one Pinocchio workspace: one thread at a time (two
 threads calling torque() gave 21 of 16,000 results wrong by up to 6.1 N m, silently)."""
 
 import sys

@@ -114,7 +114,7 @@ def test_a_forger_cannot_steer_the_arm(arm, mode):
 
 
 def test_one_packet_with_seqno_plus_2_31_does_not_end_the_session(arm):
-    """Issue 2: one packet with seqno + 2**31 - 1 from the robot's address made every
+    """One packet with seqno + 2**31 - 1 from the robot's address made every
     genuine packet after it 'out of order' until feedback_lost."""
     with EGMSession(0, host="127.0.0.1") as session:
         with LoopbackRobot(session.port, robot=arm, max_duration=30.0) as robot:
@@ -128,9 +128,9 @@ def test_one_packet_with_seqno_plus_2_31_does_not_end_the_session(arm):
     assert session.accepted > 100 and session.rejected["out_of_order"] >= 1
 
 
-# ------------------------------------------------------------------ issue 22: volleys, two streams, forces
+# ------------------------------------------------------------------ volleys, two streams, forces
 def test_a_volley_and_a_1e300_newton_reading_from_the_robots_address_end_in_a_safe_stop(arm):
-    """Issue 22, against our own EGM robot on 127.0.0.1: one packet with the exact joints
+    """Against our own EGM robot on 127.0.0.1: one packet with the exact joints
     and force z = 1e300 N, then a volley of 40 back-to-back packets from the robot's own
     address each moving joint 1 another 0.0225 rad (the old gate accepted them one by one:
     31 deg). The reading is rejected (hold, resume), the volley is implausible (rate and
@@ -194,7 +194,7 @@ def _drain(session, seconds=0.2):
 
 
 def test_a_second_stream_is_a_conflict_even_when_the_gate_rejects_it(arm):
-    """Issue 22: the genuine packets failed the gate before the sequence check, so the
+    """The genuine packets failed the gate before the sequence check, so the
     conflict detector never saw two streams. Each decoded packet's joints are kept under
     its seqno, accepted or not: a forged packet 0.5 rad away with the robot's next seqno is
     rejected by the gate (implausible_motion) and the genuine one with the same seqno, arriving
@@ -227,7 +227,7 @@ def test_a_second_stream_is_a_conflict_even_when_the_gate_rejects_it(arm):
 
 
 def test_packets_read_together_keep_their_kernel_arrival_times(arm):
-    """Issue 22: plausibility is judged on the receive clock. Five packets sent 4 ms apart
+    """Plausibility is judged on the receive clock. Five packets sent 4 ms apart
     and read in one drain were all stamped with the time of the read (a backlog looked like a
     volley); now each keeps its kernel arrival time on the session clock."""
     if not sys.platform.startswith("linux"):
@@ -312,7 +312,7 @@ def _policy_file(tmp_path):
 
 @pytest.mark.parametrize("seconds", ["nan", "inf", "-5", "0"])
 def test_yumi_verb_rejects_bad_seconds(tmp_path, capsys, seconds):
-    """Issue 4: --seconds nan ran forever, -5 said 'start refused (no_feedback)'."""
+    """--seconds nan once ran forever, -5 said 'start refused (no_feedback)'."""
     from es_impedance import cli
 
     code = cli.main(["yumi", "--policy", str(_policy_file(tmp_path)), "--loopback", "--robot-port", "0",

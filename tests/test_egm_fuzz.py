@@ -1,7 +1,7 @@
 """Seeded, bounded fuzzing in CI (seconds): the EGM decoder, the session's filters (over
 UDP on 127.0.0.1) and the policy-file loader. Each input either decodes / loads to
 something valid or raises the module's own error, never anything else. The feedback gate
-(issue 22) under seeded volleys, interleaved second streams and force-field mutations, on
+ under seeded volleys, interleaved second streams and force-field mutations, on
 its own and behind a session over UDP: nothing it accepts is more than the real arm or
 sensor could have done."""
 
@@ -185,7 +185,7 @@ def test_policy_loader_rejects_every_bit_flip(tmp_path):
     assert accepted == []
 
 
-# ------------------------------------------------------------------ issue 22: volleys, two streams, force fields
+# ------------------------------------------------------------------ volleys, two streams, force fields
 def _flip_force(rng, force):
     """A force vector with one IEEE double mutated: a bit flip, a byte replaced, or a
     value replaced by NaN / inf / a subnormal / a huge number."""

@@ -1,6 +1,6 @@
 """The feedback plausibility gate on its own, deterministically (no network, no clock):
 volleys judged against real elapsed time, the rate budget, force plausibility, two
-interleaved streams, agreement with the streamed reference (issue 22).
+interleaved streams, agreement with the streamed reference.
 
 Every test is exact at the boundary it pins, so a gate made 10x looser (its speed, its
 slack, its rate budget or its force range) fails a test here, not only the fuzz test.
@@ -49,7 +49,7 @@ def offer(g, packet):
 
 # ------------------------------------------------------------------ motion against elapsed time
 def test_a_volley_moves_the_band_by_its_elapsed_time_not_by_its_packet_count(arm):
-    """Issue 22: 40 back-to-back packets each moving joint 1 another 0.0225 rad (just inside
+    """40 back-to-back packets each moving joint 1 another 0.0225 rad (just inside
     the old per-packet allowance v (dt + T) + m) were accepted one by one: 0.9 rad in
     0.4 ms. Judged against every accepted packet, the volley gains at most
     v (0.4 ms + T) + m. Fails when the slack is granted per packet again."""

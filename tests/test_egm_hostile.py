@@ -4,6 +4,7 @@ and the loop fed corrupted feedback by a lock-step MuJoCo transport (NaN joints,
 jumping 0.5 rad, joints lacking motor / RAPID / EGM state, a torque-mode joint-limit stop).
 
 Each test names the guarantee it pins; each fails on the mutation noted in its docstring.
+Why one module of this length: every test drives the same hostile-feedback loop fixtures.
 """
 
 import dataclasses
@@ -73,7 +74,7 @@ class Tamper:
 
 # ------------------------------------------------------------------ sequence numbers
 def test_one_packet_with_a_huge_sequence_jump_neither_takes_over_nor_kills_the_stream():
-    """Issue 2: seqno + 2**31 - 1 was accepted and every genuine packet after it rejected.
+    """Seqno + 2**31 - 1 was accepted and every genuine packet after it rejected.
     Fails when the jump limit is removed (SequenceFilter(max_jump=None) behaviour)."""
     f = SequenceFilter()
     for s in range(100, 110):
@@ -122,7 +123,7 @@ def test_gate_rejects_joints_that_moved_faster_than_the_arm_can(arm):
     ok[0] += 0.9 * arm.velocity_limit[0] * 0.004
     assert g.check(Feedback(q=ok, received=0.004)) is None
     bad = q.copy()
-    bad[0] += 0.5  # issue 1: one corrupted in-limit packet, joint 1 + 0.5 rad
+    bad[0] += 0.5  # one corrupted in-limit packet, joint 1 + 0.5 rad
     reason, message = g.check(Feedback(q=bad, received=0.004))
     assert reason == "implausible_motion" and "joint 0 moved 0.5000 rad" in message
     nan = q.copy()
@@ -273,7 +274,7 @@ def test_nan_feedback_stops_the_loop_with_feedback_limit(arm, policy):
 
 
 def test_a_corrupted_in_limit_packet_does_not_move_the_reference(arm, policy):
-    """Issue 1: joint 1 + 0.5 rad in one packet moved the reference 0.31 rad in one
+    """Joint 1 + 0.5 rad in one packet moved the reference 0.31 rad in one
     cycle. Now it is rejected (implausible_motion) and no streamed step exceeds v T.
     Fails when the gate is removed or the limiter measures against the measurement."""
     sent = []
@@ -333,7 +334,7 @@ def test_a_measurement_that_drags_away_holds_then_stops_as_implausible(arm, poli
 
 @pytest.mark.parametrize("missing", ["motors_on", "rapid_running", "mci_state"])
 def test_feedback_without_robot_state_is_refused_at_start(arm, policy, missing):
-    """Issue 5: feedback without motor / RAPID / EGM state was treated as running."""
+    """Feedback without motor / RAPID / EGM state was treated as running."""
 
     def edit(n, fb):
         setattr(fb, missing, None)
@@ -405,7 +406,7 @@ def test_torque_mode_stops_at_the_joint_limit(arm, policy):
 # ------------------------------------------------------------------ binding
 @pytest.mark.parametrize("host", ["0.0.0.0", "192.0.2.10"])
 def test_a_non_loopback_bind_requires_robot_ip(host):
-    """Issue 3: binding every interface without --robot-ip let the first sender own the
+    """Binding every interface without --robot-ip let the first sender own the
     session. Refused before any socket is bound."""
     with pytest.raises(InvalidInputError, match="robot_ip: required"):
         EGMSession(0, host=host)
@@ -413,7 +414,7 @@ def test_a_non_loopback_bind_requires_robot_ip(host):
         EGMSession(0, host="127.0.0.1", robot_ip="not-an-ip")
 
 
-# ------------------------------------------------------------------ issue 22: the loop and implausible feedback
+# ------------------------------------------------------------------ the loop and implausible feedback
 def _recording(inner):
     sent = []
     real_send = inner.send_reference
@@ -495,7 +496,7 @@ def test_one_implausible_packet_holds_and_resumes_after_good_packets(arm, policy
 
 @pytest.mark.parametrize("value", [1e300, 1e30, np.nan, np.inf, 600.0])
 def test_an_implausible_force_reading_never_reaches_the_admittance(arm, policy, value):
-    """Issue 22: one packet with the exact joints and force z = 1e300 N swung the joints by
+    """One packet with the exact joints and force z = 1e300 N swung the joints by
     up to 171 deg through the 30 Hz low-pass (1e30 N: 39 deg). The reading is rejected
     (implausible_force), the filtered wrench never sees it, the loop holds and resumes; ten
     of them stop it. Fails when the force check is removed."""
@@ -547,7 +548,7 @@ def test_feedback_that_disagrees_with_the_reference_does_not_feed_the_watchdog(a
 
 
 def test_every_reply_obeys_the_acceleration_bound_the_tracking_clamp_included(arm, policy):
-    """Issue 22: the tracking clamp could change the streamed speed at once (0 to the speed
+    """The tracking clamp could change the streamed speed at once (0 to the speed
     limit in one reply, 46x the acceleration bound) to follow feedback. Every streamed step
     now obeys min(d_prev, 0) - a T^2 <= d <= max(d_prev, 0) + a T^2, and where the clamp
     wanted more the loop held. Fails with the clamp exception back in the limiter."""

@@ -11,6 +11,7 @@ robot leaving EGM; request_stop; Ctrl-C on the example script; the certificate g
 
 Network: 127.0.0.1 only, ephemeral ports (bind 0), every loop bounded in time. Timing
 assertions are functional (watchdog) and generous: the suite runs on a busy machine.
+Why one module of this length: the tests share the loopback robot process fixtures.
 """
 
 import signal
@@ -109,7 +110,7 @@ def test_reaches_goal_through_the_loopback_robot_with_lag_and_loss(arm, policy):
 def test_unsensed_rigid_contact_the_clamp_bounds_the_reference(arm, policy, clamp):
     """Goal 6 cm below a rigid table top, no force sensor: the robot stops on the table.
     With the tracking clamp the reference stays within 0.05 rad of the measured joints,
-    except while the clamp is short of it within the acceleration bound (issue 22: no
+    except while the clamp is short of it within the acceleration bound (no
     reply exceeds it, the clamp included): then the loop holds until they agree, and the
     shortfall stays below the plausibility margin. Without the clamp the virtual model
     goes on to the goal and the reference leaves the robot."""

@@ -1,4 +1,4 @@
-"""Environments never lie (issue 7): MuJoCo's automatic reset after an instability is an
+"""Environments never lie: MuJoCo's automatic reset after an instability is an
 error, not a teleported state with a finite reward; impossible starts, overflowing actions
 and insane controller states are refused with clear errors."""
 

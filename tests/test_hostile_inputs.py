@@ -1,4 +1,4 @@
-"""Small hostile-input items of issue 10 (point 8) and the tests that bite in verify:
+"""Small hostile inputs and the tests that bite in verify:
 each test fails on the mutation or broken fixture named in its docstring."""
 
 import json

@@ -1,4 +1,7 @@
-"""save_policy / load_policy: safetensors + JSON, round trips and every malformed file."""
+"""save_policy / load_policy: safetensors + JSON, round trips and every malformed file.
+
+Why one module of this length: one test per way a policy file can be malformed, all over
+the same file-editing helpers."""
 
 from __future__ import annotations
 

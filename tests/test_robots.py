@@ -3,6 +3,7 @@
 Every comparison here is also run against a model that violates it (a posed root body as
 Pinocchio 4.1.0 mis-reads it, a perturbed link mass, armature left out, a Jacobian in the
 wrong frame, a Coriolis factorisation that is not skew), to show the check can fail.
+Why one module of this length: every test runs over the same loaded arms (fixture ``arms``).
 """
 
 from __future__ import annotations
@@ -452,7 +453,7 @@ def test_ik_round_trip(arms, name):
 
 
 def test_ik_reaches_a_task_pose_near_home(arms):
-    # Issue 4 starts a task by IK: 8 cm in front of and above home, gripper down.
+    # The peg task starts by IK: 8 cm in front of and above home, gripper down.
     for robot in arms.values():
         p_home, R_home = robot.forward_kinematics(robot.q_home)
         target = p_home + np.array([0.05, 0.0, 0.05])

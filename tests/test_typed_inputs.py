@@ -1,11 +1,11 @@
-"""Inputs that are what they claim (issue 22): real float64 arrays and real numbers at the
+"""Inputs that are what they claim: real float64 arrays and real numbers at the
 controller's public surface, an energy tank that stays in [0, capacity] whatever it is
 given, ControllerSpec JSON read with a strict schema, the robot/spec conflict of
 certify_controller, CLI arguments checked before anything starts or is written, runs whose
 scores overflow, and robot files with absurd geometry.
 
 Each case names the argument in its error; each was accepted (silently converted, or
-failing later with another error) before issue 22.
+failing later with another error) before these checks.
 """
 
 from __future__ import annotations

@@ -358,7 +358,7 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
     rate is then confirmed in full (moving up the holding rates until one is), so a
     reported boundary is a full-strength result; "holds down to min_rate" is screened
     (the notes say which). ``screen=False`` runs every rate in full (with ``starts=1``:
-    the scan before issue 21). Ledger margin as in simulate()."""
+    a scan of the nominal start only). Ledger margin as in simulate()."""
     rate = positive_float(rate, "rate", unit="Hz")
     min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     duration = positive_float(duration, "duration", unit="s")

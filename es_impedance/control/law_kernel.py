@@ -76,7 +76,7 @@ def _law_row(J, R, g, qdot, u, goal_R, Drot, krot, Dq, w_ref, w, m, tau):
     return ok
 
 
-@njit(cache=True, nogil=True)  # nogil: rollout threads (issue 13)
+@njit(cache=True, nogil=True)  # nogil: rollout threads
 def law_rows(J, R, g, qdot, u, goal_R, Drot, krot, Dq, W_ref, tau, m):
     """_law_row for N states: J (N, 6, nq), R (N, 3, 3), g/qdot/tau (N, nq), u/m/W_ref
     (N, 3). Returns 0, or 4 when a torque is not finite."""

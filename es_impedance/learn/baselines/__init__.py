@@ -1,4 +1,4 @@
-"""Baselines of the energy-shaping paper and the ablation (issue 4, section 3).
+"""Baselines of the energy-shaping paper and the ablation.
 
 * :mod:`.nf`: NF-CEM, the normalizing-flow spring-damper policy (numpy, populations).
 * :mod:`.runner`: :func:`run_cem`, train's CEM loop (in memory) for any population
