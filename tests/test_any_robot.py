@@ -57,6 +57,7 @@ def test_closed_loop_reach_on_the_user_arm(arm6):
     assert bad.position_error[-1] > 1e-2
 
 
+@pytest.mark.slow
 def test_certificate_on_the_user_arm(arm6):
     cert = certify_controller(bc.correct_plain(arm6), seed=0, **QUICK)
     assert cert.ok, cert
@@ -64,6 +65,7 @@ def test_certificate_on_the_user_arm(arm6):
     assert not broken.ok and not broken.checks["gravity_compensation"].passed
 
 
+@pytest.mark.slow
 def test_certificate_on_the_panda_and_a_broken_controller(panda):
     assert certify_controller(bc.correct_plain(panda), seed=0, **QUICK).ok
     for make in (bc.missing_gravity, bc.projected_posture, bc.flip_rotation):
@@ -77,6 +79,7 @@ def _stiff_policy():
     return es.ESPolicy(3, (8, 8), (4,), eta_init=80.0, eta_bounds=(1e-3, 500.0), d_min=8.0)
 
 
+@pytest.mark.slow
 def test_verify_cli_with_robot_panda(tmp_path, capsys):
     ckpt, out = tmp_path / "p.safetensors", tmp_path / "c.json"
     es.save_policy(_stiff_policy(), ckpt)
@@ -96,6 +99,7 @@ def test_verify_cli_with_robot_panda(tmp_path, capsys):
     assert checks["gravity_compensation"]["passed"] is False
 
 
+@pytest.mark.slow
 def test_verify_cli_with_a_robot_spec_file(tmp_path):
     # A user's arm on the command line: its RobotSpec as JSON (file, tool frame, home).
     path = rf.write(tmp_path, "arm6.urdf", rf.arm6_urdf())

@@ -140,6 +140,7 @@ def test_local_backend_and_factory():
         make_task("block2d", {"gravity": True})
 
 
+@pytest.mark.slow
 def test_ray_backend_matches_local(tmp_path):
     ray = pytest.importorskip("ray", reason="ray is not installed (optional extra: pip install 'es_impedance[ray]')")
     from es_impedance.learn import RayBackend

@@ -31,6 +31,7 @@ def certified(fixture):
 
 
 # ----------------------------------------------------------------------------- broken fixtures
+@pytest.mark.slow
 @pytest.mark.parametrize("fixture, check", list(bp.BROKEN.items()), ids=[f.__name__ for f in bp.BROKEN])
 def test_certify_fails_each_broken_fixture_naming_the_check(fixture, check):
     cert = certified(fixture)
@@ -80,6 +81,7 @@ def test_pending_policy_is_rejected_with_the_reason():
 
 
 # ----------------------------------------------------------------------------- correct policies
+@pytest.mark.slow
 def test_default_paper_sized_policy_passes_with_default_budget():
     pi = es.ESPolicy(3, (24, 24), (12, 12), seed=0)
     t0 = time.perf_counter()
@@ -102,6 +104,7 @@ def test_hand_written_policy_passes_without_structural_facts():
 @settings(max_examples=10, suppress_health_check=[HealthCheck.nested_given, HealthCheck.too_slow])
 @given(vst.es_policies(dims=(1, 3), icnn_widths=(1, 10), damping_widths=(1, 6), biased=None,
                        activation_names=("smooth_relu", "softplus")), st.integers(0, 1000))
+@pytest.mark.slow
 def test_certify_passes_every_correctly_built_policy(pi, seed):
     cert = verify.certify(pi, seed=seed, budget="quick")
     assert cert.ok, cert.format()

@@ -283,6 +283,7 @@ def test_the_stiff_policy_fails_discrete_time_at_20_and_25_hz(stiff_controller, 
     assert not check_discrete_time(stiff_controller, rate=rate, scan=False).passed
 
 
+@pytest.mark.slow
 def test_rates_below_20_hz_are_scanned_and_reported_with_estimates():
     cert = certify_controller(_stiff_times_three(), rate=10.0, checks=["discrete_time"])
     res = cert.checks["discrete_time"]

@@ -69,6 +69,7 @@ def test_certify_controller_certifies_the_spec_and_records_it(robot):
     assert {c.evidence for c in cert.checks.values()} == {"proof"}
 
 
+@pytest.mark.slow
 def test_yumi_reuses_a_certificate_only_for_this_policy_file_and_this_spec(tmp_path, robot, capsys):
     ckpt, other, out = tmp_path / "p.safetensors", tmp_path / "q.safetensors", tmp_path / "cert.json"
     es.save_policy(_policy(), ckpt)

@@ -106,6 +106,7 @@ def test_pointwise_check_finds_the_projected_posture_at_low_speed(robot):
 
 
 # ---------------------------------------------------------------------- fixtures flagged, correct pass
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(bc.BROKEN))
 def test_broken_controllers_are_flagged_by_the_named_checks(robot, name):
     c = bc.BROKEN[name](robot)
@@ -122,6 +123,7 @@ def test_broken_controllers_are_flagged_by_the_named_checks(robot, name):
         assert "BREAKS" in cert.checks["optional_terms"].details["terms"]["posture"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(bc.CORRECT))
 def test_correct_controllers_pass(robot, name):
     c = bc.CORRECT[name](robot)
@@ -158,6 +160,7 @@ def test_torque_saturation_is_counted_and_can_break_passivity(robot):
 
 
 # ---------------------------------------------------------------------- discrete time
+@pytest.mark.slow
 def test_rate_scan_finds_the_breaking_rate_of_a_stiff_policy(robot):
     c = CartesianESController(robot, bc.stiff_policy())
     sc = scan_sample_rates(c, rate=250.0, min_rate=20.0)

@@ -328,6 +328,7 @@ def test_yumi_verb_needs_robot_ip_for_a_real_robot(tmp_path, capsys):
     assert code == 2 and "--robot-ip: required" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_every_exit_path_of_the_loopback_verb_ends_the_robot_process(tmp_path, capsys):
     """An invalid safety argument (exit 2) starts no robot; a refused start (exit 4: wrong
@@ -345,6 +346,7 @@ def test_every_exit_path_of_the_loopback_verb_ends_the_robot_process(tmp_path, c
     assert _loopback_children(os.getpid()) == []
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_killing_the_controller_ends_the_loopback_robot(tmp_path):
     """SIGKILL on `run_egm.py --loopback` (no cleanup code can run): the robot process

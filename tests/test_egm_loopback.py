@@ -334,6 +334,7 @@ def _write_policy(path, pending=False):
     return path
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_example_cleanly(tmp_path):
     ckpt = _write_policy(tmp_path / "policy.safetensors")
     events = tmp_path / "events.json"

@@ -54,6 +54,7 @@ class BlackBox:
 
 
 # ----------------------------------------------------------------------------- local violations
+@pytest.mark.slow
 @pytest.mark.parametrize("fixture, check", list(bp.LOCAL_BROKEN.items()), ids=[f.__name__ for f in bp.LOCAL_BROKEN])
 def test_local_violations_fail_the_expected_check_at_the_default_budget(fixture, check):
     cert = certified(fixture)

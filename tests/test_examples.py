@@ -15,6 +15,7 @@ def _load(name):
     return mod
 
 
+@pytest.mark.slow
 def test_demo_trains_certifies_and_plots(tmp_path):
     demo = _load("demo")
     assert demo.main(["--out", str(tmp_path), "--iterations", "3"]) == 0
@@ -22,6 +23,7 @@ def test_demo_trains_certifies_and_plots(tmp_path):
         assert (tmp_path / f).stat().st_size > 0, f
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate", ["1000"])
 def test_yumi_reach_example(tmp_path, rate):
     ex = _load("sim_yumi_reach")
@@ -29,6 +31,7 @@ def test_yumi_reach_example(tmp_path, rate):
     assert (tmp_path / "yumi_reach.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["panda"])
 def test_sim_reach_example_on_other_robots(tmp_path, robot):
     ex = _load("sim_reach")

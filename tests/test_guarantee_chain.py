@@ -274,6 +274,7 @@ def test_a_changed_robot_file_invalidates_its_certificate(certified_run, tmp_pat
     assert any("robot model's content differs" in p and "arm.xml" in p for p in problems), problems
 
 
+@pytest.mark.slow
 def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, capsys):
     from es_impedance.egm.certificate_gate import certificate_gate
 
@@ -293,6 +294,7 @@ def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, caps
     assert "re-derived in" in out
 
 
+@pytest.mark.slow
 def test_yumi_refuses_a_failing_policy_behind_a_swapped_certificate(certified_run, tmp_path, capsys):
     """The attack of the issue, end to end: a genuine certificate of a good policy, its
     policy_sha256 swapped to a stiff policy whose own certificate fails (discrete_time at

@@ -31,6 +31,7 @@ def test_robust_default_and_summary_with_both_checkpoints(tmp_path, capsys):
     assert "fresh starts" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_peg_robust_default(tmp_path):
     out = tmp_path / "peg"
     assert main(["train", "peg", "--out", str(out), *SMALL]) == 0

@@ -47,6 +47,7 @@ def test_cli_smoke_block(tmp_path, capsys):
     assert not list(out.glob("*.pkl")) and not list(out.glob("*.pickle"))
 
 
+@pytest.mark.slow
 def test_cli_smoke_peg(tmp_path, capsys):
     out = tmp_path / "peg"
     rc = main(["train", "peg", "--iterations", "1", "--num-samples", "3", "--num-elites", "2", "--out", str(out),

@@ -3,6 +3,8 @@ in one certificate and one exit status."""
 
 import json
 
+import pytest
+
 import es_impedance as es
 import verify
 from verify.__main__ import main
@@ -12,6 +14,7 @@ def _stiff_policy():
     return es.ESPolicy(3, (8, 8), (4,), eta_init=80.0, eta_bounds=(1e-3, 500.0), d_min=8.0)
 
 
+@pytest.mark.slow
 def test_robot_section_passes_and_joins_the_json(tmp_path, capsys):
     ckpt, out = tmp_path / "p.safetensors", tmp_path / "c.json"
     es.save_policy(_stiff_policy(), ckpt)
@@ -21,6 +24,7 @@ def test_robot_section_passes_and_joins_the_json(tmp_path, capsys):
     assert "Controller certificate" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_fresh_soft_policy_certifies_on_the_arm_and_the_json_round_trips(tmp_path, capsys):
     """The untrained default policy (S = 0.1 N/m) is provably stable: free-motion convergence
     is a diagnostic (the tool is still far from the goal after 3 s, and that is reported),
