@@ -8,6 +8,7 @@
         [--restarts R --screen-iterations N]
     es-impedance eval DIR [--starts K --start-noise S] [--video out.mp4] [--plot out.png]
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
+    es-impedance fit-demos --lasa SHAPE|all --out DIR  |  --csv FILE [FILE ...] --out DIR
 
 ``new`` writes a freshly initialised policy; ``show`` prints a checkpoint's
 architecture, parameter layout and centring; ``train`` runs (or resumes, when DIR holds
@@ -463,6 +464,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--plot", default=None, help="write the potential/trajectory plot (.png, .pdf or .svg)")
     ev.add_argument("--json", default=None, help="write the evaluation as JSON")
     ev.set_defaults(func=_eval)
+    fd = sub.add_parser(
+        "fit-demos", help="fit an ES policy to demonstrations (LASA shapes or your CSV recordings)",
+        formatter_class=_DefaultsFormatter,
+        description="Fit an energy-shaping policy to demonstrated trajectories (es_impedance.learn.demonstrations) "
+                    "and write the policy, its certificate, a figure and summary.json into --out. Every argument "
+                    "and input file is checked before anything is written.",
+    )
+    from .demonstrations_cli import add_fit_demos_arguments, fit_demos  # argparse only; imports nothing heavy
+
+    add_fit_demos_arguments(fd).set_defaults(func=fit_demos)
     from .egm.app import add_arguments as _yumi_arguments  # argparse only; imports nothing heavy
 
     yumi = sub.add_parser("yumi", help="run a policy on a YuMi arm over ABB EGM (or --loopback)")
