@@ -561,13 +561,15 @@ def test_readme_learn_from_demonstrations_commands_are_the_tested_ones():
 
 @pytest.mark.slow
 def test_readme_learn_from_demonstrations_commands_run(tmp_path, monkeypatch, capsys):
-    """The two README commands exactly as written (default budgets), from the repository root
-    with their output folders moved under tmp_path."""
+    """The two README commands as written, from the repository root, with their output folders
+    moved under tmp_path and a small budget appended (argparse: the last value wins) so the test
+    stays short: ``--rollout-steps 5 --certify-budget quick``. (As written they take about 5 min
+    for the LASA shape and 2 min for the CSV recordings on one core.)"""
     monkeypatch.chdir(ROOT)
     for i, cmd in enumerate(_readme_commands()):
         argv = cmd[1:]
         k = argv.index("--out")
         argv[k + 1] = str(tmp_path / f"run{i}")
-        rc, stdout, err = _cli(argv, capsys)
+        rc, stdout, err = _cli(argv + ["--rollout-steps", "5", "--certify-budget", "quick"], capsys)
         assert rc == 0, (cmd, err)
         assert "certificate PROVED" in stdout

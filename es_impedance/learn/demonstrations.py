@@ -139,6 +139,7 @@ __all__ = [
     "dtw_distance",
     "reproduction_metrics",
     "plot_fit",
+    "FitDemosJob",
     "check_fit_demos_args",
     "run_fit_demos",
 ]
@@ -1252,8 +1253,10 @@ def plot_fit(fit: FitResult, demos, title: str = "", grid: int = 5, substeps: in
 
 # ---------------------------------------------------------------------------------------- command line
 @dataclass(frozen=True)
-class _Job:
-    """What ``fit-demos`` fits and writes: named demonstration sets, their goals, the config."""
+class FitDemosJob:
+    """What ``fit-demos`` fits and writes (from :func:`check_fit_demos_args`): the skills' names,
+    their demonstration sets and goals (m), the FitConfig, the output folder, the figure's
+    length unit (1000 per m and "mm" for LASA) and the source ("lasa" or "csv")."""
 
     names: list
     sets: list
@@ -1265,7 +1268,7 @@ class _Job:
     source: str
 
 
-def check_fit_demos_args(args) -> _Job:
+def check_fit_demos_args(args) -> FitDemosJob:
     """Every argument of ``fit-demos`` checked and every input read (LASA files, CSV files),
     nothing written; raises InvalidInputError naming the argument."""
     out = Path(args.out)
@@ -1297,7 +1300,7 @@ def check_fit_demos_args(args) -> _Job:
         names = list(LASA_SHAPES) if args.lasa == "all" else [args.lasa]
         step = 10 if args.subsample is None else args.subsample
         sets = [load_lasa(n, demos=demos, subsample=step) for n in names]
-        return _Job(names, sets, [np.zeros(2)] * len(names), config, out, 1.0 / LASA_POSITION_UNIT, "mm", "lasa")
+        return FitDemosJob(names, sets, [np.zeros(2)] * len(names), config, out, 1.0 / LASA_POSITION_UNIT, "mm", "lasa")
     if args.demos is not None:
         raise InvalidInputError("--demos: only for --lasa (with --csv every file is one demonstration)")
     if args.derivative_smoothing is not None and not (math.isfinite(args.derivative_smoothing)
@@ -1319,7 +1322,7 @@ def check_fit_demos_args(args) -> _Job:
             raise InvalidInputError(f"--goal: expected {dim} finite numbers (m, the recordings' dimension), got {args.goal}")
     if dim < 2:
         raise InvalidInputError("--csv: expected columns t,x,y or t,x,y,z (2-D or 3-D positions)")
-    return _Job(["demos"], [demos], [goal], config, out, 1.0, "m", "csv")
+    return FitDemosJob(["demos"], [demos], [goal], config, out, 1.0, "m", "csv")
 
 
 def run_fit_demos(args) -> int:
