@@ -1,8 +1,9 @@
-"""Energy-shaping skills from demonstrations (es_impedance.learn.demonstrations, issue 25):
+"""Energy-shaping skills from demonstrations (es_impedance.learn.demonstrations):
 derivatives, data, the batched torch models against the policies they stand for, the fit
 (recovers a known policy; every fitted ES policy certifies PROVED), the metrics and the
 ``es-impedance fit-demos`` command."""
 
+import glob
 import json
 from pathlib import Path
 
@@ -483,7 +484,7 @@ def test_cli_fits_csv_recordings(tmp_path, capsys):
     (skill,) = summary["skills"]
     demos = [dm.read_demonstration_csv(f) for f in files]
     np.testing.assert_allclose(skill["goal_m"], np.mean([d.position[-1] for d in demos], axis=0))
-    assert skill["metrics_unit"] == "m" and (out / "demos.png").stat().st_size > 0
+    assert skill["metrics_unit"] == "mm" and skill["metrics"]["dtw"] > 0.01 and (out / "demos.png").stat().st_size > 0
 
 
 def test_cli_takes_a_3d_csv_and_a_goal(tmp_path, capsys):
@@ -567,7 +568,7 @@ def test_readme_learn_from_demonstrations_commands_run(tmp_path, monkeypatch, ca
     for the LASA shape and 2 min for the CSV recordings on one core.)"""
     monkeypatch.chdir(ROOT)
     for i, cmd in enumerate(_readme_commands()):
-        argv = cmd[1:]
+        argv = [p for a in cmd[1:] for p in (sorted(glob.glob(a)) if "*" in a else [a])]  # as the shell expands
         k = argv.index("--out")
         argv[k + 1] = str(tmp_path / f"run{i}")
         rc, stdout, err = _cli(argv + ["--rollout-steps", "5", "--certify-budget", "quick"], capsys)

@@ -1330,7 +1330,7 @@ def run_fit_demos(args) -> int:
     shape, or "demos" for CSV recordings) NAME.safetensors (es.save_policy),
     NAME.certificate.json (verify.certify(policy).to_json()), NAME.png (:func:`plot_fit`)
     and one summary.json (per skill: source, demonstrations, goal, config, losses, metrics
-    on the fitted demonstrations, certificate result, files). Returns the exit status (0 when
+    on the fitted demonstrations in mm, certificate result, files). Returns the exit status (0 when
     every certificate is PROVED, 1 otherwise)."""
     import matplotlib
 
@@ -1350,7 +1350,7 @@ def run_fit_demos(args) -> int:
     entries, all_proved = [], True
     for name, demos, fit in zip(job.names, job.sets, fits):
         pos, vel = reproduce(fit, demos)
-        metrics = reproduction_metrics(demos, pos, vel, fit.goal, scale=job.unit)
+        metrics = reproduction_metrics(demos, pos, vel, fit.goal, scale=1000.0)  # mm, mm/s, mm^2
         cert = verify.certify(fit.policy, seed=0, budget=args.certify_budget)
         all_proved &= bool(cert.proved)
         files = {"policy": f"{name}.safetensors", "certificate": f"{name}.certificate.json", "figure": f"{name}.png"}
@@ -1363,12 +1363,13 @@ def run_fit_demos(args) -> int:
         m = metrics.to_dict()
         entries.append({"name": name, "source": job.source, "demonstrations": [d.name for d in demos],
                         "goal_m": [float(g) for g in fit.goal], **fit.to_dict(), "metrics": m,
-                        "metrics_unit": job.unit_label, "certificate": {"proved": bool(cert.proved), "ok": bool(cert.ok)},
+                        "metrics_unit": "mm", "certificate": {"proved": bool(cert.proved), "ok": bool(cert.ok)},
                         "files": files})
-        sea = "" if m["sea"] is None else f"swept error area {m['sea']:.1f} {job.unit_label}^2, "
-        print(f"{name}: rollout loss {fit.rollout_loss if fit.rollout_loss is not None else float('nan'):.4f}, {sea}"
-              f"velocity RMSE {m['velocity_rmse']:.2f} {job.unit_label}/s, DTW {m['dtw']:.2f} {job.unit_label}, "
-              f"final distance {m['final_distance']:.2f} {job.unit_label}; certificate "
+        sea = "" if m["sea"] is None else f"swept error area {m['sea']:.1f} mm^2, "
+        loss = fit.rollout_loss if fit.rollout_loss is not None else fit.regression_loss
+        print(f"{name}: {'rollout' if fit.rollout_loss is not None else 'regression'} loss {loss:.4f}, {sea}"
+              f"velocity RMSE {m['velocity_rmse']:.2f} mm/s, DTW {m['dtw']:.2f} mm, "
+              f"final distance {m['final_distance']:.2f} mm; certificate "
               f"{'PROVED' if cert.proved else ('PASSED' if cert.ok else 'FAILED')}", flush=True)
     summary = {"source": job.source, "skills": entries, "wall_s": fits[0].wall_s}
     (job.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
