@@ -185,7 +185,7 @@ def run_cem(kind: str, seed: int, iterations: int, every: int, out: Path, warm_s
     kwargs = dict(cem=cem, task_kwargs={"start_noise": SIGMA}, starts=STARTS, validation=VALIDATION,
                   init_from=init, threads=2)
     if init is not None:
-        from es_impedance.io import load_policy
+        from es_impedance.policy.files import load_policy
 
         theta0 = load_policy(init).get_params()
     else:

@@ -53,7 +53,7 @@ def law(e: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def law_rollout(env, starts: np.ndarray):
-    batch = env._episode_batch(np.asarray(starts, dtype=np.float64), 0, True)
+    batch = env.episode_batch(np.asarray(starts, dtype=np.float64), 0, True)
     for _ in range(env.horizon):
         x, v = batch.observe()
         batch.step(law(x, v))
@@ -65,7 +65,7 @@ def distil(env, starts: np.ndarray, seed: int = 0, n: int = 20000, steps: int = 
     import torch
 
     from es_impedance.learn.tasks import make_policy
-    from es_impedance.torch_reference import TorchESPolicy
+    from es_impedance.policy.torch_reference import TorchESPolicy
 
     torch.manual_seed(seed)
     torch.set_num_threads(1)

@@ -17,7 +17,7 @@ from es_impedance.cli import main as cli_main
 from es_impedance.exceptions import InvalidInputError
 from es_impedance.learn import demonstrations as dm
 from es_impedance.learn.baselines.nf import NFPolicy
-from es_impedance.torch_reference import TorchESPolicy
+from es_impedance.policy.torch_reference import TorchESPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 torch.set_num_threads(1)
@@ -538,11 +538,11 @@ def test_cli_refuses_a_used_output_folder(tmp_path, capsys):
 
 
 def test_cli_arguments_module_matches_the_library():
-    from es_impedance import demonstrations_cli
-
     import argparse
 
-    ap = demonstrations_cli.add_fit_demos_arguments(argparse.ArgumentParser())
+    from es_impedance.learn import cli_fit_demos
+
+    ap = cli_fit_demos.add_fit_demos_arguments(argparse.ArgumentParser())
     method = next(a for a in ap._actions if a.dest == "method")
     family = next(a for a in ap._actions if a.dest == "family")
     assert set(method.choices) == set(dm.METHODS) and set(family.choices) <= set(dm.FAMILIES)

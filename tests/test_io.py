@@ -6,6 +6,7 @@ import hashlib
 import inspect
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from safetensors.numpy import load_file, save_file
 from es_impedance._files import array_sha256
 import es_impedance as es
 from networks import softplus_bowl, softplus_policy
-import es_impedance.io as esio
+import es_impedance.policy.files as esio
 from es_impedance.exceptions import InvalidInputError, NotCenteredError, PolicyFileError
 
 
@@ -119,6 +120,37 @@ def test_file_is_plain_safetensors_without_pickle(tmp_path):
         assert forbidden not in source
 
 
+#: files written by the library before the package layout changed (main at 0bfca9b), with the
+#: action and V_d it computed at X, V: they must load, act alike and save to the same bytes
+FORMAT1_FILES = {
+    "policy_format1_biased.safetensors": ([-0.8370714729068861, 0.5076483040819432], 0.12027541580078506),
+    "policy_format1_plain.safetensors": ([-0.01225361197611096, 0.01602902583748386], 0.0008449999999999999),
+}
+X, V = np.array([0.12, -0.05]), np.array([0.3, -0.2])
+
+
+@pytest.mark.parametrize("name", sorted(FORMAT1_FILES))
+def test_files_written_before_load_act_alike_and_save_to_the_same_bytes(name, tmp_path):
+    path = Path(__file__).parent / "data" / name
+    pi = es.load_policy(path)
+    u, vd = FORMAT1_FILES[name]
+    assert np.allclose(pi.action(X, V), u, rtol=1e-12, atol=1e-15)
+    assert float(pi.potential(X)) == pytest.approx(vd, rel=1e-12, abs=1e-15)
+    again = tmp_path / "again.safetensors"
+    es.save_policy(pi, again)
+    if not pi.needs_centering:
+        assert again.read_bytes() == path.read_bytes()
+    else:  # the same file but for the solve time of the re-centring that loading repeats
+        def header(p):
+            with safe_open(str(p), framework="numpy") as fh:
+                meta = json.loads(fh.metadata()[esio.METADATA_KEY])
+            meta["centering"].pop("solve_time")
+            meta["sha256"].pop("header")  # covers the solve time
+            return meta
+        assert header(again) == header(path)
+        assert all(np.array_equal(a, b) for a, b in zip(load_file(again).values(), load_file(path).values()))
+
+
 def test_refuses_to_save_what_it_cannot_rebuild(tmp_path):
     class Sub(es.ESPolicy):
         pass
@@ -145,6 +177,10 @@ def _read(path):
 def _write(path, header, tensors, rehash=True):
     if rehash and isinstance(header, dict) and isinstance(header.get("sha256"), dict):
         header["sha256"] = {k: array_sha256(v) for k, v in tensors.items() if v.dtype == np.float64}
+        try:  # the header digest as the file format defines it (the edit under test then reaches its own check)
+            header["sha256"]["header"] = _header_digest(header)
+        except (TypeError, ValueError):
+            pass
     text = header if isinstance(header, str) else json.dumps(header)
     save_file(tensors, str(path), metadata={esio.METADATA_KEY: text})
 
@@ -311,6 +347,20 @@ def test_the_header_digest_refuses_an_edit_that_otherwise_validates(case, good_f
     _write(forged, header, tensors, rehash=False)
     back = es.load_policy(forged)
     assert back.num_params == header["num_params"]
+
+
+def test_a_stripped_header_digest_is_refused(good_files, tmp_path):
+    """Deleting the header's own checksum (to dodge it) makes the file look like one written
+    before header checksums existed: it is refused unless the caller opts in for a file it
+    trusts (allow_legacy=True)."""
+    header, tensors = _read(good_files["plain"])
+    _set(["config", "activation", "params", "smoothing"], 4.01)(header, tensors)
+    del header["sha256"]["header"]
+    stripped = tmp_path / "stripped.safetensors"
+    _write(stripped, header, tensors, rehash=False)
+    with pytest.raises(PolicyFileError, match="carries no sha256 checksum"):
+        es.load_policy(stripped)
+    assert es.load_policy(stripped, allow_legacy=True).potential_net.activation.params["smoothing"] == 4.01
 
 
 def test_unmodified_rewrite_still_loads(good_files, tmp_path):

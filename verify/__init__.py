@@ -28,11 +28,12 @@ SPEC.json] [--workspace M] [--max-speed M_PER_S] [--require-proof]``.
 
 from . import strategies, systems
 from .budget import BUDGETS, Budget, Domain, arm_reach
+from .artefact import PolicyArtefact, artefact_of, rebuild
 from .certificate import Certificate, certify, file_sha256, structural_facts
+from .reader import CertificateError, read_certificate
 from .registry import check_names, check_seed, register
 from .results import CheckResult
 from .properties import (
-    CHECK_NAMES,
     TOLERANCES,
     PolicyEvaluationError,
     check_action_structure,
@@ -47,6 +48,8 @@ from .properties import (
 
 
 def __getattr__(name):
+    if name == "CHECK_NAMES":  # derived from the check registry (plugins included)
+        return check_names("policy")
     if name in ("certify_controller", "ControllerCertificate", "CONTROLLER_CHECK_NAMES"):
         from . import controller
 
@@ -55,11 +58,21 @@ def __getattr__(name):
         from . import bounds
 
         return getattr(bounds, name)
+    import importlib
+    import importlib.util
+
+    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule: verify.controller, ...
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'verify' has no attribute {name!r}")
 
 
 __all__ = [
     "BUDGETS",
+    "CertificateError",
+    "PolicyArtefact",
+    "artefact_of",
+    "read_certificate",
+    "rebuild",
     "Domain",
     "arm_reach",
     "check_names",

@@ -114,7 +114,7 @@ def _prepare(args):
     spec = None
     if args.spec:
         try:
-            with open(args.spec, encoding="utf-8") as fh:
+            with open(args.spec, "rb") as fh:  # bytes: from_json refuses non-UTF-8 text with one line
                 spec = es.ControllerSpec.from_json(fh.read())
         except OSError as exc:
             raise _BadInput(f"--spec: cannot read {args.spec!r}: {exc}") from None
@@ -133,6 +133,12 @@ def _prepare(args):
         spec = dataclasses.replace(spec, rate=args.rate)
     from es_impedance._files import file_sha256
 
+    from . import registry
+
+    try:  # the built-in checks and $VERIFY_PLUGINS, which may also register an activation the file names
+        registry.load_checks()
+    except ImportError as exc:
+        raise _BadInput(f"{registry.PLUGINS_VARIABLE}: cannot import a plugin: {exc}") from None
     try:
         policy = es.load_policy(args.checkpoint)
         sha = file_sha256(args.checkpoint)
@@ -173,7 +179,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, es.ESImpedanceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    cert.policy_sha256 = sha
+    try:
+        cert.bind_policy_file(args.checkpoint)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if spec is not None:
         from .controller import certify_controller
 

@@ -25,6 +25,10 @@ check each belongs to. A *required* fact that fails fails its check; a non-requi
 Evidence: a check is "proof" when it passed, the policy is stock and every fact of
 :data:`PROOF_NEEDS` for it holds; otherwise "search" (no counterexample in the stated
 domain). ``Certificate.proved`` requires every condition proved.
+
+Why one module of this length: the Certificate (its summaries, JSON form and report) and
+:func:`certify`, which fills it, are one contract: every field certify writes is read
+back here.
 """
 
 from __future__ import annotations
@@ -41,8 +45,9 @@ import numpy as np
 import es_impedance as es
 from es_impedance._files import file_sha256
 
-from . import policy_checks  # noqa: F401 - registers the built-in policy checks
-from .structure import structural_facts
+from . import registry
+from .artefact import TrustedView
+from .structure import derive_structure, structural_facts
 from .budget import BUDGETS, Budget, Domain, arm_reach, resolve_budget
 from .properties import TOLERANCES, CheckResult
 from .registry import PolicyContext
@@ -50,26 +55,18 @@ from .registry import checks as registered_checks
 from .results import plain as _plain
 
 __all__ = ["Budget", "BUDGETS", "Certificate", "certify", "structural_facts", "CERTIFICATE_VERSION", "PROTOCOL",
-           "PROOF_NEEDS", "file_sha256"]
+           "PROOF_NEEDS", "proof_needs", "file_sha256"]
 
-CERTIFICATE_VERSION = 2
+#: format version of the certificate JSON (3: the artefact section, content bindings)
+CERTIFICATE_VERSION = 3
 
 #: the methods every policy object must have (the policy protocol)
 PROTOCOL = ("dim", "potential", "potential_grad", "damping", "action")
 
-#: structural facts from which each condition follows for a stock ESPolicy (evidence "proof");
-#: "stock_structure" (the class, networks and activation are the library's own, so the
-#: behaviour is the documented construction) is needed by every one.
-PROOF_NEEDS: dict[str, tuple[str, ...]] = {
-    "convexity": ("z_weights_nonnegative", "activation_declared_icnn", "activation_builtin"),
-    "gradient_continuity": ("activation_c1", "activation_builtin"),
-    "minimum_at_goal": ("potential_centred",),
-    "damping_positive_definite": ("damping_eps_positive", "damping_d_min_positive"),
-    "action_structure": (),
-    "radial_unboundedness": ("stiffness_within_clamps", "z_weights_nonnegative", "activation_declared_icnn"),
-    "passivity": ("z_weights_nonnegative", "activation_declared_icnn", "potential_centred",
-                  "damping_eps_positive", "damping_d_min_positive"),
-}
+def proof_needs() -> dict[str, tuple[str, ...]]:
+    """Policy check name -> the structural facts it is proved from (besides
+    ``stock_structure``, which every proof needs): derived from the check registry."""
+    return registry.proof_needs("policy")
 
 
 @dataclass
@@ -91,6 +88,11 @@ class Certificate:
         controller: the controller section (:class:`verify.controller.ControllerCertificate`)
             or None.
         policy_sha256: SHA-256 of the policy file certified (None when certified in memory).
+        artefact: what the certificate is about: {"subject": "canonical" | "object",
+            "architecture", "architecture_sha256", "params_sha256", "num_params",
+            "activation", "object": {"type", "canonical", "differences", ...},
+            "policy_file_sha256"}; for a black box only "subject" and "object".
+        library_version: es_impedance version that certified.
         version: certificate format version.
     """
 
@@ -105,7 +107,16 @@ class Certificate:
     domain: dict = field(default_factory=lambda: Domain().to_dict())
     controller: Any = None
     policy_sha256: str | None = None
+    artefact: dict | None = None
+    library_version: str = es.__version__
     version: int = CERTIFICATE_VERSION
+
+    @property
+    def subject(self) -> str:
+        """"canonical" (the certificate is about the artefact: architecture + parameters;
+        the object certified is exactly its canonical rebuild) or "object" (a black box or
+        an object that differs from its rebuild: search evidence only)."""
+        return (self.artefact or {}).get("subject", "object")
 
     # ------------------------------------------------------------------ summaries
     @property
@@ -177,6 +188,8 @@ class Certificate:
             "structural": self.structural,
             "policy": self.policy,
             "policy_sha256": self.policy_sha256,
+            "artefact": self.artefact,
+            "library_version": self.library_version,
             "seed": self.seed,
             "budget": self.budget,
             "settings": self.settings,
@@ -216,6 +229,8 @@ class Certificate:
             domain=data.get("domain") or Domain().to_dict(),
             controller=ctrl,
             policy_sha256=data.get("policy_sha256"),
+            artefact=data.get("artefact"),
+            library_version=str(data.get("library_version", "")),
             version=int(data.get("version", CERTIFICATE_VERSION)),
         )
         return cert
@@ -236,6 +251,7 @@ class Certificate:
         lines = [
             f"Certificate for {self.policy.get('repr', self.policy.get('type', '?'))}",
             f"  result: {self.status_line()}",
+            f"  about: {self.describe_subject()}",
             f"  seed {self.seed}, budget {self.budget.get('name', '?')}, domain {d.describe()} ({d.source}), "
             f"{self.seconds:.2f} s",
             "  policy checks (evidence: proof = follows from the structure below, search = no counterexample found):",
@@ -263,6 +279,44 @@ class Certificate:
 
     def __str__(self) -> str:
         return self.format()
+
+    def describe_subject(self) -> str:
+        """One line: what this certificate is about."""
+        a = self.artefact or {}
+        if a.get("subject") == "canonical":
+            where = f"file sha256 {a['policy_file_sha256'][:16]}..., " if a.get("policy_file_sha256") else ""
+            return (f"the canonical artefact ({where}architecture sha256 {a['architecture_sha256'][:12]}..., "
+                    f"parameters sha256 {a['params_sha256'][:12]}...; the object certified is exactly its rebuild)")
+        diffs = (a.get("object") or {}).get("differences") or []
+        return ("this object, as a black box (search evidence only)" + (
+            f": it differs from the canonical ESPolicy of its artefact ({diffs[0]}"
+            + (f"; +{len(diffs) - 1} more" if len(diffs) > 1 else "") + ")" if diffs else ""))
+
+    # ------------------------------------------------------------------ bindings
+    def bind_policy_file(self, path) -> None:
+        """Record that this certificate is about the policy file at ``path``: its SHA-256,
+        after checking that the file's architecture and parameters are exactly the certified
+        ones (ValueError otherwise: the file is not what was certified)."""
+        from .artefact import artefact_of
+
+        sha = file_sha256(path)
+        art = artefact_of(es.load_policy(path))
+        a = self.artefact or {}
+        if art is None or a.get("architecture_sha256") != art.architecture_sha256 \
+                or a.get("params_sha256") != art.params_sha256:
+            raise ValueError(f"{os.fspath(path)!r}: the file's policy is not the artefact this certificate is about")
+        self.policy_sha256 = sha
+        self.artefact = {**a, "policy_file_sha256": sha}
+
+    def verify_against(self, policy_path=None, spec=None, robot=None) -> list[str]:
+        """Re-check every binding of this certificate against artefacts on disk: the policy
+        file's bytes (SHA-256) and its canonical architecture and parameters, the
+        ControllerSpec's canonical JSON, and the robot model's content (its model file and
+        every file it includes). Returns the list of problems (empty: every binding holds).
+        ``robot`` defaults to the spec's robot."""
+        from .binding import binding_problems
+
+        return binding_problems(self, policy_path=policy_path, spec=spec, robot=robot)
 
 
 # ============================================================================ certify
@@ -358,30 +412,50 @@ def certify(
         raise es.InvalidInputError(f"checks: unknown names {unknown}; known: {list(registered)}")
     policy, sha = _resolve_policy(policy)
     seed = int(seed)
-    ctx = PolicyContext(policy, seed, b, float(length_scale), float(velocity_scale), domain)
+    derived = derive_structure(policy, seed=seed, activation_examples=b.activation, workspace=domain.workspace,
+                               max_speed=domain.max_speed)
+    view = TrustedView(policy, None if derived is None else derived.canonical,
+                       identical=derived is not None and derived.comparison.canonical)
+    ctx = PolicyContext(view, seed, b, float(length_scale), float(velocity_scale), domain)
     results: dict[str, CheckResult] = {}
     for spec in registered.values():
         if spec.name in selected:
             results[spec.name] = spec.function(ctx)
             ctx.results[spec.name] = results[spec.name]
-    structural = structural_facts(policy, seed=seed, activation_examples=b.activation)
+    structural = None if derived is None else derived.facts
     _apply_structure(results, structural)
     info = {"type": type(policy).__name__, "dim": _safe_dim(policy), "repr": _safe_repr(policy)}
-    if isinstance(policy, es.ESPolicy):
-        info["config"] = _plain(policy.config())
-        info["num_params"] = int(policy.num_params)
+    if derived is not None:
+        info["config"] = _plain(derived.artefact.architecture)
+        info["num_params"] = int(derived.artefact.params.size)
     budget_dict = {"name": name, **b.to_dict()}
     settings = {"length_scale": float(length_scale), "velocity_scale": float(velocity_scale),
                 "tolerances": dict(TOLERANCES)}
     cert = Certificate(
         ok=False, checks=results, structural=structural, policy=_plain(info), seed=seed, budget=_plain(budget_dict),
         settings=_plain(settings), seconds=0.0, domain=domain.to_dict(), policy_sha256=sha,
+        artefact=_artefact_section(policy, derived, sha),
     )
     cert.ok = cert.policy_ok and (structural is None or all(
         f["ok"] for f in structural["facts"] if f["required"] and f["check"] in results))
     cert.seconds = time.perf_counter() - t0
     return cert
 
+
+def _artefact_section(policy: Any, derived, sha: str | None) -> dict:
+    """The certificate's "artefact" section (see :class:`Certificate`)."""
+    if derived is None:
+        return _plain({"subject": "object", "policy_file_sha256": sha,
+                       "object": {"type": type(policy).__name__, "canonical": False,
+                                  "differences": [f"{type(policy).__name__} is not an ESPolicy (a black box)"]}})
+    canonical = derived.canonical is not None and derived.comparison.canonical
+    out = {"subject": "canonical" if canonical else "object", **derived.artefact.to_dict(),
+           "object": {"type": type(policy).__name__, **derived.comparison.to_dict()},
+           "policy_file_sha256": sha}
+    if derived.canonical is not None and derived.canonical.needs_centering:
+        c = derived.canonical.centering
+        out["centering"] = {"offset": np.asarray(c.offset).tolist(), "value": float(c.value)}
+    return _plain(out)
 
 
 def _apply_structure(results: dict[str, CheckResult], structural: dict | None) -> None:
@@ -396,8 +470,9 @@ def _apply_structure(results: dict[str, CheckResult], structural: dict | None) -
         if not f["ok"] and f["required"] and f["check"] in results:
             results[f["check"]].fail(f"structural: {f['name']}: {f['detail']}")
     stock = facts.get("stock_structure", {}).get("ok", False)
+    needs_by_check = proof_needs()
     for name, r in results.items():
-        needs = PROOF_NEEDS.get(name)
+        needs = needs_by_check.get(name)
         if needs is None or not stock or not r.passed:
             continue
         if all(facts.get(n, {}).get("ok", False) for n in needs) and structural["ok"]:
@@ -425,3 +500,9 @@ def _safe_repr(policy: Any) -> str:
         return repr(policy)[:300]
     except Exception:  # noqa: BLE001
         return type(policy).__name__
+
+
+def __getattr__(name):
+    if name == "PROOF_NEEDS":  # derived from the registry when read (plugins included)
+        return proof_needs()
+    raise AttributeError(f"module 'verify.certificate' has no attribute {name!r}")

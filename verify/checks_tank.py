@@ -4,14 +4,14 @@ They apply to a controller whose goal moves in ``update`` (an
 :class:`~es_impedance.EnergyTank`, or goal speed limits without one); for a controller whose
 ``set_goal`` jumps (neither) moving goals are documented as outside the guarantee and the
 checks report "not applicable". From the same seeded runs
-(:func:`es_impedance.tracking.simulate_tracking`, MuJoCo, gravity on, at the certified
+(:func:`es_impedance.closedloop.tracking.simulate_tracking`, MuJoCo, gravity on, at the certified
 control rate), each with a random passive environment
-(:func:`es_impedance.random_environments.random_environment`) and a goal trajectory cycling through
+(:func:`es_impedance.closedloop.random_environments.random_environment`) and a goal trajectory cycling through
 
 * ``circle``: a slow circle (radius 5 cm, 0.2 Hz) in a random plane through the goal;
 * ``steps``: 2..4 target jumps of 5..15 cm at random times;
 * ``pumping``: back and forth along a random direction (amplitude 3 cm) at the closed
-  loop's undamped natural frequency (:func:`es_impedance.tracking.natural_frequency`), the
+  loop's undamped natural frequency (:func:`es_impedance.closedloop.tracking.natural_frequency`), the
   schedule that injects the most energy into an unpaid moving goal (started at rest at the
   goal, so that any energy fed in shows);
 
@@ -34,17 +34,21 @@ import time
 
 import numpy as np
 
-from es_impedance.random_environments import random_environment, tool_geometry_center
+from es_impedance.closedloop.random_environments import random_environment, tool_geometry_center
 from es_impedance.exceptions import ESImpedanceError
-from es_impedance.tracking import natural_frequency, simulate_tracking
+from es_impedance.closedloop.tracking import natural_frequency, simulate_tracking
 
-from .registry import ControllerContext, register
+from .registry import ControllerContext, budget_field, register
 
 __all__ = ["TANK_CHECK_NAMES", "GOAL_TRAJECTORIES", "goal_trajectory", "stiffness_schedule", "run_tank_checks"]
 
 TANK_CHECK_NAMES = ("tank_ledger", "tank_nonnegative", "goal_speed_limit")
 GOAL_TRAJECTORIES = ("pumping", "steps", "circle")  # runs cycle through them in this order
 SPEED_TOLERANCE = 1e-9  # relative
+
+# the same fields as the closed-loop ledger's (verify.checks_controller): the tank checks run as many runs as long
+budget_field("runs", 4, 2, doc="closed-loop ledger runs (and the tank checks' runs)")
+budget_field("duration", 1.0, 0.6, unit="seconds", doc="closed-loop ledger and discrete_time run length (s)")
 
 
 def _unit(rng) -> np.ndarray:
@@ -94,13 +98,7 @@ def stiffness_schedule(rng: np.random.Generator, duration: float):
 
 
 def _applicable(controller) -> bool:
-    return bool(getattr(controller, "_moves_gradually", False))
-
-
-def _result(name, passed, margin, meaning, message, t0, counterexample=None, **details):
-    from .controller_base import _result as controller_result
-
-    return controller_result(name, passed, margin, meaning, message, t0, counterexample, **details)
+    return bool(getattr(controller, "moves_gradually", False))
 
 
 def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int = 3, duration: float = 1.0,
@@ -108,7 +106,8 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
     """The tank checks of this module from one set of runs -> {name: CheckResult}
     (``result(name, passed, margin, meaning, message, t0, counterexample, **details)``
     builds another result type). The controller is restored to its state on entry."""
-    result = result or _result
+    if result is None:
+        from .controller_base import check_result as result
     t0 = time.perf_counter()
     meanings = {
         "tank_ledger": "min over runs and t of H(0) + err(t) - H(t), H incl. the tank (J)",
@@ -122,23 +121,23 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                 for n in wanted}
     robot = controller.robot
     rng = np.random.default_rng(int(seed))
-    state = controller._motion_state()
+    state = controller.snapshot()
     per_run, worst, worst_ce = [], math.inf, None
     min_tank, max_speed = math.inf, 0.0
     try:
-        from .controller_closed_loop import _goal_configuration, _start_state
+        from .controller_closed_loop import goal_configuration, start_state
 
-        q_goal = _goal_configuration(controller)
+        q_goal = goal_configuration(controller)
         centre = tool_geometry_center(robot, q_goal)
         for i in range(runs):
-            controller._restore_motion_state(state)
+            controller.restore(state)
             kind = GOAL_TRAJECTORIES[i % len(GOAL_TRAJECTORIES)]
             goal, gdesc = goal_trajectory(kind, controller, rng, duration)
             stiff, sdesc = stiffness_schedule(rng, duration) if i % 2 == 1 else (None, None)
             if kind == "pumping":  # from rest at the goal: any energy fed in shows at once
                 q0, start = q_goal.copy(), {"offset_m": [0.0, 0.0, 0.0], "angle_rad": 0.0}
             else:
-                q0, start = _start_state(controller, rng, q_goal, max_offset=0.05, max_angle=0.1)
+                q0, start = start_state(controller, rng, q_goal, max_offset=0.05, max_angle=0.1)
             env = random_environment(robot, rng, center=controller.goal_position, q0=q0, obstacle_center=centre,
                                      kinds=("spring", "wall", "obstacle"), max_elements=2)
             tr = simulate_tracking(controller, q0, goal, stiffness=stiff, duration=duration, rate=rate,
@@ -154,10 +153,10 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                             "margin_J": tr.worst_margin, "energy_gain_J": tr.energy_gain,
                             "error_estimate_J": tr.error_estimate}
     except ESImpedanceError as exc:
-        controller._restore_motion_state(state)
+        controller.restore(state)
         return {n: result(n, False, -1.0, meanings[n], f"FAILED: {type(exc).__name__}: {exc}", t0, None,
                           error=str(exc)) for n in wanted}
-    controller._restore_motion_state(state)
+    controller.restore(state)
     out = {}
     kinds = sorted({r["goal"]["kind"] for r in per_run})
     if "tank_ledger" in wanted:
@@ -212,18 +211,18 @@ def _shared(ctx: ControllerContext, name: str):
     return store[1][name]
 
 
-@register("controller", "tank_ledger", budget_key="runs", margin_meaning=_MEANINGS["tank_ledger"], order=95)
+@register("controller", "tank_ledger", budget=("runs", "duration"), margin_meaning=_MEANINGS["tank_ledger"], order=95)
 def _run_tank_ledger(ctx: ControllerContext):
     return _shared(ctx, "tank_ledger")
 
 
-@register("controller", "tank_nonnegative", budget_key="runs", margin_meaning=_MEANINGS["tank_nonnegative"],
+@register("controller", "tank_nonnegative", budget=("runs", "duration"), margin_meaning=_MEANINGS["tank_nonnegative"],
           order=96)
 def _run_tank_nonnegative(ctx: ControllerContext):
     return _shared(ctx, "tank_nonnegative")
 
 
-@register("controller", "goal_speed_limit", budget_key="runs", margin_meaning=_MEANINGS["goal_speed_limit"],
+@register("controller", "goal_speed_limit", budget=("runs", "duration"), margin_meaning=_MEANINGS["goal_speed_limit"],
           tolerance=SPEED_TOLERANCE, order=97)
 def _run_goal_speed_limit(ctx: ControllerContext):
     return _shared(ctx, "goal_speed_limit")

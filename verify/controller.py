@@ -31,17 +31,21 @@ Checks (name: what is checked; margin >= 0 passes, unit in ``margin_meaning``):
 * ``closed_loop_ledger``: MuJoCo, gravity on, at ``rate``, random passive environments
   (springs, walls, rigid obstacles, payload <= 0.5 kg): ledger margin
   min_t [H(0) + err(t) - H(t)] (J; err(t) the halving error estimate accumulated up to t,
-  see es_impedance.simulation) per run, at the given and at half the physics timestep; the
+  see es_impedance.closedloop.simulate) per run, at the given and at half the physics timestep; the
   worst is reported, with the largest energy gain max_t H(t) - H(0) and error estimate.
 * ``free_motion_convergence``: from an offset start (<= 0.1 m, <= 0.3 rad), no environment:
   the storage never rises and has decreased by the end (what the proof implies for every
   correct controller, however soft). The final errors, the settling time and the slowest
   time constant predicted from the certified bounds are diagnostics (printed, in details).
-* ``discrete_time``: the ledger at ``rate`` in a sampling-stress run (start at the goal with
-  0.2 m/s tool speed), and a downward scan of sample rates (factor sqrt(2), then bisection)
-  for the highest rate at which the ledger breaks, compared with estimates from the
-  certified stiffness bound: Nyquist sqrt(k_max / m_min) / pi and Colgate-Schenkel
-  k_max / (2 b_min).
+* ``discrete_time``: the ledger at ``rate`` from ``Budget.rate_starts`` perturbed starts
+  (the sampling-stress start at the goal with 0.2 m/s tool speed, then tool speeds 0.5,
+  0.3, 0.1 m/s in seeded directions from the goal and from offset poses; the rate holds
+  when every start holds), and a scan of sample rates from ``rate`` downwards (factor
+  sqrt(2) down to min(min_rate, rate), then bisection) with the same starts at each rate:
+  the lowest rate that holds and the highest that breaks (when ``rate`` itself breaks, the
+  rates above it, x2, for one that holds). Any rate > 0 is accepted. Reported next to the
+  analytic estimates from the certified stiffness bound: Nyquist sqrt(k_max / m_min) / pi
+  and Colgate-Schenkel k_max / (2 b_min).
 * ``torque_saturation``: saturation events (controller's torque limits) and actuator-range
   exceedances in the closed-loop runs; fails only when a run with saturation broke the ledger
   or a pointwise violation occurred at a saturated state.
@@ -57,21 +61,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from es_impedance.cartesian import CartesianESController
+from es_impedance.control.controller import CartesianESController
 from es_impedance.exceptions import InvalidInputError
 
 from .bounds import certified_bounds
 from .results import CheckResult
 from .results import plain as _plain
 from .budget import resolve_budget
-from .controller_base import TOLERANCES, ControllerCheckResult, _count, _error_result, positive_float, power_balance
+from .controller_base import TOLERANCES, ControllerCheckResult, count_arg, error_result, positive_float, power_balance
 from .controller_closed_loop import (
     RateScan,
-    _check_torque_saturation,
     check_closed_loop_ledger,
     check_discrete_time,
     check_free_motion,
     critical_rate_estimates,
+    ledger_over_starts,
+    perturbed_starts,
     predicted_time_constant,
     scan_sample_rates,
 )
@@ -83,7 +88,8 @@ from .controller_structure import (
     check_rotation_continuity,
     check_skew_symmetry,
 )
-from .registry import ControllerContext, register
+from . import registry
+from .registry import ControllerContext
 from .registry import checks as registered_checks
 
 __all__ = [
@@ -103,6 +109,8 @@ __all__ = [
     "predicted_time_constant",
     "check_discrete_time",
     "scan_sample_rates",
+    "perturbed_starts",
+    "ledger_over_starts",
     "critical_rate_estimates",
     "certify_controller",
     "add_controller_section",
@@ -127,6 +135,7 @@ class ControllerCertificate:
     controller: dict
     seconds: float
     spec: dict | None = None
+    binding: dict | None = None
 
     @property
     def proved(self) -> bool:
@@ -138,7 +147,7 @@ class ControllerCertificate:
             "ok": self.ok, "proved": self.proved, "robot": self.robot, "rate_hz": self.rate, "seed": self.seed,
             "checks": {k: v.to_dict() for k, v in self.checks.items()},
             "bounds": self.bounds, "facts": self.facts, "controller": self.controller, "spec": self.spec,
-            "seconds": self.seconds,
+            "binding": self.binding, "seconds": self.seconds,
         })
 
     @classmethod
@@ -146,7 +155,7 @@ class ControllerCertificate:
         return cls(ok=bool(data["ok"]), robot=str(data["robot"]), rate=float(data["rate_hz"]), seed=int(data["seed"]),
                    checks={k: CheckResult.from_dict(v) for k, v in data["checks"].items()},
                    bounds=data.get("bounds"), facts=data.get("facts", {}), controller=data.get("controller", {}),
-                   seconds=float(data.get("seconds", 0.0)), spec=data.get("spec"))
+                   seconds=float(data.get("seconds", 0.0)), spec=data.get("spec"), binding=data.get("binding"))
 
     def to_json(self, **kwargs) -> str:
         kwargs.setdefault("indent", 2)
@@ -195,11 +204,16 @@ class ControllerCertificate:
             s = dt.details["scan"]
             br = s.get("breaking_rate_hz")
             e = s["estimates"]
+            low = s.get("lowest_holding_rate_hz")
+            if low is None and s.get("holding_above_hz") is not None:
+                low = s["holding_above_hz"]
             lines.append(
-                "  rate scan: ledger breaks at {} (lowest rate holding {}); estimates: Nyquist {:.4g} Hz, "
-                "Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz (sampled k = {:.4g} N/m)".format(
+                "  rate scan ({} perturbed starts per rate, simulated): ledger breaks at {} (lowest rate holding {}); "
+                "analytic estimates: Nyquist {:.4g} Hz, Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz "
+                "(sampled k = {:.4g} N/m)".format(
+                    len(s.get("starts", [])) or 1,
                     "no rate >= {:g} Hz".format(s.get("min_rate_hz", 0.0)) if br is None else f"{br:.4g} Hz",
-                    "-" if s.get("lowest_holding_rate_hz") is None else f"{s['lowest_holding_rate_hz']:.4g} Hz",
+                    "-" if low is None else f"{low:.4g} Hz",
                     _num(e["nyquist_rate_certified_hz"]), _num(e["colgate_rate_certified_hz"]),
                     _num(e["stiffness_certified_N_per_m"]), _num(e["nyquist_rate_sampled_hz"]),
                     _num(e["colgate_rate_sampled_hz"]), _num(e["stiffness_sampled_N_per_m"])))
@@ -217,100 +231,9 @@ def _num(x) -> float:
 
 
 
-# ============================================================================ registry
-def _stock(controller) -> bool:
-    """The library's own law (not a subclass that may change the torque)."""
-    return type(controller) is CartesianESController
-
-
-def _evidence(res: CheckResult, proof: bool) -> CheckResult:
-    res.evidence = "proof" if (proof and res.passed) else "search"
-    return res
-
-
-@register("controller", "pointwise_passivity", budget_key="controller_examples", tolerance=TOLERANCES["power"],
-          margin_meaning="min over samples of (qdot^T tau_ext - dV/dt) / scale + tol (dimensionless)", order=10)
-def _run_pointwise(ctx: ControllerContext) -> CheckResult:
-    c = ctx.controller
-    res = check_pointwise_passivity(c, ctx.seed_for("pointwise_passivity"), ctx.budget.controller_examples)
-    f = c.passivity_facts()
-    from .structure import is_stock_policy
-
-    proof = (_stock(c) and is_stock_policy(c.policy) and bool(f.get("gravity_compensation"))
-             and f.get("posture") is not False and f.get("joint_limits") is not False and c.torque_limits is None)
-    return _evidence(res, proof)
-
-
-@register("controller", "skew_symmetry", tolerance=TOLERANCES["skew"],
-          margin_meaning="1 - max(|N + N^T|, |Mdot_fd - C - C^T|) / (tol |M| |qdot|), N = Mdot - 2C", order=20)
-def _run_skew(ctx: ControllerContext) -> CheckResult:
-    return check_skew_symmetry(ctx.controller.robot, ctx.seed_for("skew_symmetry"))
-
-
-@register("controller", "rotation_continuity", tolerance=TOLERANCES["rotation_lipschitz"],
-          margin_meaning="1 - |tau(pi - delta) - tau(pi + delta)| / (L k_rot ||J_w|| 2 delta)", order=30)
-def _run_rotation(ctx: ControllerContext) -> CheckResult:
-    return _evidence(check_rotation_continuity(ctx.controller, ctx.seed_for("rotation_continuity")),
-                     _stock(ctx.controller))
-
-
-@register("controller", "gravity_compensation", tolerance=TOLERANCES["gravity"],
-          margin_meaning="1 - |tau(q, 0) - g(q)| / (tol (|g(q)| + 1 N m))", order=40)
-def _run_gravity(ctx: ControllerContext) -> CheckResult:
-    c = ctx.controller
-    return _evidence(check_gravity_compensation(c, ctx.seed_for("gravity_compensation")),
-                     _stock(c) and bool(c.passivity_facts().get("gravity_compensation")))
-
-
-@register("controller", "joint_damping", tolerance=TOLERANCES["null_damping"],
-          margin_meaning="min null-space -qdot^T (tau(q, qdot) - tau(q, 0)) / |qdot|^2 - 1e-9 (N m s/rad)", order=50)
-def _run_joint_damping(ctx: ControllerContext) -> CheckResult:
-    c = ctx.controller
-    return _evidence(check_joint_damping(c, ctx.seed_for("joint_damping")),
-                     _stock(c) and bool(np.all(np.asarray(c.joint_damping) > 0)))
-
-
-@register("controller", "optional_terms", margin_meaning="0 when every configured term keeps passivity, -1 otherwise",
-          order=60)
-def _run_optional(ctx: ControllerContext) -> CheckResult:
-    return _evidence(check_optional_terms(ctx.controller), _stock(ctx.controller))
-
-
-@register("controller", "closed_loop_ledger", budget_key="runs",
-          margin_meaning="min over runs and t of H(0) + err(t) - H(t) (J)", order=70)
-def _run_ledger(ctx: ControllerContext) -> CheckResult:
-    b = ctx.budget
-    return check_closed_loop_ledger(ctx.controller, ctx.rate, ctx.seed_for("closed_loop_ledger"), b.runs, b.duration)
-
-
-@register("controller", "free_motion_convergence", budget_key="convergence_duration", kind="diagnostic",
-          margin_meaning="storage never rises and has decreased (dimensionless)", order=80)
-def _run_free_motion(ctx: ControllerContext) -> CheckResult:
-    return check_free_motion(ctx.controller, ctx.rate, ctx.seed_for("free_motion_convergence"),
-                             ctx.budget.convergence_duration)
-
-
-@register("controller", "discrete_time", budget_key="duration",
-          margin_meaning="ledger margin at the given rate, stress run (J)", order=90)
-def _run_discrete(ctx: ControllerContext) -> CheckResult:
-    o = ctx.options
-    return check_discrete_time(ctx.controller, ctx.rate, ctx.seed_for("discrete_time"), ctx.budget.duration,
-                               o.get("scan", True), o.get("min_rate", 20.0))
-
-
-@register("controller", "torque_saturation", margin_meaning="0 when saturation never broke passivity, -1 otherwise",
-          order=100)
-def _run_saturation(ctx: ControllerContext) -> CheckResult:
-    return _check_torque_saturation(ctx.controller, ctx.results.get("pointwise_passivity"),
-                                    ctx.results.get("closed_loop_ledger"))
-
-
-#: checks whose results another check reads (run when that one is wanted)
-DEPENDS = {"torque_saturation": ("pointwise_passivity", "closed_loop_ledger")}
-
-
+#: checks whose results another check reads (derived from the registry)
 def controller_check_names() -> tuple[str, ...]:
-    return tuple(c.name for c in registered_checks("controller"))
+    return registry.check_names("controller")
 
 
 # ============================================================================ entry point
@@ -321,7 +244,7 @@ def _as_controller(policy_or_controller, robot, controller_kwargs):
             raise InvalidInputError(
                 f"robot: the controller runs on {c.robot.name!r}, got robot={robot!r}")
         return c, None
-    from es_impedance.controller_spec import ControllerSpec
+    from es_impedance.control.spec import ControllerSpec
 
     if isinstance(policy_or_controller, ControllerSpec):
         raise InvalidInputError("policy: a ControllerSpec needs the policy too: certify_controller(policy, spec=spec)")
@@ -367,7 +290,7 @@ def certify_controller(
         rate: controller sample rate (Hz) for the closed-loop checks (default: the spec's
             rate, else 1000; 250 for EGM).
         seed: every check's seed derives from it and the check's name.
-        spec: an :class:`es_impedance.controller_spec.ControllerSpec` (what will run): the
+        spec: an :class:`es_impedance.control.spec.ControllerSpec` (what will run): the
             certificate records its dict.
         checks: subset of the registered controller check names (default all).
         budget: "quick", "default", "thorough" or a Budget (controller_examples, runs,
@@ -380,16 +303,14 @@ def certify_controller(
     over = {k: v for k, v in (("controller_examples", examples), ("runs", runs), ("duration", duration),
                               ("convergence_duration", convergence_duration)) if v is not None}
     if "controller_examples" in over:
-        over["controller_examples"] = _count(over["controller_examples"], "examples")
+        over["controller_examples"] = count_arg(over["controller_examples"], "examples")
     if "runs" in over:
-        over["runs"] = _count(over["runs"], "runs")
+        over["runs"] = count_arg(over["runs"], "runs")
     for k in ("duration", "convergence_duration"):
         if k in over:
             over[k] = positive_float(over[k], k, unit="s")
-    from dataclasses import replace as _replace
-
-    b = _replace(b, **over)
-    seed = _count(seed, "seed", 0)
+    b = b.replace(**over)
+    seed = count_arg(seed, "seed", 0)
     min_rate = positive_float(min_rate, "min_rate", unit="Hz")
     names = controller_check_names()
     wanted = names if checks is None else tuple(checks)
@@ -397,12 +318,18 @@ def certify_controller(
     if unknown:
         raise InvalidInputError(f"checks: unknown check names {unknown}; known: {', '.join(names)}")
     if spec is not None:
-        from es_impedance.controller_spec import ControllerSpec
+        from es_impedance.control.spec import ControllerSpec
 
         if not isinstance(spec, ControllerSpec):
             raise InvalidInputError(f"spec: expected a ControllerSpec, got {type(spec).__name__}")
         if isinstance(policy, CartesianESController):
             raise InvalidInputError("spec: give the policy (the spec builds the controller), not a controller")
+        if robot is not None and not (isinstance(robot, str) and robot == spec.robot):
+            named = robot if isinstance(robot, str) else getattr(robot, "name", type(robot).__name__)
+            raise InvalidInputError(f"robot, spec: conflicting arms: robot={named!r} but the spec describes "
+                                    f"{spec.robot_name!r}; give the spec alone (it names its robot)")
+        if controller_kwargs:
+            raise InvalidInputError("controller_kwargs, spec: give the spec alone (it holds the controller's settings)")
         controller = spec.build(policy)
     else:
         controller, spec = _as_controller(policy, robot, controller_kwargs)
@@ -410,8 +337,9 @@ def certify_controller(
         rate = spec.rate if spec is not None else 1000.0
     rate = positive_float(rate, "rate", unit="Hz")
     run_set = set(wanted)
+    deps = registry.depends("controller")
     for w in wanted:
-        run_set.update(DEPENDS.get(w, ()))
+        run_set.update(deps.get(w, ()))
     ctx = ControllerContext(controller, rate, int(seed), b)
     ctx.options = {"scan": bool(scan), "min_rate": min_rate}
     for cs in registered_checks("controller"):
@@ -421,7 +349,7 @@ def certify_controller(
         try:
             res = cs.function(ctx)
         except Exception as exc:  # noqa: BLE001 - a controller that raises is a finding, not a crash
-            res = _error_result(cs.name, exc, t1, cs.margin_meaning)
+            res = error_result(cs.name, exc, t1, cs.margin_meaning)
         res.kind = cs.kind
         if not res.margin_meaning:
             res.margin_meaning = cs.margin_meaning
@@ -437,9 +365,15 @@ def certify_controller(
         "goal_position": controller.goal_position, "goal_rotation": controller.goal_rotation,
     }
     ok = all(c.passed for c in out.values() if c.kind == "condition")
+    from .binding import controller_binding
+
+    try:
+        binding = controller_binding(spec, controller.robot)
+    except Exception as exc:  # noqa: BLE001 - a model whose files cannot be read cannot be bound
+        binding = {"spec_sha256": None, "robot": None, "error": f"{type(exc).__name__}: {exc}"}
     return ControllerCertificate(ok, controller.robot.name, rate, int(seed), out, bounds,
                                  _plain(controller.passivity_facts()), _plain(info), time.perf_counter() - t0,
-                                 None if spec is None else spec.to_dict())
+                                 None if spec is None else spec.to_dict(), _plain(binding))
 
 
 def add_controller_section(report, policy, robot=None, rate: float | None = None, seed: int = 0,
@@ -459,5 +393,7 @@ def add_controller_section(report, policy, robot=None, rate: float | None = None
 def __getattr__(name):
     if name == "CONTROLLER_CHECK_NAMES":
         return controller_check_names()
+    if name == "DEPENDS":
+        return registry.depends("controller")
     raise AttributeError(f"module 'verify.controller' has no attribute {name!r}")
 

@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InvalidInputError, NonFiniteOutputError
-from ._admittance_kernel import ACCELERATION, JOINT, NEED_MINV, SPEED, virtual_integrate
+from .admittance_kernel import ACCELERATION, JOINT, NEED_MINV, SPEED, virtual_integrate
 from .safety import ResolvedSafety
 
 __all__ = ["VirtualModelConfig", "VirtualArm", "StepFlags"]
@@ -87,9 +87,9 @@ class VirtualArm:
     :meth:`step`. See the module docstring for the dynamics and the guarantee.
 
     ``compiled`` (default) integrates with the numba kernel
-    :func:`es_impedance.egm._admittance_kernel.virtual_integrate` and the controller's compiled torque;
+    :func:`es_impedance.egm.admittance_kernel.virtual_integrate` and the controller's compiled torque;
     ``compiled=False`` runs the numpy reference of the same step (the controller's
-    :meth:`~es_impedance.cartesian.CartesianESController.torque_reference`), which tests
+    :meth:`~es_impedance.control.controller.CartesianESController.torque_reference`), which tests
     compare it against."""
 
     def __init__(self, controller, safety: ResolvedSafety, config: VirtualModelConfig | None = None, *,
@@ -162,7 +162,7 @@ class VirtualArm:
         q = self.q if q is None else q
         M = pin.crba(self._model, self._data, q)
         M = np.triu(M) + np.triu(M, 1).T
-        if not getattr(self.robot, "_crba_has_armature", True):
+        if not getattr(self.robot, "crba_has_armature", True):
             M[np.diag_indices_from(M)] += self._model.armature
         return M
 
@@ -227,7 +227,7 @@ class VirtualArm:
         return q + h * v, v, bits
 
     def _integrate_compiled(self, q, v, a):
-        """The same substep in :func:`es_impedance.egm._admittance_kernel.virtual_integrate` (M^-1 only
+        """The same substep in :func:`es_impedance.egm.admittance_kernel.virtual_integrate` (M^-1 only
         when a joint stop needs it)."""
         s = self.safety
         qn, vn = np.empty(self.nq), np.empty(self.nq)
@@ -245,7 +245,7 @@ class VirtualArm:
         q, v = self.q, self.v
         w = None if wrench is None or not np.any(wrench) else np.asarray(wrench, dtype=np.float64)
         if self.compiled:
-            torque, integrate, update = self.controller._torque, self._integrate_compiled, self.controller._update
+            torque, integrate, update = self.controller.torque_f64, self._integrate_compiled, self.controller.update_f64
         else:
             torque, integrate, update = self.controller.torque_reference, self._integrate_reference, self.controller.update
         bits = 0

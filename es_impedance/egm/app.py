@@ -7,10 +7,13 @@ YuMi arm over EGM (admittance mode), or against the loopback robot.
 It builds its controller from a :class:`es_impedance.ControllerSpec` (arm, goal, rate) and
 certifies exactly that spec first (``python -m verify CHECKPOINT --spec SPEC.json``: the
 policy's checks and the Cartesian controller's on our arm model, at the virtual model's
-integration rate); ``--certificate CERT.json`` reuses an existing certificate only when it
-passed and records this policy file's SHA-256 and this spec. It refuses to start when the
-certificate fails, unless ``--force``, and warns when the pass is only searched. Exit codes: 0 clean stop (duration or Ctrl-C),
-2 bad input, 3 certificate failed, 4 start refused, 5 safety stop.
+integration rate); ``--certificate CERT.json`` reuses an existing certificate only when
+``verify.read_certificate`` accepts it for this policy file and this spec (schema, every
+check passed, the budget asked, every content digest, the structure re-derived from the
+policy file); anything else is "certificate not used: <why>" and a fresh certification. It
+refuses to start when the certificate fails, unless ``--force``, and warns when the pass is
+only searched. Exit codes: 0 clean stop (duration or Ctrl-C), 2 bad input, 3 certificate
+failed, 4 start refused, 5 safety stop.
 """
 
 from __future__ import annotations
@@ -21,11 +24,11 @@ import logging
 import math
 import subprocess
 import sys
-import time
 
-from .._files import file_sha256
+from .certificate_gate import certificate_gate
 
 DEFAULT_PORTS = {"left": 6511, "right": 6512}
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -78,104 +81,20 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
                     help="inertia added to each joint of the virtual model (kg m^2): calmer contact")
     ap.add_argument("--wrench-frame", choices=("base", "tool"), default="base", help="frame of EGM measuredForce")
     ap.add_argument("--no-wrench", action="store_true", help="ignore measuredForce even when the robot sends it")
+    ap.add_argument("--force-range", type=float, default=500.0,
+                    help="the force sensor's rated range (N per force component): a measuredForce beyond it is "
+                         "implausible (held, stopped if repeated) and never reaches the admittance")
+    ap.add_argument("--torque-range", type=float, default=50.0,
+                    help="the force sensor's rated moment range (N m per component), likewise")
     ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
                     help="run the control loop with the SCHED_FIFO real-time policy at this priority (Linux)")
     ap.add_argument("--events-json", default=None, help="write the safety events and timing summary here")
-    ap.add_argument("--log-level", default="INFO")
+    ap.add_argument("--log-level", default="INFO", help="logging level: " + ", ".join(LOG_LEVELS))
     return ap
 
 
 def build_parser() -> argparse.ArgumentParser:
     return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
-
-
-def certificate_matches(data, policy_sha256: str, spec) -> str | None:
-    """None when certificate ``data`` (Certificate.to_dict() JSON) passed for the policy file
-    with this SHA-256 and this ControllerSpec; else the reason it does not apply."""
-    if not isinstance(data, dict) or "ok" not in data:
-        return "not a certificate (no 'ok')"
-    if data.get("policy_sha256") != policy_sha256:
-        return (f"it certifies another policy file (sha256 {str(data.get('policy_sha256'))[:16]}..., this one "
-                f"{policy_sha256[:16]}...)")
-    ctrl = data.get("controller")
-    if not isinstance(ctrl, dict) or ctrl.get("spec") is None:
-        return "it has no controller section for a spec"
-    if ctrl["spec"] != spec.to_dict():
-        diff = sorted(k for k in set(ctrl["spec"]) | set(spec.to_dict()) if ctrl["spec"].get(k) != spec.to_dict().get(k))
-        return f"it certifies another controller spec (differs in {', '.join(diff)})"
-    if data.get("ok") is not True:
-        return "it FAILED"
-    return None
-
-
-def _warn_if_searched(data) -> None:
-    if data.get("proved"):
-        return
-    checks = data.get("checks", {})
-    searched = [k for k, c in checks.items() if c.get("kind", "condition") == "condition" and c.get("evidence") != "proof"]
-    if searched:
-        print(f"warning: the certificate PASSED only by search for the policy conditions {', '.join(searched)} "
-              f"(no counterexample found, not proved from the policy's structure)", file=sys.stderr)
-    else:
-        print("warning: the certificate PASSED but is not PROVED: the policy's conditions are proved; the "
-              "controller's closed-loop checks (ledgers, sample rate) are simulation evidence", file=sys.stderr)
-
-
-def _certify(checkpoint: str, spec, budget: str, force: bool, certificate: str | None = None) -> bool:
-    """The certificate gate for the controller that will run (``spec``).
-
-    With ``certificate``: accepted when it passed for this policy file's SHA-256 and this
-    spec (:func:`certificate_matches`). Otherwise ``python -m verify CHECKPOINT --spec
-    SPEC.json --json OUT`` certifies the spec, run as its own process so that es_impedance
-    never imports the verification layer (DESIGN: data flows one way). A pass is required
-    (unless ``force``); a pass that is only searched prints a warning."""
-    import os
-    import tempfile
-
-    sha = file_sha256(checkpoint)
-    if certificate is not None and os.path.exists(certificate):
-        try:
-            with open(certificate, encoding="utf-8") as fh:
-                data = json.load(fh)
-            why = certificate_matches(data, sha, spec)
-        except (OSError, ValueError) as exc:
-            why = f"unreadable ({exc})"
-        if why is None:
-            print(f"certificate: {certificate} passed for this policy (sha256 {sha[:16]}...) and this controller spec")
-            _warn_if_searched(data)
-            return True
-        print(f"certificate {certificate} not used: {why}; certifying the controller that will run", file=sys.stderr)
-    with tempfile.TemporaryDirectory(prefix="es_cert_") as tmp:
-        spec_path = os.path.join(tmp, "spec.json")
-        out = certificate if certificate is not None and not os.path.exists(certificate) else os.path.join(tmp, "c.json")
-        with open(spec_path, "w", encoding="utf-8") as fh:
-            fh.write(spec.to_json())
-        cmd = [sys.executable, "-m", "verify", str(checkpoint), "--budget", budget, "--spec", spec_path, "--json", out]
-        t0 = time.perf_counter()
-        try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-            code, report = done.returncode, (done.stdout + done.stderr).strip()
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            code, report = 2, f"could not run the verifier: {exc}"
-        took = time.perf_counter() - t0
-        data = {}
-        if code in (0, 1):
-            try:
-                with open(out, encoding="utf-8") as fh:
-                    data = json.load(fh)
-            except (OSError, ValueError):
-                data = {}
-    if code == 0 and certificate_matches(data, sha, spec) is None:
-        print(f"certificate: ok ({budget} budget, policy and the controller that will run at {spec.rate:g} Hz, "
-              f"{took:.1f} s)" + (f"; written to {certificate}" if out == certificate else ""))
-        _warn_if_searched(data)
-        return True
-    print(report, file=sys.stderr)
-    print(f"certificate: FAILED (python -m verify exit status {code}, {budget} budget, {took:.1f} s)", file=sys.stderr)
-    if force:
-        print("--force given: starting anyway; the stability guarantee does NOT hold for this policy", file=sys.stderr)
-        return True
-    return False
 
 
 RT_RUNTIME = "/proc/sys/kernel/sched_rt_runtime_us"
@@ -222,7 +141,7 @@ def _load_trajectory(args, robot, controller_cls, policy):
     import math
 
     from ..exceptions import InvalidInputError
-    from ..trajectory import GoalTrajectory
+    from .trajectory import GoalTrajectory
 
     for name in ("tank_capacity", "max_goal_speed"):
         v = getattr(args, name)
@@ -233,7 +152,7 @@ def _load_trajectory(args, robot, controller_cls, policy):
         probe = controller_cls(robot, policy)
         for i, p in enumerate(traj.positions):
             try:
-                probe._check_goal(p)
+                probe.check_goal(p)
             except InvalidInputError as exc:
                 return None, f"--trajectory: point {i} (t = {traj.times[i]:g} s): {exc}"
     except InvalidInputError as exc:
@@ -241,8 +160,66 @@ def _load_trajectory(args, robot, controller_cls, policy):
     return traj, None
 
 
-def run(args) -> int:
+def _check_output_path(path, option: str) -> str | None:
+    """None when ``path`` can be written (its folder exists and is writable, it is not a
+    folder, an existing file is writable), else the error text; nothing is created."""
+    import os
+
+    if path is None:
+        return None
+    if str(path) == "":
+        return f"{option}: expected a file path, got ''"
+    if os.path.isdir(path):
+        return f"{option}: {path!r} is a folder, expected a file path"
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        return f"{option}: the folder {folder!r} does not exist (it is not created)"
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        return f"{option}: {path!r} is not writable"
+    return None
+
+
+def check_arguments(args) -> str | None:
+    """Every check of the ``yumi`` arguments that needs no model, policy or socket, before
+    anything starts or is written: the run time, --realtime's priority range, --log-level,
+    --loopback-lag, --force-range and the output paths (--events-json; --certificate when it
+    will be written). None when they are usable, else the one-line error text."""
     why = _check_seconds(args.seconds)
+    if why:
+        return why
+    if args.realtime is not None:
+        import os
+
+        lo, hi = 1, 99  # SCHED_FIFO on Linux
+        if hasattr(os, "sched_get_priority_min") and hasattr(os, "SCHED_FIFO"):
+            lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if not lo <= args.realtime <= hi:
+            return f"--realtime: expected a SCHED_FIFO priority in {lo}..{hi}, got {args.realtime}"
+    if str(args.log_level).upper() not in LOG_LEVELS:
+        return f"--log-level: expected one of {', '.join(LOG_LEVELS)}, got {args.log_level!r}"
+    lag = args.loopback_lag
+    if not (math.isfinite(lag) and 0.0 <= lag <= 1.0):
+        return f"--loopback-lag: expected a simulated EGM lag in [0, 1] s, got {lag!r}"
+    for name in ("force_range", "torque_range"):
+        v = getattr(args, name, None)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            return f"--{name.replace('_', '-')}: expected a finite rated range > 0, got {v!r}"
+    why = _check_output_path(args.events_json, "--events-json")
+    if why:
+        return why
+    cert = getattr(args, "certificate", None)
+    if cert is not None:
+        import os
+
+        if not os.path.exists(cert):  # certified and written there
+            why = _check_output_path(cert, "--certificate")
+            if why:
+                return why
+    return None
+
+
+def run(args) -> int:
+    why = check_arguments(args)
     if why:
         print(f"error: {why}", file=sys.stderr)
         return 2
@@ -260,8 +237,11 @@ def run(args) -> int:
             return 2
     import numpy as np
 
-    import es_impedance as es
-    from es_impedance.cartesian import CartesianESController
+    from ..control.controller import CartesianESController
+    from ..control.spec import ControllerSpec
+    from ..exceptions import ESImpedanceError
+    from ..policy.files import load_policy
+    from ..robots import load_robot
 
     from .admittance import VirtualModelConfig
     from .control import ImpedanceLoop, try_realtime
@@ -270,16 +250,16 @@ def run(args) -> int:
     from .session import EGMSession
     from .conversions import layout_from_name
 
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper()),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    policy = es.load_policy(args.policy)
+    policy = load_policy(args.policy)
     if getattr(policy, "dim", None) != 3:
         print(f"error: the policy must be translational (dim 3), got dim {policy.dim}", file=sys.stderr)
         return 2
     virtual = VirtualModelConfig(damping=args.virtual_damping, added_inertia=args.added_inertia,
                                  wrench_frame=args.wrench_frame, use_wrench=not args.no_wrench)
     rate = virtual.substeps / SafetyConfig().period  # the controller runs at every substep
-    robot = es.load_robot(f"yumi_{args.arm}")
+    robot = load_robot(f"yumi_{args.arm}")
     safety = SafetyConfig(
         hold_after=args.hold_after_ms / 1000.0,
         stop_after=args.stop_after_s,
@@ -287,6 +267,8 @@ def run(args) -> int:
         max_acceleration=args.max_acceleration,
         tracking_limit=np.radians(args.tracking_limit_deg),
         start_tolerance=np.radians(args.start_tolerance_deg),
+        force_range=args.force_range,
+        torque_range=args.torque_range,
     )
     safety.resolved(robot)  # bad safety arguments fail here, before certifying, any process or socket
     trajectory = None
@@ -308,14 +290,14 @@ def run(args) -> int:
         goal = p_home
         options = {"tank": {"capacity": args.tank_capacity, "initial": 0.5 * args.tank_capacity},
                    "max_goal_speed": args.max_goal_speed, "feedforward": True}
-    spec = es.ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate,
+    spec = ControllerSpec(robot=f"yumi_{args.arm}", goal_position=goal, goal_rotation=R_home, rate=rate,
                              options=options)
     try:
         controller = spec.build(policy, robot=robot)
-    except es.ESImpedanceError as exc:
+    except ESImpedanceError as exc:
         print(f"error: the controller cannot be built: {exc}", file=sys.stderr)
         return 2
-    if not _certify(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):
+    if not certificate_gate(args.policy, spec, args.certify_budget, args.force, getattr(args, "certificate", None)):
         print("refusing to start: the policy is not certified (use --force to override)", file=sys.stderr)
         return 3
     if trajectory is not None:

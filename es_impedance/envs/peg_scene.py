@@ -50,9 +50,12 @@ import numpy as np
 import pinocchio as pin
 
 from .._validation import is_numeric, require_positive_number
+from ..control.spec import DEFAULTS as CONTROLLER_DEFAULTS
 from ..exceptions import ESImpedanceError, InvalidInputError
 from ..robots import load_robot
 from .rewards import ShapedReward
+
+MAX_JOINT_NOISE = 4.0 * math.pi  # rad: the widest initial_joint_noise (starts are clipped to the limits)
 
 __all__ = ["HOLES", "HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "build_peg_scene", "hole_scene", "hole_under_tool"]
 
@@ -89,7 +92,7 @@ class PegConfig:
     opening (m). tool_rotation: goal orientation of the control frame (also the start's).
     timestep (s), integrator, frame_skip, horizon (policy steps), gravity (bool).
     rot_stiffness (N m/rad), rot_damping (None: the controller default), joint_damping
-    (N m s/rad, the controller's D_q). control_frame: "tip" | "flange". inner_loop:
+    (N m s/rad, the controller's D_q): defaults from ``es_impedance.control.spec.DEFAULTS``. control_frame: "tip" | "flange". inner_loop:
     "physics" | "hold". initial_joint_noise: sigma (rad). contact_friction: None
     (frictionless) or mu. margin (m). reward: :class:`ShapedReward`. success_depth (m),
     success_distance (m), success_criterion: "depth" | "distance".
@@ -114,9 +117,9 @@ class PegConfig:
     frame_skip: int = 5
     horizon: int = 200
     gravity: bool = True
-    rot_stiffness: float = 4.0
+    rot_stiffness: float = CONTROLLER_DEFAULTS.rot_stiffness
     rot_damping: float | None = None
-    joint_damping: float = 0.1
+    joint_damping: float = CONTROLLER_DEFAULTS.joint_damping
     control_frame: str = "tip"
     inner_loop: str = "physics"
     initial_joint_noise: float = 0.0
@@ -134,6 +137,10 @@ class PegConfig:
             require_positive_number(getattr(self, name), name)
         for name in ("goal_depth", "initial_joint_noise", "margin"):
             require_positive_number(getattr(self, name), name, allow_zero=True)
+        if self.initial_joint_noise > MAX_JOINT_NOISE:
+            raise InvalidInputError(f"initial_joint_noise: expected a sigma of at most 4 pi rad per joint (two "
+                                    f"turns: starts are clipped to the joint limits, a wider distribution only "
+                                    f"piles them up there), got {self.initial_joint_noise!r}")
         if self.rot_damping is not None:
             require_positive_number(self.rot_damping, "rot_damping")
         if self.contact_friction is not None:

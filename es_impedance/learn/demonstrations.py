@@ -50,7 +50,7 @@ u = clip(-grad V_d - D v, +-limit), and taken explicitly: v_{k+1} = (m v_k + h u
 The torch side evaluates P policies of one architecture with P flat parameter vectors
 at once (:class:`TorchESPopulation`: grad Psi by the hand-derived backward pass of
 :mod:`es_impedance.potential`, no double backward; equal to the torch reference
-:class:`es_impedance.torch_reference.TorchESPolicy` and to ``ESPolicy.action``, tested),
+:class:`es_impedance.policy.torch_reference.TorchESPolicy` and to ``ESPolicy.action``, tested),
 so :func:`fit_many` fits P independent demonstration sets in one batched optimisation (a
 per-parameter Adam: the sets do not interact). Losses are relative (dimensionless). Each
 member keeps the parameters of its lowest loss seen; a member whose loss is not finite is
@@ -93,9 +93,8 @@ the velocity RMSE (time-aligned), the DTW distance (the mean Euclidean distance 
 optimal dynamic-time-warping alignment of the two sampled paths) and the final distance
 to the goal.
 
-The command ``es-impedance fit-demos`` (its arguments in :mod:`es_impedance.demonstrations_cli`,
-:func:`run_fit_demos`) fits LASA shapes or CSV recordings and writes the policy, its
-certificate, a figure and summary.json.
+The command ``es-impedance fit-demos`` (:mod:`es_impedance.learn.cli_fit_demos`) fits LASA
+shapes or CSV recordings and writes the policy, its certificate, a figure and summary.json.
 """
 
 from __future__ import annotations
@@ -125,6 +124,7 @@ __all__ = [
     "LASA_SHAPES",
     "LASA_MULTI_MODELS",
     "LASA_POSITION_UNIT",
+    "LASA_SMOOTHING_SAMPLES",
     "TorchESPopulation",
     "TorchNFPopulation",
     "finite_differences",
@@ -139,9 +139,6 @@ __all__ = [
     "dtw_distance",
     "reproduction_metrics",
     "plot_fit",
-    "FitDemosJob",
-    "check_fit_demos_args",
-    "run_fit_demos",
 ]
 
 FAMILIES = ("es", "linear", "nf")
@@ -1249,130 +1246,3 @@ def plot_fit(fit: FitResult, demos, title: str = "", grid: int = 5, substeps: in
     ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
     return fig
-
-
-# ---------------------------------------------------------------------------------------- command line
-@dataclass(frozen=True)
-class FitDemosJob:
-    """What ``fit-demos`` fits and writes (from :func:`check_fit_demos_args`): the skills' names,
-    their demonstration sets and goals (m), the FitConfig, the output folder, the figure's
-    length unit (1000 per m and "mm" for LASA) and the source ("lasa" or "csv")."""
-
-    names: list
-    sets: list
-    goals: list
-    config: FitConfig
-    out: Path
-    unit: float
-    unit_label: str
-    source: str
-
-
-def check_fit_demos_args(args) -> FitDemosJob:
-    """Every argument of ``fit-demos`` checked and every input read (LASA files, CSV files),
-    nothing written; raises InvalidInputError naming the argument."""
-    out = Path(args.out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InvalidInputError(f"--out: expected an empty or absent folder, got {str(out)!r} "
-                                f"({'a file' if not out.is_dir() else 'not empty'})")
-    for name in ("rollout_steps", "regression_steps"):
-        if getattr(args, name) < 0:
-            raise InvalidInputError(f"--{name.replace('_', '-')}: expected an integer >= 0, got {getattr(args, name)}")
-    if args.subsample is not None and args.subsample < 1:
-        raise InvalidInputError(f"--subsample: expected an integer >= 1, got {args.subsample}")
-    if not (math.isfinite(args.mass) and args.mass > 0):
-        raise InvalidInputError(f"--mass: expected a finite number > 0 (kg), got {args.mass}")
-    if args.seed < 0:
-        raise InvalidInputError(f"--seed: expected an integer >= 0, got {args.seed}")
-    config = FitConfig(family=args.family, method=args.method, rollout_steps=args.rollout_steps,
-                       regression_steps=args.regression_steps, mass=args.mass, seed=args.seed)
-    if args.lasa is not None:
-        for name in ("goal", "derivative_smoothing"):
-            if getattr(args, name) is not None:
-                raise InvalidInputError(f"--{name.replace('_', '-')}: only for --csv (LASA's goal is the origin and its "
-                                        f"derivative smoothing is fixed: {LASA_SMOOTHING_SAMPLES:g} sample intervals)")
-        if args.lasa != "all" and args.lasa not in LASA_SHAPES + LASA_MULTI_MODELS:
-            raise InvalidInputError(f"--lasa: expected 'all' or one of {', '.join(LASA_SHAPES + LASA_MULTI_MODELS)}, "
-                                    f"got {args.lasa!r}")
-        demos = (0, 1, 2) if args.demos is None else tuple(args.demos)
-        if not demos or not all(0 <= i <= 6 for i in demos) or len(set(demos)) != len(demos):
-            raise InvalidInputError(f"--demos: expected distinct indices in 0-6, got {list(demos)}")
-        names = list(LASA_SHAPES) if args.lasa == "all" else [args.lasa]
-        step = 10 if args.subsample is None else args.subsample
-        sets = [load_lasa(n, demos=demos, subsample=step) for n in names]
-        return FitDemosJob(names, sets, [np.zeros(2)] * len(names), config, out, 1.0 / LASA_POSITION_UNIT, "mm", "lasa")
-    if args.demos is not None:
-        raise InvalidInputError("--demos: only for --lasa (with --csv every file is one demonstration)")
-    if args.derivative_smoothing is not None and not (math.isfinite(args.derivative_smoothing)
-                                                      and args.derivative_smoothing > 0):
-        raise InvalidInputError(f"--derivative-smoothing: expected a finite number > 0 (s), got {args.derivative_smoothing}")
-    demos = [read_demonstration_csv(f, smoothing=args.derivative_smoothing) for f in args.csv]
-    dims = {d.dim for d in demos}
-    if len(dims) != 1:
-        raise InvalidInputError(f"--csv: expected recordings of one dimension, got {sorted(dims)} "
-                                f"({', '.join(f'{f}: {d.dim}' for f, d in zip(args.csv, demos))})")
-    dim = dims.pop()
-    if args.subsample is not None:
-        demos = [d.subsample(args.subsample) for d in demos]
-    if args.goal is None:
-        goal = np.mean([d.position[-1] for d in demos], axis=0)
-    else:
-        goal = np.asarray(args.goal, dtype=np.float64)
-        if goal.shape != (dim,) or not np.isfinite(goal).all():
-            raise InvalidInputError(f"--goal: expected {dim} finite numbers (m, the recordings' dimension), got {args.goal}")
-    if dim < 2:
-        raise InvalidInputError("--csv: expected columns t,x,y or t,x,y,z (2-D or 3-D positions)")
-    return FitDemosJob(["demos"], [demos], [goal], config, out, 1.0, "m", "csv")
-
-
-def run_fit_demos(args) -> int:
-    """``es-impedance fit-demos``: check everything, fit, then write per skill NAME (the LASA
-    shape, or "demos" for CSV recordings) NAME.safetensors (es.save_policy),
-    NAME.certificate.json (verify.certify(policy).to_json()), NAME.png (:func:`plot_fit`)
-    and one summary.json (per skill: source, demonstrations, goal, config, losses, metrics
-    on the fitted demonstrations in mm, certificate result, files). Returns the exit status (0 when
-    every certificate is PROVED, 1 otherwise)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    import verify
-
-    from ..io import save_policy
-
-    job = check_fit_demos_args(args)
-    n = len(job.names)
-    print(f"fitting {n} skill{'s' * (n != 1)} ({job.config.family}, {job.config.method}; "
-          f"{sum(len(s) for s in job.sets)} demonstrations)", flush=True)
-    fits = fit_many(job.sets, job.config, job.goals)
-    job.out.mkdir(parents=True, exist_ok=True)
-    entries, all_proved = [], True
-    for name, demos, fit in zip(job.names, job.sets, fits):
-        pos, vel = reproduce(fit, demos)
-        metrics = reproduction_metrics(demos, pos, vel, fit.goal, scale=1000.0)  # mm, mm/s, mm^2
-        cert = verify.certify(fit.policy, seed=0, budget=args.certify_budget)
-        all_proved &= bool(cert.proved)
-        files = {"policy": f"{name}.safetensors", "certificate": f"{name}.certificate.json", "figure": f"{name}.png"}
-        save_policy(fit.policy, job.out / files["policy"])
-        (job.out / files["certificate"]).write_text(cert.to_json() + "\n")
-        fig = plot_fit(fit, demos, title=f"{name}: {job.config.family} policy ({len(demos)} demonstrations)",
-                       unit=job.unit, unit_label=job.unit_label)
-        fig.savefig(job.out / files["figure"], dpi=100)
-        plt.close(fig)
-        m = metrics.to_dict()
-        entries.append({"name": name, "source": job.source, "demonstrations": [d.name for d in demos],
-                        "goal_m": [float(g) for g in fit.goal], **fit.to_dict(), "metrics": m,
-                        "metrics_unit": "mm", "certificate": {"proved": bool(cert.proved), "ok": bool(cert.ok)},
-                        "files": files})
-        sea = "" if m["sea"] is None else f"swept error area {m['sea']:.1f} mm^2, "
-        loss = fit.rollout_loss if fit.rollout_loss is not None else fit.regression_loss
-        print(f"{name}: {'rollout' if fit.rollout_loss is not None else 'regression'} loss {loss:.4f}, {sea}"
-              f"velocity RMSE {m['velocity_rmse']:.2f} mm/s, DTW {m['dtw']:.2f} mm, "
-              f"final distance {m['final_distance']:.2f} mm; certificate "
-              f"{'PROVED' if cert.proved else ('PASSED' if cert.ok else 'FAILED')}", flush=True)
-    summary = {"source": job.source, "skills": entries, "wall_s": fits[0].wall_s}
-    (job.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"wrote {job.out}/: {', '.join(job.names[:3])}{' ...' if n > 3 else ''} (.safetensors, .certificate.json, "
-          f".png) and summary.json")
-    return 0 if all_proved else 1

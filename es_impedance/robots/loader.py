@@ -28,6 +28,10 @@ limits; a file's own motors are kept when they are exactly that) and, for a URDF
 project's physics defaults (1 ms step, implicitfast; fixed links kept as bodies; inertia
 only from ``<inertial>``, as Pinocchio reads it; geoms contype 1, conaffinity 0: the arm
 does not collide with itself but with the default geoms of a scene).
+
+Why one module of this length: it is the loading steps above, in order, one function
+each (the actuator and limit rules are in :mod:`.actuators`, the MuJoCo/Pinocchio
+agreement in :mod:`.agreement`).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InvalidInputError, RobotModelError
-from .actuators import _per_joint, _set_motors, _torque_limits, _velocity_limits
+from .actuators import per_joint, set_motors, torque_limits, velocity_limits
 from .agreement import check_agreement, crba_adds_armature
 from .model import RobotModel
 from .spec import BUILTIN_SPECS, PACKAGE_PREFIX, RobotSpec, builtin_spec, robot_names
@@ -152,6 +156,7 @@ def _build(spec: RobotSpec) -> RobotModel:
             raise RobotModelError(f"{where}: the tool frame {tool_name!r} the loader adds already exists in the file")
         parent = pm.frames[fid]
         fid = pm.addFrame(pin.Frame(tool_name, parent.parentJoint, fid, parent.placement * offset, pin.FrameType.OP_FRAME))
+    _check_geometry(pm, where)
     _check_masses(pm, where)
 
     # ---- MuJoCo: the same reduction, base pose, tool site, torque motors.
@@ -166,10 +171,10 @@ def _build(spec: RobotSpec) -> RobotModel:
             body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
             body.pos, body.quat = pose.translation, pin.Quaternion(pose.rotation).coeffs()[[3, 0, 1, 2]]
     site_name = _add_tool_site(mjs, raw, tool_frame, tool_name, offset)
-    torque = _torque_limits(spec, full, raw, arm, fmt, where)
-    _set_motors(mjs, raw, arm, torque)
+    torque = torque_limits(spec, full, raw, arm, fmt, where)
+    set_motors(mjs, raw, arm, torque)
     if spec.armature is not None:
-        for name, a in zip(arm, _per_joint(spec.armature, len(arm), "armature")):
+        for name, a in zip(arm, per_joint(spec.armature, len(arm), "armature")):
             mjs.joint(name).armature = float(a)
     mj_model = _compile(mjs, where)
 
@@ -183,13 +188,20 @@ def _build(spec: RobotSpec) -> RobotModel:
     if fmt == "urdf":  # MuJoCo's URDF import sets limits only with autolimits; Pinocchio has them
         lower = np.where(limited, lower, pm.lowerPositionLimit)
         upper = np.where(limited, upper, pm.upperPositionLimit)
+    reversed_ = [(n, lo, hi) for n, lo, hi in zip(arm, lower, upper)
+                 if np.isfinite(lo) and np.isfinite(hi) and lo > hi]
+    if reversed_:
+        n, lo, hi = reversed_[0]
+        raise RobotModelError(
+            f"{where}: joint {n!r} has reversed position limits: lower {lo:g} > upper {hi:g} (rad or m); "
+            "swap them in the file")
     bad = [n for n, lo, hi in zip(arm, lower, upper) if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
     if bad:
         raise RobotModelError(
             f"{where}: joint(s) {bad} have no position limits; es_impedance needs them (home "
             "clipping, inverse kinematics, the certificate's joint domain): give each a range"
         )
-    velocity = _velocity_limits(spec, full, raw, arm, fmt, where)
+    velocity = velocity_limits(spec, full, raw, arm, fmt, where)
     damping = mj_model.dof_damping.copy()
     armature = mj_model.dof_armature.copy()
     pm.lowerPositionLimit, pm.upperPositionLimit = lower.copy(), upper.copy()
@@ -200,7 +212,7 @@ def _build(spec: RobotSpec) -> RobotModel:
     if spec.home is None:
         home = np.clip(np.zeros(nq), lower, upper)
     else:
-        home = _per_joint(spec.home, nq, "home", broadcast=False)
+        home = per_joint(spec.home, nq, "home", broadcast=False)
         outside = [(n, h, lo, hi) for n, h, lo, hi in zip(arm, home, lower, upper) if not lo <= h <= hi]
         if outside:
             raise InvalidInputError(f"home: expected joint values within the limits, got {outside[0][1]} for "
@@ -210,12 +222,12 @@ def _build(spec: RobotSpec) -> RobotModel:
         joint_names=arm, tool_frame=tool_name, tool_frame_id=int(fid), tool_site_id=int(mj_model.site(site_name).id),
         lower=lower, upper=upper, velocity_limit=velocity, torque_lower=torque[:, 0].copy(),
         torque_upper=torque[:, 1].copy(), damping=damping, armature=armature, q_home=home,
-        spec=spec, _mj_spec=mjs,
+        spec=spec, compiled_spec=mjs,
     )
     for arr in (robot.lower, robot.upper, robot.velocity_limit, robot.torque_lower,
                 robot.torque_upper, robot.damping, robot.armature, robot.q_home):
         arr.flags.writeable = False
-    robot._crba_has_armature = crba_adds_armature(robot)
+    robot.crba_has_armature = crba_adds_armature(robot)
     M = robot.mass_matrix(robot.q_home)
     eig = float(np.linalg.eigvalsh(M).min())
     if not eig > 0.0:
@@ -349,6 +361,25 @@ def _select_joints(spec, full: pin.Model, mjs, tool_joint: int, where: str):
             raise RobotModelError(f"{where}: joint {name!r} is not a hinge or slide joint in MuJoCo")
     locked = [n for n in all_names if n not in arm]
     return tuple(arm), locked
+
+
+MAX_MODEL_EXTENT = 1e3  # m: no joint or frame of an arm lies farther than this from its parent
+
+
+def _check_geometry(pm: pin.Model, where: str) -> None:
+    """Every joint and frame placement finite and within :data:`MAX_MODEL_EXTENT` of its
+    parent (an origin of 1e300 m, or a base pose that far away, is refused by name instead
+    of overflowing the kinematics into NaN)."""
+    for j in range(1, pm.njoints):
+        t = np.asarray(pm.jointPlacements[j].translation)
+        if not (np.isfinite(t).all() and np.abs(t).max() <= MAX_MODEL_EXTENT):
+            raise RobotModelError(f"{where}: joint {pm.names[j]!r} has its origin at {t.tolist()} m from its "
+                                  f"parent; expected finite offsets of at most {MAX_MODEL_EXTENT:g} m")
+    for f in pm.frames:
+        t = np.asarray(f.placement.translation)
+        if not (np.isfinite(t).all() and np.abs(t).max() <= MAX_MODEL_EXTENT):
+            raise RobotModelError(f"{where}: frame {f.name!r} is placed at {t.tolist()} m from its parent; "
+                                  f"expected finite offsets of at most {MAX_MODEL_EXTENT:g} m")
 
 
 def _check_masses(pm: pin.Model, where: str) -> None:
