@@ -1,7 +1,8 @@
 """The architecture as a test: every module of es_impedance belongs to one layer, and no
 module imports a later layer (policy -> control -> closedloop / envs / robots -> learn /
-egm -> cli); es_impedance never imports verify except the deployment gate (egm/app.py,
-through verify's public API); importing the package loads no heavy dependency."""
+egm -> cli); es_impedance never imports verify except the deployment gate (egm/app.py and
+egm/certificate_gate.py, through verify's public API); importing the package loads no heavy
+dependency."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ LAYERS = {
     "cli": 6, "__init__": 6,
 }
 #: the only modules of es_impedance allowed to import verify (its public API)
-VERIFY_GATE = {"es_impedance.egm.app"}
+VERIFY_GATE = {"es_impedance.egm.app", "es_impedance.egm.certificate_gate"}
 
 
 def _module(path: Path) -> str:
