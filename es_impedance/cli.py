@@ -8,6 +8,7 @@
         [--restarts R --screen-iterations N]
     es-impedance eval DIR [--starts K --start-noise S] [--video out.mp4] [--plot out.png]
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
+    es-impedance fit-demos --lasa SHAPE|all --out DIR  |  --csv FILE [FILE ...] --out DIR
 
 ``new`` writes a freshly initialised policy; ``show`` prints a checkpoint's
 architecture, parameter layout and centring; ``train`` runs (or resumes, when DIR holds
@@ -19,6 +20,9 @@ the modules named in ``$ES_IMPEDANCE_PLUGINS`` add more. To certify a checkpoint
 ``python -m verify P.safetensors`` (the verification layer is a separate package).
 ``yumi`` runs a policy on a YuMi arm over ABB EGM in admittance mode, or against the
 loopback robot (see :mod:`es_impedance.egm.app` and examples/yumi/README.md).
+``fit-demos`` fits an ES policy to demonstrations (LASA shapes or CSV recordings) and
+writes it with its certificate (``python -m verify`` in its own process), a figure and
+summary.json (see :mod:`es_impedance.learn.cli_fit_demos`).
 """
 
 from __future__ import annotations
@@ -95,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .envs.registration import PLUGINS_VARIABLE
     from .learn.cli_eval import add_eval_arguments, eval_command
     from .learn.cli_train import add_train_arguments, train_command
+    from .learn.cli_fit_demos import add_fit_demos_arguments, fit_demos_command
 
     ap = argparse.ArgumentParser(prog="es-impedance", description="Energy-shaping impedance policies")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -131,6 +136,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_eval_arguments(ev)
     ev.set_defaults(func=eval_command)
+    fd = sub.add_parser(
+        "fit-demos", help="fit an ES policy to demonstrations (LASA shapes or your CSV recordings)",
+        formatter_class=_DefaultsFormatter,
+        description="Fit an energy-shaping policy to demonstrated trajectories (es_impedance.learn.demonstrations) "
+                    "and write the policy, its certificate, a figure and summary.json into --out. Every argument "
+                    "and input file is checked before anything is written.",
+    )
+    add_fit_demos_arguments(fd)
+    fd.set_defaults(func=fit_demos_command)
     from .egm.app import add_arguments as _yumi_arguments  # argparse only; imports nothing heavy
 
     yumi = sub.add_parser("yumi", help="run a policy on a YuMi arm over ABB EGM (or --loopback)")
