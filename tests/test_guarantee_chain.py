@@ -91,6 +91,60 @@ def test_a_subclass_is_certified_as_an_object():
     assert cert.ok and not cert.proved and cert.subject == "object"
 
 
+
+def test_a_class_level_patch_that_borrows_the_librarys_module_name_is_seen(monkeypatch):
+    """A patched class method is judged by its qualified name too, not only its module: a
+    wrapper whose __module__ is set to the library's is still not ESPolicy's own
+    definition. Fails when only the module is compared."""
+    orig = es.ESPolicy.damping
+
+    def damping(self, v):
+        return orig(self, v)
+
+    damping.__module__ = es.ESPolicy.__module__
+    monkeypatch.setattr(es.ESPolicy, "damping", damping)
+    pi = es.ESPolicy(3, (8, 8), (4,), seed=0)
+    cmp = compare_to_canonical(pi, rebuild(artefact_of(pi)), states=0)
+    assert not cmp.canonical
+    assert any("ESPolicy.damping is not the library's definition" in d for d in cmp.differences), cmp.differences
+
+
+def test_a_nan_where_the_canonical_policy_is_finite_is_a_behavioural_difference():
+    """The behavioural comparison counts a NaN (here the potential beyond 1 m) as an
+    infinite difference, independently of the structural one (the subclass). Fails when
+    NaN differences are dropped (np.max of them is NaN, which no tolerance exceeds)."""
+
+    class Holey(es.ESPolicy):
+        def potential(self, x):
+            x = np.asarray(x, dtype=np.float64)
+            out = np.array(super().potential(x), dtype=np.float64)
+            return np.where(np.linalg.norm(x, axis=-1) > 1.0, np.nan, out)
+
+    pi = Holey(3, (8, 8), (4,), seed=0)
+    cmp = compare_to_canonical(pi, rebuild(artefact_of(pi)))
+    assert any(d.startswith("potential differs from the canonical policy") for d in cmp.differences), cmp.differences
+    assert cmp.max_relative_difference == np.inf
+    assert not any(d.startswith(("potential_grad differs", "action differs", "damping differs"))
+                   for d in cmp.differences)
+
+
+@pytest.mark.parametrize("field", ["g", "torch_g", "dcp"])
+def test_a_lookalike_that_replaces_any_one_function_is_not_builtin(field):
+    """Every function of a built-in activation (numpy value, the torch twin, the convex
+    program form locate_minimum uses) must be the factory's own code: replacing any one of
+    them with a wrapper makes it a look-alike, though it compares equal. Fails when a
+    function field is left out of the comparison."""
+    real = es.smooth_relu(0.01)
+    assert getattr(real, field) is not None
+
+    def wrapper(y, f=getattr(real, field)):
+        return f(y)
+
+    fake = dataclasses.replace(real, **{field: wrapper})
+    assert fake == real
+    assert not es.activations.is_builtin_instance(fake) and not fake.builtin
+    assert es.activations.is_builtin_instance(dataclasses.replace(real))
+
 # ----------------------------------------------------------------------------- tolerances
 def test_a_declared_centring_does_not_widen_any_tolerance():
     spoof = fa.SpoofedCentering(declare=True)
@@ -133,6 +187,29 @@ def test_a_recentred_black_box_measures_its_own_rounding_scale():
     cert = verify.certify(Box(), budget="quick")
     assert cert.ok and not cert.proved, cert.format()
 
+
+
+def test_a_noisy_black_box_widens_no_tolerance_beyond_its_own_energy():
+    """The measured rounding scale of a black box is capped at 100 times its largest
+    energy at unit distance: a potential with 1 mJ of noise (0.5 J at 1 m) measures a
+    residual of ~1e-3 J at 1e-9 m, which uncapped would be E0 ~ 1e-3 / eps = 4.5e12 J and
+    widen every energy tolerance by that. Fails when the cap is removed."""
+    from verify.search import measured_rounding_offset
+
+    class Evaluations:  # what measured_rounding_offset evaluates: dim, V, G
+        dim = 3
+
+        @staticmethod
+        def V(x):
+            x = np.asarray(x, dtype=np.float64)
+            return 0.5 * np.sum(x * x, axis=-1) + 1e-3 * np.sin(1e12 * np.sum(np.abs(x), axis=-1))
+
+        @staticmethod
+        def G(x):
+            return np.asarray(x, dtype=np.float64)
+
+    offset, e0 = measured_rounding_offset(Evaluations())
+    assert offset == 0.0 and 0.0 < e0 <= 100.0 * 0.501
 
 # ----------------------------------------------------------------------------- NaN-aware facts
 def test_a_nan_z_weight_is_not_counted_as_nonnegative():
@@ -264,6 +341,79 @@ def test_a_changed_robot_file_invalidates_its_certificate(certified_run, tmp_pat
     problems = cert.verify_against(moved / "p.safetensors", spec)
     assert any("robot model's content differs" in p and "arm.xml" in p for p in problems), problems
 
+
+
+def test_a_changed_robotspec_field_invalidates_the_certificate(certified_run):
+    """The robot content binds the RobotSpec fields as well as the files: the same model
+    file with another tool offset has another digest, and the certificate's binding names
+    the changed fields. Fails when the fields are left out of the total digest."""
+    run = certified_run
+    robot = es.RobotSpec.from_dict(run["spec"].robot)
+    moved_tool = dataclasses.replace(robot, tool_pos=(0.0, 0.0, 0.05))
+    was, now = robot_content(robot), robot_content(moved_tool)
+    assert [f["sha256"] for f in was["files"]] == [f["sha256"] for f in now["files"]]
+    assert was["spec_sha256"] != now["spec_sha256"] and was["sha256"] != now["sha256"]
+    cert = verify.Certificate.from_dict(run["data"])
+    cert.controller.binding = run["data"]["controller"]["binding"]
+    assert verify.binding.binding_problems(cert, robot=robot) == []
+    problems = verify.binding.binding_problems(cert, robot=moved_tool)
+    assert problems == ["the robot model's content differs from the one certified (RobotSpec fields changed)"]
+
+
+def test_the_robot_content_follows_nested_includes_and_their_assets(tmp_path):
+    """Every file of an MJCF model is bound: an include inside an included file, and the
+    mesh it references (under the main file's meshdir), are followed and listed. Fails
+    when an included file is hashed without following its own references."""
+    from es_impedance.robots.content import model_files
+
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "main.xml").write_text('<mujoco model="m"><compiler meshdir="meshes"/>'
+                                       '<include file="parts/a.xml"/></mujoco>')
+    (tmp_path / "parts" / "a.xml").write_text('<mujocoinclude><include file="parts/b.xml"/>'
+                                              '<asset><mesh name="m" file="m.stl"/></asset></mujocoinclude>')
+    (tmp_path / "parts" / "b.xml").write_text('<mujocoinclude><worldbody/></mujocoinclude>')
+    (tmp_path / "meshes" / "m.stl").write_bytes(b"solid m\nendsolid m\n")
+    files, unresolved = model_files(tmp_path / "main.xml")
+    names = [str(f.relative_to(tmp_path.resolve())) for f in files]
+    assert names == ["main.xml", "parts/a.xml", "parts/b.xml", "meshes/m.stl"] and unresolved == []
+
+
+def test_more_forged_certificates_are_rejected_with_one_line(certified_run):
+    """Each field the reader judges, forged on its own: the artefact's copy of the file
+    digest, a passed condition with a negative margin, a budget field left out (it is not
+    "enough"), a failed controller condition under an ok controller section. Each fails
+    when that one comparison is dropped or loosened."""
+    run, data = certified_run, certified_run["data"]
+    bad = copy.deepcopy(data)
+    bad["artefact"]["policy_file_sha256"] = "0" * 64
+    _rejected(bad, run, "another policy file")
+    bad = copy.deepcopy(data)
+    bad["checks"]["passivity"]["margin"] = -1e-3
+    _rejected(bad, run, "policy condition 'passivity' FAILED")
+    bad = copy.deepcopy(data)
+    del bad["budget"]["passivity"]
+    _rejected(bad, run, r"below the 'quick' budget asked \(passivity None < ")
+    ctrl = [n for n, c in data["controller"]["checks"].items() if c["kind"] == "condition"]
+    assert "discrete_time" in ctrl
+    bad = copy.deepcopy(data)
+    bad["controller"]["checks"]["discrete_time"]["passed"] = False  # margin still >= 0, ok still true
+    _rejected(bad, run, "controller condition 'discrete_time' FAILED")
+    bad = copy.deepcopy(data)
+    bad["controller"]["checks"]["discrete_time"]["margin"] = -0.5
+    _rejected(bad, run, "controller condition 'discrete_time' FAILED")
+
+
+def test_a_controller_condition_recorded_as_a_diagnostic_is_refused(certified_run):
+    """A controller condition relabelled "diagnostic" with its failure (passed false, a
+    negative margin) under an ok section is judged as the condition it is registered as,
+    as the policy's conditions are. Was accepted: the reader skipped every controller
+    check not recorded as a condition (issue 26, found by the injected faults)."""
+    run, data = certified_run, certified_run["data"]
+    bad = copy.deepcopy(data)
+    c = bad["controller"]["checks"]["discrete_time"]
+    c["kind"], c["passed"], c["margin"] = "diagnostic", False, -0.5
+    _rejected(bad, run, r"controller\.checks\.discrete_time: recorded as a diagnostic, but it is a condition")
 
 def test_yumi_gate_never_uses_a_forged_certificate(certified_run, tmp_path, capsys):
     from es_impedance.egm.app import _certify

@@ -228,7 +228,9 @@ def _require_passed(cert: Certificate, data: dict, want_controller: bool) -> Non
             if name not in cert.controller.checks:
                 _fail(f"the controller condition {name!r} was not checked")
             c = cert.controller.checks[name]
-            if c.kind == "condition" and (not c.passed or c.margin < 0):
+            if c.kind != "condition":
+                _fail(f"controller.checks.{name}: recorded as a {c.kind}, but it is a condition")
+            if not c.passed or c.margin < 0:
                 _fail(f"the controller condition {name!r} FAILED")
         if not cert.controller.ok or not data["controller"]["ok"]:
             _fail("its controller section FAILED")
