@@ -226,6 +226,60 @@ def test_a_second_stream_is_a_conflict_even_when_the_gate_rejects_it(arm):
     assert session.rejected["sequence_conflict"] == 2 and session.conflicts == 2
 
 
+
+def _send_stream(tx, session, arm, seqnos, q):
+    for seq in seqnos:
+        tx.sendto(encode_robot_message(seqno=seq, q=q, tm=4 * seq), ("127.0.0.1", session.port))
+        time.sleep(0.004)
+
+
+def test_a_sequence_number_reused_a_few_packets_later_with_other_joints_is_a_conflict(arm):
+    """The session remembers the joints of its last 64 sequence numbers, not only the
+    latest: after the robot's 1..10, a packet with seqno 5 and its joints is only out of
+    order, one with seqno 6 and other joints (1 mrad: plausible) is a conflict. Fails when
+    fewer packets are remembered (a second sender lagging a few numbers behind the robot
+    would never be seen)."""
+    session, gate = _session_with_gate(arm)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    q = arm.q_home.copy()
+    try:
+        with session:
+            _send_stream(tx, session, arm, range(1, 11), q)
+            assert len(_drain(session, 0.1)) >= 1
+            _send_stream(tx, session, arm, [5], q)
+            _send_stream(tx, session, arm, [6], q + np.r_[0.0, 0.0, 1e-3, np.zeros(4)])
+            _drain(session, 0.1)
+    finally:
+        tx.close()
+    assert session.rejected["out_of_order"] == 1, session.rejected
+    assert session.rejected["sequence_conflict"] == 1 and session.conflicts == 1, session.rejected
+
+
+def test_an_out_of_order_packet_never_enters_the_gates_history(arm):
+    """The gate commits a packet only after the sequence filter accepted it: a late packet
+    (seqno 4 after 5, 6, 7; plausible joints 2 mrad away) is rejected as out of order and
+    leaves the gate's accepted history as the in-order stream left it (last joints and
+    time, the streak that counts toward resume_packets). Fails when the gate commits
+    before the sequence check (a replayed or late stream could then count toward a resume
+    and reset the tracking timer)."""
+    session, gate = _session_with_gate(arm)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    q = arm.q_home.copy()
+    try:
+        with session:
+            _send_stream(tx, session, arm, [1, 2, 3, 5, 6, 7], q)
+            assert len(_drain(session, 0.1)) >= 1
+            streak, last_t, last_q = gate.streak, gate.last_t, gate.last_q.copy()
+            assert streak == 6 and session.accepted == 6
+            _send_stream(tx, session, arm, [4], q + np.r_[2e-3, np.zeros(6)])
+            _drain(session, 0.1)
+    finally:
+        tx.close()
+    assert session.rejected["out_of_order"] == 1 and sum(session.rejected.values()) == 1, session.rejected
+    assert gate.streak == streak and gate.last_t == last_t and np.array_equal(gate.last_q, last_q)
+
 def test_packets_read_together_keep_their_kernel_arrival_times(arm):
     """Issue 22: plausibility is judged on the receive clock. Five packets sent 4 ms apart
     and read in one drain were all stamped with the time of the read (a backlog looked like a

@@ -146,6 +146,19 @@ def test_the_robots_own_rate_and_a_late_tick_never_spend_the_budget(arm):
     assert rejected == 0
 
 
+
+def test_an_idle_stretch_banks_no_more_than_the_burst(arm):
+    """The budget refills up to ``feedback_burst`` packets and no further: after one second
+    without a packet (375 packets' worth of refill at 1.5 per 4 ms), five packets at one
+    instant still lose the fifth. Fails when the refill is not capped at the burst (an idle
+    stretch would let a volley of hundreds through)."""
+    g = gate(arm)  # burst 4, margin 1.5
+    q = arm.q_home.copy()
+    assert g.check(fb(q, 0.0)) is None
+    verdicts = [g.check(fb(q, 1.0)) for _ in range(5)]
+    assert verdicts[:4] == [None] * 4 and verdicts[4][0] == "implausible_rate"
+    assert g.check(fb(q, 1.0 + T / 1.5 * 1.01)) is None  # refilled at the margin's rate again
+
 # ------------------------------------------------------------------ force plausibility
 @pytest.mark.parametrize("force, ok", [
     ([0, 0, 499.0, 0, 0, 0], True), ([0, 0, -499.0, 49.0, 0, 0], True),
@@ -173,6 +186,21 @@ def test_measured_force_that_jumps_faster_than_a_sensor_can_is_implausible(arm):
     assert g.check(fb(arm.q_home, T, [5.0, 0, 0, 0, 0, 1.01 * 2500 * 2 * T])) is not None
     assert g.check(fb(arm.q_home, 0.02, [250.0, 0, 0, 0, 0, 0])) is None  # the same step after 20 ms: plausible
 
+
+
+def test_the_force_rate_is_judged_from_the_last_accepted_reading(arm):
+    """The allowed change is force_rate (t - t_last + T) with t_last the time of the last
+    accepted reading, not of the first packet: one second into the stream, a 250 N step
+    4 ms after the previous reading is implausible (200 N allowed), as it is at the start.
+    Fails when the elapsed time is measured from the stream's first packet (after a
+    second, 25 kN would be allowed)."""
+    g = gate(arm, force=True)
+    q = arm.q_home
+    offer(g, fb(q, 0.0, [0.0] * 6))
+    assert offer(g, fb(q, 1.0, [0.0] * 6)) is None
+    why = g.check(fb(q, 1.0 + T, [250.0, 0, 0, 0, 0, 0]))
+    assert why is not None and why[0] == "implausible_force" and "changed by 250" in why[1]
+    assert g.check(fb(q, 1.0 + T, [190.0, 0, 0, 0, 0, 0])) is None
 
 def test_force_is_not_judged_when_the_loop_does_not_use_it(arm):
     g = gate(arm, force=False)

@@ -232,6 +232,35 @@ def test_watchdog_holds_after_hold_after_stops_after_stop_after_and_resumes_on_f
     assert not wd.resume(11.02) and wd.check(11.02) == "stopped"  # a stop is final
 
 
+
+def test_a_stopped_watchdog_stays_stopped_whatever_comes_later():
+    """A stop is final also for check() and hold(): later checks (with or without fresh
+    feedback) never turn "stopped" back into "hold". Fails when check() moves any state
+    past hold_after into "hold"."""
+    wd = Watchdog(hold_after=0.008, stop_after=1.0)
+    wd.feed(0.0)
+    assert wd.check(1.01) == "stopped"
+    for t in (1.02, 2.0, 100.0):
+        assert wd.check(t) == "stopped"
+    wd.hold()
+    assert wd.state == "stopped"
+    wd.feed(100.0)
+    assert wd.check(100.009) == "stopped" and wd.check(100.5) == "stopped" and not wd.resume(100.5)
+
+
+def test_a_reference_speed_above_the_robots_joint_limits_is_refused(arm):
+    """max_speed may be at most the arm's own joint speed limits (the gate's band assumes
+    the arm cannot move faster than that): exactly the limits pass, 1 % more is refused,
+    per joint. Fails when the bound is loosened."""
+    assert np.array_equal(SafetyConfig(max_speed=arm.velocity_limit).resolved(arm).max_speed, arm.velocity_limit)
+    for factor in (1.01, 1.5, 2.0):
+        with pytest.raises(InvalidInputError, match="max_speed: expected at most the robot's joint speed limits"):
+            SafetyConfig(max_speed=factor * arm.velocity_limit).resolved(arm)
+    one = arm.velocity_limit.copy()
+    one[3] *= 1.01
+    with pytest.raises(InvalidInputError, match="max_speed"):
+        SafetyConfig(max_speed=one).resolved(arm)
+
 def test_safety_defaults_are_pinned(arm):
     """The defaults the docs and the CLI promise (every other test passes them explicitly)."""
     cfg = SafetyConfig()
@@ -492,6 +521,40 @@ def test_one_implausible_packet_holds_and_resumes_after_good_packets(arm, policy
     assert loop.log.of_kind("resume")[0].t - loop.log.of_kind("hold")[0].t >= \
         (loop.safety.resume_packets - 1) * loop.period - 1e-9
 
+
+
+def test_isolated_implausible_packets_spread_over_time_do_not_stop_the_loop(arm, policy):
+    """max_implausible counts the rejections within implausible_memory s, not since start:
+    one corrupted packet every 60 cycles (0.24 s apart) with implausible_memory 0.2 s and
+    max_implausible 3 holds and resumes each time and runs to the end (six rejections in
+    all); three within the memory still stop it. Fails when the stop counts every
+    rejection since start."""
+
+    def every_60th(n, fb):
+        if n > 30 and n % 60 == 0:
+            fb.q = fb.q.copy()
+            fb.q[2] -= 0.4
+        return fb
+
+    safety = SafetyConfig(hold_after=0.05, implausible_memory=0.2, max_implausible=3)
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(SimulatedArm(arm)), every_60th),
+                         safety=safety)
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(max_cycles=400, handle_sigint=False)
+    assert res.reason == "cycles" and res.clean, loop.log.kinds()[-5:]
+    assert loop.gate.implausible >= 6 and len(_holds(loop, "implausible_feedback")) == loop.gate.implausible
+
+    def three_close(n, fb):
+        if n in (60, 70, 80):
+            fb.q = fb.q.copy()
+            fb.q[2] -= 0.4
+        return fb
+
+    loop = ImpedanceLoop(controller(arm, policy), Tamper(MuJoCoEGMTransport(SimulatedArm(arm)), three_close),
+                         safety=safety)
+    loop.start(q_expected=arm.q_home)
+    res = loop.run(max_cycles=400, handle_sigint=False)
+    assert res.reason == "implausible_feedback" and loop.gate.implausible == 3
 
 @pytest.mark.parametrize("value", [1e300, 1e30, np.nan, np.inf, 600.0])
 def test_an_implausible_force_reading_never_reaches_the_admittance(arm, policy, value):
