@@ -145,6 +145,23 @@ def test_the_generic_falsifier_climbs_from_the_worst_samples_and_from_random_sta
     assert climbed["refined"] == 4 and climbed["restarts"] == 2
 
 
+
+def test_the_local_search_adapts_its_steps_and_converges_on_a_smooth_bowl():
+    """The (1+lambda)-ES grows its step on success and shrinks it on failure: from four
+    starts 0.62 m from the minimum of |P - c| with unit steps, 60 iterations end within
+    0.1 mm of it (measured: <= 0.06 mm). Fails when the adaptation is reversed (success
+    shrinks the step, failure grows it: the search stalls at up to 16 cm)."""
+    c = np.array([0.3, -0.2, 0.5])
+
+    def objective(P):
+        return np.linalg.norm(P - c, axis=-1)
+
+    P, m, evals = falsifier.local_search(objective, np.zeros((4, 3)), np.ones((4, 3)), lambda P: P,
+                                         np.random.default_rng(0), 60)
+    assert evals == 4 + 60 * 4 * 12
+    assert np.all(m < 1e-4), m
+    assert np.allclose(m, objective(P)) and np.all(np.linalg.norm(P - c, axis=-1) < 1e-4)
+
 #: fixture -> (caught at the default budget?, the check)
 SMALL_REGION_CAUGHT = {
     bp.curl_ball: True,

@@ -69,6 +69,43 @@ def test_the_reader_requires_every_registered_condition(dummy, tmp_path):
         verify.read_certificate(data, policy_path=ckpt)
 
 
+
+SEARCHED_ONLY = "searched_only_probe"
+
+
+@pytest.fixture
+def searched_only():
+    """A policy condition registered with proof_needs=None: never proved, searched only."""
+    from verify.results import CheckResult
+
+    @registry.register("policy", SEARCHED_ONLY, proof_needs=None, margin_meaning="1 (dimensionless)", order=210)
+    def check_searched_only(ctx) -> CheckResult:
+        return CheckResult(SEARCHED_ONLY, True, 1.0, evaluations=1, message="OK: searched")
+
+    try:
+        yield SEARCHED_ONLY
+    finally:
+        registry.unregister("policy", SEARCHED_ONLY)
+
+
+def test_a_proof_claim_for_a_check_that_is_never_proved_is_refused(searched_only, tmp_path):
+    """A check registered without proof_needs can only be searched: a certificate that
+    claims "proof" for it (and "proved" for the whole) is refused when read, although the
+    file's structure supports every other proof. Fails when a check without proof_needs
+    counts as provable from no facts. (The built-in policy checks all have proof_needs, so
+    only a check added by a module like this one reaches it.)"""
+    assert searched_only not in registry.proof_needs("policy")
+    ckpt = tmp_path / "p.safetensors"
+    es.save_policy(es.ESPolicy(3, (8, 8), (4,), seed=0), ckpt)
+    cert = verify.certify(str(ckpt), budget="quick")
+    assert cert.checks[searched_only].evidence == "search" and not cert.proved
+    assert verify.read_certificate(cert.to_dict(), policy_path=ckpt).ok
+    data = cert.to_dict()
+    data["checks"][searched_only]["evidence"] = "proof"
+    data["proved"] = True  # consistent with the forged checks: every condition now claims a proof
+    with pytest.raises(verify.CertificateError, match=f"checks.{searched_only} claims a proof"):
+        verify.read_certificate(data, policy_path=ckpt)
+
 def test_the_command_line_loads_plugins_from_the_environment(tmp_path):
     ckpt = tmp_path / "p.safetensors"
     es.save_policy(es.ESPolicy(3, (8, 8), (4,), seed=0), ckpt)

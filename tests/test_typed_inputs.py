@@ -143,6 +143,21 @@ def test_every_tank_method_keeps_the_level_in_zero_capacity_and_refuses_nan():
         assert 0.0 <= t.energy <= t.capacity and all(map(math.isfinite, t.state().to_dict().values()))
 
 
+
+def test_a_reset_above_the_capacity_is_refused():
+    """reset(energy) takes a level in [0, capacity] only: just above the capacity, far
+    above it and inf are refused naming "energy", and the level and counters stay as they
+    were; exactly the capacity and 0 are accepted. Fails when reset checks only the lower
+    bound (a tank above its capacity pays more than the bound on injected energy)."""
+    t = es.EnergyTank(2.0, initial=1.0)
+    for bad in (2.0 + 1e-9, 3.0, 1e300, math.inf):
+        _raises(lambda: t.reset(bad), "energy")
+        assert t.energy == 1.0
+    t.reset(2.0)
+    assert t.energy == 2.0
+    t.reset(0.0)
+    assert t.energy == 0.0
+
 # ------------------------------------------------------------------ ControllerSpec JSON
 def _spec_dict(**changes):
     d = es.ControllerSpec(robot="yumi_right", rate=250.0, posture={"stiffness": 1.0}).to_dict()
