@@ -120,6 +120,50 @@ def test_the_coverage_probabilities_agree_with_monte_carlo():
     assert (1 - math.cos(theta)) / 2 == pytest.approx(cov.fraction_95(65536), rel=1e-6)
 
 
+def test_the_jump_surface_area_agrees_with_monte_carlo():
+    """Crofton: n segments (uniform starts in the unit ball of R^3, uniform directions,
+    length L) cross a surface of the stated 95 % area with probability 95 %. Measured on a
+    flat disk of that area through the centre. Fails when the mean |cos| of a random
+    direction is wrong (e.g. without its 1/sqrt(pi): the stated area is 1.8x too small and
+    the disk is crossed with probability ~0.82)."""
+    n, L, N = 1000, 0.05, 1_000_000
+    area = cov.surface_area_95(3, 1.0, n, L)
+    rho = math.sqrt(area / math.pi)
+    assert rho < 0.9
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal((N, 3))
+    x0 = e / np.linalg.norm(e, axis=1, keepdims=True) * rng.uniform(0.0, 1.0, N)[:, None] ** (1.0 / 3.0)
+    u = rng.standard_normal((N, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x1 = x0 + L * u
+    crosses = x0[:, 2] * x1[:, 2] < 0
+    s = x0[:, 2] / np.where(crosses, x0[:, 2] - x1[:, 2], 1.0)  # where the segment meets z = 0
+    at = x0[:, :2] + s[:, None] * (x1[:, :2] - x0[:, :2])
+    q = np.mean(crosses & (np.linalg.norm(at, axis=1) <= rho))
+    assert 1.0 - (1.0 - q) ** n == pytest.approx(0.95, abs=0.015)
+
+
+def test_the_one_dimensional_jump_statement_counts_only_uniform_starts():
+    """In 1-D the segment statement gives the probability that a jump at any one point is
+    crossed. Measured at a point far out (0.9 R), where the log-radial starts are sparse,
+    with the mixture's own samples: it is at least the stated one. Fails when the
+    statement counts the log-radial segments as if they were uniformly placed."""
+    import re
+
+    mix, n, L = cov.BallMixture(1, 1.0), 200, 0.01
+    text = cov.segment_coverage(mix, n, L, (L, L), unit="m")["statement"]
+    stated = float(re.search(r"crossed with probability >= ([0-9.eE+-]+) %", text).group(1)) / 100.0
+    N = 2_000_000
+    x0 = mix.sample(np.random.default_rng(0), N)[:, 0]
+    x1 = x0 + L * np.where(np.random.default_rng(1).uniform(size=N) < 0.5, -1.0, 1.0)
+    c = 0.9
+    hit = (np.minimum(x0, x1) <= c) & (c <= np.maximum(x0, x1))
+    n_u, n_l = mix.split(n)
+    q_u, q_l = hit[:N // 2].mean(), hit[N // 2:].mean()
+    measured = 1.0 - (1.0 - q_u) ** n_u * (1.0 - q_l) ** n_l
+    assert 0.2 < stated <= measured + 0.02, (stated, measured)
+
+
 def test_the_generic_falsifier_climbs_from_the_worst_samples_and_from_random_starts():
     """A narrow well (radius 2 mm, 0.4 m out) that the covering only grazes: the local
     search climbs into it from the covering's worst samples; with no refinement and no

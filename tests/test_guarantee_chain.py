@@ -379,6 +379,36 @@ def test_the_robot_content_follows_nested_includes_and_their_assets(tmp_path):
     assert names == ["main.xml", "parts/a.xml", "parts/b.xml", "meshes/m.stl"] and unresolved == []
 
 
+def test_the_robot_content_hashes_the_meshes_a_urdf_references(tmp_path):
+    """A URDF's meshes are bound too: a relative and a file:// reference are followed and
+    listed after the URDF, a package:// reference is reported unresolved. Fails when the
+    URDF's mesh references are not hashed."""
+    from es_impedance.robots.content import model_files
+
+    base = tmp_path.resolve()
+    (base / "meshes").mkdir()
+    (base / "meshes" / "link.stl").write_bytes(b"solid l\nendsolid l\n")
+    (base / "abs.stl").write_bytes(b"solid a\nendsolid a\n")
+    (base / "arm.urdf").write_text(
+        '<robot name="r"><link name="a"><visual><geometry><mesh filename="meshes/link.stl"/></geometry></visual>'
+        f'<collision><geometry><mesh filename="file://{base / "abs.stl"}"/></geometry></collision></link>'
+        '<link name="b"><visual><geometry><mesh filename="package://pkg/gone.stl"/></geometry></visual></link></robot>')
+    files, unresolved = model_files(base / "arm.urdf")
+    assert [str(f.relative_to(base)) for f in files] == ["arm.urdf", "meshes/link.stl", "abs.stl"]
+    assert unresolved == ["package://pkg/gone.stl"]
+
+
+def test_a_certificate_about_an_object_is_refused_for_a_policy_file(certified_run):
+    """A certificate whose artefact is marked "object" (made for an object, not for the
+    canonical artefact of a file) is not accepted for the policy file, though every digest
+    matches. Fails when the binding does not look at the artefact's subject."""
+    run, data = certified_run, certified_run["data"]
+    bad = copy.deepcopy(data)
+    assert bad["artefact"]["subject"] == "canonical"
+    bad["artefact"]["subject"] = "object"
+    _rejected(bad, run, "about an object, not the canonical artefact")
+
+
 def test_more_forged_certificates_are_rejected_with_one_line(certified_run):
     """Each field the reader judges, forged on its own: the artefact's copy of the file
     digest, a passed condition with a negative margin, a budget field left out (it is not
@@ -408,7 +438,7 @@ def test_a_controller_condition_recorded_as_a_diagnostic_is_refused(certified_ru
     """A controller condition relabelled "diagnostic" with its failure (passed false, a
     negative margin) under an ok section is judged as the condition it is registered as,
     as the policy's conditions are. Was accepted: the reader skipped every controller
-    check not recorded as a condition (issue 26, found by the injected faults)."""
+    check not recorded as a condition (found by an injected fault)."""
     run, data = certified_run, certified_run["data"]
     bad = copy.deepcopy(data)
     c = bad["controller"]["checks"]["discrete_time"]
