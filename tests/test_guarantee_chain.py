@@ -151,8 +151,8 @@ def test_a_lookalike_that_replaces_any_one_function_is_not_builtin(field):
 
     fake = dataclasses.replace(real, **{field: wrapper})
     assert fake == real
-    assert not es.activations.is_builtin_instance(fake) and not fake.builtin
-    assert es.activations.is_builtin_instance(dataclasses.replace(real))
+    assert not es.policy.activations.is_builtin_instance(fake) and not fake.builtin
+    assert es.policy.activations.is_builtin_instance(dataclasses.replace(real))
 
 # ----------------------------------------------------------------------------- tolerances
 def test_a_declared_centring_does_not_widen_any_tolerance():
@@ -203,7 +203,7 @@ def test_a_noisy_black_box_widens_no_tolerance_beyond_its_own_energy():
     energy at unit distance: a potential with 1 mJ of noise (0.5 J at 1 m) measures a
     residual of ~1e-3 J at 1e-9 m, which uncapped would be E0 ~ 1e-3 / eps = 4.5e12 J and
     widen every energy tolerance by that. Fails when the cap is removed."""
-    from verify.search import measured_rounding_offset
+    from verify.probe import measured_rounding_offset
 
     class Evaluations:  # what measured_rounding_offset evaluates: dim, V, G
         dim = 3
