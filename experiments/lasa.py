@@ -35,6 +35,8 @@ the figure grid experiments/figures/lasa_grid.png (from the fitted policies in o
 not committed). ``--report`` recomputes the per-shape diagnostics and sizes from the data
 when lasa.json lacks them (a run stopped before its end writes the families done so far).
 Not done: a diffeomorphic-potential variant (Psi(phi(x))).
+
+Why one module of this length: one experiment script; its run, figure and report share the lasa.json layout.
 """
 
 from __future__ import annotations

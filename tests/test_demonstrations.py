@@ -1,7 +1,9 @@
 """Energy-shaping skills from demonstrations (es_impedance.learn.demonstrations):
 derivatives, data, the batched torch models against the policies they stand for, the fit
 (recovers a known policy; every fitted ES policy certifies PROVED), the metrics and the
-``es-impedance fit-demos`` command."""
+``es-impedance fit-demos`` command.
+
+Why one module of this length: it tests one package; its sections follow its modules and share fixtures."""
 
 import glob
 import json
@@ -291,7 +293,7 @@ def test_a_member_whose_loss_is_not_finite_is_reset_and_the_others_go_on(monkeyp
             xs[0] = float("nan")
         return xs, vs
 
-    monkeypatch.setattr(dm, "torch_rollout", poisoned)
+    monkeypatch.setattr(dm.fit, "torch_rollout", poisoned)  # where fit_many looks it up
     hit = dm.fit_many(sets, cfg)
     assert len(stiffness) == 7
     assert torch.equal(stiffness[2], stiffness[0]) and not torch.equal(stiffness[1], stiffness[0])
