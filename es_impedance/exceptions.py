@@ -60,3 +60,10 @@ class SimulationUnstableError(ESImpedanceError, RuntimeError):
     """MuJoCo flagged the simulation as unstable (a warning in ``data.warning``, e.g. a
     bad acceleration that triggers its automatic reset): the state it would return is a
     reset, not a consequence of the action, so it is not returned."""
+
+
+class SampledDataWarning(UserWarning):
+    """A controller whose gains the explicit discrete-time loop cannot hold at its rate,
+    built with ``strict=False``, or a loaded arm with a joint too light for the usual
+    damping at 1 kHz (no rotor armature in the file); the message names the joint, its
+    inertia and the fix. See :mod:`es_impedance.control.sampled_data`."""

@@ -21,7 +21,10 @@ adds the tool frame, and returns a :class:`RobotModel`. The steps, each refusing
    matrix at q_home and 3 seeded configurations (:func:`check_agreement`); the first
    disagreement is named. This is what catches parser quirks such as Pinocchio 4.1.0
    dropping the pose of a first jointless MJCF body (wrap the robot in an identity-pose
-   root body).
+   root body);
+8. a joint whose effective inertia at home is too light for damping sampled at 1 kHz
+   (:mod:`.inertia`: no rotor armature in the file) gets one
+   :class:`~es_impedance.exceptions.SampledDataWarning` naming ``armature=``.
 
 The MuJoCo model gets one direct torque motor per arm joint (gear 1, ctrlrange the torque
 limits; a file's own motors are kept when they are exactly that) and, for a URDF, the
@@ -47,6 +50,7 @@ import pinocchio as pin
 from ..exceptions import InvalidInputError, RobotModelError
 from .actuators import per_joint, set_motors, torque_limits, velocity_limits
 from .agreement import check_agreement, crba_adds_armature
+from .inertia import warn_light_joints
 from .model import RobotModel
 from .spec import BUILTIN_SPECS, PACKAGE_PREFIX, RobotSpec, builtin_spec, robot_names
 
@@ -234,6 +238,7 @@ def _build(spec: RobotSpec) -> RobotModel:
         raise RobotModelError(f"{where}: the mass matrix at q_home is singular (smallest eigenvalue {eig:.3g}): "
                               "some joint moves no inertia about its axis (missing <inertial>?)")
     check_agreement(robot)
+    warn_light_joints(robot)
     return robot
 
 
