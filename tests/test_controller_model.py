@@ -143,9 +143,16 @@ def test_controller_defaults_are_written_once():
     spec = ControllerSpec()
     sig_c = inspect.signature(CartesianESController.__init__).parameters
     sig_m = inspect.signature(ControllerModel.build).parameters
-    for name in ("rot_stiffness", "joint_damping", "gravity_compensation"):
+    for name in ("rot_stiffness", "gravity_compensation"):
         d = getattr(DEFAULTS, name)
         assert getattr(spec, name) == d and sig_c[name].default == d and sig_m[name].default == d, name
+    # joint damping and the rate: None in the signatures, derived from DEFAULTS (the
+    # nominal joint damping, reduced only on joints too light for it at the rate)
+    assert spec.joint_damping is None and sig_c["joint_damping"].default is None
+    assert sig_m["joint_damping"].default is None and spec.rate == DEFAULTS.rate
+    assert sig_c["rate"].default is None and sig_m["rate"].default is None
+    yumi = CartesianESController(es.load_robot("yumi_right"), policy())
+    assert np.all(yumi.joint_damping == DEFAULTS.joint_damping) and yumi.rate == DEFAULTS.rate
     assert PegConfig.__dataclass_fields__["rot_stiffness"].default == DEFAULTS.rot_stiffness
     assert PegConfig.__dataclass_fields__["joint_damping"].default == DEFAULTS.joint_damping
     assert PostureTerm().stiffness == DEFAULTS.posture_stiffness

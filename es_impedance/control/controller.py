@@ -95,7 +95,15 @@ class CartesianESController:
         rot_damping: D_rot (N m s/rad), scalar > 0 or SPD (3, 3); default
             sqrt(lambda_max(Lambda_rot) k_rot) with Lambda_rot the rotational block of the
             Cartesian inertia at home (the authors' max(sqrt(M_rot K_rot))).
-        joint_damping: D_q (N m s/rad), scalar or (nq,), > 0.
+        joint_damping: D_q (N m s/rad), scalar or (nq,), > 0; default
+            DEFAULTS.joint_damping, reduced on joints too light for it at ``rate``.
+        rate: the control rate (Hz) ``update`` / ``torque`` will be called at (default
+            DEFAULTS.rate, 1 kHz). The default gains are derived from it and the arm's
+            inertia at home, and all gains, with the policy's certified damping and
+            stiffness bounds, must keep the explicit sampled loop stable with margin
+            (:mod:`es_impedance.control.sampled_data`): otherwise InvalidInputError naming
+            the joint, its effective inertia, the damping, the rate and the fixes.
+        strict: False: warn (SampledDataWarning) instead of refusing.
         posture, joint_limits: optional terms (see :mod:`es_impedance.control.terms`).
         torque_limits: None, "robot" (the model's actuator range) or (lower, upper) arrays.
         goal: (position (3,), rotation (3, 3)); default the tool pose at home.
@@ -130,7 +138,7 @@ class CartesianESController:
         *,
         rot_stiffness: float = DEFAULTS.rot_stiffness,
         rot_damping=None,
-        joint_damping=DEFAULTS.joint_damping,
+        joint_damping=None,
         posture: PostureTerm | None = None,
         joint_limits: JointLimitTerm | None = None,
         torque_limits=None,
@@ -140,13 +148,15 @@ class CartesianESController:
         max_goal_speed: float | None = None,
         max_goal_angular_speed: float | None = None,
         feedforward: bool = False,
+        rate: float | None = None,
+        strict: bool = True,
     ) -> None:
         self.model = ControllerModel.build(
             robot, policy, rot_stiffness=rot_stiffness, rot_damping=rot_damping, joint_damping=joint_damping,
             posture=posture, joint_limits=joint_limits, torque_limits=torque_limits,
             gravity_compensation=gravity_compensation, max_goal_speed=max_goal_speed,
             max_goal_angular_speed=max_goal_angular_speed, feedforward=feedforward, with_tank=tank is not None,
-            stacklevel=2)
+            rate=rate, strict=strict, stacklevel=2)
         self.state = ControllerState.initial(self.model, goal, tank)
         self.workspace = Workspace(self.model)
         self._use_lock = new_guard()  # one thread at a time in the workspace (see es_impedance.control.exclusive)
@@ -188,6 +198,8 @@ class CartesianESController:
     max_goal_speed = _model_setting("max_goal_speed", "goal speed limit (m/s)")
     max_goal_angular_speed = _model_setting("max_goal_angular_speed", "goal angular speed limit (rad/s)")
     feedforward = _model_setting("feedforward", "damping on xdot - xdot*, w - w* (tracking)")
+    rate = _model_fact("rate", "the control rate (Hz) the gains were checked for")
+    sampled_data = _model_fact("sampled_data", "the SampledDataMargin of the gains at the rate (construction check)")
 
     # ------------------------------------------------------------------ the state's values
     goal_position = _state_value("goal_position", "the goal p* the law uses (m, world frame)")

@@ -42,7 +42,8 @@ from .._validation import (
 )
 from ..exceptions import InvalidInputError
 from ..policy.es_policy import ESPolicy
-from .law import default_rot_damping
+from .sampled_data import (SampledDataMargin, check_sampled_data, default_joint_damping, default_rot_damping_at_rate,
+                           sampled_data_margin)
 from .spec import DEFAULTS
 from .tank import EnergyTank
 from .terms import JointLimitTerm, PostureTerm, check_joint_limits, check_posture, check_torque_limits
@@ -76,7 +77,9 @@ class ControllerModel:
 
     robot: a :class:`~es_impedance.robots.RobotModel`; policy: translational ESPolicy (dim 3);
     rot_stiffness: k_rot (N m/rad); rot_damping: D_rot (3, 3) SPD (N m s/rad);
-    joint_damping: D_q (nq,) (N m s/rad); gravity_compensation: add g(q);
+    joint_damping: D_q (nq,) (N m s/rad); gravity_compensation: add g(q); rate: the
+    control rate (Hz) the gains were checked for, sampled_data: that check's
+    :class:`~es_impedance.control.sampled_data.SampledDataMargin`;
     posture, joint_limits: validated optional terms or None; torque_limits: (lower, upper)
     (nq,) each (N m) or None; max_goal_speed (m/s), max_goal_angular_speed (rad/s): how
     fast ``update`` moves the goal to its target (inf: no limit); feedforward: damp
@@ -112,21 +115,32 @@ class ControllerModel:
     reach: float
     q_lower: np.ndarray
     q_upper: np.ndarray
+    rate: float = DEFAULTS.rate
+    sampled_data: SampledDataMargin | None = None
     _threads: threading.local = field(default_factory=threading.local, init=False, repr=False)
 
     @classmethod
     def build(cls, robot, policy, *, rot_stiffness: float = DEFAULTS.rot_stiffness, rot_damping=None,
-              joint_damping=DEFAULTS.joint_damping, posture: PostureTerm | None = None,
+              joint_damping=None, posture: PostureTerm | None = None,
               joint_limits: JointLimitTerm | None = None, torque_limits=None,
               gravity_compensation: bool = DEFAULTS.gravity_compensation, max_goal_speed: float | None = None,
               max_goal_angular_speed: float | None = None, feedforward: bool = False, with_tank: bool = False,
-              stacklevel: int = 1) -> "ControllerModel":
+              rate: float | None = None, strict: bool = True, stacklevel: int = 1) -> "ControllerModel":
         """The validated model (arguments as :class:`~es_impedance.control.controller.CartesianESController`'s;
         ``with_tank``: the controller has an energy tank, which sets the default goal speed
         limits, :data:`~es_impedance.control.spec.DEFAULTS` ``tank_goal_speed`` and
         ``tank_goal_angular_speed``). Raises InvalidInputError naming the argument; warns
         (UserWarning; ``stacklevel`` 1 names the caller of build, 2 its caller, ...) when
-        the tool cannot move in some directions at home (nq < 6)."""
+        the tool cannot move in some directions at home (nq < 6).
+
+        Gains and rate (:mod:`es_impedance.control.sampled_data`): ``rot_damping`` None and
+        ``joint_damping`` None are derived from the arm's inertia at home and ``rate``
+        (Hz, default DEFAULTS.rate): the nominal defaults, reduced only where they would
+        take more than a quarter of the sampled-data bound. The gains, with the policy's
+        certified damping and stiffness bounds mapped through the Jacobian, must satisfy
+        dt lambda_max(M^-1 C) + dt^2 / 2 lambda_max(M^-1 K) <= 1 at home: otherwise
+        InvalidInputError naming the joint, its effective inertia, the damping, the rate
+        and the fixes (``strict=False``: a SampledDataWarning instead)."""
         nq = robot.nq
         if nq < 3:
             raise InvalidInputError(f"robot: expected an arm with at least 3 joints (a tool position has 3 "
@@ -136,16 +150,30 @@ class ControllerModel:
                 f"policy: expected a translational policy with dim 3, got dim {getattr(policy, 'dim', None)!r}"
             )
         k_rot = positive_float(rot_stiffness, "rot_stiffness")
+        rate = DEFAULTS.rate if rate is None else positive_float(rate, "rate", unit="Hz")
+        if not math.isfinite(rate):
+            raise InvalidInputError(f"rate: expected a finite control rate in Hz, got {rate!r}")
+        if not isinstance(strict, bool):
+            raise InvalidInputError(f"strict: expected True or False, got {strict!r}")
+        if joint_damping is None:
+            joint_damping = default_joint_damping(robot, rate, DEFAULTS.joint_damping)
         d_q = positive_vector(joint_damping, "joint_damping", nq)
         # a sane state: no joint more than pi rad beyond a limit (1e300 rad is not a pose)
         q_lower = np.asarray(robot.lower, dtype=np.float64) - math.pi
         q_upper = np.asarray(robot.upper, dtype=np.float64) + math.pi
         uncontrollable, null_dim = _task_directions(robot, posture, stacklevel + 2)
         if rot_damping is None:
-            rot_damping = default_rot_damping(robot, k_rot)
+            rot_damping = default_rot_damping_at_rate(robot, k_rot, rate)
         d_rot = spd_matrix(rot_damping, "rot_damping")
         posture = check_posture(posture, robot)
         joint_limits = check_joint_limits(joint_limits, robot)
+        extra = np.zeros((nq, nq))
+        if posture is not None:
+            extra += np.diag(np.broadcast_to(np.asarray(posture.stiffness, dtype=np.float64), (nq,)))
+        if joint_limits is not None:
+            extra += float(joint_limits.stiffness) * np.eye(nq)
+        margin = check_sampled_data(sampled_data_margin(robot, policy, rot_stiffness=k_rot, rot_damping=d_rot,
+                                                        joint_damping=d_q, rate=rate, extra_stiffness=extra), strict)
         torque_limits = check_torque_limits(torque_limits, robot)
         reach = reach_radius(robot)
         pm = robot.pin_model
@@ -160,7 +188,7 @@ class ControllerModel:
                       DEFAULTS.tank_goal_angular_speed if with_tank else math.inf)
         return cls(robot, policy, k_rot, d_rot, d_q, bool(gravity_compensation), posture, joint_limits,
                    torque_limits, vmax, wmax, feedforward, moves, nq, int(robot.tool_frame_id), uncontrollable,
-                   null_dim, shoulder, reach, q_lower, q_upper)
+                   null_dim, shoulder, reach, q_lower, q_upper, rate, margin)
 
     def replace(self, **changes) -> "ControllerModel":
         """A copy with ``changes`` (field=value; not validated)."""

@@ -43,7 +43,13 @@ class ControllerDefaults:
     task's controller settings all read :data:`DEFAULTS`.
 
     rot_stiffness: k_rot (N m/rad; the authors held rotation with K_rot = 4 I).
-    joint_damping: D_q (N m s/rad), per joint. gravity_compensation: add g(q).
+    joint_damping: the nominal D_q (N m s/rad), per joint; a controller built without
+    joint_damping (and without rot_damping) derives its gains from the arm's inertia and
+    its rate, the nominal values reduced only where the explicit discrete-time loop
+    needs it (:mod:`es_impedance.control.sampled_data`: each default gain takes at most
+    1/4 of the bound dt lambda_max(M^-1 C) + dt^2/2 lambda_max(M^-1 K) <= 1, which is
+    < 2, the stability limit of the sampled loop). rate: the control rate (Hz) the
+    controller is checked for. gravity_compensation: add g(q).
     tank_goal_speed, tank_goal_angular_speed: the goal speed limits (m/s, rad/s) of a
     controller with an energy tank when none are given (without a tank: no limit).
     tank_fill_fraction: the fraction of the dissipated power credited to a tank.
@@ -53,6 +59,7 @@ class ControllerDefaults:
 
     rot_stiffness: float = 4.0
     joint_damping: float = 0.1
+    rate: float = 1000.0
     gravity_compensation: bool = True
     tank_goal_speed: float = 0.25
     tank_goal_angular_speed: float = 1.0
@@ -129,7 +136,7 @@ def _bool(value, name: str) -> bool:
 OPTION_KEYS = ("tank", "max_goal_speed", "max_goal_angular_speed", "feedforward")
 #: the arguments ``build`` sets from the spec's own fields: ``options`` cannot override them
 _BUILT_FROM_FIELDS = ("rot_stiffness", "rot_damping", "joint_damping", "posture", "joint_limits", "torque_limits",
-                      "goal", "gravity_compensation")
+                      "goal", "gravity_compensation", "rate")
 _TANK_KEYS = ("capacity", "initial", "fill_fraction")
 
 
@@ -184,7 +191,8 @@ class ControllerSpec:
         goal_rotation: goal rotation R* (3x3); None: the tool's at home.
         rate: controller sample rate (Hz).
         rot_stiffness, rot_damping, joint_damping, gravity_compensation: the law's settings
-            (see CartesianESController; rot_damping None: the default from the inertia).
+            (see CartesianESController; rot_damping, joint_damping None: the defaults from
+            the arm's inertia and the rate).
         posture: None or {"stiffness", "q_ref" (None: home), "projected"}.
         joint_limits: None or {"margin" (rad), "stiffness" (N m/rad)}.
         torque_limits: None, "robot" or ((lower,) * nq, (upper,) * nq) (N m).
@@ -195,10 +203,10 @@ class ControllerSpec:
     tool_frame: str | None = None
     goal_position: tuple | None = None
     goal_rotation: tuple | None = None
-    rate: float = 1000.0
+    rate: float = DEFAULTS.rate
     rot_stiffness: float = DEFAULTS.rot_stiffness
     rot_damping: Any = None
-    joint_damping: Any = DEFAULTS.joint_damping
+    joint_damping: Any = None
     gravity_compensation: bool = DEFAULTS.gravity_compensation
     posture: dict | None = None
     joint_limits: dict | None = None
@@ -357,11 +365,12 @@ class ControllerSpec:
         tl = self.torque_limits
         if tl is not None and tl != "robot":
             tl = (np.asarray(tl[0]), np.asarray(tl[1]))
-        kwargs = dict(rot_stiffness=self.rot_stiffness, joint_damping=np.asarray(self.joint_damping),
-                      posture=posture, joint_limits=limits, torque_limits=tl, goal=(p, R),
-                      gravity_compensation=bool(self.gravity_compensation))
+        kwargs = dict(rot_stiffness=self.rot_stiffness, posture=posture, joint_limits=limits, torque_limits=tl,
+                      goal=(p, R), gravity_compensation=bool(self.gravity_compensation), rate=self.rate)
         if self.rot_damping is not None:
             kwargs["rot_damping"] = np.asarray(self.rot_damping)
+        if self.joint_damping is not None:
+            kwargs["joint_damping"] = np.asarray(self.joint_damping)
         kwargs.update(self.options)
         return rob, kwargs
 
