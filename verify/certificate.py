@@ -53,6 +53,7 @@ from .properties import TOLERANCES, CheckResult
 from .registry import PolicyContext
 from .registry import checks as registered_checks
 from .results import plain as _plain
+from .results import raised_result
 
 __all__ = ["Budget", "BUDGETS", "Certificate", "certify", "structural_facts", "CERTIFICATE_VERSION", "PROTOCOL",
            "PROOF_NEEDS", "proof_needs", "file_sha256"]
@@ -121,7 +122,9 @@ class Certificate:
     # ------------------------------------------------------------------ summaries
     @property
     def policy_ok(self) -> bool:
-        return all(c.passed for c in self.checks.values() if c.kind == "condition")
+        """Every policy condition passed and no policy check (of any kind) raised."""
+        return all(c.passed for c in self.checks.values() if c.kind == "condition") and not any(
+            c.raised for c in self.checks.values())
 
     @property
     def policy_proved(self) -> bool:
@@ -147,7 +150,7 @@ class Certificate:
 
     @property
     def failed(self) -> list[str]:
-        out = [name for name, c in self.checks.items() if not c.passed and c.kind == "condition"]
+        out = [name for name, c in self.checks.items() if (not c.passed and c.kind == "condition") or c.raised]
         if self.controller is not None:
             out += [f"controller.{n}" for n in self.controller.failed]
         return out
@@ -420,7 +423,12 @@ def certify(
     results: dict[str, CheckResult] = {}
     for spec in registered.values():
         if spec.name in selected:
-            results[spec.name] = spec.function(ctx)
+            t1 = time.perf_counter()
+            try:
+                results[spec.name] = spec.function(ctx)
+            except Exception as exc:  # noqa: BLE001 - a check that raised is an ERROR (never a pass), not a crash
+                results[spec.name] = raised_result(spec.name, exc, time.perf_counter() - t1, spec.kind,
+                                                   spec.margin_meaning)
             ctx.results[spec.name] = results[spec.name]
     structural = None if derived is None else derived.facts
     _apply_structure(results, structural)

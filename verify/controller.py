@@ -120,8 +120,9 @@ __all__ = [
 
 @dataclass
 class ControllerCertificate:
-    """Result of :func:`certify_controller`. ``ok`` iff every condition passed (diagnostics
-    are reported, not counted); ``proved`` iff every condition passed with evidence
+    """Result of :func:`certify_controller`. ``ok`` iff every condition passed and no check
+    raised (diagnostics are reported, not counted, unless their code raised: then they are
+    an ERROR and the certificate fails); ``proved`` iff every condition passed with evidence
     "proof". ``spec`` is the ControllerSpec dict the certified controller was built from
     (None when a controller object was given)."""
 
@@ -163,7 +164,8 @@ class ControllerCertificate:
 
     @property
     def failed(self) -> list[str]:
-        return [k for k, c in self.checks.items() if not c.passed and c.kind == "condition"]
+        """The conditions that failed and every check (diagnostics too) whose code raised."""
+        return [k for k, c in self.checks.items() if (not c.passed and c.kind == "condition") or c.raised]
 
     def format(self, verbose: bool = False) -> str:
         """Readable multi-line report (verbose: every check's details too)."""
@@ -364,7 +366,8 @@ def certify_controller(
         "rot_damping": controller.rot_damping, "joint_damping": controller.joint_damping,
         "goal_position": controller.goal_position, "goal_rotation": controller.goal_rotation,
     }
-    ok = all(c.passed for c in out.values() if c.kind == "condition")
+    # a check whose code raised never passes: a diagnostic that raised fails the certificate too
+    ok = all(c.passed for c in out.values() if c.kind == "condition") and not any(c.raised for c in out.values())
     from .binding import controller_binding
 
     try:

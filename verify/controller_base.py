@@ -16,7 +16,7 @@ from es_impedance.control.law import rotation_error
 from es_impedance.control.terms import limit_excess
 from es_impedance.exceptions import InvalidInputError
 
-from .results import CheckResult
+from .results import CheckResult, exception_cause
 from .search import search_settings  # the one hypothesis configuration of every verify search
 
 __all__ = ["TOLERANCES", "BIG", "ControllerCheckResult", "positive_float", "check_result", "error_result", "robot_of",
@@ -63,9 +63,11 @@ def check_result(name, passed, margin, meaning, message, t0, counterexample=None
 
 
 def error_result(name: str, exc: Exception, t0: float, meaning: str = "") -> CheckResult:
-    """A failed CheckResult for a check whose controller raised ``exc``."""
-    return check_result(name, False, -BIG, meaning, f"FAILED: the controller raised {type(exc).__name__}: {exc}", t0,
-                   error=f"{type(exc).__name__}: {exc}")
+    """A failed CheckResult for a check whose controller (or own code) raised ``exc``:
+    message "ERROR: ... raised <one-line cause>", ``details["error"]`` the cause (a check
+    that raised never passes, diagnostics included)."""
+    cause = exception_cause(exc)
+    return check_result(name, False, -BIG, meaning, f"ERROR: the check raised {cause}", t0, error=cause)
 
 
 def robot_of(controller):

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CheckResult", "EVIDENCE", "KINDS", "plain", "finite_float"]
+__all__ = ["CheckResult", "EVIDENCE", "KINDS", "plain", "finite_float", "exception_cause", "raised_result"]
 
 EVIDENCE = ("proof", "search")
 KINDS = ("condition", "diagnostic")
@@ -111,6 +111,12 @@ class CheckResult:
     def proved(self) -> bool:
         return self.passed and self.evidence == "proof"
 
+    @property
+    def raised(self) -> bool:
+        """The check's code (or the controller or policy it ran) raised: ``details["error"]``
+        holds the one-line cause. A check that raised never passes, whatever its kind."""
+        return isinstance(self.details, dict) and bool(self.details.get("error"))
+
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
@@ -130,6 +136,8 @@ class CheckResult:
 
     def slack_text(self) -> str:
         """The margin as slack beyond the tolerance: how far the worst case is from failing."""
+        if self.raised:
+            return "raised, no result"
         if not self.passed:
             return f"violated by {max(-self.margin, 0.0):.2e}"
         if self.margin == 0.0:
@@ -147,7 +155,8 @@ class CheckResult:
     def summary(self) -> str:
         """One line (status, name, evidence, slack, worst criterion, evaluations, time) and,
         for a searched check, a second line "coverage: ..." (what the search could miss)."""
-        status = ("PASS" if self.passed else "FAIL") if self.kind == "condition" else ("diag" if self.passed else "DIAG")
+        status = "ERR " if self.raised else ("PASS" if self.passed else "FAIL") if self.kind == "condition" else (
+            "diag" if self.passed else "DIAG")
         how = self.evidence if self.kind == "condition" else "diagnostic"
         crit = self.details.get("worst_criterion") if isinstance(self.details, dict) else None
         crit = f" [{crit}]" if crit else ""
@@ -155,3 +164,24 @@ class CheckResult:
                 f"{self.evaluations} evals, {self.seconds:.2f} s")
         cover = self.coverage_statement()
         return line if cover is None else f"{line}\n        coverage: {cover}"
+
+
+def exception_cause(exc: BaseException) -> str:
+    """One line: ``Type: message (at file:line in function)``, the innermost frame of the
+    traceback (where the exception was raised)."""
+    import traceback
+
+    text = " ".join(str(exc).split()) or "(no message)"
+    frames = traceback.extract_tb(exc.__traceback__) if exc.__traceback__ is not None else []
+    where = f" (at {frames[-1].filename.rsplit('/', 1)[-1]}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
+    return f"{type(exc).__name__}: {text[:300]}{where}"
+
+
+def raised_result(name: str, exc: BaseException, seconds: float = 0.0, kind: str = "condition",
+                  margin_meaning: str = "") -> CheckResult:
+    """The result of a check whose code raised ``exc``: not passed, margin -max float,
+    message "ERROR: the check raised <one-line cause>", ``details["error"]`` the cause."""
+    cause = exception_cause(exc)
+    return CheckResult(name=name, passed=False, margin=-_BIG, margin_meaning=margin_meaning, seconds=seconds,
+                       message=f"ERROR: the check raised {cause}", details={"error": cause}, evidence="search",
+                       kind=kind)
