@@ -84,6 +84,7 @@ def test_the_compiled_fast_path_is_specialised_for_it_and_equals_the_numpy_refer
     assert not np.allclose(other.action(x, v), pi.action(x, v))
 
 
+@pytest.mark.slow
 def test_the_compiled_cartesian_law_runs_specialised_for_it(plugin):
     from es_impedance.control.controller import CartesianESController
     from es_impedance.robots import load_robot

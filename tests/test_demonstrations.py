@@ -305,6 +305,7 @@ def _certify_all(fits):
     return [verify.certify(f.policy, seed=0, budget="quick") for f in fits]
 
 
+@pytest.mark.slow
 def test_every_fitted_es_policy_certifies_proved():
     """Whatever the data (LASA shapes, noise, a 3-D recording) and the family (es, linear),
     the fitted policy is an ESPolicy and its certificate is PROVED; the NF baseline, fitted
@@ -458,6 +459,7 @@ def _cli(argv, capsys):
     return rc, cap.out, cap.err
 
 
+@pytest.mark.slow
 def test_cli_fits_a_lasa_shape_and_writes_policy_certificate_figure_summary(tmp_path, capsys):
     out = tmp_path / "angle"
     rc, stdout, _ = _cli(["fit-demos", "--lasa", "Angle", "--out", str(out), "--rollout-steps", "3",
@@ -475,6 +477,7 @@ def test_cli_fits_a_lasa_shape_and_writes_policy_certificate_figure_summary(tmp_
     assert "certificate PROVED" in stdout
 
 
+@pytest.mark.slow
 def test_cli_fits_csv_recordings(tmp_path, capsys):
     files = sorted((ROOT / "examples" / "demos").glob("reach_*.csv"))
     assert len(files) >= 2
