@@ -1,7 +1,10 @@
 """The soundness of the checks themselves: passivity is the inequality (not only
 the power identity), every search states its coverage and a local falsifier climbs each
 condition's residual, the discrete-time rate scan uses several perturbed starts per rate
-(any rate accepted), and the four false alarms are gone."""
+(any rate accepted), and the four false alarms are gone.
+
+Why one module of this length: one test per soundness property of the checks, over the same
+broken fixtures."""
 
 from __future__ import annotations
 

@@ -10,6 +10,7 @@ ends the loopback robot on every exit path, and a loopback robot whose parent wa
 (SIGKILL) ends itself.
 
 Network: 127.0.0.1 only, ephemeral ports, every loop bounded in time.
+Why one module of this length: every test drives the same forger against the same loopback robot.
 """
 
 import os

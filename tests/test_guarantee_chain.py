@@ -1,6 +1,9 @@
 """The guarantee chain policy file -> certificate -> controller that runs, attacked link by
 link (tests/forged_artefacts.py): a certificate is about a canonical artefact, bound by
-content, and read through one reader that re-derives what it can."""
+content, and read through one reader that re-derives what it can.
+
+Why one module of this length: one test per link of the chain and per forgery, over the same
+certified run (fixture ``certified_run``)."""
 
 from __future__ import annotations
 

@@ -6,6 +6,7 @@ scores overflow, and robot files with absurd geometry.
 
 Each case names the argument in its error; each was accepted (silently converted, or
 failing later with another error) before these checks.
+Why one module of this length: one table of cases per public surface, the same pattern throughout.
 """
 
 from __future__ import annotations

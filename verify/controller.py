@@ -51,6 +51,9 @@ Checks (name: what is checked; margin >= 0 passes, unit in ``margin_meaning``):
   or a pointwise violation occurred at a saturated state.
 
 The policy's certified bounds (verify.bounds.certified_bounds) are in ``cert.bounds``.
+
+Why one module of this length: :func:`certify_controller` and the ControllerCertificate it
+fills are one contract (every field it writes is read by the report and the reader).
 """
 
 from __future__ import annotations
