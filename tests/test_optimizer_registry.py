@@ -51,8 +51,8 @@ def test_cem_is_the_registered_default_and_follows_the_protocol(capsys):
         main(["train", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--optimizer {" + ",".join(optimizer_names()) + "}" in text and "(default: cem)" in text
-    with pytest.raises(InvalidInputError, match="optimizer: expected one of 'cem'"):
-        train(None, "block2d", optimizer="cma")
+    with pytest.raises(InvalidInputError, match="optimizer: expected one of 'cem', 'cma'"):
+        train(None, "block2d", optimizer="nes")
     with pytest.raises(InvalidInputError, match="settings of a registered optimizer"):
         train(None, "block2d", optimizer={"num_samples": 4})
 
@@ -178,6 +178,6 @@ def test_a_state_of_an_unknown_optimizer_is_refused_as_damaged(tmp_path, random_
     with pytest.raises(InvalidInputError, match="optimizer: expected one of"):
         train(out, "block2d", 0, 2, task_kwargs=FAST, optimizer=random_search.NAME)
     register_optimizer(random_search.SPEC)
-    _edit_state(out, lambda doc: doc.update(optimizer="cma"))  # a name no module registered
+    _edit_state(out, lambda doc: doc.update(optimizer="nes"))  # a name no module registered
     with pytest.raises(InvalidInputError, match="damaged"):
         train(out, "block2d", 0, 2, task_kwargs=FAST, optimizer=random_search.NAME)
