@@ -60,7 +60,11 @@ def test_cma_is_registered_with_the_protocol_and_the_default_population():
     thetas, redraws, still = opt.ask()
     assert thetas.shape == (22, 559) and (redraws, still) == (0, 0)
     assert np.allclose(thetas.std(axis=0).mean(), 0.25, rtol=0.1)  # sigma_0 = 0.25
+    with pytest.raises(InvalidInputError, match="thetas: expected the 22 candidates of the last ask"):
+        opt.tell(thetas + 1e-9, sphere(thetas))  # the state replays the asked candidates: no others
     used = opt.tell(thetas, sphere(thetas))
+    with pytest.raises(InvalidInputError, match="tell\\(\\) without a preceding ask"):
+        opt.tell(thetas, sphere(thetas))
     assert list(used) == list(np.argsort(-sphere(thetas), kind="stable")[:11]) and opt.iteration == 1
     # maximising: a few iterations move the mean towards the optimum of the score
     start = -((opt.mean - 1) ** 2).sum()
