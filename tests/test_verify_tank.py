@@ -26,6 +26,8 @@ def test_tank_checks_pass_with_the_tank(robot):
     assert set(out) == set(TANK_CHECK_NAMES)
     for name, r in out.items():
         assert r.passed, (name, r.message)
+        # a check passes exactly when its margin is >= 0: the certificate reader judges so
+        assert r.margin >= 0.0, (name, r.margin)
     kinds = [run["goal"]["kind"] for run in out["tank_ledger"].details["runs"]]
     assert kinds == ["pumping", "steps", "circle"]
     assert out["tank_ledger"].details["runs"][1]["stiffness"] is not None  # a stiffness schedule ran

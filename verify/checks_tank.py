@@ -24,7 +24,9 @@ control rate), each with a random passive environment
   Margin: min over runs and t of H(0) + err(t) - H(t) (J).
 * ``tank_nonnegative``: the tank level never below zero. Margin: min_t T(t) (J).
 * ``goal_speed_limit``: the goal never moved faster than max_goal_speed. Margin:
-  1 - (largest speed / limit) (0 at the limit).
+  tol + 1 - (largest speed / limit), tol = SPEED_TOLERANCE (relative rounding of the
+  speed-limited step), so that the check passes exactly when its margin is >= 0, as every
+  other check (and the certificate reader) reads a margin.
 """
 
 from __future__ import annotations
@@ -112,7 +114,7 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
     meanings = {
         "tank_ledger": "min over runs and t of H(0) + err(t) - H(t), H incl. the tank (J)",
         "tank_nonnegative": "min over runs and t of the tank energy (J)",
-        "goal_speed_limit": "1 - largest goal speed / max_goal_speed",
+        "goal_speed_limit": "tol + 1 - largest goal speed / max_goal_speed",
     }
     wanted = [n for n in TANK_CHECK_NAMES if n in wanted]
     if not _applicable(controller):
@@ -181,8 +183,8 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                 f"FAILED: the tank went negative ({min_tank:.3g} J)", t0, None, min_tank_energy_J=min_tank)
     if "goal_speed_limit" in wanted:
         lim = controller.max_goal_speed
-        m = 1.0 - max_speed / lim if math.isfinite(lim) else 1.0
-        ok = m >= -SPEED_TOLERANCE
+        m = SPEED_TOLERANCE + (1.0 - max_speed / lim) if math.isfinite(lim) else 1.0
+        ok = m >= 0.0
         out["goal_speed_limit"] = result(
             "goal_speed_limit", ok, m, meanings["goal_speed_limit"],
             f"OK: the goal moved at most {max_speed:.4g} m/s (limit {lim:g} m/s)" if ok else
@@ -195,7 +197,7 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
 _MEANINGS = {
     "tank_ledger": "min over runs and t of H(0) + err(t) - H(t), H = storage + environment + tank (J)",
     "tank_nonnegative": "min over runs and t of the tank energy (J)",
-    "goal_speed_limit": "1 - largest goal speed / max_goal_speed (dimensionless)",
+    "goal_speed_limit": "tol + 1 - largest goal speed / max_goal_speed (tol 1e-9; dimensionless)",
 }
 
 
