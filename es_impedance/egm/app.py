@@ -89,7 +89,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--realtime", type=int, default=None, metavar="PRIORITY",
                     help="run the control loop with the SCHED_FIFO real-time policy at this priority (Linux)")
     ap.add_argument("--events-json", default=None, help="write the safety events and timing summary here")
-    ap.add_argument("--log-level", default="INFO", help="logging level: " + ", ".join(LOG_LEVELS))
+    ap.add_argument("--log-level", default="INFO",
+                    help="level of the es_impedance loggers (other libraries keep theirs): " + ", ".join(LOG_LEVELS))
     return ap
 
 
@@ -179,6 +180,29 @@ def _check_output_path(path, option: str) -> str | None:
     return None
 
 
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def configure_logging(level: str, stream=None) -> logging.Handler:
+    """Send the ``es_impedance`` loggers' records at ``level`` (one of LOG_LEVELS) and above
+    to ``stream`` (default: sys.stderr at the call) with LOG_FORMAT. Only the
+    ``es_impedance`` logger is configured: the root logger and other libraries' loggers
+    (OpenGL, MuJoCo, numba, ...) keep their own settings, so their INFO records are not
+    printed. Calling it again replaces the handler it installed; returns that handler."""
+    if str(level).upper() not in LOG_LEVELS:
+        raise ValueError(f"log level: expected one of {', '.join(LOG_LEVELS)}, got {level!r}")
+    logger = logging.getLogger("es_impedance")
+    for h in list(logger.handlers):
+        if getattr(h, "es_impedance_cli", False):
+            logger.removeHandler(h)
+    handler = logging.StreamHandler(sys.stderr if stream is None else stream)
+    handler.es_impedance_cli = True
+    handler.setFormatter(logging.Formatter(LOG_FORMAT))
+    logger.addHandler(handler)
+    logger.setLevel(getattr(logging, str(level).upper()))
+    return handler
+
+
 def check_arguments(args) -> str | None:
     """Every check of the ``yumi`` arguments that needs no model, policy or socket, before
     anything starts or is written: the run time, --realtime's priority range, --log-level,
@@ -250,8 +274,7 @@ def run(args) -> int:
     from .session import EGMSession
     from .conversions import layout_from_name
 
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper()),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(args.log_level)
     policy = load_policy(args.policy)
     if getattr(policy, "dim", None) != 3:
         print(f"error: the policy must be translational (dim 3), got dim {policy.dim}", file=sys.stderr)

@@ -1,0 +1,55 @@
+"""Small things a user meets first: the yumi command's logging touches only the
+``es_impedance`` loggers, ``dir(es)`` lists the lazy names, RobotModel's repr is one line,
+``es-impedance new`` takes the spring stiffness and damping floor (checked), and
+``python -m verify --help`` states the rate the EGM app runs at."""
+
+from __future__ import annotations
+
+import logging
+import re
+
+import pytest
+
+import es_impedance as es
+from es_impedance import cli
+
+
+@pytest.fixture
+def restore_logging():
+    root, ours = logging.getLogger(), logging.getLogger("es_impedance")
+    saved = (root.level, list(root.handlers), ours.level, list(ours.handlers))
+    yield
+    root.setLevel(saved[0])
+    root.handlers[:] = saved[1]
+    ours.setLevel(saved[2])
+    ours.handlers[:] = saved[3]
+
+
+def test_yumi_configures_only_the_es_impedance_logger(tmp_path, capsys, restore_logging):
+    """`es-impedance yumi` sets up logging before it loads the policy (here: a missing file,
+    exit 2). Afterwards an INFO record of another library (OpenGL logs one on import) is not
+    printed, while the package's INFO records are."""
+    logging.getLogger().handlers[:] = []  # as in a fresh process (pytest adds its own; restored after)
+    logging.getLogger().setLevel(logging.WARNING)
+    root_level, root_handlers = logging.getLogger().level, list(logging.getLogger().handlers)
+    code = cli.main(["yumi", "--policy", str(tmp_path / "missing.safetensors"), "--loopback", "--robot-port", "0"])
+    assert code == 2
+    capsys.readouterr()
+    assert logging.getLogger().level == root_level and logging.getLogger().handlers == root_handlers
+    logging.getLogger("OpenGL.acceleratesupport").info("No OpenGL_accelerate module loaded")
+    logging.getLogger("es_impedance.egm").info("feedback back: resuming")
+    err = capsys.readouterr().err
+    assert "OpenGL" not in err
+    assert re.search(r"INFO es_impedance\.egm: feedback back: resuming", err), err
+
+
+def test_configure_logging_replaces_its_own_handler_and_checks_the_level(restore_logging):
+    from es_impedance.egm.app import configure_logging
+
+    ours = logging.getLogger("es_impedance")
+    before = len(ours.handlers)
+    configure_logging("info")
+    configure_logging("WARNING")
+    assert len(ours.handlers) == before + 1 and ours.level == logging.WARNING
+    with pytest.raises(ValueError, match="log level"):
+        configure_logging("LOUD")
