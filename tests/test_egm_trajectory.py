@@ -2,6 +2,7 @@
 format and its errors, and a short trajectory followed through the energy tank by the
 admittance loop against the loopback EGM robot (UDP on 127.0.0.1)."""
 
+import re
 import sys
 import time
 
@@ -106,3 +107,48 @@ def test_loopback_robot_follows_a_short_trajectory_through_the_tank(arm):
     assert steps.max() <= 0.1 * period * (1 + 1e-9)  # ... never faster than the limit ...
     assert ctrl.tank.energy >= 0.0
     assert np.linalg.norm(snap["tool_position"] - end) < 1e-2  # ... and the real (loopback) tool followed (4.5 cm)
+
+
+def test_tracking_error_is_the_rms_and_max_against_the_target_at_each_time():
+    from es_impedance.egm.trajectory import TrackingError
+
+    tr = GoalTrajectory([0.0, 1.0], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    te = TrackingError(tr)
+    assert np.isnan(te.rms) and np.isnan(te.max) and te.count == 0
+    # the target at t = 0.5 is (0.5, 0, 0): errors 0.3 (behind), 0.4 (sideways) and 0 (on it, held after the end)
+    assert te.add(0.5, [0.2, 0.0, 0.0]) == pytest.approx(0.3)
+    te.add(0.5, [0.5, 0.4, 0.0])
+    te.add(7.0, [1.0, 0.0, 0.0])
+    assert te.count == 3
+    assert te.rms == pytest.approx(np.sqrt((0.09 + 0.16 + 0.0) / 3)) and te.max == pytest.approx(0.4)
+    with pytest.raises(InvalidInputError, match="position"):
+        te.add(0.0, [0.0, np.nan, 0.0])
+    with pytest.raises(InvalidInputError, match="position"):
+        te.add(0.0, [0.0, 0.0])
+
+
+@pytest.mark.slow
+def test_cli_trajectory_reports_the_rms_tracking_error(tmp_path, capsys, arm):
+    """`es-impedance yumi --loopback --trajectory` end to end (certification at the quick
+    budget, then 2.5 s on the loopback robot): it names the trajectory (not a "goal") when it
+    starts, and at the end prints the RMS and largest tracking error and the distance to the
+    last target."""
+    pytest.importorskip("abb_robot_client")
+    p0, _ = arm.forward_kinematics(arm.q_home)
+    ckpt = tmp_path / "p.safetensors"
+    es.save_policy(es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0), ckpt)
+    f = tmp_path / "g.csv"
+    GoalTrajectory([0.0, 1.0, 1.5], [p0, p0 + [0.0, 0.03, -0.02], p0 + [0.0, 0.03, -0.02]]).to_csv(f)
+    # --force: the goal_speed_limit check's slack is -3e-14 (rounding) and the gate's reader fails it
+    code = cli.main(["yumi", "--policy", str(ckpt), "--loopback", "--robot-port", "0", "--trajectory", str(f),
+                     "--seconds", "2.5", "--certify-budget", "quick", "--force"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "trajectory of 3 points over 1.5 s" in out and "; goal [" not in out
+    m = re.search(r"tracking error \|tool - target\(t\)\| \(measured joints, (\d+) cycles\): RMS ([\d.]+) mm, "
+                  r"max ([\d.]+) mm", out)
+    assert m, out
+    cycles, rms, top = int(m.group(1)), float(m.group(2)), float(m.group(3))
+    assert cycles > 300 and 0.0 < rms <= top < 36.0  # 36 mm: the whole move; the tool follows it
+    last = re.search(r"tool distance to the last target \(measured joints\): ([\d.]+) mm", out)
+    assert last and float(last.group(1)) < 5.0, out

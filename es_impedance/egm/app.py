@@ -273,6 +273,7 @@ def run(args) -> int:
     from .safety import SafetyConfig
     from .session import EGMSession
     from .conversions import layout_from_name
+    from .trajectory import TrackingError
 
     configure_logging(args.log_level)
     policy = load_policy(args.policy)
@@ -336,8 +337,12 @@ def run(args) -> int:
     proc = None
     with EGMSession(port, host=host, layout=layout_from_name(args.layout), robot_ip=args.robot_ip,
                     busy_wait=getattr(args, "busy_wait", False)) as session:
-        print(f"EGM session on {session.host}:{session.port} ({args.arm} arm, layout {args.layout}); "
-              f"goal {np.round(goal, 4).tolist()} m")
+        if trajectory is None:
+            aim = f"goal {np.round(goal, 4).tolist()} m"
+        else:
+            aim = (f"trajectory of {trajectory.times.size} points over {trajectory.duration:g} s, first target "
+                   f"{np.round(trajectory.positions[0], 4).tolist()} m, last {np.round(goal, 4).tolist()} m")
+        print(f"EGM session on {session.host}:{session.port} ({args.arm} arm, layout {args.layout}); {aim}")
         if args.loopback:
             from .loopback import spawn_loopback_process
 
@@ -361,12 +366,18 @@ def run(args) -> int:
                 print("real-time priority " + ("set" if why is None else f"not set ({why})"))
             print("streaming (Ctrl-C stops cleanly)", flush=True)
             on_cycle = None
+            tracking = None
             if trajectory is not None:
                 period = SafetyConfig().period
                 t_first = float(trajectory.times[0])
                 controller.set_goal(trajectory.position(t_first))
+                tracking = TrackingError(trajectory)
 
-                def on_cycle(lp):  # the next target, at the time of the next cycle
+                def on_cycle(lp):
+                    # the measured tool against this cycle's target, then the next cycle's target
+                    fb = lp.last_feedback
+                    if fb is not None:
+                        tracking.add(t_first + (lp.cycles - 1) * period, robot.forward_kinematics(fb.q)[0])
                     lp.controller.set_goal(trajectory.position(t_first + lp.cycles * period))
             result = loop.run(duration=seconds, on_cycle=on_cycle)
         finally:
@@ -383,13 +394,17 @@ def run(args) -> int:
               f"feedback packets superseded unread {100 * st['skipped_fraction']:.2f} %")
     print(f"safety events: {kinds}")
     if trajectory is not None:
-        print(f"trajectory: goal at {np.round(controller.goal_position, 4).tolist()} m (last target "
-              f"{np.round(trajectory.positions[-1], 4).tolist()} m); tank {controller.tank.energy:.3g} J of "
+        print(f"trajectory: the controller's goal at {np.round(controller.goal_position, 4).tolist()} m (last "
+              f"target {np.round(trajectory.positions[-1], 4).tolist()} m); tank {controller.tank.energy:.3g} J of "
               f"{controller.tank.capacity:g} J")
+        if tracking.count:
+            print(f"tracking error |tool - target(t)| (measured joints, {tracking.count} cycles): "
+                  f"RMS {1e3 * tracking.rms:.2f} mm, max {1e3 * tracking.max:.2f} mm")
     fb = loop.last_feedback
     if fb is not None:
         p, _ = robot.forward_kinematics(fb.q)
-        print(f"tool distance to goal (measured joints): {1e3 * np.linalg.norm(p - goal):.2f} mm")
+        what = "goal" if trajectory is None else "the last target"
+        print(f"tool distance to {what} (measured joints): {1e3 * np.linalg.norm(p - goal):.2f} mm")
     if args.events_json:
         with open(args.events_json, "w") as fh:
             json.dump({"reason": result.reason, "cycles": result.cycles, "stats": st, "events": result.events}, fh,

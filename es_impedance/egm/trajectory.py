@@ -22,7 +22,7 @@ import numpy as np
 
 from ..exceptions import InvalidInputError
 
-__all__ = ["GoalTrajectory"]
+__all__ = ["GoalTrajectory", "TrackingError"]
 
 COLUMNS = ("t", "x", "y", "z")
 
@@ -111,3 +111,36 @@ class GoalTrajectory:
         i = int(np.searchsorted(ts, t, side="right")) - 1
         s = (t - ts[i]) / (ts[i + 1] - ts[i])
         return (1.0 - s) * self.positions[i] + s * self.positions[i + 1]
+
+
+
+class TrackingError:
+    """Running tracking error of a tool against a :class:`GoalTrajectory`, in constant
+    memory (a run on the wire may last hours): :meth:`add` one measured tool position p (m)
+    at time t (s); :attr:`rms` = sqrt(mean_i |p_i - target(t_i)|^2) (m) and :attr:`max`
+    = max_i |p_i - target(t_i)| (m) over the samples added (NaN before the first)."""
+
+    def __init__(self, trajectory: GoalTrajectory) -> None:
+        self.trajectory = trajectory
+        self.count = 0
+        self._sum_sq = 0.0
+        self._max = 0.0
+
+    def add(self, t: float, position) -> float:
+        """Add the tool position (3,) measured at time t; returns its error |p - target(t)| (m)."""
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise InvalidInputError(f"position: expected a finite tool position (3,) in m, got {p.tolist()!r}")
+        e = float(np.linalg.norm(p - self.trajectory.position(t)))
+        self.count += 1
+        self._sum_sq += e * e
+        self._max = max(self._max, e)
+        return e
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self._sum_sq / self.count) if self.count else math.nan
+
+    @property
+    def max(self) -> float:
+        return self._max if self.count else math.nan
