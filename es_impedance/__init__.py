@@ -64,6 +64,12 @@ def __getattr__(name):
     raise AttributeError(f"module 'es_impedance' has no attribute {name!r}")
 
 
+def __dir__():
+    # the lazy names (load_robot, EnergyTank, load_policy, ...) are in __all__ but not yet in
+    # the module's namespace: list them too, for dir(es) and tab completion
+    return sorted(set(globals()) | set(__all__))
+
+
 __all__ = [
     "Activation",
     "CartesianESController",

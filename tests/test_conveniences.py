@@ -53,3 +53,19 @@ def test_configure_logging_replaces_its_own_handler_and_checks_the_level(restore
     assert len(ours.handlers) == before + 1 and ours.level == logging.WARNING
     with pytest.raises(ValueError, match="log level"):
         configure_logging("LOUD")
+
+
+def test_dir_lists_the_lazy_public_names():
+    names = dir(es)
+    for name in ("load_robot", "EnergyTank", "load_policy", "save_policy", "locate_minimum", "RobotModel",
+                 "CartesianESController", "ESPolicy"):
+        assert name in names, name
+    assert set(es.__all__) <= set(names)
+
+
+def test_robot_model_repr_is_one_short_line():
+    arm = es.load_robot("yumi_right")
+    text = repr(arm)
+    assert "\n" not in text and len(text) < 200, text
+    assert text.startswith("RobotModel(name='yumi_right', nq=7, tool_frame='yumi_tool_r', model=")
+    assert str(arm.mjcf_path) in text

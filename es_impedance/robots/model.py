@@ -65,6 +65,12 @@ class RobotModel:
     #: :meth:`mass_matrix` adds it
     crba_has_armature: bool = field(default=True, repr=False)
 
+    def __repr__(self) -> str:
+        """One line: name, joint count, tool frame and model file (not the Pinocchio and
+        MuJoCo models the dataclass would print)."""
+        return (f"RobotModel(name={self.name!r}, nq={self.nq}, tool_frame={self.tool_frame!r}, "
+                f"model={str(self.mjcf_path)!r})")
+
     @property
     def nq(self) -> int:
         return self.pin_model.nq
