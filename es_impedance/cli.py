@@ -1,6 +1,6 @@
 """The ``es-impedance`` command.
 
-    es-impedance new --dim 3 --icnn 24 24 --damping 12 12 [--bias] [--seed 0] --out P.safetensors
+    es-impedance new --dim 3 --icnn 24 24 --damping 12 12 [--bias] [--stiffness K] [--d-min D] [--seed 0] --out P.safetensors
     es-impedance show P.safetensors
     es-impedance train {block2d,peg,...} --seed S --iterations N --out DIR [--optimizer cem] [--backend local|ray]
         [--starts K --start-noise SIGMA | --paper] [--start default,upper_left,right] [--threads 2]
@@ -54,9 +54,24 @@ def _new(args) -> int:
     from .policy.es_policy import ESPolicy
 
     _check_output_file(args.out, "--out")
+    lo, hi = args.stiffness_bounds
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo < hi):
+        raise ValueError(f"--stiffness-bounds: expected finite 0 < LO < HI (N/m), got {lo!r} {hi!r}")
+    stiffness = args.stiffness
+    if stiffness is None:
+        stiffness = [float(np.clip(0.1, lo, hi))]  # the constructor's default within the bounds
+    if len(stiffness) not in (1, args.dim):
+        raise ValueError(f"--stiffness: expected 1 or --dim = {args.dim} values (N/m), got {len(stiffness)}")
+    for k in stiffness:
+        if not (np.isfinite(k) and lo <= k <= hi):
+            raise ValueError(f"--stiffness: expected values in --stiffness-bounds [{lo:g}, {hi:g}] N/m, got {k!r} "
+                             f"(widen --stiffness-bounds to learn around it)")
+    if not (np.isfinite(args.d_min) and args.d_min > 0):
+        raise ValueError(f"--d-min: expected a finite damping floor > 0 (N s/m), got {args.d_min!r}")
     pi = ESPolicy(
         args.dim, tuple(args.icnn), tuple(args.damping), icnn_bias=args.bias, seed=args.seed,
-        smoothing=args.smoothing,
+        smoothing=args.smoothing, eta_init=stiffness[0] if len(stiffness) == 1 else stiffness,
+        eta_bounds=(lo, hi), d_min=args.d_min,
     )
     save_policy(pi, args.out)
     print(f"wrote {args.out}: {pi}")
@@ -103,14 +118,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="es-impedance", description="Energy-shaping impedance policies")
     sub = ap.add_subparsers(dest="command", required=True)
-    new = sub.add_parser("new", help="write a freshly initialised ESPolicy")
-    new.add_argument("--dim", type=int, required=True)
+    new = sub.add_parser(
+        "new", help="write a freshly initialised ESPolicy", formatter_class=_DefaultsFormatter,
+        description="Write a freshly initialised energy-shaping policy u = -S x - grad Psi(x) - D(v) v "
+                    "(es_impedance.ESPolicy) to --out: the quadratic spring S = diag(--stiffness), learnable within "
+                    "--stiffness-bounds; the damping D(v) >= --d-min; the ICNN potential Psi of --icnn widths.",
+    )
+    new.add_argument("--dim", type=int, required=True, help="coordinates of x (2 for the block, 3 for a tool position)")
     new.add_argument("--icnn", type=int, nargs="+", default=[16, 16], help="ICNN hidden widths")
     new.add_argument("--damping", type=int, nargs="+", default=[8, 8], help="damping MLP hidden widths")
     new.add_argument("--bias", action="store_true", help="ICNN with biases (re-centred by cvxpy)")
-    new.add_argument("--smoothing", type=float, default=0.01)
-    new.add_argument("--seed", type=int, default=0)
-    new.add_argument("--out", required=True)
+    new.add_argument("--stiffness", type=float, nargs="+", default=None, metavar="K",
+                     help="initial spring stiffness S (N/m; 1 value or --dim values; ESPolicy's eta_init), inside "
+                          "--stiffness-bounds (default 0.1, the paper's)")
+    new.add_argument("--stiffness-bounds", type=float, nargs=2, default=[1e-3, 5.0], metavar=("LO", "HI"),
+                     help="the clamp of S during learning (N/m, 0 < LO < HI; ESPolicy's eta_bounds)")
+    new.add_argument("--d-min", type=float, default=1e-3,
+                     help="floor of the damping's eigenvalues (N s/m, > 0; ESPolicy's d_min)")
+    new.add_argument("--smoothing", type=float, default=0.01, help="width d of the ICNN's smooth ReLU (> 0)")
+    new.add_argument("--seed", type=int, default=0, help="seed of the initialisation")
+    new.add_argument("--out", required=True, help="the policy file to write (.safetensors; its folder must exist)")
     new.set_defaults(func=_new)
     show = sub.add_parser("show", help="describe a policy checkpoint")
     show.add_argument("checkpoint")

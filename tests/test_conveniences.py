@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import re
 
+import numpy as np
 import pytest
 
 import es_impedance as es
@@ -69,3 +70,46 @@ def test_robot_model_repr_is_one_short_line():
     assert "\n" not in text and len(text) < 200, text
     assert text.startswith("RobotModel(name='yumi_right', nq=7, tool_frame='yumi_tool_r', model=")
     assert str(arm.mjcf_path) in text
+
+
+def test_new_takes_stiffness_and_d_min(tmp_path, capsys):
+    out = tmp_path / "p.safetensors"
+    assert cli.main(["new", "--dim", "3", "--stiffness", "400", "--stiffness-bounds", "1", "1000", "--d-min", "30",
+                     "--out", str(out)]) == 0
+    pi = es.load_policy(out)
+    assert np.allclose(pi.stiffness, [400.0] * 3)  # the diagonal of S (N/m)
+    assert pi.eta_bounds == (1.0, 1000.0) and pi.damping_net.d_min == 30.0
+    assert cli.main(["new", "--dim", "2", "--stiffness", "2", "3", "--out", str(out)]) == 0
+    assert np.allclose(es.load_policy(out).stiffness, [2.0, 3.0])
+    # the defaults are the constructor's
+    assert cli.main(["new", "--dim", "2", "--out", str(out)]) == 0
+    ref = es.ESPolicy(2)
+    got = es.load_policy(out)
+    assert np.array_equal(got.get_params(), ref.get_params()) and got.eta_bounds == ref.eta_bounds
+    assert got.damping_net.d_min == ref.damping_net.d_min
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--stiffness", "400"], r"--stiffness: expected values in --stiffness-bounds \[0.001, 5\] N/m, got 400"),
+    (["--stiffness", "1", "2"], r"--stiffness: expected 1 or --dim = 3 values"),
+    (["--stiffness", "nan"], r"--stiffness: expected values in"),
+    (["--stiffness-bounds", "5", "1"], r"--stiffness-bounds: expected finite 0 < LO < HI"),
+    (["--d-min", "0"], r"--d-min: expected a finite damping floor > 0"),
+    (["--d-min", "inf"], r"--d-min: expected a finite damping floor > 0"),
+])
+def test_new_refuses_bad_stiffness_and_d_min(tmp_path, capsys, argv, match):
+    out = tmp_path / "p.safetensors"
+    assert cli.main(["new", "--dim", "3", *argv, "--out", str(out)]) == 2
+    assert re.search(match, capsys.readouterr().err)
+    assert not out.exists()
+
+
+def test_every_new_flag_has_help():
+    import argparse
+
+    parser = cli.build_parser()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    actions = [a for a in subs["new"]._actions if a.option_strings and a.dest != "help"]
+    assert {"--stiffness", "--stiffness-bounds", "--d-min"} <= {o for a in actions for o in a.option_strings}
+    assert [a.option_strings[0] for a in actions if not (a.help or "").strip()] == []
