@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import logging
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -113,3 +115,17 @@ def test_every_new_flag_has_help():
     actions = [a for a in subs["new"]._actions if a.option_strings and a.dest != "help"]
     assert {"--stiffness", "--stiffness-bounds", "--d-min"} <= {o for a in actions for o in a.option_strings}
     assert [a.option_strings[0] for a in actions if not (a.help or "").strip()] == []
+
+
+def test_verify_help_states_the_rate_the_egm_app_runs_at():
+    from es_impedance.egm.admittance import VirtualModelConfig
+    from es_impedance.egm.safety import SafetyConfig
+
+    rate = VirtualModelConfig().substeps / SafetyConfig().period
+    text = subprocess.run([sys.executable, "-m", "verify", "--help"], capture_output=True, text=True, check=True).stdout
+    text = " ".join(text.split())
+    m = re.search(r"`es-impedance yumi` runs its controller at (\d+) Hz: (\d+) virtual-model substeps per "
+                  r"([\d.]+) ms EGM period", text)
+    assert m, text
+    assert float(m.group(1)) == pytest.approx(rate)
+    assert int(m.group(2)) == VirtualModelConfig().substeps and float(m.group(3)) == 1e3 * SafetyConfig().period

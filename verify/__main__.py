@@ -85,7 +85,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default=None, metavar="SPEC.json",
                    help="also certify the controller this ControllerSpec JSON describes (what will run)")
     p.add_argument("--rate", type=_positive("--rate", "Hz"), default=None,
-                   help="controller sample rate in Hz (default 1000, or the spec's; 250 for EGM)")
+                   help="controller sample rate in Hz (default 1000, or the spec's; `es-impedance yumi` runs its "
+                        "controller at 500 Hz: 2 virtual-model substeps per 4 ms EGM period)")
     return p
 
 

@@ -293,7 +293,8 @@ def certify_controller(
             controller's own robot for a controller (a different name given with a
             controller is an error).
         rate: controller sample rate (Hz) for the closed-loop checks (default: the spec's
-            rate, else 1000; 250 for EGM).
+            rate, else 1000; ``es-impedance yumi`` runs its controller at 500 Hz, 2
+            virtual-model substeps per 4 ms EGM period).
         seed: every check's seed derives from it and the check's name.
         spec: an :class:`es_impedance.control.spec.ControllerSpec` (what will run): the
             certificate records its dict.
