@@ -12,9 +12,10 @@ insertion with CEM, certify it, plot it.
    walls and closed-loop block paths from three starts, for the initial policy
    (iteration 0) and the trained one; and the learning curve (return and success of the
    CEM mean policy per iteration).
-4. Writes OUT/demo.mp4 (OUT/demo.gif without imageio-ffmpeg): the trained policy inserting
-   the block from the three starts, rendered offscreen by MuJoCo (real time, 6 s;
-   MUJOCO_GL=egl is chosen when there is no display). ``--no-video`` skips it.
+4. Writes OUT/demo.mp4 (OUT/demo.gif without imageio-ffmpeg): the trained policy from the
+   three starts, rendered offscreen by MuJoCo (real time, 6 s; MUJOCO_GL=egl is chosen
+   when there is no display), and prints from how many of them it inserts. ``--no-video``
+   skips the video.
 Exits 1 when the certificate fails.
 """
 
