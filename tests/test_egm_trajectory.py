@@ -139,9 +139,9 @@ def test_cli_trajectory_reports_the_rms_tracking_error(tmp_path, capsys, arm):
     es.save_policy(es.ESPolicy(3, (16, 16), (8, 8), seed=0, eta_init=60.0, eta_bounds=(1e-3, 200.0), d_min=8.0), ckpt)
     f = tmp_path / "g.csv"
     GoalTrajectory([0.0, 1.0, 1.5], [p0, p0 + [0.0, 0.03, -0.02], p0 + [0.0, 0.03, -0.02]]).to_csv(f)
-    # --force: the goal_speed_limit check's slack is -3e-14 (rounding) and the gate's reader fails it
+    # no --force: the certification (a goal moving at its speed limit) must pass the gate's reader
     code = cli.main(["yumi", "--policy", str(ckpt), "--loopback", "--robot-port", "0", "--trajectory", str(f),
-                     "--seconds", "2.5", "--certify-budget", "quick", "--force"])
+                     "--seconds", "2.5", "--certify-budget", "quick"])
     out = capsys.readouterr().out
     assert code == 0, out
     assert "trajectory of 3 points over 1.5 s" in out and "; goal [" not in out
