@@ -48,6 +48,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS_JSON = HERE / "block_demos.json"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from report_sections import replace_section  # noqa: E402
+
 REPORT = HERE / "RESULTS.md"
 BEGIN, END = "<!-- block-demos:begin -->", "<!-- block-demos:end -->"
 
@@ -268,15 +271,7 @@ def findings(res: dict) -> list[str]:
 
 
 def write_section(lines: list[str], path: Path = REPORT) -> None:
-    text = path.read_text() if path.exists() else ""
-    block = "\n".join(lines)
-    if BEGIN in text and END in text:
-        a, b = text.index(BEGIN), text.index(END) + len(END)
-        text = text[:a] + block + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(text)
-    print(f"wrote the block-demonstrations section of {path}")
+    replace_section(path, BEGIN, END, lines, "block-demonstrations")
 
 
 def main(argv=None) -> int:

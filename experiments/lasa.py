@@ -52,6 +52,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS_JSON = HERE / "lasa.json"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from report_sections import replace_section  # noqa: E402
+
 REPORT = HERE / "RESULTS.md"
 FIGURE = HERE / "figures" / "lasa_grid.png"
 POLICIES = ROOT / "out" / "lasa"
@@ -271,15 +274,7 @@ def section(results: dict) -> list[str]:
 
 
 def write_section(lines: list[str], path: Path = REPORT) -> None:
-    text = path.read_text() if path.exists() else ""
-    block = "\n".join(lines)
-    if BEGIN in text and END in text:
-        a, b = text.index(BEGIN), text.index(END) + len(END)
-        text = text[:a] + block + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(text)
-    print(f"wrote the LASA section of {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
+    replace_section(path, BEGIN, END, lines, "LASA")
 
 
 def followed(results: dict) -> dict:

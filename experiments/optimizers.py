@@ -39,6 +39,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RUNS = HERE / "runs"
 RESULTS = HERE / "optimizers.json"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from report_sections import replace_section  # noqa: E402
+
 REPORT = HERE / "RESULTS.md"
 BEGIN, END = "<!-- optimizers:begin -->", "<!-- optimizers:end -->"
 SEEDS = (0, 1, 2, 3, 4)
@@ -133,15 +136,7 @@ def section(res: dict) -> list[str]:
 
 
 def write_section(lines: list[str], path: Path = REPORT) -> None:
-    text = path.read_text() if path.exists() else ""
-    block = "\n".join(lines)
-    if BEGIN in text and END in text:
-        a, b = text.index(BEGIN), text.index(END) + len(END)
-        text = text[:a] + block + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(text)
-    print(f"wrote the optimisers section of {path}")
+    replace_section(path, BEGIN, END, lines, "optimisers")
 
 
 def main(argv=None) -> int:

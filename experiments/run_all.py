@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import os
 import subprocess
 import sys
@@ -420,19 +419,13 @@ def stage_report(a) -> None:
     notes = HERE / "NOTES.md"
     if notes.exists():
         L += ["", notes.read_text().strip()]
+    from report_sections import kept_sections  # experiments/report_sections.py
+
     L += kept_sections(REPORT.read_text() if REPORT.exists() else "")
     REPORT.write_text("\n".join(L) + "\n")
     print(f"wrote {REPORT.relative_to(HERE.parent)}", flush=True)
 
 
-def kept_sections(text: str) -> list[str]:
-    """The sections other experiment scripts own in RESULTS.md (between their
-    ``<!-- NAME:begin -->`` / ``<!-- NAME:end -->`` markers: lasa.py, block_demos.py,
-    optimizers.py), each preceded by a blank line, so that the report stage keeps them."""
-    out: list[str] = []
-    for m in re.finditer(r"<!-- ([\w-]+):begin -->.*?<!-- \1:end -->", text, re.S):
-        out += ["", m.group(0)]
-    return out
 
 
 STAGES = {"es": stage_es, "nf": stage_nf, "ablation": stage_ablation, "generalisation": stage_generalisation,

@@ -30,7 +30,6 @@ same random stream.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Callable
 
@@ -38,6 +37,7 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 from . import OptimizerSpec, SettingOption, register_optimizer
+from .common import accept_mask, check_float, jsonable_state, parameter_vector
 
 __all__ = ["CEM", "CEMConfig", "SPEC"]
 
@@ -81,8 +81,8 @@ class CEMConfig:
             raise InvalidInputError(f"std_ddof: expected 0 or 1, got {self.std_ddof!r}")
         if self.std_ddof >= self.num_elites:
             raise InvalidInputError(f"std_ddof: expected less than num_elites = {self.num_elites}, got {self.std_ddof}")
-        _check_float(self.init_std, "init_std", positive=True)
-        _check_float(self.min_std, "min_std", positive=False)
+        check_float(self.init_std, "init_std", positive=True)
+        check_float(self.min_std, "min_std", positive=False)
         if not isinstance(self.reject_initial_action, bool):
             raise InvalidInputError(f"reject_initial_action: expected a bool, got {self.reject_initial_action!r}")
 
@@ -113,7 +113,7 @@ class CEM:
         self.config = CEMConfig() if config is None else config
         if not isinstance(self.config, CEMConfig):
             raise InvalidInputError(f"config: expected a CEMConfig, got {type(config).__name__}")
-        self.mean = _vector(mean, "mean")
+        self.mean = parameter_vector(mean, "mean")
         self.std = np.full(self.mean.shape, float(self.config.init_std))
         if isinstance(seed, np.random.Generator):
             self.rng = seed
@@ -145,12 +145,12 @@ class CEM:
         redraws = 0
         if accept is None:
             return thetas, 0, 0
-        bad = ~_mask(accept(thetas), n_s)
+        bad = ~accept_mask(accept(thetas), n_s)
         while bad.any() and redraws < self.config.max_redraws:
             idx = np.flatnonzero(bad)[: self.config.max_redraws - redraws]
             thetas[idx] = self.mean + self.std * self.rng.standard_normal((idx.size, self.dim))
             redraws += idx.size
-            bad[idx] = ~_mask(accept(thetas[idx]), idx.size)
+            bad[idx] = ~accept_mask(accept(thetas[idx]), idx.size)
         return thetas, redraws, int(bad.sum())
 
     def tell(self, thetas, scores) -> np.ndarray:
@@ -186,7 +186,7 @@ class CEM:
         meta = {
             "iteration": self.iteration,
             "bit_generator": type(bg).__name__,
-            "rng_state": _jsonable(bg.state),
+            "rng_state": jsonable_state(bg.state),
             "config": self.config.to_dict(),
         }
         return {"mean": self.mean.copy(), "std": self.std.copy()}, meta
@@ -196,8 +196,8 @@ class CEM:
         """Rebuild a CEM from :meth:`state` output (exact continuation)."""
         try:
             config = CEMConfig.from_dict(meta["config"])
-            mean = _vector(arrays["mean"], "mean")
-            std = _vector(arrays["std"], "std")
+            mean = parameter_vector(arrays["mean"], "mean")
+            std = parameter_vector(arrays["std"], "std")
             if std.shape != mean.shape or np.any(std < 0):
                 raise InvalidInputError(f"std: expected shape {mean.shape} with values >= 0")
             if meta["bit_generator"] != "PCG64":
@@ -215,35 +215,12 @@ class CEM:
         return cem
 
 
-def _vector(value, name) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a vector of real numbers, got {type(value).__name__}") from None
-    if arr.ndim != 1 or arr.size == 0 or not np.isfinite(arr).all():
-        raise InvalidInputError(f"{name}: expected a non-empty finite vector (n,), got shape {arr.shape}")
-    return arr
 
 
-def _mask(value, n) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.shape != (n,) or arr.dtype != np.bool_:
-        raise InvalidInputError(f"accept: expected a callable returning a bool mask of shape ({n},), got {arr.dtype} {arr.shape}")
-    return arr
 
 
-def _check_float(value, name, positive) -> None:
-    ok = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0 or (positive and value == 0):
-        raise InvalidInputError(f"{name}: expected a finite number {'> 0' if positive else '>= 0'}, got {value!r}")
 
 
-def _jsonable(state):
-    if isinstance(state, dict):
-        return {k: _jsonable(v) for k, v in state.items()}
-    if isinstance(state, (np.integer,)):
-        return int(state)
-    return state
 
 
 def _default_settings(task, robust: bool = False) -> CEMConfig:

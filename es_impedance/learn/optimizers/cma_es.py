@@ -48,6 +48,7 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 from . import OptimizerSpec, SettingOption, register_optimizer
+from .common import accept_mask, check_float, jsonable_state, parameter_vector
 
 __all__ = ["CMAES", "CMAESConfig", "SPEC", "default_population"]
 
@@ -127,7 +128,7 @@ class CMAES:
         self.config = CMAESConfig() if config is None else config
         if not isinstance(self.config, CMAESConfig):
             raise InvalidInputError(f"config: expected a CMAESConfig, got {type(config).__name__}")
-        self.mean0 = _vector(mean, "mean")
+        self.mean0 = parameter_vector(mean, "mean")
         if isinstance(seed, np.random.Generator):
             self.rng = seed
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
@@ -136,7 +137,7 @@ class CMAES:
             raise InvalidInputError(f"seed: expected an integer >= 0 or a numpy Generator, got {seed!r}")
         if not isinstance(self.rng.bit_generator, np.random.PCG64):
             raise InvalidInputError(f"seed: expected a PCG64 Generator, got {type(self.rng.bit_generator).__name__}")
-        self.initial_rng_state = _jsonable(self.rng.bit_generator.state)
+        self.initial_rng_state = jsonable_state(self.rng.bit_generator.state)
         self.frozen = np.zeros(self.mean0.shape, dtype=bool)
         if frozen is not None:
             self.frozen = np.asarray(frozen)
@@ -196,12 +197,12 @@ class CMAES:
         """
         thetas = self._full(self.es.ask())
         self._redrawn = []
-        bad = None if accept is None else ~_mask(accept(thetas), thetas.shape[0])
+        bad = None if accept is None else ~accept_mask(accept(thetas), thetas.shape[0])
         while bad is not None and bad.any() and len(self._redrawn) < self.config.max_redraws:
             idx = np.flatnonzero(bad)[: self.config.max_redraws - len(self._redrawn)]
             for i in idx:
                 thetas[i] = self._redraw(int(i))
-            bad[idx] = ~_mask(accept(thetas[idx]), idx.size)
+            bad[idx] = ~accept_mask(accept(thetas[idx]), idx.size)
         self._asked = thetas
         return thetas.copy(), len(self._redrawn), 0 if bad is None else int(bad.sum())
 
@@ -251,7 +252,7 @@ class CMAES:
             "frozen": [int(i) for i in np.flatnonzero(self.frozen)],
             "bit_generator": "PCG64",
             "initial_rng_state": self.initial_rng_state,
-            "rng_state": _jsonable(self.rng.bit_generator.state),
+            "rng_state": jsonable_state(self.rng.bit_generator.state),
             "sigma": self.sigma,
             "history": [{"scores": list(h["scores"]), "redrawn": list(h["redrawn"])} for h in self.history],
         }
@@ -263,8 +264,8 @@ class CMAES:
         reproduce the saved mean, sigma and generator state bit for bit."""
         try:
             config = CMAESConfig.from_dict(meta["config"])
-            mean0 = _vector(arrays["cma_mean0"], "cma_mean0")
-            saved_mean = _vector(arrays["cma_mean"], "cma_mean")
+            mean0 = parameter_vector(arrays["cma_mean0"], "cma_mean0")
+            saved_mean = parameter_vector(arrays["cma_mean"], "cma_mean")
             if meta["bit_generator"] != "PCG64":
                 raise InvalidInputError(f"bit_generator: expected 'PCG64', got {meta['bit_generator']!r}")
             bg = np.random.PCG64()
@@ -295,35 +296,16 @@ class CMAES:
             except (KeyError, TypeError, ValueError, InvalidInputError) as exc:
                 raise InvalidInputError(f"CMA-ES state: history entry {k} does not replay ({exc})") from None
         if (not np.array_equal(opt.mean, saved_mean) or opt.sigma != meta.get("sigma")
-                or _jsonable(opt.rng.bit_generator.state) != meta.get("rng_state")):
+                or jsonable_state(opt.rng.bit_generator.state) != meta.get("rng_state")):
             raise InvalidInputError("CMA-ES state: replaying the saved history does not reproduce the saved mean, "
                                     "sigma and generator state (a damaged state or another cma version)")
         return opt
 
 
-def _vector(value, name) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: expected a vector of real numbers, got {type(value).__name__}") from None
-    if arr.ndim != 1 or arr.size == 0 or not np.isfinite(arr).all():
-        raise InvalidInputError(f"{name}: expected a non-empty finite vector (n,), got shape {arr.shape}")
-    return arr
 
 
-def _mask(value, n) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.shape != (n,) or arr.dtype != np.bool_:
-        raise InvalidInputError(f"accept: expected a callable returning a bool mask of shape ({n},), got {arr.dtype} {arr.shape}")
-    return arr
 
 
-def _jsonable(state):
-    if isinstance(state, dict):
-        return {k: _jsonable(v) for k, v in state.items()}
-    if isinstance(state, np.integer):
-        return int(state)
-    return state
 
 
 def _default_settings(task, robust: bool = False) -> CMAESConfig:
