@@ -11,6 +11,7 @@ compensation) and what moves its goal and stiffness online.
     terms           optional terms (posture, joint limits, torque saturation)
     tank            EnergyTank; goal_step_kernel the compiled goal step that moves goals through it
     exclusive       one thread at a time inside a controller
+    impedance       an arm's Cartesian inertia; the damping of a given damping ratio
 
 Importing this package loads no Pinocchio or MuJoCo: the names below load on first use.
 """
@@ -31,6 +32,10 @@ _LAZY = {
     "EnergyTank": "tank",
     "TankState": "tank",
     "UpdateInfo": "tank",
+    "cartesian_inertia": "impedance",
+    "translational_inertia": "impedance",
+    "damping_for_ratio": "impedance",
+    "joint_damping_at_tool": "impedance",
 }
 
 

@@ -175,6 +175,60 @@ class ESPolicy:
             if recenter == "auto":
                 self.recenter()
 
+    @classmethod
+    def from_impedance(
+        cls,
+        stiffness,
+        *,
+        damping_ratio=None,
+        damping=None,
+        mass=None,
+        dim: int = 3,
+        icnn_hidden: Sequence[int] = (16, 16),
+        damping_hidden: Sequence[int] = (8, 8),
+        seed: int | np.random.Generator | None = 0,
+        stiffness_bounds: tuple[float, float] | None = None,
+        d_min: float | None = None,
+        eps: float = 1e-3,
+        smoothing: float = 0.01,
+        activation: Activation | None = None,
+    ) -> "ESPolicy":
+        """The classical spring-damper u = -K x - D v as an ES policy, exactly (to rounding)
+        at every x and v, learnable from there (see :mod:`es_impedance.policy.impedance`).
+
+        Args:
+            stiffness: K (N/m), a number > 0 or ``dim`` of them (the diagonal).
+            damping_ratio: zeta (1 = critically damped), scalar or per axis, with ``mass``:
+                D = 2 zeta sqrt(K m) per axis. For an arm, pass instead
+                ``damping=es_impedance.control.impedance.damping_for_ratio(robot, K, zeta)``,
+                which takes m from the arm's translational Cartesian inertia.
+            damping: D (N s/m), scalar or per axis (exactly one of damping_ratio, damping).
+            mass: the moving mass m (kg), scalar or per axis; only with damping_ratio.
+            dim: coordinates of x (3 for a tool position).
+            icnn_hidden, damping_hidden, seed, eps, smoothing, activation: as the constructor;
+                the hidden layers keep their seeded initialisation.
+            stiffness_bounds: the clamp (lo, hi) of the learnable stiffness (N/m), holding
+                K; default (min K / 10, 10 max K).
+            d_min: the damping floor that learning keeps (N s/m), 0 < d_min <= min D - eps^2;
+                default min D - eps^2 (diag(L) >= eps adds eps^2, so D(v) = D exactly at init).
+
+        Returns an ESPolicy with S = K, grad Psi = 0 everywhere (the ICNN's output layer is
+        zero; Psi stays input-convex when it is learned) and D(v) = diag(D) for every v.
+        InvalidInputError names the argument that is wrong.
+        """
+        from . import impedance
+
+        K, D = impedance.spring_damper_gains(stiffness, damping_ratio, damping, mass, dim)
+        bounds = impedance.stiffness_bounds(K, stiffness_bounds)
+        eps = float(eps) if isinstance(eps, (int, float, np.floating)) and not isinstance(eps, bool) else eps
+        if not isinstance(eps, float) or not math.isfinite(eps) or eps <= 0:
+            raise InvalidInputError(f"eps: expected a finite number > 0 (the damping factor's diagonal offset), got {eps!r}")
+        floor = impedance.damping_floor(D, eps, d_min)
+        policy = cls(int(dim), icnn_hidden, damping_hidden, icnn_bias=False, seed=seed, smoothing=smoothing,
+                     activation=activation, eps=eps, d_min=floor, eta_init=K, eta_bounds=bounds)
+        policy.set_params(impedance.spring_damper_params(policy, K, D))
+        return policy
+
     # ------------------------------------------------------------------ parameters
     def get_params(self) -> np.ndarray:
         """Copy of the flat parameter vector (num_params,)."""
