@@ -1,0 +1,224 @@
+"""ESPolicy.from_impedance: the classical spring-damper u = -K x - D v as an ES policy.
+
+Exactness of the law at random states, certification, the step response of the critically
+damped spring-damper on YuMi and Panda in MuJoCo at 1 kHz, the CLI's policy file, bad input.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+import es_impedance as es
+from es_impedance.control.impedance import damping_for_ratio, joint_damping_at_tool, translational_inertia
+from es_impedance.exceptions import InvalidInputError
+
+K = 500.0
+STEP = 0.03  # m, the goal step
+SETTLE_BAND = 0.02  # the 2 % settling band
+#: the settling time may differ from the named spring-damper's by this fraction
+SETTLING_TOLERANCE = 0.05
+#: the largest overshoot accepted, a fraction of the step: the critically damped response has
+#: none, and 5 % of zero is no tolerance; an overshoot inside the 2 % settling band is
+#: invisible to the settling criterion, so the band is the bound (measured: <= 1.1 %)
+OVERSHOOT_TOLERANCE = SETTLE_BAND
+
+
+def random_states(n=200, seed=0):
+    rng = np.random.default_rng(seed)
+    scale = 10.0 ** rng.uniform(-6, 1, size=(n, 1))
+    return rng.normal(size=(n, 3)) * scale, rng.normal(size=(n, 3)) * scale * 3
+
+
+def assert_law(pi, Kv, Dv, seed=0):
+    x, v = random_states(seed=seed)
+    ref = -Kv * x - Dv * v
+    for u in (pi.action(x, v), pi.action_reference(x, v), np.array([pi.action(a, b) for a, b in zip(x, v)])):
+        err = np.abs(u - ref) / np.maximum(np.abs(ref), 1e-300)
+        assert err.max() <= 1e-12, err.max()
+
+
+@pytest.mark.parametrize("kwargs, Kv, Dv", [
+    (dict(stiffness=500.0, damping=80.0), [500.0] * 3, [80.0] * 3),
+    (dict(stiffness=[300.0, 500.0, 800.0], damping=[40.0, 60.0, 90.0], seed=3), [300, 500, 800], [40, 60, 90]),
+    (dict(stiffness=[300.0, 500.0, 800.0], damping_ratio=[1.0, 0.7, 1.2], mass=[2.0, 3.0, 4.0]),
+     [300, 500, 800], [2 * 1.0 * math.sqrt(600), 2 * 0.7 * math.sqrt(1500), 2 * 1.2 * math.sqrt(3200)]),
+    (dict(stiffness=500.0, damping_ratio=1.0, mass=4.0, icnn_hidden=(24, 24), damping_hidden=(12, 12)),
+     [500.0] * 3, [2 * math.sqrt(2000.0)] * 3),
+])
+def test_action_is_the_spring_damper_exactly(kwargs, Kv, Dv):
+    pi = es.ESPolicy.from_impedance(**kwargs)
+    Kv, Dv = np.asarray(Kv, float), np.asarray(Dv, float)
+    assert np.array_equal(pi.stiffness, Kv)
+    assert_law(pi, Kv, Dv)
+    x, v = random_states(20, seed=1)
+    assert np.abs(pi.potential_net.grad(x)).max() == 0.0  # grad Psi = 0 everywhere
+    assert np.allclose(pi.damping(v), np.diag(Dv), rtol=1e-13, atol=0)  # D(v) = D for every v
+    assert np.allclose(pi.potential(x), 0.5 * (Kv * x * x).sum(-1), rtol=1e-13, atol=0)
+
+
+def test_policy_is_learnable_and_stays_a_valid_es_policy():
+    """The clamp leaves room around K, the zero output layers move when perturbed."""
+    pi = es.ESPolicy.from_impedance(500.0, damping=80.0)
+    lo, hi = pi.eta_bounds
+    assert lo < 500.0 < hi
+    theta = pi.get_params() + 0.3 * np.random.default_rng(0).normal(size=pi.num_params)
+    pi.set_params(theta)
+    x, v = random_states(50)
+    assert np.abs(pi.action(x, v) - (-500.0 * x - 80.0 * v)).max() > 1e-3  # the law has moved
+    assert np.linalg.eigvalsh(pi.damping(v)).min() >= pi.damping_net.d_min
+    assert np.all(np.linalg.eigvalsh(pi.potential_hessian(x)) >= pi.stiffness.min() - 1e-9)
+
+
+def test_certified_proved():
+    verify = pytest.importorskip("verify")
+    robot = es.load_robot("yumi_right")
+    pi = es.ESPolicy.from_impedance(K, damping=damping_for_ratio(robot, K, 1.0))
+    cert = verify.certify(pi)  # the default budget (about 4 s)
+    assert cert.ok and cert.proved, {n: (c.passed, c.evidence) for n, c in cert.checks.items()}
+
+
+def test_damping_ratio_uses_the_named_mass():
+    """D = 2 zeta sqrt(K m): a damping-ratio formula off by any factor fails here."""
+    pi = es.ESPolicy.from_impedance(400.0, damping_ratio=0.5, mass=2.5)
+    assert np.allclose(np.diag(pi.damping(np.zeros(3))), 2 * 0.5 * math.sqrt(400.0 * 2.5), rtol=1e-13)
+
+
+def test_damping_for_ratio_is_critical_with_the_cartesian_inertia():
+    robot = es.load_robot("panda")
+    q = robot.q_home
+    J = robot.jacobian(q)
+    Lam = np.linalg.inv(J @ np.linalg.solve(robot.mass_matrix(q), J.T))
+    assert np.allclose(translational_inertia(robot), Lam[:3, :3], rtol=1e-10)
+    D = damping_for_ratio(robot, K, 1.0)
+    assert np.allclose(D, 2 * np.sqrt(K * np.diag(Lam)[:3]), rtol=1e-12)
+    B = np.full(robot.nq, 0.5)
+    Jbar = np.linalg.solve(robot.mass_matrix(q), J.T) @ Lam
+    assert np.allclose(joint_damping_at_tool(robot, B), (Jbar.T @ np.diag(B) @ Jbar)[:3, :3], rtol=1e-10)
+    assert np.allclose(damping_for_ratio(robot, K, 1.0, joint_damping=B),
+                       D - np.diag(joint_damping_at_tool(robot, B)), rtol=1e-12)
+
+
+# ---------------------------------------------------------------------------- step response
+def critically_damped_error(t, K, m):
+    """e(t) / e(0) of m x'' + 2 sqrt(K m) x' + K x = 0 from rest: (1 + w t) exp(-w t)."""
+    w = math.sqrt(K / m)
+    return (1.0 + w * t) * np.exp(-w * t)
+
+
+def settling_time(t, e, band=SETTLE_BAND):
+    """The first time after which |e| stays within ``band`` (e normalised to e(0) = 1)."""
+    outside = np.nonzero(np.abs(e) > band)[0]
+    if len(outside) == 0:
+        return 0.0
+    if outside[-1] + 1 >= len(t):
+        return math.inf
+    return float(t[outside[-1] + 1])
+
+
+def step_response(name, axis, compensate=True, duration=None):
+    """(overshoot, measured and analytic 2 % settling times, m) of a STEP goal step along
+    ``axis`` from rest at home: the policy critically damped with the arm's translational
+    Cartesian inertia at home, less the Cartesian damping of the controller's D_q and the
+    model's passive joint damping when ``compensate``."""
+    from es_impedance.closedloop.simulate import simulate
+
+    robot = es.load_robot(name)
+    m = float(np.diag(translational_inertia(robot))[axis])
+    passive = np.asarray(robot.mj_model.dof_damping, dtype=float)
+    assert passive.shape == (robot.nq,)  # the arm's own dofs only (built-in models)
+    probe = es.CartesianESController(robot, es.ESPolicy.from_impedance(K, damping=1.0))
+    B = probe.joint_damping + passive if compensate else None
+    pi = es.ESPolicy.from_impedance(K, damping=damping_for_ratio(robot, K, 1.0, joint_damping=B))
+    p0, R0 = robot.forward_kinematics(robot.q_home)
+    goal = p0 + STEP * np.eye(3)[axis]
+    ctrl = es.CartesianESController(robot, pi, goal=(goal, R0))
+    t_an = 5.84 * math.sqrt(m / K)  # (1 + w t) e^{-w t} = 0.02 at w t = 5.834
+    tr = simulate(ctrl, robot.q_home, duration=duration or round(2 * t_an + 0.2, 1), rate=1000.0,
+                  error_estimate=None)
+    e = (tr.tool_position - goal)[:, axis] / -STEP
+    overshoot = max(0.0, -float(e.min()))
+    return overshoot, settling_time(tr.times, e), settling_time(tr.times, critically_damped_error(tr.times, K, m)), m
+
+
+CASES = [("yumi_right", 0), ("yumi_right", 1), ("yumi_right", 2), ("panda", 0), ("panda", 1)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, axis", CASES)
+def test_step_response_is_the_critically_damped_spring_damper(name, axis):
+    overshoot, ts, ts_an, m = step_response(name, axis)
+    assert overshoot <= OVERSHOOT_TOLERANCE, overshoot
+    assert abs(ts / ts_an - 1.0) <= SETTLING_TOLERANCE, (ts, ts_an, m)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="Panda's tool inertia couples x and z at home (Lambda_xz = 4.3 kg against "
+                                       "Lambda_zz = 9.8 kg) and its rotation is held only by k_rot = 4 N m/rad: "
+                                       "the z step settles about 9 % late")
+def test_panda_z_step_is_not_within_five_percent():
+    overshoot, ts, ts_an, m = step_response("panda", 2)
+    assert overshoot <= OVERSHOOT_TOLERANCE and abs(ts / ts_an - 1.0) <= SETTLING_TOLERANCE
+
+
+@pytest.mark.slow
+def test_step_response_without_the_joint_damping_is_slow_on_yumi():
+    """YuMi's MJCF has passive joint damping (about 1 N m s/rad on the first joints): left
+    uncompensated the step is overdamped and settles > 15 % late. This pins that the
+    compensation matters (and that the settling comparison can fail)."""
+    overshoot, ts, ts_an, m = step_response("yumi_right", 0, compensate=False)
+    assert ts / ts_an > 1.15
+
+
+# ---------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("kwargs, argument", [
+    (dict(stiffness=0.0, damping=1.0), "stiffness"),
+    (dict(stiffness=-5.0, damping=1.0), "stiffness"),
+    (dict(stiffness=float("nan"), damping=1.0), "stiffness"),
+    (dict(stiffness=True, damping=1.0), "stiffness"),
+    (dict(stiffness="500", damping=1.0), "stiffness"),
+    (dict(stiffness=[1.0, 2.0], damping=1.0), "stiffness"),
+    (dict(stiffness=[[1.0, 2.0, 3.0]], damping=1.0), "stiffness"),
+    (dict(stiffness=500.0), "damping_ratio, damping"),
+    (dict(stiffness=500.0, damping=1.0, damping_ratio=1.0), "damping_ratio, damping"),
+    (dict(stiffness=500.0, damping=float("inf")), "damping"),
+    (dict(stiffness=500.0, damping=[1.0, -1.0, 1.0]), "damping"),
+    (dict(stiffness=500.0, damping=1e-7), "damping"),
+    (dict(stiffness=500.0, damping=1.0, mass=2.0), "mass"),
+    (dict(stiffness=500.0, damping_ratio=1.0), "mass"),
+    (dict(stiffness=500.0, damping_ratio=1.0, mass=0.0), "mass"),
+    (dict(stiffness=500.0, damping_ratio=-1.0, mass=1.0), "damping_ratio"),
+    (dict(stiffness=500.0, damping_ratio=[1.0, 1.0], mass=1.0), "damping_ratio"),
+    (dict(stiffness=500.0, damping=1.0, dim=0), "dim"),
+    (dict(stiffness=500.0, damping=1.0, dim=True), "dim"),
+    (dict(stiffness=500.0, damping=1.0, stiffness_bounds=(600.0, 1000.0)), "stiffness_bounds"),
+    (dict(stiffness=500.0, damping=1.0, stiffness_bounds=(10.0,)), "stiffness_bounds"),
+    (dict(stiffness=500.0, damping=1.0, d_min=2.0), "d_min"),
+    (dict(stiffness=500.0, damping=1.0, d_min=0.0), "d_min"),
+    (dict(stiffness=500.0, damping=1.0, eps=0.0), "eps"),
+    (dict(stiffness=500.0, damping=1.0, icnn_hidden=(0,)), "icnn_hidden"),
+])
+def test_bad_arguments_are_named(kwargs, argument):
+    with pytest.raises(InvalidInputError, match=f"^{re.escape(argument)}[:[]"):
+        es.ESPolicy.from_impedance(**kwargs)
+
+
+def test_damping_for_ratio_refuses_bad_input():
+    robot = es.load_robot("panda")
+    with pytest.raises(InvalidInputError, match="^robot:"):
+        damping_for_ratio("panda", K, 1.0)
+    with pytest.raises(InvalidInputError, match="^damping_ratio:"):
+        damping_for_ratio(robot, K, 0.0)
+    with pytest.raises(InvalidInputError, match="^joint_damping:"):
+        damping_for_ratio(robot, K, 1.0, joint_damping=-1.0)
+    with pytest.raises(InvalidInputError, match="^joint_damping:"):
+        damping_for_ratio(robot, K, 1.0, joint_damping=1e4)  # more than the critical damping alone
+
+
+def test_d_min_given_keeps_the_law():
+    pi = es.ESPolicy.from_impedance([300.0, 400.0, 500.0], damping=[30.0, 50.0, 70.0], d_min=5.0)
+    assert pi.damping_net.d_min == 5.0
+    assert_law(pi, np.array([300.0, 400.0, 500.0]), np.array([30.0, 50.0, 70.0]))
