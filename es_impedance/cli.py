@@ -1,6 +1,7 @@
 """The ``es-impedance`` command.
 
     es-impedance new --dim 3 --icnn 24 24 --damping 12 12 [--bias] [--stiffness K] [--d-min D] [--seed 0] --out P.safetensors
+    es-impedance new --dim 3 --stiffness K (--damping-ratio Z (--mass M | --robot NAME) | --damping-coefficient D) --out P.safetensors
     es-impedance show P.safetensors
     es-impedance train {block2d,peg,...} --seed S --iterations N --out DIR [--optimizer cem] [--backend local|ray]
         [--starts K --start-noise SIGMA | --paper] [--start default,upper_left,right] [--threads 2]
@@ -10,7 +11,8 @@
     es-impedance yumi --policy P.safetensors --arm right --robot-port 6512 [--loopback] [--force]
     es-impedance fit-demos --lasa SHAPE|all --out DIR  |  --csv FILE [FILE ...] --out DIR
 
-``new`` writes a freshly initialised policy; ``show`` prints a checkpoint's
+``new`` writes a freshly initialised policy (with --damping-ratio or --damping-coefficient
+the classical spring-damper u = -K x - D v, :meth:`ESPolicy.from_impedance`); ``show`` prints a checkpoint's
 architecture, parameter layout and centring; ``train`` runs (or resumes, when DIR holds
 a run) a registered optimiser (CEM by default) on a registered task with a progress bar,
 per-iteration CSV/JSON logs and the best and final policies saved in DIR (see
@@ -54,6 +56,10 @@ def _new(args) -> int:
     from .policy.es_policy import ESPolicy
 
     _check_output_file(args.out, "--out")
+    if args.damping_ratio is not None or args.damping_coefficient is not None:
+        return _new_impedance(args)
+    if args.mass is not None or args.robot is not None:
+        raise ValueError("--mass/--robot: only used with --damping-ratio")
     lo, hi = args.stiffness_bounds
     if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo < hi):
         raise ValueError(f"--stiffness-bounds: expected finite 0 < LO < HI (N/m), got {lo!r} {hi!r}")
@@ -66,16 +72,77 @@ def _new(args) -> int:
         if not (np.isfinite(k) and lo <= k <= hi):
             raise ValueError(f"--stiffness: expected values in --stiffness-bounds [{lo:g}, {hi:g}] N/m, got {k!r} "
                              f"(widen --stiffness-bounds to learn around it)")
-    if not (np.isfinite(args.d_min) and args.d_min > 0):
-        raise ValueError(f"--d-min: expected a finite damping floor > 0 (N s/m), got {args.d_min!r}")
+    d_min = 1e-3 if args.d_min is None else args.d_min
+    if not (np.isfinite(d_min) and d_min > 0):
+        raise ValueError(f"--d-min: expected a finite damping floor > 0 (N s/m), got {d_min!r}")
     pi = ESPolicy(
         args.dim, tuple(args.icnn), tuple(args.damping), icnn_bias=args.bias, seed=args.seed,
         smoothing=args.smoothing, eta_init=stiffness[0] if len(stiffness) == 1 else stiffness,
-        eta_bounds=(lo, hi), d_min=args.d_min,
+        eta_bounds=(lo, hi), d_min=d_min,
     )
     save_policy(pi, args.out)
     print(f"wrote {args.out}: {pi}")
     return 0
+
+
+def _one_or_per_axis(values, option: str, dim: int):
+    if values is None:
+        return None
+    if len(values) not in (1, dim):
+        raise ValueError(f"{option}: expected 1 or --dim = {dim} values, got {len(values)}")
+    return values[0] if len(values) == 1 else list(values)
+
+
+def _new_impedance(args) -> int:
+    """``new --stiffness K (--damping-ratio Z (--mass M | --robot NAME) | --damping-coefficient D)``:
+    ESPolicy.from_impedance (the classical spring-damper, exactly, learnable from there)."""
+    from .policy.files import save_policy
+    from .policy.es_policy import ESPolicy
+
+    if args.damping_ratio is not None and args.damping_coefficient is not None:
+        raise ValueError("--damping-ratio, --damping-coefficient: expected one of them, got both")
+    if args.stiffness is None:
+        raise ValueError("--stiffness: the spring-damper needs its stiffness K (N/m)")
+    if args.bias:
+        raise ValueError("--bias: the spring-damper policy has no ICNN biases")
+    bounds = tuple(args.stiffness_bounds) if args.stiffness_bounds_given else None
+    K = _one_or_per_axis(args.stiffness, "--stiffness", args.dim)
+    kw = dict(dim=args.dim, icnn_hidden=tuple(args.icnn), damping_hidden=tuple(args.damping), seed=args.seed,
+              smoothing=args.smoothing, stiffness_bounds=bounds, d_min=args.d_min)
+    if args.damping_coefficient is not None:
+        if args.mass is not None or args.robot is not None:
+            raise ValueError("--mass/--robot: only used with --damping-ratio (--damping-coefficient is given)")
+        pi = ESPolicy.from_impedance(K, damping=_one_or_per_axis(args.damping_coefficient, "--damping-coefficient",
+                                                                  args.dim), **kw)
+    else:
+        zeta = _one_or_per_axis(args.damping_ratio, "--damping-ratio", args.dim)
+        if (args.mass is None) == (args.robot is None):
+            raise ValueError("--mass, --robot: --damping-ratio needs exactly one of them (the moving mass in kg, or "
+                             "the arm whose translational Cartesian inertia at home gives it)")
+        if args.robot is not None:
+            from .control.impedance import damping_for_ratio
+            from .robots import load_robot
+
+            if args.dim != 3:
+                raise ValueError(f"--robot: the arm's tool position has 3 coordinates; expected --dim 3, got {args.dim}")
+            damping = damping_for_ratio(load_robot(args.robot), K, zeta)
+            pi = ESPolicy.from_impedance(K, damping=damping, **kw)
+        else:
+            pi = ESPolicy.from_impedance(K, damping_ratio=zeta, mass=_one_or_per_axis(args.mass, "--mass", args.dim),
+                                         **kw)
+    save_policy(pi, args.out)
+    D = np.diag(pi.damping(np.zeros(pi.dim)))
+    print(f"wrote {args.out}: {pi}; u = -K x - D v with K = {np.round(pi.stiffness, 6).tolist()} N/m, "
+          f"D = {np.round(D, 6).tolist()} N s/m")
+    return 0
+
+
+class _Given(argparse.Action):
+    """Store the values and record that the option was given (its default is not a choice)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        setattr(namespace, self.dest + "_given", True)
 
 
 def _show(args) -> int:
@@ -122,7 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
         "new", help="write a freshly initialised ESPolicy", formatter_class=_DefaultsFormatter,
         description="Write a freshly initialised energy-shaping policy u = -S x - grad Psi(x) - D(v) v "
                     "(es_impedance.ESPolicy) to --out: the quadratic spring S = diag(--stiffness), learnable within "
-                    "--stiffness-bounds; the damping D(v) >= --d-min; the ICNN potential Psi of --icnn widths.",
+                    "--stiffness-bounds; the damping D(v) >= --d-min; the ICNN potential Psi of --icnn widths. With "
+                    "--damping-ratio (and --mass or --robot) or --damping-coefficient: the classical spring-damper "
+                    "u = -K x - D v exactly (ESPolicy.from_impedance), learnable from there.",
     )
     new.add_argument("--dim", type=int, required=True, help="coordinates of x (2 for the block, 3 for a tool position)")
     new.add_argument("--icnn", type=int, nargs="+", default=[16, 16], help="ICNN hidden widths")
@@ -132,13 +201,28 @@ def build_parser() -> argparse.ArgumentParser:
                      help="initial spring stiffness S (N/m; 1 value or --dim values; ESPolicy's eta_init), inside "
                           "--stiffness-bounds (default 0.1, the paper's)")
     new.add_argument("--stiffness-bounds", type=float, nargs=2, default=[1e-3, 5.0], metavar=("LO", "HI"),
-                     help="the clamp of S during learning (N/m, 0 < LO < HI; ESPolicy's eta_bounds)")
-    new.add_argument("--d-min", type=float, default=1e-3,
-                     help="floor of the damping's eigenvalues (N s/m, > 0; ESPolicy's d_min)")
+                     action=_Given,
+                     help="the clamp of S during learning (N/m, 0 < LO < HI; ESPolicy's eta_bounds; with "
+                          "--damping-ratio/--damping-coefficient default [min K / 10, 10 max K])")
+    new.add_argument("--d-min", type=float, default=None,
+                     help="floor of the damping's eigenvalues (N s/m, > 0; ESPolicy's d_min; default 1e-3, with "
+                          "--damping-ratio/--damping-coefficient min D - eps^2)")
+    new.add_argument("--damping-ratio", type=float, nargs="+", default=None, metavar="Z",
+                     help="write the classical spring-damper u = -K x - D v (ESPolicy.from_impedance) with "
+                          "D = 2 Z sqrt(K m) per axis (1 = critically damped); needs --mass or --robot")
+    new.add_argument("--damping-coefficient", type=float, nargs="+", default=None, metavar="D",
+                     help="write the classical spring-damper u = -K x - D v with this damping (N s/m, 1 or --dim "
+                          "values; --damping is the damping MLP's widths)")
+    new.add_argument("--mass", type=float, nargs="+", default=None, metavar="M",
+                     help="the moving mass m (kg, 1 or --dim values) of --damping-ratio")
+    new.add_argument("--robot", default=None,
+                     help="take m of --damping-ratio from this arm's translational Cartesian inertia at home (the "
+                          "diagonal of Lambda = (J M^-1 J^T)^-1, translational block): a built-in name or a model / "
+                          "robot spec file")
     new.add_argument("--smoothing", type=float, default=0.01, help="width d of the ICNN's smooth ReLU (> 0)")
     new.add_argument("--seed", type=int, default=0, help="seed of the initialisation")
     new.add_argument("--out", required=True, help="the policy file to write (.safetensors; its folder must exist)")
-    new.set_defaults(func=_new)
+    new.set_defaults(func=_new, stiffness_bounds_given=False)
     show = sub.add_parser("show", help="describe a policy checkpoint")
     show.add_argument("checkpoint")
     show.set_defaults(func=_show)

@@ -222,3 +222,56 @@ def test_d_min_given_keeps_the_law():
     pi = es.ESPolicy.from_impedance([300.0, 400.0, 500.0], damping=[30.0, 50.0, 70.0], d_min=5.0)
     assert pi.damping_net.d_min == 5.0
     assert_law(pi, np.array([300.0, 400.0, 500.0]), np.array([30.0, 50.0, 70.0]))
+
+
+# ---------------------------------------------------------------------------- the CLI
+@pytest.mark.parametrize("cli, kwargs", [
+    (["--stiffness", "500", "--damping-ratio", "1", "--robot", "panda"], None),
+    (["--stiffness", "300", "400", "500", "--damping-ratio", "0.8", "--mass", "2", "3", "4", "--seed", "2"],
+     dict(stiffness=[300.0, 400.0, 500.0], damping_ratio=0.8, mass=[2.0, 3.0, 4.0], seed=2)),
+    (["--stiffness", "500", "--damping-coefficient", "80", "--icnn", "24", "24", "--damping", "12", "12"],
+     dict(stiffness=500.0, damping=80.0, icnn_hidden=(24, 24), damping_hidden=(12, 12))),
+])
+def test_cli_new_writes_the_classmethods_policy(tmp_path, cli, kwargs, capsys):
+    from es_impedance.cli import main
+
+    out = tmp_path / "p.safetensors"
+    assert main(["new", "--dim", "3", *cli, "--out", str(out)]) == 0
+    loaded = es.load_policy(out)
+    if kwargs is None:
+        kwargs = dict(stiffness=500.0, damping=damping_for_ratio(es.load_robot("panda"), K, 1.0))
+    expected = es.ESPolicy.from_impedance(**kwargs)
+    assert np.array_equal(loaded.get_params(), expected.get_params())
+    assert loaded.config() == expected.config()
+    x, v = random_states(50)
+    assert np.array_equal(loaded.action(x, v), expected.action(x, v))
+    assert "u = -K x - D v" in capsys.readouterr().out
+
+
+def test_cli_new_without_damping_options_is_unchanged(tmp_path):
+    from es_impedance.cli import main
+
+    out = tmp_path / "p.safetensors"
+    assert main(["new", "--dim", "3", "--stiffness", "2", "--out", str(out)]) == 0
+    expected = es.ESPolicy(3, eta_init=2.0, eta_bounds=(1e-3, 5.0), d_min=1e-3)
+    assert np.array_equal(es.load_policy(out).get_params(), expected.get_params())
+
+
+@pytest.mark.parametrize("cli, message", [
+    (["--stiffness", "500", "--damping-ratio", "1"], "--mass, --robot"),
+    (["--stiffness", "500", "--damping-ratio", "1", "--mass", "2", "--robot", "panda"], "--mass, --robot"),
+    (["--stiffness", "500", "--damping-ratio", "1", "--damping-coefficient", "3"], "--damping-ratio, --damping-coeff"),
+    (["--damping-ratio", "1", "--mass", "2"], "--stiffness"),
+    (["--stiffness", "500", "--damping-coefficient", "80", "--mass", "2"], "--mass/--robot"),
+    (["--stiffness", "500", "--mass", "2"], "--mass/--robot"),
+    (["--stiffness", "500", "--damping-coefficient", "80", "-1", "2"], "damping"),
+    (["--stiffness", "500", "--damping-coefficient", "80", "80"], "--damping-coefficient"),
+    (["--stiffness", "500", "--damping-ratio", "1", "--robot", "no_such_arm"], "no_such_arm"),
+])
+def test_cli_new_refuses_bad_options(tmp_path, cli, message, capsys):
+    from es_impedance.cli import main
+
+    out = tmp_path / "p.safetensors"
+    assert main(["new", "--dim", "3", *cli, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
