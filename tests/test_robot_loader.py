@@ -119,7 +119,8 @@ def test_user_urdf_loads_by_path(tmp_path):
     arm = es.load_robot(str(path), tool_frame="tool0", joints=None, home=None)
     assert arm.nq == 6 and arm.joint_names == tuple(f"joint{k}" for k in range(1, 7))
     assert arm.name == "arm6" and arm.tool_frame == "tool0"
-    np.testing.assert_array_equal(arm.q_home, 0.0)  # zeros clipped to the limits
+    # no home: the mid-range (all zeros here) is singular, so the loader's searched posture
+    assert arm.home_source.startswith("the best-conditioned") and np.abs(arm.q_home).max() > 0.1
     np.testing.assert_array_equal(arm.torque_upper, rf.EFFORT)
     np.testing.assert_array_equal(arm.velocity_limit, rf.VELOCITY)
     np.testing.assert_array_equal(arm.damping, 0.1)
@@ -132,8 +133,8 @@ def test_user_urdf_loads_by_path(tmp_path):
     np.testing.assert_allclose(p, d.xpos[link6] + d.xmat[link6].reshape(3, 3) @ [0, 0, 0.08], atol=1e-12)
     qs = np.random.default_rng(0).uniform(arm.lower, arm.upper, size=(50, 6))
     check_agreement(arm, qs, tol=1e-12)
-    # Default tool (none given): the body moved by the last joint.
-    assert es.load_robot(path).tool_frame == "link6"
+    # Default tool (none given): the leaf of the chain, after the fixed joint.
+    assert es.load_robot(path).tool_frame == "tool0"
 
 
 def test_user_urdf_subset_of_joints_locks_the_rest(tmp_path):

@@ -28,6 +28,7 @@ import dataclasses
 import math
 import threading
 import warnings
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,7 @@ from .._validation import (
 )
 from ..exceptions import InvalidInputError
 from ..policy.es_policy import ESPolicy
+from ..robots.inertia import user_stacklevel
 from .sampled_data import (SampledDataMargin, check_sampled_data, default_joint_damping, default_rot_damping_at_rate,
                            sampled_data_margin)
 from .spec import DEFAULTS
@@ -213,21 +215,29 @@ def _speed(value, name: str, default: float) -> float:
     return default if value is None else positive_float(value, name)
 
 
-def _task_directions(robot, posture, stacklevel: int):  # stacklevel for warnings.warn here
+#: robots whose uncontrollable directions were already named (one warning per RobotModel)
+_WARNED_DIRECTIONS: "weakref.WeakSet" = weakref.WeakSet()
+
+
+def _task_directions(robot, posture, stacklevel: int):  # stacklevel kept for the callers' signature
     """(uncontrollable, null_space_dim) of ``robot`` at home: the (k, 6) tool twists
-    [v; w] no joint velocity produces (nq < 6: k >= 6 - nq; a UserWarning names them:
-    along them the translational policy and the rotational spring cannot both be
-    satisfied, the arm settles where J^T [f; m_rot] = 0) and nq - rank J(q_home) (0 for
-    nq = 6: a projected posture term has nothing to act on and is refused)."""
+    [v; w] no joint velocity produces and nq - rank J(q_home) (0 for nq = 6: a projected
+    posture term has nothing to act on and is refused). An arm with nq < 6 joints (k >= 6 - nq
+    by its structure) gets one UserWarning per RobotModel, on the user's line, naming the
+    directions (along them the translational policy and the rotational spring cannot both
+    be satisfied: the arm settles where J^T [f; m_rot] = 0). A singular home of an arm with
+    nq >= 6 is not repeated here: the loader named it once when it loaded the arm
+    (:func:`es_impedance.robots.loader.warn_singular_home`)."""
     uncontrollable = robot.uncontrollable_directions()
     null_dim = robot.nq - (6 - len(uncontrollable))
-    if len(uncontrollable):
+    if len(uncontrollable) and robot.nq < 6 and robot not in _WARNED_DIRECTIONS:
+        _WARNED_DIRECTIONS.add(robot)
         words = "; ".join(robot.describe_twist(d) for d in uncontrollable)
         warnings.warn(
             f"{robot.name} ({robot.nq} joints): at q_home the tool cannot move in "
             f"{len(uncontrollable)} Cartesian direction(s): {words}. The controller cannot control "
             "them; the goal pose is reached only where it is consistent with them",
-            UserWarning, stacklevel=stacklevel)
+            UserWarning, stacklevel=user_stacklevel())
     if posture is not None and getattr(posture, "projected", False) and null_dim == 0:
         raise InvalidInputError(
             f"posture: projected=True acts in the Jacobian null space, but {robot.name} has "

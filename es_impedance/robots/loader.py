@@ -40,7 +40,9 @@ agreement in :mod:`.agreement`).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -50,10 +52,12 @@ import pinocchio as pin
 from ..exceptions import InvalidInputError, RobotModelError
 from .actuators import per_joint, set_motors, torque_limits, velocity_limits
 from .agreement import check_agreement, crba_adds_armature
-from .inertia import warn_light_joints
+from .home import SINGULAR_RATIO, conditioning, default_home, generic_rank
+from .inertia import user_stacklevel, warn_light_joints
 from .model import RobotModel
 from .spec import BUILTIN_SPECS, PACKAGE_PREFIX, RobotSpec, builtin_spec, robot_names
 
+_log = logging.getLogger(__name__)
 _FILE_SUFFIXES = (".urdf", ".xml", ".mjcf")
 _ONE_DOF = {
     "JointModelRX": "revolute", "JointModelRY": "revolute", "JointModelRZ": "revolute",
@@ -136,7 +140,7 @@ def _build(spec: RobotSpec) -> RobotModel:
             geom.contype, geom.conaffinity = 1, 0
 
     _refuse_floating_base(full, mjs, where)
-    tool_frame, parent_joint = _find_tool(spec, full, mjs, where)
+    tool_frame, parent_joint = _find_tool(spec, full, mjs, fmt, where)
     arm, locked = _select_joints(spec, full, mjs, parent_joint, where)
 
     # ---- Pinocchio: lock the other joints at 0, place the base, add the tool frame.
@@ -214,8 +218,10 @@ def _build(spec: RobotSpec) -> RobotModel:
     pm.gravity.linear = mj_model.opt.gravity.copy()
 
     if spec.home is None:
-        home = np.clip(np.zeros(nq), lower, upper)
+        home, home_source = default_home(pm, int(fid), lower, upper, base, where)
+        _log.info("%s: no home given; q_home = %s: %s", spec.name, np.round(home, 6).tolist(), home_source)
     else:
+        home_source = "given (spec.home)"
         home = per_joint(spec.home, nq, "home", broadcast=False)
         outside = [(n, h, lo, hi) for n, h, lo, hi in zip(arm, home, lower, upper) if not lo <= h <= hi]
         if outside:
@@ -226,7 +232,7 @@ def _build(spec: RobotSpec) -> RobotModel:
         joint_names=arm, tool_frame=tool_name, tool_frame_id=int(fid), tool_site_id=int(mj_model.site(site_name).id),
         lower=lower, upper=upper, velocity_limit=velocity, torque_lower=torque[:, 0].copy(),
         torque_upper=torque[:, 1].copy(), damping=damping, armature=armature, q_home=home,
-        spec=spec, compiled_spec=mjs,
+        spec=spec, compiled_spec=mjs, home_source=home_source,
     )
     for arr in (robot.lower, robot.upper, robot.velocity_limit, robot.torque_lower,
                 robot.torque_upper, robot.damping, robot.armature, robot.q_home):
@@ -238,8 +244,31 @@ def _build(spec: RobotSpec) -> RobotModel:
         raise RobotModelError(f"{where}: the mass matrix at q_home is singular (smallest eigenvalue {eig:.3g}): "
                               "some joint moves no inertia about its axis (missing <inertial>?)")
     check_agreement(robot)
+    if spec.home is not None:
+        warn_singular_home(robot)
     warn_light_joints(robot)
     return robot
+
+
+def warn_singular_home(robot: RobotModel) -> bool:
+    """One UserWarning, on the caller's line, when the given home is singular
+    (:mod:`.home`): it names the rank, sigma_r / sigma_1 and the tool twists no joint
+    velocity produces there; returns whether it warned."""
+    data = robot.pin_model.createData()
+    rank = generic_rank(robot.pin_model, data, robot.tool_frame_id, robot.lower, robot.upper)
+    _, ratio = conditioning(robot.jacobian(robot.q_home), rank)
+    if ratio >= SINGULAR_RATIO:
+        return False
+    U, s, _ = np.linalg.svd(robot.jacobian(robot.q_home))
+    weak = U[:, int(np.sum(s >= SINGULAR_RATIO * s[0])):rank].T
+    words = "; ".join(robot.describe_twist(d) for d in weak)
+    warnings.warn(
+        f"{robot.name}: home {np.round(robot.q_home, 4).tolist()} is singular: the tool Jacobian there has "
+        f"sigma_{rank} / sigma_1 = {ratio:.2g} (< {SINGULAR_RATIO:g}; this arm reaches rank {rank}), so the tool "
+        f"(almost) cannot move in: {words}. A controller at this home cannot act along those directions; "
+        "pass a home away from the singularity (or leave home out: the loader then picks a non-singular one)",
+        UserWarning, stacklevel=user_stacklevel())
+    return True
 
 
 def _se3(pos, quat_wxyz) -> pin.SE3:
@@ -293,15 +322,11 @@ def _pin_frame_id(pm: pin.Model, name: str) -> int:
     return int(pm.getFrameId(name))
 
 
-def _find_tool(spec: RobotSpec, full: pin.Model, mjs, where: str) -> tuple[str, int]:
+def _find_tool(spec: RobotSpec, full: pin.Model, mjs, fmt: str, where: str) -> tuple[str, int]:
     """The tool frame's name and its parent joint id in ``full``."""
     name = spec.tool_frame
     if name is None:
-        last = _last_chain_joint(spec, full, where)
-        body = mjs.joint(full.names[last]).parent.name if _mj_has(mjs, "joint", full.names[last]) else None
-        if body is None or not full.existFrame(body):
-            raise RobotModelError(f"{where}: cannot tell the body moved by joint {full.names[last]!r}; pass tool_frame=")
-        name = body
+        name = default_tool_frame(spec, full, mjs, fmt, where)
     in_mj = _mj_has(mjs, "site", name) or _mj_has(mjs, "body", name)
     if not full.existFrame(name) or not in_mj:
         raise RobotModelError(
@@ -311,18 +336,43 @@ def _find_tool(spec: RobotSpec, full: pin.Model, mjs, where: str) -> tuple[str, 
     return name, int(full.frames[_pin_frame_id(full, name)].parentJoint)
 
 
-def _last_chain_joint(spec: RobotSpec, full: pin.Model, where: str) -> int:
+def default_tool_frame(spec: RobotSpec, full: pin.Model, mjs, fmt: str, where: str) -> str:
+    """The tool frame when ``spec.tool_frame`` is None: the unique leaf of the kinematic
+    chain, i.e. the one body (URDF link) without children that some joint moves (with
+    ``spec.joints``: below the last of them). Fixed-joint children count: a URDF's
+    ``link6 -> flange -> tool0`` gives ``tool0``. For an MJCF file, a leaf body carrying
+    exactly one site gives that site (the file's marked tool point, as the Panda's
+    ``panda_flange``); no site or several: the body. Several leaves (fingers, two arms, a
+    sensor link beside the flange): InvalidInputError listing them, asking for
+    ``tool_frame=``."""
+    top = mjs.worldbody
     if spec.joints is not None:
-        name = spec.joints[-1]
-        if not full.existJointName(name):
-            raise RobotModelError(f"{where}: joints: no joint named {name!r}; joints there: {list(full.names[1:])}")
-        return int(full.getJointId(name))
-    children = [[k for k in range(1, full.njoints) if full.parents[k] == j] for j in range(full.njoints)]
-    branch = [full.names[j] for j in range(full.njoints) if len(children[j]) > 1]
-    if branch:
-        raise RobotModelError(f"{where}: the joint tree branches after {branch[0]!r}: pass tool_frame= "
-                              "(and joints=) to say which chain is the arm")
-    return full.njoints - 1
+        last = spec.joints[-1]
+        if not full.existJointName(last) or not _mj_has(mjs, "joint", last):
+            raise RobotModelError(f"{where}: joints: no joint named {last!r}; joints there: {list(full.names[1:])}")
+        top = mjs.joint(last).parent
+    leaves = []
+
+    def walk(body, moved: bool) -> None:
+        moved = moved or any(j.type != mujoco.mjtJoint.mjJNT_FREE for j in body.joints)
+        children = list(body.bodies)
+        if not children and moved:
+            leaves.append(body)
+        for child in children:
+            walk(child, moved)
+
+    walk(top, top is not mjs.worldbody)
+    if not leaves:
+        raise RobotModelError(f"{where}: no joint moves any body: cannot pick a tool frame; pass tool_frame=")
+    if len(leaves) > 1:
+        raise InvalidInputError(
+            f"tool_frame: expected one leaf of the kinematic chain to use as the tool, {where} has "
+            f"{len(leaves)}: {', '.join(repr(b.name) for b in leaves)}; pass tool_frame=NAME (a link, body or site)")
+    leaf = leaves[0]
+    sites = list(leaf.sites)
+    if fmt == "mjcf" and len(sites) == 1 and sites[0].name:
+        return sites[0].name
+    return leaf.name
 
 
 def _select_joints(spec, full: pin.Model, mjs, tool_joint: int, where: str):
@@ -442,4 +492,5 @@ def _add_tool_site(mjs, raw: mujoco.MjModel, tool_frame: str, tool_name: str, of
 
 
 
-__all__ = ["RobotModel", "RobotSpec", "check_agreement", "load_robot", "mjcf_path", "resolve_spec", "robot_names"]
+__all__ = ["RobotModel", "RobotSpec", "check_agreement", "default_tool_frame", "load_robot", "mjcf_path",
+           "resolve_spec", "robot_names", "warn_singular_home"]

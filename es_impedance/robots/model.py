@@ -64,6 +64,9 @@ class RobotModel:
     #: measures it, :func:`es_impedance.robots.agreement.crba_adds_armature`); if not,
     #: :meth:`mass_matrix` adds it
     crba_has_armature: bool = field(default=True, repr=False)
+    #: how q_home was chosen: "given (spec.home)", or the default's rule and numbers
+    #: (:func:`es_impedance.robots.home.default_home`)
+    home_source: str = field(default="given", repr=False)
 
     def __repr__(self) -> str:
         """One line: name, joint count, tool frame and model file (not the Pinocchio and

@@ -12,12 +12,15 @@ URDF or MJCF file into a :class:`~es_impedance.robots.RobotModel`:
                     joint of the file (fingers, a second arm) is locked at 0 (or at its
                     limit nearest 0)
     tool_frame      an existing frame of the file (MJCF site or body, URDF link) that the
-                    controller drives; None: the body moved by the last arm joint
+                    controller drives; None: the unique leaf of the kinematic chain
+                    (a URDF's last link, e.g. tool0 after fixed joints; an MJCF leaf
+                    body, or its one site); several leaves: an error listing them
     tool_pos/quat   an offset pose of the tool relative to ``tool_frame`` (m; unit
                     quaternion w, x, y, z); when not the identity the loader adds a frame
                     named ``<name>_tool`` to both MuJoCo and Pinocchio
-    home            the home posture q_home (rad or m, chain order); None: zeros clipped
-                    to the joint limits
+    home            the home posture q_home (rad or m, chain order); None: the mid-range of
+                    the joint limits when not singular, else a deterministic
+                    well-conditioned posture (es_impedance.robots.home)
     torque_limit    |tau_i| <= torque_limit_i (N m; one number: every joint) when the file carries none (an MJCF
                     without a torque motor on a joint, a URDF without <limit effort>);
                     given, it replaces the file's
