@@ -1,7 +1,8 @@
 """Cartesian ES impedance on a simulated arm (YuMi, Panda or your own), with a passive contact.
 
     python examples/sim_reach.py [--robot yumi_right | yumi_left | panda | panda_hand | arm.urdf]
-                                 [--tool-frame FRAME] [--out out/ROBOT_reach] [--policy CHECKPOINT] [--rate 1000]
+                                 [--tool-frame FRAME] [--home Q1 .. Qn] [--armature A [..]]
+                                 [--out out/ROBOT_reach] [--policy CHECKPOINT] [--rate 1000]
 
 The tool moves from its home pose to a goal 12 cm to the side and 8 cm lower. On the way
 it meets a compliant wall (a one-sided spring-damper plane, 2000 N/m) that it has to slide
@@ -9,7 +10,8 @@ along, and it carries a 0.3 kg payload its gravity compensation does not know ab
 MuJoCo runs the physics with gravity on; the controller is sampled at ``--rate`` Hz.
 
 ``--robot`` takes a built-in name or the path of a URDF / MJCF file (``--tool-frame`` then
-names its tool frame). Writes OUT/ROBOT_reach.png (tool path, storage function, energy ledger) and prints the
+names its tool frame, default the leaf of its chain; ``--home`` and ``--armature`` are
+``load_robot``'s overrides: a vendor's URDF carries no rotor armature). Writes OUT/ROBOT_reach.png (tool path, storage function, energy ledger) and prints the
 policy certificate and the controller certificate (``verify``). Without ``--policy`` a
 fresh ESPolicy(3, (24, 24), (12, 12)) with S = 80 N/m and d_min = 8 N s/m is used (an
 untrained default policy with S = 0.1 N/m is too soft to hold the arm's pose).
@@ -31,8 +33,9 @@ import numpy as np  # noqa: E402
 import es_impedance as es  # noqa: E402
 import verify  # noqa: E402
 from es_impedance.closedloop.passive import Payload, Wall  # noqa: E402
-from es_impedance.robots import load_robot  # noqa: E402
+from es_impedance.robots import load_robot, robot_names  # noqa: E402
 from es_impedance.closedloop.simulate import simulate  # noqa: E402
+from verify.__main__ import robot_overrides  # noqa: E402
 from verify.controller import certify_controller  # noqa: E402
 
 
@@ -40,21 +43,47 @@ def default_policy() -> es.ESPolicy:
     return es.ESPolicy(3, (24, 24), (12, 12), seed=0, eta_init=80.0, eta_bounds=(1e-3, 500.0), d_min=8.0)
 
 
+def reachable_goal(arm, p0, R0, offset, tries: int = 12) -> np.ndarray:
+    """p0 + offset when the arm reaches it with the tool at R0 (inverse kinematics within
+    the joint limits), else the offset shrunk by 0.7 per try (said on stdout): the example
+    and its certificate only ever use a goal the arm reaches."""
+    for k in range(tries):
+        goal = p0 + offset * 0.7**k
+        try:
+            arm.ik(goal, R0, q0=arm.q_home)
+        except es.InvalidInputError:
+            continue
+        if k:
+            print(f"{arm.name}: the goal {np.round(offset * 100, 1).tolist()} cm from the tool is out of reach; "
+                  f"using {np.round(offset * 0.7**k * 100, 1).tolist()} cm")
+        return goal
+    raise SystemExit(f"{arm.name}: no goal towards {offset.tolist()} m from the home tool pose is reachable; "
+                     "pass another --home")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="yumi_right", help="built-in robot name or URDF / MJCF path")
-    ap.add_argument("--tool-frame", default=None, help="tool frame of a model file given as --robot")
+    ap.add_argument("--tool-frame", default=None, help="tool frame of a model file given as --robot "
+                                                        "(default: the leaf of its chain)")
+    ap.add_argument("--home", type=float, nargs="+", default=None, metavar="Q",
+                    help="home posture, one value per arm joint (rad or m; default: the loader's non-singular one)")
+    ap.add_argument("--armature", type=float, nargs="+", default=None, metavar="A",
+                    help="rotor inertia added to diag(M), one value or one per joint (kg m^2; URDFs carry none)")
     ap.add_argument("--out", default=None, help="output folder (default out/ROBOT_reach)")
     ap.add_argument("--policy", help="ESPolicy checkpoint (dim 3); default: a built-in policy")
     ap.add_argument("--rate", type=float, default=1000.0, help="controller rate (Hz)")
     ap.add_argument("--duration", type=float, default=4.0, help="simulated time (s)")
     args = ap.parse_args(argv)
-    arm = load_robot(args.robot) if args.tool_frame is None else load_robot(args.robot, tool_frame=args.tool_frame)
+    overrides = robot_overrides(args)
+    arm = load_robot(args.robot, **overrides)
+    if overrides or args.robot not in robot_names():
+        print(f"{arm.name}: tool frame {arm.tool_frame!r}, home {np.round(arm.q_home, 4).tolist()} ({arm.home_source})")
     out = args.out or os.path.join("out", f"{arm.name}_reach")
     os.makedirs(out, exist_ok=True)
     policy = es.load_policy(args.policy) if args.policy else default_policy()
     p0, R0 = arm.forward_kinematics(arm.q_home)
-    goal = p0 + np.array([0.0, 0.12, -0.08])
+    goal = reachable_goal(arm, p0, R0, np.array([0.0, 0.12, -0.08]))
     # what runs is what is certified: one ControllerSpec builds the controller and is certified
     spec = es.ControllerSpec(robot=arm.spec or arm.name, goal_position=goal, goal_rotation=R0, rate=args.rate)
     ctrl = spec.build(policy, robot=arm)

@@ -1,8 +1,11 @@
-"""``python -m verify CHECKPOINT [--json OUT] [--robot ARM [--rate HZ] | --spec SPEC.json]
-[--workspace M] [--max-speed M_PER_S] [--require-proof]``: load a saved policy, certify it,
+"""``python -m verify CHECKPOINT [--json OUT] [--robot ARM [--tool-frame FRAME] [--home Q1 .. Qn]
+[--armature A [..]] [--rate HZ] | --spec SPEC.json] [--workspace M] [--max-speed M_PER_S]
+[--require-proof]``: load a saved policy, certify it,
 print the certificate. With ``--robot`` (or ``--spec``, a ControllerSpec JSON: what will
 run) the policy (dim 3) also drives the Cartesian ES controller and the controller checks
 join the same certificate (one JSON; ``verify.Certificate.from_dict`` reads it back).
+``--tool-frame``, ``--home`` and ``--armature`` are ``load_robot``'s overrides for the
+``--robot`` arm (a URDF from a vendor carries no rotor armature).
 
 Every argument is validated before any check runs (robot name, policy dimension against
 the robot, rate, scales, domain, output path).
@@ -37,6 +40,32 @@ def _positive(label: str, unit: str):
             raise argparse.ArgumentTypeError(f"{label}: expected a finite number in (0, 1e12] ({unit}), got {text!r}")
         return v
     return parse
+
+
+def _finite(label: str, unit: str, nonneg: bool = False):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label}: expected a number ({unit}), got {text!r}") from None
+        if not math.isfinite(v) or (nonneg and v < 0):
+            raise argparse.ArgumentTypeError(
+                f"{label}: expected a finite number{' >= 0' if nonneg else ''} ({unit}), got {text!r}")
+        return v
+    return parse
+
+
+def robot_overrides(args) -> dict:
+    """The load_robot overrides (tool_frame, home, armature) the command line gives; one
+    --armature value stands for every joint."""
+    out = {}
+    if getattr(args, "tool_frame", None) is not None:
+        out["tool_frame"] = args.tool_frame
+    if getattr(args, "home", None) is not None:
+        out["home"] = tuple(args.home)
+    if getattr(args, "armature", None) is not None:
+        out["armature"] = args.armature[0] if len(args.armature) == 1 else tuple(args.armature)
+    return out
 
 
 def _seed(text: str) -> int:
@@ -84,6 +113,14 @@ def _parser() -> argparse.ArgumentParser:
                         "panda, panda_hand, or a URDF / MJCF / RobotSpec .json path)")
     p.add_argument("--spec", default=None, metavar="SPEC.json",
                    help="also certify the controller this ControllerSpec JSON describes (what will run)")
+    p.add_argument("--tool-frame", default=None, metavar="FRAME",
+                   help="with --robot: the tool frame (URDF link, MJCF body or site; default: the chain's leaf)")
+    p.add_argument("--home", type=_finite("--home", "rad or m"), nargs="+", default=None, metavar="Q",
+                   help="with --robot: the home posture, one value per arm joint (default: the loader's "
+                        "non-singular default)")
+    p.add_argument("--armature", type=_finite("--armature", "kg m^2", nonneg=True), nargs="+", default=None,
+                   metavar="A", help="with --robot: rotor inertia added to diag(M), one value or one per joint "
+                                     "(kg m^2; URDFs carry none)")
     p.add_argument("--rate", type=_positive("--rate", "Hz"), default=None,
                    help="controller sample rate in Hz (default 1000, or the spec's; `es-impedance yumi` runs its "
                         "controller at 500 Hz: 2 virtual-model substeps per 4 ms EGM period)")
@@ -112,6 +149,10 @@ def _prepare(args):
         raise _BadInput("--robot and --spec: give one (the spec names its robot)")
     if args.rate is not None and not (args.robot or args.spec):
         raise _BadInput("--rate: only used with --robot or --spec")
+    overrides = robot_overrides(args)
+    if overrides and not args.robot:
+        raise _BadInput(f"{', '.join('--' + k.replace('_', '-') for k in overrides)}: only used with --robot "
+                        "(a --spec file names its robot; put them in its RobotSpec)")
     spec = None
     if args.spec:
         try:
@@ -127,7 +168,15 @@ def _prepare(args):
         names = list(robot_names())
         if args.robot not in names and not os.path.exists(args.robot):
             raise _BadInput(f"--robot: unknown robot {args.robot!r}; known robots: {', '.join(names)}")
-        spec = es.ControllerSpec(robot=args.robot, rate=args.rate or 1000.0)
+        robot = args.robot
+        if overrides:  # the RobotSpec with them is what the controller spec (and the certificate) records
+            from es_impedance.robots.loader import resolve_spec
+
+            try:
+                robot = resolve_spec(args.robot, **overrides)
+            except es.ESImpedanceError as exc:
+                raise _BadInput(f"--robot: {exc}") from None
+        spec = es.ControllerSpec(robot=robot, rate=args.rate or 1000.0)
     if spec is not None and args.rate is not None and args.spec:
         import dataclasses
 
