@@ -129,3 +129,28 @@ def test_verify_help_states_the_rate_the_egm_app_runs_at():
     assert m, text
     assert float(m.group(1)) == pytest.approx(rate)
     assert int(m.group(2)) == VirtualModelConfig().substeps and float(m.group(3)) == 1e3 * SafetyConfig().period
+
+
+def test_the_default_log_handler_follows_sys_stderr(monkeypatch):
+    """configure_logging's default handler writes to the sys.stderr of the moment: a stderr
+    replaced (and the old one closed) after the call neither loses the record nor raises a
+    "Logging error" (fails with a handler bound to the stderr of the call)."""
+    import io
+    import logging
+
+    from es_impedance.egm.app import configure_logging
+
+    old = io.StringIO()
+    monkeypatch.setattr("sys.stderr", old)
+    handler = configure_logging("INFO")
+    try:
+        old.close()
+        new = io.StringIO()
+        monkeypatch.setattr("sys.stderr", new)
+        monkeypatch.setattr(logging, "raiseExceptions", True)
+        logging.getLogger("es_impedance.test").info("where does this go")
+        text = new.getvalue()
+        assert "where does this go" in text and "Logging error" not in text and "Traceback" not in text, text
+    finally:
+        logging.getLogger("es_impedance").removeHandler(handler)
+        logging.getLogger("es_impedance").setLevel(logging.NOTSET)

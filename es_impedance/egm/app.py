@@ -183,9 +183,26 @@ def _check_output_path(path, option: str) -> str | None:
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
+class StderrHandler(logging.StreamHandler):
+    """A StreamHandler that writes to the ``sys.stderr`` of the moment it emits (not the one
+    of the moment it was made): a replaced or closed stderr (a test's capture, a redirected
+    console) never turns a log record into a "Logging error" traceback."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ / setStream assign it: always sys.stderr
+        pass
+
+
 def configure_logging(level: str, stream=None) -> logging.Handler:
     """Send the ``es_impedance`` loggers' records at ``level`` (one of LOG_LEVELS) and above
-    to ``stream`` (default: sys.stderr at the call) with LOG_FORMAT. Only the
+    to ``stream`` (default: sys.stderr as it is when each record is written) with LOG_FORMAT. Only the
     ``es_impedance`` logger is configured: the root logger and other libraries' loggers
     (OpenGL, MuJoCo, numba, ...) keep their own settings, so their INFO records are not
     printed. Calling it again replaces the handler it installed; returns that handler."""
@@ -195,7 +212,7 @@ def configure_logging(level: str, stream=None) -> logging.Handler:
     for h in list(logger.handlers):
         if getattr(h, "es_impedance_cli", False):
             logger.removeHandler(h)
-    handler = logging.StreamHandler(sys.stderr if stream is None else stream)
+    handler = StderrHandler() if stream is None else logging.StreamHandler(stream)
     handler.es_impedance_cli = True
     handler.setFormatter(logging.Formatter(LOG_FORMAT))
     logger.addHandler(handler)
