@@ -93,6 +93,19 @@ def test_ppo_smoke(tmp_path):
         train_ppo("cartpole", iterations=1)
 
 
+def test_ppo_trains_from_the_papers_nominal_start_unless_told_otherwise():
+    pytest.importorskip("stable_baselines3", reason="ANN-PPO needs the optional extra: pip install 'es_impedance[baselines]'")
+    from es_impedance.learn.baselines.ppo import train_ppo
+
+    # the committed PPO curves were made from the nominal start: the default must stay it
+    # (the registered default id now starts from the training distribution)
+    kw = {"seed": 0, "iterations": 1, "episodes_per_iteration": 2}
+    plain = train_ppo("block2d", task_kwargs={"horizon": 20}, **kw)
+    exact = train_ppo("block2d", task_kwargs={"horizon": 20, "start_noise": 0.0}, **kw)
+    noisy = train_ppo("block2d", task_kwargs={"horizon": 20, "start_noise": 0.05}, **kw)
+    assert plain[0]["mean_return"] == exact[0]["mean_return"] != noisy[0]["mean_return"]
+
+
 def test_ppo_bounds_the_pegs_unbounded_action_space():
     pytest.importorskip("stable_baselines3", reason="ANN-PPO needs the optional extra: pip install 'es_impedance[baselines]'")
     from es_impedance.learn.baselines.ppo import train_ppo

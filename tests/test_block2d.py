@@ -222,7 +222,7 @@ def test_rollout_start_override(env, population):
 def test_gymnasium_registration_and_checker():
     from gymnasium.utils.env_checker import check_env
 
-    e = gym.make("es_impedance/Block2DInsertion-v0", start="upper_left")
+    e = gym.make("es_impedance/Block2DInsertionNominal-v0", start="upper_left")
     obs, info = e.reset(seed=0)
     assert obs.shape == (4,) and np.allclose(obs[:2], [-0.3, 0.3])
     assert e.action_space.shape == (2,) and np.allclose(e.action_space.high, 5.0)

@@ -18,9 +18,11 @@ from gymnasium.utils.env_checker import check_env
 
 import es_impedance  # noqa: F401  (registers the ids)
 from es_impedance.exceptions import InvalidInputError, RenderError
+from es_impedance.envs.registration import task_spec
 from es_impedance.envs.render import CameraView, SceneRenderer
 
 BLOCK, PEG = "es_impedance/Block2DInsertion-v0", "es_impedance/PegInHole-v0"
+NOMINAL = {BLOCK: "es_impedance/Block2DInsertionNominal-v0", PEG: "es_impedance/PegInHoleNominal-v0"}
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -61,8 +63,8 @@ def test_without_the_package_import_the_namespace_is_unknown():
 
 # ---------------------------------------------------------------------- env checker, dtypes
 @pytest.mark.parametrize("env_id, kwargs", [
-    (BLOCK, {}), (BLOCK, {"observation_dtype": np.float32}),
-    (PEG, {"horizon": 5}), (PEG, {"horizon": 5, "action_bound": 10.0}),
+    (BLOCK, {}), (BLOCK, {"observation_dtype": np.float32}), (NOMINAL[BLOCK], {}),
+    (PEG, {"horizon": 5}), (PEG, {"horizon": 5, "action_bound": 10.0}), (NOMINAL[PEG], {"horizon": 5}),
     (PEG, {"horizon": 5, "observation_dtype": "float32", "action_bound": 10.0}),
 ])
 def test_gymnasium_env_checker(env_id, kwargs):
@@ -76,7 +78,7 @@ def test_gymnasium_env_checker(env_id, kwargs):
     advice = ("recommend using a symmetric and normalized space", "Box observation space minimum value is",
               "Box observation space maximum value is")
     problems = [str(w.message) for w in caught if not any(a in str(w.message) for a in advice)]
-    unbounded = env_id == PEG and "action_bound" not in kwargs
+    unbounded = env_id in (PEG, NOMINAL[PEG]) and "action_bound" not in kwargs
     if unbounded:
         assert problems and all("Box action space" in p and "infinity" in p for p in problems), problems
     else:
@@ -157,8 +159,48 @@ def test_reset_seed_draws_from_the_configured_start_distribution(env_id, distrib
     draws = [env.reset(seed=s)[0] for s in range(6)]
     assert len({tuple(np.round(o, 12)) for o in draws}) > 1  # seeds give different starts
     np.testing.assert_array_equal(env.reset(seed=0)[0], draws[0])  # the same seed, the same start
-    fixed = gym.make(env_id, horizon=2)  # no distribution: every seed gives the nominal start
+    fixed = gym.make(NOMINAL[env_id], horizon=2)  # no distribution: every seed gives the nominal start
     np.testing.assert_array_equal(fixed.reset(seed=0)[0], fixed.reset(seed=1)[0])
+
+
+# ---------------------------------------------------------------------- gym conventions
+BUILTIN = [task_spec("block2d"), task_spec("peg")]
+
+
+@pytest.mark.parametrize("spec", BUILTIN, ids=lambda s: s.name)
+def test_default_ids_start_from_the_training_distribution_and_nominal_ids_do_not(spec):
+    noisy, nominal = gym.make(spec.gym_id, horizon=2), gym.make(spec.nominal_gym_id, horizon=2)
+    # the registered noise is the one `es-impedance train` uses by default (its TaskSpec)
+    assert spec.start_noise(noisy.unwrapped.config) == spec.robust_noise > 0
+    assert spec.start_noise(nominal.unwrapped.config) == 0.0
+    o3, o4 = noisy.reset(seed=3)[0], noisy.reset(seed=4)[0]
+    assert not np.array_equal(o3, o4)
+    np.testing.assert_array_equal(noisy.reset(seed=3)[0], o3)  # the same seed, the same start
+    n3, n4 = nominal.reset(seed=3)[0], nominal.reset(seed=4)[0]
+    np.testing.assert_array_equal(n3, n4)
+    start = nominal.unwrapped.nominal_starts()[0]
+    if spec.name == "block2d":
+        np.testing.assert_array_equal(n3[:2], start - nominal.unwrapped.goal)
+    else:
+        np.testing.assert_array_equal(nominal.unwrapped.data.qpos, start)
+    # a keyword overrides the registered noise
+    assert spec.start_noise(gym.make(spec.gym_id, horizon=2, **{spec.noise_field: 0.0}).unwrapped.config) == 0.0
+
+
+@pytest.mark.parametrize("spec", BUILTIN, ids=lambda s: s.name)
+def test_max_episode_steps_is_the_horizon_and_the_episode_truncates_there_once(spec):
+    for gym_id in (spec.gym_id, spec.nominal_gym_id):
+        env = gym.make(gym_id)
+        assert env.spec.max_episode_steps == gym.spec(gym_id).max_episode_steps == spec.horizon
+        assert env.unwrapped.horizon == spec.config_class().horizon == spec.horizon
+    env = gym.make(spec.nominal_gym_id) if spec.name == "block2d" else gym.make(spec.nominal_gym_id, horizon=12,
+                                                                                max_episode_steps=12)
+    T = env.unwrapped.horizon
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(env.action_space.shape))[2:4] for _ in range(T)]
+    assert [t for t, (term, trunc) in enumerate(flags, 1) if term or trunc] == [T]
+    assert flags[-1] == (False, True)  # truncated (a time limit), not terminated
+
 
 
 # ---------------------------------------------------------------------- rendering

@@ -55,9 +55,10 @@ def test_every_list_of_tasks_is_derived_from_the_registry(capsys):
     specs = task_specs()
     names = [s.name for s in specs]
     assert names[:2] == ["block2d", "peg"]
-    assert list(TASKS) == names and dict(registration.ENV_IDS) == {s.gym_id: s.env for s in specs}
+    assert list(TASKS) == names
+    assert dict(registration.ENV_IDS) == {i: s.env for s in specs for i in (s.gym_id, s.nominal_gym_id)}
     for s in specs:
-        assert gym.spec(s.gym_id).entry_point == s.env
+        assert gym.spec(s.gym_id).entry_point == gym.spec(s.nominal_gym_id).entry_point == s.env
         cls = registration.load(s.env)
         assert getattr(envs, cls.__name__) is cls and getattr(envs, s.config_class.__name__) is s.config_class
         assert issubclass(cls, Task)
@@ -108,9 +109,10 @@ def test_a_task_that_lacks_a_hook_says_which():
 
 # ---------------------------------------------------------------------- a task in one module
 def test_a_task_from_one_module_works_through_gym_and_the_rollout_driver(pointmass):
-    env = gym.make(pointmass.GYM_ID, horizon=5)
+    env = gym.make(pointmass.SPEC.nominal_gym_id, horizon=5)
     obs, info = env.reset(seed=0)
     assert obs.shape == (4,) and np.allclose(obs[:2], (0.3, -0.2))
+    assert gym.make(pointmass.GYM_ID).spec.max_episode_steps == pointmass.HORIZON  # the plugin's registered T
     obs, r, terminated, truncated, info = env.step(np.array([-1.0, 1.0]))
     assert r < 0 and not terminated and not truncated and info["distance"] < np.hypot(0.3, 0.2)
     # the batched episode equals the gymnasium episode (same physics in the same order)

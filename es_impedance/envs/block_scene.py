@@ -14,6 +14,7 @@ import numpy as np
 from .._validation import require_positive_number
 from ..exceptions import InvalidInputError
 from .rewards import ShapedReward
+from .task_block2d import HORIZON
 
 __all__ = [
     "BLOCK_STARTS", "BLOCK_WALLS", "JOINT_HIGH", "JOINT_LOW", "REWARD_DISTANCES", "Block2DConfig", "block2d_xml",
@@ -64,7 +65,7 @@ class Block2DConfig:
     start: tuple[float, float] | str = "default"
     start_noise: float = 0.0
     goal: tuple[float, float] = (0.4, -0.1)
-    horizon: int = 200
+    horizon: int = HORIZON
     frame_skip: int = 1
     timestep: float = 0.01
     integrator: str = "RK4"

@@ -54,6 +54,7 @@ from ..control.spec import DEFAULTS as CONTROLLER_DEFAULTS
 from ..exceptions import ESImpedanceError, InvalidInputError
 from ..robots import load_robot
 from .rewards import ShapedReward
+from .task_peg import HORIZON
 
 MAX_JOINT_NOISE = 4.0 * math.pi  # rad: the widest initial_joint_noise (starts are clipped to the limits)
 
@@ -115,7 +116,7 @@ class PegConfig:
     timestep: float = 0.01
     integrator: str = "RK4"
     frame_skip: int = 5
-    horizon: int = 200
+    horizon: int = HORIZON
     gravity: bool = True
     rot_stiffness: float = CONTROLLER_DEFAULTS.rot_stiffness
     rot_damping: float | None = None

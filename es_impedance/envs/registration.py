@@ -4,6 +4,7 @@ gymnasium registration, the CLI, training, evaluation, plots and the baselines r
     import gymnasium as gym
     import es_impedance  # noqa: F401  (registers the ids; loads no MuJoCo or Pinocchio)
     env = gym.make("es_impedance/Block2DInsertion-v0")                  # or PegInHole-v0
+    env = gym.make("es_impedance/Block2DInsertionNominal-v0")           # the noise-free start
     env = gym.make("es_impedance/PegInHole-v0", initial_joint_noise=0.05, action_bound=10.0)
     env = gym.make("es_impedance:es_impedance/PegInHole-v0")   # without importing anything first
 
@@ -16,9 +17,33 @@ first time a registry is read (:func:`load_plugins`; the optimiser registry of
 :mod:`es_impedance.learn.optimizers` reads the same variable), or imported by the caller.
 Registering a task registers its gymnasium id.
 
+Each task registers two ids (:meth:`TaskSpec.gym_registrations`, the one place they are
+derived):
+
+=========================================  ==================================================
+id                                         start of ``reset(seed=s)``
+=========================================  ==================================================
+``gym_id`` (``.../Block2DInsertion-v0``)   the task's start distribution: the config field
+                                           ``noise_field`` = ``robust_noise``, the start noise
+                                           ``es-impedance train`` uses by default (block 0.05 m
+                                           per axis, peg 0.1 rad per joint); a seed fixes the
+                                           draw, two seeds give two starts
+``nominal_gym_id`` (``...Nominal-v0``)     the nominal start(s) without noise (the paper's
+                                           single start; every seed the same start)
+=========================================  ==================================================
+
+Both register ``max_episode_steps`` = ``TaskSpec.horizon`` (the config's default T), so
+``gym.make`` adds gymnasium's TimeLimit at the step where the environment itself truncates:
+the two coincide (one ``truncated=True`` at step T, never two limits). A ``horizon=``
+override changes the environment's own truncation but not the registered limit: pass
+``max_episode_steps=`` with it when the horizon is longer (gymnasium's TimeLimit would
+otherwise cut the episode at the registered T).
+
 Keyword arguments of ``make`` are fields of the task's config plus the environment's own
-options (``render_mode``, ``observation_dtype``, ``camera``; the peg also ``action_bound``).
-The environments truncate their own episodes at T steps, so no TimeLimit wrapper is added.
+options (``render_mode``, ``observation_dtype``, ``camera``, ``normalize_actions``; the peg
+also ``action_bound``). A keyword overrides the registered start noise (``gym.make(id,
+start_noise=0.02)``); so does it a ``config=`` argument's field: give a config to the
+nominal id, or its noise as a keyword.
 
 Why ``import es_impedance`` and not a package entry point: gymnasium 1.x no longer loads
 plugins from package metadata (the ``gymnasium.envs`` entry-point group of gym 0.26 and
@@ -40,6 +65,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import gymnasium as gym
+from gymnasium.envs.registration import get_env_id, parse_env_id
 
 from ..exceptions import InvalidInputError
 
@@ -157,6 +183,9 @@ class TaskSpec:
     ``robust_validation_scenes``: names of :attr:`scenes` to validate in, () = the training
     scene).
 
+    Episodes: ``horizon`` (T policy steps of the config's default; registered as gymnasium's
+    ``max_episode_steps``; None: no limit registered).
+
     Command line: ``options`` (:class:`TaskOption`), ``scenes`` (:class:`SceneVariants` or
     None). Evaluation and figures: ``plot_plane(env)`` (what :mod:`es_impedance.learn.plots`
     draws: a dict with "axes", "labels", "extent", "goal", "rects"; None: no figure). Baselines:
@@ -185,10 +214,14 @@ class TaskSpec:
     plot_plane: str | Callable | None = None
     ppo_hidden: tuple | None = None
     action_bound_option: str | None = None
+    horizon: int | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
             raise InvalidInputError(f"name: expected a lowercase identifier, got {self.name!r}")
+        if self.horizon is not None and (isinstance(self.horizon, bool) or not isinstance(self.horizon, int)
+                                         or self.horizon < 1):
+            raise InvalidInputError(f"horizon: expected an integer >= 1 or None, got {self.horizon!r}")
         if self.scenes is not None and not set(self.robust_validation_scenes) <= set(self.scenes.names):
             raise InvalidInputError(f"robust_validation_scenes: expected names of {self.scenes.names}, "
                                     f"got {self.robust_validation_scenes!r}")
@@ -214,6 +247,20 @@ class TaskSpec:
         """"m per axis", "rad per joint"."""
         return f"{self.noise_unit} {self.noise_per}".strip()
 
+    @property
+    def nominal_gym_id(self) -> str:
+        """The id of the noise-free variant: ``gym_id`` with "Nominal" appended to its name
+        ("es_impedance/PegInHole-v0" -> "es_impedance/PegInHoleNominal-v0")."""
+        namespace, name, version = parse_env_id(self.gym_id)
+        return get_env_id(namespace, name + "Nominal", version)
+
+    def gym_registrations(self) -> dict[str, dict]:
+        """gymnasium id -> the keyword arguments registered with it (module docstring):
+        ``gym_id`` starts from the start distribution of robust training (``noise_field`` =
+        ``robust_noise``), ``nominal_gym_id`` from the nominal start(s) (``noise_field`` = 0)."""
+        return {self.gym_id: {self.noise_field: float(self.robust_noise)},
+                self.nominal_gym_id: {self.noise_field: 0.0}}
+
 
 _TASKS: dict[str, TaskSpec] = {}
 _BUILTIN_LOADED = [False]
@@ -225,22 +272,27 @@ def register_task(spec: TaskSpec, *, replace: bool = False) -> TaskSpec:
     or gymnasium id is refused unless ``replace``."""
     if not isinstance(spec, TaskSpec):
         raise InvalidInputError(f"spec: expected a TaskSpec, got {type(spec).__name__}")
-    clash = [s.name for s in _TASKS.values() if s.name != spec.name and s.gym_id == spec.gym_id]
+    ids = spec.gym_registrations()
+    clash = [s.name for s in _TASKS.values() if s.name != spec.name and set(s.gym_registrations()) & set(ids)]
     if clash or (spec.name in _TASKS and not replace):
         raise InvalidInputError(f"spec: the task {spec.name!r} (gym id {spec.gym_id!r}) is already registered"
                                 f"{' as ' + repr(clash[0]) if clash else ''}")
+    if spec.name in _TASKS:
+        unregister_task(spec.name)
     _TASKS[spec.name] = spec
-    if spec.gym_id in gym.registry:
-        del gym.registry[spec.gym_id]
-    gym.register(id=spec.gym_id, entry_point=spec.env)
+    for gym_id, kwargs in ids.items():
+        if gym_id in gym.registry:
+            del gym.registry[gym_id]
+        gym.register(id=gym_id, entry_point=spec.env, kwargs=kwargs, max_episode_steps=spec.horizon)
     return spec
 
 
 def unregister_task(name: str) -> None:
-    """Remove a task (and its gymnasium id); for tests of plugins."""
+    """Remove a task (and its gymnasium ids); for tests of plugins."""
     spec = _TASKS.pop(name, None)
-    if spec is not None and spec.gym_id in gym.registry:
-        del gym.registry[spec.gym_id]
+    for gym_id in () if spec is None else spec.gym_registrations():
+        if gym_id in gym.registry:
+            del gym.registry[gym_id]
 
 
 def register_envs() -> None:
@@ -327,10 +379,11 @@ def scene_refusal(option: str) -> str:
 
 
 class _EnvIds(Mapping):
-    """gymnasium id -> entry point of every registered task (a live view of the registry)."""
+    """gymnasium id -> entry point of every registered task, both ids of each
+    (:meth:`TaskSpec.gym_registrations`; a live view of the registry)."""
 
     def _ids(self) -> dict:
-        return {s.gym_id: s.env for s in task_specs()}
+        return {gym_id: s.env for s in task_specs() for gym_id in s.gym_registrations()}
 
     def __getitem__(self, key):
         return self._ids()[key]
@@ -345,5 +398,5 @@ class _EnvIds(Mapping):
         return repr(self._ids())
 
 
-#: gymnasium id -> entry point of every registered task
+#: gymnasium id -> entry point of every registered task (its default and its nominal id)
 ENV_IDS: Mapping = _EnvIds()

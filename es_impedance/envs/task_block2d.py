@@ -20,7 +20,10 @@ from __future__ import annotations
 
 from .registration import TaskOption, TaskSpec, register_task
 
-__all__ = ["SPEC", "block_plot_plane"]
+__all__ = ["HORIZON", "SPEC", "block_plot_plane"]
+
+#: T, policy steps per episode: the config's default horizon and the registered max_episode_steps
+HORIZON = 200
 
 
 def _is_number(text: str) -> bool:
@@ -68,5 +71,6 @@ SPEC = register_task(TaskSpec(
                    paper=("euclidean",), paper_reason="the paper's reward uses the euclidean distance"),
     ),
     plot_plane=block_plot_plane,
+    horizon=HORIZON,
     ppo_hidden=(16, 16),
 ))

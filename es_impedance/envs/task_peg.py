@@ -29,7 +29,10 @@ from __future__ import annotations
 
 from .registration import SceneVariants, TaskOption, TaskSpec, register_task
 
-__all__ = ["SPEC", "peg_plot_plane"]
+__all__ = ["HORIZON", "SPEC", "peg_plot_plane"]
+
+#: T, policy steps per episode: the config's default horizon and the registered max_episode_steps
+HORIZON = 200
 
 
 def peg_plot_plane(env) -> dict:
@@ -73,6 +76,7 @@ SPEC = register_task(TaskSpec(
                         "physical one)",
         refusal="has a hole"),
     plot_plane=peg_plot_plane,
+    horizon=HORIZON,
     ppo_hidden=(32, 32),
     action_bound_option="action_bound",
 ))

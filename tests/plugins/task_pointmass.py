@@ -31,6 +31,7 @@ from es_impedance.exceptions import InvalidInputError
 NAME = "pointmass"
 GYM_ID = "es_impedance_tests/PointMass-v0"
 LIMIT = 0.5  # m: the joint ranges
+HORIZON = 40  # the config's default T and the registered max_episode_steps
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ class PointMassConfig:
     force_limit: float = 5.0
     timestep: float = 0.01
     frame_skip: int = 2
-    horizon: int = 40
+    horizon: int = HORIZON
     success_distance: float = 0.05
 
     def __post_init__(self) -> None:
@@ -210,5 +211,5 @@ SPEC = register_task(TaskSpec(
     name=NAME, gym_id=GYM_ID, env=PointMass, config=PointMassConfig,
     policy_kwargs={"dim": 2, "icnn_hidden": [8], "damping_hidden": [4]},
     default_init_std=0.3, noise_field="start_noise", noise_unit="m", noise_per="per axis",
-    robust_starts=2, robust_noise=0.02, robust_min_std=0.02, robust_validation=0,
+    robust_starts=2, robust_noise=0.02, robust_min_std=0.02, robust_validation=0, horizon=HORIZON,
 ))

@@ -6,8 +6,10 @@ has no PPO baseline), tanh activations, initial action std 2.0
 (``log_std_init = ln 2``), 15 episodes per iteration (``n_steps = 15 T`` with one
 environment), every other setting the stable-baselines3 default (learning rate 3e-4,
 batch 64, 10 epochs, gamma 0.99, GAE lambda 0.95, clip 0.2). It runs on the same
-gymnasium environments as the CEM (the tasks' ``gym_id``: ``es_impedance/Block2DInsertion-v0``,
-``es_impedance/PegInHole-v0``); stable-baselines3 clips the sampled action to the
+gymnasium environments as the CEM, from the paper's single start (the tasks'
+``nominal_gym_id``: ``es_impedance/Block2DInsertionNominal-v0``,
+``es_impedance/PegInHoleNominal-v0``, no start noise unless ``task_kwargs`` give it, as the
+runs of experiments/results.json were made); stable-baselines3 clips the sampled action to the
 action space (block: +-5 N; a task with an unbounded action space is made with its
 ``action_bound_option``, the peg's ``action_bound = force_bound`` = 10 N per axis, a finite box).
 
@@ -78,7 +80,7 @@ def train_ppo(task: str = "block2d", seed: int = 0, iterations: int = 100, *, ep
                 math.isfinite(force_bound) and force_bound > 0):
             raise InvalidInputError(f"force_bound: expected a finite number > 0 (N), got {force_bound!r}")
         options[spec.action_bound_option] = float(force_bound)
-    env = gym.make(spec.gym_id, **(task_kwargs or {}), **options)
+    env = gym.make(spec.nominal_gym_id, **(task_kwargs or {}), **options)
     horizon = env.unwrapped.horizon
     n_steps = int(episodes_per_iteration) * horizon
     rows: list[dict] = []
