@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -64,8 +65,10 @@ def test_without_the_package_import_the_namespace_is_unknown():
 # ---------------------------------------------------------------------- env checker, dtypes
 @pytest.mark.parametrize("env_id, kwargs", [
     (BLOCK, {}), (BLOCK, {"observation_dtype": np.float32}), (NOMINAL[BLOCK], {}),
+    (BLOCK, {"normalize_actions": True}),
     (PEG, {"horizon": 5}), (PEG, {"horizon": 5, "action_bound": 10.0}), (NOMINAL[PEG], {"horizon": 5}),
     (PEG, {"horizon": 5, "observation_dtype": "float32", "action_bound": 10.0}),
+    (PEG, {"horizon": 5, "action_bound": 10.0, "normalize_actions": True}),
 ])
 def test_gymnasium_env_checker(env_id, kwargs):
     env = gym.make(env_id, **kwargs)
@@ -78,6 +81,8 @@ def test_gymnasium_env_checker(env_id, kwargs):
     advice = ("recommend using a symmetric and normalized space", "Box observation space minimum value is",
               "Box observation space maximum value is")
     problems = [str(w.message) for w in caught if not any(a in str(w.message) for a in advice)]
+    if kwargs.get("normalize_actions"):  # [-1, 1]: not even the advice to normalise
+        assert not [w for w in caught if "action space" in str(w.message)]
     unbounded = env_id in (PEG, NOMINAL[PEG]) and "action_bound" not in kwargs
     if unbounded:
         assert problems and all("Box action space" in p and "infinity" in p for p in problems), problems
@@ -201,6 +206,53 @@ def test_max_episode_steps_is_the_horizon_and_the_episode_truncates_there_once(s
     assert [t for t, (term, trunc) in enumerate(flags, 1) if term or trunc] == [T]
     assert flags[-1] == (False, True)  # truncated (a time limit), not terminated
 
+
+@pytest.mark.parametrize("gym_id, physical, unit_action", [
+    (NOMINAL[BLOCK], {}, [1.0, -1.0]), (NOMINAL[PEG], {"action_bound": 10.0}, [1.0, -1.0, 0.25]),
+])
+def test_normalised_actions_map_onto_the_limits(gym_id, physical, unit_action):
+    kw = {"horizon": 4, **physical}
+    plain, norm = gym.make(gym_id, **kw), gym.make(gym_id, normalize_actions=True, **kw)
+    limit = plain.action_space.high
+    assert np.array_equal(norm.action_space.low, -np.ones_like(limit)) and np.array_equal(norm.action_space.high,
+                                                                                          np.ones_like(limit))
+    assert norm.action_space.dtype == plain.action_space.dtype
+    plain.reset(seed=0)
+    norm.reset(seed=0)
+    a = np.array(unit_action)
+    for normalised, force in ((a, a * limit), (2.0 * a, 2.0 * a * limit), (-0.5 * a, -0.5 * a * limit)):
+        # +-1 is the limit, and beyond it the same force beyond the limit (clipped and reported as such)
+        on, rn, *_, inn = norm.step(normalised)
+        op, rp, *_, inp = plain.step(force)
+        np.testing.assert_array_equal(on, op)
+        assert rn == rp and inn["action_clipped"] == inp["action_clipped"] == bool(np.any(np.abs(normalised) > 1))
+        np.testing.assert_array_equal(inn["applied_action"], inp["applied_action"])
+    with pytest.raises(InvalidInputError, match="action"):
+        norm.step(np.full(len(a), np.nan))
+
+
+def test_normalised_actions_refuse_an_unbounded_box_and_a_non_boolean():
+    with pytest.raises(InvalidInputError, match="normalize_actions.*action_bound"):
+        gym.make(PEG, normalize_actions=True)
+    with pytest.raises(InvalidInputError, match="normalize_actions"):
+        gym.make(BLOCK, normalize_actions="yes")
+
+
+def _documented_info_keys(cls) -> tuple[set, set]:
+    """(keys of reset's and step's info, keys only in step's) from the class docstring's table."""
+    lines = [line.strip() for line in cls.__doc__.split("Info of")[1].splitlines()]
+    rules = [i for i, line in enumerate(lines) if line.startswith("====")]
+    body = lines[rules[1] + 1:rules[2]]  # the rows between the header's rule and the closing one
+    rows = [re.fullmatch(r"``(\w+)``\s+\S+\s+(.*)", line).groups() for line in body]
+    return {k for k, _ in rows}, {k for k, meaning in rows if meaning.startswith("step:")}
+
+
+@pytest.mark.parametrize("gym_id, kwargs", [(BLOCK, {}), (PEG, {"horizon": 2})])
+def test_the_documented_info_keys_are_the_info_keys(gym_id, kwargs):
+    env = gym.make(gym_id, **kwargs)
+    keys, step_only = _documented_info_keys(type(env.unwrapped))
+    assert set(env.reset(seed=0)[1]) == keys - step_only
+    assert set(env.step(np.zeros(env.action_space.shape))[-1]) == keys
 
 
 # ---------------------------------------------------------------------- rendering

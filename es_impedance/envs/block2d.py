@@ -89,10 +89,33 @@ class Block2DInsertion(RgbArrayRendering, Task):
         observation_dtype: float64 (default) or float32 (observations and their space).
         camera: a :class:`~es_impedance.envs.render.CameraView` (default: top view of the
             workspace). render_size: (width, height) in pixels, at most 640 x 480.
+        normalize_actions: False (default: the action is the force in N, the box +-5 N) or
+            True: the action space is [-1, 1]^2 and u = force_limit a
+            (:mod:`es_impedance.envs.task`; |a| > 1 is a force beyond the limit, clipped and
+            reported as any such force).
 
     ``reset(seed=None, options=None)``: options may hold "start" (x, y) in m and
-    "velocity" (2,) in m/s for this episode. ``step(u)``: u (2,) force in N.
+    "velocity" (2,) in m/s for this episode. ``step(u)``: u (2,) force in N (or normalised).
     ``rollout_population(policy, thetas)``: P energy-shaping policies at once.
+
+    Info of ``reset`` and ``step`` (the keys marked "step" only in ``step``'s):
+
+    ========================  =====  ======================================================
+    key                       unit   meaning
+    ========================  =====  ======================================================
+    ``position_error``        m      (2,) e = p - goal of the block centre, now
+    ``distance``              m      |e| now
+    ``insertion_depth``       m      depth of the leading face in the slot now (module docstring)
+    ``max_insertion_depth``   m      its maximum over the episode so far
+    ``min_distance``          m      min_t |e_t| so far
+    ``success_depth``         bool   max_insertion_depth >= success_depth (the paper's criterion)
+    ``success_distance``      bool   min_distance < success_distance (the authors' code's)
+    ``success``               bool   the one of the two that ``success_criterion`` names
+    ``action_clipped``        bool   this step's force exceeded +-force_limit (MuJoCo clamps it)
+    ``clipped_steps``         count  steps with a clipped force so far
+    ``step``                  count  policy steps taken in the episode
+    ``applied_action``        N      step: (2,) the force applied (the commanded one clipped)
+    ========================  =====  ======================================================
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
@@ -101,7 +124,7 @@ class Block2DInsertion(RgbArrayRendering, Task):
 
     def __init__(self, config: Block2DConfig | None = None, *, render_mode: str | None = None,
                  observation_dtype=np.float64, camera: CameraView | None = None,
-                 render_size: tuple[int, int] = (480, 480), **overrides) -> None:
+                 render_size: tuple[int, int] = (480, 480), normalize_actions: bool = False, **overrides) -> None:
         super().__init__()
         self.render_mode = check_render_mode(render_mode)
         self.observation_dtype = observation_dtype_of(observation_dtype)
@@ -117,6 +140,7 @@ class Block2DInsertion(RgbArrayRendering, Task):
                          if config.reward_distance == "geodesic" else None)
         lim = self.force_limit
         self.action_space = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float64)
+        self.set_action_normalization(normalize_actions)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=self.observation_dtype)
         self.scene_renderer = SceneRenderer(self.model, self.default_camera if camera is None else camera, *_size(render_size))
         # 1 / (policy step) frames per second: a video of the episode plays in real time
@@ -253,7 +277,7 @@ class Block2DInsertion(RgbArrayRendering, Task):
             raise InvalidInputError("step: call reset() before step()")
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
-        u = finite_vector(action, "action", 2)
+        u = self.physical_action(action)
         check_action_energy(u)
         clipped = bool(np.any(np.abs(u) > self.force_limit))
         self.data.ctrl[:] = u

@@ -59,7 +59,6 @@ import numpy as np
 
 from .chain import HingeChain
 from .._validation import (
-    finite_vector,
     is_numeric,
     positive_float,
     positive_vector,
@@ -99,9 +98,33 @@ class PegInHole(RgbArrayRendering, Task):
         observation_dtype: float64 (default) or float32 (observations and their space).
         camera: a :class:`~es_impedance.envs.render.CameraView`. render_size: (width,
             height) in pixels, at most 640 x 480.
+        normalize_actions: False (default) or True: the action space is [-1, 1]^3 and
+            u = action_bound a (:mod:`es_impedance.envs.task`); needs ``action_bound``
+            (an unbounded box has no [-1, 1] image: InvalidInputError).
 
     ``reset(seed=None, options=None)``: options may hold "qpos" (7,) initial joints (rad).
-    ``step(u)``: u (3,) translational force (N) of the control frame.
+    ``step(u)``: u (3,) translational force (N) of the control frame (or normalised).
+
+    Info of ``reset`` and ``step`` (the keys marked "step" only in ``step``'s):
+
+    ========================  =====  ======================================================
+    key                       unit   meaning
+    ========================  =====  ======================================================
+    ``tip_error``             m      (3,) peg tip - its goal (the hole's floor centre), now
+    ``distance``              m      |tip_error| now
+    ``rotation_error``        rad    angle of R R*^T of the control frame now
+    ``insertion_depth``       m      depth of the tip below the opening now (module docstring)
+    ``max_insertion_depth``   m      its maximum over the episode so far
+    ``min_xy_distance``       m      min_t |tip_xy - goal_xy| so far
+    ``success_depth``         bool   max_insertion_depth >= success_depth (the paper's criterion)
+    ``success_distance``      bool   min_xy_distance < success_distance (the authors' code's)
+    ``success``               bool   the one of the two that ``success_criterion`` names
+    ``torque_clipped``        bool   a joint torque of this step hit its actuator limit
+    ``action_clipped``        bool   this step's force exceeded ``action_bound`` (clipped to it)
+    ``clipped_steps``         count  steps with a clipped torque so far
+    ``step``                  count  policy steps taken in the episode
+    ``applied_action``        N      step: (3,) the force applied (the commanded one clipped)
+    ========================  =====  ======================================================
     ``rollout_population(policy, thetas, seed)``: P energy-shaping policies at once.
     ``controller(policy)``: a CartesianESController with this task's settings.
     """
@@ -111,7 +134,7 @@ class PegInHole(RgbArrayRendering, Task):
 
     def __init__(self, config: PegConfig | None = None, *, action_bound: float | None = None,
                  render_mode: str | None = None, observation_dtype=np.float64, camera: CameraView | None = None,
-                 render_size: tuple[int, int] = (480, 480), **overrides) -> None:
+                 render_size: tuple[int, int] = (480, 480), normalize_actions: bool = False, **overrides) -> None:
         super().__init__()
         self.render_mode = check_render_mode(render_mode)
         self.observation_dtype = observation_dtype_of(observation_dtype)
@@ -146,6 +169,7 @@ class PegInHole(RgbArrayRendering, Task):
         self._fid = self.robot.tool_frame_id
         b = np.inf if action_bound is None else action_bound
         self.action_space = gym.spaces.Box(-b, b, shape=(3,), dtype=np.float64)
+        self.set_action_normalization(normalize_actions)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=self.observation_dtype)
         if camera is None:
             mid = 0.5 * (self.tip_goal + self.tip_start)
@@ -310,7 +334,7 @@ class PegInHole(RgbArrayRendering, Task):
             raise InvalidInputError("step: call reset() before step()")
         if self._t >= self.horizon:
             raise InvalidInputError(f"step: the episode ended after {self.horizon} steps; call reset()")
-        u = finite_vector(action, "action", 3)
+        u = self.physical_action(action)
         check_action_energy(u)
         applied = u if self.action_bound is None else np.clip(u, -self.action_bound, self.action_bound)
         action_clipped = bool(np.any(applied != u))

@@ -17,7 +17,16 @@ else. What a subclass provides:
   with one population action per policy step; ``rollout_population`` (the backends' entry);
 * :meth:`initial_action_within_limits`: the rejection test of training's samples;
 * ``step``'s info carries "success", "max_insertion_depth" (m; 0.0 where the task has no
-  depth), "distance" (m, to the goal) and "clipped_steps" (evaluation reads them).
+  depth), "distance" (m, to the goal) and "clipped_steps" (evaluation reads them); each
+  environment's docstring tables all of its keys.
+
+Normalised actions (``normalize_actions=True``, :meth:`Task.set_action_normalization`): the
+action space becomes [-1, 1]^n and an action a maps linearly onto the task's action box
+[lo, hi]: u = c + h a with c = (hi + lo) / 2, h = (hi - lo) / 2 (so a = +-1 is the limit
+itself, bit for bit on a symmetric box). As gymnasium's RescaleAction, the map does not clip:
+a normalised action outside [-1, 1] is a force outside the box, which the task handles as any
+such force (clipped to the box and reported by ``info["action_clipped"]``; the reward's effort
+penalty sees the commanded force). A non-finite action is refused (InvalidInputError).
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from typing import Protocol
 import gymnasium as gym
 import numpy as np
 
+from .._validation import finite_vector
 from ..exceptions import InvalidInputError
 from .rollout import Population, RolloutResult, prepare_population
 
@@ -55,6 +65,7 @@ class Task(gym.Env):
 
     dim: int
     horizon: int
+    normalize_actions: bool = False  # set_action_normalization
 
     @property
     def goal_point(self) -> np.ndarray:
@@ -92,6 +103,44 @@ class Task(gym.Env):
         raise NotImplementedError(f"{type(self).__name__}.rollout_population")
 
     # ------------------------------------------------------------------ helpers for subclasses
+    def set_action_normalization(self, normalize_actions: bool) -> None:
+        """Call at the end of ``__init__``, once ``action_space`` is the task's box [lo, hi]
+        (physical units): keeps it as ``physical_action_space`` and, when
+        ``normalize_actions``, makes ``action_space`` [-1, 1]^n (module docstring). A box
+        with an infinite bound cannot be normalised (InvalidInputError)."""
+        if not isinstance(normalize_actions, (bool, np.bool_)):
+            raise InvalidInputError(f"normalize_actions: expected True or False, got {normalize_actions!r}")
+        box = self.action_space
+        self.physical_action_space = box
+        self.normalize_actions = bool(normalize_actions)
+        if not self.normalize_actions:
+            return
+        if not (np.isfinite(box.low).all() and np.isfinite(box.high).all()):
+            raise InvalidInputError(
+                f"normalize_actions: expected a bounded action space to map [-1, 1] onto, got the box "
+                f"[{box.low.tolist()}, {box.high.tolist()}]; bound it first{self._bound_hint()}")
+        self._action_centre = 0.5 * (box.high.astype(np.float64) + box.low)
+        self._action_half_range = 0.5 * (box.high.astype(np.float64) - box.low)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=box.shape, dtype=box.dtype)
+
+    def _bound_hint(self) -> str:
+        from .registration import task_spec_for
+
+        try:
+            option = task_spec_for(self).action_bound_option
+        except InvalidInputError:
+            return ""
+        return "" if option is None else f" (the option {option}=b gives the box [-b, b])"
+
+    def physical_action(self, action) -> np.ndarray:
+        """The task's action (physical units, float64 (n,)) of an action of ``action_space``:
+        ``action`` itself (checked finite, shape (n,)), or c + h a when normalised."""
+        n = getattr(self, "physical_action_space", self.action_space).shape[0]
+        a = finite_vector(action, "action", n)
+        if not self.normalize_actions:
+            return a
+        return self._action_centre + self._action_half_range * a
+
     def population(self, policy, thetas, offsets, task: str) -> Population:
         """``policy`` itself when it is a prepared Population; else thetas (P, n) prepared
         for this task (validated and centred), or taken as they are with the given offsets."""
