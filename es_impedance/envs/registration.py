@@ -23,13 +23,11 @@ derived):
 =========================================  ==================================================
 id                                         start of ``reset(seed=s)``
 =========================================  ==================================================
-``gym_id`` (``.../Block2DInsertion-v0``)   the task's start distribution: the config field
-                                           ``noise_field`` = ``robust_noise``, the start noise
-                                           ``es-impedance train`` uses by default (block 0.05 m
-                                           per axis, peg 0.1 rad per joint); a seed fixes the
-                                           draw, two seeds give two starts
-``nominal_gym_id`` (``...Nominal-v0``)     the nominal start(s) without noise (the paper's
-                                           single start; every seed the same start)
+``gym_id`` (``.../Block2DInsertion-v0``)   the task's start distribution: ``noise_field`` =
+                                           ``robust_noise``, the default of ``es-impedance
+                                           train`` (block 0.05 m per axis, peg 0.1 rad per
+                                           joint); a seed fixes the draw
+``nominal_gym_id`` (``...Nominal-v0``)     the nominal start(s), no noise (every seed the same)
 =========================================  ==================================================
 
 Both register ``max_episode_steps`` = ``TaskSpec.horizon`` (the config's default T), so
