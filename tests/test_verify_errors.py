@@ -49,7 +49,7 @@ def test_a_diagnostic_whose_policy_raised_fails_the_controller_certificate():
     assert res.message.startswith("ERROR: the check raised ZeroDivisionError: float division by zero (at ")
     assert "\n" not in res.message and "test_verify_errors.py" in res.message
     text = cert.format()
-    assert "FAILED (free_motion_convergence)" in text and "ERR   free_motion_convergence" in text
+    assert "FAILED (free_motion_convergence)" in text and "ERROR   free_motion_convergence" in text
     assert verify.ControllerCertificate.from_dict(json.loads(cert.to_json())).ok is False
     # the same diagnostic with a policy that does not raise passes
     assert verify.certify_controller(spring(), "yumi_right", checks=("free_motion_convergence",), budget="quick").ok
@@ -57,7 +57,7 @@ def test_a_diagnostic_whose_policy_raised_fails_the_controller_certificate():
 
 def test_the_command_line_exits_1_when_a_check_raises(tmp_path):
     """``python -m verify P`` with a plugin policy diagnostic that divides by zero: exit 1,
-    the line "ERR  raising_policy_diagnostic" with the one-line cause, result FAILED. Fails
+    the line "ERROR  raising_policy_diagnostic" with the one-line cause, result FAILED. Fails
     when the policy runner lets the check's result pass (or crashes with a traceback)."""
     ckpt = tmp_path / "p.safetensors"
     es.save_policy(spring(), ckpt)
@@ -70,7 +70,7 @@ def test_the_command_line_exits_1_when_a_check_raises(tmp_path):
     assert "result: FAILED (raising_policy_diagnostic)" in proc.stdout
     line = next(ln for ln in proc.stdout.splitlines() if "ERROR: the check raised" in ln)
     assert "ZeroDivisionError: float division by zero (at checks_raising.py:" in line
-    assert "ERR   raising_policy_diagnostic" in proc.stdout
+    assert "ERROR   raising_policy_diagnostic" in proc.stdout
 
 
 @pytest.mark.slow

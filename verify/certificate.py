@@ -257,17 +257,17 @@ class Certificate:
             f"  about: {self.describe_subject()}",
             f"  seed {self.seed}, budget {self.budget.get('name', '?')}, domain {d.describe()} ({d.source}), "
             f"{self.seconds:.2f} s",
-            "  policy checks (evidence: proof = follows from the structure below, search = no counterexample found):",
+            "  policy checks (PROVED = follows from the structure below; PASSED = searched, no counterexample found):",
         ]
         for c in self.checks.values():
             lines.append("    " + c.summary())
             if not c.passed or verbose:
-                lines.append("        " + c.message)
+                lines.append("        " + c.report_message())
         if self.structural is not None:
-            status = "ok" if self.structural["ok"] else "FAILED"
-            lines.append(f"  structural facts ({status}):")
+            status = "all required hold" if self.structural["ok"] else "FAILED"
+            lines.append(f"  structural facts ({status}; yes = holds, no = does not hold, only withholds a proof):")
             for f in self.structural["facts"]:
-                mark = "ok  " if f["ok"] else ("FAIL" if f.get("required", True) else "no  ")
+                mark = "yes   " if f["ok"] else ("FAILED" if f.get("required", True) else "no    ")
                 lines.append(f"    {mark} {f['name']:<32} -> {f['check']:<26} {f['detail']}")
         else:
             lines.append("  structural facts: none (not an ESPolicy; search evidence only)")
@@ -367,6 +367,7 @@ def certify(
     length_scale: float = 1.0,
     velocity_scale: float = 1.0,
     checks: tuple[str, ...] | None = None,
+    progress=None,
 ) -> Certificate:
     """Verify a policy: every registered policy check (hypothesis searches and the domain
     falsifier, seeded from ``seed`` and each check's name: reproducible) and, for an
@@ -388,6 +389,9 @@ def certify(
             ~1e-9 to 1e4 length_scale by the hypothesis searches).
         velocity_scale: the velocity unit (m/s).
         checks: a subset of the check names (default: all).
+        progress: None or a function of one line (str), called as each check starts and
+            ends (:func:`verify.registry.progress_line`; ``python -m verify`` prints them
+            on stderr).
 
     Raises:
         TypeError: ``policy`` is neither a path nor an object with the protocol (the
@@ -421,15 +425,22 @@ def certify(
                        identical=derived is not None and derived.comparison.canonical)
     ctx = PolicyContext(view, seed, b, float(length_scale), float(velocity_scale), domain)
     results: dict[str, CheckResult] = {}
-    for spec in registered.values():
-        if spec.name in selected:
-            t1 = time.perf_counter()
-            try:
-                results[spec.name] = spec.function(ctx)
-            except Exception as exc:  # noqa: BLE001 - a check that raised is an ERROR (never a pass), not a crash
-                results[spec.name] = raised_result(spec.name, exc, time.perf_counter() - t1, spec.kind,
-                                                   spec.margin_meaning)
-            ctx.results[spec.name] = results[spec.name]
+    todo = [spec for spec in registered.values() if spec.name in selected]
+    for i, spec in enumerate(todo, 1):
+        t1 = time.perf_counter()
+        if progress is not None:
+            progress(registry.progress_line("policy", i, len(todo), spec.name, None, t1 - t0))
+        try:
+            results[spec.name] = spec.function(ctx)
+        except Exception as exc:  # noqa: BLE001 - a check that raised is an ERROR (never a pass), not a crash
+            results[spec.name] = raised_result(spec.name, exc, time.perf_counter() - t1, spec.kind,
+                                               spec.margin_meaning)
+        ctx.results[spec.name] = results[spec.name]
+        if progress is not None:
+            t2 = time.perf_counter()
+            # the search's outcome; the structure (applied after every check) may make it PROVED
+            progress(registry.progress_line("policy", i, len(todo), spec.name,
+                                            "searched: " + results[spec.name].status, t2 - t0, t2 - t1))
     structural = None if derived is None else derived.facts
     _apply_structure(results, structural)
     info = {"type": type(policy).__name__, "dim": _safe_dim(policy), "repr": _safe_repr(policy)}

@@ -172,19 +172,21 @@ class ControllerCertificate:
 
     def format(self, verbose: bool = False) -> str:
         """Readable multi-line report (verbose: every check's details too)."""
-        head = ("PROVED" if self.proved else "OK (searched and simulated)") if self.ok else \
+        head = ("PROVED" if self.proved else "PASSED (searched and simulated)") if self.ok else \
             f"FAILED ({', '.join(self.failed)})"
         lines = [f"Controller certificate: {head}  (robot {self.robot}, rate {self.rate:g} Hz, seed {self.seed}, "
                  f"{self.seconds:.1f} s)",
-                 "  conditions (decide pass/fail; evidence proof = follows from the law's structure):"]
+                 "  conditions (decide pass/fail; PROVED = follows from the law's structure, PASSED = searched or "
+                 "simulated, N/A = does not apply):"]
         conds = [c for c in self.checks.values() if c.kind == "condition"]
         diags = [c for c in self.checks.values() if c.kind != "condition"]
         for group in (conds, diags):
             if group is diags and diags:
-                lines.append("  diagnostics (measured and reported; pass = the criterion every correct controller meets):")
+                lines.append("  diagnostics (measured and reported, do not decide; PASSED = the criterion every correct "
+                             "controller meets):")
             for c in group:
                 lines.append("    " + c.summary())
-                lines.append("        " + c.message)
+                lines.append("        " + c.report_message())
                 if verbose or not c.passed:
                     lines.append("        margin: " + c.margin_meaning)
                     if c.counterexample is not None:
@@ -213,8 +215,9 @@ class ControllerCertificate:
             if low is None and s.get("holding_above_hz") is not None:
                 low = s["holding_above_hz"]
             lines.append(
-                "  rate scan ({} perturbed starts per rate, simulated): ledger breaks at {} (lowest rate holding {}); "
-                "analytic estimates: Nyquist {:.4g} Hz, Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz "
+                "  rate scan ({} perturbed starts per rate, simulated, decides): ledger breaks at {} (lowest rate "
+                "holding {}); analytic estimates only (translational spring at the tool, not simulated): Nyquist "
+                "{:.4g} Hz, Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz "
                 "(sampled k = {:.4g} N/m)".format(
                     len(s.get("starts", [])) or 1,
                     "no rate >= {:g} Hz".format(s.get("min_rate_hz", 0.0)) if br is None else f"{br:.4g} Hz",
@@ -222,6 +225,12 @@ class ControllerCertificate:
                     _num(e["nyquist_rate_certified_hz"]), _num(e["colgate_rate_certified_hz"]),
                     _num(e["stiffness_certified_N_per_m"]), _num(e["nyquist_rate_sampled_hz"]),
                     _num(e["colgate_rate_sampled_hz"]), _num(e["stiffness_sampled_N_per_m"])))
+            sd = (s.get("stated_divergence") or {}).get("sampled_data") or {}
+            if sd:
+                lines.append("  sampled-data condition at {:g} Hz (joint space, every gain): b + a / 2 = {:.3g} "
+                             "(bound {:g}, diverges at 2), worst joint {!r}: c dt / m = {:.3g}; needs >= {:.0f} Hz"
+                             .format(self.rate, sd["value"], sd["bound"], sd["joint"], sd["c_dt_over_m"],
+                                     sd["required_rate_hz"]))
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -283,6 +292,7 @@ def certify_controller(
     convergence_duration: float | None = None,
     scan: bool = True,
     min_rate: float = 20.0,
+    progress=None,
 ) -> ControllerCertificate:
     """Run the registered controller checks and return a :class:`ControllerCertificate`.
 
@@ -303,6 +313,8 @@ def certify_controller(
             duration, convergence_duration); ``examples``, ``runs``, ``duration``,
             ``convergence_duration`` override single fields.
         scan, min_rate: the sample-rate scan of discrete_time.
+        progress: None or a function of one line (str), called as each check starts and
+            ends (:func:`verify.registry.progress_line`).
     """
     t0 = time.perf_counter()
     _, b = resolve_budget(budget)
@@ -348,10 +360,11 @@ def certify_controller(
         run_set.update(deps.get(w, ()))
     ctx = ControllerContext(controller, rate, int(seed), b)
     ctx.options = {"scan": bool(scan), "min_rate": min_rate}
-    for cs in registered_checks("controller"):
-        if cs.name not in run_set:
-            continue
+    todo = [cs for cs in registered_checks("controller") if cs.name in run_set]
+    for i, cs in enumerate(todo, 1):
         t1 = time.perf_counter()
+        if progress is not None:
+            progress(registry.progress_line("controller", i, len(todo), cs.name, None, t1 - t0))
         try:
             res = cs.function(ctx)
         except Exception as exc:  # noqa: BLE001 - a controller that raises is a finding, not a crash
@@ -360,6 +373,9 @@ def certify_controller(
         if not res.margin_meaning:
             res.margin_meaning = cs.margin_meaning
         ctx.results[cs.name] = res
+        if progress is not None:
+            t2 = time.perf_counter()
+            progress(registry.progress_line("controller", i, len(todo), cs.name, res.status, t2 - t0, t2 - t1))
     out = {k: v for k, v in ctx.results.items() if k in wanted}
     try:
         bounds = certified_bounds(controller.policy).to_dict()

@@ -11,6 +11,11 @@ and how that is known (``evidence``):
 
 ``kind`` is ``"condition"`` (decides pass/fail) or ``"diagnostic"`` (measured and
 reported; its ``passed`` records a criterion every correct object meets).
+
+Every report line says one of :data:`STATUSES`: PROVED (passed, from the structure),
+PASSED (passed by search or simulation: the line says "searched"), FAILED, ERROR (the
+check's code raised) and N/A (the check does not apply to this object:
+``details["applicable"]`` is False; it counts as passed, never as proved).
 """
 
 from __future__ import annotations
@@ -21,10 +26,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CheckResult", "EVIDENCE", "KINDS", "plain", "finite_float", "exception_cause", "raised_result"]
+__all__ = ["CheckResult", "EVIDENCE", "KINDS", "STATUSES", "plain", "finite_float", "exception_cause",
+           "raised_result", "report_message"]
 
 EVIDENCE = ("proof", "search")
 KINDS = ("condition", "diagnostic")
+#: the one vocabulary of every report line and summary (see :attr:`CheckResult.status`)
+STATUSES = ("PROVED", "PASSED", "FAILED", "ERROR", "N/A")
 _BIG = float(np.finfo(np.float64).max)
 
 
@@ -112,6 +120,24 @@ class CheckResult:
         return self.passed and self.evidence == "proof"
 
     @property
+    def applicable(self) -> bool:
+        """False when the check does not apply to the object (``details["applicable"]`` is
+        False, e.g. the moving-goal checks of a controller whose goal jumps): reported N/A."""
+        return not (isinstance(self.details, dict) and self.details.get("applicable", True) is False)
+
+    @property
+    def status(self) -> str:
+        """One of :data:`STATUSES`: ERROR (raised), FAILED, N/A (passed, not applicable),
+        PROVED (passed with evidence "proof"), PASSED (passed by search or simulation)."""
+        if self.raised:
+            return "ERROR"
+        if not self.passed:
+            return "FAILED"
+        if not self.applicable:
+            return "N/A"
+        return "PROVED" if self.evidence == "proof" and self.kind == "condition" else "PASSED"
+
+    @property
     def raised(self) -> bool:
         """The check's code (or the controller or policy it ran) raised: ``details["error"]``
         holds the one-line cause. A check that raised never passes, whatever its kind."""
@@ -138,6 +164,11 @@ class CheckResult:
         """The margin as slack beyond the tolerance: how far the worst case is from failing."""
         if self.raised:
             return "raised, no result"
+        if not self.applicable and self.passed:
+            return "does not apply"
+        div = self.details.get("diverged") if isinstance(self.details, dict) else None
+        if not self.passed and isinstance(div, dict) and "steps" in div:
+            return f"diverged after {div['steps']} steps at {float(div.get('rate', 0.0)):g} Hz"
         if not self.passed:
             return f"violated by {max(-self.margin, 0.0):.2e}"
         if self.margin == 0.0:
@@ -153,17 +184,40 @@ class CheckResult:
         return s if isinstance(s, str) and s else None
 
     def summary(self) -> str:
-        """One line (status, name, evidence, slack, worst criterion, evaluations, time) and,
-        for a searched check, a second line "coverage: ..." (what the search could miss)."""
-        status = "ERR " if self.raised else ("PASS" if self.passed else "FAIL") if self.kind == "condition" else (
-            "diag" if self.passed else "DIAG")
-        how = self.evidence if self.kind == "condition" else "diagnostic"
+        """One line (status of :data:`STATUSES`, name, how it is known, slack, worst
+        criterion, evaluations, time) and, for a searched check, a second line "coverage:
+        ..." (what the search could miss). How it is known: "structure" (proved),
+        "searched" (search or simulation), "diagnostic" (measured, does not decide), "-" (N/A)."""
+        if self.kind != "condition":
+            how = "diagnostic"
+        elif self.status == "N/A":
+            how = "-"
+        else:
+            how = "structure" if self.status == "PROVED" else "searched"
         crit = self.details.get("worst_criterion") if isinstance(self.details, dict) else None
         crit = f" [{crit}]" if crit else ""
-        line = (f"{status}  {self.name:<26} {how:<7} {self.slack_text()}{crit}, "
+        line = (f"{self.status:<6}  {self.name:<26} {how:<10} {self.slack_text()}{crit}, "
                 f"{self.evaluations} evals, {self.seconds:.2f} s")
         cover = self.coverage_statement()
-        return line if cover is None else f"{line}\n        coverage: {cover}"
+        return line if cover is None or self.status == "N/A" else f"{line}\n        coverage: {cover}"
+
+    def report_message(self) -> str:
+        """:attr:`message` for a report line: a leading "OK" (the historic prefix of a
+        passing check's message, kept in the JSON) reads as this check's :attr:`status`."""
+        return report_message(self.message, self.status)
+
+
+def report_message(message: str, status: str) -> str:
+    """``message`` with a leading "OK" replaced by ``status`` ("OK: x" -> "PASSED: x",
+    "OK: not applicable (y)" -> "N/A: y")."""
+    if status == "N/A" and message.startswith("OK: not applicable"):
+        rest = message[len("OK: not applicable"):].strip()
+        if rest.startswith("(") and rest.endswith(")"):
+            rest = rest[1:-1]
+        return f"N/A: {rest}" if rest else "N/A"
+    if message.startswith("OK"):
+        return status + message[2:]
+    return message
 
 
 def exception_cause(exc: BaseException) -> str:

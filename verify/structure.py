@@ -153,7 +153,7 @@ def derive_structure(policy: Any, seed: int = 0, activation_examples: int = 20, 
     act_check = check_activation(act, seed=seed, examples=activation_examples)
     facts.append(_fact(
         "activation_behaviour", "convexity", act_check.passed,
-        f"declared facts of {act.name!r} vs behaviour: {act_check.message}", margin=act_check.margin,
+        f"declared facts of {act.name!r} vs behaviour: {act_check.report_message()}", margin=act_check.margin,
     ))
     # --- stiffness clamp
     lo, hi = src.eta_bounds
