@@ -21,6 +21,17 @@ from .bounds import certified_bounds, sampled_extremes
 from .results import plain as _plain
 from .registry import check_seed
 from .controller_base import ControllerCheckResult, BIG, positive_float, check_result, error_result, robot_of, axis_angle
+from .divergence import DIVERGED_MARGIN_J, ClosedLoopDiverged, Divergence, is_divergence, simulate_or_diverged
+
+
+def diverged_result(name: str, div: Divergence, t0: float, meaning: str, counterexample=None, margin=None,
+                    **details) -> ControllerCheckResult:
+    """The FAILED result of a check whose closed loop diverged: the message says so with
+    the numbers (:meth:`Divergence.describe`), the margin is finite (``margin``, default
+    the ledger margin :attr:`Divergence.margin_J`, J) and ``details["diverged"]`` holds the
+    divergence."""
+    return check_result(name, False, div.margin_J if margin is None else margin, meaning,
+                        "FAILED: " + div.describe(), t0, counterexample, diverged=div.to_dict(), **details)
 
 
 # ---------------------------------------------------------------------------- closed loop
@@ -77,7 +88,12 @@ def check_closed_loop_ledger(controller, rate: float = 1000.0, seed: int = 0, ru
                 env = random_environment(robot, rng, center=controller.goal_position, q0=q0,
                                          obstacle_center=tool_center, kinds=("spring", "wall", "obstacle"),
                                          max_elements=2)
-            tr = simulate(controller, q0, duration=duration, rate=rate, environment=env)
+            try:
+                tr = simulate_or_diverged(controller, q0, duration=duration, rate=rate, environment=env)
+            except ClosedLoopDiverged as exc:
+                return diverged_result(name, exc.divergence, t0, meaning,
+                                       {"q0": q0, "environment": env.describe(), "run": i}, rate_hz=rate,
+                                       runs=per_run)
             s = tr.summary()
             s["start"] = start
             s["environment"] = tr.environment
@@ -153,8 +169,13 @@ def check_free_motion(controller, rate: float = 1000.0, seed: int = 0, duration:
     try:
         q_goal = goal_configuration(controller)
         q0, start = start_state(controller, rng, q_goal)
-        tr = simulate(controller, q0, duration=duration, rate=rate, error_estimate=None)
+        tr = simulate_or_diverged(controller, q0, duration=duration, rate=rate, error_estimate=None)
         pred = predicted_time_constant(controller, q_goal)
+    except ClosedLoopDiverged as exc:
+        # dimensionless margin: -1, the storage rose by at least V(0) (it went to infinity)
+        return diverged_result(name, exc.divergence, t0, meaning, {"q0": q0}, margin=-1.0, diagnostic=True,
+                               start=start,
+                               duration_s=duration, rate_hz=rate)
     except ESImpedanceError as exc:
         return error_result(name, exc, t0, meaning)
     V = np.asarray(tr.storage, dtype=np.float64)
@@ -217,13 +238,15 @@ class RateScan:
     stated_margin: float = 0.0
     starts: list = field(default_factory=list)
     holding_above: float | None = None
+    stated_divergence: dict | None = None
 
     def to_dict(self) -> dict:
         return _plain({"rates_hz": self.rates, "margins_J": self.margins, "holds": self.holds, "notes": self.notes,
                        "min_rate_hz": self.min_rate, "stated_rate_hz": self.stated_rate,
                        "stated_margin_J": self.stated_margin, "starts": self.starts,
                        "breaking_rate_hz": self.breaking_rate, "lowest_holding_rate_hz": self.lowest_holding_rate,
-                       "holding_above_hz": self.holding_above, "estimates": self.estimates})
+                       "holding_above_hz": self.holding_above, "estimates": self.estimates,
+                       "stated_divergence": self.stated_divergence})
 
 
 def critical_rate_estimates(controller, q=None) -> dict:
@@ -308,31 +331,50 @@ def perturbed_starts(controller, seed: int = 0, count: int = 4, q_goal=None) -> 
     return out
 
 
-def _ledger_at_rate(controller, q0, qdot0, rate, duration, error_estimate="halving"):
+def _ledger_at_rate(controller, q0, qdot0, rate, duration, error_estimate="halving", locate=False):
+    """(margin J, note, trajectory or None, Divergence or None) of one run. A run that
+    diverges has the finite margin -DIVERGED_MARGIN_J (``locate``: the located
+    :class:`Divergence`'s margin, found by bisection) and a note saying so."""
+    kw = dict(duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J, error_estimate=error_estimate)
     try:
-        tr = simulate(controller, q0, qdot0, duration=duration, rate=rate, stop_on_energy_gain=_RUNAWAY_J,
-                      error_estimate=error_estimate)
+        if locate:
+            tr = simulate_or_diverged(controller, q0, qdot0, **kw)
+        else:
+            tr = simulate(controller, q0, qdot0, **kw)
+    except ClosedLoopDiverged as exc:
+        div = exc.divergence
+        return div.margin_J, f"diverged after {div.steps} steps", None, div
     except ESImpedanceError as exc:
-        return -BIG, f"diverged: {type(exc).__name__}", None
+        if not is_divergence(exc):
+            raise
+        return -DIVERGED_MARGIN_J, "diverged", None, None
     note = "stopped early" if tr.stopped_early else ""
-    return tr.worst_margin, note, tr
+    return tr.worst_margin, note, tr, None
 
 
-def ledger_over_starts(controller, starts, rate: float, duration: float, screen: bool = False) -> tuple[float, str]:
+def ledger_over_starts(controller, starts, rate: float, duration: float, screen: bool = False,
+                       divergences: list | None = None) -> tuple[float, str]:
     """The worst ledger margin (J) at ``rate`` over ``starts`` (stops at the first start
     that breaks) and a note naming it.
+
+    ``divergences``: a list that receives the located :class:`~verify.divergence.Divergence`
+    of a full run that diverged (located by bisection only when a list is given; a
+    diverged run's margin is finite either way, see :mod:`verify.divergence`).
 
     ``screen``: each start is first run for duration / 2 without the halving rerun (err =
     0, a third of the cost): a screen that holds counts as holding; one that breaks is
     confirmed by the full run (``duration``, halving error estimate), whose margin counts."""
     worst, note = math.inf, ""
     for q0, qd0, what in starts:
+        div = None
         if screen:
-            m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, 0.5 * duration, error_estimate=None)
+            m, n, _, _ = _ledger_at_rate(controller, q0, qd0, rate, 0.5 * duration, error_estimate=None)
             if m < 0:
-                m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, duration)
+                m, n, _, div = _ledger_at_rate(controller, q0, qd0, rate, duration, locate=divergences is not None)
         else:
-            m, n, _ = _ledger_at_rate(controller, q0, qd0, rate, duration)
+            m, n, _, div = _ledger_at_rate(controller, q0, qd0, rate, duration, locate=divergences is not None)
+        if m < 0 and divergences is not None and div is not None:
+            divergences.append(div)
         if m < worst:
             worst = m
             if m < 0:
@@ -372,10 +414,12 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
     q_goal = goal_configuration(controller)
     begin = perturbed_starts(controller, seed, starts, q_goal)
     rates, margins, holds, notes = [], [], [], []
+    stated_div: list = []
 
     def run(r, screened=True):
         screened = screened and screen
-        m, note = ledger_over_starts(controller, begin, r, duration, screen=screened)
+        m, note = ledger_over_starts(controller, begin, r, duration, screen=screened,
+                                     divergences=stated_div if not rates else None)
         note = ("screened; " if screened and m >= 0 else "") + note
         rates.append(float(r)); margins.append(float(m)); holds.append(bool(m >= 0)); notes.append(note.strip("; "))
         return m >= 0
@@ -416,7 +460,8 @@ def scan_sample_rates(controller, rate: float = 1000.0, seed: int = 0, min_rate:
                 above = r
                 break
     return RateScan(rates, margins, holds, notes, break_r, hold_r, critical_rate_estimates(controller, q_goal), floor,
-                    float(rate), margins[0], [w for _, _, w in begin], above)
+                    float(rate), margins[0], [w for _, _, w in begin], above,
+                    stated_div[0].to_dict() if stated_div else None)
 
 
 def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duration: float = 1.0, scan: bool = True,
@@ -437,15 +482,21 @@ def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duratio
             est = sc.estimates
         else:
             begin = perturbed_starts(controller, seed, starts)
-            margin, _ = ledger_over_starts(controller, begin, rate, duration)
+            found: list = []
+            margin, _ = ledger_over_starts(controller, begin, rate, duration, divergences=found)
             scan_d = None
             est = None
+            diverged = found[0].to_dict() if found else None
     except ESImpedanceError as exc:
         return error_result(name, exc, t0, meaning)
+    if scan_d is not None:
+        diverged = scan_d.get("stated_divergence")
     passed = margin >= 0
     n = max(int(starts), 1)
     if passed:
         msg = "OK: the ledger holds at {:g} Hz from {} perturbed starts".format(rate, n)
+    elif diverged is not None:
+        msg = "FAILED: {} (worst of {} perturbed starts)".format(Divergence(**diverged).describe(), n)
     else:
         msg = "FAILED: the energy ledger breaks at the sample rate {:g} Hz (margin {:.3g} J, worst of {} perturbed " \
               "starts)".format(rate, margin, n)
@@ -457,9 +508,13 @@ def check_discrete_time(controller, rate: float = 1000.0, seed: int = 0, duratio
         else:
             msg += "; simulated: {}".format("holds again at {:.4g} Hz".format(up) if up is not None else
                                             "no rate up to {:.4g} Hz holds".format(max(scan_d["rates_hz"])))
-        msg += "; certified-bound estimates: passive above {} Hz (Colgate), stable above {} Hz (Nyquist)".format(
+        msg += ("; certified-bound estimates (analytic, not simulated: the translational spring at the tool only, "
+                "not the rotational and joint damping on light joints): passive above {} Hz (Colgate), stable above "
+                "{} Hz (Nyquist); the simulated rates decide").format(
             _rate_text(est["colgate_rate_certified_hz"]), _rate_text(est["nyquist_rate_certified_hz"]))
     det = {"rate_hz": rate, "timestep_s": default_timestep(rate), "duration_s": duration, "starts": n}
+    if diverged is not None:
+        det["diverged"] = diverged
     if scan_d is not None:
         det["scan"] = scan_d
     return check_result(name, passed, margin, meaning, msg, t0, None if passed else {"rate_hz": rate}, **det)
@@ -481,7 +536,7 @@ def check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
     exceed = sum(int(r.get("actuator_limit_exceedances", 0)) for r in runs)
     broke = int(ledger.details.get("saturated_runs_breaking", 0)) if ledger else 0
     passed = sat_viol == 0 and broke == 0
-    msg = ("OK: " + ("no torque limits configured" if limits is None else
+    msg = ("OK: " + ("not applicable (no torque limits configured)" if limits is None else
                      f"{events} saturated control samples in closed loop, none broke the ledger")
            if passed else "FAILED: torque saturation broke passivity ({} pointwise violations at saturated states, "
            "{} closed-loop runs)".format(sat_viol, broke))
@@ -491,6 +546,7 @@ def check_torque_saturation(controller, pointwise: ControllerCheckResult | None,
                         "0 when saturation never broke passivity, -1 otherwise", msg, t0, None,
                         torque_limits_configured=limits is not None, closed_loop_saturation_events=events,
                         actuator_range_exceedances=exceed, pointwise_saturated_samples=sat_samples,
-                        pointwise_saturated_violations=sat_viol, saturated_runs_breaking=broke)
+                        pointwise_saturated_violations=sat_viol, saturated_runs_breaking=broke,
+                        **({"applicable": False} if limits is None else {}))
 
 
