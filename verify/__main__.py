@@ -1,7 +1,8 @@
 """``python -m verify CHECKPOINT [--json OUT] [--robot ARM [--tool-frame FRAME] [--home Q1 .. Qn]
 [--armature A [..]] [--rate HZ] | --spec SPEC.json] [--workspace M] [--max-speed M_PER_S]
-[--require-proof]``: load a saved policy, certify it,
-print the certificate. With ``--robot`` (or ``--spec``, a ControllerSpec JSON: what will
+[--require-proof] [--quiet]``: load a saved policy, certify it,
+print the certificate (stdout; one progress line per check as it starts and ends on
+stderr, unless ``--quiet``). With ``--robot`` (or ``--spec``, a ControllerSpec JSON: what will
 run) the policy (dim 3) also drives the Cartesian ES controller and the controller checks
 join the same certificate (one JSON; ``verify.Certificate.from_dict`` reads it back).
 ``--tool-frame``, ``--home`` and ``--armature`` are ``load_robot``'s overrides for the
@@ -10,8 +11,14 @@ join the same certificate (one JSON; ``verify.Certificate.from_dict`` reads it b
 Every argument is validated before any check runs (robot name, policy dimension against
 the robot, rate, scales, domain, output path).
 
-Exit status: 0 every condition passed (with ``--require-proof``: and every one proved);
-1 a condition failed (or, with ``--require-proof``, it passed only by search); 2 bad
+``--require-proof`` applies to the policy's conditions: each must be PROVED (from the
+structure), not only searched. The controller section (``--robot``/``--spec``) is always
+searched and simulated (MuJoCo ledgers, the rate scan): with ``--require-proof`` it must
+pass, as without.
+
+Exit status: 0 every condition passed (with ``--require-proof``: and every policy condition
+proved); 1 a condition failed (or, with ``--require-proof``, a policy condition passed only
+by search); 2 bad
 arguments or a file that cannot be read (missing, malformed, truncated, mismatched) or
 written (one line on stderr).
 """
@@ -88,8 +95,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="python -m verify",
         description="Certify a saved energy-shaping policy (.safetensors from es.save_policy).",
-        epilog="exit status: 0 all conditions passed (--require-proof: and proved), 1 a condition failed "
-               "(or only searched with --require-proof), 2 bad arguments or file",
+        epilog="exit status: 0 all conditions passed (--require-proof: and every policy condition proved), 1 a "
+               "condition failed (or a policy condition only searched with --require-proof), 2 bad arguments or file",
     )
     p.add_argument("checkpoint", help="policy file written by es_impedance.save_policy")
     p.add_argument("--json", metavar="OUT", help="also write the certificate as JSON to OUT")
@@ -106,7 +113,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-speed", type=_positive("--max-speed", "m/s"), default=None,
                    help="searched speeds |v| <= V m/s (default 1e4)")
     p.add_argument("--require-proof", action="store_true",
-                   help="exit 1 unless every condition is PROVED (not only searched)")
+                   help="exit 1 unless every policy condition is PROVED from its structure (not only searched); the "
+                        "controller section (--robot/--spec) is always searched and simulated and must pass")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--verbose", action="store_true", help="print every check's message")
     p.add_argument("--robot", default=None,
                    help="also certify the Cartesian controller with this policy on this arm (yumi_right, yumi_left, "
@@ -209,6 +218,10 @@ def _prepare(args):
     return policy, sha, spec, robot_model
 
 
+def _progress(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     import es_impedance as es
@@ -220,11 +233,12 @@ def main(argv: list[str] | None = None) -> int:
     except _BadInput as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    progress = None if args.quiet else _progress
     try:
         cert = certify(
             policy, seed=args.seed, budget="thorough" if args.thorough else args.budget,
             workspace=args.workspace, max_speed=args.max_speed, robot=robot_model,
-            length_scale=args.length_scale, velocity_scale=args.velocity_scale,
+            length_scale=args.length_scale, velocity_scale=args.velocity_scale, progress=progress,
         )
     except (ValueError, es.ESImpedanceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -238,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         from .controller import certify_controller
 
         ccert = certify_controller(policy, spec=spec, seed=args.seed,
-                                   budget="thorough" if args.thorough else args.budget)
+                                   budget="thorough" if args.thorough else args.budget, progress=progress)
         cert.attach_controller(ccert)
     print(f"checkpoint: {args.checkpoint} (sha256 {sha[:16]}...)")
     print(cert.format(verbose=args.verbose))
@@ -253,8 +267,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"certificate written to {args.json}")
     if not cert.ok:
         return EXIT_FAILED
-    if args.require_proof and not cert.proved:
-        print("--require-proof: the certificate passed only by search (see the evidence column)", file=sys.stderr)
+    if args.require_proof and not cert.policy_proved:
+        searched = [n for n, c in cert.checks.items() if c.kind == "condition" and c.status != "PROVED"]
+        print(f"--require-proof: FAILED: policy condition(s) PASSED only by search, not PROVED: {', '.join(searched)}",
+              file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
 

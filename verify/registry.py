@@ -46,7 +46,7 @@ import numpy as np
 
 __all__ = ["CheckSpec", "BudgetField", "register", "unregister", "budget_field", "checks", "check_names",
            "check_seed", "proof_needs", "depends", "budget_fields", "load_checks", "load_plugin", "PolicyContext",
-           "ControllerContext", "FAMILIES", "KINDS", "UNITS"]
+           "ControllerContext", "FAMILIES", "KINDS", "UNITS", "progress_line"]
 
 FAMILIES = ("policy", "controller")
 KINDS = ("condition", "diagnostic")
@@ -248,3 +248,15 @@ class ControllerContext:
 
     def rng(self, name: str) -> np.random.Generator:
         return np.random.default_rng(self.seed_for(name))
+
+
+def progress_line(family: str, index: int, total: int, name: str, status: str | None, elapsed: float,
+                  seconds: float | None = None) -> str:
+    """One progress line of a certification: "verify: policy 2/7 minimum_at_goal ..." as a
+    check starts (``status`` None) and "verify: policy 2/7 minimum_at_goal PROVED in 1.2 s
+    (3.4 s elapsed)" as it ends (``seconds`` the check's time, ``elapsed`` since the
+    certification began, s)."""
+    head = f"verify: {family} {index}/{total} {name}"
+    if status is None:
+        return f"{head} ... ({elapsed:.1f} s elapsed)"
+    return f"{head} {status} in {0.0 if seconds is None else seconds:.1f} s ({elapsed:.1f} s elapsed)"
