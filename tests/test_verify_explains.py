@@ -187,3 +187,21 @@ def test_require_proof_with_a_robot_passes_on_a_proved_policy(tmp_path, capsys):
     n = len(verify.CONTROLLER_CHECK_NAMES)
     assert re.search(rf"^verify: controller {n}/{n} \w+ (PASSED|PROVED|N/A) in ", err, re.M), err
     assert "verify: controller" not in out
+
+
+@pytest.mark.slow
+def test_the_yumi_gate_passes_the_verifier_progress_on_to_stderr(tmp_path, capsys):
+    """The deployment gate certifies in its own process: the verifier's progress lines
+    reach stderr while it runs ("certifying: verify: ..."), stdout keeps only the gate's
+    result line. Fails when the gate captures them silently until the end again."""
+    from es_impedance.egm.certificate_gate import certificate_gate
+
+    ckpt = tmp_path / "p.safetensors"
+    es.save_policy(spring(), ckpt)
+    spec = es.ControllerSpec(robot="yumi_right", rate=500.0)
+    assert certificate_gate(str(ckpt), spec, "quick", False)
+    out, err = capsys.readouterr()
+    assert "certificate: ok (quick budget" in out and "verify:" not in out
+    n = len(verify.CONTROLLER_CHECK_NAMES)
+    assert re.search(r"^certifying: verify: policy 1/\d+ \w+ \.\.\. ", err, re.M), err
+    assert re.search(rf"^certifying: verify: controller {n}/{n} \w+ ", err, re.M), err

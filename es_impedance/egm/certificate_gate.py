@@ -4,7 +4,9 @@ for it by verify's one reader, before anything moves.
 
 :func:`certificate_gate` runs ``python -m verify CHECKPOINT --spec SPEC.json`` in its own
 process (or reads ``--certificate CERT.json`` through :func:`read_gate_certificate`: a
-cache, re-derived, never trusted) and says whether the controller may start.
+cache, re-derived, never trusted) and says whether the controller may start. The
+verifier's progress lines reach stderr as "certifying: verify: ..." while it runs
+(:func:`run_verifier`); stdout carries only the gate's result line.
 """
 
 from __future__ import annotations
@@ -13,7 +15,50 @@ import subprocess
 import sys
 import time
 
-__all__ = ["certificate_gate", "read_gate_certificate", "warn_if_searched"]
+__all__ = ["certificate_gate", "read_gate_certificate", "warn_if_searched", "run_verifier", "VERIFY_TIMEOUT_S"]
+
+#: s: the longest certification the gate waits for
+VERIFY_TIMEOUT_S = 1800.0
+
+
+def run_verifier(cmd: list[str], report_path: str, timeout: float = VERIFY_TIMEOUT_S) -> tuple[int, str]:
+    """Run the verifier command ``cmd``; its progress lines ("verify: ...", one per check
+    as it starts and ends) are passed on to stderr as they come, so a long certification
+    is not silent; the rest of its stderr and its stdout (kept in ``report_path``) make
+    the report. Returns (exit status, report). Raises OSError or
+    subprocess.TimeoutExpired (the process is killed first)."""
+    import threading
+
+    other = []
+    with open(report_path, "w+", encoding="utf-8") as report:
+        proc = subprocess.Popen(cmd, stdout=report, stderr=subprocess.PIPE, text=True)
+        fired = []
+
+        def stop() -> None:  # a verifier that hangs silently is stopped too
+            fired.append(True)
+            proc.kill()
+
+        watchdog = threading.Timer(timeout, stop)
+        watchdog.start()
+        try:
+            for line in proc.stderr:
+                if line.startswith("verify: "):
+                    print("certifying: " + line.rstrip("\n"), file=sys.stderr, flush=True)
+                else:
+                    other.append(line)
+            code = proc.wait()
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        finally:
+            watchdog.cancel()
+            proc.stderr.close()
+        if fired:
+            raise subprocess.TimeoutExpired(cmd, timeout)
+        report.seek(0)
+        text = report.read()
+    return code, (text + "".join(other)).strip()
 
 
 def warn_if_searched(cert) -> None:
@@ -71,8 +116,7 @@ def certificate_gate(checkpoint: str, spec, budget: str, force: bool, certificat
         cmd = [sys.executable, "-m", "verify", str(checkpoint), "--budget", budget, "--spec", spec_path, "--json", out]
         t0 = time.perf_counter()
         try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-            code, report = done.returncode, (done.stdout + done.stderr).strip()
+            code, report = run_verifier(cmd, os.path.join(tmp, "report.txt"))
         except (OSError, subprocess.TimeoutExpired) as exc:
             code, report = 2, f"could not run the verifier: {exc}"
         took = time.perf_counter() - t0
