@@ -81,7 +81,7 @@ def test_a_diverging_closed_loop_is_reported_as_a_blow_up_with_its_numbers(blown
         assert f"diverged after {div['steps']} steps at 1000 Hz" in r.summary()
     scan = cert.checks["discrete_time"].details["scan"]
     assert all(math.isfinite(m) and m > -1e6 for m in scan["margins_J"]), scan["margins_J"]
-    assert "analytic estimates only" in text and "simulated, decides" in text
+    assert "analytic estimates only" in text and "the simulation decides" in text
     assert "the simulated rates decide" in cert.checks["discrete_time"].message
     assert "sampled-data condition at 1000 Hz (joint space, every gain): b + a / 2 = 2.29" in text
     raw = cert.to_json()

@@ -215,8 +215,8 @@ class ControllerCertificate:
             if low is None and s.get("holding_above_hz") is not None:
                 low = s["holding_above_hz"]
             lines.append(
-                "  rate scan ({} perturbed starts per rate, simulated, decides): ledger breaks at {} (lowest rate "
-                "holding {}); analytic estimates only (translational spring at the tool, not simulated): Nyquist "
+                "  rate scan ({} perturbed starts per rate, simulated): ledger breaks at {} (lowest rate "
+                "holding {}; the simulation decides); analytic estimates only (translational spring at the tool, not simulated): Nyquist "
                 "{:.4g} Hz, Colgate {:.4g} Hz (certified k = {:.4g} N/m), {:.4g} / {:.4g} Hz "
                 "(sampled k = {:.4g} N/m)".format(
                     len(s.get("starts", [])) or 1,
