@@ -14,6 +14,9 @@ policy file); anything else is "certificate not used: <why>" and a fresh certifi
 refuses to start when the certificate fails, unless ``--force``, and warns when the pass is
 only searched. Exit codes: 0 clean stop (duration or Ctrl-C), 2 bad input, 3 certificate
 failed, 4 start refused, 5 safety stop.
+
+Why one module of this length: it is the one command, its arguments, their checks and the
+run, in the order the command performs them.
 """
 
 from __future__ import annotations
