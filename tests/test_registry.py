@@ -128,3 +128,14 @@ def test_registration_refuses_what_it_cannot_derive():
         registry.register("policy", "odd", kind="maybe")
     with pytest.raises(ValueError, match="unknown field"):
         verify.Budget(no_such_field=1)
+
+
+def test_unregistering_a_plugin_check_removes_its_budget_fields(dummy):
+    """A plugin's check unregistered takes its own budget fields with it, so a certificate
+    made without the plugin is not judged against a field it cannot have (the reader would
+    say "dummy_examples None < 1"). Fails when unregister leaves the fields registered."""
+    assert "dummy_examples" in registry.budget_fields()
+    registry.unregister("policy", dummy)
+    assert "dummy_examples" not in registry.budget_fields()
+    assert "convexity" in registry.budget_fields()  # the built-in checks' fields stay
+    assert not hasattr(verify.Budget(), "dummy_examples")

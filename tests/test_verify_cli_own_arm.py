@@ -68,7 +68,7 @@ def test_own_urdf_with_armature_certifies_and_records_the_flags(tmp_path, capsys
     code, text = _run([ckpt, "--robot", UR, "--armature", "0.1", "--tool-frame", "tool0", "--home", *home,
                        "--budget", "quick", "--json", str(out)], capsys)
     assert code == 0, text.out[-3000:] + text.err[-2000:]
-    assert "Controller certificate: OK" in text.out and "ERROR" not in text.out
+    assert "Controller certificate: PASSED" in text.out and "ERROR" not in text.out
     data = json.loads(out.read_text())
     robot = data["controller"]["spec"]["robot"]
     assert robot["armature"] == [0.1] and robot["tool_frame"] == "tool0" and robot["home"] == list(own_arms.UR5E_HOME)

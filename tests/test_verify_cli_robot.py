@@ -46,7 +46,9 @@ def test_a_fresh_soft_policy_certifies_on_the_arm_and_the_json_round_trips(tmp_p
     assert "closed_loop_ledger" in cert.status_line() and "gravity_compensation" not in cert.status_line()
     assert data["controller"]["spec"]["robot"] == "yumi_left"
     assert data["domain"]["source"].startswith("reach of yumi_left")
-    assert main([str(ckpt), "--robot", "yumi_left", "--budget", "quick", "--require-proof"]) == 1
+    # --require-proof applies to the policy's conditions (all PROVED here); the controller's
+    # closed-loop conditions are simulations by nature and must pass
+    assert main([str(ckpt), "--robot", "yumi_left", "--budget", "quick", "--require-proof"]) == 0
 
 
 def test_wrong_dimension_and_unknown_robot_are_bad_input(tmp_path, capsys):

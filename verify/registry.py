@@ -153,8 +153,16 @@ def register(family: str, name: str, *, kind: str = "condition", proof_needs=Non
 
 
 def unregister(family: str, name: str) -> None:
-    """Remove check ``name`` (for plugins under test); its budget fields stay registered."""
-    _CHECKS[family].pop(name, None)
+    """Remove check ``name`` (for plugins under test) and the budget fields that no other
+    registered check uses: a plugin unloaded leaves no field behind that certificates made
+    without it would lack (the reader compares every registered budget field)."""
+    spec = _CHECKS[family].pop(name, None)
+    if spec is None:
+        return
+    used = {f for checks_of in _CHECKS.values() for c in checks_of.values() for f in c.budget}
+    for f in spec.budget:
+        if f not in used:
+            _BUDGET.pop(f, None)
 
 
 def load_plugin(module: str):
