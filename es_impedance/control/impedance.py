@@ -36,6 +36,7 @@ import numpy as np
 
 from ..exceptions import InvalidInputError
 from ..policy.impedance import damping_from_ratio, per_axis
+from .law import cartesian_inertia_at
 
 __all__ = ["cartesian_inertia", "translational_inertia", "joint_damping_at_tool", "damping_for_ratio"]
 
@@ -49,10 +50,7 @@ def _robot_q(robot, q):
 def cartesian_inertia(robot, q=None) -> np.ndarray:
     """Lambda = (J M^-1 J^T)^-1 (6, 6) at q (default home): [translation; rotation] blocks
     in kg, kg m and kg m^2 (pseudo-inverse when J has rank < 6)."""
-    q = _robot_q(robot, q)
-    J = robot.jacobian(q)
-    mobility = J @ np.linalg.solve(robot.mass_matrix(q), J.T)
-    lam = np.linalg.inv(mobility) if np.linalg.matrix_rank(J) == 6 else np.linalg.pinv(mobility)
+    lam = cartesian_inertia_at(robot, _robot_q(robot, q))
     return 0.5 * (lam + lam.T)
 
 

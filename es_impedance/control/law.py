@@ -33,7 +33,7 @@ from . import law_kernel as _law_kernels
 from ..exceptions import NonFiniteOutputError
 
 __all__ = ["Kinematics", "tool_kinematics", "rotation_error", "rotation_error_reference", "rotation_potential",
-           "law_torque", "law_torque_reference", "default_rot_damping"]
+           "law_torque", "law_torque_reference", "cartesian_inertia_at", "default_rot_damping"]
 
 
 class Kinematics(NamedTuple):
@@ -170,13 +170,19 @@ def law_torque_reference(kin: Kinematics, qdot, u, goal_rotation, rot_stiffness,
     return tau, m_rot
 
 
+def cartesian_inertia_at(robot, q) -> np.ndarray:
+    """Lambda = (J M^-1 J^T)^-1 (6, 6) at joint positions q (validated by the caller):
+    [translation; rotation] blocks in kg, kg m and kg m^2; for nq < 6 or a singular q the
+    pseudo-inverse, the Cartesian inertia on the directions the tool can move in. Not
+    symmetrised (the product is symmetric up to rounding)."""
+    J = robot.jacobian(q)
+    mobility = J @ np.linalg.solve(robot.mass_matrix(q), J.T)
+    return np.linalg.inv(mobility) if np.linalg.matrix_rank(J) == 6 else np.linalg.pinv(mobility)
+
+
 def default_rot_damping(robot, rot_stiffness: float) -> float:
     """sqrt(lambda_max(Lambda_rot) k_rot) (N m s/rad), Lambda_rot the rotational block of
-    the Cartesian inertia (J M^-1 J^T)^-1 at the robot's home posture (the authors'
-    D_rot = max(sqrt(M_rot K_rot)))."""
-    q = robot.q_home
-    J = robot.jacobian(q)
-    inv_lam = J @ np.linalg.solve(robot.mass_matrix(q), J.T)
-    # nq < 6 (or a singular home): the Cartesian inertia on the directions the tool can move in
-    lam = np.linalg.inv(inv_lam) if np.linalg.matrix_rank(J) == 6 else np.linalg.pinv(inv_lam)
+    the Cartesian inertia (:func:`cartesian_inertia_at`) at the robot's home posture (the
+    authors' D_rot = max(sqrt(M_rot K_rot)))."""
+    lam = cartesian_inertia_at(robot, robot.q_home)
     return float(math.sqrt(np.linalg.eigvalsh(lam[3:, 3:]).max() * rot_stiffness))
