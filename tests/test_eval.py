@@ -89,6 +89,26 @@ def test_cli_eval_writes_the_video_plot_and_json(block_run, tmp_path, capsys):
     assert ev.task == "block2d" and ev.checkpoint == "final" and ev.n == 1
 
 
+def test_progress_is_reported_per_batch_and_on_stderr(block_run, capsys):
+    """evaluate_run calls progress after every progress_every episodes and after the last;
+    the counts are the episodes' own; `es-impedance eval` prints the lines on stderr."""
+    calls = []
+    ev, _, _ = evaluate_run(block_run, starts=7, start_noise=0.05, progress=lambda *a: calls.append(a),
+                            progress_every=3)
+    assert [c[:2] for c in calls] == [(3, 7), (6, 7), (7, 7)]
+    assert calls[-1][2] == sum(e.success for e in ev.episodes)
+    assert all(b[3] >= a[3] >= 0.0 for a, b in zip(calls, calls[1:]))
+    with pytest.raises(InvalidInputError, match="progress"):
+        evaluate_run(block_run, progress="yes")
+    with pytest.raises(InvalidInputError, match="progress_every"):
+        evaluate_run(block_run, progress_every=0)
+    assert main(["eval", str(block_run), "--starts", "6", "--start-noise", "0.05"]) == 0
+    cap = capsys.readouterr()
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("eval: ")]
+    assert [ln.split(" episodes")[0] for ln in lines] == ["eval: 5/6", "eval: 6/6"], cap.err
+    assert "eval:" not in cap.out
+
+
 def test_without_ffmpeg_the_video_is_a_gif(tmp_path, monkeypatch):
     from PIL import Image
 

@@ -29,7 +29,9 @@ def eval_command(args) -> int:
                 raise ValueError(f"{name}: expected a file name ending in {' or '.join(suffixes)}, got {path!r}")
             if not Path(path).parent.is_dir():
                 raise ValueError(f"{name}: the folder {str(Path(path).parent)!r} does not exist")
-    from .evaluate import evaluate_run, load_run_policy, read_run_config
+    import sys
+
+    from .evaluate import eval_progress_line, evaluate_run, load_run_policy, read_run_config
     from .tasks import make_task, task_spec
 
     if args.plot is not None and task_spec(task := read_run_config(Path(args.run_dir))["task"]).plot_plane is None:
@@ -38,6 +40,7 @@ def eval_command(args) -> int:
         args.run_dir, checkpoint=args.checkpoint, starts=args.starts, start_noise=args.start_noise, seed=args.seed,
         **{name: getattr(args, name) for name in scene_options()},
         video_episodes=args.video_episodes if args.video else 0, render_size=(args.width, args.height),
+        progress=lambda *a: print(eval_progress_line(*a), file=sys.stderr, flush=True),
     )
     print(ev.line())
     if args.json:

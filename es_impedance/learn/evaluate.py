@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -35,7 +36,7 @@ import numpy as np
 from ..envs.registration import scene_refusal, task_specs
 from ..exceptions import InvalidInputError
 
-__all__ = ["EpisodeResult", "RunEvaluation", "evaluate_run", "load_run_policy", "play_episode", "read_run_config"]
+__all__ = ["EpisodeResult", "RunEvaluation", "evaluate_run", "eval_progress_line", "load_run_policy", "play_episode", "read_run_config"]
 
 DEFAULT_SEED = 1_000_000
 
@@ -198,7 +199,7 @@ def load_run_policy(run_dir, checkpoint: str = "deliverable"):
 
 def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, start_noise: float | None = None,
                  seed: int = DEFAULT_SEED, video_episodes: int = 0, render_size=(320, 320),
-                 frame_stride: int | None = None, **scene):
+                 frame_stride: int | None = None, progress=None, progress_every: int = 5, **scene):
     """Evaluate a run's checkpoint (module docstring).
 
     Returns (RunEvaluation, paths, (frames, fps)): paths, one (T + 1, dim) array of world
@@ -209,10 +210,17 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
     (:class:`~es_impedance.envs.registration.SceneVariants`; the peg: ``hole`` None = the run's
     own scene, "sim" = the authors' square hole, "physical" =
     :data:`~es_impedance.envs.peg_scene.PHYSICAL_HOLE`).
+
+    ``progress``: None or a callable ``progress(done, total, inserted, elapsed_s)``, called
+    after every ``progress_every`` episodes and after the last one (``es-impedance eval``
+    prints it on stderr, :func:`eval_progress_line`).
     """
     from .tasks import make_task, task_spec
 
-    for name, v, low in (("starts", starts, 1), ("video_episodes", video_episodes, 0), ("seed", seed, 0)):
+    if progress is not None and not callable(progress):
+        raise InvalidInputError(f"progress: expected None or a callable (done, total, inserted, elapsed_s), got {progress!r}")
+    for name, v, low in (("starts", starts, 1), ("video_episodes", video_episodes, 0), ("seed", seed, 0),
+                         ("progress_every", progress_every, 1)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
             raise InvalidInputError(f"{name}: expected an integer >= {low}, got {v!r}")
     if frame_stride is not None and (isinstance(frame_stride, bool) or not isinstance(frame_stride, (int, np.integer))
@@ -245,10 +253,13 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
     dt = env.config.timestep * env.config.frame_skip
     stride = frame_stride or default_frame_stride(env)
     episodes, paths, frames = [], [], []
+    began = time.perf_counter()
     for k in range(n):
         ep, path, film = play_episode(env, policy, seed=seed + k, film=k < video_episodes, frame_stride=stride)
         episodes.append(ep)
         paths.append(path)
+        if progress is not None and ((k + 1) % progress_every == 0 or k + 1 == n):
+            progress(k + 1, n, sum(e.success for e in episodes), time.perf_counter() - began)
         if film:
             from .video import label_frames
 
@@ -258,6 +269,11 @@ def evaluate_run(run_dir, *, checkpoint: str = "deliverable", starts: int = 20, 
     ev = RunEvaluation(run=str(run_dir), checkpoint=label, task=task, start_noise=noise, noise_units=spec.noise_unit,
                        seed=int(seed), episodes=tuple(episodes))
     return ev, paths, (frames, 1.0 / (stride * dt))
+
+
+def eval_progress_line(done: int, total: int, inserted: int, elapsed: float) -> str:
+    """One progress line of an evaluation: "eval: 5/20 episodes, 4 inserted (12.3 s elapsed)"."""
+    return f"eval: {done}/{total} episodes, {inserted} inserted ({elapsed:.1f} s elapsed)"
 
 
 def _scene_variant(scene: dict):
