@@ -35,7 +35,7 @@ import sys
 
 import numpy as np
 
-from .exceptions import ESImpedanceError
+from .exceptions import ESImpedanceError, command_line_warnings
 
 
 def _check_output_file(path: str, option: str) -> None:
@@ -274,7 +274,8 @@ def main(argv=None) -> int:
         return 2
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with command_line_warnings():
+            return args.func(args)
     except (ESImpedanceError, ValueError, OSError) as exc:
         print(f"es-impedance: error: {exc}", file=sys.stderr)
         return 2

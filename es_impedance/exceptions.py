@@ -7,6 +7,10 @@ do not care about the finer types.
 
 from __future__ import annotations
 
+import contextlib
+import sys
+import warnings
+
 
 class ESImpedanceError(Exception):
     """Base class of every error raised on purpose by es_impedance."""
@@ -67,3 +71,24 @@ class SampledDataWarning(UserWarning):
     built with ``strict=False``, or a loaded arm with a joint too light for the usual
     damping at 1 kHz (no rotor armature in the file); the message names the joint, its
     inertia and the fix. See :mod:`es_impedance.control.sampled_data`."""
+
+
+@contextlib.contextmanager
+def command_line_warnings(stream=None):
+    """The warnings of a command-line run (``es-impedance``, ``python -m verify``, the
+    examples): each distinct message once, as one line ``warning: <message>`` on stderr
+    (or ``stream``), without the file name and source line that Python's default display
+    adds. A message raised again from another place (an arm loaded twice) is not repeated.
+    Warnings turned into errors by the caller's filters (``-W error``) stay errors."""
+    shown: set = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        if (category, text) in shown:
+            return
+        shown.add((category, text))
+        print(f"warning: {text}", file=stream if stream is not None else sys.stderr, flush=True)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield

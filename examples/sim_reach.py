@@ -35,6 +35,7 @@ import verify  # noqa: E402
 from es_impedance.closedloop.passive import Payload, Wall  # noqa: E402
 from es_impedance.robots import load_robot, robot_names  # noqa: E402
 from es_impedance.closedloop.simulate import simulate  # noqa: E402
+from es_impedance.exceptions import command_line_warnings  # noqa: E402
 from verify.__main__ import robot_overrides  # noqa: E402
 from verify.controller import certify_controller  # noqa: E402
 
@@ -139,4 +140,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    with command_line_warnings():  # each warning once, one line on stderr
+        sys.exit(main())

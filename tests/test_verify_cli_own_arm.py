@@ -132,3 +132,21 @@ def test_sim_reach_shrinks_a_goal_out_of_reach():
     goal = ex.reachable_goal(arm, p0, R0, far)
     assert np.linalg.norm(goal - p0) < np.linalg.norm(far)
     arm.ik(goal, R0, q0=arm.q_home)  # reachable
+
+
+@pytest.mark.slow
+def test_the_arm_warning_is_one_line_once(tmp_path):
+    """`python -m verify --robot` on the URDF without armature loads the arm for the policy
+    section and again for the controller: its sampled-data warning is printed once, as one
+    line "warning: ..." without a source line. Fails when the warning is repeated or shown
+    with Python's default file:line display."""
+    import subprocess
+    import sys
+
+    ckpt = _policy(tmp_path)
+    env = {**os.environ, "PYTHONPATH": os.path.join(os.path.dirname(__file__), "..")}
+    res = subprocess.run([sys.executable, "-m", "verify", ckpt, "--robot", UR, "--budget", "quick", "--quiet"],
+                         capture_output=True, text=True, env=env, timeout=600)
+    warned = [ln for ln in res.stderr.splitlines() if "joint6" in ln]
+    assert len(warned) == 1 and warned[0].startswith("warning: ur5e_like: joint(s) 'joint6'"), res.stderr
+    assert "SampledDataWarning" not in res.stderr and ".py:" not in res.stderr, res.stderr

@@ -224,6 +224,14 @@ def _progress(line: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    from es_impedance.exceptions import command_line_warnings
+
+    with command_line_warnings():
+        return _run(args)
+
+
+def _run(args) -> int:
+    """The certification of ``main`` (its warnings shown as one line each)."""
     import es_impedance as es
 
     from .certificate import certify
