@@ -58,7 +58,7 @@ def tool_kinematics(model, data, frame_id: int, q, qdot, gravity: bool = True) -
     nq = q.shape[-1]
     lwa = pin.LOCAL_WORLD_ALIGNED
     if q.ndim == 1:
-        J = pin.computeFrameJacobian(model, data, q, frame_id, lwa)
+        J = pin.computeFrameJacobian(model, data, q, frame_id, lwa).reshape(6, nq)  # (6,) for one joint
         oMf = pin.updateFramePlacement(model, data, frame_id)
         g = pin.computeGeneralizedGravity(model, data, q) if gravity else np.zeros(nq)
         return Kinematics(oMf.translation, oMf.rotation, J, g, J[:3] @ qdot, J[3:] @ qdot)
@@ -70,7 +70,7 @@ def tool_kinematics(model, data, frame_id: int, q, qdot, gravity: bool = True) -
     R = np.empty((n, 3, 3))
     g = np.zeros((n, nq))
     for i in range(n):
-        J[i] = pin.computeFrameJacobian(model, data, Q[i], frame_id, lwa)
+        J[i] = pin.computeFrameJacobian(model, data, Q[i], frame_id, lwa).reshape(6, nq)
         oMf = pin.updateFramePlacement(model, data, frame_id)
         p[i] = oMf.translation
         R[i] = oMf.rotation

@@ -93,7 +93,7 @@ def law_step(model: ControllerModel, state: ControllerState, ws: Workspace, q, q
     if not model.uses_kernel:
         return law_step_reference(model, state, ws, q, qdot, v, a)
     pm, data, fid = ws.pin_model, ws.data, model.tool_frame_id
-    J = pin.computeFrameJacobian(pm, data, q, fid, LWA)
+    J = pin.computeFrameJacobian(pm, data, q, fid, LWA).reshape(6, model.nq)  # a view; (6,) for one joint
     oMf = pin.updateFramePlacement(pm, data, fid)
     g = pin.computeGeneralizedGravity(pm, data, q) if model.gravity_compensation else ws.zeros
     tau = np.empty(model.nq)

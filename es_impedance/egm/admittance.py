@@ -255,7 +255,7 @@ class VirtualArm:
             tau = (update(q, v, h * self.substeps) if k == 0 else torque(q, v)) - self.damping * v
             tau_ext = None
             if w is not None:
-                J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
+                J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
                 tau_ext = J.T @ w
                 tau += tau_ext
             q, v, code = integrate(q, v, pin.aba(m, d, q, v, tau))

@@ -142,9 +142,8 @@ class RobotModel:
         """(6, nq) tool-site Jacobian [J_p; J_w], LOCAL_WORLD_ALIGNED (world axes at the
         site origin): linear velocity J_p qdot (m/s), angular velocity J_w qdot (rad/s)."""
         arr = self.check_q(q)
-        return pin.computeFrameJacobian(
-            self.pin_model, self.pin_data, arr, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
-        ).copy()
+        J = pin.computeFrameJacobian(self.pin_model, self.pin_data, arr, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        return np.array(J, dtype=np.float64).reshape(6, self.nq)  # Pinocchio gives (6,) for one joint
 
     def uncontrollable_directions(self, q=None, tol: float = 1e-8) -> np.ndarray:
         """(k, 6) orthonormal basis of the tool twists [v; w] (world axes; m/s, rad/s) that
