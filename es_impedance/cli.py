@@ -183,10 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .learn.cli_train import add_train_arguments, train_command
     from .learn.cli_fit_demos import add_fit_demos_arguments, fit_demos_command
 
-    ap = argparse.ArgumentParser(prog="es-impedance", description="Energy-shaping impedance policies")
+    ap = argparse.ArgumentParser(allow_abbrev=False, prog="es-impedance", description="Energy-shaping impedance policies")
     sub = ap.add_subparsers(dest="command", required=True)
     new = sub.add_parser(
-        "new", help="write a freshly initialised ESPolicy", formatter_class=_DefaultsFormatter,
+        "new", allow_abbrev=False, help="write a freshly initialised ESPolicy", formatter_class=_DefaultsFormatter,
         description="Write a freshly initialised energy-shaping policy u = -S x - grad Psi(x) - D(v) v "
                     "(es_impedance.ESPolicy) to --out: the quadratic spring S = diag(--stiffness), learnable within "
                     "--stiffness-bounds; the damping D(v) >= --d-min; the ICNN potential Psi of --icnn widths. With "
@@ -223,11 +223,11 @@ def build_parser() -> argparse.ArgumentParser:
     new.add_argument("--seed", type=int, default=0, help="seed of the initialisation")
     new.add_argument("--out", required=True, help="the policy file to write (.safetensors; its folder must exist)")
     new.set_defaults(func=_new, stiffness_bounds_given=False)
-    show = sub.add_parser("show", help="describe a policy checkpoint")
+    show = sub.add_parser("show", allow_abbrev=False, help="describe a policy checkpoint")
     show.add_argument("checkpoint")
     show.set_defaults(func=_show)
     tr = sub.add_parser(
-        "train", help="train an ES policy (CEM by default; resumes when --out holds a run)",
+        "train", allow_abbrev=False, help="train an ES policy (CEM by default; resumes when --out holds a run)",
         formatter_class=_DefaultsFormatter,
         description="Train (or resume) an energy-shaping policy with a registered optimiser (--optimizer; CEM by "
                     "default). Every argument is checked before anything is written into --out; a directory that is "
@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_arguments(tr)
     tr.set_defaults(func=train_command)
     ev = sub.add_parser(
-        "eval", help="evaluate a training run on fresh starts; optional video and plot",
+        "eval", allow_abbrev=False, help="evaluate a training run on fresh starts; optional video and plot",
         formatter_class=_DefaultsFormatter,
         description="Play a run's checkpoint from fresh starts through the gymnasium API and report the success "
                     "rate, insertion depth and return; optionally write a video of the first episodes (MP4 with "
@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_eval_arguments(ev)
     ev.set_defaults(func=eval_command)
     fd = sub.add_parser(
-        "fit-demos", help="fit an ES policy to demonstrations (LASA shapes or your CSV recordings)",
+        "fit-demos", allow_abbrev=False, help="fit an ES policy to demonstrations (LASA shapes or your CSV recordings)",
         formatter_class=_DefaultsFormatter,
         description="Fit an energy-shaping policy to demonstrated trajectories (es_impedance.learn.demonstrations) "
                     "and write the policy, its certificate, a figure and summary.json into --out. Every argument "
@@ -258,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     fd.set_defaults(func=fit_demos_command)
     from .egm.app import add_arguments as _yumi_arguments  # argparse only; imports nothing heavy
 
-    yumi = sub.add_parser("yumi", help="run a policy on a YuMi arm over ABB EGM (or --loopback)")
+    yumi = sub.add_parser("yumi", allow_abbrev=False, help="run a policy on a YuMi arm over ABB EGM (or --loopback)")
     _yumi_arguments(yumi).set_defaults(func=_yumi)
     return ap
 

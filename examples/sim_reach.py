@@ -63,7 +63,7 @@ def reachable_goal(arm, p0, R0, offset, tries: int = 12) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(allow_abbrev=False, description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="yumi_right", help="built-in robot name or URDF / MJCF path")
     ap.add_argument("--tool-frame", default=None, help="tool frame of a model file given as --robot "
                                                         "(default: the leaf of its chain)")

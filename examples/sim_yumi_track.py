@@ -47,7 +47,7 @@ def default_policy() -> es.ESPolicy:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(allow_abbrev=False, description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/yumi_track")
     ap.add_argument("--rate", type=float, default=1000.0, help="controller rate (Hz)")
     ap.add_argument("--turns", type=float, default=TURNS, help="turns of the circle before the jump")

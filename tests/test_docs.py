@@ -158,3 +158,22 @@ def test_the_flag_check_fails_on_a_wrong_flag():
     subs = _subparsers(_parser())
     bad = [(s, f) for s, flags in commands_in(text) for f in flags if f not in subs[s]._option_string_actions]
     assert bad == [("train", "--no-such-flag"), ("new", "--dims")]
+
+
+def test_no_command_line_accepts_an_abbreviated_flag(capsys):
+    """argparse's default allow_abbrev would take `--stiff 400` for `--stiffness 400` and a
+    README flag that is only a prefix would pass unnoticed: every parser refuses it (exit 2,
+    "unrecognized arguments"), and the full flags parse."""
+    from verify.__main__ import build_parser as verify_parser
+
+    subs = _subparsers(_parser())
+    assert subs["new"].parse_args(["--dim", "3", "--out", "p.safetensors", "--stiffness", "400"]).stiffness == [400.0]
+    cases = [(subs["new"], ["--dim", "3", "--out", "p.safetensors", "--stiff", "400"]),
+             (subs["train"], ["block2d", "--out", "r", "--iter", "3"]),
+             (subs["eval"], ["r", "--start", "3"]),
+             (verify_parser(), ["p.safetensors", "--bud", "quick"])]
+    for parser, argv in cases:
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(argv)
+        assert exc.value.code == 2, argv
+        assert "unrecognized arguments" in capsys.readouterr().err, argv

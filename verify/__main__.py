@@ -91,9 +91,9 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_BAD_INPUT)
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
-        prog="python -m verify",
+        prog="python -m verify", allow_abbrev=False,
         description="Certify a saved energy-shaping policy (.safetensors from es.save_policy).",
         epilog="exit status: 0 all conditions passed (--require-proof: and every policy condition proved), 1 a "
                "condition failed (or a policy condition only searched with --require-proof), 2 bad arguments or file",
@@ -223,7 +223,7 @@ def _progress(line: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     from es_impedance.exceptions import command_line_warnings
 
     with command_line_warnings():

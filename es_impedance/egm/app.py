@@ -98,7 +98,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return add_arguments(argparse.ArgumentParser(prog="run_egm.py", description=__doc__.split("\n\n")[0]))
+    return add_arguments(argparse.ArgumentParser(allow_abbrev=False, prog="run_egm.py", description=__doc__.split("\n\n")[0]))
 
 
 RT_RUNTIME = "/proc/sys/kernel/sched_rt_runtime_us"

@@ -387,7 +387,7 @@ def spawn_loopback_process(target_port: int, seconds: float, **options) -> subpr
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m es_impedance.egm.loopback",
+    ap = argparse.ArgumentParser(allow_abbrev=False, prog="python -m es_impedance.egm.loopback",
                                  description="Simulated YuMi arm speaking EGM on 127.0.0.1")
     ap.add_argument("--target-port", type=int, required=True, help="the controller's EGM port")
     ap.add_argument("--target-host", default="127.0.0.1")

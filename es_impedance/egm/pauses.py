@@ -156,7 +156,7 @@ def main(argv=None) -> int:
     deadline would have been missed), else 0."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m es_impedance.egm.pauses", description=main.__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(allow_abbrev=False, prog="python -m es_impedance.egm.pauses", description=main.__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--period", type=float, default=0.004, help="the deadline to check against (s)")
     ap.add_argument("--all-cpus", action="store_true", help="measure on every CPU at once (pinned children)")
