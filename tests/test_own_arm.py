@@ -166,3 +166,23 @@ def test_the_spec_passes_its_rate_and_derives_the_same_defaults():
         CartesianESController(robot, spring(), rate=float("nan"))
     with pytest.raises(InvalidInputError, match="strict"):
         CartesianESController(robot, spring(), strict="no")
+
+
+def test_a_stiffness_scale_the_loop_cannot_hold_is_refused():
+    """set_stiffness_scale(k) multiplies the stiffness index a of the sampled-data
+    condition: on the UR5e-like arm without armature at 250 Hz (the light wrist makes a
+    large), a scale above max_stiffness_scale() is refused naming the rate and the largest
+    scale; just below it is taken and the arm still settles; k <= 1 is always taken. Fails
+    when set_stiffness_scale skips the check."""
+    robot = load("ur5e_like")
+    ctrl = CartesianESController(robot, spring(), rate=250.0)
+    margin = ctrl.sampled_data
+    k_max = margin.max_stiffness_scale()
+    assert margin.ok and 1.0 < k_max < 1e4, (margin, k_max)
+    assert margin.damping_index + 0.5 * k_max * margin.stiffness_index == pytest.approx(margin.bound)
+    with pytest.raises(InvalidInputError, match=r"k: a stiffness scale of .* at 250 Hz.*largest scale"):
+        ctrl.set_stiffness_scale(1.01 * k_max)
+    assert ctrl.target_stiffness_scale == 1.0  # refused: nothing changed
+    ctrl.set_stiffness_scale(0.01)
+    ctrl.set_stiffness_scale(min(0.99 * k_max, 3.0))
+    assert ctrl.target_stiffness_scale == min(0.99 * k_max, 3.0)

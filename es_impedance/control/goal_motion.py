@@ -288,10 +288,23 @@ def set_stiffness_scale(model: ControllerModel, state: ControllerState, k) -> No
     """Scale k > 0 (finite) of the shaped potential V_d and the rotational stiffness (1: as
     learned), in place on ``state``: with a tank the target scale, applied by the goal step
     and paid from (an increase) or returned to (a decrease) the tank as far as it pays;
-    without a tank at once (not covered by the guarantee)."""
+    without a tank at once (not covered by the guarantee).
+
+    A scale k > 1 multiplies the stiffness in the sampled-data condition (the stiffness
+    index a, which also holds the optional posture and limit terms: a conservative bound):
+    it is refused when b + k a / 2 exceeds the bound at the model's rate
+    (:meth:`~es_impedance.control.sampled_data.SampledDataMargin.max_stiffness_scale`);
+    k <= 1 only lowers a and is always taken."""
     k = positive_float(k, "k")
     if not math.isfinite(k):
         raise InvalidInputError(f"k: expected a finite stiffness scale > 0, got {k!r}")
+    margin = model.sampled_data
+    if margin is not None and k > 1.0 and k > margin.max_stiffness_scale():
+        raise InvalidInputError(
+            f"k: a stiffness scale of {k:g} breaks the sampled-data condition at {margin.rate:g} Hz: "
+            f"b + k a / 2 = {margin.damping_index:.3g} + {k:g} x {0.5 * margin.stiffness_index:.3g} > "
+            f"{margin.bound:g}; the largest scale this controller holds is {max(margin.max_stiffness_scale(), 1.0):.3g} "
+            f"(raise the rate, give the arm its rotor armature, or lower the gains)")
     ms = state.motion
     ms[M_KT] = k
     if state.tank is None:

@@ -157,6 +157,13 @@ class SampledDataMargin:
     def ok(self) -> bool:
         return self.value <= self.bound
 
+    def max_stiffness_scale(self) -> float:
+        """The largest factor k on the stiffness index with b + k a / 2 <= bound (inf when
+        a = 0; below 1, or negative, when the condition already fails)."""
+        if self.stiffness_index <= 0.0:
+            return math.inf
+        return 2.0 * (self.bound - self.damping_index) / self.stiffness_index
+
     def required_rate(self) -> float:
         """The lowest rate (Hz) at which b + a / 2 <= bound with the same gains."""
         b, a, r = self.damping_index, self.stiffness_index, self.rate
