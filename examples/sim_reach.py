@@ -35,6 +35,7 @@ import verify  # noqa: E402
 from es_impedance.closedloop.passive import Payload, Wall  # noqa: E402
 from es_impedance.robots import load_robot, robot_names  # noqa: E402
 from es_impedance.closedloop.simulate import simulate  # noqa: E402
+from es_impedance.exceptions import command_line_warnings  # noqa: E402
 from verify.__main__ import robot_overrides  # noqa: E402
 from verify.controller import certify_controller  # noqa: E402
 
@@ -62,7 +63,7 @@ def reachable_goal(arm, p0, R0, offset, tries: int = 12) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(allow_abbrev=False, description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="yumi_right", help="built-in robot name or URDF / MJCF path")
     ap.add_argument("--tool-frame", default=None, help="tool frame of a model file given as --robot "
                                                         "(default: the leaf of its chain)")
@@ -139,4 +140,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    with command_line_warnings():  # each warning once, one line on stderr
+        sys.exit(main())
