@@ -109,6 +109,9 @@ def _new_impedance(args) -> int:
     K = _one_or_per_axis(args.stiffness, "--stiffness", args.dim)
     kw = dict(dim=args.dim, icnn_hidden=tuple(args.icnn), damping_hidden=tuple(args.damping), seed=args.seed,
               smoothing=args.smoothing, stiffness_bounds=bounds, d_min=args.d_min)
+    if args.coupled and args.robot is None:
+        raise ValueError("--coupled: only used with --damping-ratio and --robot (the arm's inertia couples the axes)")
+    advice = ""
     if args.damping_coefficient is not None:
         if args.mass is not None or args.robot is not None:
             raise ValueError("--mass/--robot: only used with --damping-ratio (--damping-coefficient is given)")
@@ -120,20 +123,25 @@ def _new_impedance(args) -> int:
             raise ValueError("--mass, --robot: --damping-ratio needs exactly one of them (the moving mass in kg, or "
                              "the arm whose translational Cartesian inertia at home gives it)")
         if args.robot is not None:
-            from .control.impedance import damping_for_ratio
+            from .control.impedance import damping_for_ratio, rotational_stiffness_for
             from .robots import load_robot
 
             if args.dim != 3:
                 raise ValueError(f"--robot: the arm's tool position has 3 coordinates; expected --dim 3, got {args.dim}")
-            damping = damping_for_ratio(load_robot(args.robot), K, zeta)
+            robot = load_robot(args.robot)
+            damping = damping_for_ratio(robot, K, zeta, coupled=args.coupled)
             pi = ESPolicy.from_impedance(K, damping=damping, **kw)
+            advice = (f"; the damping ratio assumes the rotation held: run the controller with rot_stiffness >= "
+                      f"{rotational_stiffness_for(robot, K):.4g} N m/rad (rotational_stiffness_for, separation 3)")
         else:
             pi = ESPolicy.from_impedance(K, damping_ratio=zeta, mass=_one_or_per_axis(args.mass, "--mass", args.dim),
                                          **kw)
     save_policy(pi, args.out)
-    D = np.diag(pi.damping(np.zeros(pi.dim)))
+    D = pi.damping(np.zeros(pi.dim))
+    if np.count_nonzero(D - np.diag(np.diag(D))) == 0:
+        D = np.diag(D)
     print(f"wrote {args.out}: {pi}; u = -K x - D v with K = {np.round(pi.stiffness, 6).tolist()} N/m, "
-          f"D = {np.round(D, 6).tolist()} N s/m")
+          f"D = {np.round(D, 6).tolist()} N s/m{advice}")
     return 0
 
 
@@ -219,6 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="take m of --damping-ratio from this arm's translational Cartesian inertia at home (the "
                           "diagonal of Lambda = (J M^-1 J^T)^-1, translational block): a built-in name or a model / "
                           "robot spec file")
+    new.add_argument("--coupled", action="store_true",
+                     help="with --damping-ratio --robot: the modal damping of the full translational inertia (a "
+                          "3 x 3 D giving every mode the ratio; damping_for_ratio(..., coupled=True)) instead of "
+                          "per axis")
     new.add_argument("--smoothing", type=float, default=0.01, help="width d of the ICNN's smooth ReLU (> 0)")
     new.add_argument("--seed", type=int, default=0, help="seed of the initialisation")
     new.add_argument("--out", required=True, help="the policy file to write (.safetensors; its folder must exist)")

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import es_impedance as es
-from es_impedance.control.impedance import damping_for_ratio, joint_damping_at_tool, translational_inertia
+from es_impedance.control.impedance import (damping_for_ratio, joint_damping_at_tool, rotational_stiffness_for,
+                                           translational_inertia)
 from es_impedance.exceptions import InvalidInputError
 
 K = 500.0
@@ -102,6 +103,85 @@ def test_damping_for_ratio_is_critical_with_the_cartesian_inertia():
                        D - np.diag(joint_damping_at_tool(robot, B)), rtol=1e-12)
 
 
+def test_a_full_damping_matrix_is_the_law_exactly_and_learnable():
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(3, 3))
+    D = A @ A.T + 30.0 * np.eye(3)
+    pi = es.ESPolicy.from_impedance([300.0, 500.0, 800.0], damping=D)
+    x, v = random_states()
+    ref = -np.array([300.0, 500.0, 800.0]) * x - v @ D.T
+    for u in (pi.action(x, v), pi.action_reference(x, v)):
+        assert (np.abs(u - ref) / np.maximum(np.abs(ref), 1e-300)).max() <= 1e-12
+    assert np.allclose(pi.damping(v[:5]), D, rtol=1e-13, atol=1e-12)
+    assert pi.damping_net.d_min == pytest.approx(np.linalg.eigvalsh(D).min() - pi.damping_net.eps ** 2, rel=1e-12)
+    theta = pi.get_params() + 0.3 * rng.normal(size=pi.num_params)
+    pi.set_params(theta)
+    assert np.linalg.eigvalsh(pi.damping(v[:20])).min() >= pi.damping_net.d_min
+
+
+def test_modal_damping_makes_every_mode_critical():
+    """Phi^T D Phi = diag(2 zeta w_j) for the modes of (Lambda, K); a diagonal Lambda gives
+    the per-axis 2 zeta sqrt(k m). Fails for a damping that is critical per axis only."""
+    from es_impedance.policy.impedance import modal_damping
+    import scipy.linalg
+
+    robot = es.load_robot("panda")
+    lam = translational_inertia(robot)
+    Kv = np.array([300.0, 500.0, 800.0])
+    w2, phi = scipy.linalg.eigh(np.diag(Kv), lam)
+    for zeta in (0.7, 1.0):
+        D = modal_damping(Kv, zeta, lam)
+        assert np.allclose(phi.T @ D @ phi, np.diag(2 * zeta * np.sqrt(w2)), rtol=1e-10, atol=1e-9)
+        pi = es.ESPolicy.from_impedance(Kv, damping_ratio=zeta, mass=lam)
+        assert np.allclose(pi.damping(np.zeros(3)), D, rtol=1e-12, atol=1e-10)
+    per_axis = np.diag(np.diag(lam))
+    assert np.allclose(modal_damping(Kv, 1.0, per_axis), np.diag(2 * np.sqrt(Kv * np.diag(lam))), rtol=1e-12)
+    diag_design = np.diag(damping_for_ratio(robot, Kv, 1.0))
+    off = phi.T @ diag_design @ phi
+    assert np.abs(off - np.diag(np.diag(off))).max() > 1.0  # per-axis damping couples Panda's modes
+
+
+def test_coupled_damping_for_ratio_subtracts_the_joint_damping():
+    from es_impedance.policy.impedance import modal_damping
+
+    robot = es.load_robot("panda")
+    B = np.full(robot.nq, 0.5)
+    D = damping_for_ratio(robot, K, 1.0, joint_damping=B, coupled=True)
+    D_B = joint_damping_at_tool(robot, B)
+    assert D.shape == (3, 3) and np.allclose(D, D.T)
+    assert np.allclose(D + 0.5 * (D_B + D_B.T), modal_damping(np.full(3, K), 1.0, translational_inertia(robot)),
+                       rtol=1e-12)
+    k_rot = rotational_stiffness_for(robot, K, separation=2.0)
+    assert k_rot == pytest.approx(rotational_stiffness_for(robot, K) * 4.0 / 9.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("call, argument", [
+    (lambda r: es.ESPolicy.from_impedance(K, damping=[[1.0, 2.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), "damping"),
+    (lambda r: es.ESPolicy.from_impedance(K, damping=-np.eye(3)), "damping"),
+    (lambda r: es.ESPolicy.from_impedance(K, damping=np.eye(2)), "damping"),
+    (lambda r: es.ESPolicy.from_impedance(K, damping=np.full((3, 3), np.nan)), "damping"),
+    (lambda r: es.ESPolicy.from_impedance(K, damping_ratio=1.0, mass=np.diag([1.0, -1.0, 1.0])), "mass"),
+    (lambda r: es.ESPolicy.from_impedance(K, damping_ratio=[1.0, 0.5, 1.0], mass=np.eye(3)), "damping_ratio"),
+    (lambda r: damping_for_ratio(r, K, [1.0, 0.5, 1.0], coupled=True), "damping_ratio"),
+    (lambda r: damping_for_ratio(r, K, 1.0, coupled="yes"), "coupled"),
+    (lambda r: damping_for_ratio(r, K, 1.0, joint_damping=1e4, coupled=True), "joint_damping"),
+    (lambda r: rotational_stiffness_for(r, K, separation=0.0), "separation"),
+    (lambda r: rotational_stiffness_for(r, K, separation=True), "separation"),
+])
+def test_bad_matrices_and_options_are_named(call, argument):
+    robot = es.load_robot("panda")
+    with pytest.raises(InvalidInputError, match=re.escape(argument)):
+        call(robot)
+
+
+def test_coupled_policy_is_certified_proved():
+    verify = pytest.importorskip("verify")
+    robot = es.load_robot("panda")
+    pi = es.ESPolicy.from_impedance(K, damping=damping_for_ratio(robot, K, 1.0, coupled=True))
+    cert = verify.certify(pi)
+    assert cert.ok and cert.proved, {n: (c.passed, c.evidence) for n, c in cert.checks.items()}
+
+
 # ---------------------------------------------------------------------------- step response
 def critically_damped_error(t, K, m):
     """e(t) / e(0) of m x'' + 2 sqrt(K m) x' + K x = 0 from rest: (1 + w t) exp(-w t)."""
@@ -119,23 +199,27 @@ def settling_time(t, e, band=SETTLE_BAND):
     return float(t[outside[-1] + 1])
 
 
-def step_response(name, axis, compensate=True, duration=None):
+def step_response(name, axis, compensate=True, duration=None, coupled=False, rot_stiffness=None):
     """(overshoot, measured and analytic 2 % settling times, m) of a STEP goal step along
     ``axis`` from rest at home: the policy critically damped with the arm's translational
-    Cartesian inertia at home, less the Cartesian damping of the controller's D_q and the
-    model's passive joint damping when ``compensate``."""
+    Cartesian inertia at home (``coupled``: the modal damping of the full Lambda_p, else
+    per axis), less the Cartesian damping of the controller's D_q and the model's passive
+    joint damping when ``compensate``; the controller's rotational stiffness
+    ``rot_stiffness`` (default the controller's). The analytic response is the critically
+    damped m x'' + 2 sqrt(K m) x' + K x = 0 with m = Lambda_ii."""
     from es_impedance.closedloop.simulate import simulate
 
     robot = es.load_robot(name)
     m = float(np.diag(translational_inertia(robot))[axis])
     passive = np.asarray(robot.mj_model.dof_damping, dtype=float)
     assert passive.shape == (robot.nq,)  # the arm's own dofs only (built-in models)
-    probe = es.CartesianESController(robot, es.ESPolicy.from_impedance(K, damping=1.0))
+    rot = {} if rot_stiffness is None else {"rot_stiffness": rot_stiffness}
+    probe = es.CartesianESController(robot, es.ESPolicy.from_impedance(K, damping=1.0), **rot)
     B = probe.joint_damping + passive if compensate else None
-    pi = es.ESPolicy.from_impedance(K, damping=damping_for_ratio(robot, K, 1.0, joint_damping=B))
+    pi = es.ESPolicy.from_impedance(K, damping=damping_for_ratio(robot, K, 1.0, joint_damping=B, coupled=coupled))
     p0, R0 = robot.forward_kinematics(robot.q_home)
     goal = p0 + STEP * np.eye(3)[axis]
-    ctrl = es.CartesianESController(robot, pi, goal=(goal, R0))
+    ctrl = es.CartesianESController(robot, pi, goal=(goal, R0), **rot)
     t_an = 5.84 * math.sqrt(m / K)  # (1 + w t) e^{-w t} = 0.02 at w t = 5.834
     tr = simulate(ctrl, robot.q_home, duration=duration or round(2 * t_an + 0.2, 1), rate=1000.0,
                   error_estimate=None)
@@ -156,12 +240,30 @@ def test_step_response_is_the_critically_damped_spring_damper(name, axis):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="Panda's tool inertia couples x and z at home (Lambda_xz = 4.3 kg against "
-                                       "Lambda_zz = 9.8 kg) and its rotation is held only by k_rot = 4 N m/rad: "
-                                       "the z step settles about 9 % late")
-def test_panda_z_step_is_not_within_five_percent():
-    overshoot, ts, ts_an, m = step_response("panda", 2)
-    assert overshoot <= OVERSHOOT_TOLERANCE and abs(ts / ts_an - 1.0) <= SETTLING_TOLERANCE
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["yumi_right", "panda"])
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_coupled_damping_with_the_rotation_held_is_critical_on_every_axis(name, axis):
+    """The modal damping of the full Lambda_p (damping_for_ratio(..., coupled=True)) with the
+    rotation held by rotational_stiffness_for (separation 3): the step along every axis of
+    both arms is the critically damped spring-damper of mass Lambda_ii to 5 % (measured:
+    settling within 1.5 % on Panda, 4.0 % on YuMi; overshoot <= 0.01 %)."""
+    robot = es.load_robot(name)
+    k_rot = rotational_stiffness_for(robot, K)
+    overshoot, ts, ts_an, m = step_response(name, axis, coupled=True, rot_stiffness=k_rot)
+    assert overshoot <= OVERSHOOT_TOLERANCE, overshoot
+    assert abs(ts / ts_an - 1.0) <= SETTLING_TOLERANCE, (ts, ts_an, m, k_rot)
+
+
+@pytest.mark.slow
+def test_panda_z_step_with_the_soft_rotation_is_late():
+    """With the authors' k_rot = 4 N m/rad Panda's rotational modes sit near its z mode:
+    the tool pitches during the z step and it settles about 9 % late, whichever
+    translational damping. This pins why the coupled test holds the rotation (and that the
+    5 % comparison can fail)."""
+    for coupled in (False, True):
+        overshoot, ts, ts_an, m = step_response("panda", 2, coupled=coupled)
+        assert ts / ts_an > 1.05, (coupled, ts, ts_an)
 
 
 @pytest.mark.slow
@@ -227,6 +329,7 @@ def test_d_min_given_keeps_the_law():
 # ---------------------------------------------------------------------------- the CLI
 @pytest.mark.parametrize("cli, kwargs", [
     (["--stiffness", "500", "--damping-ratio", "1", "--robot", "panda"], None),
+    (["--stiffness", "500", "--damping-ratio", "1", "--robot", "panda", "--coupled"], "coupled"),
     (["--stiffness", "300", "400", "500", "--damping-ratio", "0.8", "--mass", "2", "3", "4", "--seed", "2"],
      dict(stiffness=[300.0, 400.0, 500.0], damping_ratio=0.8, mass=[2.0, 3.0, 4.0], seed=2)),
     (["--stiffness", "500", "--damping-coefficient", "80", "--icnn", "24", "24", "--damping", "12", "12"],
@@ -238,14 +341,19 @@ def test_cli_new_writes_the_classmethods_policy(tmp_path, cli, kwargs, capsys):
     out = tmp_path / "p.safetensors"
     assert main(["new", "--dim", "3", *cli, "--out", str(out)]) == 0
     loaded = es.load_policy(out)
-    if kwargs is None:
-        kwargs = dict(stiffness=500.0, damping=damping_for_ratio(es.load_robot("panda"), K, 1.0))
+    if kwargs in (None, "coupled"):
+        kwargs = dict(stiffness=500.0, damping=damping_for_ratio(es.load_robot("panda"), K, 1.0,
+                                                                 coupled=kwargs == "coupled"))
     expected = es.ESPolicy.from_impedance(**kwargs)
     assert np.array_equal(loaded.get_params(), expected.get_params())
     assert loaded.config() == expected.config()
     x, v = random_states(50)
     assert np.array_equal(loaded.action(x, v), expected.action(x, v))
-    assert "u = -K x - D v" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "u = -K x - D v" in printed
+    if "--robot" in cli:
+        k_rot = rotational_stiffness_for(es.load_robot("panda"), K)
+        assert f"rot_stiffness >= {k_rot:.4g} N m/rad" in printed
 
 
 def test_cli_new_without_damping_options_is_unchanged(tmp_path):
@@ -267,6 +375,8 @@ def test_cli_new_without_damping_options_is_unchanged(tmp_path):
     (["--stiffness", "500", "--damping-coefficient", "80", "-1", "2"], "damping"),
     (["--stiffness", "500", "--damping-coefficient", "80", "80"], "--damping-coefficient"),
     (["--stiffness", "500", "--damping-ratio", "1", "--robot", "no_such_arm"], "no_such_arm"),
+    (["--stiffness", "500", "--damping-ratio", "1", "--mass", "2", "--coupled"], "--coupled"),
+    (["--stiffness", "500", "--damping-coefficient", "80", "--coupled"], "--coupled"),
 ])
 def test_cli_new_refuses_bad_options(tmp_path, cli, message, capsys):
     from es_impedance.cli import main

@@ -36,6 +36,7 @@ _LAZY = {
     "translational_inertia": "impedance",
     "damping_for_ratio": "impedance",
     "joint_damping_at_tool": "impedance",
+    "rotational_stiffness_for": "impedance",
 }
 
 

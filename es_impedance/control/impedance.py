@@ -28,6 +28,31 @@ the Cartesian damping (dynamically consistent projection, J^+ = M^-1 J^T Lambda)
 and ``damping_for_ratio(..., joint_damping=B)`` subtracts its diagonal, so that the policy's
 damping plus D_B realise zeta. (YuMi's MJCF has passive joint damping of up to
 1.09 N m s/rad: about 11 to 15 N s/m at the tool at home, 15 % of a critical 97 N s/m.)
+
+Coupled inertia (``coupled=True``): Lambda_p is not diagonal (Panda at home: Lambda_xz =
+4.3 kg against Lambda_zz = 9.8 kg), so a step along one axis moves two modes, and a
+diagonal damper leaves each of them off critical. The modal damping
+(:func:`es_impedance.policy.impedance.modal_damping`)
+
+    D = Lambda_p Phi diag(2 zeta w_j) Phi^T Lambda_p - D_B,   K Phi = Lambda_p Phi diag(w_j^2)
+
+gives every translational mode the ratio zeta (the full D_B is subtracted), a (3, 3) matrix
+that ESPolicy.from_impedance takes as ``damping``.
+
+Both designs take the rotation as held (Lambda_p is the inertia with the rotation held by
+the controller's rotational spring). That is true when the rotation's own loop is much
+faster than the translation's; with a soft rotational spring the tool pitches during a step
+and the rotational and translational modes mix (the authors' k_rot = 4 N m/rad on Panda:
+rotational modes near 3 to 5 rad/s, the z mode at 7 rad/s, and the z step settles 9 % late
+whatever the translational damping). :func:`rotational_stiffness_for` gives the k_rot whose
+slowest rotational mode is ``separation`` times the fastest translational one:
+
+    k_rot = separation^2 max_j w_j^2 lambda_max(Lambda_rot)      (N m/rad)
+
+with Lambda_rot = Lambda[3:, 3:] (kg m^2). Measured (tests/test_from_impedance.py, MuJoCo
+at 1 kHz, K = 500 N/m, zeta = 1, coupled, separation 3): the 3 cm steps along x, y and z
+settle within 5 % of the critically damped spring-damper with mass Lambda_ii on YuMi and
+Panda.
 """
 
 from __future__ import annotations
@@ -35,10 +60,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InvalidInputError
-from ..policy.impedance import damping_from_ratio, per_axis
+from ..policy.impedance import damping_from_ratio, modal_damping, per_axis
 from .law import cartesian_inertia_at
 
-__all__ = ["cartesian_inertia", "translational_inertia", "joint_damping_at_tool", "damping_for_ratio"]
+__all__ = ["cartesian_inertia", "translational_inertia", "joint_damping_at_tool", "damping_for_ratio",
+           "rotational_stiffness_for"]
 
 
 def _robot_q(robot, q):
@@ -60,6 +86,34 @@ def translational_inertia(robot, q=None) -> np.ndarray:
     return cartesian_inertia(robot, q)[:3, :3].copy()
 
 
+def _modes(robot, stiffness, q):
+    """(K (3,), Lambda_p (3, 3), w^2 (3,)) of the translational spring on the arm at q."""
+    K = per_axis(stiffness, "stiffness", 3, "N/m")
+    lam = translational_inertia(robot, q)
+    m = np.diag(lam)
+    if not (np.isfinite(lam).all() and (m > 0).all() and np.linalg.eigvalsh(lam).min() > 0):
+        raise InvalidInputError(
+            f"robot: its translational Cartesian inertia at q has diagonal {m.tolist()} kg; expected a positive-definite "
+            "matrix (a singular configuration? choose another q)")
+    w2 = np.linalg.eigvals(np.linalg.solve(lam, np.diag(K))).real
+    return K, lam, w2
+
+
+def rotational_stiffness_for(robot, stiffness, separation: float = 3.0, q=None) -> float:
+    """k_rot = separation^2 max_j w_j^2 lambda_max(Lambda_rot) (N m/rad): the rotational
+    stiffness whose slowest rotational mode is ``separation`` (> 0) times faster than the
+    fastest mode w_j of the translational spring ``stiffness`` K (N/m, scalar or per axis) on
+    the arm's translational inertia at q (default home), so that the rotation is held while
+    the translation moves (module docstring). Pass it as the controller's ``rot_stiffness``."""
+    if isinstance(separation, bool) or not isinstance(separation, (int, float, np.floating)) or not (
+            np.isfinite(separation) and separation > 0):
+        raise InvalidInputError(f"separation: expected a finite number > 0 (a frequency ratio), got {separation!r}")
+    q = _robot_q(robot, q)
+    _, _, w2 = _modes(robot, stiffness, q)
+    lam_rot = np.linalg.eigvalsh(cartesian_inertia(robot, q)[3:, 3:]).max()
+    return float(separation) ** 2 * float(w2.max()) * float(lam_rot)
+
+
 def joint_damping_at_tool(robot, joint_damping, q=None) -> np.ndarray:
     """D_B = (Lambda J M^-1 B M^-1 J^T Lambda)[:3, :3] (3, 3) N s/m: the translational
     Cartesian damping that the joint damping B = diag(joint_damping) (N m s/rad, scalar or
@@ -78,16 +132,34 @@ def joint_damping_at_tool(robot, joint_damping, q=None) -> np.ndarray:
     return (Jbar.T @ (b[:, None] * Jbar))[:3, :3]
 
 
-def damping_for_ratio(robot, stiffness, damping_ratio, q=None, joint_damping=None) -> np.ndarray:
+def damping_for_ratio(robot, stiffness, damping_ratio, q=None, joint_damping=None, coupled: bool = False) -> np.ndarray:
     """Per-axis damping D_i = 2 zeta_i sqrt(K_i (Lambda_p)_ii) - (D_B)_ii (N s/m), (3,): the
     damping that gives the tool's motion along world axis i the damping ratio zeta_i with
     the arm's own translational inertia at q (default home). stiffness K (N/m) and
     damping_ratio zeta are scalars or per axis; joint_damping B (N m s/rad, default none):
     the joint damping that acts besides the policy (the controller's D_q, the arm's passive
     damping), whose Cartesian equivalent D_B is subtracted (see the module docstring).
-    Pass the result as ``ESPolicy.from_impedance(K, damping=...)``."""
+    ``coupled=True``: the modal damping of the full Lambda_p, a (3, 3) matrix giving every
+    translational mode the ratio zeta (a scalar), less the full D_B. Pass the result as
+    ``ESPolicy.from_impedance(K, damping=...)``."""
+    if not isinstance(coupled, bool):
+        raise InvalidInputError(f"coupled: expected True or False, got {coupled!r}")
     K = per_axis(stiffness, "stiffness", 3, "N/m")
     zeta = per_axis(damping_ratio, "damping_ratio", 3, "dimensionless; 1 = critically damped")
+    if coupled:
+        if not np.all(zeta == zeta[0]):
+            raise InvalidInputError(f"damping_ratio: coupled=True gives every mode one ratio (a scalar), got "
+                                    f"{damping_ratio!r}")
+        _, lam, _ = _modes(robot, K, _robot_q(robot, q))
+        D = modal_damping(K, zeta[0], lam)
+        if joint_damping is not None:
+            D_B = joint_damping_at_tool(robot, joint_damping, q)
+            D = D - 0.5 * (D_B + D_B.T)
+            if np.linalg.eigvalsh(D).min() <= 0:
+                raise InvalidInputError(
+                    f"joint_damping: its damping at the tool alone exceeds the modal damping of ratio {zeta[0]:g} "
+                    f"in some direction; lower it or raise the damping ratio")
+        return D
     m = np.diag(translational_inertia(robot, q))
     if not (np.isfinite(m).all() and (m > 0).all()):
         raise InvalidInputError(

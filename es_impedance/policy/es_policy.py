@@ -199,21 +199,26 @@ class ESPolicy:
         Args:
             stiffness: K (N/m), a number > 0 or ``dim`` of them (the diagonal).
             damping_ratio: zeta (1 = critically damped), scalar or per axis, with ``mass``:
-                D = 2 zeta sqrt(K m) per axis. For an arm, pass instead
-                ``damping=es_impedance.control.impedance.damping_for_ratio(robot, K, zeta)``,
-                which takes m from the arm's translational Cartesian inertia.
-            damping: D (N s/m), scalar or per axis (exactly one of damping_ratio, damping).
-            mass: the moving mass m (kg), scalar or per axis; only with damping_ratio.
+                D = 2 zeta sqrt(K m) per axis; with an inertia matrix as ``mass``, one zeta
+                for every mode (:func:`~es_impedance.policy.impedance.modal_damping`). For an
+                arm, pass instead ``damping=es_impedance.control.impedance.damping_for_ratio(
+                robot, K, zeta[, coupled=True])``, from the arm's translational Cartesian inertia.
+            damping: D (N s/m), scalar, per axis or a (dim, dim) symmetric positive-definite
+                matrix (exactly one of damping_ratio, damping).
+            mass: the moving mass (kg), scalar, per axis or a (dim, dim) SPD inertia matrix;
+                only with damping_ratio.
             dim: coordinates of x (3 for a tool position).
             icnn_hidden, damping_hidden, seed, eps, smoothing, activation: as the constructor;
                 the hidden layers keep their seeded initialisation.
             stiffness_bounds: the clamp (lo, hi) of the learnable stiffness (N/m), holding
                 K; default (min K / 10, 10 max K).
-            d_min: the damping floor that learning keeps (N s/m), 0 < d_min <= min D - eps^2;
-                default min D - eps^2 (diag(L) >= eps adds eps^2, so D(v) = D exactly at init).
+            d_min: the damping floor that learning keeps (N s/m), 0 < d_min <= min D - eps^2
+                (a matrix D: its smallest eigenvalue); default min D - eps^2 (diag(L) >= eps
+                adds eps^2, so D(v) = D exactly at init).
 
         Returns an ESPolicy with S = K, grad Psi = 0 everywhere (the ICNN's output layer is
-        zero; Psi stays input-convex when it is learned) and D(v) = diag(D) for every v.
+        zero; Psi stays input-convex when it is learned) and D(v) = D (diag(D) for per-axis
+        values) for every v.
         InvalidInputError names the argument that is wrong.
         """
         from . import impedance

@@ -23,6 +23,18 @@ m x'' + d x' + k x = 0 then has the damping ratio zeta_i (1 = critically damped)
 m_i is the translational Cartesian inertia along the axis,
 :func:`es_impedance.control.impedance.damping_for_ratio`.
 
+A full damping matrix D (symmetric positive definite, N s/m) is taken as well: the
+strictly lower outputs of L get biases too, L = chol(D - d_min I) (every pivot of a matrix
+whose smallest eigenvalue is eps^2 is >= eps, so the default floor d_min = lambda_min(D) -
+eps^2 keeps diag(L) >= eps). It is what a coupled inertia needs: with a mass matrix Lambda
+(SPD, kg) the spring-damper Lambda x'' + D x' + K x = 0 has modes phi_j (K phi = w^2 Lambda phi,
+Phi^T Lambda Phi = I) and the damping that gives every mode the ratio zeta is
+
+    D = Lambda Phi diag(2 zeta w_j) Phi^T Lambda                     (:func:`modal_damping`)
+
+(the "double diagonalisation" design of Cartesian impedance control; Phi^T D Phi =
+diag(2 zeta w_j), and for a diagonal Lambda it is the per-axis 2 zeta sqrt(k_i m_i)).
+
 Units: m, m/s, N/m, N s/m, kg.
 """
 
@@ -33,8 +45,8 @@ import numpy as np
 from .._validation import is_real_number, real_array
 from ..exceptions import InvalidInputError
 
-__all__ = ["per_axis", "damping_from_ratio", "spring_damper_gains", "stiffness_bounds", "damping_floor",
-           "spring_damper_params", "STIFFNESS_ROOM"]
+__all__ = ["per_axis", "spd_matrix", "damping_from_ratio", "modal_damping", "spring_damper_gains",
+           "stiffness_bounds", "damping_floor", "spring_damper_params", "STIFFNESS_ROOM"]
 
 #: the default clamp of the learnable stiffness: [min K / STIFFNESS_ROOM, max K * STIFFNESS_ROOM]
 STIFFNESS_ROOM = 10.0
@@ -59,6 +71,44 @@ def per_axis(value, name: str, dim: int, unit: str) -> np.ndarray:
     return out
 
 
+def spd_matrix(value, name: str, dim: int, unit: str) -> np.ndarray:
+    """A (dim, dim) symmetric positive-definite matrix of finite reals -> float64 copy
+    (symmetrised: asymmetry up to 1e-12 of its largest entry is rounding); InvalidInputError
+    naming ``name`` otherwise."""
+    try:
+        arr = real_array(value, name)
+    except InvalidInputError:
+        raise InvalidInputError(f"{name}: expected a ({dim}, {dim}) symmetric positive-definite matrix ({unit}), "
+                                f"got {value!r}") from None
+    if arr.shape != (dim, dim) or not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name}: expected a finite ({dim}, {dim}) symmetric positive-definite matrix ({unit}), "
+                                f"got shape {arr.shape}: {value!r}")
+    arr = arr.astype(np.float64)
+    scale = float(np.abs(arr).max())
+    if scale == 0.0 or np.abs(arr - arr.T).max() > 1e-12 * scale:
+        raise InvalidInputError(f"{name}: expected a symmetric positive-definite matrix ({unit}), got {arr.tolist()}")
+    arr = 0.5 * (arr + arr.T)
+    lam = np.linalg.eigvalsh(arr)
+    if lam.min() <= 0.0:
+        raise InvalidInputError(f"{name}: expected a positive-definite matrix ({unit}), got one with eigenvalues "
+                                f"{lam.tolist()}")
+    return arr
+
+
+def modal_damping(stiffness, damping_ratio, mass_matrix) -> np.ndarray:
+    """D = Lambda Phi diag(2 zeta w_j) Phi^T Lambda (N s/m, (n, n)): the damping that gives
+    every mode of Lambda x'' + D x' + diag(K) x = 0 the damping ratio zeta (module
+    docstring). stiffness K (n,) N/m > 0, damping_ratio zeta a scalar > 0, mass_matrix
+    Lambda (n, n) SPD kg (validated by the callers)."""
+    import scipy.linalg
+
+    lam = np.asarray(mass_matrix, dtype=np.float64)
+    w2, phi = scipy.linalg.eigh(np.diag(np.asarray(stiffness, dtype=np.float64)), lam)  # Phi^T Lambda Phi = I
+    modal = lam @ phi
+    D = (modal * (2.0 * float(damping_ratio) * np.sqrt(w2))) @ modal.T
+    return 0.5 * (D + D.T)
+
+
 def damping_from_ratio(stiffness, damping_ratio, mass) -> np.ndarray:
     """d_i = 2 zeta_i sqrt(k_i m_i) (N s/m): the damping of the mass-spring-damper
     m x'' + d x' + k x = 0 whose damping ratio is zeta (arrays broadcast; validated by the
@@ -68,8 +118,10 @@ def damping_from_ratio(stiffness, damping_ratio, mass) -> np.ndarray:
 
 
 def spring_damper_gains(stiffness, damping_ratio=None, damping=None, mass=None, dim: int = 3):
-    """(K (dim,) N/m, D (dim,) N s/m) from a stiffness and exactly one of ``damping``
-    (N s/m) or ``damping_ratio`` (with ``mass``, kg); each a scalar or per axis."""
+    """(K (dim,) N/m, D N s/m) from a stiffness and exactly one of ``damping`` (N s/m) or
+    ``damping_ratio`` (with ``mass``, kg); each a scalar or per axis. ``damping`` may be a
+    (dim, dim) SPD matrix and ``mass`` a (dim, dim) SPD inertia matrix (then one damping
+    ratio for every mode, :func:`modal_damping`): D is then (dim, dim), else (dim,)."""
     if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
         raise InvalidInputError(f"dim: expected an integer >= 1, got {dim!r}")
     dim = int(dim)
@@ -81,12 +133,20 @@ def spring_damper_gains(stiffness, damping_ratio=None, damping=None, mass=None, 
     if damping is not None:
         if mass is not None:
             raise InvalidInputError(f"mass: only used with damping_ratio (damping={damping!r} is given), got {mass!r}")
+        if np.ndim(damping) == 2 and dim > 1:
+            return K, spd_matrix(damping, "damping", dim, "N s/m")
         return K, per_axis(damping, "damping", dim, "N s/m")
     zeta = per_axis(damping_ratio, "damping_ratio", dim, "dimensionless; 1 = critically damped")
     if mass is None:
         raise InvalidInputError(
-            "mass: damping_ratio needs the moving mass (kg, scalar or per axis); for an arm pass "
+            "mass: damping_ratio needs the moving mass (kg, scalar, per axis or an inertia matrix); for an arm pass "
             "damping=es_impedance.control.impedance.damping_for_ratio(robot, stiffness, damping_ratio), got None")
+    if np.ndim(mass) == 2 and dim > 1:
+        lam = spd_matrix(mass, "mass", dim, "kg")
+        if not np.all(zeta == zeta[0]):
+            raise InvalidInputError(f"damping_ratio: with an inertia matrix as mass, one ratio for every mode "
+                                    f"(a scalar), got {damping_ratio!r}")
+        return K, modal_damping(K, zeta[0], lam)
     m = per_axis(mass, "mass", dim, "kg")
     return K, damping_from_ratio(K, zeta, m)
 
@@ -114,13 +174,15 @@ def stiffness_bounds(K: np.ndarray, bounds=None) -> tuple[float, float]:
 
 def damping_floor(D: np.ndarray, eps: float, d_min=None) -> float:
     """The damping network's floor d_min (N s/m): default min D - eps^2 (the learned damping
-    never drops below the given damping's smallest axis); a given d_min must be > 0 and
-    <= min D - eps^2 (diag(L) >= eps adds at least eps^2)."""
-    top = float(D.min() - eps * eps)
+    never drops below the given damping's smallest axis; for a matrix D its smallest
+    eigenvalue); a given d_min must be > 0 and <= min D - eps^2 (diag(L) >= eps adds at
+    least eps^2)."""
+    smallest = float(np.linalg.eigvalsh(D).min()) if D.ndim == 2 else float(D.min())
+    top = smallest - eps * eps
     if top <= 0.0:
         raise InvalidInputError(
-            f"damping: expected every axis > eps^2 = {eps * eps:g} N s/m (D = L L^T + d_min I with diag(L) >= eps), "
-            f"got {D.tolist()}")
+            f"damping: expected every axis (eigenvalue) > eps^2 = {eps * eps:g} N s/m (D = L L^T + d_min I with "
+            f"diag(L) >= eps), got {D.tolist()}")
     if d_min is None:
         return top
     if not is_real_number(d_min) or not np.isfinite(d_min) or not (0.0 < float(d_min) <= top):
@@ -133,7 +195,7 @@ def spring_damper_params(policy, K: np.ndarray, D: np.ndarray) -> np.ndarray:
     """The flat parameter vector of ``policy`` (an ESPolicy built with eta_init = K and its
     damping floor) whose law is u = -K x - D v exactly (see the module docstring): a copy of
     its parameters with eta = K, the ICNN's output layer and the damping MLPs' output layers
-    set as described."""
+    set as described. D: (dim,) the diagonal, or a (dim, dim) SPD matrix."""
     theta = policy.get_params()
     pot = policy.potential_net
     dn = policy.damping_net
@@ -148,5 +210,11 @@ def spring_damper_params(policy, K: np.ndarray, D: np.ndarray) -> np.ndarray:
     for net in dn.nets:
         dn.layout.view(damp_view, f"{net}.W{out}")[...] = 0.0
         dn.layout.view(damp_view, f"{net}.b{out}")[...] = 0.0
+    if D.ndim == 2:
+        L = np.linalg.cholesky(D - dn.d_min * np.eye(D.shape[0]))
+        dn.layout.view(damp_view, f"diag.b{out}")[:] = np.maximum(np.diag(L) - dn.eps, 0.0)
+        if dn.num_lower:
+            dn.layout.view(damp_view, f"lower.b{out}")[:] = L[dn.tril_rows, dn.tril_cols]
+        return theta
     dn.layout.view(damp_view, f"diag.b{out}")[:] = np.maximum(np.sqrt(D - dn.d_min) - dn.eps, 0.0)
     return theta
