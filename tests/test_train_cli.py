@@ -121,3 +121,26 @@ def test_named_start_option(tmp_path):
     res = train(tmp_path / "right", "block2d", seed=0, iterations=1, task_kwargs={"start": "right"})
     other = train(tmp_path / "default", "block2d", seed=0, iterations=1)
     assert res.rows[0]["mean_policy_return"] != other.rows[0]["mean_policy_return"]
+
+
+def test_command_train_arguments_are_the_commands_defaults():
+    """What examples/demo.py trains: the command's resolution of its defaults (the task's
+    robust settings; the paper's with --paper), options refused with a ValueError naming
+    them, never an argparse exit of the caller's process."""
+    from es_impedance.learn.cli_train import command_train_arguments
+    from es_impedance.learn.tasks import task_spec
+
+    spec = task_spec("block2d")
+    kw = command_train_arguments("block2d")
+    assert kw["starts"] == spec.robust_starts and kw["task_kwargs"] == {spec.noise_field: spec.robust_noise}
+    assert kw["validation"] == spec.robust_validation and kw["optimizer"].min_std == spec.robust_min_std
+    assert kw["optimizer"].iterations == 100 and kw["optimizer"].init_std == spec.default_init_std
+    paper = command_train_arguments("block2d", ["--paper", "--iterations", 7])
+    assert (paper["starts"], paper["task_kwargs"], paper["validation"], paper["optimizer"].min_std,
+            paper["optimizer"].iterations) == (1, {}, 0, 0.0, 7)
+    for bad, word in ((["--bogus"], "--bogus"), (["--starts", "x"], "--starts"), (["--starts", "0"], "--starts"),
+                      (["--seed", "1"], "--seed"), (["--out=x"], "--out"), (["--restarts", "2"], "--restarts")):
+        with pytest.raises(ValueError, match=word):
+            command_train_arguments("block2d", bad)
+    with pytest.raises(ValueError, match="invalid choice: 'nope'"):
+        command_train_arguments("nope")

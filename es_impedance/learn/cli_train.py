@@ -17,7 +17,7 @@ import sys
 from ..envs.registration import scene_options, task_options
 from .optimizers import optimizers_with, setting_options
 
-__all__ = ["ProgressBar", "add_train_arguments", "train_command"]
+__all__ = ["ProgressBar", "add_train_arguments", "command_train_arguments", "train_arguments", "train_command"]
 
 
 def _task_kwargs(args) -> tuple[dict, int]:
@@ -165,10 +165,14 @@ class ProgressBar:
         self.stream.flush()
 
 
-def train_command(args) -> int:
-    """``es-impedance train``: train (or resume) a run (:func:`~es_impedance.learn.train`)."""
-    from . import train
-
+def train_arguments(args) -> dict:
+    """The keyword arguments that ``es-impedance train`` passes to
+    :func:`~es_impedance.learn.train` for the parsed ``args``, all but ``out``, ``task``,
+    ``seed`` and ``progress`` (the optimiser settings with ``--iterations``, the start
+    distribution, K, validation, scoring, warm start, backend and threads; the robust task
+    defaults where an option is not given, the paper's with ``--paper``). Every option is
+    checked first (ValueError naming it); ``--restarts``/``--screen-iterations`` are checked
+    here and applied by :func:`train_command`."""
     if args.threads < 1:  # before anything is written into --out
         raise ValueError(f"--threads: expected an integer >= 1 (rollout threads), got {args.threads}")
     task_kwargs, starts = _task_kwargs(args)
@@ -182,18 +186,47 @@ def train_command(args) -> int:
     if args.restarts > 1 and not 1 <= args.screen_iterations < args.iterations:
         raise ValueError(f"--screen-iterations: expected 1 <= N < --iterations ({args.iterations}), "
                          f"got {args.screen_iterations}")
-    settings = _optimizer_settings(args)
+    return dict(
+        optimizer=_optimizer_settings(args), task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers,
+        starts=starts, threads=args.threads, validation=validation, validation_every=every,
+        validation_scenes=scenes, init_from=args.init_from, start_score=args.start_score,
+        success_bonus=args.success_bonus,
+    )
+
+
+def command_train_arguments(task: str, options=()) -> dict:
+    """:func:`train_arguments` of the command line ``es-impedance train TASK [OPTIONS...]``
+    (``options``: further command-line words, e.g. ``["--iterations", "40"]``; none: the
+    command's defaults, the robust, validated training). The same parser and the same
+    resolution as the command, so a caller trains exactly what the command would.
+    ``--out``, ``--seed``, ``--quiet`` and ``--restarts`` are the caller's (refused here)."""
+    import argparse
+
+    class Refusing(argparse.ArgumentParser):
+        def error(self, message):  # argparse would print the usage and exit the caller's process
+            raise ValueError(f"es-impedance train {task}: {message}")
+
+    options = [str(o) for o in options]
+    for flag in ("--out", "--seed", "--quiet", "--restarts", "--screen-iterations"):
+        if any(o == flag or o.startswith(flag + "=") for o in options):
+            raise ValueError(f"{flag}: not a training setting; the caller chooses it")
+    parser = Refusing(prog="es-impedance train")
+    add_train_arguments(parser)
+    args = parser.parse_args([task, "--out", "unused", *options])
+    return train_arguments(args)
+
+
+def train_command(args) -> int:
+    """``es-impedance train``: train (or resume) a run (:func:`~es_impedance.learn.train`)."""
+    from . import train
+
+    kwargs = train_arguments(args)
     bar = None if args.quiet else ProgressBar(f"{args.task} seed {args.seed}")
     # Ctrl-C must stop the run even when this process inherited SIGINT ignored (a background
     # job of a non-interactive shell does): Python then installs no KeyboardInterrupt handler.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        kwargs = dict(
-            optimizer=settings, task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers, progress=bar,
-            starts=starts, threads=args.threads, validation=validation, validation_every=every,
-            validation_scenes=scenes, init_from=args.init_from, start_score=args.start_score,
-            success_bonus=args.success_bonus,
-        )
+        kwargs = dict(kwargs, progress=bar)
         if args.restarts > 1:
             from .restarts import train_with_restarts
 
@@ -227,7 +260,7 @@ def train_command(args) -> int:
         f"best sample return {b['return']:.1f} success {b['success']}"
     )
     fresh, v = f.get("fresh_starts"), res.validated_evaluation
-    if fresh and fresh["n"] > 1 and not v and not _has_start_noise(args.task, task_kwargs):
+    if fresh and fresh["n"] > 1 and not v and not _has_start_noise(args.task, kwargs["task_kwargs"]):
         print(f"final mean on the {fresh['n']} training starts (no start noise): success {fresh['success_rate']:.2f}, "
               f"mean return {fresh['mean_return']:.1f}; best sample on the same starts (they scored it): success "
               f"{b['fresh_starts']['success_rate']:.2f} (best.safetensors; --checkpoint best in es-impedance eval)")

@@ -68,7 +68,8 @@ def draw_potential(ax, policy, env, task: str, paths=(), ok=(), title: str = "",
 
 
 def draw_learning_curve(ax, rows) -> None:
-    """Return of the CEM mean and of the best sample per iteration; sample success rate."""
+    """Return of the CEM mean and of the best sample per iteration; sample success rate, and
+    the CEM mean's success on the validation starts where the run validated it."""
     it = [r["iteration"] + 1 for r in rows]
     ax.plot(it, [r["mean_policy_return"] for r in rows], label="return of the CEM mean")
     ax.plot(it, [r["max_return"] for r in rows], alpha=0.6, label="best sample")
@@ -76,6 +77,9 @@ def draw_learning_curve(ax, rows) -> None:
     ax.grid(alpha=0.3)
     ax2 = ax.twinx()
     ax2.plot(it, [r["success_rate"] for r in rows], "g--", alpha=0.7, label="sample success rate")
+    validated = [(k, r["validation_success_rate"]) for k, r in zip(it, rows) if r.get("validation_success_rate") is not None]
+    if validated:
+        ax2.plot(*zip(*validated), ".", color="tab:purple", ms=3, alpha=0.8, label="CEM mean: validation success")
     ax2.set(ylabel="success rate", ylim=(-0.05, 1.05))
     ax.legend(loc="lower right", fontsize=8)
     ax2.legend(loc="center right", fontsize=8)
