@@ -1,5 +1,6 @@
 # Two commands for a newcomer on a fresh machine:
-#   make demo   set up the venv and run the main job (train, certify, plot)
+#   make demo   set up the venv and run the main job (train the default block policy,
+#               certify it, measure it on fresh starts, plot and film it)
 #   make test   set up the venv and run the test suite
 VENV ?= .venv
 PY := $(VENV)/bin/python

@@ -37,8 +37,9 @@
    MUJOCO_GL=egl is chosen when there is no display). ``--no-video`` skips the video.
 
 Prints the report: the deliverable's success on the M fresh starts and on the named
-starts, the final mean's next to it. Exits 1 when the certificate fails, 2 when the
-fresh-start seed collides with a training or validation draw. About 55 s on two cores
+starts, the final mean's next to it. Exits 1 when the certificate fails; 2 when OUT/run holds a
+run of other settings (an earlier demo's: remove it) or the fresh-start seed collides with a
+training or validation draw. About 55 s on two cores
 (100 iterations of (15 + 1) x 5 + 20 episodes: about 35 s; the certificate about 8 s).
 """
 
@@ -61,6 +62,7 @@ from es_impedance.envs.render import ensure_headless_gl  # noqa: E402
 ensure_headless_gl()  # offscreen MuJoCo (MUJOCO_GL=egl) without a display: before mujoco is imported
 
 import verify  # noqa: E402
+from es_impedance.exceptions import ESImpedanceError  # noqa: E402
 from es_impedance.envs.rollout import prepare_population, rollout_starts  # noqa: E402
 from es_impedance.learn import make_policy, make_task, train  # noqa: E402
 from es_impedance.learn.cli_train import command_train_arguments  # noqa: E402
@@ -99,7 +101,7 @@ def fresh_starts(env, n: int, fresh_seed: int, seed: int, iterations: int, start
     seen = np.concatenate(seen)
     shared = np.isclose(fresh[:, None, :], seen[None, :, :], rtol=0.0, atol=1e-12).all(axis=2).any(axis=1)
     if shared.any():
-        raise SystemExit(f"--fresh-seed {fresh_seed}: {int(shared.sum())} of its {n} starts are starts the run's "
+        raise ValueError(f"--fresh-seed {fresh_seed}: {int(shared.sum())} of its {n} starts are starts the run's "
                          f"training or validation drew (seed {seed}); choose another --fresh-seed")
     return fresh
 
@@ -152,6 +154,15 @@ def main(argv=None) -> int:
     cem, K, V = settings["optimizer"], settings["starts"], settings["validation"]
     sigma = settings["task_kwargs"]["start_noise"]
 
+    env = make_task(TASK, settings["task_kwargs"], render_mode=None if args.no_video else "rgb_array",
+                    render_size=(320, 320))
+    try:  # before training: a fresh-start seed that a training or validation draw shares is refused
+        fresh = fresh_starts(env, args.fresh, args.fresh_seed, args.seed, args.iterations, K, V)
+    except ValueError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        env.close()
+        return 2
+
     def progress(row, total):
         if row["iteration"] % 10 == 9 or row["iteration"] == total - 1:
             val = row.get("validation_success_rate")
@@ -162,10 +173,15 @@ def main(argv=None) -> int:
     print(f"training the default block policy of `es-impedance train {TASK}` (seed {args.seed}, {args.iterations} "
           f"iterations): CEM {cem.num_samples} samples, {cem.num_elites} elites, std floor {cem.min_std:g}; "
           f"K = {K} starts per sample, start noise {sigma:g} m, {V} validation starts", flush=True)
-    result = train(run_dir, TASK, seed=args.seed, progress=progress, **settings)
+    try:
+        result = train(run_dir, TASK, seed=args.seed, progress=progress, **settings)
+    except ESImpedanceError as exc:  # e.g. OUT/run holds an earlier demo's run of other settings
+        print(f"demo: error: {exc}\n(remove {run_dir} or give another --out)", file=sys.stderr)
+        env.close()
+        return 2
     print(f"trained in {time.perf_counter() - t0:.1f} s", flush=True)
 
-    config, policy, checkpoint = load_run_policy(run_dir, "deliverable")
+    _, policy, checkpoint = load_run_policy(run_dir, "deliverable")
     final = load_run_policy(run_dir, "final")[1]
     validated_at = (result.validated_evaluation.get("validation") or {}).get("iteration")
     what = (f"the validated mean (the CEM mean of iteration {validated_at}, best on the {V} validation starts)"
@@ -176,9 +192,6 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "certificate.json"), "w") as fh:
         fh.write(cert.to_json())
 
-    env = make_task(TASK, config["task_kwargs"], render_mode=None if args.no_video else "rgb_array",
-                    render_size=(320, 320))
-    fresh = fresh_starts(env, args.fresh, args.fresh_seed, args.seed, args.iterations, K, V)
     fresh_ok = batched_success(env, policy, fresh)
     final_fresh_ok = batched_success(env, final, fresh)
 

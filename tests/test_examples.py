@@ -65,16 +65,20 @@ def test_demo_trains_the_command_default_and_reports_fresh_starts(tmp_path, caps
     assert (False in filmed) == (False in fresh_ok) and (True in filmed) == (True in fresh_ok)
 
 
-def test_demo_refuses_fresh_starts_that_training_drew():
+def test_demo_refuses_fresh_starts_that_training_drew(tmp_path, capsys):
     """Iteration k's starts are default_rng(SeedSequence([seed, k])): with --seed 777,
-    default_rng(777) draws iteration 0's starts, and the demo refuses to call them fresh."""
+    default_rng(777) draws iteration 0's starts, and the demo refuses to call them fresh
+    (exit 2, before it trains)."""
     from es_impedance.learn import make_task
 
     demo = _load("demo")
     env = make_task("block2d", {"start_noise": 0.05})
     assert demo.fresh_starts(env, 50, 777, 0, 20, 5, 20).shape == (50, 2)
-    with pytest.raises(SystemExit, match="training or validation drew"):
+    with pytest.raises(ValueError, match="training or validation drew"):
         demo.fresh_starts(env, 50, 777, 777, 20, 5, 20)
+    assert demo.main(["--out", str(tmp_path), "--seed", "777", "--iterations", "2", "--no-video"]) == 2
+    assert "5 of its 400 starts are starts the run's training or validation drew" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
 
 
 def test_demo_films_failures_first():
