@@ -6,7 +6,7 @@
 1. Trains ESPolicy(2, (16, 16), (8, 8)) (559 parameters) on Block2DInsertion with exactly
    the settings of ``es-impedance train block2d --iterations N`` (the command's own parser
    and defaults, :func:`~es_impedance.learn.cli_train.command_train_arguments`; nothing is
-   configured here): CEM with 15 samples, 3 elites, initial std 0.25 and a std floor of
+   configured here; today:) CEM with 15 samples, 3 elites, initial std 0.25 and a std floor of
    0.02; K = 5 starts per sample and iteration, drawn around (0.4, -0.7) m with sigma 0.05 m
    per axis; the CEM mean of every iteration scored on 20 validation starts. Into OUT/run
    (resumable; logs, final / best / validated policies). N = 100 by default, the command's
@@ -31,16 +31,20 @@
    as a dot: white inserted, red cross not); and the learning curve (return of the CEM
    mean, sample and validation success per iteration; the validated iteration marked).
 5. Writes OUT/demo.mp4 (OUT/demo.gif without imageio-ffmpeg): the deliverable from the
-   three named starts, then from up to ``--film-fresh`` (4) fresh starts, failures first
-   (up to half of them) so that a failure is shown when there is one, each labelled with
-   its start and outcome; rendered offscreen by MuJoCo (real time, 2 s an episode;
+   three named starts, then from up to ``--film-fresh`` (4) fresh starts in draw order,
+   chosen failures first (up to half of them) so that a failure is shown when there is
+   one, each labelled with its start and outcome; rendered offscreen by MuJoCo (real time, 2 s an episode;
    MUJOCO_GL=egl is chosen when there is no display). ``--no-video`` skips the video.
 
 Prints the report: the deliverable's success on the M fresh starts and on the named
 starts, the final mean's next to it. Exits 1 when the certificate fails; 2 when OUT/run holds a
 run of other settings (an earlier demo's: remove it) or the fresh-start seed collides with a
-training or validation draw. About 55 s on two cores
-(100 iterations of (15 + 1) x 5 + 20 episodes: about 35 s; the certificate about 8 s).
+training or validation draw.
+
+Time: 86 s in a fresh clone on two cores that other jobs kept busy (load average 5; 60 s of
+CPU time): training (100 iterations of (15 + 1) x 5 + 20 episodes) 61 s, the certificate
+12 s, the video 8 s. Well under the two minutes ``make demo`` is meant to take, with the
+full default run, not a shortened one.
 """
 
 from __future__ import annotations
