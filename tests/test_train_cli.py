@@ -139,7 +139,8 @@ def test_command_train_arguments_are_the_commands_defaults():
     assert (paper["starts"], paper["task_kwargs"], paper["validation"], paper["optimizer"].min_std,
             paper["optimizer"].iterations) == (1, {}, 0, 0.0, 7)
     for bad, word in ((["--bogus"], "--bogus"), (["--starts", "x"], "--starts"), (["--starts", "0"], "--starts"),
-                      (["--seed", "1"], "--seed"), (["--out=x"], "--out"), (["--restarts", "2"], "--restarts")):
+                      (["--seed", "1"], "--seed"), (["--out=x"], "--out"), (["--restarts", "2"], "--restarts"),
+                      (["--iteration", "4"], "--iteration")):
         with pytest.raises(ValueError, match=word):
             command_train_arguments("block2d", bad)
     with pytest.raises(ValueError, match="invalid choice: 'nope'"):

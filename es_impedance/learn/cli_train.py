@@ -210,7 +210,7 @@ def command_train_arguments(task: str, options=()) -> dict:
     for flag in ("--out", "--seed", "--quiet", "--restarts", "--screen-iterations"):
         if any(o == flag or o.startswith(flag + "=") for o in options):
             raise ValueError(f"{flag}: not a training setting; the caller chooses it")
-    parser = Refusing(prog="es-impedance train")
+    parser = Refusing(prog="es-impedance train", allow_abbrev=False)  # as the command: no abbreviated flags
     add_train_arguments(parser)
     args = parser.parse_args([task, "--out", "unused", *options])
     return train_arguments(args)
