@@ -210,8 +210,9 @@ def nonneg_vector(value, name: str, n: int) -> np.ndarray:
     return arr
 
 
-def spd_matrix(value, name: str, n: int = 3) -> np.ndarray:
-    """Scalar > 0 (times identity) or a symmetric positive-definite (n, n) matrix."""
+def spd_matrix(value, name: str, n: int = 3, unit: str | None = None) -> np.ndarray:
+    """Scalar > 0 (times identity) or a symmetric positive-definite (n, n) matrix, float64,
+    symmetrised (asymmetry within np.allclose is rounding); ``unit`` is named in the message."""
     try:
         arr = real_array(value, name)
     except InvalidInputError:
@@ -223,9 +224,11 @@ def spd_matrix(value, name: str, n: int = 3) -> np.ndarray:
     if (arr.shape != (n, n) or not np.isfinite(arr).all() or not np.allclose(arr, arr.T)
             or np.linalg.eigvalsh(arr).min() <= 0):
         raise InvalidInputError(
-            f"{name}: expected a scalar > 0 or a symmetric positive-definite ({n}, {n}) matrix, got {value!r}"
+            f"{name}: expected a scalar > 0 or a symmetric positive-definite ({n}, {n}) matrix"
+            f"{f' ({unit})' if unit else ''}, got {value!r}"
         )
-    return arr
+    arr = np.asarray(arr, dtype=np.float64)
+    return 0.5 * (arr + arr.T)
 
 
 def require_positive_number(value, name: str, allow_zero: bool = False) -> None:

@@ -66,6 +66,12 @@ class SimulationUnstableError(ESImpedanceError, RuntimeError):
     reset, not a consequence of the action, so it is not returned."""
 
 
+class PendingTargetWarning(UserWarning):
+    """``torque`` was asked for while a goal or stiffness target set by ``set_goal`` /
+    ``set_stiffness_scale`` is still pending: the controller moves towards targets in
+    ``update(q, qdot, dt)`` only (at its rate limits), and ``torque`` holds the current goal."""
+
+
 class SampledDataWarning(UserWarning):
     """A controller whose gains the explicit discrete-time loop cannot hold at its rate,
     built with ``strict=False``, or a loaded arm with a joint too light for the usual

@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 
 import es_impedance as es  # noqa: E402
 from es_impedance.control.controller import CartesianESController  # noqa: E402
+from es_impedance.control.spec import NO_RATE_LIMITS  # noqa: E402
 from es_impedance.closedloop.passive import Wall  # noqa: E402
 from es_impedance.robots import load_robot  # noqa: E402
 from es_impedance.closedloop.tracking import simulate_tracking  # noqa: E402
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
     err = None if args.no_error_estimate else "halving"
     tank = es.EnergyTank(5.0, 4.0)
     with_tank = CartesianESController(arm, policy, tank=tank, max_goal_speed=0.25, feedforward=True)
-    no_tank = CartesianESController(arm, policy)
+    no_tank = CartesianESController(arm, policy, **NO_RATE_LIMITS)  # the goal jumps to every target
     runs = {}
     for name, ctrl in (("tank", with_tank), ("no tank", no_tank)):
         runs[name] = simulate_tracking(ctrl, arm.q_home, target, duration=duration, rate=args.rate,

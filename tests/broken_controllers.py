@@ -121,10 +121,24 @@ def energy_injecting(robot, policy=None) -> CartesianESController:
 
 
 def moving_goal_without_tank(robot, policy=None) -> CartesianESController:
-    """The goal moves towards its target in update() (speed-limited) but nothing pays for
-    the potential it shifts: pumping the goal at the loop's natural frequency feeds energy in
-    without bound."""
+    """The goal moves towards its target in update() (speed-limited, the default) but nothing
+    pays for the potential it shifts: pumping the goal at the loop's natural frequency feeds
+    energy in without bound (outside the guarantee: the tank checks say not applicable)."""
     return CartesianESController(robot, policy or reasonable_policy(), max_goal_speed=0.5)
+
+
+class RefilledTankController(CartesianESController):
+    """A tank topped up to its capacity before every step, from nowhere: it pays for any
+    goal motion, so pumping the goal feeds energy in and H (storage + tank) grows."""
+
+    def update(self, q, qdot, dt):
+        self.tank.reset(self.tank.capacity)
+        return super().update(q, qdot, dt)
+
+
+def tank_refilled_from_outside(robot, policy=None) -> CartesianESController:
+    return RefilledTankController(robot, policy or reasonable_policy(), tank=es.EnergyTank(2.0, 1.0),
+                                  max_goal_speed=0.5, feedforward=True)
 
 
 class LightGravityModelController(CartesianESController):
@@ -151,7 +165,7 @@ BROKEN = {
     "projected_posture": projected_posture,
     "flip_rotation": flip_rotation,
     "zero_joint_damping": zero_joint_damping,
-    "moving_goal_without_tank": moving_goal_without_tank,
+    "tank_refilled_from_outside": tank_refilled_from_outside,
 }
 
 #: check names that must fail for each broken fixture
@@ -160,5 +174,5 @@ FLAGGED_BY = {
     "projected_posture": ("optional_terms", "pointwise_passivity"),
     "flip_rotation": ("rotation_continuity",),
     "zero_joint_damping": ("joint_damping",),
-    "moving_goal_without_tank": ("tank_ledger",),
+    "tank_refilled_from_outside": ("tank_ledger",),
 }

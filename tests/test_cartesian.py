@@ -1,12 +1,16 @@
 """CartesianESController: the law's terms, compiled path vs numpy reference, the
 rotational potential, storage, optional terms (gradient or not), bad input."""
 
+import warnings
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import es_impedance as es
 from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm, rotation_error
+from es_impedance.control.spec import DEFAULTS, NO_RATE_LIMITS
+from es_impedance.exceptions import PendingTargetWarning
 from es_impedance.robots import load_robot
 
 
@@ -129,7 +133,7 @@ def test_torque_limits_clip_and_report(arm):
 
 
 def test_goal_settable_at_run_time(arm):
-    c = CartesianESController(arm, policy())
+    c = CartesianESController(arm, policy(), **NO_RATE_LIMITS)
     q = arm.q_home
     tau0 = c.torque(q, np.zeros(7))
     c.set_goal(c.goal_position + [0.0, 0.0, 0.05])
@@ -137,6 +141,35 @@ def test_goal_settable_at_run_time(arm):
     assert not np.allclose(tau0, tau1)
     t = c.terms(q, np.zeros(7))
     assert np.allclose(t.x, [0, 0, -0.05])
+
+
+def test_by_default_goal_and_stiffness_move_at_their_rate_limits(arm):
+    """The defaults: set_goal / set_stiffness_scale set targets that update(q, qdot, dt)
+    approaches at DEFAULTS.max_goal_speed (m/s) and max_stiffness_rate (1/s); torque()
+    holds the current goal and warns once that a target is pending. Fails when the default
+    jumps again or a limit is exceeded."""
+    c = CartesianESController(arm, policy())
+    assert c.moves_gradually and c.max_goal_speed == DEFAULTS.max_goal_speed == 0.25
+    assert c.max_stiffness_rate == DEFAULTS.max_stiffness_rate == 1.0
+    q, qd, dt = arm.q_home, np.zeros(7), 1e-3
+    p0 = c.goal_position.copy()
+    c.set_goal(p0 + [0.0, 0.0, 0.05])
+    c.set_stiffness_scale(1.5)
+    assert np.array_equal(c.goal_position, p0) and c.stiffness_scale == 1.0
+    with pytest.warns(PendingTargetWarning, match="update"):
+        c.torque(q, qd)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PendingTargetWarning)
+        c.torque(q, qd)  # once per controller
+    for k in range(1, 401):
+        c.update(q, qd, dt)
+        assert np.linalg.norm(c.goal_position - p0) <= min(0.25 * k * dt, 0.05) * (1 + 1e-9)
+        assert c.stiffness_scale <= min(1.0 + k * dt, 1.5) + 1e-12
+    assert np.linalg.norm(c.goal_position - p0) == pytest.approx(0.05, abs=1e-12)  # 0.2 s at 0.25 m/s
+    assert c.stiffness_scale == pytest.approx(1.4, abs=1e-9)  # 0.4 s at 1 / s
+    for _ in range(200):
+        c.update(q, qd, dt)
+    assert c.stiffness_scale == 1.5 and not c.state.has_pending_target
 
 
 def test_default_rotational_damping_is_positive(arm):

@@ -13,7 +13,7 @@ import pytest
 import es_impedance as es
 from es_impedance.control import ControllerModel, ControllerState, goal_motion, law, law_kernel, terms_at, torque, update
 from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm
-from es_impedance.control.spec import DEFAULTS, ControllerSpec
+from es_impedance.control.spec import DEFAULTS, NO_RATE_LIMITS, ControllerSpec
 from es_impedance.robots import load_robot
 
 DT = 1e-3
@@ -165,8 +165,11 @@ def test_controller_defaults_are_written_once():
 
 def test_tank_default_speeds_come_from_the_defaults(arm):
     c = CartesianESController(arm, policy(), tank=es.EnergyTank(1.0))
-    assert (c.max_goal_speed, c.max_goal_angular_speed) == (DEFAULTS.tank_goal_speed, DEFAULTS.tank_goal_angular_speed)
-    free = CartesianESController(arm, policy())
+    assert (c.max_goal_speed, c.max_goal_angular_speed) == (DEFAULTS.max_goal_speed, DEFAULTS.max_goal_angular_speed)
+    plain = CartesianESController(arm, policy())  # no tank: the same limits
+    assert (plain.max_goal_speed, plain.max_goal_angular_speed, plain.max_stiffness_rate) == (
+        DEFAULTS.max_goal_speed, DEFAULTS.max_goal_angular_speed, DEFAULTS.max_stiffness_rate) and plain.moves_gradually
+    free = CartesianESController(arm, policy(), **NO_RATE_LIMITS)
     assert free.max_goal_speed == np.inf and not free.moves_gradually
 
 

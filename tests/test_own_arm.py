@@ -42,7 +42,8 @@ def load(name: str, armature=None):
 
 def settle_error(robot, ctrl, seconds: float = 3.0) -> float:
     """Tool position error (m) after ``seconds`` at 1 kHz in MuJoCo (1 ms physics step,
-    the torque held for each step), from rest at home, goal STEP away; inf once the state
+    the torque of ``update`` held for each step), from rest at home, goal STEP away (set at
+    t = 0, approached at the default goal speed limit); inf once the state
     stops being finite or a joint spins faster than 100 rad/s (a blow-up)."""
     p0, R0 = robot.forward_kinematics(robot.q_home)
     ctrl.set_goal(p0 + STEP, R0)
@@ -52,7 +53,7 @@ def settle_error(robot, ctrl, seconds: float = 3.0) -> float:
     for _ in range(int(round(seconds / m.opt.timestep))):
         if not (np.isfinite(d.qpos).all() and np.abs(d.qvel).max() < 100.0):
             return float("inf")
-        d.ctrl[:] = ctrl.torque(d.qpos.copy(), d.qvel.copy())
+        d.ctrl[:] = ctrl.update(d.qpos.copy(), d.qvel.copy(), m.opt.timestep)  # the goal moves at its limit
         mujoco.mj_step(m, d)
     p, _ = robot.forward_kinematics(d.qpos.copy())
     return float(np.linalg.norm(p - p0 - STEP))

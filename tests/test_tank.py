@@ -11,6 +11,7 @@ import pytest
 
 import es_impedance as es
 from es_impedance.control.controller import CartesianESController, JointLimitTerm, PostureTerm
+from es_impedance.control.spec import NO_RATE_LIMITS
 from es_impedance.robots import load_robot
 
 DT = 1e-3
@@ -66,7 +67,7 @@ def test_update_with_tank_and_constant_goal_equals_torque(arm, extras):
     kw = {"posture": PostureTerm(2.0), "joint_limits": JointLimitTerm(0.2, 5.0), "torque_limits": "robot"} if extras else {}
     pi = policy()
     c = CartesianESController(arm, pi, tank=es.EnergyTank(1.0), feedforward=True, **kw)
-    ref = CartesianESController(arm, pi, **kw)
+    ref = CartesianESController(arm, pi, **NO_RATE_LIMITS, **kw)
     for q, qd in zip(*states(arm, 30)):
         assert np.array_equal(c.update(q, qd, DT), ref.torque(q, qd))
         assert np.array_equal(c.torque(q, qd), ref.torque(q, qd))
@@ -107,10 +108,10 @@ def test_compiled_step_matches_numpy_twin_with_scale_and_feedforward(arm):
 
 
 def test_stiffness_scale_scales_potential_and_spring_forces(arm):
-    c = CartesianESController(arm, policy())
+    c = CartesianESController(arm, policy(), **NO_RATE_LIMITS)
     q = np.clip(arm.q_home + 0.2, arm.lower, arm.upper)
     V1, t1 = c.potential_energy(q), c.terms(q, np.zeros(7))
-    c.set_stiffness_scale(2.5)  # no tank: applies at once
+    c.set_stiffness_scale(2.5)  # no tank, no rate limits: applies at once
     V2, t2 = c.potential_energy(q), c.terms(q, np.zeros(7))
     assert V2 == pytest.approx(2.5 * V1, rel=1e-12)
     assert np.allclose(t2.u, 2.5 * t1.u) and np.allclose(t2.m_rot, 2.5 * t1.m_rot)
@@ -118,8 +119,8 @@ def test_stiffness_scale_scales_potential_and_spring_forces(arm):
 
 
 # ---------------------------------------------------------------------- moving goal
-def test_without_tank_set_goal_jumps(arm):
-    c = CartesianESController(arm, policy())
+def test_without_tank_or_limits_set_goal_jumps(arm):
+    c = CartesianESController(arm, policy(), **NO_RATE_LIMITS)
     target = c.goal_position + [0.0, 0.1, -0.05]
     c.set_goal(target)
     assert np.array_equal(c.goal_position, target)
@@ -187,7 +188,7 @@ def test_moving_goal_without_tank_raises_H(arm):
 
 
 def test_partial_stiffness_increase_spends_exactly_the_tank(arm):
-    c = CartesianESController(arm, policy(), tank=es.EnergyTank(1.0, 0.01))
+    c = CartesianESController(arm, policy(), tank=es.EnergyTank(1.0, 0.01), max_stiffness_rate=math.inf)
     q = np.clip(arm.q_home + 0.15, arm.lower, arm.upper)
     H0 = H(c, q, np.zeros(7))
     c.set_stiffness_scale(10.0)
@@ -280,7 +281,7 @@ def test_scaled_controller_keeps_the_pointwise_power_balance(arm):
     storage: verify's power balance (analytic and finite differences) is exact."""
     from verify.controller import power_balance
 
-    c = CartesianESController(arm, policy())
+    c = CartesianESController(arm, policy(), **NO_RATE_LIMITS)
     c.set_stiffness_scale(1.8)
     rng = np.random.default_rng(3)
     for q, qd in zip(*states(arm, 5, seed=3)):

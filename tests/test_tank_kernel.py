@@ -126,13 +126,21 @@ def run(arm, fast, ref, steps, seed, events, target_rotation=None, reach=0.03, s
                 events["feed-forward dropped"] += 1
         if ks_before != kt and T_before is not None and ks_before < fast.stiffness_scale < kt:
             events["partial stiffness increase"] += 1
+        if ks_before != kt and abs(fast.stiffness_scale - ks_before) == pytest.approx(fast.max_stiffness_rate * DT,
+                                                                                       rel=1e-9):
+            events["stiffness rate limited"] += 1  # a step of exactly the rate limit
+        assert abs(fast.stiffness_scale - ks_before) <= fast.max_stiffness_rate * DT * (1 + 1e-12)
 
 
 SCENARIOS = {
     # translation and stiffness through a small tank with feed-forward
-    "translation": dict(tank=(0.3, 0.15), kw=dict(max_goal_speed=0.5, feedforward=True), run={},
-                        expect={"tank dry mid-step", "target reached mid-step", "zero-length move",
-                                "partial stiffness increase", "feed-forward dropped"}),
+    # (stiffness targets at once: max_stiffness_rate inf)
+    "translation": dict(tank=(0.3, 0.15), kw=dict(max_goal_speed=0.5, feedforward=True, max_stiffness_rate=math.inf),
+                        run={}, expect={"tank dry mid-step", "target reached mid-step", "zero-length move",
+                                        "partial stiffness increase", "feed-forward dropped"}),
+    # the same at the default stiffness rate limit (1 / s): the scale ramps, paid per step
+    "stiffness rate": dict(tank=(0.3, 0.15), kw=dict(max_goal_speed=0.5, feedforward=True), run={},
+                           expect={"target reached mid-step", "zero-length move", "stiffness rate limited"}),
     # goal rotations only (about one axis, up to 143 deg) with a weak rotational spring: the
     # goal swings more than 90 deg from the tool, where V_rot = k_rot (1 - cos) is concave
     # along the geodesic, so the partial step s = T / dV costs MORE than T (the re-check
@@ -160,7 +168,7 @@ def test_compiled_goal_step_equals_the_numpy_twin(arm, name):
     fast, ref = pair(arm, sc["tank"], **sc["kw"])
     events = dict.fromkeys(("tank dry mid-step", "target reached mid-step", "zero-length move",
                             "re-check refused the partial step", "feed-forward dropped",
-                            "partial stiffness increase"), 0)
+                            "partial stiffness increase", "stiffness rate limited"), 0)
     if name == "rotation":  # swing the goal rotation far from the tool first
         R_far = pin.exp3(np.array([0.0, 0.0, 2.5])) @ fast.goal_rotation
         for c in (fast, ref):

@@ -93,9 +93,11 @@ def test_a_diverging_closed_loop_is_reported_as_a_blow_up_with_its_numbers(blown
 
 @pytest.fixture(scope="module")
 def not_applicable():
-    """The default YuMi controller (set_goal jumps, no torque limits): the moving-goal
-    checks do not apply."""
+    """A YuMi controller without rate limits or tank (set_goal jumps, no torque limits): the
+    moving-goal checks do not apply."""
+
     return verify.certify_controller(spring(), "yumi_right", budget="quick",
+                                     controller_kwargs={"options": {"rate_limits": False}},
                                      checks=("gravity_compensation", "tank_ledger", "tank_nonnegative",
                                              "goal_speed_limit"))
 
@@ -118,6 +120,17 @@ def test_checks_that_do_not_apply_read_NA(not_applicable):
     assert re.search(r"^    N/A     tank_ledger ", text, re.M) and "N/A: set_goal jumps" in text
     assert "Controller certificate: PASSED (searched and simulated)" in text
     _assert_one_vocabulary(text)
+
+
+def test_the_default_controller_checks_its_goal_speed_limit():
+    """The default controller (rate-limited goals, no tank): goal_speed_limit is checked
+    and PASSES; tank_ledger and tank_nonnegative are N/A because there is no tank."""
+    cert = verify.certify_controller(spring(), "yumi_right", budget="quick",
+                                     checks=("tank_ledger", "tank_nonnegative", "goal_speed_limit"))
+    assert cert.ok
+    assert cert.checks["goal_speed_limit"].status == "PASSED" and cert.checks["goal_speed_limit"].applicable
+    for name in ("tank_ledger", "tank_nonnegative"):
+        assert cert.checks[name].status == "N/A" and "no tank" in cert.checks[name].report_message()
 
 
 def test_policy_report_uses_the_one_vocabulary():

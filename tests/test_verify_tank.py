@@ -1,6 +1,9 @@
 """verify/checks_tank.py: the tank ledger holds for pumping, steps and circles with random
-stiffness schedules and passive environments; an unpaid moving goal fails it (energy
-grows without bound under pumping); not applicable when set_goal jumps."""
+stiffness schedules and passive environments; a tank refilled from outside fails it; an
+unpaid moving goal (no tank) is outside the guarantee (not applicable) and its energy grows
+without bound under pumping; all three not applicable when set_goal jumps."""
+
+import math
 
 import numpy as np
 import pytest
@@ -34,12 +37,23 @@ def test_tank_checks_pass_with_the_tank(robot):
     assert np.array_equal(c.goal_position, before[0]) and c.tank.energy == before[1]  # never changed
 
 
-def test_unpaid_moving_goal_fails_the_pumping_ledger_and_grows_without_bound(robot):
-    c = bc.moving_goal_without_tank(robot)
+def test_a_tank_refilled_from_outside_fails_the_pumping_ledger(robot):
+    c = bc.tank_refilled_from_outside(robot)
     out = run_tank_checks(c, rate=1000.0, seed=2, runs=1, duration=0.8, result=_result)
     led = out["tank_ledger"]
-    assert not led.passed and led.margin < 0 and led.counterexample["goal"]["kind"] == "pumping"
-    assert out["goal_speed_limit"].passed  # the speed limit alone is respected: not the point
+    assert not led.passed and led.margin < 0 and led.counterexample["goal"]["kind"] == "pumping", led.message
+    assert out["goal_speed_limit"].passed and out["tank_nonnegative"].passed  # not the point
+
+
+def test_unpaid_moving_goal_is_outside_the_guarantee_and_grows_without_bound(robot):
+    """Without a tank (the default controller: speed-limited goals) the tank checks say not
+    applicable, the speed limit is checked; the energy an unpaid moving goal feeds in grows
+    without bound (why the guarantee needs the tank), and through the tank it is bounded."""
+    c = bc.moving_goal_without_tank(robot)
+    out = run_tank_checks(c, rate=1000.0, seed=2, runs=1, duration=0.8, result=_result)
+    for name in ("tank_ledger", "tank_nonnegative"):
+        assert out[name].passed and out[name].details["applicable"] is False and "no tank" in out[name].message
+    assert out["goal_speed_limit"].passed and out["goal_speed_limit"].details.get("applicable", True) is not False
     # pumping at the natural frequency: the energy gain keeps growing with time
     p0 = c.goal_position.copy()
     e = np.array([0.0, 1.0, 0.0])
@@ -59,7 +73,9 @@ def test_unpaid_moving_goal_fails_the_pumping_ledger_and_grows_without_bound(rob
 
 
 def test_not_applicable_when_set_goal_jumps(robot):
-    c = bc.correct_plain(robot)
+    c = CartesianESController(robot, bc.reasonable_policy(), max_goal_speed=math.inf, max_goal_angular_speed=math.inf,
+                              max_stiffness_rate=math.inf)
+    assert not c.moves_gradually
     out = run_tank_checks(c, result=_result)
     assert all(r.passed and r.details["applicable"] is False for r in out.values())
 

@@ -1,9 +1,12 @@
 """Controller checks for moving goals and stiffness schedules (the energy tank).
 
-They apply to a controller whose goal moves in ``update`` (an
-:class:`~es_impedance.EnergyTank`, or goal speed limits without one); for a controller whose
-``set_goal`` jumps (neither) moving goals are documented as outside the guarantee and the
-checks report "not applicable". From the same seeded runs
+``goal_speed_limit`` applies to a controller whose goal moves in ``update`` (the default:
+speed limits, with or without an :class:`~es_impedance.EnergyTank`); ``tank_ledger`` and
+``tank_nonnegative`` to a controller with a tank. Without a tank moving goals and stiffness
+changes are documented as outside the guarantee (an unpaid moving goal can feed energy in,
+tests/test_verify_tank.py shows it), and those two report "not applicable"; a controller
+whose ``set_goal`` jumps (no tank, no limits) has all three "not applicable". From the same
+seeded runs
 (:func:`es_impedance.closedloop.tracking.simulate_tracking`, MuJoCo, gravity on, at the certified
 control rate), each with a random passive environment
 (:func:`es_impedance.closedloop.random_environments.random_environment`) and a goal trajectory cycling through
@@ -121,6 +124,16 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
         return {n: result(n, True, 0.0, meanings[n], "OK: not applicable (set_goal jumps: no tank and no goal "
                           "speed limit; moving goals are outside the guarantee)", t0, None, applicable=False)
                 for n in wanted}
+    out = {}
+    if controller.tank is None:
+        for n in ("tank_ledger", "tank_nonnegative"):
+            if n in wanted:
+                out[n] = result(n, True, 0.0, meanings[n], "OK: not applicable (no tank: moving goals and stiffness "
+                                "changes are outside the guarantee; pass tank=EnergyTank(...) to make them passive)",
+                                t0, None, applicable=False)
+        wanted = [n for n in wanted if n not in out]
+        if not wanted:
+            return out
     robot = controller.robot
     rng = np.random.default_rng(int(seed))
     state = controller.snapshot()
@@ -156,10 +169,9 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                             "error_estimate_J": tr.error_estimate}
     except ESImpedanceError as exc:
         controller.restore(state)
-        return {n: result(n, False, -1.0, meanings[n], f"FAILED: {type(exc).__name__}: {exc}", t0, None,
-                          error=str(exc)) for n in wanted}
+        return out | {n: result(n, False, -1.0, meanings[n], f"FAILED: {type(exc).__name__}: {exc}", t0, None,
+                                error=str(exc)) for n in wanted}
     controller.restore(state)
-    out = {}
     kinds = sorted({r["goal"]["kind"] for r in per_run})
     if "tank_ledger" in wanted:
         ok = worst >= 0.0
@@ -172,15 +184,11 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
                                     None if ok else worst_ce, runs=per_run, rate_hz=rate,
                                     tank=controller.tank is not None)
     if "tank_nonnegative" in wanted:
-        if controller.tank is None:
-            out["tank_nonnegative"] = result("tank_nonnegative", True, 0.0, meanings["tank_nonnegative"],
-                                             "OK: not applicable (no tank)", t0, None, applicable=False)
-        else:
-            ok = min_tank >= 0.0
-            out["tank_nonnegative"] = result(
-                "tank_nonnegative", ok, min_tank, meanings["tank_nonnegative"],
-                f"OK: the tank stayed >= 0 (lowest {min_tank:.3g} J)" if ok else
-                f"FAILED: the tank went negative ({min_tank:.3g} J)", t0, None, min_tank_energy_J=min_tank)
+        ok = min_tank >= 0.0
+        out["tank_nonnegative"] = result(
+            "tank_nonnegative", ok, min_tank, meanings["tank_nonnegative"],
+            f"OK: the tank stayed >= 0 (lowest {min_tank:.3g} J)" if ok else
+            f"FAILED: the tank went negative ({min_tank:.3g} J)", t0, None, min_tank_energy_J=min_tank)
     if "goal_speed_limit" in wanted:
         lim = controller.max_goal_speed
         m = SPEED_TOLERANCE + (1.0 - max_speed / lim) if math.isfinite(lim) else 1.0

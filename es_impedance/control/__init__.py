@@ -23,6 +23,7 @@ import importlib
 _LAZY = {
     "ControllerSpec": "spec",
     "DEFAULTS": "spec",
+    "NO_RATE_LIMITS": "spec",
     "ControllerModel": "model",
     "ControllerState": "state",
     "torque": "step",

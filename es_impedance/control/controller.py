@@ -52,7 +52,7 @@ from .step import law_step, law_step_reference, law_terms
 from .tank import EnergyTank, UpdateInfo
 from .terms import ControlTerms, JointLimitTerm, PostureTerm, joint_term_potential, joint_term_torques, limit_excess
 from .._validation import is_numeric, real_array
-from ..exceptions import InvalidInputError, NonFiniteOutputError
+from ..exceptions import InvalidInputError, NonFiniteOutputError, PendingTargetWarning
 from ..policy.es_policy import ESPolicy
 
 __all__ = [
@@ -112,12 +112,18 @@ class CartesianESController:
             "fill_fraction"}, e.g. in ControllerSpec options): :meth:`set_goal` and
             :meth:`set_stiffness_scale` then set targets that :meth:`update` approaches
             as far as the tank pays (passive, see :mod:`es_impedance.control.tank`). None: goal and
-            stiffness changes apply at once, outside the guarantee.
-        max_goal_speed: m/s (> 0, may be inf): how fast the goal moves towards its target
-            in :meth:`update` (default 0.25 m/s with a tank; without a tank and without
-            this argument set_goal jumps).
-        max_goal_angular_speed: rad/s (> 0, may be inf), the same for the goal rotation
-            (default 1.0 rad/s with a tank).
+            stiffness targets are approached at the rate limits alone, outside the guarantee.
+        max_goal_speed: m/s (> 0, or inf: no limit): how fast the goal moves towards the
+            target of :meth:`set_goal` in :meth:`update` (default DEFAULTS.max_goal_speed,
+            0.25 m/s, with or without a tank).
+        max_goal_angular_speed: rad/s (> 0, or inf), the same for the goal rotation (default
+            1.0 rad/s).
+        max_stiffness_rate: 1/s (> 0, or inf): how fast :meth:`update` moves the stiffness
+            scale towards :meth:`set_stiffness_scale`'s (default 1.0: from 1 to 2 in a second).
+            All three inf and no tank (``**es_impedance.control.NO_RATE_LIMITS``): targets
+            apply at once, ``set_goal`` jumps. With finite limits the goal and the scale move
+            in :meth:`update` only; :meth:`torque` holds the current goal (and warns once
+            while a target is pending).
         feedforward: damp the velocity error to the moving goal, xdot - xdot*, w - w* ,
             instead of xdot, w (trajectory tracking); with a tank its injected power is paid
             from the tank.
@@ -147,6 +153,7 @@ class CartesianESController:
         tank: EnergyTank | None = None,
         max_goal_speed: float | None = None,
         max_goal_angular_speed: float | None = None,
+        max_stiffness_rate: float | None = None,
         feedforward: bool = False,
         rate: float | None = None,
         strict: bool = True,
@@ -155,11 +162,13 @@ class CartesianESController:
             robot, policy, rot_stiffness=rot_stiffness, rot_damping=rot_damping, joint_damping=joint_damping,
             posture=posture, joint_limits=joint_limits, torque_limits=torque_limits,
             gravity_compensation=gravity_compensation, max_goal_speed=max_goal_speed,
-            max_goal_angular_speed=max_goal_angular_speed, feedforward=feedforward, with_tank=tank is not None,
+            max_goal_angular_speed=max_goal_angular_speed, max_stiffness_rate=max_stiffness_rate,
+            feedforward=feedforward, with_tank=tank is not None,
             rate=rate, strict=strict, stacklevel=2)
         self.state = ControllerState.initial(self.model, goal, tank)
         self.workspace = Workspace(self.model)
         self._use_lock = new_guard()  # one thread at a time in the workspace (see es_impedance.control.exclusive)
+        self._pending_warned = False
 
     @classmethod
     def from_model(cls, model: ControllerModel, state: ControllerState | None = None) -> "CartesianESController":
@@ -170,6 +179,7 @@ class CartesianESController:
         c.state = ControllerState.initial(model) if state is None else state
         c.workspace = Workspace(model)
         c._use_lock = new_guard()
+        c._pending_warned = False
         return c
 
     def __copy__(self):
@@ -197,6 +207,7 @@ class CartesianESController:
     torque_limits = _model_setting("torque_limits", "(lower, upper) torque limits (N m) or None")
     max_goal_speed = _model_setting("max_goal_speed", "goal speed limit (m/s)")
     max_goal_angular_speed = _model_setting("max_goal_angular_speed", "goal angular speed limit (rad/s)")
+    max_stiffness_rate = _model_setting("max_stiffness_rate", "stiffness scale rate limit (1/s)")
     feedforward = _model_setting("feedforward", "damping on xdot - xdot*, w - w* (tracking)")
     rate = _model_fact("rate", "the control rate (Hz) the gains were checked for")
     sampled_data = _model_fact("sampled_data", "the SampledDataMargin of the gains at the rate (construction check)")
@@ -244,9 +255,10 @@ class CartesianESController:
     @exclusive
     def set_stiffness_scale(self, k: float) -> None:
         """Scale k > 0 of the shaped potential V_d and the rotational stiffness (1: as
-        learned). With a tank the change is applied by :meth:`update` and paid from (an
-        increase) or returned to (a decrease) the tank, an increase only as far as the tank
-        pays; without a tank it applies at once (not covered by the guarantee)."""
+        learned). :meth:`update` moves the scale towards k at max_stiffness_rate; with a tank
+        the change is paid from (an increase) or returned to (a decrease) the tank, an
+        increase only as far as the tank pays; without a tank (not covered by the guarantee)
+        at the rate limit alone, or at once with no limits (NO_RATE_LIMITS)."""
         set_stiffness_scale(self.model, self.state, k)
 
     # ------------------------------------------------------------------ control law
@@ -271,8 +283,23 @@ class CartesianESController:
 
     @exclusive
     def torque(self, q, qdot) -> np.ndarray:
-        """Joint torque tau (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s)."""
+        """Joint torque tau (nq,) in N m at joint positions q (rad) and velocities qdot (rad/s),
+        at the current goal and stiffness scale. The goal and the scale move towards the
+        targets of :meth:`set_goal` / :meth:`set_stiffness_scale` in :meth:`update` only (at
+        the rate limits); asked while a target is pending, ``torque`` warns once
+        (:class:`~es_impedance.exceptions.PendingTargetWarning`)."""
         q, qdot = self._check_state(q, qdot)
+        if not self._pending_warned and self.model.moves_gradually and self.state.has_pending_target:
+            self._pending_warned = True
+            import warnings
+
+            warnings.warn(
+                "torque() holds the current goal while set_goal / set_stiffness_scale targets are pending: call "
+                "update(q, qdot, dt) every control period to move towards them (max_goal_speed "
+                f"{self.model.max_goal_speed:g} m/s, max_goal_angular_speed {self.model.max_goal_angular_speed:g} "
+                f"rad/s, max_stiffness_rate {self.model.max_stiffness_rate:g} 1/s), or build the controller with "
+                "max_goal_speed=math.inf, max_goal_angular_speed=math.inf, max_stiffness_rate=math.inf (and no "
+                "tank) for targets that apply at once", PendingTargetWarning, stacklevel=2)
         return self.torque_f64(q, qdot)
 
     @exclusive

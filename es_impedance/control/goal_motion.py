@@ -33,8 +33,10 @@ samples the arm runs the fixed-goal law with the torque held for dt (zero-order 
 whose energy ledger is the one ``verify.certify_controller`` certifies at its control
 rate; the refill (4) and the feed-forward debit (3) are sampled estimates, which is why
 f < 1 (default 0.5) keeps a margin. What is NOT guaranteed: without a tank, moving goals
-and stiffness changes (``set_goal`` jumps, ``set_stiffness_scale`` applies at once) are
-outside the passivity argument; torque saturation, as for the fixed goal; and tracking:
+and stiffness changes are outside the passivity argument (by default they still move at
+the rate limits max_goal_speed, max_goal_angular_speed and max_stiffness_rate; with all
+three inf, NO_RATE_LIMITS, ``set_goal`` jumps and ``set_stiffness_scale`` applies at
+once); torque saturation, as for the fixed goal; and tracking:
 when the tank is empty the goal waits, so a trajectory can lag behind its schedule.
 
 Implementation. For the built-in policy networks, steps 1-4 and the law are ONE compiled
@@ -109,8 +111,8 @@ def motion_step(model: ControllerModel, state: ControllerState, ws: Workspace, q
     code = model.policy.compiled(gsk.update_step)(
         theta, ints, floats, off, psi0, J, oMf.translation, oMf.rotation, qdot, g, model.rot_damping,
         model.rot_stiffness, model.joint_damping, model.max_goal_speed, model.max_goal_angular_speed,
-        model.feedforward, gp, gR, state.target_position, state.target_rotation, new_p, new_R, state.v_ref, ms,
-        state.tank_array, tau, state.aux,
+        model.max_stiffness_rate, model.feedforward, gp, gR, state.target_position, state.target_rotation, new_p,
+        new_R, state.v_ref, ms, state.tank_array, tau, state.aux,
     )
     if code == gsk.BAD_POTENTIAL:
         raise NonFiniteOutputError("update: the shaped potential at the new goal is not finite")
@@ -235,6 +237,8 @@ def advance_reference(model: ControllerModel, state: ControllerState, p, R, dt):
         v_ref[:] = 0.0
     kt = state.target_stiffness_scale
     if ks != kt:
+        slim = model.max_stiffness_rate * dt  # the rate-limited step towards the target scale
+        kt = min(kt, ks + slim) if kt > ks else max(kt, ks - slim)
         if tank is None:
             state.stiffness_scale = kt
         else:
@@ -286,9 +290,10 @@ def set_goal(model: ControllerModel, state: ControllerState, position, rotation=
 
 def set_stiffness_scale(model: ControllerModel, state: ControllerState, k) -> None:
     """Scale k > 0 (finite) of the shaped potential V_d and the rotational stiffness (1: as
-    learned), in place on ``state``: with a tank the target scale, applied by the goal step
-    and paid from (an increase) or returned to (a decrease) the tank as far as it pays;
-    without a tank at once (not covered by the guarantee).
+    learned), in place on ``state``: the target scale, which the goal step approaches at
+    ``model.max_stiffness_rate`` (1/s), with a tank paid from (an increase) or returned to
+    (a decrease) the tank as far as it pays; at once when the model does not move gradually
+    (no tank, no finite limit; not covered by the guarantee).
 
     A scale k > 1 multiplies the stiffness in the sampled-data condition (the stiffness
     index a, which also holds the optional posture and limit terms: a conservative bound):
@@ -307,5 +312,5 @@ def set_stiffness_scale(model: ControllerModel, state: ControllerState, k) -> No
             f"(raise the rate, give the arm its rotor armature, or lower the gains)")
     ms = state.motion
     ms[M_KT] = k
-    if state.tank is None:
+    if not model.moves_gradually:
         ms[M_KS] = k

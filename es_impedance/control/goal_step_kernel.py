@@ -149,7 +149,7 @@ def _matmul3(A, B, out, transpose_b):
 
 
 @njit(cache=True)
-def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq, vmax, wmax, feedforward,
+def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq, vmax, wmax, smax, feedforward,
                 goal_p, goal_R, target_p, target_R, new_p, new_R, v_ref, ms, tk, out, aux):
     """One control step with a moving goal, a stiffness scale and an energy tank (the
     module docstring of es_impedance.control.goal_motion, steps 1-4), then the law (cartesian_step).
@@ -165,8 +165,8 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq, vmax, 
     (the bracket only while the goal rotation moves), withdrawn from tk (a negative dV is
     returned). If the tank holds less, the goal moves the fraction s = T / dV of the step,
     whose cost is evaluated again and the step dropped (s = 0) if it still exceeds T. Then
-    the scale moves towards ms[M_KT], paying (kt - ks) (V_d + k_rot V_rot) at the new goal
-    (as far as the tank pays). The law runs at the new goal and scale, with the goal's
+    the scale moves towards ms[M_KT] by at most smax dt, paying (k' - ks) (V_d + k_rot V_rot)
+    at the new goal (as far as the tank pays). The law runs at the new goal and scale, with the goal's
     velocity as feed-forward when ``feedforward`` (v_ref, (6,), written here while the
     goal moves); its sampled injected energy max(P_ff, 0) dt is withdrawn, and without it
     the law runs again with no feed-forward. Last the tank is credited
@@ -312,6 +312,11 @@ def update_step(theta, I, F, off, psi0, J, p, R, qdot, g, Drot, krot, Dq, vmax, 
             for i in range(6):
                 v_ref[i] = 0.0
         if ks != kt:
+            slim = smax * dt
+            if kt - ks > slim:  # the rate-limited step towards the target scale
+                kt = ks + slim
+            elif ks - kt > slim:
+                kt = ks - slim
             if not tank:
                 ks = kt
             else:

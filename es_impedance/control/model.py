@@ -36,6 +36,7 @@ import pinocchio as pin
 
 from .._validation import (
     is_numeric,
+    is_real_number,
     positive_float,
     positive_vector,
     real_array,
@@ -84,9 +85,11 @@ class ControllerModel:
     :class:`~es_impedance.control.sampled_data.SampledDataMargin`;
     posture, joint_limits: validated optional terms or None; torque_limits: (lower, upper)
     (nq,) each (N m) or None; max_goal_speed (m/s), max_goal_angular_speed (rad/s): how
-    fast ``update`` moves the goal to its target (inf: no limit); feedforward: damp
-    xdot - xdot*, w - w* (tracking); moves_gradually: ``set_goal`` sets a target that
-    ``update`` approaches (a tank or a speed limit was given) instead of jumping.
+    fast ``update`` moves the goal to its target (inf: no limit); max_stiffness_rate (1/s):
+    how fast ``update`` moves the stiffness scale to its target (inf: no limit); feedforward:
+    damp xdot - xdot*, w - w* (tracking); moves_gradually: ``set_goal`` and
+    ``set_stiffness_scale`` set targets that ``update`` approaches (a tank, or a finite
+    limit: the default) instead of applying at once.
     Derived from the robot: nq, tool_frame_id, uncontrollable ((k, 6) tool twists no joint
     velocity produces at home), null_space_dim (nq - rank J(q_home)), shoulder (joint 2
     origin at home, m) and reach (m) for the goal check, q_lower / q_upper (the joint
@@ -119,6 +122,7 @@ class ControllerModel:
     q_upper: np.ndarray
     rate: float = DEFAULTS.rate
     sampled_data: SampledDataMargin | None = None
+    max_stiffness_rate: float = math.inf
     _threads: threading.local = field(default_factory=threading.local, init=False, repr=False)
 
     @classmethod
@@ -126,12 +130,14 @@ class ControllerModel:
               joint_damping=None, posture: PostureTerm | None = None,
               joint_limits: JointLimitTerm | None = None, torque_limits=None,
               gravity_compensation: bool = DEFAULTS.gravity_compensation, max_goal_speed: float | None = None,
-              max_goal_angular_speed: float | None = None, feedforward: bool = False, with_tank: bool = False,
+              max_goal_angular_speed: float | None = None, max_stiffness_rate: float | None = None,
+              feedforward: bool = False, with_tank: bool = False,
               rate: float | None = None, strict: bool = True, stacklevel: int = 1) -> "ControllerModel":
         """The validated model (arguments as :class:`~es_impedance.control.controller.CartesianESController`'s;
-        ``with_tank``: the controller has an energy tank, which sets the default goal speed
-        limits, :data:`~es_impedance.control.spec.DEFAULTS` ``tank_goal_speed`` and
-        ``tank_goal_angular_speed``). Raises InvalidInputError naming the argument; warns
+        ``with_tank``: the controller has an energy tank; the goal speed limits default to
+        :data:`~es_impedance.control.spec.DEFAULTS` ``max_goal_speed`` and
+        ``max_goal_angular_speed`` with or without one, and the goal moves gradually unless
+        both are inf and there is no tank). Raises InvalidInputError naming the argument; warns
         (UserWarning; ``stacklevel`` 1 names the caller of build, 2 its caller, ...) when
         the tool cannot move in some directions at home (nq < 6).
 
@@ -184,13 +190,13 @@ class ControllerModel:
         shoulder = data.oMi[2].translation.copy()  # joint 2 origin (m), for the reach check
         if not isinstance(feedforward, bool):
             raise InvalidInputError(f"feedforward: expected True or False, got {feedforward!r}")
-        moves = bool(with_tank) or max_goal_speed is not None or max_goal_angular_speed is not None
-        vmax = _speed(max_goal_speed, "max_goal_speed", DEFAULTS.tank_goal_speed if with_tank else math.inf)
-        wmax = _speed(max_goal_angular_speed, "max_goal_angular_speed",
-                      DEFAULTS.tank_goal_angular_speed if with_tank else math.inf)
+        vmax = _speed(max_goal_speed, "max_goal_speed", DEFAULTS.max_goal_speed)
+        wmax = _speed(max_goal_angular_speed, "max_goal_angular_speed", DEFAULTS.max_goal_angular_speed)
+        smax = _speed(max_stiffness_rate, "max_stiffness_rate", DEFAULTS.max_stiffness_rate)
+        moves = bool(with_tank) or math.isfinite(vmax) or math.isfinite(wmax) or math.isfinite(smax)
         return cls(robot, policy, k_rot, d_rot, d_q, bool(gravity_compensation), posture, joint_limits,
                    torque_limits, vmax, wmax, feedforward, moves, nq, int(robot.tool_frame_id), uncontrollable,
-                   null_dim, shoulder, reach, q_lower, q_upper, rate, margin)
+                   null_dim, shoulder, reach, q_lower, q_upper, rate, margin, smax)
 
     def replace(self, **changes) -> "ControllerModel":
         """A copy with ``changes`` (field=value; not validated)."""
@@ -212,7 +218,12 @@ class ControllerModel:
 
 
 def _speed(value, name: str, default: float) -> float:
-    return default if value is None else positive_float(value, name)
+    """A rate limit: None -> ``default``; a real number > 0, or inf (no limit)."""
+    if value is None:
+        return default
+    if is_real_number(value) and float(value) == math.inf:
+        return math.inf
+    return positive_float(value, name)
 
 
 #: robots whose uncontrollable directions were already named (one warning per RobotModel)

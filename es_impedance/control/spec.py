@@ -50,8 +50,13 @@ class ControllerDefaults:
     1/4 of the bound dt lambda_max(M^-1 C) + dt^2/2 lambda_max(M^-1 K) <= 1, which is
     < 2, the stability limit of the sampled loop). rate: the control rate (Hz) the
     controller is checked for. gravity_compensation: add g(q).
-    tank_goal_speed, tank_goal_angular_speed: the goal speed limits (m/s, rad/s) of a
-    controller with an energy tank when none are given (without a tank: no limit).
+    max_goal_speed, max_goal_angular_speed: the goal speed limits (m/s, rad/s) of every
+    controller built without them, with or without a tank: ``set_goal`` sets a target that
+    ``update(q, qdot, dt)`` approaches at most this fast (0.25 m/s and 1 rad/s, the order of
+    the target filters of common Cartesian impedance controllers); ``inf`` for both makes
+    ``set_goal`` jump (the former default). max_stiffness_rate: how fast (1/s) ``update``
+    moves the stiffness scale to the one ``set_stiffness_scale`` asked for (1: from 1 to 2
+    in a second; inf: at once).
     tank_fill_fraction: the fraction of the dissipated power credited to a tank.
     posture_stiffness (N m/rad), joint_limit_margin (rad), joint_limit_stiffness (N m/rad):
     the optional terms' settings.
@@ -61,8 +66,9 @@ class ControllerDefaults:
     joint_damping: float = 0.1
     rate: float = 1000.0
     gravity_compensation: bool = True
-    tank_goal_speed: float = 0.25
-    tank_goal_angular_speed: float = 1.0
+    max_goal_speed: float = 0.25
+    max_goal_angular_speed: float = 1.0
+    max_stiffness_rate: float = 1.0
     tank_fill_fraction: float = 0.5
     posture_stiffness: float = 1.0
     joint_limit_margin: float = 0.1
@@ -71,6 +77,10 @@ class ControllerDefaults:
 
 #: the one set of controller defaults (see :class:`ControllerDefaults`)
 DEFAULTS = ControllerDefaults()
+
+#: CartesianESController(..., **NO_RATE_LIMITS): set_goal and set_stiffness_scale apply at
+#: once (no tank), as before the rate limits were on by default (outside the guarantee)
+NO_RATE_LIMITS = {"max_goal_speed": math.inf, "max_goal_angular_speed": math.inf, "max_stiffness_rate": math.inf}
 
 
 def _nesting_depth(text: str) -> int:
@@ -133,7 +143,8 @@ def _bool(value, name: str) -> bool:
 
 
 #: the CartesianESController arguments ``options`` may carry (what the spec has no field for)
-OPTION_KEYS = ("tank", "max_goal_speed", "max_goal_angular_speed", "feedforward")
+OPTION_KEYS = ("tank", "max_goal_speed", "max_goal_angular_speed", "max_stiffness_rate", "rate_limits", "feedforward")
+_RATE_UNITS = {"max_goal_speed": "m/s", "max_goal_angular_speed": "rad/s", "max_stiffness_rate": "1/s"}
 #: the arguments ``build`` sets from the spec's own fields: ``options`` cannot override them
 _BUILT_FROM_FIELDS = ("rot_stiffness", "rot_damping", "joint_damping", "posture", "joint_limits", "torque_limits",
                       "goal", "gravity_compensation", "rate")
@@ -162,11 +173,13 @@ def _check_options(options: dict) -> dict:
                         raise InvalidInputError(f"options.tank.{k}: expected a finite number (J or a fraction), "
                                                 f"got {type(v).__name__} {v!r}")
             out[key] = value
-        elif key == "feedforward":
-            out[key] = _bool(value, "options.feedforward")
+        elif key in ("feedforward", "rate_limits"):
+            out[key] = _bool(value, f"options.{key}")
         else:
-            out[key] = None if value is None else _positive(value, f"options.{key}",
-                                                            "m/s" if key == "max_goal_speed" else "rad/s")
+            out[key] = None if value is None else _positive(value, f"options.{key}", _RATE_UNITS[key])
+    if out.get("rate_limits") is False and any(out.get(k) is not None for k in _RATE_UNITS):
+        raise InvalidInputError(f"options.rate_limits: false turns every rate limit off; it cannot go with "
+                                f"{', '.join(k for k in _RATE_UNITS if out.get(k) is not None)}")
     return out
 
 
@@ -196,7 +209,9 @@ class ControllerSpec:
         posture: None or {"stiffness", "q_ref" (None: home), "projected"}.
         joint_limits: None or {"margin" (rad), "stiffness" (N m/rad)}.
         torque_limits: None, "robot" or ((lower,) * nq, (upper,) * nq) (N m).
-        options: further CartesianESController keyword arguments (JSON types only).
+        options: further CartesianESController keyword arguments (JSON types only):
+            tank, max_goal_speed, max_goal_angular_speed, max_stiffness_rate, feedforward,
+            and ``"rate_limits": false`` for NO_RATE_LIMITS (JSON has no inf).
     """
 
     robot: Any = "yumi_right"
@@ -371,7 +386,10 @@ class ControllerSpec:
             kwargs["rot_damping"] = np.asarray(self.rot_damping)
         if self.joint_damping is not None:
             kwargs["joint_damping"] = np.asarray(self.joint_damping)
-        kwargs.update(self.options)
+        options = dict(self.options)
+        if options.pop("rate_limits", True) is False:
+            options.update(NO_RATE_LIMITS)  # JSON has no inf: "rate_limits": false stands for it
+        kwargs.update(options)
         return rob, kwargs
 
     def build(self, policy, robot=None):

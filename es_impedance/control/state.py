@@ -128,6 +128,12 @@ class ControllerState:
     previous_dissipation = _slot(M_P_PREV, doc="dissipated power at the previous update (W); < 0: none yet")
     previous_period = _slot(M_DT_PREV, doc="the previous update's period (s)")
 
+    @property
+    def has_pending_target(self) -> bool:
+        """A goal or stiffness target that ``update`` has not reached yet."""
+        ms = self.motion
+        return ms[M_SETTLED] == 0.0 or ms[M_KS] != ms[M_KT]
+
     def set_goal_now(self, p, R) -> None:
         """Goal and target = (p, R) (copies): the goal jumps, nothing left to move."""
         self.goal_position = p.copy()

@@ -42,10 +42,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import is_real_number, real_array
+from .._validation import is_real_number, real_array, spd_matrix
 from ..exceptions import InvalidInputError
 
-__all__ = ["per_axis", "spd_matrix", "damping_from_ratio", "modal_damping", "spring_damper_gains",
+__all__ = ["per_axis", "damping_from_ratio", "modal_damping", "spring_damper_gains",
            "stiffness_bounds", "damping_floor", "spring_damper_params", "STIFFNESS_ROOM"]
 
 #: the default clamp of the learnable stiffness: [min K / STIFFNESS_ROOM, max K * STIFFNESS_ROOM]
@@ -69,30 +69,6 @@ def per_axis(value, name: str, dim: int, unit: str) -> np.ndarray:
     if not np.isfinite(out).all() or (out <= 0).any():
         raise InvalidInputError(f"{name}: expected {what}, got {value!r}")
     return out
-
-
-def spd_matrix(value, name: str, dim: int, unit: str) -> np.ndarray:
-    """A (dim, dim) symmetric positive-definite matrix of finite reals -> float64 copy
-    (symmetrised: asymmetry up to 1e-12 of its largest entry is rounding); InvalidInputError
-    naming ``name`` otherwise."""
-    try:
-        arr = real_array(value, name)
-    except InvalidInputError:
-        raise InvalidInputError(f"{name}: expected a ({dim}, {dim}) symmetric positive-definite matrix ({unit}), "
-                                f"got {value!r}") from None
-    if arr.shape != (dim, dim) or not np.isfinite(arr).all():
-        raise InvalidInputError(f"{name}: expected a finite ({dim}, {dim}) symmetric positive-definite matrix ({unit}), "
-                                f"got shape {arr.shape}: {value!r}")
-    arr = arr.astype(np.float64)
-    scale = float(np.abs(arr).max())
-    if scale == 0.0 or np.abs(arr - arr.T).max() > 1e-12 * scale:
-        raise InvalidInputError(f"{name}: expected a symmetric positive-definite matrix ({unit}), got {arr.tolist()}")
-    arr = 0.5 * (arr + arr.T)
-    lam = np.linalg.eigvalsh(arr)
-    if lam.min() <= 0.0:
-        raise InvalidInputError(f"{name}: expected a positive-definite matrix ({unit}), got one with eigenvalues "
-                                f"{lam.tolist()}")
-    return arr
 
 
 def modal_damping(stiffness, damping_ratio, mass_matrix) -> np.ndarray:
