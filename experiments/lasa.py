@@ -364,6 +364,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="3 shapes, 20 steps, into out/lasa_quick/ (smoke run)")
     ap.add_argument("--report", action="store_true", help="only the RESULTS.md section and the figure from lasa.json")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--add", action="store_true",
+                    help="keep the families already in lasa.json and add (or replace) the ones run now")
     a = ap.parse_args(argv)
 
     import torch
@@ -401,12 +403,19 @@ def main(argv=None) -> int:
         results = {"shapes": shapes, "families": {}, "protocols": {p: {"fit": list(v[0]), "evaluate": list(v[1])}
                                                                    for p, v in PROTOCOLS.items()},
                    "subsample": SUBSAMPLE, "eval_substeps": EVAL_SUBSTEPS}
+        earlier_wall = 0.0
+        if a.add and results_json.exists():
+            kept = json.loads(results_json.read_text())
+            if kept["shapes"] != shapes or kept["protocols"] != results["protocols"]:
+                ap.error(f"--add: {results_json} holds other shapes or protocols; run all families afresh")
+            results["families"] = {f: v for f, v in kept["families"].items() if f not in a.families}
+            earlier_wall = float(kept.get("wall_s", 0.0))
         for f in a.families:
             results["families"][f] = run_family(f, shapes, a.steps, out)
-            results["wall_s"] = time.perf_counter() - t0
+            results["wall_s"] = earlier_wall + time.perf_counter() - t0
             results_json.parent.mkdir(parents=True, exist_ok=True)
             results_json.write_text(json.dumps(results, indent=1) + "\n")
-        results["wall_s"] = time.perf_counter() - t0
+        results["wall_s"] = earlier_wall + time.perf_counter() - t0
         results["machine"] = f"{a.threads} torch thread(s), run alone" if a.threads else ""
         results["diagnostics"] = {s: diagnostics(load_lasa(s, demos=PROTOCOLS["classic"][0], subsample=1))
                                   for s in shapes}
