@@ -58,7 +58,8 @@ from .task_peg import HORIZON
 
 MAX_JOINT_NOISE = 4.0 * math.pi  # rad: the widest initial_joint_noise (starts are clipped to the limits)
 
-__all__ = ["HOLES", "HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PegConfig", "build_peg_scene", "hole_scene", "hole_under_tool"]
+__all__ = ["HOLES", "HOLE_BELOW_TOOL", "PHYSICAL_HOLE", "PHYSICS", "PHYSICS_FIELDS", "PegConfig", "build_peg_scene",
+           "hole_scene", "hole_under_tool", "physics_scene"]
 
 _DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 
@@ -77,6 +78,31 @@ def hole_scene(task_kwargs: dict, hole: str) -> dict:
     if hole == "physical":
         kwargs.update(PHYSICAL_HOLE)
     return kwargs
+
+
+#: The config fields a physics variant sets (the rest of the scene is the same in every variant).
+PHYSICS_FIELDS = ("integrator", "timestep", "frame_skip")
+#: Named physics of the peg scene. "reference": the config defaults (RK4 at 10 ms, 5 physics
+#: steps per policy step), the physics every deliverable is validated and reported in. "fast":
+#: for training only, the same policy period (timestep x frame_skip = 0.05 s), chosen by
+#: measurement against the reference (experiments/peg_physics.py, RESULTS.md "Peg physics").
+PHYSICS = {
+    "reference": {"integrator": "RK4", "timestep": 0.01, "frame_skip": 5},
+    "fast": {"integrator": "implicitfast", "timestep": 0.005, "frame_skip": 10},
+}
+
+
+def physics_scene(task_kwargs: dict, physics: str) -> dict:
+    """``task_kwargs`` of the peg task with the physics :data:`PHYSICS` [``physics``]: its
+    integrator, timestep and frame_skip; every other setting kept. A ``task_kwargs`` that sets
+    one of those fields itself is refused (it would be overridden silently)."""
+    if not isinstance(physics, str) or physics not in PHYSICS:
+        raise InvalidInputError(f"physics: expected one of {tuple(PHYSICS)}, got {physics!r}")
+    own = sorted(set(dict(task_kwargs)) & set(PHYSICS_FIELDS))
+    if own:
+        raise InvalidInputError(f"physics: the task settings set {own} themselves; a named physics "
+                                f"({physics!r}) sets {list(PHYSICS_FIELDS)}: give either, not both")
+    return {**dict(task_kwargs), **PHYSICS[physics]}
 
 
 @dataclass(frozen=True)

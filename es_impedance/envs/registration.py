@@ -67,7 +67,7 @@ from gymnasium.envs.registration import get_env_id, parse_env_id
 
 from ..exceptions import InvalidInputError
 
-__all__ = ["CommandOption", "ENV_IDS", "PLUGINS_VARIABLE", "SceneVariants", "TaskOption", "TaskSpec", "load",
+__all__ = ["CommandOption", "ENV_IDS", "PLUGINS_VARIABLE", "PhysicsVariants", "REFERENCE_PHYSICS", "SceneVariants", "TaskOption", "TaskSpec", "load",
            "load_plugins", "option_refusal", "register_envs", "register_task", "scene_options", "scene_refusal",
            "task_names", "task_options", "task_spec", "task_spec_for", "task_specs", "unregister_task"]
 
@@ -163,6 +163,38 @@ class SceneVariants:
         return load(self.apply)(task_kwargs, name)
 
 
+#: the name of a task's own physics (its config's defaults): what every deliverable is validated and reported in
+REFERENCE_PHYSICS = "reference"
+
+
+@dataclass(frozen=True)
+class PhysicsVariants:
+    """Named physics of a task's scene for TRAINING (the peg: "reference" and "fast"):
+    ``--physics NAME`` of ``es-impedance train`` and ``train(..., physics=NAME)``. The
+    training rollouts run in the variant; validation and the final evaluation (every figure
+    of the deliverable) run in :data:`REFERENCE_PHYSICS`, the task settings as given.
+    ``names``: the variants, the first one :data:`REFERENCE_PHYSICS`. ``apply(task_kwargs,
+    name)`` returns the task_kwargs of the training scene (``"module:function"`` or the
+    function; it refuses task_kwargs that set the variant's own fields)."""
+
+    names: tuple[str, ...]
+    apply: str | Callable[[dict, str], dict]
+    help: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.names or self.names[0] != REFERENCE_PHYSICS or len(set(self.names)) != len(self.names):
+            raise InvalidInputError(f"names: expected distinct physics names, the first {REFERENCE_PHYSICS!r}, "
+                                    f"got {self.names!r}")
+
+    def kwargs(self, task_kwargs: dict, name: str) -> dict:
+        """task_kwargs of the training scene in physics ``name`` (the reference: as given)."""
+        if name not in self.names:
+            raise InvalidInputError(f"physics: expected one of {self.names}, got {name!r}")
+        if name == REFERENCE_PHYSICS:
+            return dict(task_kwargs)
+        return load(self.apply)(task_kwargs, name)
+
+
 @dataclass(frozen=True)
 class TaskSpec:
     """Everything the library knows about a task besides its environment class.
@@ -185,7 +217,7 @@ class TaskSpec:
     ``max_episode_steps``; None: no limit registered).
 
     Command line: ``options`` (:class:`TaskOption`), ``scenes`` (:class:`SceneVariants` or
-    None). Evaluation and figures: ``plot_plane(env)`` (what :mod:`es_impedance.learn.plots`
+    None), ``physics`` (:class:`PhysicsVariants` of training, or None: the reference only). Evaluation and figures: ``plot_plane(env)`` (what :mod:`es_impedance.learn.plots`
     draws: a dict with "axes", "labels", "extent", "goal", "rects"; None: no figure). Baselines:
     ``ppo_hidden`` (the PPO baseline's hidden sizes; None: no PPO baseline) and
     ``action_bound_option`` (the env option that bounds an unbounded action space, or None).
@@ -209,6 +241,7 @@ class TaskSpec:
     robust_validation_scenes: tuple = ()
     options: tuple[TaskOption, ...] = ()
     scenes: SceneVariants | None = None
+    physics: PhysicsVariants | None = None
     plot_plane: str | Callable | None = None
     ppo_hidden: tuple | None = None
     action_bound_option: str | None = None

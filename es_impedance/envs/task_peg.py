@@ -27,7 +27,7 @@ Pinocchio.
 
 from __future__ import annotations
 
-from .registration import SceneVariants, TaskOption, TaskSpec, register_task
+from .registration import PhysicsVariants, SceneVariants, TaskOption, TaskSpec, register_task
 
 __all__ = ["HORIZON", "SPEC", "peg_plot_plane"]
 
@@ -75,6 +75,11 @@ SPEC = register_task(TaskSpec(
         validation_help="the holes to validate in (default: sim physical, our square hole and the paper's "
                         "physical one)",
         refusal="has a hole"),
+    physics=PhysicsVariants(
+        ("reference", "fast"), "es_impedance.envs.peg_scene:physics_scene",
+        help="the physics of the training rollouts: reference = RK4 at 10 ms x 5 steps per policy step (default); "
+             "fast = implicitfast at 5 ms x 10, chosen by measurement (experiments/peg_physics.py); validation and "
+             "the final evaluation always run in the reference physics"),
     plot_plane=peg_plot_plane,
     horizon=HORIZON,
     ppo_hidden=(32, 32),

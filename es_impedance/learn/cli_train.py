@@ -100,6 +100,29 @@ def _validation_args(args, task_kwargs: dict) -> tuple[int, int, list]:
     return V, every, [spec.scenes.kwargs(task_kwargs, n) for n in names]
 
 
+def _physics(args) -> str:
+    """The physics of the training rollouts (--physics; the task's reference by default)."""
+    from ..envs.registration import REFERENCE_PHYSICS
+    from .tasks import task_spec
+
+    if args.physics is None:
+        return REFERENCE_PHYSICS
+    spec = task_spec(args.task)
+    if spec.physics is None:
+        raise ValueError(f"--physics: the {args.task} task has no physics variants (only "
+                         f"{', '.join(_tasks_with_physics())})")
+    if args.physics not in spec.physics.names:
+        raise ValueError(f"--physics: expected one of {list(spec.physics.names)} for the {args.task} task, "
+                         f"got {args.physics!r}")
+    return args.physics
+
+
+def _tasks_with_physics() -> list[str]:
+    from ..envs.registration import task_specs
+
+    return [t.name for t in task_specs() if t.physics is not None]
+
+
 def _optimizer_settings(args):
     """The optimiser's settings: its defaults for the task (robust, or the paper's with
     --paper) with the options given on the command line."""
@@ -172,6 +195,7 @@ def train_command(args) -> int:
     if args.threads < 1:  # before anything is written into --out
         raise ValueError(f"--threads: expected an integer >= 1 (rollout threads), got {args.threads}")
     task_kwargs, starts = _task_kwargs(args)
+    physics = _physics(args)
     validation, every, scenes = _validation_args(args, task_kwargs)
     if args.paper and (args.start_score != "mean" or args.success_bonus != 0.0):
         raise ValueError("--paper: the paper scores a sample by its return; drop --start-score/--success-bonus")
@@ -192,7 +216,7 @@ def train_command(args) -> int:
             optimizer=settings, task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers, progress=bar,
             starts=starts, threads=args.threads, validation=validation, validation_every=every,
             validation_scenes=scenes, init_from=args.init_from, start_score=args.start_score,
-            success_bonus=args.success_bonus,
+            success_bonus=args.success_bonus, physics=physics,
         )
         if args.restarts > 1:
             from .restarts import train_with_restarts
@@ -240,6 +264,9 @@ def train_command(args) -> int:
         print(f"validated mean (the mean of iteration {it}, best on {v['validation']['n']} validation starts): "
               f"success {v['fresh_starts']['success_rate']:.2f} on the fresh starts, mean return "
               f"{v['fresh_starts']['mean_return']:.1f}; the deliverable is validated.safetensors")
+    if physics != "reference":
+        print(f"trained in the {physics} physics; validated and evaluated (every figure above, summary.json) in the "
+              "reference physics")
     print(f"wrote {args.out}/final.safetensors, best.safetensors{', validated.safetensors' if v else ''}, "
           "log.csv, log.jsonl, summary.json")
     return 0
@@ -315,6 +342,13 @@ def add_train_arguments(tr) -> None:
                         help=f"{', '.join(t.name for t in owners)}: {owners[0].scenes.help}")
         tr.add_argument(f"--validation-{name}", nargs="+", choices=list(names), default=None,
                         help=f"{', '.join(t.name for t in owners)}: {owners[0].scenes.validation_help}")
+    owners = [t for t in specs if t.physics is not None]
+    if owners:
+        names = list(dict.fromkeys(n for t in owners for n in t.physics.names))
+        tr.add_argument("--physics", choices=names, default=None,
+                        help=f"{', '.join(t.name for t in owners)}: {owners[0].physics.help}")
+    else:
+        tr.set_defaults(physics=None)
     tr.add_argument("--start-score", choices=["mean", "worst", "successes"], default="mean",
                     help="a sample's score over its K starts: the mean or the worst start's (return + bonus), "
                          "or successes: the bonus per successful start plus the worst return")

@@ -18,6 +18,7 @@ from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
 from .._validation import integer_at_least
+from ..envs.registration import REFERENCE_PHYSICS
 from ..exceptions import InvalidInputError
 from .optimizers import optimizer_spec, spec_for_settings
 from .optimizers.cem import CEMConfig
@@ -38,7 +39,12 @@ IDENTITY_FIELDS = ("task", "seed")
 class TrainConfig:
     """What defines a run (stored in run.json; a resumed run must match, except the
     optimiser's ``iterations`` which may grow). ``optimizer``: the settings of a registered
-    optimiser (:mod:`es_impedance.learn.optimizers`; their type names the optimiser)."""
+    optimiser (:mod:`es_impedance.learn.optimizers`; their type names the optimiser).
+    ``physics``: the physics of the training rollouts, a name of the task's
+    :class:`~es_impedance.envs.registration.PhysicsVariants` ("reference", the default: the
+    scene of ``task_kwargs`` itself; the peg also "fast"). ``task_kwargs`` is always the
+    reference scene: validation and the final evaluation run in it
+    (:attr:`training_task_kwargs`: the scene the training rollouts run in)."""
 
     task: str = "block2d"
     seed: int = 0
@@ -52,6 +58,7 @@ class TrainConfig:
     init_sha256: str | None = None
     start_score: str = "mean"
     success_bonus: float = 0.0
+    physics: str = REFERENCE_PHYSICS
 
     def __post_init__(self) -> None:
         for name, minimum, what in (("starts", 1, "starts per sample and iteration"),
@@ -67,6 +74,11 @@ class TrainConfig:
         if self.task not in task_names():
             raise InvalidInputError(f"task: expected one of {task_names()}, got {self.task!r}")
         object.__setattr__(self, "seed", integer_at_least(self.seed, "seed", 0))
+        variants = task_spec(self.task).physics
+        names = (REFERENCE_PHYSICS,) if variants is None else variants.names
+        if not isinstance(self.physics, str) or self.physics not in names:
+            raise InvalidInputError(f"physics: expected one of {names} (the {self.task} task's physics for "
+                                    f"training), got {self.physics!r}")
         object.__setattr__(self, "success_bonus", self.score.success_bonus)
         if self.success_bonus * self.starts > MAX_SCORE_BONUS:
             raise InvalidInputError(
@@ -84,6 +96,20 @@ class TrainConfig:
                 object.__setattr__(self, name, json.loads(json.dumps(value)))
             except (TypeError, ValueError):
                 raise InvalidInputError(f"{name}: expected JSON-serialisable values, got {value!r}") from None
+        if not self.reference_physics:
+            make_task_config(self.task, self.training_task_kwargs)  # the training scene's fields and values
+
+    @property
+    def training_task_kwargs(self) -> dict:
+        """The task settings of the training rollouts: ``task_kwargs`` in :attr:`physics`."""
+        if self.physics == REFERENCE_PHYSICS:
+            return copy.deepcopy(self.task_kwargs)
+        return task_spec(self.task).physics.kwargs(self.task_kwargs, self.physics)
+
+    @property
+    def reference_physics(self) -> bool:
+        """Whether the training rollouts run in the reference physics (the scene of task_kwargs)."""
+        return self.physics == REFERENCE_PHYSICS
 
     @property
     def optimizer_name(self) -> str:
@@ -148,7 +174,8 @@ def settings_for(task: str, optimizer, cem=None):
 
 
 def run_config(task, seed, iterations, optimizer, cem, task_kwargs, policy_kwargs, starts, validation,
-               validation_every, validation_scenes, init_from, init_mean, start_score, success_bonus):
+               validation_every, validation_scenes, init_from, init_mean, start_score, success_bonus,
+               physics=REFERENCE_PHYSICS):
     """(TrainConfig, init policy or None, init file bytes or None) of :func:`train`'s
     arguments, every one checked; writes nothing."""
     if task not in task_names():
@@ -163,7 +190,7 @@ def run_config(task, seed, iterations, optimizer, cem, task_kwargs, policy_kwarg
     config = TrainConfig(task, seed, settings, dict(task_kwargs or {}), dict(policy_kwargs or {}), starts, validation,
                          validation_every, list(validation_scenes or []),
                          None if init_bytes is None else hashlib.sha256(init_bytes).hexdigest(), start_score,
-                         success_bonus)
+                         success_bonus, physics)
     return config, init_policy, init_bytes
 
 

@@ -65,6 +65,10 @@ class TrainingRun:
         self.trajectories: dict = {}
         self.backend = self.checker = None
         self.own_backend = False
+        # where the deliverable is validated and evaluated: the training scene, or the reference
+        # physics when the training rollouts run in another (config.physics)
+        self.reference_env = env if config.reference_physics else None
+        self.reference_backend = None
 
     # ------------------------------------------------------------------ setup
     def resume_or_start(self, mean0: np.ndarray, frozen) -> None:
@@ -88,20 +92,34 @@ class TrainingRun:
             kwargs = {} if num_workers is None else {"num_workers": num_workers}
             if self.custom:
                 kwargs["policy"] = self.policy
-            backend = make_backend(backend, task, config.task_kwargs, config.policy_kwargs, threads=threads, **kwargs)
+            backend = make_backend(backend, task, config.training_task_kwargs, config.policy_kwargs, threads=threads,
+                                   **kwargs)
         self.backend = backend
+
+        def scene_backend(kwargs):
+            return make_backend("local", task, kwargs, config.policy_kwargs, threads=threads,
+                                policy=self.policy if self.custom else None)
+
+        if config.reference_physics:
+            self.reference_backend = backend
+        else:  # validation and the final evaluation in the reference physics (the scene of task_kwargs)
+            from .tasks import make_task
+
+            self.reference_env = make_task(task, config.task_kwargs)
+            self.reference_backend = scene_backend(config.task_kwargs)
         if self.validating:
-            def scene_backend(kwargs):
-                return make_backend("local", task, kwargs, config.policy_kwargs, threads=threads,
-                                    policy=self.policy if self.custom else None)
+            # without scenes, the training scene in the reference physics
+            scenes = config.validation_scenes or ([] if config.reference_physics else [config.task_kwargs])
             self.checker = Validation(task, config.seed, config.validation, config.validation_every,
-                                      config.validation_scenes, self.env, backend, scene_backend)
+                                      scenes, self.env, backend, scene_backend)
 
     def close(self) -> None:
         if self.checker is not None:
             self.checker.close()
         if self.own_backend and self.backend is not None:
             self.backend.close()
+        if self.reference_backend is not None and self.reference_backend is not self.backend:
+            self.reference_backend.close()
 
     # ------------------------------------------------------------------ the loop
     def iterate(self, progress, stop_after) -> TrainResult:
@@ -203,7 +221,8 @@ class TrainingRun:
         save_policy_file(self.policy, self.out / name)
 
     def finish(self) -> tuple[dict, dict, dict]:
-        """The final evaluation (module docstring); final.safetensors and summary.json."""
+        """The final evaluation (module docstring), in the reference physics; final.safetensors
+        and summary.json."""
         config, s = self.config, self.state
         total, mean = config.iterations, s.optimizer.mean
         prepared = PreparedRows(self.policy, self.env.dim, config.task)
@@ -217,7 +236,14 @@ class TrainingRun:
         members = [mean, s.best_theta] + ([s.validated_theta] if self.validating else [])
         evaluated = prepared.population(np.vstack(members))
         record = -1 in self.record_iterations
-        final_eval, best_eval, summary = final_evaluation(self.env, self.backend, evaluated, config, record)
+        final_eval, best_eval, summary = final_evaluation(self.reference_env, self.reference_backend, evaluated,
+                                                          config, record)
+        if not config.reference_physics:
+            summary["physics"] = {
+                "training": config.physics, "training_task_kwargs": config.training_task_kwargs,
+                "validated_and_evaluated_in": "reference",
+                "note": "the training rollouts ran in the named physics; validation and every evaluation of this "
+                        "summary in the reference physics (the scene of task_kwargs)"}
         validated_eval = {}
         if self.validating:
             validated_eval = {**summary["validated_mean"], "validation": {
@@ -230,9 +256,14 @@ class TrainingRun:
             self.save_policy(mean, "final.safetensors")
             if final_validated:  # an earlier validated mean was saved when it was found
                 self.save_policy(s.validated_theta, "validated.safetensors")
+            if config.reference_physics:
+                best = {**summary["best_sample"], **s.best}
+            else:  # its training score is a figure of the training physics: kept apart from the reference return
+                best = {**summary["best_sample"], "iteration": s.best["iteration"], "sample": s.best["sample"],
+                        "training_score": s.best["return"], "training_score_physics": config.physics}
             summary = {
                 "task": config.task, "seed": config.seed, "iterations": total, "elapsed_s": s.elapsed, **summary,
-                "best_sample": {**summary["best_sample"], **s.best},
+                "best_sample": best,
                 "first_mean_success_iteration": next((r["iteration"] for r in self.rows if r["mean_policy_success"]),
                                                      None),
             }

@@ -91,6 +91,7 @@ def train(
     init_from=None,
     start_score: str = "mean",
     success_bonus: float = 0.0,
+    physics: str = "reference",
 ) -> TrainResult:
     """Train (or resume) a run in directory ``out`` (see the module docstring).
 
@@ -134,10 +135,16 @@ def train(
             (success_bonus per successful start + the worst return)
             (:mod:`~es_impedance.learn.scores`). The log's return columns stay mean returns;
             ``best_return`` and ``best.safetensors`` follow the score.
+        physics: the physics of the training rollouts, a name of the task's physics variants
+            ("reference", default: the scene of ``task_kwargs``; the peg also "fast",
+            :data:`~es_impedance.envs.peg_scene.PHYSICS`). With another than the reference,
+            validation (the training scene's validation included) and the final evaluation
+            (summary.json, every reported figure) run in the reference physics, the scene of
+            ``task_kwargs``: the deliverable is chosen and reported there.
     """
     config, init_policy, init_bytes = run_config(task, seed, iterations, optimizer, cem, task_kwargs, policy_kwargs,
                                                  starts, validation, validation_every, validation_scenes, init_from,
-                                                 init_mean, start_score, success_bonus)
+                                                 init_mean, start_score, success_bonus, physics)
     threads = integer_at_least(threads, "threads", 1, "rollout threads")  # before anything is written
     custom = policy is not None or init_mean is not None or frozen is not None
     if custom and out is not None:
@@ -157,7 +164,7 @@ def train(
         if init_policy is not None:
             init_mean = init_policy.get_params()
         mean0 = policy.get_params() if init_mean is None else np.array(init_mean, dtype=np.float64)
-        run = TrainingRun(out, config, policy, make_task(task, config.task_kwargs), custom, record_iterations)
+        run = TrainingRun(out, config, policy, make_task(task, config.training_task_kwargs), custom, record_iterations)
         run.resume_or_start(mean0, frozen)
         run.open_backends(backend, num_workers, threads)
         try:
@@ -173,7 +180,8 @@ def check_train_args(out, task: str = "block2d", seed: int = 0, iterations: int 
                      optimizer=None, cem=None, task_kwargs: dict | None = None, policy_kwargs: dict | None = None,
                      starts: int = 1, validation: int = 0, validation_every: int = 1,
                      validation_scenes: list | None = None, init_from=None, start_score: str = "mean",
-                     success_bonus: float = 0.0, backend: str | EvaluationBackend = "local",
+                     success_bonus: float = 0.0, physics: str = "reference",
+                     backend: str | EvaluationBackend = "local",
                      num_workers: int | None = None, threads: int = 1, **_writes_nothing) -> TrainConfig:
     """Check :func:`train`'s arguments for a run in ``out`` as train does before it writes
     anything (the settings, the backend, the rollout threads, the directory), without
@@ -181,7 +189,8 @@ def check_train_args(out, task: str = "block2d", seed: int = 0, iterations: int 
     other train arguments (progress, ...) are accepted and not looked at."""
     integer_at_least(threads, "threads", 1, "rollout threads")
     config, _, _ = run_config(task, seed, iterations, optimizer, cem, task_kwargs, policy_kwargs, starts, validation,
-                              validation_every, validation_scenes, init_from, None, start_score, success_bonus)
+                              validation_every, validation_scenes, init_from, None, start_score, success_bonus,
+                              physics)
     if out is not None:
         preflight(out, config, backend, num_workers)
     elif not isinstance(backend, EvaluationBackend):
