@@ -12,7 +12,10 @@
    Target: >= 0.5.
 3. (--full-block / --full-peg) wall time of a full 100-iteration training run
    (es_impedance.learn.train, the same code as ``es-impedance train``, with --threads).
-   For the peg it also prints the seconds spent inside MuJoCo's ``mj_step`` over all the
+   The peg runs twice in the same invocation: in the reference physics (RK4 10 ms) and with
+   ``physics="fast"`` (``es-impedance train peg --physics fast``: training rollouts in
+   ``peg_scene.PHYSICS["fast"]``, the final evaluation in the reference physics), and the
+   ratio of the two wall times is printed. For each it also prints the seconds spent inside MuJoCo's ``mj_step`` over all the
    run's episodes (each episode's own MjData timers, :class:`PhysicsTimers`) and the floor
    they set: that time over the number of threads is the least wall any schedule of the
    same physics can take on that many cores.
@@ -230,35 +233,56 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--serial-repeats", type=int, default=1)
     ap.add_argument("--full-block", action="store_true", help="also time a 100-iteration block run")
-    ap.add_argument("--full-peg", action="store_true", help="also time a 100-iteration peg run")
+    ap.add_argument("--full-peg", action="store_true",
+                    help="also time a 100-iteration peg run, in the reference and in the fast physics")
     ap.add_argument("--json", default=None, help="write the figures to this file")
     args = ap.parse_args(argv)
     fig = peg_figures(args) if args.task == "peg" else block_figures(args)
-    for task, flag in (("block2d", args.full_block), ("peg", args.full_peg)):
-        if not flag:
-            continue
-        timers = PhysicsTimers()
-        with tempfile.TemporaryDirectory() as tmp, timers:
+    if args.full_block:
+        with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            res = train(tmp, task, seed=0, iterations=100, threads=args.threads)
+            res = train(tmp, "block2d", seed=0, iterations=100, threads=args.threads)
             wall = time.perf_counter() - t0
-        fig[f"full_{task}_run_s"] = wall
-        fig[f"full_{task}_final_success"] = res.final_evaluation["success"]
-        print(f"full 100-iteration {task} run (seed 0, paper settings, {args.threads} threads): {wall:.1f} s wall, "
+        fig.update(full_block2d_run_s=wall, full_block2d_final_success=res.final_evaluation["success"])
+        print(f"full 100-iteration block2d run (seed 0, paper settings, {args.threads} threads): {wall:.1f} s wall, "
               f"final mean policy success {res.final_evaluation['success']}, return {res.final_evaluation['return']:.1f}")
-        if task == "peg":
-            floor = timers.step_s / args.threads
-            fig.update(full_peg_physics_steps=timers.steps, full_peg_mj_step_s=timers.step_s,
-                       full_peg_narrow_phase_share=timers.narrow_s / timers.step_s,
-                       full_peg_mj_step_us=timers.step_s / timers.steps * 1e6, full_peg_physics_floor_s=floor)
-            print(f"  inside mj_step: {timers.step_s:.1f} s summed over the threads ({timers.steps:,} steps, "
-                  f"{fig['full_peg_mj_step_us']:.1f} us each, {100 * fig['full_peg_narrow_phase_share']:.0f} % of it "
-                  f"the collision narrow phase): no schedule on {args.threads} cores goes below {floor:.1f} s "
-                  f"(target <= 30 s); the rest of the run: {wall - floor:.1f} s")
+    if args.full_peg:
+        full_peg_runs(args, fig)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(fig, f, indent=2)
     return fig
+
+
+def full_peg_runs(args, fig: dict) -> None:
+    """The 100-iteration peg run (seed 0, paper settings) in the reference physics and with
+    ``physics="fast"`` (training rollouts in the fast physics, the final evaluation in the
+    reference), one after the other in this process: wall times, their ratio, MuJoCo's
+    step timers and the final mean's reference-physics figures of both."""
+    walls = {}
+    for physics in ("reference", "fast"):
+        timers = PhysicsTimers()
+        with tempfile.TemporaryDirectory() as tmp, timers:
+            t0 = time.perf_counter()
+            res = train(tmp, "peg", seed=0, iterations=100, threads=args.threads, physics=physics)
+            wall = walls[physics] = time.perf_counter() - t0
+        key = "full_peg" if physics == "reference" else "full_peg_fast"
+        floor = timers.step_s / args.threads
+        fig.update({f"{key}_run_s": wall, f"{key}_final_success": res.final_evaluation["success"],
+                    f"{key}_final_return": res.final_evaluation["return"], f"{key}_physics_steps": timers.steps,
+                    f"{key}_mj_step_s": timers.step_s, f"{key}_narrow_phase_share": timers.narrow_s / timers.step_s,
+                    f"{key}_mj_step_us": timers.step_s / timers.steps * 1e6, f"{key}_physics_floor_s": floor})
+        print(f"full 100-iteration peg run, {physics} physics (seed 0, paper settings, {args.threads} threads): "
+              f"{wall:.1f} s wall; final mean (evaluated in the reference physics) success "
+              f"{res.final_evaluation['success']}, return {res.final_evaluation['return']:.1f}")
+        print(f"  inside mj_step: {timers.step_s:.1f} s summed over the threads ({timers.steps:,} steps, "
+              f"{fig[f'{key}_mj_step_us']:.1f} us each, {100 * fig[f'{key}_narrow_phase_share']:.0f} % of it "
+              f"the collision narrow phase): no schedule on {args.threads} cores goes below {floor:.1f} s; "
+              f"the rest of the run: {wall - floor:.1f} s")
+    fig["full_peg_fast_speedup"] = walls["reference"] / walls["fast"]
+    print(f"fast / reference physics: {walls['fast']:.1f} s vs {walls['reference']:.1f} s wall = "
+          f"{fig['full_peg_fast_speedup']:.2f}x (target: the fast run <= 30 s; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end)")
 
 
 def block_figures(args) -> dict:

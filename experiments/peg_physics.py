@@ -3,6 +3,7 @@
     python experiments/peg_physics.py                 # measure every candidate, write the table
     python experiments/peg_physics.py --report        # only the RESULTS.md section from peg_physics.json
     python experiments/peg_physics.py --candidates ref implicitfast_5ms --policies 3 --starts 4   # quicker
+    python experiments/peg_physics.py --generalisation 0 1 2 3 4 # train with --physics fast, evaluate in the reference
 
 The reference scene integrates with RK4 at 10 ms, 5 physics steps per policy step (20 Hz).
 Each candidate keeps the policy period (timestep x frame_skip = 0.05 s) and every other
@@ -33,6 +34,15 @@ Per candidate and hole, over all policy x start episodes:
 * time per episode: the batched rollout of training (``rollout_starts``, one thread),
   candidates timed interleaved (A B C A B C ...) on the same episodes, median of the repeats;
   the ratio to the reference is the comparable number on a shared machine.
+
+Generalisation (``--generalisation SEEDS``): ``es-impedance train peg --physics fast --seed S
+--iterations 80`` (the peg's robust defaults: K = 4, sigma 0.1 rad, CEM std floor 0.05, the
+means of every 5th iteration validated on 20 starts in each hole, in the reference physics;
+80 iterations as the reference-physics deliverables of ``pretrained/peg``), its validated and
+final means evaluated in the REFERENCE physics on experiments/robust.py's protocol (sigma in
+{0, 0.02, 0.04, 0.05, 0.1} rad, 20 trials each, ``default_rng(2026 + 1000 sigma)``, both holes),
+next to the target >= 100/95/90/80 %. Runs in experiments/runs/peg_fast_s<S>/ (reused when
+complete).
 
 The episodes of the penetration probe are stepped one physics step at a time through the
 same compiled law-and-step call as training (``MemberSims.step_law`` with fs = 1); their
@@ -79,6 +89,8 @@ CANDIDATES = {
     "implicitfast_6.25ms": ("implicitfast", 0.00625),
     "implicitfast_5ms": ("implicitfast", 0.005),
     "implicitfast_2.5ms": ("implicitfast", 0.0025),
+    "euler_10ms": ("Euler", 0.01),
+    "euler_8.3ms": ("Euler", PERIOD / 6),
     "euler_5ms": ("Euler", 0.005),
     "rk4_16.7ms": ("RK4", PERIOD / 3),
     "rk4_25ms": ("RK4", 0.025),
@@ -174,19 +186,33 @@ def measure(names: list[str], n_samples: int, n_starts: int, repeats: int) -> di
                 "probe_equals_batched": same, "first_batched_s": batched_s}
             print(f"{name:22s} {hole:9s} success {res.success.mean():.2f}  max penetration "
                   f"{1e3 * probe['penetration'].max():.2f} mm  probe = batched: {same}", flush=True)
-    # time per episode: the batched training rollout, candidates interleaved, our hole
-    pops = {n: prepare_population(template, thetas, envs[n, "sim"].dim, "peg") for n in names}
+    out["candidates"] = {n: {**out["candidates"][n], **t} for n, t in timing(names, n_samples, n_starts, repeats).items()}
+    out["load_average"] = os.getloadavg()[0]
+    return out
+
+
+def timing(names: list[str], n_samples: int, n_starts: int, repeats: int) -> dict:
+    """name -> {"episode_ms", "episode_ms_median"}: the batched training rollout of the fixed
+    policies from the starts in our hole, one thread, the candidates timed in turn (A B C A B
+    C ...); episode_ms is the fastest of the repeats (the one least disturbed by other jobs on
+    the shared cores), episode_ms_median the median."""
+    _, thetas = fixed_policies(n_samples)
+    template = make_policy("peg", 0)
+    base = make_task("peg", {"initial_joint_noise": NOISE})
+    starts = np.vstack([base.nominal_starts(), base.draw_starts(np.random.default_rng(START_SEED), n_starts - 1)])
+    envs = {n: make_task("peg", physics_kwargs(n)) for n in names}
+    pops = {n: prepare_population(template, thetas, envs[n].dim, "peg") for n in names}
+    for n in names:  # warm-up (numba, MjData pools)
+        rollout_starts(envs[n], pops[n], starts[:1])
     times = {n: [] for n in names}
     for _ in range(repeats):
         for n in names:
             t0 = time.perf_counter()
-            rollout_starts(envs[n, "sim"], pops[n], starts)
+            rollout_starts(envs[n], pops[n], starts)
             times[n].append(time.perf_counter() - t0)
-    episodes = len(labels) * K
-    for n in names:
-        out["candidates"][n]["episode_ms"] = 1e3 * float(np.median(times[n])) / episodes
-    out["load_average"] = os.getloadavg()[0]
-    return out
+    episodes = thetas.shape[0] * starts.shape[0]
+    return {n: {"episode_ms": 1e3 * float(np.min(times[n])) / episodes,
+                "episode_ms_median": 1e3 * float(np.median(times[n])) / episodes} for n in names}
 
 
 def summarise(res: dict) -> list[dict]:
@@ -213,6 +239,8 @@ def summarise(res: dict) -> list[dict]:
                 "final_tip_diff_mean_mm": 1e3 * float(tip.mean()),
                 "return_spearman": spearman(np.array(c["returns"]), np.array(r["returns"])),
                 "episode_ms": cand["episode_ms"], "speedup": ref["episode_ms"] / cand["episode_ms"],
+                "speedup_median": ref.get("episode_ms_median", ref["episode_ms"]) / cand.get(
+                    "episode_ms_median", cand["episode_ms"]),
                 "probe_equals_batched": c["probe_equals_batched"],
             })
     return rows
@@ -228,7 +256,7 @@ def table(res: dict) -> list[str]:
                  f"{100 * r['success']:.0f} % of {r['episodes']} | {r['lost']} / {r['gained']} | "
                  f"{r['jammed']} ({r['ref_jammed']}) | {r['depth_diff_mean_mm']:.2f} / {r['depth_diff_max_mm']:.1f} | "
                  f"{r['final_tip_diff_mean_mm']:.2f} | {r['return_spearman']:.3f} | {r['episode_ms']:.1f} | "
-                 f"{r['speedup']:.2f}x |")
+                 f"{r['speedup']:.2f}x (median {r['speedup_median']:.2f}x) |")
     return L
 
 
@@ -248,7 +276,76 @@ def section(res: dict) -> list[str]:
           f"{fast['frame_skip']} (`es_impedance.envs.peg_scene.PHYSICS['fast']`). Training with it validates its "
           "means and evaluates its deliverable in the reference physics (RK4 10 ms x 5).", ""]
     L += res.get("notes", [])
-    return L + ["", END]
+    gen = generalisation_table(res.get("generalisation", {}))
+    return L + ([""] + gen if gen else []) + ["", END]
+
+
+GEN_ITERATIONS = 80
+SIGMAS = (0.0, 0.02, 0.04, 0.05, 0.1)
+TARGET = {0.02: 1.0, 0.04: 0.95, 0.05: 0.9, 0.1: 0.8}
+
+
+def generalisation(seeds: list[int]) -> dict:
+    """Train with --physics fast and evaluate in the reference physics (module docstring)."""
+    import subprocess
+
+    from robust import eval_peg  # experiments/robust.py: the reference-physics protocol of RESULTS.md
+
+    runs = HERE / "runs"
+    old = json.loads(RESULTS.read_text()).get("generalisation", {}) if RESULTS.exists() else {}
+    for s in seeds:
+        out = runs / f"peg_fast_s{s}"
+        wall = old.get(str(s), {}).get("wall_s")
+        if not (out / "summary.json").exists():
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "es_impedance.cli", "train", "peg", "--physics", "fast", "--seed",
+                            str(s), "--iterations", str(GEN_ITERATIONS), "--quiet", "--out", str(out)], check=True)
+            wall = time.perf_counter() - t0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["physics"]["training"] == "fast"
+        ev = eval_peg(out, 20)
+        old[str(s)] = {"wall_s": wall, "elapsed_s": summary["elapsed_s"],
+                       "validated_iteration": summary["validated_mean"]["validation"]["iteration"],
+                       "final": ev, "load_average": os.getloadavg()[0]}
+        res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+        res["generalisation"] = old
+        RESULTS.write_text(json.dumps(res) + "\n")
+        print(f"seed {s}: {wall and round(wall)} s; validated (iteration {old[str(s)]['validated_iteration']}): "
+              + "; ".join(f"{h} " + " / ".join(f"{100 * r['success']:.0f}" for r in ev['validated'][h])
+                          for h in ("ours", "physical_hole")), flush=True)
+    return old
+
+
+def generalisation_table(gen: dict) -> list[str]:
+    if not gen:
+        return []
+    L = ["### Trained with `--physics fast`, evaluated in the reference physics", "",
+         f"`es-impedance train peg --physics fast --seed S --iterations {GEN_ITERATIONS}` (the robust defaults: K = 4, "
+         "sigma 0.1 rad, floor 0.05, validated every 5th iteration on 20 starts per hole in the reference physics); "
+         "success (depth >= 35 mm) in the REFERENCE physics over 20 trials per sigma (experiments/robust.py's "
+         "starts), our hole / the physical hole. Reference-physics training: the `robust K=4, sigma 0.1, floor 0.05` "
+         "rows of the two 'Peg generalisation' tables above.", "",
+         "| seed | checkpoint | hole | sigma 0 | 0.02 | 0.04 | 0.05 | 0.1 rad | meets target | wall s (elapsed in "
+         "the loop) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    met = {"validated": 0, "final": 0}
+    for s in sorted(gen, key=int):
+        g = gen[s]
+        for ck in ("validated", "final"):
+            ev = g["final"]["validated"] if ck == "validated" else g["final"]
+            ok_all = True
+            for hole, label in (("ours", "ours"), ("physical_hole", "physical")):
+                rates = [r["success"] for r in ev[hole]]
+                ok = all(r["success"] >= TARGET[r["sigma"]] - 1e-9 for r in ev[hole] if r["sigma"] in TARGET)
+                ok_all &= ok
+                name = f"validated (iteration {g['validated_iteration']})" if ck == "validated" else "final"
+                wall = f"{g['wall_s']:.0f} ({g['elapsed_s']:.0f})" if g.get("wall_s") else f"({g['elapsed_s']:.0f})"
+                L.append(f"| {s} | {name} | {label} | " + " | ".join(f"{100 * r:.0f} %" for r in rates)
+                         + f" | {'yes' if ok else 'no'} | {wall} |")
+            met[ck] += ok_all
+    n = len(gen)
+    L += ["| target | | | - | 100 % | 95 % | 90 % | 80 % | | |", "",
+          f"Both holes at the target: validated means {met['validated']}/{n} seeds, final means {met['final']}/{n}."]
+    return L
 
 
 def main(argv=None) -> int:
@@ -258,12 +355,30 @@ def main(argv=None) -> int:
     ap.add_argument("--policies", type=int, default=3, help="CEM samples of each kind (plus the 5 pretrained)")
     ap.add_argument("--starts", type=int, default=8, help="starts per policy and hole (the nominal one included)")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved timing repeats")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="only the timing (--repeats), into the stored results of the same candidates")
+    ap.add_argument("--timing-starts", type=int, default=2, help="with --timing-only: starts per policy")
+    ap.add_argument("--generalisation", type=int, nargs="+", default=None, metavar="SEED",
+                    help="train these seeds with --physics fast and evaluate them in the reference physics")
     args = ap.parse_args(argv)
-    if not args.report:
+    if args.generalisation is not None:
+        generalisation(args.generalisation)
+    elif args.timing_only:
+        res = json.loads(RESULTS.read_text())
+        names = list(res["candidates"])
+        for n, t in timing(names, args.policies, args.timing_starts, args.repeats).items():
+            res["candidates"][n].update(t)
+        res["timing"] = {"repeats": args.repeats, "episodes": (5 + 2 * args.policies) * args.timing_starts,
+                         "load_average": os.getloadavg()[0]}
+        res["load_average"] = res["timing"]["load_average"]
+        RESULTS.write_text(json.dumps(res) + "\n")
+    elif not args.report:
         names = ["ref"] + [n for n in args.candidates if n != "ref"]
         res = measure(names, args.policies, args.starts, args.repeats)
         old = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
         res["notes"] = old.get("notes", [])
+        if "generalisation" in old:
+            res["generalisation"] = old["generalisation"]
         RESULTS.write_text(json.dumps(res) + "\n")
     res = json.loads(RESULTS.read_text())
     print("\n".join(table(res)))

@@ -69,7 +69,9 @@ def test_fast_and_reference_scenes_differ_only_in_the_stated_options(hole):
     assert differ == []
     oa, ob = _option_fields(ref_m), _option_fields(fast_m)
     assert oa.keys() == ob.keys()
-    assert {k for k in oa if not np.array_equal(oa[k], ob[k])} == STATED_OPTIONS
+    stated = {k for k in STATED_OPTIONS if PHYSICS["fast"][k] != PHYSICS["reference"][k]}
+    assert "integrator" in stated
+    assert {k for k in oa if not np.array_equal(oa[k], ob[k])} == stated
     assert fast_m.opt.integrator == getattr(mujoco.mjtIntegrator, f"mjINT_{PHYSICS['fast']['integrator'].upper()}")
     assert fast_m.opt.timestep == PHYSICS["fast"]["timestep"]
     # the reference physics is the config's defaults

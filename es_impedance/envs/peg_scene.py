@@ -31,6 +31,11 @@ The scene is built with ``mujoco.MjSpec`` from our own YuMi MJCF
   contact margin (a 2 mm margin would be larger than the clearance).
 * physics: timestep 0.01 s, RK4, gravity ON (-9.81 m/s^2); the arm's joint damping
   (1.06, 1.09, 0.61, 0.08, 0.08, 0.08, 0.1 N m s/rad) and armature are the model's.
+  :data:`PHYSICS` names this physics "reference" and a cheaper one for training, "fast"
+  (the integrator and the timestep, frame_skip keeping the 0.05 s policy period; chosen by
+  measurement, experiments/peg_physics.py): :func:`physics_scene` gives a scene's settings in
+  either; ``train(..., physics="fast")`` trains in it and validates and reports in the
+  reference.
 
 Pinocchio sees the same arm plus the peg: the peg's mass and inertia are added to the
 last link and a frame ``peg_tip`` is added at the tip, so gravity compensation g(q)
@@ -85,10 +90,13 @@ PHYSICS_FIELDS = ("integrator", "timestep", "frame_skip")
 #: Named physics of the peg scene. "reference": the config defaults (RK4 at 10 ms, 5 physics
 #: steps per policy step), the physics every deliverable is validated and reported in. "fast":
 #: for training only, the same policy period (timestep x frame_skip = 0.05 s), chosen by
-#: measurement against the reference (experiments/peg_physics.py, RESULTS.md "Peg physics").
+#: measurement against the reference (experiments/peg_physics.py, RESULTS.md "Peg physics"):
+#: implicitfast at 10 ms (one collision pass per step instead of RK4's four) was 3.2x faster
+#: per episode, penetrated no deeper than RK4, jammed in none of 300 episodes and inserted in
+#: the same episodes in our hole; 5 ms was no closer in the physical hole and 1.7x only.
 PHYSICS = {
     "reference": {"integrator": "RK4", "timestep": 0.01, "frame_skip": 5},
-    "fast": {"integrator": "implicitfast", "timestep": 0.005, "frame_skip": 10},
+    "fast": {"integrator": "implicitfast", "timestep": 0.01, "frame_skip": 5},
 }
 
 

@@ -78,8 +78,9 @@ SPEC = register_task(TaskSpec(
     physics=PhysicsVariants(
         ("reference", "fast"), "es_impedance.envs.peg_scene:physics_scene",
         help="the physics of the training rollouts: reference = RK4 at 10 ms x 5 steps per policy step (default); "
-             "fast = implicitfast at 5 ms x 10, chosen by measurement (experiments/peg_physics.py); validation and "
-             "the final evaluation always run in the reference physics"),
+             "fast = implicitfast at 10 ms x 5 (one collision pass per step), chosen by measurement "
+             "(experiments/peg_physics.py); validation and the final evaluation always run in the reference "
+             "physics"),
     plot_plane=peg_plot_plane,
     horizon=HORIZON,
     ppo_hidden=(32, 32),

@@ -27,6 +27,11 @@ Each iteration k (0-based), with the optimiser ``opt`` (:mod:`es_impedance.learn
    ``opt.tell`` the scores and track the best sample so far;
 4. append one row to ``log.csv`` and ``log.jsonl``, then atomically rewrite the state.
 
+``physics`` (a name of the task's physics variants, the peg's "fast"): steps 0-2 roll out
+in that physics (``TrainConfig.training_task_kwargs``), validation (step 3) and everything
+below in the reference physics of ``task_kwargs``, so the deliverable is chosen and reported
+there.
+
 At the end the final mean (a validation candidate too), the best sample and the validated
 mean are evaluated on the nominal start(s) and on fresh starts drawn from the distribution
 with a generator no iteration and no validation uses
