@@ -99,6 +99,28 @@ NOISE, START_SEED = 0.1, 2026
 SUCCESS_DEPTH = 0.035
 
 
+#: why the fast physics is the one chosen (read off the table this script prints)
+CHOICE_NOTES = [
+    "* Penetration: implicitfast (and Euler) at every timestep tried penetrated no deeper than the reference "
+    "(whose own contacts reach 9.5-9.7 mm: the soft contacts under the law's forces); RK4 at 16.7 and 25 ms "
+    "penetrated 1.4-2.6x deeper. No candidate jammed an episode (nor did the reference): the proxy scene's jam at "
+    "10 ms implicitfast does not occur in this scene.",
+    "* Insertion: in our hole implicitfast at 10 ms inserted in exactly the reference's episodes (0 lost, 0 gained; "
+    "max depth within 2 mm in every episode). In the physical hole (1 mm clearance, friction 0.3) every candidate, "
+    "5 ms included, loses and gains 2-4 of 150 borderline episodes whose depth differs by ~40 mm (an insertion one "
+    "way, resting on the rim the other): these episodes change with any perturbation of the integration, and "
+    "halving the timestep does not bring them back (5 ms: 2 / 3, 10 ms: 4 / 3).",
+    "* Return ranks (what CEM sees): 0.970 in our hole and 0.912 in the physical one at 10 ms, against 0.989 / 0.927 "
+    "at 5 ms.",
+    "* Time: 3.2x per episode at 10 ms (one collision pass per physics step instead of RK4's four), 1.7x at 5 ms "
+    "(twice the steps and twice the law evaluations of the inner loop). The 100-iteration run target (<= 30 s, "
+    "half the reference's 60 s) rules 5 ms out; 8.3 and 6.25 ms are slower and no closer.",
+    "* Euler gives the same bits as implicitfast here (the only velocity-dependent forces are the joints' own "
+    "damping, implicit in both; the motors are torque-controlled) at the same cost, so the MuJoCo-recommended "
+    "implicitfast is the choice.",
+]
+
+
 def physics_kwargs(name: str) -> dict:
     integrator, dt = CANDIDATES[name]
     return {"integrator": integrator, "timestep": dt, "frame_skip": int(round(PERIOD / dt))}
@@ -272,10 +294,10 @@ def section(res: dict) -> list[str]:
          f"thread, candidates interleaved (load average {res.get('load_average', float('nan')):.1f} on 2 shared "
          "cores: compare the speed-ups).", ""]
     L += table(res)
-    L += ["", f"Chosen for `--physics fast`: {fast['integrator']} at {1e3 * fast['timestep']:g} ms x "
-          f"{fast['frame_skip']} (`es_impedance.envs.peg_scene.PHYSICS['fast']`). Training with it validates its "
+    L += ["", f"Chosen for `--physics fast`: **{fast['integrator']} at {1e3 * fast['timestep']:g} ms x "
+          f"{fast['frame_skip']}** (`es_impedance.envs.peg_scene.PHYSICS['fast']`). Training with it validates its "
           "means and evaluates its deliverable in the reference physics (RK4 10 ms x 5).", ""]
-    L += res.get("notes", [])
+    L += CHOICE_NOTES
     gen = generalisation_table(res.get("generalisation", {}))
     return L + ([""] + gen if gen else []) + ["", END]
 
