@@ -114,7 +114,8 @@ CHOICE_NOTES = [
     "at 5 ms.",
     "* Time: 3.2x per episode at 10 ms (one collision pass per physics step instead of RK4's four), 1.7x at 5 ms "
     "(twice the steps and twice the law evaluations of the inner loop). The 100-iteration run target (<= 30 s, "
-    "half the reference's 60 s) rules 5 ms out; 8.3 and 6.25 ms are slower and no closer.",
+    "half the reference's 60 s) rules 5 ms out; 8.3 and 6.25 ms are slower (2.7x, 2.1x) and no closer in "
+    "insertions (each gains one episode in our hole that the reference does not insert).",
     "* Euler gives the same bits as implicitfast here (the only velocity-dependent forces are the joints' own "
     "damping, implicit in both; the motors are torque-controlled) at the same cost, so the MuJoCo-recommended "
     "implicitfast is the choice.",
@@ -237,8 +238,37 @@ def timing(names: list[str], n_samples: int, n_starts: int, repeats: int) -> dic
                 "episode_ms_median": 1e3 * float(np.median(times[n])) / episodes} for n in names}
 
 
+def with_timing(rows: list[dict], res: dict) -> list[dict]:
+    """The rows with the time per episode and the speed-ups of ``res["candidates"]``."""
+    ref = res["candidates"]["ref"]
+    out = []
+    for r in rows:
+        cand = res["candidates"][r["candidate"]]
+        out.append({**r, "episode_ms": cand["episode_ms"], "speedup": ref["episode_ms"] / cand["episode_ms"],
+                    "speedup_median": ref.get("episode_ms_median", ref["episode_ms"]) / cand.get(
+                        "episode_ms_median", cand["episode_ms"])})
+    return out
+
+
+def compact(res: dict) -> dict:
+    """What peg_physics.json keeps: the rows of :func:`summarise` and the timings (the
+    per-episode arrays are dropped; the script measures them again)."""
+    rows = summarise(res)
+    out = {k: v for k, v in res.items() if k != "candidates"}
+    out["rows"] = [{k: v for k, v in r.items() if k not in ("episode_ms", "speedup", "speedup_median")} for r in rows]
+    out["candidates"] = {n: {k: c[k] for k in ("episode_ms", "episode_ms_median") if k in c}
+                         for n, c in res["candidates"].items()}
+    return out
+
+
+def write_results(res: dict) -> None:
+    RESULTS.write_text(json.dumps(res if "rows" in res else compact(res), indent=1) + "\n")
+
+
 def summarise(res: dict) -> list[dict]:
     """One row per candidate and hole (module docstring), against "ref"."""
+    if "rows" in res:
+        return with_timing(res["rows"], res)
     ref = res["candidates"]["ref"]
     rows = []
     for name, cand in res["candidates"].items():
@@ -291,8 +321,10 @@ def section(res: dict) -> list[str]:
          "-dist of the peg's contacts after every physics step; jammed: not inserted, resting (tip speed < 1 cm/s) "
          "with the tip inside the opening deeper than 1 mm; return rank correlation: Spearman over the episodes, "
          "against the reference (CEM ranks samples by return); ms / episode: the batched training rollout, one "
-         f"thread, candidates interleaved (load average {res.get('load_average', float('nan')):.1f} on 2 shared "
-         "cores: compare the speed-ups).", ""]
+         f"thread, candidates interleaved, the fastest of {res.get('timing', {}).get('repeats', 'the')} repeats "
+         f"({res.get('timing', {}).get('episodes', '')} episodes each; the speed-up of the medians in parentheses; "
+         f"load average {res.get('load_average', float('nan')):.1f} on 2 shared cores: compare the speed-ups).",
+         ""]
     L += table(res)
     L += ["", f"Chosen for `--physics fast`: **{fast['integrator']} at {1e3 * fast['timestep']:g} ms x "
           f"{fast['frame_skip']}** (`es_impedance.envs.peg_scene.PHYSICS['fast']`). Training with it validates its "
@@ -331,7 +363,7 @@ def generalisation(seeds: list[int]) -> dict:
                        "final": ev, "load_average": os.getloadavg()[0]}
         res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
         res["generalisation"] = old
-        RESULTS.write_text(json.dumps(res) + "\n")
+        write_results(res)
         print(f"seed {s}: {wall and round(wall)} s; validated (iteration {old[str(s)]['validated_iteration']}): "
               + "; ".join(f"{h} " + " / ".join(f"{100 * r['success']:.0f}" for r in ev['validated'][h])
                           for h in ("ours", "physical_hole")), flush=True)
@@ -366,7 +398,12 @@ def generalisation_table(gen: dict) -> list[str]:
             met[ck] += ok_all
     n = len(gen)
     L += ["| target | | | - | 100 % | 95 % | 90 % | 80 % | | |", "",
-          f"Both holes at the target: validated means {met['validated']}/{n} seeds, final means {met['final']}/{n}."]
+          f"Both holes at the target: validated means {met['validated']}/{n} seeds, final means {met['final']}/{n}.",
+          "", "Wall: one run at a time with 2 rollout threads on the 2 shared cores (load average "
+          + ", ".join(f"{gen[s].get('load_average', float('nan')):.1f}" for s in sorted(gen, key=int))
+          + " at the end of each seed's evaluation; other engineers' jobs and this session's tests ran alongside). "
+          "The reference-physics runs of the same settings (the rows above) took 410-468 s each when they were "
+          "measured, at another time and load: not a same-run comparison (that is bench_cem.py --full-peg's)."]
     return L
 
 
@@ -393,7 +430,7 @@ def main(argv=None) -> int:
         res["timing"] = {"repeats": args.repeats, "episodes": (5 + 2 * args.policies) * args.timing_starts,
                          "load_average": os.getloadavg()[0]}
         res["load_average"] = res["timing"]["load_average"]
-        RESULTS.write_text(json.dumps(res) + "\n")
+        write_results(res)
     elif not args.report:
         names = ["ref"] + [n for n in args.candidates if n != "ref"]
         res = measure(names, args.policies, args.starts, args.repeats)
@@ -401,7 +438,7 @@ def main(argv=None) -> int:
         res["notes"] = old.get("notes", [])
         if "generalisation" in old:
             res["generalisation"] = old["generalisation"]
-        RESULTS.write_text(json.dumps(res) + "\n")
+        write_results(res)
     res = json.loads(RESULTS.read_text())
     print("\n".join(table(res)))
     replace_section(REPORT, BEGIN, END, section(res), "peg physics")
