@@ -121,8 +121,8 @@ def run_tank_checks(controller, rate: float = 1000.0, seed: int = 0, runs: int =
     }
     wanted = [n for n in TANK_CHECK_NAMES if n in wanted]
     if not _applicable(controller):
-        return {n: result(n, True, 0.0, meanings[n], "OK: not applicable (set_goal jumps: no tank and no goal "
-                          "speed limit; moving goals are outside the guarantee)", t0, None, applicable=False)
+        return {n: result(n, True, 0.0, meanings[n], "OK: not applicable (set_goal jumps: no tank and no rate "
+                          "limits; moving goals are outside the guarantee)", t0, None, applicable=False)
                 for n in wanted}
     out = {}
     if controller.tank is None:

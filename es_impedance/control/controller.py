@@ -246,10 +246,11 @@ class CartesianESController:
         """Set the goal pose p* (m, world frame) and R* (rotation matrix; default: keep the
         current target orientation). Raises InvalidInputError if malformed or out of reach.
 
-        With a tank (or goal speed limits) this sets the TARGET: :meth:`update` moves the
-        goal the law uses (``goal_position``, ``goal_rotation``) towards it, no faster than
-        the speed limits and, with a tank, only as far as the tank pays. Without either
-        the goal jumps at once (not covered by the passivity guarantee)."""
+        By default (goal speed limits, or a tank) this sets the TARGET: :meth:`update` moves
+        the goal the law uses (``goal_position``, ``goal_rotation``) towards it, no faster
+        than the speed limits and, with a tank, only as far as the tank pays. With
+        NO_RATE_LIMITS and no tank the goal jumps at once. Without a tank goal motion is not
+        covered by the passivity guarantee."""
         set_goal(self.model, self.state, position, rotation)
 
     @exclusive
