@@ -132,10 +132,7 @@ def section(res: dict) -> list[str]:
           "Last iteration = the fraction of its candidate x start episodes that inserted; fresh = the 20 fresh "
           "starts the train command prints (final mean, and the validated mean: the deliverable). Episodes to "
           "first success: candidate episodes up to and including the first iteration with an inserted episode. "
-          f"Wall: per run, {res['workers']} runs at a time on the shared 2-core machine.", "",
-          "| optimizer | seed | iterations | last iteration success | mean inserted from its K starts | "
-          "final mean fresh | validated mean fresh | episodes to first success | wall s |",
-          "|---|---|---|---|---|---|---|---|---|"]
+          f"Wall: per run, {res['workers']} runs at a time on the shared 2-core machine.", ""]
     L += _rows(res["rows"])
     L += _summary(res["rows"])
     if peg:
@@ -145,10 +142,7 @@ def section(res: dict) -> list[str]:
               f"reference RK4 physics), seeds 0-4. CEM: {peg['cem_samples']} x {peg['cem_iterations']}; CMA-ES: "
               f"{peg['cma_population']} x {peg['cma_iterations']}: {peg['cem_samples'] * peg['K'] * peg['cem_iterations']}"
               f" / {peg['cma_population'] * peg['K'] * peg['cma_iterations']} candidate episodes. Fresh: 20 starts at "
-              f"sigma 0.1 rad in our hole. Wall: {peg['workers']} runs at a time.", "",
-              "| optimizer | seed | iterations | last iteration success | mean inserted from its K starts | "
-              "final mean fresh | validated mean fresh | episodes to first success | wall s |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              f"sigma 0.1 rad in our hole. Wall: {peg['workers']} runs at a time.", ""]
         L += _rows(peg["rows"])
         L += _summary(peg["rows"])
     L += ["", "Mean final sampling std: the mean per-parameter std of the search distribution after the last "
@@ -158,7 +152,10 @@ def section(res: dict) -> list[str]:
 
 
 def _rows(rows) -> list[str]:
-    L = []
+    """The per-run table (header and one row per run)."""
+    L = ["| optimizer | seed | iterations | last iteration success | mean inserted from its K starts | "
+         "final mean fresh | validated mean fresh | episodes to first success | wall s |",
+         "|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: (r["optimizer"], r["seed"])):
         first = "-" if r["episodes_to_first_success"] is None else str(r["episodes_to_first_success"])
         L.append(f"| {r['optimizer']} | {r['seed']} | {r['iterations']} | {_pct(r['last_iteration_success_rate'])} | "

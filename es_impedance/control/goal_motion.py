@@ -137,7 +137,7 @@ def motion_step_reference(model: ControllerModel, state: ControllerState, ws: Wo
     frac = 1.0
     no_ff = ws.no_ff
     v_ref = no_ff
-    if not state.goal_settled or state.stiffness_scale != state.target_stiffness_scale:
+    if state.has_pending_target:
         p, R = model.robot.forward_kinematics(q)
         frac, cg, cs = advance_reference(model, state, p, R, dt)
         if model.feedforward and frac > 0.0 and state.v_ref.any():

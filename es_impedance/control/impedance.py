@@ -95,7 +95,9 @@ def _modes(robot, stiffness, q):
         raise InvalidInputError(
             f"robot: its translational Cartesian inertia at q has diagonal {m.tolist()} kg; expected a positive-definite "
             "matrix (a singular configuration? choose another q)")
-    w2 = np.linalg.eigvals(np.linalg.solve(lam, np.diag(K))).real
+    import scipy.linalg
+
+    w2 = scipy.linalg.eigh(np.diag(K), lam, eigvals_only=True)  # K phi = w^2 Lambda phi, as modal_damping
     return K, lam, w2
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 from . import OptimizerSpec, SettingOption, register_optimizer
-from .common import accept_mask, check_float, jsonable_state, parameter_vector
+from .common import accept_mask, check_float, config_from_dict, jsonable_state, parameter_vector
 
 __all__ = ["CEM", "CEMConfig", "SPEC"]
 
@@ -91,9 +91,7 @@ class CEMConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "CEMConfig":
-        if not isinstance(d, dict) or set(d) - set(cls.__dataclass_fields__):
-            raise InvalidInputError(f"CEMConfig: unexpected fields {sorted(set(d) - set(cls.__dataclass_fields__))}")
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 class CEM:

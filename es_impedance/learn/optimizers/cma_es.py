@@ -48,7 +48,7 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 from . import OptimizerSpec, SettingOption, register_optimizer
-from .common import accept_mask, check_float, jsonable_state, parameter_vector
+from .common import accept_mask, check_float, config_from_dict, jsonable_state, parameter_vector
 
 __all__ = ["CMAES", "CMAESConfig", "SPEC", "default_population"]
 
@@ -106,10 +106,7 @@ class CMAESConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "CMAESConfig":
-        if not isinstance(d, dict) or set(d) - set(cls.__dataclass_fields__):
-            unknown = sorted(set(d) - set(cls.__dataclass_fields__)) if isinstance(d, dict) else d
-            raise InvalidInputError(f"CMAESConfig: unexpected fields {unknown}")
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 class CMAES:

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...exceptions import InvalidInputError
 
-__all__ = ["parameter_vector", "accept_mask", "check_float", "jsonable_state"]
+__all__ = ["parameter_vector", "accept_mask", "check_float", "jsonable_state", "config_from_dict"]
 
 
 def parameter_vector(value, name) -> np.ndarray:
@@ -47,3 +47,13 @@ def jsonable_state(state):
     if isinstance(state, np.integer):
         return int(state)
     return state
+
+
+def config_from_dict(cls, d):
+    """``cls(**d)`` for a dataclass config read back from JSON (a run's saved settings);
+    InvalidInputError naming the class and the fields it does not have."""
+    known = set(cls.__dataclass_fields__)
+    if not isinstance(d, dict) or set(d) - known:
+        unknown = sorted(set(d) - known) if isinstance(d, dict) else d
+        raise InvalidInputError(f"{cls.__name__}: unexpected fields {unknown}")
+    return cls(**d)
