@@ -6,6 +6,7 @@
     python experiments/block_geodesic.py curriculum     # 5 runs, ~4 min (after right)
     python experiments/block_geodesic.py successes      # 5 runs, ~4 min
     python experiments/block_geodesic.py restarts       # 5 runs of 3 candidates, ~4 min
+    python experiments/block_geodesic.py validated      # the same, every mean validated, ~4 min
     python experiments/block_geodesic.py report         # the tables of block_geodesic.json
 
 The paper's reward measures the straight-line distance to the goal. From the right start
@@ -35,6 +36,10 @@ validation (the paper's CEM with three times the samples), seeds 0-4.
 * restarts: the same with 3 candidate runs screened for 40 iterations, the best run on
   (:func:`es_impedance.learn.restarts.train_with_restarts`):
   runs/block2d_named_geodesic_restarts_s<seed> (the candidates under candidates/).
+* validated: the restarts runs with every CEM mean validated on the three named starts
+  (``validation=3``; no start noise, so the validation starts are the named starts and the
+  validated mean's score is its result on them; validation draws nothing, so the means and
+  the chosen candidates are those of restarts): runs/block2d_named_geodesic_validated_s<seed>.
 
 Every final mean is rolled out from the three named starts in the task as the paper
 defines it (euclidean reward, so the returns of all rows compare) and the result is stored
@@ -71,7 +76,7 @@ def _run(job: dict) -> dict:
     out = RUNS / f"{job['name']}_s{job['seed']}"
     init_from = job.get("init_from")
     t0 = time.perf_counter()
-    kwargs = dict(starts=len(job["start"].split(",")), validation=0,
+    kwargs = dict(starts=len(job["start"].split(",")), validation=job.get("validation", 0),
                   task_kwargs=dict(start=job["start"], reward_distance=job["reward"]),
                   cem=CEMConfig(**{**CEM, "init_std": job.get("init_std", CEM["init_std"])}),
                   start_score=job.get("score", "mean"), success_bonus=job.get("bonus", 0.0),
@@ -86,6 +91,11 @@ def _run(job: dict) -> dict:
         train(out, "block2d", seed=job["seed"], iterations=100, **kwargs)
     wall = time.perf_counter() - t0
     inserted, depth, returns = named_start_scores(out / "final.safetensors")
+    if job.get("validation"):
+        validated, _, _ = named_start_scores(out / "validated.safetensors")
+        summary = json.loads((out / "summary.json").read_text())
+        extra.update(validated_inserted=[bool(s) for s in validated],
+                     validated_iteration=summary["validated_mean"]["validation"]["iteration"])
     return _with_best({**job, "run": out.name, "inserted": [bool(s) for s in inserted],
                        "depth_mm": np.round(1000 * depth, 1).tolist(), "returns": np.round(returns, 1).tolist(),
                        "wall_s": round(wall, 1), **extra})
@@ -106,8 +116,10 @@ def _jobs(stage: str) -> list[dict]:
     if stage == "named":
         return [dict(name=f"block2d_named_geodesic_{score}", seed=s, start=NAMED, reward="geodesic", score=score,
                      bonus=BONUS if score == "worst" else 0.0) for score in ("mean", "worst") for s in SEEDS]
-    if stage in ("successes", "restarts"):
-        more = dict(restarts=RESTARTS, screen=SCREEN) if stage == "restarts" else {}
+    if stage in ("successes", "restarts", "validated"):
+        more = dict(restarts=RESTARTS, screen=SCREEN) if stage in ("restarts", "validated") else {}
+        if stage == "validated":  # no start noise: the validation starts are the three named starts
+            more["validation"] = len(NAMES)
         return [dict(name=f"block2d_named_geodesic_{stage}", seed=s, start=NAMED, reward="geodesic", score="successes",
                      bonus=BONUS, **more) for s in SEEDS]
     return [dict(name="block2d_named_geodesic_curriculum", seed=s, start=NAMED, reward="geodesic", score="worst",
@@ -116,9 +128,11 @@ def _jobs(stage: str) -> list[dict]:
 
 
 def _table(rows: list[dict]) -> list[str]:
+    validated = any("validated_inserted" in r for r in rows)
     L = ["| run | trained on | reward | score | final mean inserts from default / upper_left / right | depth mm | "
-         "returns | best sample inserts from | wall s |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         "returns | best sample inserts from | " + ("validated mean (iteration) inserts from | " if validated else "")
+         + "wall s |",
+         "|---|---|---|---|---|---|---|---|---|" + ("---|" if validated else "")]
     for r in rows:
         score = r.get("score", "mean") + (f" + {r['bonus']:.0f} per success" if r.get("bonus") else "")
         if r.get("score") == "successes":
@@ -130,7 +144,9 @@ def _table(rows: list[dict]) -> list[str]:
         L.append(f"| {r['run']} | {start} | {r['reward']} | {score} | "
                  f"{' / '.join('yes' if s else 'no' for s in r['inserted'])} | "
                  f"{' / '.join(f'{d:.0f}' for d in r['depth_mm'])} | {' / '.join(f'{x:.0f}' for x in r['returns'])} | "
-                 f"{' / '.join('yes' if s else 'no' for s in r['best_inserted'])} | {r['wall_s']:.0f} |")
+                 f"{' / '.join('yes' if s else 'no' for s in r['best_inserted'])} | "
+                 + (f"({r['validated_iteration']}) {' / '.join('yes' if s else 'no' for s in r['validated_inserted'])} | "
+                    if validated else "") + f"{r['wall_s']:.0f} |")
     return L
 
 
@@ -153,7 +169,20 @@ def target_bullets() -> list[str]:
     return [f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts "
             f"(`experiments/block_geodesic.py`): the best sample (the deliverable: no start noise, so its score is its "
             f"result on these starts) inserts from all three on {_count(rest, name, None, 'best_inserted')} seeds; the "
-            f"final mean on {_count(rest, name, None)}."]
+            f"final mean on {_count(rest, name, None)}."] + _validated_bullets(
+        json.loads(RESULTS.read_text()).get("validated", []))
+
+
+def _validated_bullets(rows: list[dict]) -> list[str]:
+    """The target line of the validated restarts runs (none before they ran)."""
+    if not rows:
+        return []
+    name = "block2d_named_geodesic_validated"
+    return [f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts, every mean "
+            f"validated on the three named starts (`experiments/block_geodesic.py validated`): the validated mean "
+            f"(validated.safetensors) inserts from all three on {_count(rows, name, None, 'validated_inserted')} seeds; "
+            f"the final mean on {_count(rows, name, None)}, the best sample on "
+            f"{_count(rows, name, None, 'best_inserted')}."]
 
 
 def section() -> list[str]:
@@ -217,7 +246,18 @@ def section() -> list[str]:
               f"the final mean on {_count(rest, 'block2d_named_geodesic_restarts', None)}. With no start noise a "
               "sample's score is its result on exactly these three starts, so best.safetensors is the deliverable "
               "for the named-starts target. Cost: 3 x 40 + 60 = 180 iterations per seed."]
-    for stage in ("right", "named", "curriculum", "successes", "restarts"):
+    val = res.get("validated", [])
+    if val:
+        iters = ", ".join(f"seed {r['seed']}: {r['validated_iteration']}" for r in val)
+        L += [f"* Validated (`block_geodesic.py validated`): the restarts runs again, with every CEM mean (and the "
+              f"final one) scored on the three named starts, the training's validation (`--validation 3`: no start "
+              f"noise, so the validation starts are the named starts themselves and the validated mean's score is its "
+              f"result there; validation draws nothing, so the CEM means and the choice of candidate are those of the "
+              f"restarts rows). The validated mean (validated.safetensors: most insertions, then the highest "
+              f"return; iterations {iters}) inserts from all three on "
+              f"{_count(val, 'block2d_named_geodesic_validated', None, 'validated_inserted')} seeds; the final mean "
+              f"on {_count(val, 'block2d_named_geodesic_validated', None)}."]
+    for stage in ("right", "named", "curriculum", "successes", "restarts", "validated"):
         if stage in res:
             L += ["", *_table(res[stage])]
     return L
@@ -225,7 +265,7 @@ def section() -> list[str]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "report"])
+    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "validated", "report"])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}

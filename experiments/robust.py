@@ -321,9 +321,10 @@ def section(results: dict) -> list[str]:
                          f"{sum(bool(v['nominal']['success']) for v in vals)}/{len(vals)} seeds; >= 90 % of the fresh "
                          f"starts on {sum(v['fresh']['success'] >= 0.9 for v in vals)}/{len(vals)} seeds; all three "
                          f"named starts on {sum(v['named']['n_success'] == 3 for v in vals)}/{len(vals)} seeds.")
+    from block_fresh import target_bullets as fresh_bullets  # experiments/block_fresh.py
     from block_geodesic import target_bullets  # experiments/block_geodesic.py
 
-    L += target_bullets()
+    L += fresh_bullets() + target_bullets()
 
     def peg_bullet(label: str, evals: list) -> str:
         ins = sum(e["ours"][0]["success"] == 1.0 for e in evals)
@@ -347,6 +348,9 @@ def section(results: dict) -> list[str]:
         from block_geodesic import section as geodesic_section  # experiments/block_geodesic.py
 
         L += geodesic_section()
+        from block_fresh import section as fresh_section  # experiments/block_fresh.py
+
+        L += fresh_section()
     for scene, title in (("ours", "our scene (square hole, 2 mm clearance, frictionless)"),
                          ("physical_hole", "the paper's physical hole (round, 1 mm clearance, friction 0.3)")):
         L += ["", f"### Peg generalisation, {title}: success (depth >= 35 mm) over {st['peg_trials']} trials per sigma", "",

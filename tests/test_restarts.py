@@ -146,3 +146,74 @@ def test_the_progress_line_names_the_candidate():
     bar(row, 40)
     first, second = stream.getvalue().splitlines()
     assert first.startswith("block2d seed 0 candidate r2 [") and second.startswith("block2d seed 0 [")
+
+
+# the same small task with every mean validated on the three named starts (no start noise)
+VAL_KW = {**KW, "validation": 3}
+
+
+def _best_validated(rows):
+    return max((r["validation_success_rate"], r["validation_return"]) for r in rows
+               if r["validation_success_rate"] is not None)
+
+
+def test_screening_by_validation_picks_the_best_validated_mean(tmp_path):
+    seeds = [SEED + RESTART_SEED_STRIDE * r for r in range(3)]
+    plain = [train(None, "block2d", s, 2, **VAL_KW) for s in seeds]
+    expected = [_best_validated(p.rows[:2]) for p in plain]
+    run = train_with_restarts(tmp_path / "v", "block2d", SEED, restarts=3, screen_iterations=2, iterations=3,
+                              screen_by="validation", **VAL_KW)
+    assert run.record.screen_by == "validation"
+    got = [(c.screen_success_rate, c.screen_score) for c in run.record.candidates]
+    assert got == [pytest.approx(e, rel=1e-12) for e in expected]
+    best = max(range(3), key=lambda r: (*expected[r], -r))
+    assert run.record.chosen == best
+    # here the best-return screening would choose another candidate
+    assert best != int(np.argmax([max(r["best_return"] for r in p.rows[:2]) for p in plain]))
+    # the chosen line is the chosen seed's uninterrupted run
+    full = train(None, "block2d", seeds[best], 3, **VAL_KW)
+    np.testing.assert_array_equal(run.result.final_params, full.final_params)
+    assert RestartsRecord.from_dict(json.loads((tmp_path / "v" / RESTARTS_FILE).read_text())) == run.record
+    # resuming with the other screening is refused
+    with pytest.raises(InvalidInputError, match="screen_by=validation"):
+        train_with_restarts(tmp_path / "v", "block2d", SEED, restarts=3, screen_iterations=2, iterations=3, **VAL_KW)
+
+
+def test_screening_by_validation_needs_validation_and_a_known_key(tmp_path):
+    with pytest.raises(InvalidInputError, match="validation >= 1"):
+        train_with_restarts(tmp_path / "a", "block2d", restarts=2, screen_iterations=1, iterations=3,
+                            screen_by="validation", **KW)
+    with pytest.raises(InvalidInputError, match="screen_by"):
+        train_with_restarts(tmp_path / "b", "block2d", restarts=2, screen_iterations=1, iterations=3,
+                            screen_by="median", **VAL_KW)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_record_from_before_screen_by_reads_as_the_best_return():
+    old = {"seed": 0, "restarts": 2, "screen_iterations": 1, "iterations": 3, "chosen": 1,
+           "candidates": [{"index": 0, "seed": 0, "run": "candidates/r0", "screen_score": -5.0},
+                          {"index": 1, "seed": 1000, "run": "candidates/r1", "screen_score": -4.0}]}
+    record = RestartsRecord.from_dict(old)
+    assert record.screen_by == "best_return"
+    assert [c.screen_success_rate for c in record.candidates] == [None, None]
+    assert [c.key() for c in record.candidates] == [(-5.0,), (-4.0,)]
+    # screened by validation, the success rate ranks first, the return breaks ties
+    from es_impedance.learn.restarts import CandidateScore
+
+    more, fewer = CandidateScore(0, 0, "r0", -100.0, 0.5), CandidateScore(1, 1, "r1", -10.0, 0.4)
+    assert more.key() > fewer.key() and CandidateScore(2, 2, "r2", -90.0, 0.5).key() > more.key()
+
+
+def test_cli_screen_by_validation(tmp_path, capsys):
+    from es_impedance.cli import main
+
+    small = ["--num-samples", "4", "--num-elites", "2", "--quiet", "--start", "default,right", "--start-noise", "0"]
+    out = tmp_path / "r"
+    assert main(["train", "block2d", "--restarts", "2", "--screen-iterations", "1", "--iterations", "2",
+                 "--screen-by", "validation", "--validation", "2", "--out", str(out), *small]) == 0
+    text = capsys.readouterr().out
+    assert "restarts: screening scores (best validated mean) after 1 iterations r0 " in text and " % (return " in text
+    assert RestartsRecord.from_dict(json.loads((out / RESTARTS_FILE).read_text())).screen_by == "validation"
+    assert main(["train", "block2d", "--restarts", "2", "--screen-iterations", "1", "--iterations", "2",
+                 "--screen-by", "validation", "--validation", "0", "--out", str(tmp_path / "n"), *small]) == 2
+    assert "--screen-by validation" in capsys.readouterr().err and not (tmp_path / "n").exists()

@@ -16,6 +16,7 @@ import sys
 
 from ..envs.registration import scene_options, task_options
 from .optimizers import optimizers_with, setting_options
+from .restarts import SCREEN_BY
 
 __all__ = ["ProgressBar", "add_train_arguments", "command_train_arguments", "train_arguments", "train_command"]
 
@@ -210,6 +211,8 @@ def train_arguments(args) -> dict:
     if args.restarts > 1 and not 1 <= args.screen_iterations < args.iterations:
         raise ValueError(f"--screen-iterations: expected 1 <= N < --iterations ({args.iterations}), "
                          f"got {args.screen_iterations}")
+    if args.screen_by == "validation" and not validation:
+        raise ValueError("--screen-by validation: the run validates nothing (--validation 0); give --validation V")
     return dict(
         optimizer=_optimizer_settings(args), task_kwargs=task_kwargs, backend=args.backend, num_workers=args.workers,
         starts=starts, threads=args.threads, validation=validation, validation_every=every,
@@ -231,7 +234,7 @@ def command_train_arguments(task: str, options=()) -> dict:
             raise ValueError(f"es-impedance train {task}: {message}")
 
     options = [str(o) for o in options]
-    for flag in ("--out", "--seed", "--quiet", "--restarts", "--screen-iterations"):
+    for flag in ("--out", "--seed", "--quiet", "--restarts", "--screen-iterations", "--screen-by"):
         if any(o == flag or o.startswith(flag + "=") for o in options):
             raise ValueError(f"{flag}: not a training setting; the caller chooses it")
     parser = Refusing(prog="es-impedance train", allow_abbrev=False)  # as the command: no abbreviated flags
@@ -256,7 +259,7 @@ def train_command(args) -> int:
 
             run = train_with_restarts(args.out, args.task, args.seed, restarts=args.restarts,
                                       screen_iterations=args.screen_iterations, iterations=args.iterations,
-                                      **kwargs)
+                                      screen_by=args.screen_by, **kwargs)
             res, record = run.result, run.record
         else:
             res, record = train(args.out, task=args.task, seed=args.seed, **kwargs), None
@@ -274,8 +277,11 @@ def train_command(args) -> int:
         print(f"resumed {res.out} at iteration {res.resumed_from}")
     if record is not None:
         c = record.candidates[record.chosen]
-        scores = ", ".join(f"r{x.index} {x.screen_score:.1f}" for x in record.candidates)
-        print(f"restarts: screening scores after {record.screen_iterations} iterations {scores}; ran on r{c.index} "
+        scores = ", ".join(f"r{x.index} {x.screen_score:.1f}" if x.screen_success_rate is None else
+                           f"r{x.index} {100 * x.screen_success_rate:.0f} % (return {x.screen_score:.1f})"
+                           for x in record.candidates)
+        by = "" if record.screen_by == "best_return" else " (best validated mean)"
+        print(f"restarts: screening scores{by} after {record.screen_iterations} iterations {scores}; ran on r{c.index} "
               f"(seed {c.seed}) and copied it into {args.out} (restarts.json)")
     f, b = res.final_evaluation, res.best_evaluation
     print(
@@ -392,6 +398,9 @@ def add_train_arguments(tr) -> None:
                          "on (es_impedance.learn.restarts; default 1: one run)")
     tr.add_argument("--screen-iterations", type=int, default=40, metavar="N",
                     help="with --restarts: iterations each candidate runs before the choice")
+    tr.add_argument("--screen-by", choices=SCREEN_BY, default="best_return",
+                    help="with --restarts: the candidate's best sample score (best_return, the default) or its best "
+                         "validated mean (validation: most insertions on the validation starts, then the return)")
     tr.add_argument("--init-from", default=None, metavar="POLICY",
                     help="warm start: the initial mean is this policy file's parameters (the task's "
                          "architecture; the run keeps a copy, init.safetensors, and resumes only with the same file)")
