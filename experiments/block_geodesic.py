@@ -7,6 +7,7 @@
     python experiments/block_geodesic.py successes      # 5 runs, ~4 min
     python experiments/block_geodesic.py restarts       # 5 runs of 3 candidates, ~4 min
     python experiments/block_geodesic.py validated      # the same, every mean validated, ~4 min
+    python experiments/block_geodesic.py screened       # the same, candidates screened by validation
     python experiments/block_geodesic.py report         # the tables of block_geodesic.json
 
 The paper's reward measures the straight-line distance to the goal. From the right start
@@ -40,6 +41,9 @@ validation (the paper's CEM with three times the samples), seeds 0-4.
   (``validation=3``; no start noise, so the validation starts are the named starts and the
   validated mean's score is its result on them; validation draws nothing, so the means and
   the chosen candidates are those of restarts): runs/block2d_named_geodesic_validated_s<seed>.
+* screened: validated, with the candidates screened by validation (``screen_by="validation"``:
+  the candidate whose best mean inserts from most named starts within the screening, then
+  the highest return): runs/block2d_named_geodesic_screened_s<seed>.
 
 Every final mean is rolled out from the three named starts in the task as the paper
 defines it (euclidean reward, so the returns of all rows compare) and the result is stored
@@ -84,8 +88,10 @@ def _run(job: dict) -> dict:
     extra = {}
     if job.get("restarts"):
         run = train_with_restarts(out, "block2d", job["seed"], restarts=job["restarts"],
-                                  screen_iterations=job["screen"], iterations=100, **kwargs)
+                                  screen_iterations=job["screen"], iterations=100,
+                                  screen_by=job.get("screen_by", "best_return"), **kwargs)
         extra = {"screen_scores": [round(c.screen_score, 1) for c in run.record.candidates],
+                 "screen_success": [c.screen_success_rate for c in run.record.candidates],
                  "chosen": run.record.chosen}
     else:
         train(out, "block2d", seed=job["seed"], iterations=100, **kwargs)
@@ -116,10 +122,12 @@ def _jobs(stage: str) -> list[dict]:
     if stage == "named":
         return [dict(name=f"block2d_named_geodesic_{score}", seed=s, start=NAMED, reward="geodesic", score=score,
                      bonus=BONUS if score == "worst" else 0.0) for score in ("mean", "worst") for s in SEEDS]
-    if stage in ("successes", "restarts", "validated"):
-        more = dict(restarts=RESTARTS, screen=SCREEN) if stage in ("restarts", "validated") else {}
-        if stage == "validated":  # no start noise: the validation starts are the three named starts
+    if stage in ("successes", "restarts", "validated", "screened"):
+        more = dict(restarts=RESTARTS, screen=SCREEN) if stage != "successes" else {}
+        if stage in ("validated", "screened"):  # no start noise: the validation starts are the named starts
             more["validation"] = len(NAMES)
+        if stage == "screened":
+            more["screen_by"] = "validation"
         return [dict(name=f"block2d_named_geodesic_{stage}", seed=s, start=NAMED, reward="geodesic", score="successes",
                      bonus=BONUS, **more) for s in SEEDS]
     return [dict(name="block2d_named_geodesic_curriculum", seed=s, start=NAMED, reward="geodesic", score="worst",
@@ -140,7 +148,8 @@ def _table(rows: list[dict]) -> list[str]:
         start = r["start"] + (" (from the right-start run)" if r.get("init_from") else "")
         if r.get("restarts"):
             start += (f" ({r['restarts']} candidates screened {r['screen']} iterations, scores "
-                      f"{' / '.join(f'{x:.0f}' for x in r['screen_scores'])}, ran on r{r['chosen']})")
+                      f"{' / '.join(_screen_cell(r, k) for k in range(len(r['screen_scores'])))}, ran on "
+                      f"r{r['chosen']})")
         L.append(f"| {r['run']} | {start} | {r['reward']} | {score} | "
                  f"{' / '.join('yes' if s else 'no' for s in r['inserted'])} | "
                  f"{' / '.join(f'{d:.0f}' for d in r['depth_mm'])} | {' / '.join(f'{x:.0f}' for x in r['returns'])} | "
@@ -148,6 +157,14 @@ def _table(rows: list[dict]) -> list[str]:
                  + (f"({r['validated_iteration']}) {' / '.join('yes' if s else 'no' for s in r['validated_inserted'])} | "
                     if validated else "") + f"{r['wall_s']:.0f} |")
     return L
+
+
+def _screen_cell(row: dict, k: int) -> str:
+    """Candidate k's screening score: the return, or (screened by validation) the validated
+    mean's success rate on the named starts and its return."""
+    success = (row.get("screen_success") or [None] * len(row["screen_scores"]))[k]
+    score = f"{row['screen_scores'][k]:.0f}"
+    return score if success is None else f"{100 * success:.0f} % {score}"
 
 
 def _count(rows: list[dict], name: str, k: int | None, key: str = "inserted") -> str:
@@ -257,7 +274,16 @@ def section() -> list[str]:
               f"return; iterations {iters}) inserts from all three on "
               f"{_count(val, 'block2d_named_geodesic_validated', None, 'validated_inserted')} seeds; the final mean "
               f"on {_count(val, 'block2d_named_geodesic_validated', None)}."]
-    for stage in ("right", "named", "curriculum", "successes", "restarts", "validated"):
+    scr = res.get("screened", [])
+    if scr:
+        L += [f"* Screened by validation (`block_geodesic.py screened`, `--screen-by validation`): the validated "
+              f"runs with the candidate chosen by its best validated mean within the {SCREEN} screening iterations "
+              f"(most named starts inserted from, then the return) instead of its best sample's score; "
+              + ", ".join(f"seed {r['seed']}: r{r['chosen']}" for r in scr) + ". The validated mean inserts from "
+              f"all three on {_count(scr, 'block2d_named_geodesic_screened', None, 'validated_inserted')} seeds; the "
+              f"final mean on {_count(scr, 'block2d_named_geodesic_screened', None)}, the best sample on "
+              f"{_count(scr, 'block2d_named_geodesic_screened', None, 'best_inserted')}."]
+    for stage in ("right", "named", "curriculum", "successes", "restarts", "validated", "screened"):
         if stage in res:
             L += ["", *_table(res[stage])]
     return L
@@ -265,7 +291,7 @@ def section() -> list[str]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "validated", "report"])
+    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "validated", "screened", "report"])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}

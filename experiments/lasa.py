@@ -350,9 +350,41 @@ def findings(results: dict) -> list[str]:
           "an overshoot that comes back) has to be made with kinetic energy gathered before it and is braked by the "
           "potential all along; from rest (the start) the motion always begins downhill. The learned damping D(v) can "
           "bend a path (D v is not parallel to v when D is anisotropic) but only while braking it (v . D v > 0): it "
-          "adds no energy to carry the motion away from the goal. The NF policy (not run here) pulls a quadratic back "
+          "adds no energy to carry the motion away from the goal. The NF policy pulls a quadratic back "
           "through a diffeomorphism, so its potential is not convex and it is not bound by this; nor would be a "
           "diffeomorphic-potential ES variant (not built).", ""]
+    if "nf" in fam:
+        L[-1:-1] = nf_findings(results)
+    return L
+
+
+def nf_findings(results: dict) -> list[str]:
+    """The NF family against the ES policy: SEA per shape, the shapes neither follows, the certificates."""
+    fam, shapes = results["families"], results["shapes"]
+    L = []
+    for p in PROTOCOLS:
+        es, nf = fam["es"]["rows"][p], fam["nf"]["rows"][p]
+        lower = [s for s in shapes if nf[s]["sea_mm2"] < es[s]["sea_mm2"]]
+        nf_ok = [s for s in shapes if nf[s]["dtw_mm"] <= FAIL_DTW_FRACTION * results["size_mm"][s]]
+        L.append(f"* NF against ES ({p}): mean SEA {fam['nf']['means'][p]['sea_mm2']:.0f} against "
+                 f"{fam['es']['means'][p]['sea_mm2']:.0f} mm^2, mean DTW {fam['nf']['means'][p]['dtw_mm']:.2f} against "
+                 f"{fam['es']['means'][p]['dtw_mm']:.2f} mm; NF's SEA is lower on {len(lower)}/{len(shapes)} shapes"
+                 + (f" ({', '.join(lower)})" if lower else "") + f"; NF follows {len(nf_ok)}/{len(shapes)} shapes by "
+                 f"the DTW criterion above (ES: {sum(results['followed'][p].values())}/{len(shapes)}).")
+    bad = [s for s, ok in results["followed"]["classic"].items() if not ok]
+    if bad:
+        es, nf = fam["es"]["rows"]["classic"], fam["nf"]["rows"]["classic"]
+        L.append("  On the shapes the ES policy does not follow (classic), NF's SEA and DTW against ES's: "
+                 + ", ".join(f"{s} {nf[s]['sea_mm2']:.0f} / {nf[s]['dtw_mm']:.1f} mm against {es[s]['sea_mm2']:.0f} / "
+                             f"{es[s]['dtw_mm']:.1f} mm" for s in bad)
+                 + ": the non-convex potential is not bound by the argument above, but with 656 parameters, K and D "
+                 "fixed, and the same 600 Adam steps it does not follow them either.")
+    failed = sorted({c for p in PROTOCOLS for s in shapes for c in fam["nf"]["rows"][p][s]["failed_checks"]})
+    L.append(f"* Certificates: NF {sum(fam['nf']['proved'].values())}/{sum(fam['nf']['n'].values())} PROVED (ES "
+             f"{sum(fam['es']['proved'].values())}/{sum(fam['es']['n'].values())}). verify checks the ES structure "
+             f"(an ICNN potential, S, D(v) = L L^T + d_min I, u = -S x - grad Psi - D v); the NF policy does not have it, "
+             f"and the checks {', '.join(failed)} fail on it. Its own energy argument (V = 1/2 phi(x)^T K phi(x) plus "
+             "the kinetic energy, tests/test_nf_policy.py) is not one that verify re-derives from the artefact.")
     return L
 
 
@@ -364,6 +396,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="3 shapes, 20 steps, into out/lasa_quick/ (smoke run)")
     ap.add_argument("--report", action="store_true", help="only the RESULTS.md section and the figure from lasa.json")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--machine", default=None,
+                    help="how the run shared the machine, for the report (default: the torch threads)")
     ap.add_argument("--add", action="store_true",
                     help="keep the families already in lasa.json and add (or replace) the ones run now")
     a = ap.parse_args(argv)
@@ -416,7 +450,7 @@ def main(argv=None) -> int:
             results_json.parent.mkdir(parents=True, exist_ok=True)
             results_json.write_text(json.dumps(results, indent=1) + "\n")
         results["wall_s"] = earlier_wall + time.perf_counter() - t0
-        results["machine"] = f"{a.threads} torch thread(s), run alone" if a.threads else ""
+        results["machine"] = a.machine or f"{a.threads} torch thread(s)"
         results["diagnostics"] = {s: diagnostics(load_lasa(s, demos=PROTOCOLS["classic"][0], subsample=1))
                                   for s in shapes}
         results["size_mm"] = {s: shape_size_mm(load_lasa(s, demos=(0, 1, 2, 3, 4, 5, 6), subsample=SUBSAMPLE))
