@@ -41,8 +41,8 @@ starts, the final mean's next to it. Exits 1 when the certificate fails; 2 when 
 run of other settings (an earlier demo's: remove it) or the fresh-start seed collides with a
 training or validation draw.
 
-Time: 86-107 s in a fresh clone over three runs on two cores that other jobs kept busy
-(load average 3-5; 60-63 s of CPU time): training (100 iterations of (15 + 1) x 5 + 20
+Time: 44.7 s in a fresh clone on the quiet two-core machine (64.7 s of CPU time); 86-107 s
+over three runs on two cores that other jobs kept busy (load average 3-5; 60-63 s of CPU time): training (100 iterations of (15 + 1) x 5 + 20
 episodes) 61-68 s, the certificate 12-16 s, the video 8-16 s. Under the two minutes
 ``make demo`` is meant to take with the full default run, not a shortened one.
 """
