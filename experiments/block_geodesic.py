@@ -186,20 +186,26 @@ def target_bullets() -> list[str]:
     return [f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts "
             f"(`experiments/block_geodesic.py`): the best sample (the deliverable: no start noise, so its score is its "
             f"result on these starts) inserts from all three on {_count(rest, name, None, 'best_inserted')} seeds; the "
-            f"final mean on {_count(rest, name, None)}."] + _validated_bullets(
-        json.loads(RESULTS.read_text()).get("validated", []))
+            f"final mean on {_count(rest, name, None)}."] + _validated_bullets(json.loads(RESULTS.read_text()))
 
 
-def _validated_bullets(rows: list[dict]) -> list[str]:
-    """The target line of the validated restarts runs (none before they ran)."""
-    if not rows:
-        return []
-    name = "block2d_named_geodesic_validated"
-    return [f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts, every mean "
-            f"validated on the three named starts (`experiments/block_geodesic.py validated`): the validated mean "
-            f"(validated.safetensors) inserts from all three on {_count(rows, name, None, 'validated_inserted')} seeds; "
-            f"the final mean on {_count(rows, name, None)}, the best sample on "
-            f"{_count(rows, name, None, 'best_inserted')}."]
+def _validated_bullets(res: dict) -> list[str]:
+    """The target lines of the validated restarts runs, screened by the best sample and by
+    validation (none before they ran)."""
+    L = []
+    for stage, screening in (("validated", "screened by the best sample"), ("screened", "screened by validation")):
+        if res.get(stage):
+            L.append(f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts "
+                     f"{screening}, every mean validated on the three named starts (`experiments/block_geodesic.py "
+                     f"{stage}`): {_outcomes(res[stage], f'block2d_named_geodesic_{stage}')}.")
+    return L
+
+
+def _outcomes(rows: list[dict], name: str) -> str:
+    """How many seeds' validated mean, final mean and best sample insert from all three."""
+    return (f"the validated mean (validated.safetensors) inserts from all three on "
+            f"{_count(rows, name, None, 'validated_inserted')} seeds, the final mean on {_count(rows, name, None)}, "
+            f"the best sample on {_count(rows, name, None, 'best_inserted')}")
 
 
 def section() -> list[str]:
@@ -270,19 +276,15 @@ def section() -> list[str]:
               f"final one) scored on the three named starts, the training's validation (`--validation 3`: no start "
               f"noise, so the validation starts are the named starts themselves and the validated mean's score is its "
               f"result there; validation draws nothing, so the CEM means and the choice of candidate are those of the "
-              f"restarts rows). The validated mean (validated.safetensors: most insertions, then the highest "
-              f"return; iterations {iters}) inserts from all three on "
-              f"{_count(val, 'block2d_named_geodesic_validated', None, 'validated_inserted')} seeds; the final mean "
-              f"on {_count(val, 'block2d_named_geodesic_validated', None)}."]
+              f"restarts rows; the validated mean has the most insertions, then the highest return; its "
+              f"iterations {iters}): {_outcomes(val, 'block2d_named_geodesic_validated')}."]
     scr = res.get("screened", [])
     if scr:
         L += [f"* Screened by validation (`block_geodesic.py screened`, `--screen-by validation`): the validated "
               f"runs with the candidate chosen by its best validated mean within the {SCREEN} screening iterations "
               f"(most named starts inserted from, then the return) instead of its best sample's score; "
-              + ", ".join(f"seed {r['seed']}: r{r['chosen']}" for r in scr) + ". The validated mean inserts from "
-              f"all three on {_count(scr, 'block2d_named_geodesic_screened', None, 'validated_inserted')} seeds; the "
-              f"final mean on {_count(scr, 'block2d_named_geodesic_screened', None)}, the best sample on "
-              f"{_count(scr, 'block2d_named_geodesic_screened', None, 'best_inserted')}."]
+              + ", ".join(f"seed {r['seed']}: r{r['chosen']}" for r in scr)
+              + f": {_outcomes(scr, 'block2d_named_geodesic_screened')}."]
     for stage in ("right", "named", "curriculum", "successes", "restarts", "validated", "screened"):
         if stage in res:
             L += ["", *_table(res[stage])]
