@@ -8,6 +8,7 @@
     python experiments/block_geodesic.py restarts       # 5 runs of 3 candidates, ~4 min
     python experiments/block_geodesic.py validated      # the same, every mean validated, ~4 min
     python experiments/block_geodesic.py screened       # the same, candidates screened by validation
+    python experiments/block_geodesic.py screened5      # the same with 5 candidates
     python experiments/block_geodesic.py report         # the tables of block_geodesic.json
 
 The paper's reward measures the straight-line distance to the goal. From the right start
@@ -44,6 +45,8 @@ validation (the paper's CEM with three times the samples), seeds 0-4.
 * screened: validated, with the candidates screened by validation (``screen_by="validation"``:
   the candidate whose best mean inserts from most named starts within the screening, then
   the highest return): runs/block2d_named_geodesic_screened_s<seed>.
+* screened5: screened with 5 candidates (seeds S, S + 1000, ..., S + 4000; the first three are
+  screened's): runs/block2d_named_geodesic_screened5_s<seed>.
 
 Every final mean is rolled out from the three named starts in the task as the paper
 defines it (euclidean reward, so the returns of all rows compare) and the result is stored
@@ -67,6 +70,7 @@ SEEDS = (0, 1, 2, 3, 4)
 CEM = dict(num_samples=45, num_elites=9, init_std=0.25)
 BONUS = 2000.0
 RESTARTS, SCREEN = 3, 40
+MORE_RESTARTS = 5  # the screened5 stage
 
 
 def _run(job: dict) -> dict:
@@ -122,11 +126,12 @@ def _jobs(stage: str) -> list[dict]:
     if stage == "named":
         return [dict(name=f"block2d_named_geodesic_{score}", seed=s, start=NAMED, reward="geodesic", score=score,
                      bonus=BONUS if score == "worst" else 0.0) for score in ("mean", "worst") for s in SEEDS]
-    if stage in ("successes", "restarts", "validated", "screened"):
-        more = dict(restarts=RESTARTS, screen=SCREEN) if stage != "successes" else {}
-        if stage in ("validated", "screened"):  # no start noise: the validation starts are the named starts
-            more["validation"] = len(NAMES)
-        if stage == "screened":
+    if stage in ("successes", "restarts", "validated", "screened", "screened5"):
+        more = dict(restarts=MORE_RESTARTS if stage == "screened5" else RESTARTS, screen=SCREEN) \
+            if stage != "successes" else {}
+        if stage in ("validated", "screened", "screened5"):  # no start noise: the validation starts are the named
+            more["validation"] = len(NAMES)                  # starts
+        if stage in ("screened", "screened5"):
             more["screen_by"] = "validation"
         return [dict(name=f"block2d_named_geodesic_{stage}", seed=s, start=NAMED, reward="geodesic", score="successes",
                      bonus=BONUS, **more) for s in SEEDS]
@@ -193,9 +198,11 @@ def _validated_bullets(res: dict) -> list[str]:
     """The target lines of the validated restarts runs, screened by the best sample and by
     validation (none before they ran)."""
     L = []
-    for stage, screening in (("validated", "screened by the best sample"), ("screened", "screened by validation")):
+    for stage, screening in (("validated", "screened by the best sample"), ("screened", "screened by validation"),
+                             ("screened5", "screened by validation")):
         if res.get(stage):
-            L.append(f"* block, three named starts K=3, geodesic reward, successes score, {RESTARTS} restarts "
+            L.append(f"* block, three named starts K=3, geodesic reward, successes score, {res[stage][0]['restarts']} "
+                     f"restarts "
                      f"{screening}, every mean validated on the three named starts (`experiments/block_geodesic.py "
                      f"{stage}`): {_outcomes(res[stage], f'block2d_named_geodesic_{stage}')}.")
     return L
@@ -278,14 +285,16 @@ def section() -> list[str]:
               f"result there; validation draws nothing, so the CEM means and the choice of candidate are those of the "
               f"restarts rows; the validated mean has the most insertions, then the highest return; its "
               f"iterations {iters}): {_outcomes(val, 'block2d_named_geodesic_validated')}."]
-    scr = res.get("screened", [])
-    if scr:
-        L += [f"* Screened by validation (`block_geodesic.py screened`, `--screen-by validation`): the validated "
-              f"runs with the candidate chosen by its best validated mean within the {SCREEN} screening iterations "
-              f"(most named starts inserted from, then the return) instead of its best sample's score; "
-              + ", ".join(f"seed {r['seed']}: r{r['chosen']}" for r in scr)
-              + f": {_outcomes(scr, 'block2d_named_geodesic_screened')}."]
-    for stage in ("right", "named", "curriculum", "successes", "restarts", "validated", "screened"):
+    for stage in ("screened", "screened5"):
+        scr = res.get(stage, [])
+        if scr:
+            L += [f"* Screened by validation (`block_geodesic.py {stage}`, `--screen-by validation`, "
+                  f"{scr[0]['restarts']} candidates): the validated runs with the candidate chosen by its best "
+                  f"validated mean within the {SCREEN} screening iterations (most named starts inserted from, then "
+                  f"the return) instead of its best sample's score; "
+                  + ", ".join(f"seed {r['seed']}: r{r['chosen']}" for r in scr)
+                  + f": {_outcomes(scr, f'block2d_named_geodesic_{stage}')}."]
+    for stage in ("right", "named", "curriculum", "successes", "restarts", "validated", "screened", "screened5"):
         if stage in res:
             L += ["", *_table(res[stage])]
     return L
@@ -293,7 +302,8 @@ def section() -> list[str]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "validated", "screened", "report"])
+    ap.add_argument("stage", choices=["right", "named", "curriculum", "successes", "restarts", "validated", "screened", "screened5",
+                                          "report"])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
