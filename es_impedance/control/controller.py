@@ -299,8 +299,8 @@ class CartesianESController:
                 "update(q, qdot, dt) every control period to move towards them (max_goal_speed "
                 f"{self.model.max_goal_speed:g} m/s, max_goal_angular_speed {self.model.max_goal_angular_speed:g} "
                 f"rad/s, max_stiffness_rate {self.model.max_stiffness_rate:g} 1/s), or build the controller with "
-                "max_goal_speed=math.inf, max_goal_angular_speed=math.inf, max_stiffness_rate=math.inf (and no "
-                "tank) for targets that apply at once", PendingTargetWarning, stacklevel=2)
+                "**es_impedance.control.NO_RATE_LIMITS (and no tank) for targets that apply at once",
+                PendingTargetWarning, stacklevel=2)
         return self.torque_f64(q, qdot)
 
     @exclusive

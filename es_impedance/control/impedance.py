@@ -59,8 +59,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import positive_float
 from ..exceptions import InvalidInputError
-from ..policy.impedance import damping_from_ratio, modal_damping, per_axis
+from ..policy.impedance import damping_from_ratio, per_axis, spring_damper_gains
 from .law import cartesian_inertia_at
 
 __all__ = ["cartesian_inertia", "translational_inertia", "joint_damping_at_tool", "damping_for_ratio",
@@ -86,19 +87,15 @@ def translational_inertia(robot, q=None) -> np.ndarray:
     return cartesian_inertia(robot, q)[:3, :3].copy()
 
 
-def _modes(robot, stiffness, q):
-    """(K (3,), Lambda_p (3, 3), w^2 (3,)) of the translational spring on the arm at q."""
-    K = per_axis(stiffness, "stiffness", 3, "N/m")
+def _positive_definite_inertia(robot, q) -> np.ndarray:
+    """Lambda_p (3, 3) kg at q, refused unless finite and positive definite."""
     lam = translational_inertia(robot, q)
     m = np.diag(lam)
     if not (np.isfinite(lam).all() and (m > 0).all() and np.linalg.eigvalsh(lam).min() > 0):
         raise InvalidInputError(
             f"robot: its translational Cartesian inertia at q has diagonal {m.tolist()} kg; expected a positive-definite "
             "matrix (a singular configuration? choose another q)")
-    import scipy.linalg
-
-    w2 = scipy.linalg.eigh(np.diag(K), lam, eigvals_only=True)  # K phi = w^2 Lambda phi, as modal_damping
-    return K, lam, w2
+    return lam
 
 
 def rotational_stiffness_for(robot, stiffness, separation: float = 3.0, q=None) -> float:
@@ -107,13 +104,14 @@ def rotational_stiffness_for(robot, stiffness, separation: float = 3.0, q=None) 
     fastest mode w_j of the translational spring ``stiffness`` K (N/m, scalar or per axis) on
     the arm's translational inertia at q (default home), so that the rotation is held while
     the translation moves (module docstring). Pass it as the controller's ``rot_stiffness``."""
-    if isinstance(separation, bool) or not isinstance(separation, (int, float, np.floating)) or not (
-            np.isfinite(separation) and separation > 0):
-        raise InvalidInputError(f"separation: expected a finite number > 0 (a frequency ratio), got {separation!r}")
+    import scipy.linalg
+
+    separation = positive_float(separation, "separation", unit="a frequency ratio")
+    K = per_axis(stiffness, "stiffness", 3, "N/m")
     q = _robot_q(robot, q)
-    _, _, w2 = _modes(robot, stiffness, q)
+    w2 = scipy.linalg.eigh(np.diag(K), _positive_definite_inertia(robot, q), eigvals_only=True)  # K phi = w^2 Lambda phi
     lam_rot = np.linalg.eigvalsh(cartesian_inertia(robot, q)[3:, 3:]).max()
-    return float(separation) ** 2 * float(w2.max()) * float(lam_rot)
+    return separation ** 2 * float(w2.max()) * float(lam_rot)
 
 
 def joint_damping_at_tool(robot, joint_damping, q=None) -> np.ndarray:
@@ -148,12 +146,9 @@ def damping_for_ratio(robot, stiffness, damping_ratio, q=None, joint_damping=Non
         raise InvalidInputError(f"coupled: expected True or False, got {coupled!r}")
     K = per_axis(stiffness, "stiffness", 3, "N/m")
     zeta = per_axis(damping_ratio, "damping_ratio", 3, "dimensionless; 1 = critically damped")
-    if coupled:
-        if not np.all(zeta == zeta[0]):
-            raise InvalidInputError(f"damping_ratio: coupled=True gives every mode one ratio (a scalar), got "
-                                    f"{damping_ratio!r}")
-        _, lam, _ = _modes(robot, K, _robot_q(robot, q))
-        D = modal_damping(K, zeta[0], lam)
+    if coupled:  # the modal damping of the policy's own rule (one ratio for every mode)
+        _, D = spring_damper_gains(K, damping_ratio=damping_ratio,
+                                   mass=_positive_definite_inertia(robot, _robot_q(robot, q)), dim=3)
         if joint_damping is not None:
             D_B = joint_damping_at_tool(robot, joint_damping, q)
             D = D - 0.5 * (D_B + D_B.T)

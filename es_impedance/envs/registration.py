@@ -67,8 +67,8 @@ from gymnasium.envs.registration import get_env_id, parse_env_id
 
 from ..exceptions import InvalidInputError
 
-__all__ = ["CommandOption", "ENV_IDS", "PLUGINS_VARIABLE", "PhysicsVariants", "REFERENCE_PHYSICS", "SceneVariants", "TaskOption", "TaskSpec", "load",
-           "load_plugins", "option_refusal", "register_envs", "register_task", "scene_options", "scene_refusal",
+__all__ = ["CommandOption", "ENV_IDS", "PLUGINS_VARIABLE", "PhysicsVariants", "REFERENCE_PHYSICS", "SceneVariants",
+           "TaskOption", "TaskSpec", "load", "load_plugins", "option_refusal", "register_envs", "register_task", "scene_options", "scene_refusal",
            "task_names", "task_options", "task_spec", "task_spec_for", "task_specs", "unregister_task"]
 
 #: the environment variable naming the plugin modules (comma-separated import paths)
@@ -217,8 +217,9 @@ class TaskSpec:
     ``max_episode_steps``; None: no limit registered).
 
     Command line: ``options`` (:class:`TaskOption`), ``scenes`` (:class:`SceneVariants` or
-    None), ``physics`` (:class:`PhysicsVariants` of training, or None: the reference only). Evaluation and figures: ``plot_plane(env)`` (what :mod:`es_impedance.learn.plots`
-    draws: a dict with "axes", "labels", "extent", "goal", "rects"; None: no figure). Baselines:
+    None), ``physics`` (:class:`PhysicsVariants` of training, or None: the reference only).
+    Evaluation and figures: ``plot_plane(env)`` (what :mod:`es_impedance.learn.plots` draws:
+    a dict with "axes", "labels", "extent", "goal", "rects"; None: no figure). Baselines:
     ``ppo_hidden`` (the PPO baseline's hidden sizes; None: no PPO baseline) and
     ``action_bound_option`` (the env option that bounds an unbounded action space, or None).
     """

@@ -77,7 +77,8 @@ def draw_learning_curve(ax, rows) -> None:
     ax.grid(alpha=0.3)
     ax2 = ax.twinx()
     ax2.plot(it, [r["success_rate"] for r in rows], "g--", alpha=0.7, label="sample success rate")
-    validated = [(k, r["validation_success_rate"]) for k, r in zip(it, rows) if r.get("validation_success_rate") is not None]
+    validated = [(k, r["validation_success_rate"]) for k, r in zip(it, rows)
+                 if r.get("validation_success_rate") is not None]
     if validated:
         ax2.plot(*zip(*validated), ".", color="tab:purple", ms=3, alpha=0.8, label="CEM mean: validation success")
     ax2.set(ylabel="success rate", ylim=(-0.05, 1.05))

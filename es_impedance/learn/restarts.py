@@ -48,6 +48,7 @@ from ..exceptions import InvalidInputError
 from .run_config import settings_for
 from .run_dir import RESTARTS_FILE, RUN_FILES, atomic_write
 from .train import TrainResult, check_train_args, train
+from .validation import score_key
 
 __all__ = ["RESTART_SEED_STRIDE", "RESTARTS_FILE", "SCREEN_BY", "CandidateScore", "RestartsRecord",
            "RestartsResult", "train_with_restarts"]
@@ -179,11 +180,10 @@ def _screened(index: int, seed: int, run: str, rows: list[dict], screen_by: str)
     """A candidate's screening score from its first screen_iterations log rows."""
     if screen_by == "best_return":
         return CandidateScore(index, seed, run, max(float(row["best_return"]) for row in rows))
-    # the best validated mean, as validation.better ranks them: most insertions, then the
-    # highest return; on a tie the earlier mean
-    scored = [(float(row["validation_success_rate"]), float(row["validation_return"])) for row in rows
-              if row["validation_success_rate"] is not None]
-    success_rate, mean_return = max(scored)
+    # the best validated mean, ranked as validation ranks them (max keeps the earlier of a tie)
+    success_rate, mean_return = max(
+        score_key({"success_rate": row["validation_success_rate"], "return": row["validation_return"]})
+        for row in rows if row["validation_success_rate"] is not None)
     return CandidateScore(index, seed, run, mean_return, success_rate)
 
 

@@ -102,7 +102,7 @@ class TrainConfig:
     @property
     def training_task_kwargs(self) -> dict:
         """The task settings of the training rollouts: ``task_kwargs`` in :attr:`physics`."""
-        if self.physics == REFERENCE_PHYSICS:
+        if self.reference_physics:
             return copy.deepcopy(self.task_kwargs)
         return task_spec(self.task).physics.kwargs(self.task_kwargs, self.physics)
 

@@ -58,6 +58,7 @@ from typing import Callable
 import numpy as np
 
 from .._validation import integer_at_least
+from ..envs.registration import REFERENCE_PHYSICS
 from ..exceptions import InvalidInputError
 from .backends import EvaluationBackend, check_backend_args
 from .run_config import MAX_SCORE_BONUS, TrainConfig, run_config
@@ -96,7 +97,7 @@ def train(
     init_from=None,
     start_score: str = "mean",
     success_bonus: float = 0.0,
-    physics: str = "reference",
+    physics: str = REFERENCE_PHYSICS,
 ) -> TrainResult:
     """Train (or resume) a run in directory ``out`` (see the module docstring).
 
@@ -185,7 +186,7 @@ def check_train_args(out, task: str = "block2d", seed: int = 0, iterations: int 
                      optimizer=None, cem=None, task_kwargs: dict | None = None, policy_kwargs: dict | None = None,
                      starts: int = 1, validation: int = 0, validation_every: int = 1,
                      validation_scenes: list | None = None, init_from=None, start_score: str = "mean",
-                     success_bonus: float = 0.0, physics: str = "reference",
+                     success_bonus: float = 0.0, physics: str = REFERENCE_PHYSICS,
                      backend: str | EvaluationBackend = "local",
                      num_workers: int | None = None, threads: int = 1, **_writes_nothing) -> TrainConfig:
     """Check :func:`train`'s arguments for a run in ``out`` as train does before it writes

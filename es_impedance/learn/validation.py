@@ -24,7 +24,7 @@ import numpy as np
 from ..envs.registration import task_spec_for
 
 __all__ = ["EVAL_STARTS", "Validation", "config_has_start_noise", "evaluation_starts", "final_evaluation",
-           "has_start_noise", "validation_starts"]
+           "has_start_noise", "score_key", "validation_starts"]
 
 EVAL_STARTS = 20  # fresh starts of the final evaluation (when the start distribution has noise)
 
@@ -55,11 +55,16 @@ def validation_starts(env, seed: int, n: int) -> np.ndarray:
     return _starts_apart(env, seed, 0x7A11, n)
 
 
+def score_key(score: dict) -> tuple[float, float]:
+    """How validation scores rank: most insertions first, then the highest mean return."""
+    return float(score["success_rate"]), float(score["return"])
+
+
 def better(score: dict, kept: dict) -> bool:
-    """Most insertions first, then the highest mean return; a tie keeps the earlier mean."""
+    """:func:`score_key` ranks; a tie keeps the earlier mean."""
     if kept["iteration"] is None:
         return True
-    return (score["success_rate"], score["return"]) > (kept["success_rate"], kept["return"])
+    return score_key(score) > score_key(kept)
 
 
 class Validation:

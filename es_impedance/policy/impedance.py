@@ -120,7 +120,7 @@ def spring_damper_gains(stiffness, damping_ratio=None, damping=None, mass=None, 
     if np.ndim(mass) == 2 and dim > 1:
         lam = spd_matrix(mass, "mass", dim, "kg")
         if not np.all(zeta == zeta[0]):
-            raise InvalidInputError(f"damping_ratio: with an inertia matrix as mass, one ratio for every mode "
+            raise InvalidInputError(f"damping_ratio: a coupled (matrix) inertia takes one ratio for every mode "
                                     f"(a scalar), got {damping_ratio!r}")
         return K, modal_damping(K, zeta[0], lam)
     m = per_axis(mass, "mass", dim, "kg")
